@@ -1,0 +1,345 @@
+//! The machine configuration: geometry (thesis 3.3.1, table 5.1) and transducer calibration
+//! (3.4). One TOML file per machine (`config/machine.toml` for the thesis mini excavator),
+//! loaded and validated once at start ([`MachineConfig::load`], std only); the plain structs
+//! are no_std so that safety-core's library takes a validated copy.
+
+/// Error found while checking a configuration.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ConfigError {
+    /// A value is missing its physical meaning (non-finite, non-positive, inverted range…).
+    #[error("machine config: {field} = {value} is invalid: {why}")]
+    Invalid {
+        /// Dotted path of the field.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+        /// What is expected.
+        why: &'static str,
+    },
+    /// The file could not be read.
+    #[cfg(feature = "std")]
+    #[error("cannot read machine config {path}: {source}; pass --config with an existing file")]
+    Read {
+        /// The path.
+        path: std::string::String,
+        /// The OS error.
+        source: std::sync::Arc<std::io::Error>,
+    },
+    /// The file is not valid TOML for this schema.
+    #[cfg(feature = "std")]
+    #[error("machine config {path} does not parse: {message}")]
+    Parse {
+        /// The path.
+        path: std::string::String,
+        /// The parser's message (line and column included).
+        message: std::string::String,
+    },
+}
+
+/// Linear voltage calibration of an LVDT (eq. 3-1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct LvdtCal {
+    /// Output at the retracted end, V.
+    pub v_min: f32,
+    /// Output at the extended end, V.
+    pub v_max: f32,
+    /// Stroke between the two ends, m.
+    pub stroke_max_m: f32,
+}
+
+/// Linear calibration of the pressure transmitters (0-10 V → 0-600 bar).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct PressureCal {
+    /// Output at 0 bar, V.
+    pub v_min: f32,
+    /// Output at full scale, V.
+    pub v_max: f32,
+    /// Full scale, bar.
+    pub p_max_bar: f32,
+}
+
+/// Calibration of the swing encoder (0.5-4.5 V over 360°).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct SwingCal {
+    /// Output at 0°, V.
+    pub v_min: f32,
+    /// Output at `range_deg`, V.
+    pub v_max: f32,
+    /// Angle range, degrees.
+    pub range_deg: f32,
+    /// Angle of the machine's forward direction in encoder degrees.
+    pub offset_deg: f32,
+}
+
+/// Hydraulic cylinder of one link (areas for eq. 3-2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct CylinderCal {
+    /// Piston (bore) diameter, m.
+    pub bore_m: f32,
+    /// Rod diameter, m.
+    pub rod_m: f32,
+    /// Head-side (piston) area A_H, m².
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub head_area_m2: f32,
+    /// Rod-side (annulus) area A_R, m².
+    #[cfg_attr(feature = "serde", serde(skip))]
+    pub rod_area_m2: f32,
+}
+
+/// Per-link triple in the order boom, arm, bucket.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct PerLink<T> {
+    /// Boom.
+    pub boom: T,
+    /// Arm.
+    pub arm: T,
+    /// Bucket.
+    pub bucket: T,
+}
+
+impl<T: Copy> PerLink<T> {
+    /// As an array indexed by `msg::Link`.
+    pub fn as_array(&self) -> [T; 3] {
+        [self.boom, self.arm, self.bucket]
+    }
+}
+
+/// Transducer calibration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct SensorCal {
+    /// LVDTs.
+    pub lvdt: PerLink<LvdtCal>,
+    /// Pressure transmitters (all six alike).
+    pub pressure: PressureCal,
+    /// Swing encoder.
+    pub swing: SwingCal,
+}
+
+/// Link lengths and joint limits (thesis 3.3.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct LinkGeometry {
+    /// Link length, m.
+    pub length_m: f32,
+    /// Joint angle limits [min, max], degrees.
+    pub limits_deg: [f32; 2],
+}
+
+/// Machine geometry; the four-bar dimensions of table 5.1 are used by the kinematics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct Geometry {
+    /// Boom, arm and bucket.
+    pub links: PerLink<LinkGeometry>,
+    /// Distance from the swing axis to the boom foot, m ("d" in fig. 4.8).
+    pub boom_foot_offset_m: f32,
+    /// Table 5.1 lengths, m: FB, FG, HC, CK, LN, NM, PQ, DQ, ND.
+    pub table_5_1_m: Table51Lengths,
+    /// Table 5.1 angles, degrees.
+    pub table_5_1_deg: Table51Angles,
+}
+
+/// Lengths of table 5.1, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[allow(missing_docs)]
+pub struct Table51Lengths {
+    pub fb: f32,
+    pub fg: f32,
+    pub hc: f32,
+    pub ck: f32,
+    pub ln: f32,
+    pub nm: f32,
+    pub pq: f32,
+    pub dq: f32,
+    pub nd: f32,
+}
+
+/// Angles of table 5.1, degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[allow(missing_docs)]
+pub struct Table51Angles {
+    pub alpha_b: f32,
+    pub beta_b: f32,
+    pub alpha_a: f32,
+    pub beta_a: f32,
+    pub alpha_k: f32,
+    pub beta_k: f32,
+}
+
+/// One machine's configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+pub struct MachineConfig {
+    /// Geometry.
+    pub geometry: Geometry,
+    /// Cylinders.
+    pub cylinders: PerLink<CylinderCal>,
+    /// Transducers.
+    pub sensors: SensorCal,
+}
+
+fn positive(field: &'static str, v: f32) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            field,
+            value: f64::from(v),
+            why: "must be finite and > 0",
+        })
+    }
+}
+
+fn ordered(field: &'static str, lo: f32, hi: f32) -> Result<(), ConfigError> {
+    if lo.is_finite() && hi.is_finite() && hi > lo {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            field,
+            value: f64::from(hi),
+            why: "the upper value must be finite and greater than the lower one",
+        })
+    }
+}
+
+impl MachineConfig {
+    /// Checks every value and derives the cylinder areas. Call once after parsing.
+    pub fn validated(mut self) -> Result<Self, ConfigError> {
+        let g = &self.geometry;
+        for (name, l) in [
+            ("geometry.links.boom", g.links.boom),
+            ("geometry.links.arm", g.links.arm),
+            ("geometry.links.bucket", g.links.bucket),
+        ] {
+            positive(name, l.length_m)?;
+            ordered(name, l.limits_deg[0], l.limits_deg[1])?;
+        }
+        if !(g.boom_foot_offset_m.is_finite() && g.boom_foot_offset_m >= 0.0) {
+            return Err(ConfigError::Invalid {
+                field: "geometry.boom_foot_offset_m",
+                value: f64::from(g.boom_foot_offset_m),
+                why: "must be finite and >= 0",
+            });
+        }
+        let t = &g.table_5_1_m;
+        for (name, v) in [
+            ("fb", t.fb),
+            ("fg", t.fg),
+            ("hc", t.hc),
+            ("ck", t.ck),
+            ("ln", t.ln),
+            ("nm", t.nm),
+            ("pq", t.pq),
+            ("dq", t.dq),
+            ("nd", t.nd),
+        ] {
+            let _ = name;
+            positive("geometry.table_5_1_m", v)?;
+        }
+        let a = &g.table_5_1_deg;
+        for v in [a.alpha_b, a.beta_b, a.alpha_a, a.beta_a, a.alpha_k, a.beta_k] {
+            if !(v.is_finite() && (0.0..=360.0).contains(&v)) {
+                return Err(ConfigError::Invalid {
+                    field: "geometry.table_5_1_deg",
+                    value: f64::from(v),
+                    why: "must be an angle in 0..=360 degrees",
+                });
+            }
+        }
+        for c in [
+            &mut self.cylinders.boom,
+            &mut self.cylinders.arm,
+            &mut self.cylinders.bucket,
+        ] {
+            positive("cylinders.bore_m", c.bore_m)?;
+            positive("cylinders.rod_m", c.rod_m)?;
+            if c.rod_m >= c.bore_m {
+                return Err(ConfigError::Invalid {
+                    field: "cylinders.rod_m",
+                    value: f64::from(c.rod_m),
+                    why: "the rod must be thinner than the bore",
+                });
+            }
+            let quarter_pi = core::f32::consts::FRAC_PI_4;
+            c.head_area_m2 = quarter_pi * c.bore_m * c.bore_m;
+            c.rod_area_m2 = quarter_pi * (c.bore_m * c.bore_m - c.rod_m * c.rod_m);
+        }
+        let s = &self.sensors;
+        for l in s.lvdt.as_array() {
+            ordered("sensors.lvdt.v_min/v_max", l.v_min, l.v_max)?;
+            positive("sensors.lvdt.stroke_max_m", l.stroke_max_m)?;
+        }
+        ordered("sensors.pressure.v_min/v_max", s.pressure.v_min, s.pressure.v_max)?;
+        positive("sensors.pressure.p_max_bar", s.pressure.p_max_bar)?;
+        ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
+        positive("sensors.swing.range_deg", s.swing.range_deg)?;
+        if !s.swing.offset_deg.is_finite() {
+            return Err(ConfigError::Invalid {
+                field: "sensors.swing.offset_deg",
+                value: f64::from(s.swing.offset_deg),
+                why: "must be finite",
+            });
+        }
+        Ok(self)
+    }
+
+    /// Parses and validates TOML text. `origin` names the source in error messages.
+    #[cfg(feature = "std")]
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let c: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
+        c.validated()
+    }
+
+    /// Reads, parses and validates a machine file.
+    #[cfg(feature = "std")]
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            source: std::sync::Arc::new(e),
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The thesis mini excavator, as shipped in `config/machine.toml` (compiled in, so that
+    /// tools and tests have the default without a path).
+    #[cfg(feature = "std")]
+    pub fn thesis_default() -> Result<Self, ConfigError> {
+        Self::from_toml(DEFAULT_MACHINE_TOML, "config/machine.toml (built in)")
+    }
+}
+
+/// `config/machine.toml` as compiled in.
+pub const DEFAULT_MACHINE_TOML: &str = include_str!("../../config/machine.toml");
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_config_is_valid() {
+        let c = MachineConfig::thesis_default().expect("shipped config");
+        assert_eq!(c.geometry.links.boom.length_m, 1.4605);
+        assert!(c.cylinders.boom.head_area_m2 > c.cylinders.boom.rod_area_m2);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let bad = DEFAULT_MACHINE_TOML.replace("stroke_max_m = 0.5", "stroke_max_m = -1.0");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
+        assert!(e.to_string().contains("sensors.lvdt.stroke_max_m"), "{e}");
+        let bad = DEFAULT_MACHINE_TOML.replace("[sensors.swing]", "[sensors.swing]\nbogus = 1");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+    }
+}

@@ -1,0 +1,41 @@
+//! # ipc-schema — the one source of truth for every message in the stack
+//!
+//! Every byte that crosses a process boundary is defined here: the iceoryx2 topic payloads
+//! (`#[repr(C)]`, fixed capacity, no pointers, each with its end-to-end [`Header`]), the
+//! receiver-side E2E checker, the CAN frames of the machine bus with their codec (which agrees
+//! bit for bit with `can/excavator.dbc`), and the conversion of raw transducer readings to
+//! strokes, pressures, forces and angles (thesis eq. 3-1, 3-2).
+//!
+//! The core of this crate is `#![no_std]` without `alloc`, so that safety-core's deterministic
+//! library uses exactly the same types. The std-only parts sit behind features:
+//! `zero-copy` (iceoryx2's `ZeroCopySend` derive), `std` (TOML machine configuration),
+//! `transport` (iceoryx2 topics, process clock, shared-memory CAN stand-in) and `socketcan`.
+//!
+//! This crate must never: hold state that belongs to a process, read a clock in its no_std
+//! core, allocate in its no_std core, or let a message leave a publisher without a valid CRC
+//! and a passed [`Message::validate`].
+
+#![cfg_attr(not(feature = "std"), no_std)]
+#![deny(unsafe_code)]
+
+pub mod can;
+pub mod config;
+pub mod convert;
+pub mod e2e;
+pub mod msg;
+pub mod validate;
+
+#[cfg(feature = "std")]
+pub mod bus;
+#[cfg(feature = "transport")]
+pub mod clock;
+#[cfg(feature = "transport")]
+pub mod transport;
+
+pub use e2e::{E2eChecker, E2eStatus, Header, Message};
+pub use validate::ValidationError;
+
+/// Schema version of every payload in this crate. Bump it (and the `vN` in every
+/// `type_name`) whenever any layout changes: iceoryx2 then refuses to connect processes
+/// built from different schemas, and the E2E checker reports `VersionError`.
+pub const SCHEMA_VERSION: u16 = 1;

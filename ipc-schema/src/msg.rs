@@ -1,0 +1,794 @@
+//! Topic payloads. Every type is `#[repr(C)]`, `Pod` (the derive proves at compile time that
+//! there is no padding), self-contained (fixed-capacity arrays, no pointers) and starts with the
+//! E2E [`Header`]. Sizes and field offsets are pinned by `tests::layout`; the README's message
+//! table states them too. Frames: sensor frame is the VLP-16's (x forward, y left, z up,
+//! azimuth 0 along +x); machine frame has its origin on the swing axis at ground level, x along
+//! the undercarriage forward, z up.
+
+use crate::e2e::{Header, Message};
+use crate::validate::{self, ValidationError};
+use bytemuck::{Pod, Zeroable};
+use core::mem::{offset_of, size_of};
+
+#[cfg(feature = "zero-copy")]
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+/// Points in one [`LidarFrame`]: a VLP-16 revolution is 28,800 firings at 10 Hz.
+pub const LIDAR_FRAME_CAPACITY: usize = 32_768;
+/// Boxes in one [`DetectionList`].
+pub const DETECTION_CAPACITY: usize = 64;
+/// Tracks in one [`SafetyStatus`].
+pub const TRACK_CAPACITY: usize = 64;
+/// Points in one [`StereoCloud`] (the dig-area crop of a ZED depth image).
+pub const STEREO_CAPACITY: usize = 65_536;
+/// Rows and columns of the elevation grid in a [`MapReport`].
+pub const MAP_GRID_SIDE: usize = 128;
+/// Cells of the elevation grid.
+pub const MAP_GRID_CELLS: usize = MAP_GRID_SIDE * MAP_GRID_SIDE;
+
+/// Largest coordinate magnitude accepted anywhere (VLP-16 range 100 m plus mounting offsets).
+pub const MAX_COORD_M: f32 = 200.0;
+
+macro_rules! message {
+    ($t:ty, $name:literal) => {
+        impl Message for $t {
+            const TYPE_NAME: &'static str = $name;
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+            fn used_len(&self) -> usize {
+                self.used_bytes().min(size_of::<Self>())
+            }
+            fn validate(&self) -> Result<(), ValidationError> {
+                self.check()
+            }
+        }
+    };
+}
+
+macro_rules! code_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[repr(u8)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+        pub enum $name { $($(#[$vm])* $v = $n),+ }
+        impl TryFrom<u8> for $name {
+            type Error = u8;
+            fn try_from(v: u8) -> Result<Self, u8> {
+                match v { $($n => Ok(Self::$v),)+ other => Err(other) }
+            }
+        }
+    };
+}
+
+// ---------------------------------------------------------------------------------------------
+// LiDAR cloud
+
+/// One LiDAR return (20 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::LidarPoint"))]
+pub struct LidarPoint {
+    /// Position in the frame given by [`LidarFrame::frame`], m.
+    pub x_m: f32,
+    /// m.
+    pub y_m: f32,
+    /// m.
+    pub z_m: f32,
+    /// Firing time after the frame's time of validity, ns.
+    pub time_offset_ns: u32,
+    /// Calibrated reflectivity 0-255.
+    pub intensity: u8,
+    /// Laser ring 0-15 (VLP-16: 0 is the lowest beam, −15°).
+    pub ring: u8,
+    /// Reserved, 0.
+    pub _reserved: [u8; 2],
+}
+
+code_enum!(
+    /// Which part of a revolution a [`LidarFrame`] holds.
+    FrameKind { Revolution = 0, Sector = 1 }
+);
+code_enum!(
+    /// Coordinate frame of points.
+    CoordFrame { Sensor = 0, Machine = 1 }
+);
+
+/// A LiDAR point cloud: one revolution or one sector (655,416 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::LidarFrame"))]
+pub struct LidarFrame {
+    /// E2E header; time of validity = first firing of the frame.
+    pub header: Header,
+    /// Revolution counter of the sensor stream.
+    pub revolution: u32,
+    /// Valid entries in `points`.
+    pub point_count: u32,
+    /// Azimuth of the first firing, rad, 0..2π.
+    pub start_azimuth_rad: f32,
+    /// Azimuth of the last firing, rad, 0..2π.
+    pub end_azimuth_rad: f32,
+    /// [`FrameKind`] code.
+    pub kind: u8,
+    /// [`CoordFrame`] code.
+    pub frame: u8,
+    /// Factory byte "return mode" of the sensor (0x37 strongest, 0x38 last, 0x39 dual).
+    pub return_mode: u8,
+    /// Factory byte "product id" (0x22 VLP-16).
+    pub product_id: u8,
+    /// Reserved, 0.
+    pub _reserved: u32,
+    /// Points; only `..point_count` are valid.
+    pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
+}
+message!(LidarFrame, "exc::v1::LidarFrame");
+
+impl LidarFrame {
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, points)
+            + (self.point_count as usize).min(LIDAR_FRAME_CAPACITY) * size_of::<LidarPoint>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        let n = validate::count("point_count", self.point_count, LIDAR_FRAME_CAPACITY)?;
+        validate::code::<FrameKind>("kind", self.kind)?;
+        validate::code::<CoordFrame>("frame", self.frame)?;
+        let tau = core::f32::consts::TAU;
+        validate::in_range("start_azimuth_rad", 0, self.start_azimuth_rad, 0.0, tau)?;
+        validate::in_range("end_azimuth_rad", 0, self.end_azimuth_rad, 0.0, tau)?;
+        for (i, p) in self.points.iter().take(n).enumerate() {
+            validate::in_range("points.x_m", i, p.x_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("points.y_m", i, p.y_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("points.z_m", i, p.z_m, -MAX_COORD_M, MAX_COORD_M)?;
+            if p.ring >= 128 {
+                return Err(ValidationError::OutOfRange {
+                    field: "points.ring",
+                    index: i as u32,
+                    value: f64::from(p.ring),
+                    min: 0.0,
+                    max: 127.0,
+                });
+            }
+            if p.time_offset_ns > 1_000_000_000 {
+                return Err(ValidationError::OutOfRange {
+                    field: "points.time_offset_ns",
+                    index: i as u32,
+                    value: f64::from(p.time_offset_ns),
+                    min: 0.0,
+                    max: 1e9,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Detections
+
+/// One axis-aligned (or yaw-oriented) box `[x y z l w h]` (thesis 4.2.3), 32 bytes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::Detection"))]
+pub struct Detection {
+    /// Box centre in the machine frame, m.
+    pub x_m: f32,
+    /// m.
+    pub y_m: f32,
+    /// m.
+    pub z_m: f32,
+    /// Extent along x (or along the yaw direction), m.
+    pub l_m: f32,
+    /// Extent along y, m.
+    pub w_m: f32,
+    /// Extent along z, m.
+    pub h_m: f32,
+    /// Points in the cluster.
+    pub point_count: u32,
+    /// Box yaw about z, rad (0 for axis-aligned boxes).
+    pub yaw_rad: f32,
+}
+
+/// The boxes of one LiDAR frame (2,088 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::DetectionList"))]
+pub struct DetectionList {
+    /// E2E header; time of validity = the LiDAR frame's.
+    pub header: Header,
+    /// Revolution (or sector counter) the boxes come from.
+    pub frame_index: u32,
+    /// Valid entries in `boxes`.
+    pub count: u32,
+    /// Boxes; only `..count` are valid.
+    pub boxes: [Detection; DETECTION_CAPACITY],
+}
+message!(DetectionList, "exc::v1::DetectionList");
+
+/// Largest box side accepted, m (larger than any site vehicle).
+pub const MAX_BOX_SIDE_M: f32 = 50.0;
+
+impl DetectionList {
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, boxes)
+            + (self.count as usize).min(DETECTION_CAPACITY) * size_of::<Detection>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        let n = validate::count("count", self.count, DETECTION_CAPACITY)?;
+        for (i, b) in self.boxes.iter().take(n).enumerate() {
+            validate::in_range("boxes.x_m", i, b.x_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("boxes.y_m", i, b.y_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("boxes.z_m", i, b.z_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("boxes.l_m", i, b.l_m, 0.0, MAX_BOX_SIDE_M)?;
+            validate::in_range("boxes.w_m", i, b.w_m, 0.0, MAX_BOX_SIDE_M)?;
+            validate::in_range("boxes.h_m", i, b.h_m, 0.0, MAX_BOX_SIDE_M)?;
+            let pi = core::f32::consts::PI;
+            validate::in_range("boxes.yaw_rad", i, b.yaw_rad, -pi, pi)?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Machine state
+
+/// Index of a link in the per-link arrays of [`MachineState`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Link {
+    /// Boom (index 0).
+    Boom = 0,
+    /// Arm (index 1).
+    Arm = 1,
+    /// Bucket (index 2).
+    Bucket = 2,
+}
+
+/// Largest cylinder pressure accepted, Pa (the BSP00H6 transmitters' 600 bar).
+pub const MAX_PRESSURE_PA: f32 = 600.0e5;
+/// Largest cylinder stroke accepted, m (the BTL LVDTs' 500 mm measurement length).
+pub const MAX_STROKE_M: f32 = 0.5;
+/// Largest cylinder force magnitude accepted, N.
+pub const MAX_FORCE_N: f32 = 1.0e7;
+/// Largest swing rate magnitude accepted, rad/s.
+pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
+
+/// Decoded machine sensors of one 10 ms ECU cycle (96 bytes). Arrays are indexed by [`Link`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::MachineState"))]
+pub struct MachineState {
+    /// E2E header; time of validity = reception of the cycle's first CAN frame.
+    pub header: Header,
+    /// Cylinder strokes (eq. 3-1), m.
+    pub stroke_m: [f32; 3],
+    /// Head-side pressures, Pa.
+    pub head_pressure_pa: [f32; 3],
+    /// Rod-side pressures, Pa.
+    pub rod_pressure_pa: [f32; 3],
+    /// Net cylinder forces `P_H·A_H − P_R·A_R` (eq. 3-2), N.
+    pub cylinder_force_n: [f32; 3],
+    /// Swing (yaw) angle of the upper body, rad, 0..2π.
+    pub swing_rad: f32,
+    /// Swing rate estimated by the receiver from consecutive angles, rad/s.
+    pub swing_rate_rad_s: f32,
+    /// ECU status bits ([`crate::can::EcuStatus`]).
+    pub ecu_status: u32,
+    /// The 4-bit alive counter of the cycle's frames.
+    pub alive_counter: u32,
+}
+message!(MachineState, "exc::v1::MachineState");
+
+impl MachineState {
+    fn used_bytes(&self) -> usize {
+        size_of::<Self>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        for i in 0..3 {
+            let s = self.stroke_m.get(i).copied().unwrap_or(f32::NAN);
+            validate::in_range("stroke_m", i, s, 0.0, MAX_STROKE_M)?;
+            let p = self.head_pressure_pa.get(i).copied().unwrap_or(f32::NAN);
+            validate::in_range("head_pressure_pa", i, p, 0.0, MAX_PRESSURE_PA)?;
+            let p = self.rod_pressure_pa.get(i).copied().unwrap_or(f32::NAN);
+            validate::in_range("rod_pressure_pa", i, p, 0.0, MAX_PRESSURE_PA)?;
+            let f = self.cylinder_force_n.get(i).copied().unwrap_or(f32::NAN);
+            validate::in_range("cylinder_force_n", i, f, -MAX_FORCE_N, MAX_FORCE_N)?;
+        }
+        validate::in_range("swing_rad", 0, self.swing_rad, 0.0, core::f32::consts::TAU)?;
+        validate::in_range(
+            "swing_rate_rad_s",
+            0,
+            self.swing_rate_rad_s,
+            -MAX_SWING_RATE_RAD_S,
+            MAX_SWING_RATE_RAD_S,
+        )?;
+        if self.alive_counter > 15 {
+            return Err(ValidationError::OutOfRange {
+                field: "alive_counter",
+                index: 0,
+                value: f64::from(self.alive_counter),
+                min: 0.0,
+                max: 15.0,
+            });
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Safety status
+
+code_enum!(
+    /// Safety level (thesis 4.5), ordered so that `max` gives the worst.
+    SafetyLevel { Safe = 0, Warning = 1, Emergency = 2 }
+);
+code_enum!(
+    /// Life cycle of a track (thesis 4.3.2: confirm after M of N, delete after K misses).
+    TrackState { Tentative = 0, Confirmed = 1, Coasting = 2 }
+);
+code_enum!(
+    /// Whether the safety indices of a track mean anything.
+    Rating {
+        /// TTC and warning index computed.
+        Rated = 0,
+        /// Radially outside the predicted working area: the swing cannot reach it.
+        OutsideWorkingArea = 1,
+        /// Not confirmed yet.
+        NotRated = 2,
+    }
+);
+
+/// Why safety-core requests BRAKE although no track demands it (bits of
+/// [`SafetyStatus::fault_reasons`]); 0 when every input is good.
+pub mod fault {
+    /// No detections received yet, or older than allowed.
+    pub const DETECTIONS_STALE: u32 = 1 << 0;
+    /// No machine state received yet, or older than allowed.
+    pub const MACHINE_STATE_STALE: u32 = 1 << 1;
+    /// A detection message failed its E2E check.
+    pub const DETECTIONS_E2E: u32 = 1 << 2;
+    /// A machine-state frame failed its CRC or alive-counter check.
+    pub const MACHINE_STATE_E2E: u32 = 1 << 3;
+    /// An input carried a value that is not finite or out of range.
+    pub const INPUT_INVALID: u32 = 1 << 4;
+    /// The hazard analysis is not implemented in this build (fails towards BRAKE).
+    pub const NO_ANALYSIS: u32 = 1 << 5;
+    /// The CAN bus refused a frame.
+    pub const CAN_TX: u32 = 1 << 6;
+    /// Every defined bit.
+    pub const ALL: u32 = (1 << 7) - 1;
+}
+
+/// One track as rated by safety-core (64 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::TrackStatus"))]
+pub struct TrackStatus {
+    /// Stable id (T1, T2, … as in thesis fig. 6.2).
+    pub id: u32,
+    /// [`TrackState`] code.
+    pub state: u8,
+    /// [`SafetyLevel`] code (worst of current and predicted).
+    pub level: u8,
+    /// [`Rating`] code.
+    pub rating: u8,
+    /// Reserved, 0.
+    pub _reserved: u8,
+    /// Estimated position (machine frame), m.
+    pub position_m: [f32; 3],
+    /// Estimated velocity, m/s.
+    pub velocity_m_s: [f32; 3],
+    /// Square root of the largest position-covariance eigenvalue, m.
+    pub position_std_m: f32,
+    /// Position predicted 1 s ahead, m.
+    pub predicted_position_m: [f32; 3],
+    /// First-order time to collision, s; +inf when not closing.
+    pub ttc_s: f32,
+    /// Time to collision on the predicted state, s; +inf when not closing.
+    pub ttc_predicted_s: f32,
+    /// Warning index x (eq. 4-20); +inf when not closing.
+    pub warning_index: f32,
+    /// Horizontal range from the swing axis, m.
+    pub range_m: f32,
+}
+
+/// Working areas of the machine (thesis 4.4.1), 20 bytes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::WorkingArea"))]
+pub struct WorkingArea {
+    /// Radius with every link fully extended, m.
+    pub max_reach_m: f32,
+    /// Largest horizontal reach of the main points now, m.
+    pub actual_reach_m: f32,
+    /// Largest horizontal reach over the prediction horizon (eq. 4-12..4-14), m.
+    pub predicted_reach_m: f32,
+    /// Swing angle now, rad.
+    pub swing_rad: f32,
+    /// Swing angle at the end of the prediction horizon, rad.
+    pub predicted_swing_rad: f32,
+}
+
+/// Output of one safety-core cycle (4,176 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::SafetyStatus"))]
+pub struct SafetyStatus {
+    /// E2E header; time of validity = the newest input used.
+    pub header: Header,
+    /// Cycle counter.
+    pub cycle: u64,
+    /// Overall [`SafetyLevel`] code now.
+    pub level: u8,
+    /// Overall [`SafetyLevel`] code on the predicted state (1 s ahead).
+    pub predicted_level: u8,
+    /// 1 when the brake is requested (sent on CAN in the same cycle).
+    pub brake_request: u8,
+    /// Reserved, 0.
+    pub _reserved: u8,
+    /// [`fault`] bits.
+    pub fault_reasons: u32,
+    /// Valid entries in `tracks`.
+    pub track_count: u32,
+    /// Reserved, 0.
+    pub _reserved2: u32,
+    /// Working areas.
+    pub working_area: WorkingArea,
+    /// Reserved, 0.
+    pub _reserved3: u32,
+    /// Tracks; only `..track_count` are valid.
+    pub tracks: [TrackStatus; TRACK_CAPACITY],
+}
+message!(SafetyStatus, "exc::v1::SafetyStatus");
+
+impl SafetyStatus {
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, tracks)
+            + (self.track_count as usize).min(TRACK_CAPACITY) * size_of::<TrackStatus>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::code::<SafetyLevel>("level", self.level)?;
+        validate::code::<SafetyLevel>("predicted_level", self.predicted_level)?;
+        if self.brake_request > 1 {
+            return Err(ValidationError::InvalidCode {
+                field: "brake_request",
+                value: u32::from(self.brake_request),
+            });
+        }
+        if self.fault_reasons & !fault::ALL != 0 {
+            return Err(ValidationError::InvalidCode {
+                field: "fault_reasons",
+                value: self.fault_reasons,
+            });
+        }
+        let wa = &self.working_area;
+        validate::in_range("working_area.max_reach_m", 0, wa.max_reach_m, 0.0, 50.0)?;
+        validate::in_range("working_area.actual_reach_m", 0, wa.actual_reach_m, 0.0, 50.0)?;
+        validate::in_range(
+            "working_area.predicted_reach_m",
+            0,
+            wa.predicted_reach_m,
+            0.0,
+            50.0,
+        )?;
+        let tau = core::f32::consts::TAU;
+        validate::in_range("working_area.swing_rad", 0, wa.swing_rad, -tau, 2.0 * tau)?;
+        validate::in_range(
+            "working_area.predicted_swing_rad",
+            0,
+            wa.predicted_swing_rad,
+            -tau,
+            2.0 * tau,
+        )?;
+        let n = validate::count("track_count", self.track_count, TRACK_CAPACITY)?;
+        for (i, t) in self.tracks.iter().take(n).enumerate() {
+            validate::code::<TrackState>("tracks.state", t.state)?;
+            validate::code::<SafetyLevel>("tracks.level", t.level)?;
+            validate::code::<Rating>("tracks.rating", t.rating)?;
+            for v in t.position_m.iter().chain(&t.predicted_position_m) {
+                validate::in_range("tracks.position_m", i, *v, -MAX_COORD_M, MAX_COORD_M)?;
+            }
+            for v in &t.velocity_m_s {
+                validate::in_range("tracks.velocity_m_s", i, *v, -100.0, 100.0)?;
+            }
+            validate::in_range("tracks.position_std_m", i, t.position_std_m, 0.0, 1.0e3)?;
+            validate::in_range_or_inf("tracks.ttc_s", i, t.ttc_s, 0.0, f32::MAX)?;
+            validate::in_range_or_inf(
+                "tracks.ttc_predicted_s",
+                i,
+                t.ttc_predicted_s,
+                0.0,
+                f32::MAX,
+            )?;
+            validate::in_range_or_inf(
+                "tracks.warning_index",
+                i,
+                t.warning_index,
+                -f32::MAX,
+                f32::MAX,
+            )?;
+            validate::in_range("tracks.range_m", i, t.range_m, 0.0, 2.0 * MAX_COORD_M)?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Stereo cloud
+
+/// One stereo point with colour (16 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::StereoPoint"))]
+pub struct StereoPoint {
+    /// Machine frame, m.
+    pub x_m: f32,
+    /// m.
+    pub y_m: f32,
+    /// m.
+    pub z_m: f32,
+    /// Colour, 0xRRGGBBAA.
+    pub rgba: u32,
+}
+
+/// Dense ground cloud of the dig area from the stereo camera (1,048,616 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::StereoCloud"))]
+pub struct StereoCloud {
+    /// E2E header; time of validity = image exposure.
+    pub header: Header,
+    /// Camera frame counter.
+    pub frame_index: u32,
+    /// Valid entries in `points`.
+    pub point_count: u32,
+    /// Points; only `..point_count` are valid.
+    pub points: [StereoPoint; STEREO_CAPACITY],
+}
+message!(StereoCloud, "exc::v1::StereoCloud");
+
+impl StereoCloud {
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, points)
+            + (self.point_count as usize).min(STEREO_CAPACITY) * size_of::<StereoPoint>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        let n = validate::count("point_count", self.point_count, STEREO_CAPACITY)?;
+        for (i, p) in self.points.iter().take(n).enumerate() {
+            validate::in_range("points.x_m", i, p.x_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("points.y_m", i, p.y_m, -MAX_COORD_M, MAX_COORD_M)?;
+            validate::in_range("points.z_m", i, p.z_m, -MAX_COORD_M, MAX_COORD_M)?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Map / volume report
+
+/// Elevation map and excavation figures from the mapping process (67,656 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::MapReport"))]
+pub struct MapReport {
+    /// E2E header; time of validity = newest cloud merged.
+    pub header: Header,
+    /// Dig cycle counter (0 before the first dig).
+    pub dig_index: u32,
+    /// Reserved, 0.
+    pub _reserved: u32,
+    /// Ground volume removed by the last dig (two-scan difference), m³.
+    pub excavated_volume_m3: f32,
+    /// Soil volume in the bucket at the last lift (against the bucket model), m³.
+    pub bucket_volume_m3: f32,
+    /// Ground volume removed since the start, m³.
+    pub cumulative_volume_m3: f32,
+    /// Progress: removed volume over the planned volume (0 = none, 1 = done).
+    pub progress_ratio: f32,
+    /// Machine-frame x of the grid's cell (0, 0) corner, m.
+    pub grid_origin_x_m: f32,
+    /// Machine-frame y of the grid's cell (0, 0) corner, m.
+    pub grid_origin_y_m: f32,
+    /// Cell side, m.
+    pub cell_size_m: f32,
+    /// Used rows (≤ [`MAP_GRID_SIDE`]).
+    pub rows: u16,
+    /// Used columns (≤ [`MAP_GRID_SIDE`]).
+    pub cols: u16,
+    /// Ground height per cell, row-major, m (0 where unknown).
+    pub elevation_m: [f32; MAP_GRID_CELLS],
+    /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
+    pub known: [u32; MAP_GRID_CELLS / 32],
+}
+message!(MapReport, "exc::v1::MapReport");
+
+impl MapReport {
+    fn used_bytes(&self) -> usize {
+        size_of::<Self>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::count("rows", u32::from(self.rows), MAP_GRID_SIDE)?;
+        validate::count("cols", u32::from(self.cols), MAP_GRID_SIDE)?;
+        validate::in_range("excavated_volume_m3", 0, self.excavated_volume_m3, -1e4, 1e4)?;
+        validate::in_range("bucket_volume_m3", 0, self.bucket_volume_m3, 0.0, 100.0)?;
+        validate::in_range("cumulative_volume_m3", 0, self.cumulative_volume_m3, -1e6, 1e6)?;
+        validate::in_range("progress_ratio", 0, self.progress_ratio, -10.0, 10.0)?;
+        validate::in_range("grid_origin_x_m", 0, self.grid_origin_x_m, -1e4, 1e4)?;
+        validate::in_range("grid_origin_y_m", 0, self.grid_origin_y_m, -1e4, 1e4)?;
+        validate::in_range("cell_size_m", 0, self.cell_size_m, 0.0, 100.0)?;
+        for (i, h) in self.elevation_m.iter().enumerate() {
+            validate::in_range("elevation_m", i, *h, -1e3, 1e3)?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Heartbeat
+
+code_enum!(
+    /// Which process a [`Heartbeat`] is from.
+    ProcessKind { Perception = 1, SafetyCore = 2, Mapping = 3, Recorder = 4, Simulator = 5 }
+);
+code_enum!(
+    /// Life-cycle state in a [`Heartbeat`].
+    ProcessState { Starting = 0, Running = 1, Degraded = 2, Stopping = 3 }
+);
+
+/// Liveness and cycle-time figures of a process (64 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v1::Heartbeat"))]
+pub struct Heartbeat {
+    /// E2E header; time of validity = when the heartbeat was produced.
+    pub header: Header,
+    /// [`ProcessKind`] code.
+    pub process: u8,
+    /// [`ProcessState`] code.
+    pub state: u8,
+    /// Reserved, 0.
+    pub _reserved: [u8; 2],
+    /// OS process id.
+    pub pid: u32,
+    /// Work cycles since start.
+    pub cycle_count: u64,
+    /// Longest cycle since start, ns.
+    pub max_cycle_ns: u64,
+    /// Last cycle, ns.
+    pub last_cycle_ns: u64,
+}
+message!(Heartbeat, "exc::v1::Heartbeat");
+
+impl Heartbeat {
+    fn used_bytes(&self) -> usize {
+        size_of::<Self>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::code::<ProcessKind>("process", self.process)?;
+        validate::code::<ProcessState>("state", self.state)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Sizes and offsets the README's message table promises.
+    #[test]
+    fn layout() {
+        assert_eq!(size_of::<Header>(), 32);
+        assert_eq!(offset_of!(Header, payload_crc32), 0);
+        assert_eq!(offset_of!(Header, sequence), 8);
+        assert_eq!(offset_of!(Header, time_of_validity_ns), 16);
+        assert_eq!(offset_of!(Header, publish_time_ns), 24);
+        assert_eq!(size_of::<LidarPoint>(), 20);
+        assert_eq!(size_of::<LidarFrame>(), 655_416);
+        assert_eq!(offset_of!(LidarFrame, points), 56);
+        assert_eq!(size_of::<Detection>(), 32);
+        assert_eq!(size_of::<DetectionList>(), 2_088);
+        assert_eq!(offset_of!(DetectionList, boxes), 40);
+        assert_eq!(size_of::<MachineState>(), 96);
+        assert_eq!(offset_of!(MachineState, swing_rad), 80);
+        assert_eq!(size_of::<TrackStatus>(), 64);
+        assert_eq!(size_of::<WorkingArea>(), 20);
+        assert_eq!(size_of::<SafetyStatus>(), 4_176);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 80);
+        assert_eq!(size_of::<StereoPoint>(), 16);
+        assert_eq!(size_of::<StereoCloud>(), 1_048_616);
+        assert_eq!(size_of::<MapReport>(), 67_656);
+        assert_eq!(offset_of!(MapReport, elevation_m), 72);
+        assert_eq!(size_of::<Heartbeat>(), 64);
+        assert_eq!(core::mem::align_of::<LidarFrame>(), 8);
+    }
+
+    fn zeroed_status() -> SafetyStatus {
+        Zeroable::zeroed()
+    }
+
+    #[test]
+    fn count_over_capacity_is_named() {
+        let mut d: DetectionList = Zeroable::zeroed();
+        d.count = 65;
+        assert_eq!(
+            d.validate(),
+            Err(ValidationError::CountExceedsCapacity {
+                field: "count",
+                count: 65,
+                capacity: 64
+            })
+        );
+        // a corrupt count never makes the CRC read past the payload
+        d.count = u32::MAX;
+        assert_eq!(d.used_len(), size_of::<DetectionList>());
+        let _ = d.compute_crc();
+    }
+
+    #[test]
+    fn nan_is_named() {
+        let mut d: DetectionList = Zeroable::zeroed();
+        d.count = 2;
+        d.boxes[1].h_m = f32::NAN;
+        assert_eq!(
+            d.validate(),
+            Err(ValidationError::NonFinite {
+                field: "boxes.h_m",
+                index: 1
+            })
+        );
+        let mut m = MachineState::default();
+        m.head_pressure_pa[2] = f32::INFINITY;
+        assert_eq!(
+            m.validate(),
+            Err(ValidationError::NonFinite {
+                field: "head_pressure_pa",
+                index: 2
+            })
+        );
+    }
+
+    #[test]
+    fn ranges_and_codes() {
+        let mut m = MachineState::default();
+        m.stroke_m[1] = 0.7;
+        assert!(matches!(
+            m.validate(),
+            Err(ValidationError::OutOfRange { field: "stroke_m", index: 1, .. })
+        ));
+        let mut s = zeroed_status();
+        assert_eq!(s.validate(), Ok(()));
+        s.level = 3;
+        assert_eq!(
+            s.validate(),
+            Err(ValidationError::InvalidCode {
+                field: "level",
+                value: 3
+            })
+        );
+        let mut s = zeroed_status();
+        s.track_count = 1;
+        s.tracks[0].ttc_s = f32::INFINITY;
+        s.tracks[0].warning_index = f32::INFINITY;
+        assert_eq!(s.validate(), Ok(()), "+inf means 'not closing'");
+        s.tracks[0].ttc_s = f32::NAN;
+        assert!(s.validate().is_err());
+        let mut h = Heartbeat::default();
+        assert!(h.validate().is_err(), "process code 0 is undefined");
+        h.process = ProcessKind::Mapping as u8;
+        assert_eq!(h.validate(), Ok(()));
+    }
+}

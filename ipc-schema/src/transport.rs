@@ -1,0 +1,577 @@
+//! iceoryx2 transport: one function per topic opens its service with the shared settings, a
+//! publisher that writes payloads in place and seals them, and a subscriber that runs the E2E
+//! checker and validation on every sample.
+//!
+//! ## Per-topic settings (one table, [`Topic::QOS`])
+//! Every topic uses *safe overflow*: a full subscriber queue drops its oldest sample instead of
+//! blocking the publisher (perception and the safety core must never wait for a slow reader).
+//! A dropped sample is never silent: the sequence counter in the E2E header makes the next
+//! accepted sample report `OK-SOME-LOST`, or `WRONG-SEQUENCE` beyond the allowed gap, and
+//! safety-core treats the latter as a fault. History is 0 for sensor and safety data (a late
+//! joiner must not act on an old sample) and 1 for reports (a late joiner gets the last map).
+//!
+//! Each topic has a companion event service (`<topic>/event`): publishers notify after every
+//! send, subscribers attach the listener to a `WaitSet` (with `attach_deadline` to detect a
+//! silent publisher) instead of polling.
+
+use crate::e2e::{E2eChecker, E2eStatus, Message, SourceId};
+use crate::msg;
+use crate::validate::ValidationError;
+use core::fmt::Debug;
+use core::time::Duration;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+
+/// The iceoryx2 service flavour used by every process (inter-process, shared memory).
+pub type Svc = ipc::Service;
+
+/// Queue and connection settings of one topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Samples a late subscriber receives on connection.
+    pub history: usize,
+    /// Samples queued per subscriber before the oldest is dropped.
+    pub subscriber_buffer: usize,
+    /// Publishers allowed at once.
+    pub max_publishers: usize,
+    /// Subscribers allowed at once.
+    pub max_subscribers: usize,
+    /// Largest sequence gap still accepted as `OK-SOME-LOST`.
+    pub max_lost: u64,
+    /// Oldest time of validity a subscriber accepts by default, ns.
+    pub max_age_ns: u64,
+}
+
+/// A payload with its topic name and settings.
+pub trait Topic: Message + ZeroCopySend + Debug + 'static {
+    /// Service name below the namespace.
+    const NAME: &'static str;
+    /// Settings.
+    const QOS: Qos;
+}
+
+const MS: u64 = 1_000_000;
+
+macro_rules! topic {
+    ($t:ty, $name:literal, $qos:expr, $open:ident, $doc:literal) => {
+        impl Topic for $t {
+            const NAME: &'static str = $name;
+            const QOS: Qos = $qos;
+        }
+        #[doc = $doc]
+        pub fn $open(ipc: &Ipc) -> Result<TopicService<$t>, OpenError> {
+            TopicService::open(ipc)
+        }
+    };
+}
+
+topic!(
+    msg::LidarFrame,
+    "lidar_cloud",
+    Qos { history: 0, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 4, max_lost: 10, max_age_ns: 500 * MS },
+    lidar_cloud,
+    "LiDAR clouds, perception → mapping and recorder. Buffer 2: mapping may skip frames."
+);
+topic!(
+    msg::DetectionList,
+    "detections",
+    Qos { history: 0, subscriber_buffer: 4, max_publishers: 1, max_subscribers: 4, max_lost: 2, max_age_ns: 250 * MS },
+    detections,
+    "Detections, perception → safety-core. Max age 2.5 LiDAR periods; a gap above 2 frames is a fault."
+);
+topic!(
+    msg::MachineState,
+    "machine_state",
+    Qos { history: 0, subscriber_buffer: 8, max_publishers: 2, max_subscribers: 8, max_lost: 2, max_age_ns: 30 * MS },
+    machine_state,
+    "Decoded machine state (from CAN), for processes that do not read the bus themselves."
+);
+topic!(
+    msg::SafetyStatus,
+    "safety_status",
+    Qos { history: 0, subscriber_buffer: 8, max_publishers: 1, max_subscribers: 8, max_lost: 10, max_age_ns: 100 * MS },
+    safety_status,
+    "Safety status, safety-core → recorder, HMI, hil."
+);
+topic!(
+    msg::StereoCloud,
+    "stereo_cloud",
+    Qos { history: 0, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 4, max_lost: 30, max_age_ns: 1_000 * MS },
+    stereo_cloud,
+    "Dense stereo ground cloud, camera driver → mapping."
+);
+topic!(
+    msg::MapReport,
+    "map_report",
+    Qos { history: 1, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 8, max_lost: 1_000, max_age_ns: 60_000 * MS },
+    map_report,
+    "Elevation map and volume report, mapping → recorder, HMI."
+);
+topic!(
+    msg::Heartbeat,
+    "heartbeat",
+    Qos { history: 0, subscriber_buffer: 32, max_publishers: 8, max_subscribers: 8, max_lost: 10, max_age_ns: 1_000 * MS },
+    heartbeat,
+    "Process heartbeats, every process → launcher, hil. Several publishers: check per source."
+);
+
+/// Could not open a node, service or port.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// A name is not a valid iceoryx2 name.
+    #[error("invalid iceoryx2 name {name:?}: {reason}")]
+    Name {
+        /// The name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// iceoryx2 refused to create the node.
+    #[error("cannot create iceoryx2 node {name:?}: {reason}")]
+    Node {
+        /// The node name.
+        name: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// iceoryx2 refused to open or create the service.
+    #[error("cannot open iceoryx2 service {service:?}: {reason}; a process built from another schema version, or a service with other settings, may hold it")]
+    Service {
+        /// The service name.
+        service: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// iceoryx2 refused to create a port.
+    #[error("cannot create {port} on {service:?}: {reason}; too many ports of this kind (see Topic::QOS) or a dead process still holds one")]
+    Port {
+        /// Which port.
+        port: &'static str,
+        /// The service name.
+        service: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+}
+
+/// A publish was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    /// No sample could be loaned (all in use by slow subscribers).
+    #[error("cannot loan a sample on {service}: {reason}")]
+    Loan {
+        /// The service name.
+        service: &'static str,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// The payload failed validation and was not sent.
+    #[error("payload for {service} refused before sending: {source}")]
+    Invalid {
+        /// The service name.
+        service: &'static str,
+        /// Why.
+        source: ValidationError,
+    },
+    /// iceoryx2 failed to deliver.
+    #[error("cannot send on {service}: {reason}")]
+    Send {
+        /// The service name.
+        service: &'static str,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+}
+
+/// A receive failed in the transport itself (not a payload verdict).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot receive on {service}: {reason}")]
+pub struct ReceiveError {
+    /// The service name.
+    pub service: &'static str,
+    /// What iceoryx2 said.
+    pub reason: String,
+}
+
+fn err_str(e: impl Debug) -> String {
+    format!("{e:?}")
+}
+
+/// A process's iceoryx2 node and namespace (services are named `<namespace>/<topic>`, so that
+/// tests and several stacks on one machine stay apart).
+#[derive(Debug)]
+pub struct Ipc {
+    node: Node<Svc>,
+    namespace: String,
+}
+
+impl Ipc {
+    /// Creates the node `name` (dead nodes' stale resources are cleaned on creation; the
+    /// number cleaned is logged).
+    pub fn open(name: &str, namespace: &str) -> Result<Self, OpenError> {
+        let node_name: NodeName = name.try_into().map_err(|e| OpenError::Name {
+            name: name.into(),
+            reason: err_str(e),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .create::<Svc>()
+            .map_err(|e| OpenError::Node {
+                name: name.into(),
+                reason: err_str(e),
+            })?;
+        let cleaned = node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
+            log::info!(
+                "iceoryx2: cleaned up {} dead node(s) ({} failed)",
+                cleaned.cleanups,
+                cleaned.failed_cleanups
+            );
+        }
+        Ok(Self {
+            node,
+            namespace: namespace.into(),
+        })
+    }
+
+    /// The node (for WaitSets and `node.wait`).
+    pub fn node(&self) -> &Node<Svc> {
+        &self.node
+    }
+
+    /// The namespace.
+    pub fn namespace(&self) -> &str {
+        &self.namespace
+    }
+
+    /// Full service name of `topic`.
+    pub fn service_name(&self, topic: &str) -> String {
+        format!("{}/{}", self.namespace, topic)
+    }
+}
+
+fn service_name(s: &str) -> Result<ServiceName, OpenError> {
+    s.try_into().map_err(|e| OpenError::Name {
+        name: s.into(),
+        reason: err_str(e),
+    })
+}
+
+/// An opened topic: the data service and its event service.
+#[derive(Debug)]
+pub struct TopicService<M: Topic> {
+    name: String,
+    data: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, M, ()>,
+    event: iceoryx2::service::port_factory::event::PortFactory<Svc>,
+}
+
+impl<M: Topic> TopicService<M> {
+    /// Opens (or creates) the topic with its [`Topic::QOS`].
+    pub fn open(ipc: &Ipc) -> Result<Self, OpenError> {
+        let name = ipc.service_name(M::NAME);
+        let q = M::QOS;
+        let data = ipc
+            .node
+            .service_builder(&service_name(&name)?)
+            .publish_subscribe::<M>()
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.subscriber_buffer.max(q.history))
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| OpenError::Service {
+                service: name.clone(),
+                reason: err_str(e),
+            })?;
+        let ev_name = format!("{name}/event");
+        let event = ipc
+            .node
+            .service_builder(&service_name(&ev_name)?)
+            .event()
+            .max_notifiers(q.max_publishers)
+            .max_listeners(q.max_subscribers)
+            .open_or_create()
+            .map_err(|e| OpenError::Service {
+                service: ev_name,
+                reason: err_str(e),
+            })?;
+        Ok(Self { name, data, event })
+    }
+
+    /// A publisher stamping `source` into every header.
+    pub fn publisher(&self, source: SourceId) -> Result<TopicPublisher<M>, OpenError> {
+        let publisher = self
+            .data
+            .publisher_builder()
+            .create()
+            .map_err(|e| OpenError::Port {
+                port: "publisher",
+                service: self.name.clone(),
+                reason: err_str(e),
+            })?;
+        let notifier = self
+            .event
+            .notifier_builder()
+            .create()
+            .map_err(|e| OpenError::Port {
+                port: "notifier",
+                service: self.name.clone(),
+                reason: err_str(e),
+            })?;
+        Ok(TopicPublisher {
+            publisher,
+            notifier,
+            source,
+            sequence: 0,
+        })
+    }
+
+    /// A subscriber with the topic's default E2E limits.
+    pub fn subscriber(&self) -> Result<TopicSubscriber<M>, OpenError> {
+        self.subscriber_with(E2eChecker::new(M::QOS.max_lost, M::QOS.max_age_ns))
+    }
+
+    /// A subscriber with an explicit E2E checker (e.g. a configured maximum age).
+    pub fn subscriber_with(&self, checker: E2eChecker) -> Result<TopicSubscriber<M>, OpenError> {
+        let subscriber = self
+            .data
+            .subscriber_builder()
+            .create()
+            .map_err(|e| OpenError::Port {
+                port: "subscriber",
+                service: self.name.clone(),
+                reason: err_str(e),
+            })?;
+        let listener = self
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| OpenError::Port {
+                port: "listener",
+                service: self.name.clone(),
+                reason: err_str(e),
+            })?;
+        Ok(TopicSubscriber {
+            subscriber,
+            listener,
+            checker,
+        })
+    }
+}
+
+/// Publishes one topic; payloads are written in place in shared memory.
+#[derive(Debug)]
+pub struct TopicPublisher<M: Topic> {
+    publisher: Publisher<Svc, M, ()>,
+    notifier: Notifier<Svc>,
+    source: SourceId,
+    sequence: u64,
+}
+
+impl<M: Topic> TopicPublisher<M> {
+    /// Loans a sample, zeroes it in place, lets `fill` write the payload (never built on the
+    /// stack: a LiDAR frame is 655 KB), stamps the header (source, sequence, times), validates,
+    /// seals and sends it, then notifies listeners. An invalid payload is not sent and does
+    /// not consume a sequence number. Returns the sequence number sent.
+    pub fn publish(
+        &mut self,
+        time_of_validity_ns: u64,
+        publish_time_ns: u64,
+        fill: impl FnOnce(&mut M),
+    ) -> Result<u64, PublishError> {
+        let mut sample = self.publisher.loan_uninit().map_err(|e| PublishError::Loan {
+            service: M::NAME,
+            reason: err_str(e),
+        })?;
+        // SAFETY: `M: Message` requires `bytemuck::Pod`, whose derive proves that every field is
+        // plain data for which the all-zero bit pattern is a valid value; the pointer comes
+        // from iceoryx2's loan and points to exactly one `M` of properly aligned memory.
+        #[allow(unsafe_code)]
+        let mut sample = unsafe {
+            sample.payload_mut().as_mut_ptr().write_bytes(0, 1);
+            sample.assume_init()
+        };
+        let msg = sample.payload_mut();
+        fill(msg);
+        let h = msg.header_mut();
+        h.source = self.source as u16;
+        h.sequence = self.sequence;
+        h.time_of_validity_ns = time_of_validity_ns;
+        h.publish_time_ns = publish_time_ns;
+        msg.validate().map_err(|source| PublishError::Invalid {
+            service: M::NAME,
+            source,
+        })?;
+        msg.seal();
+        sample.send().map_err(|e| PublishError::Send {
+            service: M::NAME,
+            reason: err_str(e),
+        })?;
+        let seq = self.sequence;
+        self.sequence = self.sequence.wrapping_add(1);
+        // A failed notification only delays a waiting subscriber until its next wake-up or
+        // deadline; the sample itself is delivered.
+        if let Err(e) = self.notifier.notify() {
+            log::warn!("{}: sample sent but listeners not notified: {e:?}", M::NAME);
+        }
+        Ok(seq)
+    }
+
+    /// Sends an already complete payload as is (no stamping, no validation, no sealing): for
+    /// tests that must put corrupt messages on the wire. Never use it in a process.
+    #[doc(hidden)]
+    pub fn send_raw_for_tests(&mut self, payload: &M) -> Result<(), PublishError> {
+        let sample = self.publisher.loan_uninit().map_err(|e| PublishError::Loan {
+            service: M::NAME,
+            reason: err_str(e),
+        })?;
+        let sample = sample.write_payload(*payload);
+        sample.send().map_err(|e| PublishError::Send {
+            service: M::NAME,
+            reason: err_str(e),
+        })?;
+        let _ = self.notifier.notify();
+        Ok(())
+    }
+
+    /// Next sequence number.
+    pub fn next_sequence(&self) -> u64 {
+        self.sequence
+    }
+}
+
+/// Why a received payload may not be used.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// The E2E checker refused it.
+    #[error("E2E check: {0}")]
+    E2e(E2eStatus),
+    /// Validation refused it.
+    #[error("validation: {0}")]
+    Invalid(ValidationError),
+}
+
+/// One received sample with its verdicts.
+#[derive(Debug)]
+pub struct Delivery<M: Topic> {
+    sample: Sample<Svc, M, ()>,
+    /// E2E verdict.
+    pub e2e: E2eStatus,
+    /// Validation verdict.
+    pub validation: Result<(), ValidationError>,
+}
+
+impl<M: Topic> Delivery<M> {
+    /// The payload if both verdicts allow its use (`OK` or `OK-SOME-LOST`, and valid).
+    pub fn accepted(&self) -> Result<&M, Rejection> {
+        if !self.e2e.is_usable() {
+            return Err(Rejection::E2e(self.e2e));
+        }
+        self.validation.map_err(Rejection::Invalid)?;
+        Ok(self.sample.payload())
+    }
+
+    /// The payload regardless of verdicts, for diagnostics and recording only.
+    pub fn unchecked(&self) -> &M {
+        self.sample.payload()
+    }
+}
+
+/// Subscribes to one topic.
+#[derive(Debug)]
+pub struct TopicSubscriber<M: Topic> {
+    subscriber: Subscriber<Svc, M, ()>,
+    listener: Listener<Svc>,
+    checker: E2eChecker,
+}
+
+impl<M: Topic> TopicSubscriber<M> {
+    /// Takes the next queued sample, if any, and classifies it at `now_ns`.
+    pub fn receive(&mut self, now_ns: u64) -> Result<Option<Delivery<M>>, ReceiveError> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| ReceiveError {
+            service: M::NAME,
+            reason: err_str(e),
+        })?
+        else {
+            return Ok(None);
+        };
+        let payload = sample.payload();
+        let e2e = self.checker.check(payload, now_ns);
+        let validation = payload.validate();
+        Ok(Some(Delivery {
+            sample,
+            e2e,
+            validation,
+        }))
+    }
+
+    /// The event listener, to attach to a `WaitSet` (`attach_notification` or
+    /// `attach_deadline`).
+    pub fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-up events (call after a WaitSet woke on this listener).
+    pub fn drain_events(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// Blocks up to `timeout` for a notification; true if one arrived. For simple consumers
+    /// and tests; processes use a `WaitSet`.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+    }
+
+    /// The E2E checker (e.g. to reset it after a publisher restart).
+    pub fn checker_mut(&mut self) -> &mut E2eChecker {
+        &mut self.checker
+    }
+}
+
+/// A process's heartbeat publisher with its cycle statistics.
+#[derive(Debug)]
+pub struct ProcessHeartbeat {
+    publisher: TopicPublisher<msg::Heartbeat>,
+    process: msg::ProcessKind,
+    cycles: u64,
+    max_cycle_ns: u64,
+    last_cycle_ns: u64,
+}
+
+impl ProcessHeartbeat {
+    /// Opens the heartbeat topic for `process`.
+    pub fn open(ipc: &Ipc, process: msg::ProcessKind, source: SourceId) -> Result<Self, OpenError> {
+        Ok(Self {
+            publisher: heartbeat(ipc)?.publisher(source)?,
+            process,
+            cycles: 0,
+            max_cycle_ns: 0,
+            last_cycle_ns: 0,
+        })
+    }
+
+    /// Records one work cycle's duration.
+    pub fn cycle_done(&mut self, duration_ns: u64) {
+        self.cycles = self.cycles.wrapping_add(1);
+        self.last_cycle_ns = duration_ns;
+        self.max_cycle_ns = self.max_cycle_ns.max(duration_ns);
+    }
+
+    /// Publishes a heartbeat stamped `now_ns`.
+    pub fn beat(&mut self, now_ns: u64, state: msg::ProcessState) -> Result<u64, PublishError> {
+        let (process, cycles, max, last) = (self.process, self.cycles, self.max_cycle_ns, self.last_cycle_ns);
+        self.publisher.publish(now_ns, now_ns, |m| {
+            m.process = process as u8;
+            m.state = state as u8;
+            m.pid = std::process::id();
+            m.cycle_count = cycles;
+            m.max_cycle_ns = max;
+            m.last_cycle_ns = last;
+        })
+    }
+}
