@@ -316,6 +316,7 @@ pub mod shm {
     impl ShmCanBus {
         /// Joins the bus `iface` in `namespace`.
         pub fn open(iface: &str, namespace: &str) -> Result<Self, CanBusError> {
+            set_log_level_from_env_or(LogLevel::Error);
             let node = NodeBuilder::new()
                 .create::<ipc::Service>()
                 .map_err(|e| open_err(iface, e))?;

@@ -191,7 +191,7 @@ impl core::fmt::Display for E2eStatus {
 }
 
 /// Receiver-side E2E state for one subscription (one publisher).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 pub struct E2eChecker {
     last_sequence: Option<u64>,
     max_lost: u64,

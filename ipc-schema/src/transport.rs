@@ -211,8 +211,10 @@ pub struct Ipc {
 
 impl Ipc {
     /// Creates the node `name` (dead nodes' stale resources are cleaned on creation; the
-    /// number cleaned is logged).
+    /// number cleaned is logged). iceoryx2's own log is set to errors only unless
+    /// `IOX2_LOG_LEVEL` says otherwise (its default-config notice would open every log).
     pub fn open(name: &str, namespace: &str) -> Result<Self, OpenError> {
+        set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = name.try_into().map_err(|e| OpenError::Name {
             name: name.into(),
             reason: err_str(e),
@@ -359,7 +361,7 @@ impl<M: Topic> TopicService<M> {
         Ok(TopicSubscriber {
             subscriber,
             listener,
-            checker,
+            checker: core::cell::Cell::new(checker),
         })
     }
 }
@@ -487,12 +489,14 @@ impl<M: Topic> Delivery<M> {
 pub struct TopicSubscriber<M: Topic> {
     subscriber: Subscriber<Svc, M, ()>,
     listener: Listener<Svc>,
-    checker: E2eChecker,
+    // A Cell so that `receive` takes `&self`: a WaitSet guard borrows the listener while the
+    // callback receives.
+    checker: core::cell::Cell<E2eChecker>,
 }
 
 impl<M: Topic> TopicSubscriber<M> {
     /// Takes the next queued sample, if any, and classifies it at `now_ns`.
-    pub fn receive(&mut self, now_ns: u64) -> Result<Option<Delivery<M>>, ReceiveError> {
+    pub fn receive(&self, now_ns: u64) -> Result<Option<Delivery<M>>, ReceiveError> {
         let Some(sample) = self.subscriber.receive().map_err(|e| ReceiveError {
             service: M::NAME,
             reason: err_str(e),
@@ -501,7 +505,9 @@ impl<M: Topic> TopicSubscriber<M> {
             return Ok(None);
         };
         let payload = sample.payload();
-        let e2e = self.checker.check(payload, now_ns);
+        let mut checker = self.checker.get();
+        let e2e = checker.check(payload, now_ns);
+        self.checker.set(checker);
         let validation = payload.validate();
         Ok(Some(Delivery {
             sample,
@@ -527,9 +533,11 @@ impl<M: Topic> TopicSubscriber<M> {
         matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
     }
 
-    /// The E2E checker (e.g. to reset it after a publisher restart).
-    pub fn checker_mut(&mut self) -> &mut E2eChecker {
-        &mut self.checker
+    /// Forgets the E2E sequence history (e.g. after a publisher restart was reported).
+    pub fn reset_checker(&self) {
+        let mut c = self.checker.get();
+        c.reset();
+        self.checker.set(c);
     }
 }
 
@@ -573,5 +581,42 @@ impl ProcessHeartbeat {
             m.max_cycle_ns = max;
             m.last_cycle_ns = last;
         })
+    }
+}
+
+/// Why [`run_periodic`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopEnd {
+    /// The requested duration passed.
+    DurationElapsed,
+    /// SIGINT or SIGTERM (iceoryx2's node handles both).
+    Signal,
+}
+
+/// The process loop of a process without a safety deadline: every `period` it calls `each`
+/// with the time and publishes a heartbeat, until `stop_at_ns` or a termination signal.
+pub fn run_periodic(
+    ipc: &Ipc,
+    heartbeat: &mut ProcessHeartbeat,
+    period: Duration,
+    stop_at_ns: Option<u64>,
+    mut each: impl FnMut(u64),
+) -> LoopEnd {
+    loop {
+        if ipc.node().wait(period).is_err() {
+            let _ = heartbeat.beat(crate::clock::monotonic_ns(), msg::ProcessState::Stopping);
+            return LoopEnd::Signal;
+        }
+        let start = crate::clock::monotonic_ns();
+        each(start);
+        let end = crate::clock::monotonic_ns();
+        heartbeat.cycle_done(end.saturating_sub(start));
+        if let Err(e) = heartbeat.beat(end, msg::ProcessState::Running) {
+            log::error!("{e}");
+        }
+        if matches!(stop_at_ns, Some(t) if end >= t) {
+            let _ = heartbeat.beat(end, msg::ProcessState::Stopping);
+            return LoopEnd::DurationElapsed;
+        }
     }
 }

@@ -1,0 +1,503 @@
+//! Process launcher and supervisor.
+//!
+//! Each process of the launch file runs as its own OS process with piped stdout/stderr; a
+//! thread per stream forwards each line as `[name] line`. The supervisor polls every 20 ms:
+//! an exited process is restarted per its policy (`never`, `on-failure`, `always`, at most
+//! `max_restarts` times, after `restart_delay_s`); a critical process that will not be
+//! restarted stops the whole stack. Shutdown (stop request, duration elapsed or a critical
+//! failure) sends SIGTERM to every child, waits `shutdown_grace_s`, then SIGKILLs what is left.
+
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The launch file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    /// Seconds between SIGTERM and SIGKILL at shutdown.
+    #[serde(default = "default_grace")]
+    pub shutdown_grace_s: f64,
+    /// The processes, started in this order.
+    pub process: Vec<ProcessSpec>,
+}
+
+fn default_grace() -> f64 {
+    3.0
+}
+
+/// When a process is restarted after it exits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never.
+    Never,
+    /// When it exits with a non-zero status or a signal.
+    OnFailure,
+    /// Whenever it exits before shutdown.
+    Always,
+}
+
+/// One process of the stack.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    /// Log prefix and identifier.
+    pub name: String,
+    /// Executable: a path, or a name looked up beside the launcher and then on PATH.
+    pub command: String,
+    /// Arguments; `{namespace}` and `{can}` are substituted.
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Extra environment.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Restart policy.
+    #[serde(default = "default_restart")]
+    pub restart: RestartPolicy,
+    /// Restarts allowed over the run.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Delay before a restart, s.
+    #[serde(default)]
+    pub restart_delay_s: f64,
+    /// Whether the stack stops when this process is gone for good.
+    #[serde(default)]
+    pub critical: bool,
+}
+
+fn default_restart() -> RestartPolicy {
+    RestartPolicy::OnFailure
+}
+fn default_max_restarts() -> u32 {
+    3
+}
+
+/// Launcher errors.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The launch file could not be read.
+    #[error("cannot read launch file {path}: {source}")]
+    Read {
+        /// Path.
+        path: String,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The launch file does not parse or is inconsistent.
+    #[error("launch file {path}: {message}")]
+    Parse {
+        /// Path.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A process could not be started.
+    #[error("cannot start {name} ({command}): {source}; build the workspace first (`cargo build --release`) or give an absolute command")]
+    Spawn {
+        /// Process name.
+        name: String,
+        /// Resolved command.
+        command: String,
+        /// OS error.
+        source: std::io::Error,
+    },
+}
+
+impl LaunchFile {
+    /// Parses and checks a launch file's text.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, LaunchError> {
+        let f: Self = toml::from_str(text).map_err(|e| LaunchError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
+        if f.process.is_empty() {
+            return Err(LaunchError::Parse {
+                path: origin.into(),
+                message: "no [[process]] entries".into(),
+            });
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for p in &f.process {
+            if !names.insert(p.name.as_str()) {
+                return Err(LaunchError::Parse {
+                    path: origin.into(),
+                    message: format!("process name {:?} is used twice", p.name),
+                });
+            }
+            if !(p.restart_delay_s.is_finite() && p.restart_delay_s >= 0.0) {
+                return Err(LaunchError::Parse {
+                    path: origin.into(),
+                    message: format!("{}: restart_delay_s must be >= 0", p.name),
+                });
+            }
+        }
+        if !(f.shutdown_grace_s.is_finite() && f.shutdown_grace_s >= 0.0) {
+            return Err(LaunchError::Parse {
+                path: origin.into(),
+                message: "shutdown_grace_s must be >= 0".into(),
+            });
+        }
+        Ok(f)
+    }
+
+    /// Reads and checks a launch file.
+    pub fn load(path: &Path) -> Result<Self, LaunchError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LaunchError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// The built-in `hil/launch/default.toml`.
+    pub fn builtin_default() -> Result<Self, LaunchError> {
+        Self::parse(DEFAULT_LAUNCH, "hil/launch/default.toml (built in)")
+    }
+}
+
+/// `hil/launch/default.toml`, compiled in.
+pub const DEFAULT_LAUNCH: &str = include_str!("../launch/default.toml");
+
+/// Run-time options of a launch.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    /// Substituted for `{namespace}`.
+    pub namespace: String,
+    /// Substituted for `{can}`.
+    pub can: String,
+    /// Stop after this long (None: until stopped).
+    pub duration: Option<Duration>,
+    /// Where commands without a slash are looked up first.
+    pub bin_dir: Option<PathBuf>,
+    /// Set to request shutdown (e.g. by SIGINT/SIGTERM handlers).
+    pub stop: Arc<AtomicBool>,
+}
+
+/// What happened to one process.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ProcessReport {
+    /// Name.
+    pub name: String,
+    /// Times started (1 + restarts).
+    pub starts: u32,
+    /// Exits before shutdown, as text (`exit status: 1`, `signal: 9 (SIGKILL)`).
+    pub unexpected_exits: Vec<String>,
+    /// How it ended at shutdown: `exited 0`, `SIGTERM`, `killed after grace`, or its last exit.
+    pub final_status: String,
+}
+
+/// Why the launch ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LaunchEnd {
+    /// Stop was requested.
+    Stopped,
+    /// The duration elapsed.
+    DurationElapsed,
+    /// A critical process is gone for good.
+    CriticalFailure(String),
+    /// Every process ended by itself and none is to be restarted.
+    AllExited,
+}
+
+/// Result of a launch.
+#[derive(Debug, Clone)]
+pub struct LaunchReport {
+    /// Why it ended.
+    pub end: LaunchEnd,
+    /// Per process, in launch-file order.
+    pub processes: Vec<ProcessReport>,
+}
+
+struct Running {
+    spec: ProcessSpec,
+    child: Option<Child>,
+    report: ProcessReport,
+    restart_at: Option<Instant>,
+    done: bool,
+}
+
+fn resolve(command: &str, bin_dir: Option<&Path>) -> PathBuf {
+    if command.contains('/') {
+        return PathBuf::from(command);
+    }
+    if let Some(dir) = bin_dir {
+        let p = dir.join(command);
+        if p.is_file() {
+            return p;
+        }
+    }
+    PathBuf::from(command)
+}
+
+fn forward(name: String, stream: impl Read + Send + 'static, to_stderr: bool) {
+    std::thread::spawn(move || {
+        let reader = BufReader::new(stream);
+        for line in reader.split(b'\n') {
+            let Ok(line) = line else { break };
+            let text = String::from_utf8_lossy(&line);
+            if to_stderr {
+                let _ = writeln!(std::io::stderr().lock(), "[{name}] {text}");
+            } else {
+                let _ = writeln!(std::io::stdout().lock(), "[{name}] {text}");
+            }
+        }
+    });
+}
+
+fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError> {
+    let cmd = resolve(&spec.command, opts.bin_dir.as_deref());
+    let args: Vec<String> = spec
+        .args
+        .iter()
+        .map(|a| a.replace("{namespace}", &opts.namespace).replace("{can}", &opts.can))
+        .collect();
+    let mut child = Command::new(&cmd)
+        .args(&args)
+        .envs(&spec.env)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|source| LaunchError::Spawn {
+            name: spec.name.clone(),
+            command: cmd.display().to_string(),
+            source,
+        })?;
+    if let Some(out) = child.stdout.take() {
+        forward(spec.name.clone(), out, false);
+    }
+    if let Some(err) = child.stderr.take() {
+        forward(spec.name.clone(), err, true);
+    }
+    log::info!("started {} (pid {})", spec.name, child.id());
+    Ok(child)
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(s)) => format!("signal {s}"),
+        _ => "unknown".into(),
+    }
+}
+
+fn terminate(child: &Child) {
+    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+    }
+}
+
+/// Starts the processes and supervises them until stop, duration, critical failure or all
+/// exited; always leaves no child running.
+pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, LaunchError> {
+    let mut procs: Vec<Running> = Vec::new();
+    for spec in &file.process {
+        let child = match spawn(spec, opts) {
+            Ok(c) => c,
+            Err(e) => {
+                shutdown(&mut procs, file.shutdown_grace_s);
+                return Err(e);
+            }
+        };
+        procs.push(Running {
+            spec: spec.clone(),
+            child: Some(child),
+            report: ProcessReport {
+                name: spec.name.clone(),
+                starts: 1,
+                ..Default::default()
+            },
+            restart_at: None,
+            done: false,
+        });
+    }
+    let started = Instant::now();
+    let end = loop {
+        if opts.stop.load(Ordering::SeqCst) {
+            break LaunchEnd::Stopped;
+        }
+        if matches!(opts.duration, Some(d) if started.elapsed() >= d) {
+            break LaunchEnd::DurationElapsed;
+        }
+        let mut critical = None;
+        for p in procs.iter_mut() {
+            if let Some(child) = p.child.as_mut() {
+                match child.try_wait() {
+                    Ok(Some(status)) => {
+                        let text = describe(status);
+                        log::warn!("{} exited unexpectedly: {text}", p.spec.name);
+                        p.report.unexpected_exits.push(text.clone());
+                        p.report.final_status = text;
+                        p.child = None;
+                        let wanted = match p.spec.restart {
+                            RestartPolicy::Never => false,
+                            RestartPolicy::OnFailure => !status.success(),
+                            RestartPolicy::Always => true,
+                        };
+                        if wanted && p.report.starts <= p.spec.max_restarts {
+                            p.restart_at =
+                                Some(Instant::now() + Duration::from_secs_f64(p.spec.restart_delay_s));
+                        } else {
+                            if wanted {
+                                log::error!(
+                                    "{}: restart limit ({}) reached, not restarting",
+                                    p.spec.name,
+                                    p.spec.max_restarts
+                                );
+                            }
+                            p.done = true;
+                            if p.spec.critical {
+                                critical = Some(p.spec.name.clone());
+                            }
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(e) => log::error!("cannot poll {}: {e}", p.spec.name),
+                }
+            } else if let Some(t) = p.restart_at {
+                if Instant::now() >= t {
+                    p.restart_at = None;
+                    match spawn(&p.spec, opts) {
+                        Ok(c) => {
+                            p.report.starts += 1;
+                            log::info!("restarted {} (start {})", p.spec.name, p.report.starts);
+                            p.child = Some(c);
+                        }
+                        Err(e) => {
+                            log::error!("{e}");
+                            p.done = true;
+                            if p.spec.critical {
+                                critical = Some(p.spec.name.clone());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(name) = critical {
+            break LaunchEnd::CriticalFailure(name);
+        }
+        if procs.iter().all(|p| p.done) {
+            break LaunchEnd::AllExited;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    log::info!("shutting down ({end:?})");
+    shutdown(&mut procs, file.shutdown_grace_s);
+    Ok(LaunchReport {
+        end,
+        processes: procs.into_iter().map(|p| p.report).collect(),
+    })
+}
+
+fn shutdown(procs: &mut [Running], grace_s: f64) {
+    for p in procs.iter() {
+        if let Some(c) = &p.child {
+            terminate(c);
+        }
+    }
+    let deadline = Instant::now() + Duration::from_secs_f64(grace_s);
+    loop {
+        let mut alive = false;
+        for p in procs.iter_mut() {
+            if let Some(c) = p.child.as_mut() {
+                match c.try_wait() {
+                    Ok(Some(status)) => {
+                        p.report.final_status = describe(status);
+                        p.child = None;
+                    }
+                    _ => alive = true,
+                }
+            }
+        }
+        if !alive {
+            return;
+        }
+        if Instant::now() >= deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in procs.iter_mut() {
+        if let Some(mut c) = p.child.take() {
+            log::warn!("{} did not stop within {grace_s} s: SIGKILL", p.spec.name);
+            let _ = c.kill();
+            let _ = c.wait();
+            p.report.final_status = "killed after grace".into();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(duration_s: f64) -> LaunchOptions {
+        LaunchOptions {
+            namespace: "ns".into(),
+            can: "shm".into(),
+            duration: Some(Duration::from_secs_f64(duration_s)),
+            bin_dir: None,
+            stop: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    #[test]
+    fn builtin_default_parses() {
+        let f = LaunchFile::builtin_default().expect("default launch file");
+        let names: Vec<_> = f.process.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["safety-core", "perception", "mapping"]);
+    }
+
+    #[test]
+    fn bad_files_are_refused_with_reason() {
+        let e = LaunchFile::parse("process = []", "t").unwrap_err();
+        assert!(e.to_string().contains("no [[process]]"), "{e}");
+        let two = "[[process]]\nname='a'\ncommand='true'\n[[process]]\nname='a'\ncommand='true'\n";
+        assert!(LaunchFile::parse(two, "t").unwrap_err().to_string().contains("twice"));
+        let unknown = "[[process]]\nname='a'\ncommand='true'\nrestrat='always'\n";
+        assert!(LaunchFile::parse(unknown, "t").unwrap_err().to_string().contains("restrat"));
+    }
+
+    #[test]
+    fn restarts_on_failure_up_to_the_limit_then_stops_the_stack() {
+        let f = LaunchFile::parse(
+            "[[process]]\nname='flaky'\ncommand='/bin/sh'\nargs=['-c','exit 3']\nrestart='on-failure'\nmax_restarts=2\ncritical=true\n\
+             [[process]]\nname='steady'\ncommand='/bin/sleep'\nargs=['30']\n",
+            "t",
+        )
+        .expect("parse");
+        let r = launch(&f, &opts(20.0)).expect("launch");
+        assert_eq!(r.end, LaunchEnd::CriticalFailure("flaky".into()));
+        assert_eq!(r.processes[0].starts, 3);
+        assert_eq!(r.processes[0].unexpected_exits, vec!["exit status 3"; 3]);
+        // the steady one was stopped by SIGTERM at shutdown
+        assert_eq!(r.processes[1].final_status, "signal 15");
+    }
+
+    #[test]
+    fn sigkill_after_grace_and_substitution() {
+        let f = LaunchFile::parse(
+            "shutdown_grace_s = 0.3\n[[process]]\nname='stubborn'\ncommand='/bin/sh'\nargs=['-c','trap \"\" TERM; echo {namespace}; while true; do sleep 0.05; done']\n",
+            "t",
+        )
+        .expect("parse");
+        let r = launch(&f, &opts(0.5)).expect("launch");
+        assert_eq!(r.end, LaunchEnd::DurationElapsed);
+        assert_eq!(r.processes[0].final_status, "killed after grace");
+    }
+
+    #[test]
+    fn missing_binary_is_a_clear_error() {
+        let f = LaunchFile::parse("[[process]]\nname='x'\ncommand='/nonexistent/bin'\n", "t").expect("parse");
+        let e = launch(&f, &opts(1.0)).unwrap_err();
+        assert!(e.to_string().contains("cannot start x"), "{e}");
+    }
+}
