@@ -219,6 +219,26 @@ impl Ipc {
             name: name.into(),
             reason: err_str(e),
         })?;
+        // Clean the stale resources of dead nodes (processes that were SIGKILLed or crashed)
+        // explicitly before joining, so that their ports no longer count against the
+        // services' limits, and say how many there were.
+        let mut cleaned = 0u32;
+        let mut failed = 0u32;
+        let listed = Node::<Svc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                match view.try_remove_stale_resources() {
+                    Ok(()) => cleaned += 1,
+                    Err(_) => failed += 1,
+                }
+            }
+            CallbackProgression::Continue
+        });
+        if let Err(e) = listed {
+            log::warn!("iceoryx2: cannot list nodes to clean dead ones: {e:?}");
+        }
+        if cleaned > 0 || failed > 0 {
+            log::info!("iceoryx2: cleaned up {cleaned} dead node(s) ({failed} failed)");
+        }
         let node = NodeBuilder::new()
             .name(&node_name)
             .create::<Svc>()
@@ -226,14 +246,6 @@ impl Ipc {
                 name: name.into(),
                 reason: err_str(e),
             })?;
-        let cleaned = node.try_cleanup_dead_nodes();
-        if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
-            log::info!(
-                "iceoryx2: cleaned up {} dead node(s) ({} failed)",
-                cleaned.cleanups,
-                cleaned.failed_cleanups
-            );
-        }
         Ok(Self {
             node,
             namespace: namespace.into(),
@@ -361,7 +373,7 @@ impl<M: Topic> TopicService<M> {
         Ok(TopicSubscriber {
             subscriber,
             listener,
-            checker: core::cell::Cell::new(checker),
+            checkers: core::cell::Cell::new([checker; SOURCE_SLOTS]),
         })
     }
 }
@@ -489,10 +501,15 @@ impl<M: Topic> Delivery<M> {
 pub struct TopicSubscriber<M: Topic> {
     subscriber: Subscriber<Svc, M, ()>,
     listener: Listener<Svc>,
-    // A Cell so that `receive` takes `&self`: a WaitSet guard borrows the listener while the
-    // callback receives.
-    checker: core::cell::Cell<E2eChecker>,
+    // One checker per producer (`header.source`), so that a topic with several publishers
+    // (heartbeats) keeps one sequence per stream, and a restarted producer is reported as
+    // WRONG-SEQUENCE. The last slot serves undefined source codes. A Cell so that `receive`
+    // takes `&self`: a WaitSet guard borrows the listener while the callback receives.
+    checkers: core::cell::Cell<[E2eChecker; SOURCE_SLOTS]>,
 }
+
+/// Checker slots per subscriber: one per `SourceId` code 0..=7 and one for undefined codes.
+const SOURCE_SLOTS: usize = 9;
 
 impl<M: Topic> TopicSubscriber<M> {
     /// Takes the next queued sample, if any, and classifies it at `now_ns`.
@@ -505,9 +522,13 @@ impl<M: Topic> TopicSubscriber<M> {
             return Ok(None);
         };
         let payload = sample.payload();
-        let mut checker = self.checker.get();
-        let e2e = checker.check(payload, now_ns);
-        self.checker.set(checker);
+        let mut checkers = self.checkers.get();
+        let slot = usize::from(payload.header().source).min(SOURCE_SLOTS - 1);
+        let e2e = match checkers.get_mut(slot) {
+            Some(c) => c.check(payload, now_ns),
+            None => E2eStatus::WrongSequence { expected: 0, received: payload.header().sequence },
+        };
+        self.checkers.set(checkers);
         let validation = payload.validate();
         Ok(Some(Delivery {
             sample,
@@ -535,9 +556,9 @@ impl<M: Topic> TopicSubscriber<M> {
 
     /// Forgets the E2E sequence history (e.g. after a publisher restart was reported).
     pub fn reset_checker(&self) {
-        let mut c = self.checker.get();
-        c.reset();
-        self.checker.set(c);
+        let mut c = self.checkers.get();
+        c.iter_mut().for_each(E2eChecker::reset);
+        self.checkers.set(c);
     }
 }
 

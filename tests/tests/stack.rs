@@ -1,0 +1,184 @@
+//! The real process binaries together: the launcher starts, supervises, restarts and stops
+//! them; safety-core fails towards BRAKE on missing, corrupt or out-of-sequence inputs and
+//! keeps its heartbeat on the bus.
+use ipc_schema::bus::shm::ShmCanBus;
+use ipc_schema::bus::CanBus;
+use ipc_schema::can::{self, BusFrame};
+use ipc_schema::clock::monotonic_ns;
+use ipc_schema::config::MachineConfig;
+use ipc_schema::convert::encode_machine_cycle;
+use ipc_schema::msg::{fault, ProcessKind, SafetyStatus};
+use ipc_schema::transport::{self, Ipc, TopicSubscriber};
+use std::collections::BTreeMap;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn latest_status(sub: &TopicSubscriber<SafetyStatus>) -> Option<SafetyStatus> {
+    let mut last = None;
+    while let Some(d) = sub.receive(monotonic_ns()).expect("receive") {
+        if let Ok(s) = d.accepted() {
+            last = Some(*s);
+        }
+    }
+    last
+}
+
+#[test]
+fn launcher_runs_restarts_and_stops_the_real_processes() {
+    let ns = tests::unique_namespace("stack");
+    let ipc = Ipc::open("test", &ns).expect("node");
+    let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
+    let launcher = Command::new(tests::workspace_bin("hil"))
+        .args(["launch", "--namespace", &ns, "--can", &format!("shm:vcan0"), "--duration", "30"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start hil launch");
+    // Heartbeats from all three processes, with their pids.
+    let mut pids: BTreeMap<u8, u32> = BTreeMap::new();
+    let start = Instant::now();
+    while pids.len() < 3 && start.elapsed() < Duration::from_secs(20) {
+        while let Some(d) = hb.receive(monotonic_ns()).expect("receive") {
+            if let Ok(m) = d.accepted() {
+                pids.insert(m.process, m.pid);
+            }
+        }
+        hb.wait(Duration::from_millis(50));
+    }
+    for k in [ProcessKind::SafetyCore, ProcessKind::Perception, ProcessKind::Mapping] {
+        assert!(pids.contains_key(&(k as u8)), "no heartbeat from {k:?}: {pids:?}");
+    }
+    // SIGKILL safety-core: the launcher restarts it (policy `always`), with a new pid.
+    let old = pids[&(ProcessKind::SafetyCore as u8)];
+    let pid = rustix::process::Pid::from_raw(old as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).expect("kill");
+    let start = Instant::now();
+    let mut new_pid = None;
+    while new_pid.is_none() && start.elapsed() < Duration::from_secs(20) {
+        while let Some(d) = hb.receive(monotonic_ns()).expect("receive") {
+            if let Ok(m) = d.accepted() {
+                if m.process == ProcessKind::SafetyCore as u8 && m.pid != old {
+                    new_pid = Some(m.pid);
+                }
+            }
+        }
+        hb.wait(Duration::from_millis(50));
+    }
+    assert!(new_pid.is_some(), "safety-core was not restarted");
+    // SIGTERM the launcher: everything stops cleanly and quickly.
+    let lpid = rustix::process::Pid::from_raw(launcher.id() as i32).expect("pid");
+    rustix::process::kill_process(lpid, rustix::process::Signal::TERM).expect("term");
+    let t = Instant::now();
+    let out = launcher.wait_with_output().expect("wait");
+    assert!(t.elapsed() < Duration::from_secs(10), "shutdown took {:?}", t.elapsed());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "launcher failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("safety-core: started 2x"), "{stdout}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.lines().any(|l| l.starts_with("[perception] ") && l.contains("endpoints open")),
+        "child logs are forwarded with a prefix:\n{stderr}"
+    );
+    for name in ["safety-core", "perception", "mapping"] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with(&format!("{name}: ")) && l.ends_with("final exit status 0")),
+            "{name} did not exit cleanly:\n{stdout}"
+        );
+    }
+    // no process left behind
+    for p in pids.values().chain(new_pid.iter()) {
+        let pid = rustix::process::Pid::from_raw(*p as i32).expect("pid");
+        assert!(rustix::process::test_kill_process(pid).is_err(), "pid {p} still alive");
+    }
+}
+
+#[test]
+fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
+    let ns = tests::unique_namespace("safe");
+    let ipc = Ipc::open("test", &ns).expect("node");
+    let status = transport::safety_status(&ipc).unwrap().subscriber().unwrap();
+    let mut ecu = ShmCanBus::open("vcan0", &ns).expect("bus");
+    let core = Command::new(tests::workspace_bin("safety-core"))
+        .args(["run", "--namespace", &ns, "--can", "shm:vcan0", "--duration-s", "20"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start safety-core");
+    let cfg = MachineConfig::thesis_default().expect("cfg");
+    let mut counter = 0u8;
+    let mut send_cycle = |ecu: &mut ShmCanBus, corrupt: bool, skip: u8| {
+        counter = (counter + 1 + skip) & 0x0F;
+        let mut frames = encode_machine_cycle(&cfg, counter, [0.2; 3], [50e5; 3], [10e5; 3], 0.5, 0, 0);
+        if corrupt {
+            frames[2].data[3] ^= 0x40;
+        }
+        for f in &frames {
+            ecu.send(f).expect("send");
+        }
+    };
+    // Phase 1: nothing sent: the core brakes for stale machine state, and says so on the bus.
+    let mut seen_brake = 0;
+    let mut seen_hb = 0;
+    let t = Instant::now();
+    while (seen_brake < 20 || seen_hb < 20) && t.elapsed() < Duration::from_secs(20) {
+        if let Some(f) = ecu.receive(Duration::from_millis(50)).expect("rx") {
+            match BusFrame::decode(&f) {
+                Ok(BusFrame::Brake(b)) => {
+                    assert!(b.brake);
+                    assert_eq!(b.level, 2);
+                    seen_brake += 1;
+                }
+                Ok(BusFrame::Heartbeat(_)) => seen_hb += 1,
+                other => panic!("unexpected frame from safety-core: {other:?}"),
+            }
+        }
+    }
+    assert!(seen_brake >= 20 && seen_hb >= 20, "brake {seen_brake}, heartbeat {seen_hb}");
+    let s = latest_status(&status).expect("status");
+    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_STALE, 0, "{:#x}", s.fault_reasons);
+    assert_eq!(s.brake_request, 1);
+
+    // Phase 2: valid cycles at 100 Hz: machine state is fresh (detections still stale).
+    let run = |ecu: &mut ShmCanBus, send: &mut dyn FnMut(&mut ShmCanBus), ms: u64| {
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_millis(ms) {
+            send(ecu);
+            std::thread::sleep(Duration::from_millis(10));
+            while ecu.receive(Duration::ZERO).expect("rx").is_some() {}
+        }
+    };
+    run(&mut ecu, &mut |e| send_cycle(e, false, 0), 300);
+    let s = latest_status(&status).expect("status");
+    assert_eq!(s.fault_reasons & (fault::MACHINE_STATE_STALE | fault::MACHINE_STATE_E2E), 0, "{:#x}", s.fault_reasons);
+    assert_ne!(s.fault_reasons & fault::DETECTIONS_STALE, 0);
+    assert_eq!(s.brake_request, 1, "no analysis yet: still BRAKE");
+
+    // Phase 3: one corrupt frame (CRC) → MACHINE_STATE_E2E.
+    send_cycle(&mut ecu, true, 0);
+    std::thread::sleep(Duration::from_millis(40));
+    let s = latest_status(&status).expect("status");
+    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "CRC error not reported: {:#x}", s.fault_reasons);
+
+    // Phase 4: fault released after the hold time with valid frames, then a counter jump.
+    run(&mut ecu, &mut |e| send_cycle(e, false, 0), 400);
+    let s = latest_status(&status).expect("status");
+    assert_eq!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "{:#x}", s.fault_reasons);
+    send_cycle(&mut ecu, false, 7);
+    std::thread::sleep(Duration::from_millis(40));
+    let s = latest_status(&status).expect("status");
+    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "counter jump not reported: {:#x}", s.fault_reasons);
+
+    // Phase 5: machine state stops: stale again within 30 ms + a cycle.
+    std::thread::sleep(Duration::from_millis(200));
+    let s = latest_status(&status).expect("status");
+    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_STALE, 0);
+
+    let pid = rustix::process::Pid::from_raw(core.id() as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("term");
+    let out = core.wait_with_output().expect("wait");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("CRC-8"), "the CRC error is logged with its reason:\n{log}");
+    assert!(log.contains("alive counter"), "the counter jump is logged:\n{log}");
+    let _ = can::id::BRAKE_COMMAND;
+}
