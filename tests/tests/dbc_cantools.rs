@@ -1,0 +1,129 @@
+//! The Rust CAN codec and `ipc-schema/can/excavator.dbc` agree bit for bit, checked with the
+//! independent Python `cantools` (decoding Rust's bytes, encoding the same values) and the
+//! Python `crc` package (CRC-8 SAE J1850).
+use ipc_schema::can::*;
+use serde_json::{json, Value};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn v(mv: u16) -> f64 {
+    f64::from(mv) / 1000.0
+}
+
+fn triple(name: &str, names: [&str; 3], t: &Triple) -> (String, Vec<(String, f64)>) {
+    let mut s = vec![("AliveCounter".to_string(), f64::from(t.counter))];
+    for (n, mv) in names.iter().zip(t.mv) {
+        s.push((n.to_string(), v(mv)));
+    }
+    (name.into(), s)
+}
+
+/// Message name and physical signal values, as the DBC names them.
+fn signals(f: &BusFrame) -> (String, Vec<(String, f64)>) {
+    match f {
+        BusFrame::Lvdt(t) => triple("MachineLvdt", ["BoomLvdt", "ArmLvdt", "BucketLvdt"], t),
+        BusFrame::HeadPressure(t) => triple(
+            "MachinePressureHead",
+            ["BoomHeadPressure", "ArmHeadPressure", "BucketHeadPressure"],
+            t,
+        ),
+        BusFrame::RodPressure(t) => {
+            triple("MachinePressureRod", ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"], t)
+        }
+        BusFrame::Swing(s) => (
+            "MachineSwing".into(),
+            vec![
+                ("AliveCounter".into(), f64::from(s.counter)),
+                ("SwingEncoder".into(), v(s.encoder_mv)),
+                ("EcuStatus".into(), f64::from(s.ecu_status)),
+                ("EcuTime".into(), f64::from(s.ecu_time_ms)),
+            ],
+        ),
+        BusFrame::Brake(b) => (
+            "BrakeCommand".into(),
+            vec![
+                ("AliveCounter".into(), f64::from(b.counter)),
+                ("SafetyLevel".into(), f64::from(b.level)),
+                ("BrakeRequest".into(), f64::from(u8::from(b.brake))),
+                ("SwingDecel".into(), f64::from(b.decel_mrad_s2) / 1000.0),
+                ("FaultReasons".into(), f64::from(b.fault_reasons)),
+                ("Cycle".into(), f64::from(b.cycle)),
+            ],
+        ),
+        BusFrame::Heartbeat(h) => (
+            "SafetyHeartbeat".into(),
+            vec![
+                ("AliveCounter".into(), f64::from(h.counter)),
+                ("SafetyState".into(), f64::from(h.state)),
+                ("Cycle".into(), f64::from(h.cycle)),
+            ],
+        ),
+    }
+}
+
+fn samples() -> Vec<BusFrame> {
+    let mut v = Vec::new();
+    for (k, mv) in [[0u16, 0, 0], [5000, 2500, 1], [1234, 4321, 4999]].iter().enumerate() {
+        v.push(BusFrame::Lvdt(Triple { counter: k as u8 * 7, mv: *mv }));
+    }
+    v.push(BusFrame::HeadPressure(Triple { counter: 15, mv: [10_000, 0, 5_555] }));
+    v.push(BusFrame::RodPressure(Triple { counter: 8, mv: [1, 9_999, 3_000] }));
+    v.push(BusFrame::Swing(SwingFrame { counter: 0, encoder_mv: 500, ecu_status: 0, ecu_time_ms: 0 }));
+    v.push(BusFrame::Swing(SwingFrame { counter: 13, encoder_mv: 4500, ecu_status: 7, ecu_time_ms: 65_535 }));
+    v.push(BusFrame::Brake(BrakeCommand { counter: 3, level: 2, brake: true, decel_mrad_s2: 65_534, fault_reasons: 0xFF, cycle: 65_535 }));
+    v.push(BusFrame::Brake(BrakeCommand { counter: 4, level: 0, brake: false, decel_mrad_s2: 0, fault_reasons: 0, cycle: 0 }));
+    v.push(BusFrame::Heartbeat(SafetyHeartbeat { counter: 9, state: 3, cycle: u32::MAX }));
+    v.push(BusFrame::Heartbeat(SafetyHeartbeat { counter: 10, state: 1, cycle: 123_456 }));
+    v
+}
+
+#[test]
+fn rust_codec_matches_dbc_via_cantools() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let frames = samples();
+    let req: Vec<Value> = frames
+        .iter()
+        .map(|f| {
+            let raw = f.encode();
+            let (name, sig) = signals(f);
+            let sig: serde_json::Map<String, Value> = sig.into_iter().map(|(k, x)| (k, json!(x))).collect();
+            json!({"id": raw.id, "data": raw.data.to_vec(), "name": name, "signals": sig})
+        })
+        .collect();
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let mut child = Command::new(&python)
+        .arg(format!("{root}/tests/python/dbc_check.py"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {python}: {e}; install Python 3 with `pip install cantools crc` (the README's test command does)"));
+    let body = json!({"dbc": format!("{root}/ipc-schema/can/excavator.dbc"), "frames": req});
+    child.stdin.take().expect("stdin").write_all(body.to_string().as_bytes()).expect("write");
+    let out = child.wait_with_output().expect("python");
+    assert!(
+        out.status.success(),
+        "dbc_check.py failed (is `pip install cantools crc` done?):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let res: Vec<Value> = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(res.len(), frames.len());
+    for (f, r) in frames.iter().zip(&res) {
+        let raw = f.encode();
+        let (name, sig) = signals(f);
+        // cantools decodes Rust's bytes to the same physical values
+        for (k, want) in &sig {
+            let got = r["decoded"][k].as_f64().unwrap_or_else(|| panic!("{name}: {k} missing"));
+            assert!((got - want).abs() < 1e-9, "{name}.{k}: cantools {got}, Rust {want}");
+        }
+        assert_eq!(r["decoded"]["Crc"].as_f64(), Some(f64::from(raw.data[0])), "{name}: CRC signal");
+        // cantools + python crc encode the same values to the same bytes
+        let enc: Vec<u8> = r["encoded"].as_array().expect("bytes").iter().map(|b| b.as_u64().expect("byte") as u8).collect();
+        assert_eq!(enc, raw.data.to_vec(), "{name}: bytes differ from the Rust codec");
+        assert_eq!(r["crc"].as_u64(), Some(u64::from(frame_crc(raw.id, &raw.data))), "{name}: CRC-8");
+        // and Rust decodes what cantools encoded
+        let mut data = [0u8; 8];
+        data.copy_from_slice(&enc);
+        assert_eq!(BusFrame::decode(&RawFrame::new(raw.id, data)), Ok(*f));
+    }
+}
