@@ -112,7 +112,11 @@ impl BusChoice {
 pub fn open(choice: &BusChoice, namespace: &str) -> Result<Box<dyn CanBus>, CanBusError> {
     match choice {
         #[cfg(feature = "socketcan")]
-        BusChoice::SocketCan(iface) => Ok(Box::new(socket::SocketCanBus::open(iface)?)),
+        BusChoice::SocketCan(iface) => {
+            let bus = socket::SocketCanBus::open(iface)?;
+            log::info!("CAN: using {} (kernel SocketCAN)", bus.describe());
+            Ok(Box::new(bus))
+        }
         #[cfg(not(feature = "socketcan"))]
         BusChoice::SocketCan(iface) => Err(CanBusError::Open {
             iface: iface.clone(),
@@ -131,10 +135,7 @@ pub fn open(choice: &BusChoice, namespace: &str) -> Result<Box<dyn CanBus>, CanB
         }),
         BusChoice::Auto(iface) => {
             let socket_err = match open(&BusChoice::SocketCan(iface.clone()), namespace) {
-                Ok(bus) => {
-                    log::info!("CAN: using {} (kernel SocketCAN)", bus.describe());
-                    return Ok(bus);
-                }
+                Ok(bus) => return Ok(bus),
                 Err(e) => e,
             };
             log::warn!("CAN: {socket_err}; falling back to the shared-memory bus");

@@ -28,6 +28,10 @@ pub fn workspace_bin(name: &str) -> PathBuf {
             .and_then(|p| p.parent())
             .ok_or("cannot find the target directory")?
             .to_path_buf();
+        if in_vm() {
+            // The host built them before starting the VM; the guest's view is read-only.
+            return Ok(dir);
+        }
         let profile = dir.file_name().and_then(|s| s.to_str()).unwrap_or("debug").to_string();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = std::process::Command::new(cargo);
@@ -46,6 +50,11 @@ pub fn workspace_bin(name: &str) -> PathBuf {
         Ok(d) => d.join(name),
         Err(e) => panic!("workspace binaries unavailable: {e}"),
     }
+}
+
+/// True inside the vcan VM (hil/vm/run-in-vm.sh sets `EXC_VM_GUEST`).
+pub fn in_vm() -> bool {
+    std::env::var_os("EXC_VM_GUEST").is_some()
 }
 
 /// Deterministic content of LiDAR frame number `seq`.

@@ -1,0 +1,168 @@
+//! SocketCAN tests on a real kernel `vcan0`, inside the project's VM (this host's kernel has no
+//! CAN). On the host, `main` builds the process binaries and re-executes this test binary under
+//! `hil/vm/run-in-vm.sh`; inside (`EXC_VM_GUEST` set) it runs the tests below.
+//!
+//! The independent client is can-utils (`candump`, `cansend`), from the host's Debian packages.
+use ipc_schema::bus::socket::SocketCanBus;
+use ipc_schema::bus::{CanBus, IdFilter};
+use ipc_schema::can::{self, BusFrame, RawFrame};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn hex(d: &[u8]) -> String {
+    d.iter().map(|b| format!("{b:02X}")).collect()
+}
+
+/// Parses a `candump -L` line: `(1699999999.123456) vcan0 080#0102030405060708`.
+fn parse_candump_line(line: &str) -> Option<RawFrame> {
+    let mut it = line.split_whitespace();
+    let _ts = it.next()?;
+    let _iface = it.next()?;
+    let (id, data) = it.next()?.split_once('#')?;
+    let id = u16::from_str_radix(id, 16).ok()?;
+    let bytes: Vec<u8> = (0..data.len() / 2)
+        .map(|i| u8::from_str_radix(data.get(2 * i..2 * i + 2)?, 16).ok())
+        .collect::<Option<_>>()?;
+    let mut d = [0u8; 8];
+    d.get_mut(..bytes.len())?.copy_from_slice(&bytes);
+    Some(RawFrame { id, len: bytes.len() as u8, data: d })
+}
+
+fn socketcan_to_candump() -> Result<(), String> {
+    let mut dump = Command::new("candump")
+        .args(["-L", "-n", "3", "vcan0"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("candump: {e} (apt-get install can-utils)"))?;
+    std::thread::sleep(Duration::from_millis(300));
+    let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
+    let frames = [
+        BusFrame::Brake(can::BrakeCommand { counter: 1, level: 2, brake: true, decel_mrad_s2: 1500, fault_reasons: 0x20, cycle: 9 }).encode(),
+        BusFrame::Heartbeat(can::SafetyHeartbeat { counter: 2, state: 2, cycle: 10 }).encode(),
+        BusFrame::Lvdt(can::Triple { counter: 3, mv: [1, 2, 3] }).encode(),
+    ];
+    for f in &frames {
+        bus.send(f).map_err(|e| e.to_string())?;
+    }
+    let out = dump.wait_with_output().map_err(|e| e.to_string())?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let got: Vec<RawFrame> = text.lines().filter_map(parse_candump_line).collect();
+    if got != frames {
+        return Err(format!("candump saw {got:?}\nraw:\n{text}"));
+    }
+    for f in &got {
+        BusFrame::decode(f).map_err(|e| format!("frame from candump does not decode: {e}"))?;
+    }
+    Ok(())
+}
+
+fn cansend_to_socketcan_with_filters() -> Result<(), String> {
+    let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
+    bus.set_filters(&[IdFilter::exact(can::id::MACHINE_SWING)]).map_err(|e| e.to_string())?;
+    let swing = BusFrame::Swing(can::SwingFrame { counter: 5, encoder_mv: 2500, ecu_status: 1, ecu_time_ms: 77 }).encode();
+    let lvdt = BusFrame::Lvdt(can::Triple { counter: 5, mv: [10, 20, 30] }).encode();
+    for f in [&lvdt, &swing] {
+        let arg = format!("{:03X}#{}", f.id, hex(f.bytes()));
+        let st = Command::new("cansend").args(["vcan0", &arg]).status().map_err(|e| format!("cansend: {e}"))?;
+        if !st.success() {
+            return Err(format!("cansend {arg} failed"));
+        }
+    }
+    let got = bus.receive(Duration::from_secs(2)).map_err(|e| e.to_string())?;
+    if got != Some(swing) {
+        return Err(format!("expected the swing frame (LVDT filtered out), got {got:?}"));
+    }
+    match BusFrame::decode(&swing) {
+        Ok(BusFrame::Swing(s)) if s.encoder_mv == 2500 => {}
+        other => return Err(format!("decode: {other:?}")),
+    }
+    let more = bus.receive(Duration::from_millis(200)).map_err(|e| e.to_string())?;
+    if more.is_some() {
+        return Err(format!("filter let through {more:?}"));
+    }
+    // A truncated frame from cansend is refused by the codec with its reason.
+    let st = Command::new("cansend").args(["vcan0", "103#0102"]).status().map_err(|e| e.to_string())?;
+    if !st.success() {
+        return Err("cansend short frame failed".into());
+    }
+    let short = bus.receive(Duration::from_secs(2)).map_err(|e| e.to_string())?.ok_or("short frame not received")?;
+    match BusFrame::decode(&short) {
+        Err(can::CanDecodeError::WrongLength { len: 2, expected: 8, .. }) => Ok(()),
+        other => Err(format!("short frame: {other:?}")),
+    }
+}
+
+fn safety_core_process_on_vcan0() -> Result<(), String> {
+    let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
+    bus.set_filters(&[IdFilter::exact(can::id::BRAKE_COMMAND), IdFilter::exact(can::id::SAFETY_HEARTBEAT)])
+        .map_err(|e| e.to_string())?;
+    let mut core = Command::new(tests::workspace_bin("safety-core"))
+        .args(["run", "--namespace", &tests::unique_namespace("vm"), "--can", "vcan0", "--duration-s", "3"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("safety-core: {e}"))?;
+    let mut brakes = 0;
+    let mut beats = 0;
+    let t = Instant::now();
+    while beats < 50 && t.elapsed() < Duration::from_secs(20) {
+        if let Some(f) = bus.receive(Duration::from_millis(100)).map_err(|e| e.to_string())? {
+            match BusFrame::decode(&f) {
+                Ok(BusFrame::Brake(b)) if b.brake => brakes += 1,
+                Ok(BusFrame::Heartbeat(_)) => beats += 1,
+                other => return Err(format!("unexpected frame {other:?}")),
+            }
+        }
+    }
+    let out = core.wait_with_output().map_err(|e| e.to_string())?;
+    let log = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() {
+        return Err(format!("safety-core failed:\n{log}"));
+    }
+    if !log.contains("using socketcan:vcan0") {
+        return Err(format!("safety-core did not use SocketCAN:\n{log}"));
+    }
+    if beats < 50 || brakes < 50 {
+        return Err(format!("{beats} heartbeats and {brakes} brake frames on vcan0"));
+    }
+    Ok(())
+}
+
+fn guest() -> i32 {
+    let tests: [(&str, fn() -> Result<(), String>); 3] = [
+        ("socketcan_to_candump", socketcan_to_candump),
+        ("cansend_to_socketcan_with_filters", cansend_to_socketcan_with_filters),
+        ("safety_core_process_on_vcan0", safety_core_process_on_vcan0),
+    ];
+    let (mut passed, mut failed) = (0, 0);
+    for (name, f) in tests {
+        match f() {
+            Ok(()) => {
+                println!("test {name} ... ok");
+                passed += 1;
+            }
+            Err(e) => {
+                println!("test {name} ... FAILED\n{e}");
+                failed += 1;
+            }
+        }
+    }
+    println!("vcan_vm: {passed} passed, {failed} failed");
+    i32::from(failed > 0)
+}
+
+fn main() {
+    if tests::in_vm() {
+        std::process::exit(guest());
+    }
+    // Host: make sure the process binaries exist, then run this binary inside the VM.
+    let _ = tests::workspace_bin("safety-core");
+    let exe = std::env::current_exe().expect("current exe");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../hil/vm/run-in-vm.sh");
+    println!("vcan_vm: running inside the vcan VM ({script})");
+    let status = Command::new(script).arg("--").arg(&exe).status().unwrap_or_else(|e| {
+        eprintln!("vcan_vm: cannot run {script}: {e}");
+        std::process::exit(2)
+    });
+    std::process::exit(status.code().unwrap_or(1));
+}
