@@ -255,7 +255,10 @@ fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError>
     let args: Vec<String> = spec
         .args
         .iter()
-        .map(|a| a.replace("{namespace}", &opts.namespace).replace("{can}", &opts.can))
+        .map(|a| {
+            a.replace("{namespace}", &opts.namespace)
+                .replace("{can}", &opts.can)
+        })
         .collect();
     let mut child = Command::new(&cmd)
         .args(&args)
@@ -342,8 +345,9 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
                             RestartPolicy::Always => true,
                         };
                         if wanted && p.report.starts <= p.spec.max_restarts {
-                            p.restart_at =
-                                Some(Instant::now() + Duration::from_secs_f64(p.spec.restart_delay_s));
+                            p.restart_at = Some(
+                                Instant::now() + Duration::from_secs_f64(p.spec.restart_delay_s),
+                            );
                         } else {
                             if wanted {
                                 log::error!(
@@ -461,9 +465,15 @@ mod tests {
         let e = LaunchFile::parse("process = []", "t").unwrap_err();
         assert!(e.to_string().contains("no [[process]]"), "{e}");
         let two = "[[process]]\nname='a'\ncommand='true'\n[[process]]\nname='a'\ncommand='true'\n";
-        assert!(LaunchFile::parse(two, "t").unwrap_err().to_string().contains("twice"));
+        assert!(LaunchFile::parse(two, "t")
+            .unwrap_err()
+            .to_string()
+            .contains("twice"));
         let unknown = "[[process]]\nname='a'\ncommand='true'\nrestrat='always'\n";
-        assert!(LaunchFile::parse(unknown, "t").unwrap_err().to_string().contains("restrat"));
+        assert!(LaunchFile::parse(unknown, "t")
+            .unwrap_err()
+            .to_string()
+            .contains("restrat"));
     }
 
     #[test]
@@ -496,7 +506,8 @@ mod tests {
 
     #[test]
     fn missing_binary_is_a_clear_error() {
-        let f = LaunchFile::parse("[[process]]\nname='x'\ncommand='/nonexistent/bin'\n", "t").expect("parse");
+        let f = LaunchFile::parse("[[process]]\nname='x'\ncommand='/nonexistent/bin'\n", "t")
+            .expect("parse");
         let e = launch(&f, &opts(1.0)).unwrap_err();
         assert!(e.to_string().contains("cannot start x"), "{e}");
     }

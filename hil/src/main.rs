@@ -9,7 +9,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
-#[command(name = "hil", version, about = "Run the excavator stack hardware-in-the-loop")]
+#[command(
+    name = "hil",
+    version,
+    about = "Run the excavator stack hardware-in-the-loop"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -49,13 +53,16 @@ enum Cmd {
 fn stop_flag() -> Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
     }
     Ok(stop)
 }
 
 fn bin_dir() -> Option<PathBuf> {
-    std::env::current_exe().ok().and_then(|p| p.parent().map(PathBuf::from))
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(PathBuf::from))
 }
 
 fn can_arg(s: &str) -> String {
@@ -69,7 +76,12 @@ fn can_arg(s: &str) -> String {
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
-        Cmd::Launch { file, namespace, can, duration } => {
+        Cmd::Launch {
+            file,
+            namespace,
+            can,
+            duration,
+        } => {
             let f = match file {
                 Some(p) => LaunchFile::load(&p)?,
                 None => LaunchFile::builtin_default()?,
@@ -83,14 +95,21 @@ fn main() -> Result<()> {
             };
             let r = launcher::launch(&f, &opts)?;
             for p in &r.processes {
-                println!("{}: started {}x, unexpected exits {:?}, final {}", p.name, p.starts, p.unexpected_exits, p.final_status);
+                println!(
+                    "{}: started {}x, unexpected exits {:?}, final {}",
+                    p.name, p.starts, p.unexpected_exits, p.final_status
+                );
             }
             if let LaunchEnd::CriticalFailure(name) = &r.end {
                 anyhow::bail!("critical process {name} failed for good; see its log above");
             }
             Ok(())
         }
-        Cmd::Run { scenario, can, duration } => {
+        Cmd::Run {
+            scenario,
+            can,
+            duration,
+        } => {
             if let Some(s) = scenario {
                 anyhow::bail!("scenario {s:?}: the HIL simulator is not in this build yet; run without --scenario");
             }
@@ -110,12 +129,20 @@ fn main() -> Result<()> {
             // The bus is opened in the monitor's thread: iceoryx2 ports are single-threaded.
             let watcher = std::thread::spawn(move || -> Result<hil::monitor::BusSummary> {
                 let mut ecu_bus = bus::open(&BusChoice::parse(&bus_can), &bus_ns)?;
-                Ok(hil::monitor::watch(ecu_bus.as_mut(), Duration::from_secs_f64(duration)))
+                Ok(hil::monitor::watch(
+                    ecu_bus.as_mut(),
+                    Duration::from_secs_f64(duration),
+                ))
             });
             let r = launcher::launch(&f, &opts)?;
-            let s = watcher.join().map_err(|_| anyhow::anyhow!("bus monitor thread panicked"))??;
+            let s = watcher
+                .join()
+                .map_err(|_| anyhow::anyhow!("bus monitor thread panicked"))??;
             for p in &r.processes {
-                println!("{}: started {}x, unexpected exits {:?}, final {}", p.name, p.starts, p.unexpected_exits, p.final_status);
+                println!(
+                    "{}: started {}x, unexpected exits {:?}, final {}",
+                    p.name, p.starts, p.unexpected_exits, p.final_status
+                );
             }
             println!(
                 "bus ({can}): {} brake frames ({} requesting BRAKE, max level {}, fault bits {:#04x}), {} heartbeats (max gap {:.1} ms), {} refused, {} counter errors",

@@ -63,7 +63,8 @@ pub fn watch(bus: &mut dyn CanBus, duration: Duration) -> BusSummary {
                 s.heartbeats += 1;
                 let now = Instant::now();
                 if let Some(t) = last_hb {
-                    s.max_heartbeat_gap_us = s.max_heartbeat_gap_us.max((now - t).as_micros() as u64);
+                    s.max_heartbeat_gap_us =
+                        s.max_heartbeat_gap_us.max((now - t).as_micros() as u64);
                 }
                 last_hb = Some(now);
                 if !matches!(hb_ctr.check(h.counter), CounterStatus::Ok) {

@@ -125,7 +125,10 @@ pub fn open(choice: &BusChoice, namespace: &str) -> Result<Box<dyn CanBus>, CanB
         #[cfg(feature = "transport")]
         BusChoice::Shm(iface) => {
             let bus = shm::ShmCanBus::open(iface, namespace)?;
-            log::info!("CAN: using {} (shared-memory stand-in, no kernel CAN)", bus.describe());
+            log::info!(
+                "CAN: using {} (shared-memory stand-in, no kernel CAN)",
+                bus.describe()
+            );
             Ok(Box::new(bus))
         }
         #[cfg(not(feature = "transport"))]
@@ -149,7 +152,9 @@ pub mod socket {
     //! SocketCAN backend (the `socketcan` crate: maintained, covers raw sockets, filters and
     //! timeouts without our own `unsafe`).
     use super::*;
-    use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, Id, Socket, SocketOptions, StandardId};
+    use socketcan::{
+        CanFilter, CanFrame, CanSocket, EmbeddedFrame, Id, Socket, SocketOptions, StandardId,
+    };
     use std::os::fd::AsRawFd;
 
     /// A raw CAN socket on one interface.
@@ -220,7 +225,14 @@ pub mod socket {
                         data,
                     }))
                 }
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => Ok(None),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    Ok(None)
+                }
                 Err(e) => Err(CanBusError::Receive {
                     iface: self.iface.clone(),
                     reason: e.to_string(),
@@ -352,8 +364,14 @@ pub mod shm {
                 .subscriber_builder()
                 .create()
                 .map_err(|e| open_err(iface, e))?;
-            let notifier = ev.notifier_builder().create().map_err(|e| open_err(iface, e))?;
-            let listener = ev.listener_builder().create().map_err(|e| open_err(iface, e))?;
+            let notifier = ev
+                .notifier_builder()
+                .create()
+                .map_err(|e| open_err(iface, e))?;
+            let listener = ev
+                .listener_builder()
+                .create()
+                .map_err(|e| open_err(iface, e))?;
             Ok(Self {
                 iface: iface.into(),
                 _node: node,
@@ -376,11 +394,16 @@ pub mod shm {
         fn try_take(&mut self) -> Result<Option<RawFrame>, CanBusError> {
             let own = self.publisher.id();
             loop {
-                let sample = self.subscriber.receive().map_err(|e| CanBusError::Receive {
-                    iface: self.iface.clone(),
-                    reason: format!("{e:?}"),
-                })?;
-                let Some(sample) = sample else { return Ok(None) };
+                let sample = self
+                    .subscriber
+                    .receive()
+                    .map_err(|e| CanBusError::Receive {
+                        iface: self.iface.clone(),
+                        reason: format!("{e:?}"),
+                    })?;
+                let Some(sample) = sample else {
+                    return Ok(None);
+                };
                 if sample.origin() == own {
                     continue;
                 }
@@ -390,7 +413,10 @@ pub mod shm {
                     let gap = f.sender_seq.wrapping_sub(prev).wrapping_sub(1);
                     if gap > 0 && gap < u32::MAX / 2 {
                         self.lost += u64::from(gap);
-                        log::warn!("{}: receive queue overflowed, {gap} frame(s) lost", self.describe());
+                        log::warn!(
+                            "{}: receive queue overflowed, {gap} frame(s) lost",
+                            self.describe()
+                        );
                     }
                 }
                 if !self.filters.is_empty() && !self.filters.iter().any(|fl| fl.matches(f.id)) {
@@ -413,7 +439,10 @@ pub mod shm {
             if frame.id > 0x7FF || frame.len > 8 {
                 return Err(CanBusError::Send {
                     iface: self.iface.clone(),
-                    reason: format!("id {:#x} / length {} is not a classic CAN frame", frame.id, frame.len),
+                    reason: format!(
+                        "id {:#x} / length {} is not a classic CAN frame",
+                        frame.id, frame.len
+                    ),
                 });
             }
             let f = ShmCanFrame {

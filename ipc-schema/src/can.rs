@@ -73,7 +73,9 @@ pub enum CanDecodeError {
         id: u16,
     },
     /// The frame is shorter or longer than 8 bytes (truncated on the bus or wrong DLC).
-    #[error("CAN id {id:#05x}: {len} data bytes, {expected} expected (truncated or corrupt frame)")]
+    #[error(
+        "CAN id {id:#05x}: {len} data bytes, {expected} expected (truncated or corrupt frame)"
+    )]
     WrongLength {
         /// The id.
         id: u16,
@@ -157,7 +159,13 @@ fn put_u16(d: &mut [u8; 8], i: usize, v: u16) {
     }
 }
 
-fn ranged(id: u16, signal: &'static str, raw: u16, min: u16, max: u16) -> Result<u16, CanDecodeError> {
+fn ranged(
+    id: u16,
+    signal: &'static str,
+    raw: u16,
+    min: u16,
+    max: u16,
+) -> Result<u16, CanDecodeError> {
     if raw < min || raw > max {
         Err(CanDecodeError::SignalRange {
             id,
@@ -321,8 +329,9 @@ impl BusFrame {
             Self::Heartbeat(h) => {
                 let mut d = [0u8; 8];
                 d[1] = (h.counter & 0x0F) | ((h.state & 0x0F) << 4);
-                d.get_mut(4..8)
-                    .map(|s| s.copy_from_slice(&h.cycle.to_le_bytes()));
+                if let Some(s) = d.get_mut(4..8) {
+                    s.copy_from_slice(&h.cycle.to_le_bytes());
+                }
                 seal(id::SAFETY_HEARTBEAT, d)
             }
         }
@@ -351,7 +360,13 @@ impl BusFrame {
                     SWING_MIN_MV,
                     SWING_MAX_MV,
                 )?;
-                let status = ranged(frame.id, "EcuStatus", u16::from(d[4]), 0, u16::from(ecu_status::ALL))?;
+                let status = ranged(
+                    frame.id,
+                    "EcuStatus",
+                    u16::from(d[4]),
+                    0,
+                    u16::from(ecu_status::ALL),
+                )?;
                 Ok(Self::Swing(SwingFrame {
                     counter: d[1] & 0x0F,
                     encoder_mv,
@@ -361,7 +376,13 @@ impl BusFrame {
             }
             id::BRAKE_COMMAND => {
                 let d = check_frame(frame, frame.id)?;
-                let level = ranged(frame.id, "SafetyLevel", u16::from(d[1] >> 4), 0, u16::from(MAX_LEVEL))?;
+                let level = ranged(
+                    frame.id,
+                    "SafetyLevel",
+                    u16::from(d[1] >> 4),
+                    0,
+                    u16::from(MAX_LEVEL),
+                )?;
                 let brake = ranged(frame.id, "BrakeRequest", u16::from(d[2]), 0, 1)?;
                 Ok(Self::Brake(BrakeCommand {
                     counter: d[1] & 0x0F,
@@ -470,12 +491,37 @@ mod tests {
 
     fn samples() -> [BusFrame; 6] {
         [
-            BusFrame::Lvdt(Triple { counter: 3, mv: [1234, 0, 5000] }),
-            BusFrame::HeadPressure(Triple { counter: 15, mv: [10_000, 42, 7] }),
-            BusFrame::RodPressure(Triple { counter: 0, mv: [1, 2, 3] }),
-            BusFrame::Swing(SwingFrame { counter: 9, encoder_mv: 2500, ecu_status: 0b101, ecu_time_ms: 65_000 }),
-            BusFrame::Brake(BrakeCommand { counter: 7, level: 2, brake: true, decel_mrad_s2: 1500, fault_reasons: 0x21, cycle: 4242 }),
-            BusFrame::Heartbeat(SafetyHeartbeat { counter: 12, state: 1, cycle: 0xDEAD_BEEF }),
+            BusFrame::Lvdt(Triple {
+                counter: 3,
+                mv: [1234, 0, 5000],
+            }),
+            BusFrame::HeadPressure(Triple {
+                counter: 15,
+                mv: [10_000, 42, 7],
+            }),
+            BusFrame::RodPressure(Triple {
+                counter: 0,
+                mv: [1, 2, 3],
+            }),
+            BusFrame::Swing(SwingFrame {
+                counter: 9,
+                encoder_mv: 2500,
+                ecu_status: 0b101,
+                ecu_time_ms: 65_000,
+            }),
+            BusFrame::Brake(BrakeCommand {
+                counter: 7,
+                level: 2,
+                brake: true,
+                decel_mrad_s2: 1500,
+                fault_reasons: 0x21,
+                cycle: 4242,
+            }),
+            BusFrame::Heartbeat(SafetyHeartbeat {
+                counter: 12,
+                state: 1,
+                cycle: 0xDEAD_BEEF,
+            }),
         ]
     }
 
@@ -493,7 +539,14 @@ mod tests {
         for f in samples() {
             let mut raw = f.encode();
             raw.len = 5;
-            assert!(matches!(BusFrame::decode(&raw), Err(CanDecodeError::WrongLength { len: 5, expected: 8, .. })));
+            assert!(matches!(
+                BusFrame::decode(&raw),
+                Err(CanDecodeError::WrongLength {
+                    len: 5,
+                    expected: 8,
+                    ..
+                })
+            ));
         }
     }
 
@@ -518,20 +571,48 @@ mod tests {
     fn frame_on_wrong_id_fails_crc() {
         let mut raw = samples()[1].encode();
         raw.id = id::MACHINE_PRESSURE_ROD;
-        assert!(matches!(BusFrame::decode(&raw), Err(CanDecodeError::Crc { .. })));
+        assert!(matches!(
+            BusFrame::decode(&raw),
+            Err(CanDecodeError::Crc { .. })
+        ));
         raw.id = 0x555;
-        assert_eq!(BusFrame::decode(&raw), Err(CanDecodeError::UnknownId { id: 0x555 }));
+        assert_eq!(
+            BusFrame::decode(&raw),
+            Err(CanDecodeError::UnknownId { id: 0x555 })
+        );
     }
 
     #[test]
     fn signal_not_available_is_refused() {
-        let raw = BusFrame::Lvdt(Triple { counter: 1, mv: [100, SNA_MV, 100] }).encode();
+        let raw = BusFrame::Lvdt(Triple {
+            counter: 1,
+            mv: [100, SNA_MV, 100],
+        })
+        .encode();
         assert_eq!(
             BusFrame::decode(&raw),
-            Err(CanDecodeError::SignalRange { id: id::MACHINE_LVDT, signal: "ArmLvdt", raw: 0xFFFF, min: 0, max: 5000 })
+            Err(CanDecodeError::SignalRange {
+                id: id::MACHINE_LVDT,
+                signal: "ArmLvdt",
+                raw: 0xFFFF,
+                min: 0,
+                max: 5000
+            })
         );
-        let raw = BusFrame::Swing(SwingFrame { counter: 1, encoder_mv: 300, ecu_status: 0, ecu_time_ms: 0 }).encode();
-        assert!(matches!(BusFrame::decode(&raw), Err(CanDecodeError::SignalRange { signal: "SwingEncoder", .. })));
+        let raw = BusFrame::Swing(SwingFrame {
+            counter: 1,
+            encoder_mv: 300,
+            ecu_status: 0,
+            ecu_time_ms: 0,
+        })
+        .encode();
+        assert!(matches!(
+            BusFrame::decode(&raw),
+            Err(CanDecodeError::SignalRange {
+                signal: "SwingEncoder",
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -542,7 +623,13 @@ mod tests {
         assert_eq!(c.check(0), CounterStatus::Ok, "wraps 15 → 0");
         assert_eq!(c.check(0), CounterStatus::Repeated);
         assert_eq!(c.check(3), CounterStatus::OkSomeLost { lost: 2 });
-        assert_eq!(c.check(9), CounterStatus::WrongSequence { expected: 4, received: 9 });
+        assert_eq!(
+            c.check(9),
+            CounterStatus::WrongSequence {
+                expected: 4,
+                received: 9
+            }
+        );
         assert_eq!(c.check(10), CounterStatus::Ok);
     }
 }

@@ -38,7 +38,11 @@ pub enum ConfigError {
 
 /// Linear voltage calibration of an LVDT (eq. 3-1).
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct LvdtCal {
     /// Output at the retracted end, V.
     pub v_min: f32,
@@ -50,7 +54,11 @@ pub struct LvdtCal {
 
 /// Linear calibration of the pressure transmitters (0-10 V → 0-600 bar).
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct PressureCal {
     /// Output at 0 bar, V.
     pub v_min: f32,
@@ -62,7 +70,11 @@ pub struct PressureCal {
 
 /// Calibration of the swing encoder (0.5-4.5 V over 360°).
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct SwingCal {
     /// Output at 0°, V.
     pub v_min: f32,
@@ -76,7 +88,11 @@ pub struct SwingCal {
 
 /// Hydraulic cylinder of one link (areas for eq. 3-2).
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct CylinderCal {
     /// Piston (bore) diameter, m.
     pub bore_m: f32,
@@ -92,7 +108,11 @@ pub struct CylinderCal {
 
 /// Per-link triple in the order boom, arm, bucket.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct PerLink<T> {
     /// Boom.
     pub boom: T,
@@ -111,7 +131,11 @@ impl<T: Copy> PerLink<T> {
 
 /// Transducer calibration.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct SensorCal {
     /// LVDTs.
     pub lvdt: PerLink<LvdtCal>,
@@ -123,7 +147,11 @@ pub struct SensorCal {
 
 /// Link lengths and joint limits (thesis 3.3.1).
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct LinkGeometry {
     /// Link length, m.
     pub length_m: f32,
@@ -133,7 +161,11 @@ pub struct LinkGeometry {
 
 /// Machine geometry; the four-bar dimensions of table 5.1 are used by the kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct Geometry {
     /// Boom, arm and bucket.
     pub links: PerLink<LinkGeometry>,
@@ -147,7 +179,11 @@ pub struct Geometry {
 
 /// Lengths of table 5.1, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 #[allow(missing_docs)]
 pub struct Table51Lengths {
     pub fb: f32,
@@ -163,7 +199,11 @@ pub struct Table51Lengths {
 
 /// Angles of table 5.1, degrees.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 #[allow(missing_docs)]
 pub struct Table51Angles {
     pub alpha_b: f32,
@@ -176,7 +216,11 @@ pub struct Table51Angles {
 
 /// One machine's configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct MachineConfig {
     /// Geometry.
     pub geometry: Geometry,
@@ -245,7 +289,9 @@ impl MachineConfig {
             positive("geometry.table_5_1_m", v)?;
         }
         let a = &g.table_5_1_deg;
-        for v in [a.alpha_b, a.beta_b, a.alpha_a, a.beta_a, a.alpha_k, a.beta_k] {
+        for v in [
+            a.alpha_b, a.beta_b, a.alpha_a, a.beta_a, a.alpha_k, a.beta_k,
+        ] {
             if !(v.is_finite() && (0.0..=360.0).contains(&v)) {
                 return Err(ConfigError::Invalid {
                     field: "geometry.table_5_1_deg",
@@ -277,7 +323,11 @@ impl MachineConfig {
             ordered("sensors.lvdt.v_min/v_max", l.v_min, l.v_max)?;
             positive("sensors.lvdt.stroke_max_m", l.stroke_max_m)?;
         }
-        ordered("sensors.pressure.v_min/v_max", s.pressure.v_min, s.pressure.v_max)?;
+        ordered(
+            "sensors.pressure.v_min/v_max",
+            s.pressure.v_min,
+            s.pressure.v_max,
+        )?;
         positive("sensors.pressure.p_max_bar", s.pressure.p_max_bar)?;
         ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;

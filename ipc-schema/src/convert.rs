@@ -103,7 +103,9 @@ pub enum MachineFrameError {
         status: CounterStatus,
     },
     /// The cycle's frames carry different counters (a frame of the cycle was lost).
-    #[error("machine-state frames of one cycle disagree: counter {first} then {other}; cycle dropped")]
+    #[error(
+        "machine-state frames of one cycle disagree: counter {first} then {other}; cycle dropped"
+    )]
     MixedCycle {
         /// Counter of the cycle's first frame.
         first: u8,
@@ -224,8 +226,14 @@ impl MachineStateDecoder {
                 continue;
             };
             let stroke = lvdt_stroke_m(l, mv_to_volts(self.lvdt.get(i).copied().unwrap_or(0)));
-            let ph = pressure_pa(&s.pressure, mv_to_volts(self.head.get(i).copied().unwrap_or(0)));
-            let pr = pressure_pa(&s.pressure, mv_to_volts(self.rod.get(i).copied().unwrap_or(0)));
+            let ph = pressure_pa(
+                &s.pressure,
+                mv_to_volts(self.head.get(i).copied().unwrap_or(0)),
+            );
+            let pr = pressure_pa(
+                &s.pressure,
+                mv_to_volts(self.rod.get(i).copied().unwrap_or(0)),
+            );
             if let Some(v) = m.stroke_m.get_mut(i) {
                 *v = stroke;
             }
@@ -268,18 +276,38 @@ impl MachineStateDecoder {
     }
 }
 
+/// Physical values of one ECU cycle, as the transducers measure them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MachineCycle {
+    /// Cylinder strokes (boom, arm, bucket), m.
+    pub stroke_m: [f32; 3],
+    /// Head-side pressures, Pa.
+    pub head_pa: [f32; 3],
+    /// Rod-side pressures, Pa.
+    pub rod_pa: [f32; 3],
+    /// Swing angle, rad.
+    pub swing_rad: f32,
+    /// `can::ecu_status` bits.
+    pub ecu_status: u8,
+    /// ECU time, ms (wrapping).
+    pub ecu_time_ms: u16,
+}
+
 /// Encodes one ECU cycle (the four machine-state frames) from physical values; used by hil's
 /// ECU simulator and by tests. `counter` is the cycle's alive counter.
 pub fn encode_machine_cycle(
     cfg: &MachineConfig,
     counter: u8,
-    stroke_m: [f32; 3],
-    head_pa: [f32; 3],
-    rod_pa: [f32; 3],
-    swing_angle_rad: f32,
-    ecu_status: u8,
-    ecu_time_ms: u16,
+    cycle: &MachineCycle,
 ) -> [RawFrame; 4] {
+    let MachineCycle {
+        stroke_m,
+        head_pa,
+        rod_pa,
+        swing_rad: swing_angle_rad,
+        ecu_status,
+        ecu_time_ms,
+    } = *cycle;
     let s = &cfg.sensors;
     let lv = s.lvdt.as_array();
     let mut lvdt = [0u16; 3];
@@ -290,9 +318,21 @@ pub fn encode_machine_cycle(
     let rod = rod_pa.map(|p| volts_to_mv(pressure_volts(&s.pressure, p)));
     let c = counter & 0x0F;
     [
-        BusFrame::Lvdt(can::Triple { counter: c, mv: lvdt }).encode(),
-        BusFrame::HeadPressure(can::Triple { counter: c, mv: head }).encode(),
-        BusFrame::RodPressure(can::Triple { counter: c, mv: rod }).encode(),
+        BusFrame::Lvdt(can::Triple {
+            counter: c,
+            mv: lvdt,
+        })
+        .encode(),
+        BusFrame::HeadPressure(can::Triple {
+            counter: c,
+            mv: head,
+        })
+        .encode(),
+        BusFrame::RodPressure(can::Triple {
+            counter: c,
+            mv: rod,
+        })
+        .encode(),
         BusFrame::Swing(can::SwingFrame {
             counter: c,
             encoder_mv: volts_to_mv(swing_volts(&s.swing, swing_angle_rad)),
@@ -316,7 +356,10 @@ mod tests {
         let c = cfg();
         // 0.5 m / (5 V − 0 V) × 2.5 V = 0.25 m
         assert!((lvdt_stroke_m(&c.sensors.lvdt.boom, 2.5) - 0.25).abs() < 1e-6);
-        assert!(lvdt_stroke_m(&c.sensors.lvdt.boom, 5.5).is_nan(), "beyond the sensor: fault");
+        assert!(
+            lvdt_stroke_m(&c.sensors.lvdt.boom, 5.5).is_nan(),
+            "beyond the sensor: fault"
+        );
     }
 
     #[test]
@@ -343,16 +386,14 @@ mod tests {
     fn assemble_cycle_round_trip() {
         let c = cfg();
         let mut d = MachineStateDecoder::new(c, 2);
-        let frames = encode_machine_cycle(
-            &c,
-            5,
-            [0.1, 0.2, 0.3],
-            [100e5, 50e5, 0.0],
-            [10e5, 0.0, 600e5],
-            1.0,
-            0,
-            0,
-        );
+        let cyc = MachineCycle {
+            stroke_m: [0.1, 0.2, 0.3],
+            head_pa: [100e5, 50e5, 0.0],
+            rod_pa: [10e5, 0.0, 600e5],
+            swing_rad: 1.0,
+            ..Default::default()
+        };
+        let frames = encode_machine_cycle(&c, 5, &cyc);
         let mut out = None;
         for (k, f) in frames.iter().enumerate() {
             out = d.push(f, 1_000 + k as u64).expect("valid");
@@ -364,25 +405,45 @@ mod tests {
         assert_eq!(m.alive_counter, 5);
         assert_eq!(m.header.time_of_validity_ns, 1_000);
         // next cycle 10 ms later, swung by 0.01 rad → 1 rad/s
-        let frames = encode_machine_cycle(&c, 6, [0.1; 3], [0.0; 3], [0.0; 3], 1.01, 0, 10);
+        let cyc = MachineCycle {
+            stroke_m: [0.1; 3],
+            swing_rad: 1.01,
+            ecu_time_ms: 10,
+            ..Default::default()
+        };
+        let frames = encode_machine_cycle(&c, 6, &cyc);
         let mut out = None;
         for f in &frames {
             out = d.push(f, 10_001_000).expect("valid");
         }
         let m = out.expect("complete");
-        assert!((m.swing_rate_rad_s - 1.0).abs() < 0.2, "{}", m.swing_rate_rad_s);
+        assert!(
+            (m.swing_rate_rad_s - 1.0).abs() < 0.2,
+            "{}",
+            m.swing_rate_rad_s
+        );
     }
 
     #[test]
     fn counter_jump_and_mixed_cycle_are_named() {
         let c = cfg();
         let mut d = MachineStateDecoder::new(c, 1);
-        let a = encode_machine_cycle(&c, 1, [0.1; 3], [0.0; 3], [0.0; 3], 0.0, 0, 0);
-        let b = encode_machine_cycle(&c, 9, [0.1; 3], [0.0; 3], [0.0; 3], 0.0, 0, 0);
+        let cyc = MachineCycle {
+            stroke_m: [0.1; 3],
+            ..Default::default()
+        };
+        let a = encode_machine_cycle(&c, 1, &cyc);
+        let b = encode_machine_cycle(&c, 9, &cyc);
         assert_eq!(d.push(&a[0], 0), Ok(None));
-        assert!(matches!(d.push(&b[0], 0), Err(MachineFrameError::Counter { id: 0x100, .. })));
+        assert!(matches!(
+            d.push(&b[0], 0),
+            Err(MachineFrameError::Counter { id: 0x100, .. })
+        ));
         let mut d = MachineStateDecoder::new(c, 15);
         assert_eq!(d.push(&a[0], 0), Ok(None));
-        assert!(matches!(d.push(&b[1], 0), Err(MachineFrameError::MixedCycle { first: 1, other: 9 })));
+        assert!(matches!(
+            d.push(&b[1], 0),
+            Err(MachineFrameError::MixedCycle { first: 1, other: 9 })
+        ));
     }
 }

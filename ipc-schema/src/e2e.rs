@@ -346,7 +346,10 @@ mod tests {
             }
         );
         // 2 ms in the future: wrong clock
-        assert!(matches!(c.check(&hb(2, 3_000_000), 1_000), E2eStatus::Stale { .. }));
+        assert!(matches!(
+            c.check(&hb(2, 3_000_000), 1_000),
+            E2eStatus::Stale { .. }
+        ));
         assert_eq!(c.check(&hb(3, 1_000), 1_050), E2eStatus::Ok);
     }
 }

@@ -473,7 +473,13 @@ impl SafetyStatus {
         }
         let wa = &self.working_area;
         validate::in_range("working_area.max_reach_m", 0, wa.max_reach_m, 0.0, 50.0)?;
-        validate::in_range("working_area.actual_reach_m", 0, wa.actual_reach_m, 0.0, 50.0)?;
+        validate::in_range(
+            "working_area.actual_reach_m",
+            0,
+            wa.actual_reach_m,
+            0.0,
+            50.0,
+        )?;
         validate::in_range(
             "working_area.predicted_reach_m",
             0,
@@ -622,9 +628,21 @@ impl MapReport {
     fn check(&self) -> Result<(), ValidationError> {
         validate::count("rows", u32::from(self.rows), MAP_GRID_SIDE)?;
         validate::count("cols", u32::from(self.cols), MAP_GRID_SIDE)?;
-        validate::in_range("excavated_volume_m3", 0, self.excavated_volume_m3, -1e4, 1e4)?;
+        validate::in_range(
+            "excavated_volume_m3",
+            0,
+            self.excavated_volume_m3,
+            -1e4,
+            1e4,
+        )?;
         validate::in_range("bucket_volume_m3", 0, self.bucket_volume_m3, 0.0, 100.0)?;
-        validate::in_range("cumulative_volume_m3", 0, self.cumulative_volume_m3, -1e6, 1e6)?;
+        validate::in_range(
+            "cumulative_volume_m3",
+            0,
+            self.cumulative_volume_m3,
+            -1e6,
+            1e6,
+        )?;
         validate::in_range("progress_ratio", 0, self.progress_ratio, -10.0, 10.0)?;
         validate::in_range("grid_origin_x_m", 0, self.grid_origin_x_m, -1e4, 1e4)?;
         validate::in_range("grid_origin_y_m", 0, self.grid_origin_y_m, -1e4, 1e4)?;
@@ -767,7 +785,11 @@ mod tests {
         m.stroke_m[1] = 0.7;
         assert!(matches!(
             m.validate(),
-            Err(ValidationError::OutOfRange { field: "stroke_m", index: 1, .. })
+            Err(ValidationError::OutOfRange {
+                field: "stroke_m",
+                index: 1,
+                ..
+            })
         ));
         let mut s = zeroed_status();
         assert_eq!(s.validate(), Ok(()));

@@ -72,7 +72,14 @@ macro_rules! topic {
 topic!(
     msg::LidarFrame,
     "lidar_cloud",
-    Qos { history: 0, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 4, max_lost: 10, max_age_ns: 500 * MS },
+    Qos {
+        history: 0,
+        subscriber_buffer: 2,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_lost: 10,
+        max_age_ns: 500 * MS
+    },
     lidar_cloud,
     "LiDAR clouds, perception → mapping and recorder. Buffer 2: mapping may skip frames."
 );
@@ -86,35 +93,70 @@ topic!(
 topic!(
     msg::MachineState,
     "machine_state",
-    Qos { history: 0, subscriber_buffer: 8, max_publishers: 2, max_subscribers: 8, max_lost: 2, max_age_ns: 30 * MS },
+    Qos {
+        history: 0,
+        subscriber_buffer: 8,
+        max_publishers: 2,
+        max_subscribers: 8,
+        max_lost: 2,
+        max_age_ns: 30 * MS
+    },
     machine_state,
     "Decoded machine state (from CAN), for processes that do not read the bus themselves."
 );
 topic!(
     msg::SafetyStatus,
     "safety_status",
-    Qos { history: 0, subscriber_buffer: 8, max_publishers: 1, max_subscribers: 8, max_lost: 10, max_age_ns: 100 * MS },
+    Qos {
+        history: 0,
+        subscriber_buffer: 8,
+        max_publishers: 1,
+        max_subscribers: 8,
+        max_lost: 10,
+        max_age_ns: 100 * MS
+    },
     safety_status,
     "Safety status, safety-core → recorder, HMI, hil."
 );
 topic!(
     msg::StereoCloud,
     "stereo_cloud",
-    Qos { history: 0, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 4, max_lost: 30, max_age_ns: 1_000 * MS },
+    Qos {
+        history: 0,
+        subscriber_buffer: 2,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_lost: 30,
+        max_age_ns: 1_000 * MS
+    },
     stereo_cloud,
     "Dense stereo ground cloud, camera driver → mapping."
 );
 topic!(
     msg::MapReport,
     "map_report",
-    Qos { history: 1, subscriber_buffer: 2, max_publishers: 1, max_subscribers: 8, max_lost: 1_000, max_age_ns: 60_000 * MS },
+    Qos {
+        history: 1,
+        subscriber_buffer: 2,
+        max_publishers: 1,
+        max_subscribers: 8,
+        max_lost: 1_000,
+        max_age_ns: 60_000 * MS
+    },
     map_report,
     "Elevation map and volume report, mapping → recorder, HMI."
 );
 topic!(
     msg::Heartbeat,
     "heartbeat",
-    Qos { history: 0, subscriber_buffer: 32, max_publishers: 8, max_subscribers: 8, max_lost: 10, max_age_ns: 1_000 * MS },
+    Qos {
+        history: 0,
+        subscriber_buffer: 32,
+        max_publishers: 8,
+        max_subscribers: 8,
+        max_lost: 10,
+        max_age_ns: 1_000 * MS
+    },
     heartbeat,
     "Process heartbeats, every process → launcher, hil. Several publishers: check per source."
 );
@@ -398,10 +440,13 @@ impl<M: Topic> TopicPublisher<M> {
         publish_time_ns: u64,
         fill: impl FnOnce(&mut M),
     ) -> Result<u64, PublishError> {
-        let mut sample = self.publisher.loan_uninit().map_err(|e| PublishError::Loan {
-            service: M::NAME,
-            reason: err_str(e),
-        })?;
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| PublishError::Loan {
+                service: M::NAME,
+                reason: err_str(e),
+            })?;
         // SAFETY: `M: Message` requires `bytemuck::Pod`, whose derive proves that every field is
         // plain data for which the all-zero bit pattern is a valid value; the pointer comes
         // from iceoryx2's loan and points to exactly one `M` of properly aligned memory.
@@ -440,10 +485,13 @@ impl<M: Topic> TopicPublisher<M> {
     /// tests that must put corrupt messages on the wire. Never use it in a process.
     #[doc(hidden)]
     pub fn send_raw_for_tests(&mut self, payload: &M) -> Result<(), PublishError> {
-        let sample = self.publisher.loan_uninit().map_err(|e| PublishError::Loan {
-            service: M::NAME,
-            reason: err_str(e),
-        })?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| PublishError::Loan {
+                service: M::NAME,
+                reason: err_str(e),
+            })?;
         let sample = sample.write_payload(*payload);
         sample.send().map_err(|e| PublishError::Send {
             service: M::NAME,
@@ -526,7 +574,10 @@ impl<M: Topic> TopicSubscriber<M> {
         let slot = usize::from(payload.header().source).min(SOURCE_SLOTS - 1);
         let e2e = match checkers.get_mut(slot) {
             Some(c) => c.check(payload, now_ns),
-            None => E2eStatus::WrongSequence { expected: 0, received: payload.header().sequence },
+            None => E2eStatus::WrongSequence {
+                expected: 0,
+                received: payload.header().sequence,
+            },
         };
         self.checkers.set(checkers);
         let validation = payload.validate();
@@ -593,7 +644,12 @@ impl ProcessHeartbeat {
 
     /// Publishes a heartbeat stamped `now_ns`.
     pub fn beat(&mut self, now_ns: u64, state: msg::ProcessState) -> Result<u64, PublishError> {
-        let (process, cycles, max, last) = (self.process, self.cycles, self.max_cycle_ns, self.last_cycle_ns);
+        let (process, cycles, max, last) = (
+            self.process,
+            self.cycles,
+            self.max_cycle_ns,
+            self.last_cycle_ns,
+        );
         self.publisher.publish(now_ns, now_ns, |m| {
             m.process = process as u8;
             m.state = state as u8;

@@ -9,7 +9,11 @@ use ipc_schema::transport::{self, Ipc, ProcessHeartbeat, Topic, TopicSubscriber}
 use mapping::InputCounts;
 
 #[derive(Parser, Debug)]
-#[command(name = "mapping", version, about = "Ground mapping and excavation progress")]
+#[command(
+    name = "mapping",
+    version,
+    about = "Ground mapping and excavation progress"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -50,7 +54,10 @@ fn drain<M: Topic>(sub: &TopicSubscriber<M>, now: u64, ok: &mut u64, rejected: &
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run { namespace, duration_s } = Cli::parse().cmd;
+    let Cmd::Run {
+        namespace,
+        duration_s,
+    } = Cli::parse().cmd;
     let ipc = Ipc::open("mapping", &namespace)?;
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;

@@ -8,7 +8,11 @@ use ipc_schema::msg::ProcessKind;
 use ipc_schema::transport::{self, Ipc, ProcessHeartbeat};
 
 #[derive(Parser, Debug)]
-#[command(name = "perception", version, about = "VLP-16 perception for the excavator")]
+#[command(
+    name = "perception",
+    version,
+    about = "VLP-16 perception for the excavator"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -29,12 +33,18 @@ enum Cmd {
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run { namespace, duration_s } = Cli::parse().cmd;
+    let Cmd::Run {
+        namespace,
+        duration_s,
+    } = Cli::parse().cmd;
     let ipc = Ipc::open("perception", &namespace)?;
     let _detections = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
     let _cloud = transport::lidar_cloud(&ipc)?.publisher(SourceId::Perception)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
-    log::info!("endpoints open ({:?}); no LiDAR pipeline in this build yet", perception::PUBLISHES);
+    log::info!(
+        "endpoints open ({:?}); no LiDAR pipeline in this build yet",
+        perception::PUBLISHES
+    );
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(100), stop_at, |_| {});
     log::info!("stopping ({end:?})");

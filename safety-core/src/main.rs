@@ -6,6 +6,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use core::time::Duration;
+use iceoryx2::prelude::*;
 use ipc_schema::bus::{self, BusChoice, CanBus, IdFilter};
 use ipc_schema::can;
 use ipc_schema::clock::monotonic_ns;
@@ -13,13 +14,18 @@ use ipc_schema::config::MachineConfig;
 use ipc_schema::convert::{MachineFrameError, MachineStateDecoder};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{DetectionList, ProcessKind, ProcessState, SafetyStatus};
-use ipc_schema::transport::{self, Ipc, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber};
-use iceoryx2::prelude::*;
+use ipc_schema::transport::{
+    self, Ipc, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
+};
 use safety_core::{CoreConfig, SafetyCore};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
-#[command(name = "safety-core", version, about = "Deterministic predictive safety for the excavator")]
+#[command(
+    name = "safety-core",
+    version,
+    about = "Deterministic predictive safety for the excavator"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -67,7 +73,10 @@ impl Shell {
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
             match detections.receive(now) {
                 Ok(Some(d)) => match d.accepted() {
-                    Ok(m) => self.core.monitor_mut().detections_ok(m.header.time_of_validity_ns),
+                    Ok(m) => self
+                        .core
+                        .monitor_mut()
+                        .detections_ok(m.header.time_of_validity_ns),
                     Err(Rejection::E2e(s)) => {
                         log::warn!("detections rejected: {s}");
                         self.core.monitor_mut().detections_e2e_failed(now);
@@ -88,10 +97,14 @@ impl Shell {
         for _ in 0..MAX_FRAMES_PER_CYCLE {
             match self.bus.receive(Duration::ZERO) {
                 Ok(Some(frame)) => match self.decoder.push(&frame, now) {
-                    Ok(Some(m)) => self.core.monitor_mut().machine_state_ok(m.header.time_of_validity_ns),
+                    Ok(Some(m)) => self
+                        .core
+                        .monitor_mut()
+                        .machine_state_ok(m.header.time_of_validity_ns),
                     Ok(None) => {}
                     Err(e @ MachineFrameError::Invalid(_))
-                    | Err(e @ MachineFrameError::Decode(can::CanDecodeError::SignalRange { .. })) => {
+                    | Err(e @ MachineFrameError::Decode(can::CanDecodeError::SignalRange { .. })) =>
+                    {
                         log::warn!("machine state: {e}");
                         self.core.monitor_mut().input_invalid(now);
                     }
@@ -131,8 +144,12 @@ impl Shell {
         }
         let end = monotonic_ns();
         self.heartbeat.cycle_done(end.saturating_sub(start));
-        if d.cycle % HEARTBEAT_EVERY_CYCLES == 0 {
-            let state = if d.fault_reasons == 0 { ProcessState::Running } else { ProcessState::Degraded };
+        if d.cycle.is_multiple_of(HEARTBEAT_EVERY_CYCLES) {
+            let state = if d.fault_reasons == 0 {
+                ProcessState::Running
+            } else {
+                ProcessState::Degraded
+            };
             if let Err(e) = self.heartbeat.beat(end, state) {
                 log::error!("{e}");
             }
@@ -142,7 +159,12 @@ impl Shell {
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run { namespace, can, config, duration_s } = Cli::parse().cmd;
+    let Cmd::Run {
+        namespace,
+        can,
+        config,
+        duration_s,
+    } = Cli::parse().cmd;
     let machine = match &config {
         Some(p) => MachineConfig::load(p)?,
         None => MachineConfig::thesis_default()?,

@@ -113,7 +113,10 @@ mod tests {
     #[test]
     fn staleness_per_input() {
         let mut m = InputMonitor::new(MonitorConfig::default());
-        assert_eq!(m.faults(0), fault::DETECTIONS_STALE | fault::MACHINE_STATE_STALE);
+        assert_eq!(
+            m.faults(0),
+            fault::DETECTIONS_STALE | fault::MACHINE_STATE_STALE
+        );
         m.detections_ok(100 * MS);
         m.machine_state_ok(100 * MS);
         assert_eq!(m.faults(120 * MS), 0);
@@ -133,7 +136,10 @@ mod tests {
         m.machine_state_ok(0);
         m.machine_state_e2e_failed(5 * MS);
         m.input_invalid(5 * MS);
-        assert_eq!(m.faults(10 * MS), fault::MACHINE_STATE_E2E | fault::INPUT_INVALID);
+        assert_eq!(
+            m.faults(10 * MS),
+            fault::MACHINE_STATE_E2E | fault::INPUT_INVALID
+        );
         m.machine_state_ok(200 * MS);
         m.detections_ok(200 * MS);
         assert_eq!(m.faults(210 * MS), 0, "fault released after the hold time");

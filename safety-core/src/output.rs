@@ -64,8 +64,8 @@ impl CanOutputs {
             cycle: (cycle & 0xFFFF_FFFF) as u32,
         })
         .encode();
-        self.brake_counter = (self.brake_counter + 1) & 0x0F;
-        self.heartbeat_counter = (self.heartbeat_counter + 1) & 0x0F;
+        self.brake_counter = self.brake_counter.wrapping_add(1) & 0x0F;
+        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1) & 0x0F;
         (b, h)
     }
 }

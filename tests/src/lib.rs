@@ -13,7 +13,12 @@ use std::sync::OnceLock;
 
 /// A namespace no other test (or stack) uses.
 pub fn unique_namespace(tag: &str) -> String {
-    format!("t{}{}{}", tag, std::process::id(), ipc_schema::clock::monotonic_ns() % 1_000_000_007)
+    format!(
+        "t{}{}{}",
+        tag,
+        std::process::id(),
+        ipc_schema::clock::monotonic_ns() % 1_000_000_007
+    )
 }
 
 /// Path of a workspace binary (`safety-core`, `perception`, `mapping`, `hil`), built once on
@@ -32,7 +37,11 @@ pub fn workspace_bin(name: &str) -> PathBuf {
             // The host built them before starting the VM; the guest's view is read-only.
             return Ok(dir);
         }
-        let profile = dir.file_name().and_then(|s| s.to_str()).unwrap_or("debug").to_string();
+        let profile = dir
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or("debug")
+            .to_string();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = std::process::Command::new(cargo);
         cmd.args(["build", "--workspace", "--bins"]);
@@ -40,7 +49,9 @@ pub fn workspace_bin(name: &str) -> PathBuf {
             cmd.arg("--release");
         }
         cmd.current_dir(env!("CARGO_MANIFEST_DIR"));
-        let out = cmd.status().map_err(|e| format!("cannot run cargo build: {e}"))?;
+        let out = cmd
+            .status()
+            .map_err(|e| format!("cannot run cargo build: {e}"))?;
         if !out.success() {
             return Err("cargo build --workspace --bins failed".into());
         }
@@ -63,7 +74,7 @@ pub fn fill_lidar(m: &mut LidarFrame, seq: u64) {
     m.revolution = seq as u32;
     m.point_count = n as u32;
     m.start_azimuth_rad = 0.0;
-    m.end_azimuth_rad = 6.28;
+    m.end_azimuth_rad = 6.2;
     m.kind = FrameKind::Revolution as u8;
     m.frame = CoordFrame::Sensor as u8;
     m.return_mode = 0x37;
@@ -86,7 +97,16 @@ pub fn fill_detections(m: &mut DetectionList, seq: u64) {
     m.count = n as u32;
     for (i, b) in m.boxes.iter_mut().take(n).enumerate() {
         let k = i as f32 + seq as f32 * 0.1;
-        *b = Detection { x_m: k % 50.0, y_m: -(k % 30.0), z_m: 0.9, l_m: 0.5, w_m: 0.5, h_m: 1.8, point_count: 40 + i as u32, yaw_rad: 0.1 };
+        *b = Detection {
+            x_m: k % 50.0,
+            y_m: -(k % 30.0),
+            z_m: 0.9,
+            l_m: 0.5,
+            w_m: 0.5,
+            h_m: 1.8,
+            point_count: 40 + i as u32,
+            yaw_rad: 0.1,
+        };
     }
 }
 
@@ -109,7 +129,13 @@ pub fn fill_status(m: &mut SafetyStatus, seq: u64) {
     m.predicted_level = SafetyLevel::Emergency as u8;
     m.brake_request = 1;
     m.fault_reasons = fault::NO_ANALYSIS;
-    m.working_area = WorkingArea { max_reach_m: 2.9, actual_reach_m: 2.1, predicted_reach_m: 2.5, swing_rad: 0.3, predicted_swing_rad: 0.6 };
+    m.working_area = WorkingArea {
+        max_reach_m: 2.9,
+        actual_reach_m: 2.1,
+        predicted_reach_m: 2.5,
+        swing_rad: 0.3,
+        predicted_swing_rad: 0.6,
+    };
     let n = (seq as usize % TRACK_CAPACITY) + 1;
     m.track_count = n as u32;
     for (i, t) in m.tracks.iter_mut().take(n).enumerate() {
@@ -135,7 +161,12 @@ pub fn fill_stereo(m: &mut StereoCloud, seq: u64) {
     m.point_count = n as u32;
     for (i, p) in m.points.iter_mut().take(n).enumerate() {
         let k = (i as u64 ^ seq) as f32;
-        *p = StereoPoint { x_m: (k * 0.001) % 5.0, y_m: (k * 0.003) % 5.0, z_m: -0.2, rgba: 0x8040_20FF ^ i as u32 };
+        *p = StereoPoint {
+            x_m: (k * 0.001) % 5.0,
+            y_m: (k * 0.003) % 5.0,
+            z_m: -0.2,
+            rgba: 0x8040_20FF ^ i as u32,
+        };
     }
 }
 
@@ -170,7 +201,11 @@ pub fn fill_heartbeat(m: &mut Heartbeat, seq: u64) {
 }
 
 /// Checks that `got` has exactly the content `fill(seq)` gives (header aside).
-pub fn same_body<M: ipc_schema::Message>(got: &M, fill: impl FnOnce(&mut M, u64), seq: u64) -> bool {
+pub fn same_body<M: ipc_schema::Message>(
+    got: &M,
+    fill: impl FnOnce(&mut M, u64),
+    seq: u64,
+) -> bool {
     let mut want: Box<M> = bytemuck::allocation::zeroed_box();
     fill(&mut want, seq);
     let n = got.used_len();

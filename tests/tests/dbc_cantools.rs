@@ -27,9 +27,11 @@ fn signals(f: &BusFrame) -> (String, Vec<(String, f64)>) {
             ["BoomHeadPressure", "ArmHeadPressure", "BucketHeadPressure"],
             t,
         ),
-        BusFrame::RodPressure(t) => {
-            triple("MachinePressureRod", ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"], t)
-        }
+        BusFrame::RodPressure(t) => triple(
+            "MachinePressureRod",
+            ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"],
+            t,
+        ),
         BusFrame::Swing(s) => (
             "MachineSwing".into(),
             vec![
@@ -63,17 +65,61 @@ fn signals(f: &BusFrame) -> (String, Vec<(String, f64)>) {
 
 fn samples() -> Vec<BusFrame> {
     let mut v = Vec::new();
-    for (k, mv) in [[0u16, 0, 0], [5000, 2500, 1], [1234, 4321, 4999]].iter().enumerate() {
-        v.push(BusFrame::Lvdt(Triple { counter: k as u8 * 7, mv: *mv }));
+    for (k, mv) in [[0u16, 0, 0], [5000, 2500, 1], [1234, 4321, 4999]]
+        .iter()
+        .enumerate()
+    {
+        v.push(BusFrame::Lvdt(Triple {
+            counter: k as u8 * 7,
+            mv: *mv,
+        }));
     }
-    v.push(BusFrame::HeadPressure(Triple { counter: 15, mv: [10_000, 0, 5_555] }));
-    v.push(BusFrame::RodPressure(Triple { counter: 8, mv: [1, 9_999, 3_000] }));
-    v.push(BusFrame::Swing(SwingFrame { counter: 0, encoder_mv: 500, ecu_status: 0, ecu_time_ms: 0 }));
-    v.push(BusFrame::Swing(SwingFrame { counter: 13, encoder_mv: 4500, ecu_status: 7, ecu_time_ms: 65_535 }));
-    v.push(BusFrame::Brake(BrakeCommand { counter: 3, level: 2, brake: true, decel_mrad_s2: 65_534, fault_reasons: 0xFF, cycle: 65_535 }));
-    v.push(BusFrame::Brake(BrakeCommand { counter: 4, level: 0, brake: false, decel_mrad_s2: 0, fault_reasons: 0, cycle: 0 }));
-    v.push(BusFrame::Heartbeat(SafetyHeartbeat { counter: 9, state: 3, cycle: u32::MAX }));
-    v.push(BusFrame::Heartbeat(SafetyHeartbeat { counter: 10, state: 1, cycle: 123_456 }));
+    v.push(BusFrame::HeadPressure(Triple {
+        counter: 15,
+        mv: [10_000, 0, 5_555],
+    }));
+    v.push(BusFrame::RodPressure(Triple {
+        counter: 8,
+        mv: [1, 9_999, 3_000],
+    }));
+    v.push(BusFrame::Swing(SwingFrame {
+        counter: 0,
+        encoder_mv: 500,
+        ecu_status: 0,
+        ecu_time_ms: 0,
+    }));
+    v.push(BusFrame::Swing(SwingFrame {
+        counter: 13,
+        encoder_mv: 4500,
+        ecu_status: 7,
+        ecu_time_ms: 65_535,
+    }));
+    v.push(BusFrame::Brake(BrakeCommand {
+        counter: 3,
+        level: 2,
+        brake: true,
+        decel_mrad_s2: 65_534,
+        fault_reasons: 0xFF,
+        cycle: 65_535,
+    }));
+    v.push(BusFrame::Brake(BrakeCommand {
+        counter: 4,
+        level: 0,
+        brake: false,
+        decel_mrad_s2: 0,
+        fault_reasons: 0,
+        cycle: 0,
+    }));
+    v.push(BusFrame::Heartbeat(SafetyHeartbeat {
+        counter: 9,
+        state: 3,
+        cycle: u32::MAX,
+    }));
+    v.push(BusFrame::Heartbeat(SafetyHeartbeat {
+        counter: 10,
+        state: 1,
+        cycle: 123_456,
+    }));
     v
 }
 
@@ -86,7 +132,8 @@ fn rust_codec_matches_dbc_via_cantools() {
         .map(|f| {
             let raw = f.encode();
             let (name, sig) = signals(f);
-            let sig: serde_json::Map<String, Value> = sig.into_iter().map(|(k, x)| (k, json!(x))).collect();
+            let sig: serde_json::Map<String, Value> =
+                sig.into_iter().map(|(k, x)| (k, json!(x))).collect();
             json!({"id": raw.id, "data": raw.data.to_vec(), "name": name, "signals": sig})
         })
         .collect();
@@ -99,7 +146,12 @@ fn rust_codec_matches_dbc_via_cantools() {
         .spawn()
         .unwrap_or_else(|e| panic!("cannot run {python}: {e}; install Python 3 with `pip install cantools crc` (the README's test command does)"));
     let body = json!({"dbc": format!("{root}/ipc-schema/can/excavator.dbc"), "frames": req});
-    child.stdin.take().expect("stdin").write_all(body.to_string().as_bytes()).expect("write");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(body.to_string().as_bytes())
+        .expect("write");
     let out = child.wait_with_output().expect("python");
     assert!(
         out.status.success(),
@@ -113,14 +165,36 @@ fn rust_codec_matches_dbc_via_cantools() {
         let (name, sig) = signals(f);
         // cantools decodes Rust's bytes to the same physical values
         for (k, want) in &sig {
-            let got = r["decoded"][k].as_f64().unwrap_or_else(|| panic!("{name}: {k} missing"));
-            assert!((got - want).abs() < 1e-9, "{name}.{k}: cantools {got}, Rust {want}");
+            let got = r["decoded"][k]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{name}: {k} missing"));
+            assert!(
+                (got - want).abs() < 1e-9,
+                "{name}.{k}: cantools {got}, Rust {want}"
+            );
         }
-        assert_eq!(r["decoded"]["Crc"].as_f64(), Some(f64::from(raw.data[0])), "{name}: CRC signal");
+        assert_eq!(
+            r["decoded"]["Crc"].as_f64(),
+            Some(f64::from(raw.data[0])),
+            "{name}: CRC signal"
+        );
         // cantools + python crc encode the same values to the same bytes
-        let enc: Vec<u8> = r["encoded"].as_array().expect("bytes").iter().map(|b| b.as_u64().expect("byte") as u8).collect();
-        assert_eq!(enc, raw.data.to_vec(), "{name}: bytes differ from the Rust codec");
-        assert_eq!(r["crc"].as_u64(), Some(u64::from(frame_crc(raw.id, &raw.data))), "{name}: CRC-8");
+        let enc: Vec<u8> = r["encoded"]
+            .as_array()
+            .expect("bytes")
+            .iter()
+            .map(|b| b.as_u64().expect("byte") as u8)
+            .collect();
+        assert_eq!(
+            enc,
+            raw.data.to_vec(),
+            "{name}: bytes differ from the Rust codec"
+        );
+        assert_eq!(
+            r["crc"].as_u64(),
+            Some(u64::from(frame_crc(raw.id, &raw.data))),
+            "{name}: CRC-8"
+        );
         // and Rust decodes what cantools encoded
         let mut data = [0u8; 8];
         data.copy_from_slice(&enc);

@@ -38,7 +38,9 @@ fn collect<M: Topic>(
     while ok < want && start.elapsed() < timeout {
         match sub.receive(monotonic_ns()).expect("receive") {
             Some(d) => {
-                let m = d.accepted().unwrap_or_else(|e| panic!("{}: rejected: {e}", M::NAME));
+                let m = d
+                    .accepted()
+                    .unwrap_or_else(|e| panic!("{}: rejected: {e}", M::NAME));
                 assert!(
                     tests::same_body(m, fill, m.header().sequence),
                     "{}: content of #{} differs from what was sent",
@@ -56,15 +58,20 @@ fn collect<M: Topic>(
     ok
 }
 
-
 #[test]
 fn every_topic_type_crosses_processes_and_validates() {
     let ns = tests::unique_namespace("all");
     let ipc = Ipc::open("receiver", &ns).expect("node");
     let lidar = transport::lidar_cloud(&ipc).unwrap().subscriber().unwrap();
     let det = transport::detections(&ipc).unwrap().subscriber().unwrap();
-    let machine = transport::machine_state(&ipc).unwrap().subscriber().unwrap();
-    let status = transport::safety_status(&ipc).unwrap().subscriber().unwrap();
+    let machine = transport::machine_state(&ipc)
+        .unwrap()
+        .subscriber()
+        .unwrap();
+    let status = transport::safety_status(&ipc)
+        .unwrap()
+        .subscriber()
+        .unwrap();
     let stereo = transport::stereo_cloud(&ipc).unwrap().subscriber().unwrap();
     let map = transport::map_report(&ipc).unwrap().subscriber().unwrap();
     let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
@@ -86,7 +93,18 @@ fn every_topic_type_crosses_processes_and_validates() {
     }
     let status_ok = child.wait().expect("wait");
     assert!(status_ok.success(), "ipc-peer failed");
-    for (name, n) in ["lidar", "detections", "machine", "status", "stereo", "map", "heartbeat"].iter().zip(got) {
+    for (name, n) in [
+        "lidar",
+        "detections",
+        "machine",
+        "status",
+        "stereo",
+        "map",
+        "heartbeat",
+    ]
+    .iter()
+    .zip(got)
+    {
         assert!(n >= 5, "{name}: only {n} samples received and validated");
     }
 }
@@ -102,7 +120,11 @@ fn corrupt_payloads_are_rejected_with_named_reasons() {
     let start = Instant::now();
     while verdicts.len() < 4 && start.elapsed() < Duration::from_secs(10) {
         match det.receive(monotonic_ns()).expect("receive") {
-            Some(d) => verdicts.push(d.accepted().map(|_| ()).expect_err("corrupt payload accepted")),
+            Some(d) => verdicts.push(
+                d.accepted()
+                    .map(|_| ())
+                    .expect_err("corrupt payload accepted"),
+            ),
             None => {
                 det.wait(Duration::from_millis(50));
             }
@@ -110,15 +132,37 @@ fn corrupt_payloads_are_rejected_with_named_reasons() {
     }
     assert!(child.wait().expect("wait").success());
     assert_eq!(verdicts.len(), 4, "{verdicts:?}");
-    assert_eq!(verdicts[0], Rejection::Invalid(ValidationError::NonFinite { field: "boxes.x_m", index: 1 }));
+    assert_eq!(
+        verdicts[0],
+        Rejection::Invalid(ValidationError::NonFinite {
+            field: "boxes.x_m",
+            index: 1
+        })
+    );
     assert_eq!(
         verdicts[1],
-        Rejection::Invalid(ValidationError::CountExceedsCapacity { field: "count", count: 65, capacity: 64 })
+        Rejection::Invalid(ValidationError::CountExceedsCapacity {
+            field: "count",
+            count: 65,
+            capacity: 64
+        })
     );
-    assert!(matches!(verdicts[2], Rejection::E2e(E2eStatus::CrcError { .. })), "{:?}", verdicts[2]);
-    assert!(matches!(verdicts[3], Rejection::E2e(E2eStatus::VersionError { .. })), "{:?}", verdicts[3]);
+    assert!(
+        matches!(verdicts[2], Rejection::E2e(E2eStatus::CrcError { .. })),
+        "{:?}",
+        verdicts[2]
+    );
+    assert!(
+        matches!(verdicts[3], Rejection::E2e(E2eStatus::VersionError { .. })),
+        "{:?}",
+        verdicts[3]
+    );
     // and the messages say what is wrong
-    assert!(verdicts[1].to_string().contains("exceeds the capacity 64"), "{}", verdicts[1]);
+    assert!(
+        verdicts[1].to_string().contains("exceeds the capacity 64"),
+        "{}",
+        verdicts[1]
+    );
 }
 
 #[test]
@@ -159,11 +203,21 @@ fn sigkilled_publisher_is_cleaned_and_restarts() {
     }
     second.kill().expect("kill");
     second.wait().expect("wait");
-    let log: String = BufReader::new(err).lines().map_while(Result::ok).collect::<Vec<_>>().join("\n");
+    let log: String = BufReader::new(err)
+        .lines()
+        .map_while(Result::ok)
+        .collect::<Vec<_>>()
+        .join("\n");
     assert!(
-        matches!(first_verdict, Some(E2eStatus::WrongSequence { received: 0, .. })),
+        matches!(
+            first_verdict,
+            Some(E2eStatus::WrongSequence { received: 0, .. })
+        ),
         "first sample after the restart: {first_verdict:?}"
     );
     assert_eq!(accepted_after, 5);
-    assert!(log.contains("cleaned up 1 dead node"), "restarted peer's log:\n{log}");
+    assert!(
+        log.contains("cleaned up 1 dead node"),
+        "restarted peer's log:\n{log}"
+    );
 }

@@ -6,7 +6,7 @@ use ipc_schema::bus::CanBus;
 use ipc_schema::can::{self, BusFrame};
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::config::MachineConfig;
-use ipc_schema::convert::encode_machine_cycle;
+use ipc_schema::convert::{encode_machine_cycle, MachineCycle};
 use ipc_schema::msg::{fault, ProcessKind, SafetyStatus};
 use ipc_schema::transport::{self, Ipc, TopicSubscriber};
 use std::collections::BTreeMap;
@@ -29,7 +29,15 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
     let ipc = Ipc::open("test", &ns).expect("node");
     let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
     let launcher = Command::new(tests::workspace_bin("hil"))
-        .args(["launch", "--namespace", &ns, "--can", &format!("shm:vcan0"), "--duration", "30"])
+        .args([
+            "launch",
+            "--namespace",
+            &ns,
+            "--can",
+            "shm:vcan0",
+            "--duration",
+            "30",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -45,8 +53,15 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
         }
         hb.wait(Duration::from_millis(50));
     }
-    for k in [ProcessKind::SafetyCore, ProcessKind::Perception, ProcessKind::Mapping] {
-        assert!(pids.contains_key(&(k as u8)), "no heartbeat from {k:?}: {pids:?}");
+    for k in [
+        ProcessKind::SafetyCore,
+        ProcessKind::Perception,
+        ProcessKind::Mapping,
+    ] {
+        assert!(
+            pids.contains_key(&(k as u8)),
+            "no heartbeat from {k:?}: {pids:?}"
+        );
     }
     // SIGKILL safety-core: the launcher restarts it (policy `always`), with a new pid.
     let old = pids[&(ProcessKind::SafetyCore as u8)];
@@ -70,25 +85,40 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
     rustix::process::kill_process(lpid, rustix::process::Signal::TERM).expect("term");
     let t = Instant::now();
     let out = launcher.wait_with_output().expect("wait");
-    assert!(t.elapsed() < Duration::from_secs(10), "shutdown took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_secs(10),
+        "shutdown took {:?}",
+        t.elapsed()
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "launcher failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "launcher failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("safety-core: started 2x"), "{stdout}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.lines().any(|l| l.starts_with("[perception] ") && l.contains("endpoints open")),
+        stderr
+            .lines()
+            .any(|l| l.starts_with("[perception] ") && l.contains("endpoints open")),
         "child logs are forwarded with a prefix:\n{stderr}"
     );
     for name in ["safety-core", "perception", "mapping"] {
         assert!(
-            stdout.lines().any(|l| l.starts_with(&format!("{name}: ")) && l.ends_with("final exit status 0")),
+            stdout
+                .lines()
+                .any(|l| l.starts_with(&format!("{name}: ")) && l.ends_with("final exit status 0")),
             "{name} did not exit cleanly:\n{stdout}"
         );
     }
     // no process left behind
     for p in pids.values().chain(new_pid.iter()) {
         let pid = rustix::process::Pid::from_raw(*p as i32).expect("pid");
-        assert!(rustix::process::test_kill_process(pid).is_err(), "pid {p} still alive");
+        assert!(
+            rustix::process::test_kill_process(pid).is_err(),
+            "pid {p} still alive"
+        );
     }
 }
 
@@ -96,10 +126,21 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
 fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     let ns = tests::unique_namespace("safe");
     let ipc = Ipc::open("test", &ns).expect("node");
-    let status = transport::safety_status(&ipc).unwrap().subscriber().unwrap();
+    let status = transport::safety_status(&ipc)
+        .unwrap()
+        .subscriber()
+        .unwrap();
     let mut ecu = ShmCanBus::open("vcan0", &ns).expect("bus");
     let core = Command::new(tests::workspace_bin("safety-core"))
-        .args(["run", "--namespace", &ns, "--can", "shm:vcan0", "--duration-s", "20"])
+        .args([
+            "run",
+            "--namespace",
+            &ns,
+            "--can",
+            "shm:vcan0",
+            "--duration-s",
+            "20",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -108,7 +149,14 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     let mut counter = 0u8;
     let mut send_cycle = |ecu: &mut ShmCanBus, corrupt: bool, skip: u8| {
         counter = (counter + 1 + skip) & 0x0F;
-        let mut frames = encode_machine_cycle(&cfg, counter, [0.2; 3], [50e5; 3], [10e5; 3], 0.5, 0, 0);
+        let cyc = MachineCycle {
+            stroke_m: [0.2; 3],
+            head_pa: [50e5; 3],
+            rod_pa: [10e5; 3],
+            swing_rad: 0.5,
+            ..Default::default()
+        };
+        let mut frames = encode_machine_cycle(&cfg, counter, &cyc);
         if corrupt {
             frames[2].data[3] ^= 0x40;
         }
@@ -133,9 +181,17 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
             }
         }
     }
-    assert!(seen_brake >= 20 && seen_hb >= 20, "brake {seen_brake}, heartbeat {seen_hb}");
+    assert!(
+        seen_brake >= 20 && seen_hb >= 20,
+        "brake {seen_brake}, heartbeat {seen_hb}"
+    );
     let s = latest_status(&status).expect("status");
-    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_STALE, 0, "{:#x}", s.fault_reasons);
+    assert_ne!(
+        s.fault_reasons & fault::MACHINE_STATE_STALE,
+        0,
+        "{:#x}",
+        s.fault_reasons
+    );
     assert_eq!(s.brake_request, 1);
 
     // Phase 2: valid cycles at 100 Hz: machine state is fresh (detections still stale).
@@ -149,7 +205,12 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     };
     run(&mut ecu, &mut |e| send_cycle(e, false, 0), 300);
     let s = latest_status(&status).expect("status");
-    assert_eq!(s.fault_reasons & (fault::MACHINE_STATE_STALE | fault::MACHINE_STATE_E2E), 0, "{:#x}", s.fault_reasons);
+    assert_eq!(
+        s.fault_reasons & (fault::MACHINE_STATE_STALE | fault::MACHINE_STATE_E2E),
+        0,
+        "{:#x}",
+        s.fault_reasons
+    );
     assert_ne!(s.fault_reasons & fault::DETECTIONS_STALE, 0);
     assert_eq!(s.brake_request, 1, "no analysis yet: still BRAKE");
 
@@ -157,16 +218,31 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     send_cycle(&mut ecu, true, 0);
     std::thread::sleep(Duration::from_millis(40));
     let s = latest_status(&status).expect("status");
-    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "CRC error not reported: {:#x}", s.fault_reasons);
+    assert_ne!(
+        s.fault_reasons & fault::MACHINE_STATE_E2E,
+        0,
+        "CRC error not reported: {:#x}",
+        s.fault_reasons
+    );
 
     // Phase 4: fault released after the hold time with valid frames, then a counter jump.
     run(&mut ecu, &mut |e| send_cycle(e, false, 0), 400);
     let s = latest_status(&status).expect("status");
-    assert_eq!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "{:#x}", s.fault_reasons);
+    assert_eq!(
+        s.fault_reasons & fault::MACHINE_STATE_E2E,
+        0,
+        "{:#x}",
+        s.fault_reasons
+    );
     send_cycle(&mut ecu, false, 7);
     std::thread::sleep(Duration::from_millis(40));
     let s = latest_status(&status).expect("status");
-    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0, "counter jump not reported: {:#x}", s.fault_reasons);
+    assert_ne!(
+        s.fault_reasons & fault::MACHINE_STATE_E2E,
+        0,
+        "counter jump not reported: {:#x}",
+        s.fault_reasons
+    );
 
     // Phase 5: machine state stops: stale again within 30 ms + a cycle.
     std::thread::sleep(Duration::from_millis(200));
@@ -178,7 +254,13 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     let out = core.wait_with_output().expect("wait");
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("CRC-8"), "the CRC error is logged with its reason:\n{log}");
-    assert!(log.contains("alive counter"), "the counter jump is logged:\n{log}");
+    assert!(
+        log.contains("CRC-8"),
+        "the CRC error is logged with its reason:\n{log}"
+    );
+    assert!(
+        log.contains("alive counter"),
+        "the counter jump is logged:\n{log}"
+    );
     let _ = can::id::BRAKE_COMMAND;
 }

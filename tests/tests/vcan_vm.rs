@@ -25,11 +25,15 @@ fn parse_candump_line(line: &str) -> Option<RawFrame> {
         .collect::<Option<_>>()?;
     let mut d = [0u8; 8];
     d.get_mut(..bytes.len())?.copy_from_slice(&bytes);
-    Some(RawFrame { id, len: bytes.len() as u8, data: d })
+    Some(RawFrame {
+        id,
+        len: bytes.len() as u8,
+        data: d,
+    })
 }
 
 fn socketcan_to_candump() -> Result<(), String> {
-    let mut dump = Command::new("candump")
+    let dump = Command::new("candump")
         .args(["-L", "-n", "3", "vcan0"])
         .stdout(Stdio::piped())
         .spawn()
@@ -37,9 +41,26 @@ fn socketcan_to_candump() -> Result<(), String> {
     std::thread::sleep(Duration::from_millis(300));
     let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
     let frames = [
-        BusFrame::Brake(can::BrakeCommand { counter: 1, level: 2, brake: true, decel_mrad_s2: 1500, fault_reasons: 0x20, cycle: 9 }).encode(),
-        BusFrame::Heartbeat(can::SafetyHeartbeat { counter: 2, state: 2, cycle: 10 }).encode(),
-        BusFrame::Lvdt(can::Triple { counter: 3, mv: [1, 2, 3] }).encode(),
+        BusFrame::Brake(can::BrakeCommand {
+            counter: 1,
+            level: 2,
+            brake: true,
+            decel_mrad_s2: 1500,
+            fault_reasons: 0x20,
+            cycle: 9,
+        })
+        .encode(),
+        BusFrame::Heartbeat(can::SafetyHeartbeat {
+            counter: 2,
+            state: 2,
+            cycle: 10,
+        })
+        .encode(),
+        BusFrame::Lvdt(can::Triple {
+            counter: 3,
+            mv: [1, 2, 3],
+        })
+        .encode(),
     ];
     for f in &frames {
         bus.send(f).map_err(|e| e.to_string())?;
@@ -58,46 +79,87 @@ fn socketcan_to_candump() -> Result<(), String> {
 
 fn cansend_to_socketcan_with_filters() -> Result<(), String> {
     let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
-    bus.set_filters(&[IdFilter::exact(can::id::MACHINE_SWING)]).map_err(|e| e.to_string())?;
-    let swing = BusFrame::Swing(can::SwingFrame { counter: 5, encoder_mv: 2500, ecu_status: 1, ecu_time_ms: 77 }).encode();
-    let lvdt = BusFrame::Lvdt(can::Triple { counter: 5, mv: [10, 20, 30] }).encode();
+    bus.set_filters(&[IdFilter::exact(can::id::MACHINE_SWING)])
+        .map_err(|e| e.to_string())?;
+    let swing = BusFrame::Swing(can::SwingFrame {
+        counter: 5,
+        encoder_mv: 2500,
+        ecu_status: 1,
+        ecu_time_ms: 77,
+    })
+    .encode();
+    let lvdt = BusFrame::Lvdt(can::Triple {
+        counter: 5,
+        mv: [10, 20, 30],
+    })
+    .encode();
     for f in [&lvdt, &swing] {
         let arg = format!("{:03X}#{}", f.id, hex(f.bytes()));
-        let st = Command::new("cansend").args(["vcan0", &arg]).status().map_err(|e| format!("cansend: {e}"))?;
+        let st = Command::new("cansend")
+            .args(["vcan0", &arg])
+            .status()
+            .map_err(|e| format!("cansend: {e}"))?;
         if !st.success() {
             return Err(format!("cansend {arg} failed"));
         }
     }
-    let got = bus.receive(Duration::from_secs(2)).map_err(|e| e.to_string())?;
+    let got = bus
+        .receive(Duration::from_secs(2))
+        .map_err(|e| e.to_string())?;
     if got != Some(swing) {
-        return Err(format!("expected the swing frame (LVDT filtered out), got {got:?}"));
+        return Err(format!(
+            "expected the swing frame (LVDT filtered out), got {got:?}"
+        ));
     }
     match BusFrame::decode(&swing) {
         Ok(BusFrame::Swing(s)) if s.encoder_mv == 2500 => {}
         other => return Err(format!("decode: {other:?}")),
     }
-    let more = bus.receive(Duration::from_millis(200)).map_err(|e| e.to_string())?;
+    let more = bus
+        .receive(Duration::from_millis(200))
+        .map_err(|e| e.to_string())?;
     if more.is_some() {
         return Err(format!("filter let through {more:?}"));
     }
     // A truncated frame from cansend is refused by the codec with its reason.
-    let st = Command::new("cansend").args(["vcan0", "103#0102"]).status().map_err(|e| e.to_string())?;
+    let st = Command::new("cansend")
+        .args(["vcan0", "103#0102"])
+        .status()
+        .map_err(|e| e.to_string())?;
     if !st.success() {
         return Err("cansend short frame failed".into());
     }
-    let short = bus.receive(Duration::from_secs(2)).map_err(|e| e.to_string())?.ok_or("short frame not received")?;
+    let short = bus
+        .receive(Duration::from_secs(2))
+        .map_err(|e| e.to_string())?
+        .ok_or("short frame not received")?;
     match BusFrame::decode(&short) {
-        Err(can::CanDecodeError::WrongLength { len: 2, expected: 8, .. }) => Ok(()),
+        Err(can::CanDecodeError::WrongLength {
+            len: 2,
+            expected: 8,
+            ..
+        }) => Ok(()),
         other => Err(format!("short frame: {other:?}")),
     }
 }
 
 fn safety_core_process_on_vcan0() -> Result<(), String> {
     let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
-    bus.set_filters(&[IdFilter::exact(can::id::BRAKE_COMMAND), IdFilter::exact(can::id::SAFETY_HEARTBEAT)])
-        .map_err(|e| e.to_string())?;
-    let mut core = Command::new(tests::workspace_bin("safety-core"))
-        .args(["run", "--namespace", &tests::unique_namespace("vm"), "--can", "vcan0", "--duration-s", "3"])
+    bus.set_filters(&[
+        IdFilter::exact(can::id::BRAKE_COMMAND),
+        IdFilter::exact(can::id::SAFETY_HEARTBEAT),
+    ])
+    .map_err(|e| e.to_string())?;
+    let core = Command::new(tests::workspace_bin("safety-core"))
+        .args([
+            "run",
+            "--namespace",
+            &tests::unique_namespace("vm"),
+            "--can",
+            "vcan0",
+            "--duration-s",
+            "3",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -106,7 +168,10 @@ fn safety_core_process_on_vcan0() -> Result<(), String> {
     let mut beats = 0;
     let t = Instant::now();
     while beats < 50 && t.elapsed() < Duration::from_secs(20) {
-        if let Some(f) = bus.receive(Duration::from_millis(100)).map_err(|e| e.to_string())? {
+        if let Some(f) = bus
+            .receive(Duration::from_millis(100))
+            .map_err(|e| e.to_string())?
+        {
             match BusFrame::decode(&f) {
                 Ok(BusFrame::Brake(b)) if b.brake => brakes += 1,
                 Ok(BusFrame::Heartbeat(_)) => beats += 1,
@@ -123,15 +188,21 @@ fn safety_core_process_on_vcan0() -> Result<(), String> {
         return Err(format!("safety-core did not use SocketCAN:\n{log}"));
     }
     if beats < 50 || brakes < 50 {
-        return Err(format!("{beats} heartbeats and {brakes} brake frames on vcan0"));
+        return Err(format!(
+            "{beats} heartbeats and {brakes} brake frames on vcan0"
+        ));
     }
     Ok(())
 }
 
 fn guest() -> i32 {
-    let tests: [(&str, fn() -> Result<(), String>); 3] = [
+    type Case = (&'static str, fn() -> Result<(), String>);
+    let tests: [Case; 3] = [
         ("socketcan_to_candump", socketcan_to_candump),
-        ("cansend_to_socketcan_with_filters", cansend_to_socketcan_with_filters),
+        (
+            "cansend_to_socketcan_with_filters",
+            cansend_to_socketcan_with_filters,
+        ),
         ("safety_core_process_on_vcan0", safety_core_process_on_vcan0),
     ];
     let (mut passed, mut failed) = (0, 0);
@@ -160,9 +231,13 @@ fn main() {
     let exe = std::env::current_exe().expect("current exe");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../hil/vm/run-in-vm.sh");
     println!("vcan_vm: running inside the vcan VM ({script})");
-    let status = Command::new(script).arg("--").arg(&exe).status().unwrap_or_else(|e| {
-        eprintln!("vcan_vm: cannot run {script}: {e}");
-        std::process::exit(2)
-    });
+    let status = Command::new(script)
+        .arg("--")
+        .arg(&exe)
+        .status()
+        .unwrap_or_else(|e| {
+            eprintln!("vcan_vm: cannot run {script}: {e}");
+            std::process::exit(2)
+        });
     std::process::exit(status.code().unwrap_or(1));
 }
