@@ -7,6 +7,9 @@
 //! safety frame. The simulated excavator, site and sensors come with the HIL issue; `vm/`
 //! holds the runner that executes a command inside a small VM whose kernel has vcan.
 //!
+//! Dependencies: `signal-hook` turns SIGINT/SIGTERM into a flag without our own `unsafe`;
+//! `rustix` sends signals to children safely; `toml`/`serde` read launch files.
+//!
 //! This crate must never: be linked into a process of the machine (it is test and bench
 //! tooling), or leave a child process running after it returns.
 

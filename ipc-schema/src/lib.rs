@@ -11,6 +11,18 @@
 //! `zero-copy` (iceoryx2's `ZeroCopySend` derive), `std` (TOML machine configuration),
 //! `transport` (iceoryx2 topics, process clock, shared-memory CAN stand-in) and `socketcan`.
 //!
+//! ## Dependencies, and why
+//! - `bytemuck`: its `Pod` derive proves at compile time that a payload has no padding and
+//!   that any bit pattern (so all-zero) is valid; that is what makes the CRC over raw bytes and
+//!   the in-place zeroing of a loaned sample sound, without hand-written `unsafe` layout code.
+//! - `crc`: catalogued, tested CRC-32/ISO-HDLC and CRC-8/SAE-J1850 (`no_std`, table driven);
+//!   no hand-rolled polynomials.
+//! - `libm`: `no_std` float functions (the core has no `std` maths).
+//! - `thiserror`: one error enum per operation, `no_std` capable.
+//! - `iceoryx2` (feature `transport`): zero-copy shared-memory pub/sub, events, WaitSets.
+//! - `socketcan` (feature `socketcan`): raw CAN sockets with filters and timeouts, no own `unsafe`.
+//! - `rustix`: safe `clock_gettime(CLOCK_MONOTONIC)`; `serde` + `toml`: the machine file.
+//!
 //! This crate must never: hold state that belongs to a process, read a clock in its no_std
 //! core, allocate in its no_std core, or let a message leave a publisher without a valid CRC
 //! and a passed [`Message::validate`].
