@@ -23,7 +23,23 @@ mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=262144,cache=loose hostroo
 mount -t devtmpfs dev /host/dev
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
+# /tmp is a fresh tmpfs, but a checkout (or the VM cache) may live under the host's /tmp:
+# bind those directories (read-only, from the 9p view) back into the new /tmp.
+mkdir -p /hosttmp
+mount -o bind /host/tmp /hosttmp
 mount -t tmpfs tmp /host/tmp
+keep=$(sed -n 's/.*vmkeep=\([^ ]*\).*/\1/p' /proc/cmdline)
+bound=""
+for d in $(echo "$keep" | tr ',' '\n' | awk '{ print length($0) " " $0 }' | sort -n | cut -d' ' -f2-); do
+    case "$d" in /tmp/?*) ;; *) continue ;; esac
+    skip=""
+    for b in $bound; do case "$d/" in "$b"/*) skip=1 ;; esac; done
+    [ -n "$skip" ] && continue
+    rel=${d#/tmp/}
+    mkdir -p "/host/tmp/$rel" && mount -o bind "/hosttmp/$rel" "/host/tmp/$rel" \
+        || echo "init: cannot bind $d into the guest's /tmp" > /dev/console
+    bound="$bound $d"
+done
 mount -t tmpfs run /host/run
 mkdir -p /host/dev/shm 2>/dev/null
 mount -t tmpfs shm /host/dev/shm

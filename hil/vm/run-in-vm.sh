@@ -6,7 +6,8 @@
 #
 # The host's / is shared read-only over 9p and the command runs chrooted into it, in the
 # current directory, so cargo-built binaries run unchanged. /tmp, /run and /dev/shm are
-# fresh tmpfs inside. Output comes back through virtio-serial ports into files (a stdio
+# fresh tmpfs inside (the checkout, the cache and the current directory stay visible there
+# when they live under /tmp). Output comes back through virtio-serial ports into files (a stdio
 # chardev without stdin would block the guest), printed when the VM has stopped.
 #
 # First use downloads Debian's linux-image-6.1.0-*-amd64 (not -cloud: it lacks CAN and 9p)
@@ -32,21 +33,28 @@ command -v qemu-system-x86_64 >/dev/null || die "qemu-system-x86_64 not found: a
 command -v python3 >/dev/null || die "python3 not found"
 
 prepare() {
-    [ -f "$cache/ready" ] && return 0
-    echo "run-in-vm: preparing the VM kernel and initramfs in $cache (once)" >&2
-    rm -rf "$cache/deb" "$cache/kernel" "$cache/busybox"
-    mkdir -p "$cache/deb"
-    local pkg
-    pkg=$(apt-cache pkgnames linux-image-6.1.0- 2>/dev/null | grep -E '^linux-image-6\.1\.0-[0-9]+-amd64$' | sort -V | tail -n 1 || true)
-    [ -n "$pkg" ] || die "no linux-image-6.1.0-*-amd64 in the apt lists: run apt-get update"
-    (cd "$cache/deb" && apt-get -o APT::Sandbox::User=root download "$pkg" busybox-static >/dev/null) \
-        || die "apt-get download $pkg busybox-static failed"
-    dpkg-deb -x "$cache"/deb/linux-image-*.deb "$cache/kernel"
-    dpkg-deb -x "$cache"/deb/busybox-static_*.deb "$cache/busybox"
-    python3 "$here/mkvm.py" --kernel-root "$cache/kernel" --busybox "$cache/busybox/bin/busybox" \
-        --init "$here/init.sh" --out "$cache"
-    rm -rf "$cache/deb"
-    echo "$pkg" > "$cache/ready"
+    if [ ! -f "$cache/kernel.done" ]; then
+        echo "run-in-vm: downloading the VM kernel and busybox into $cache (once)" >&2
+        rm -rf "$cache/deb" "$cache/kernel" "$cache/busybox"
+        mkdir -p "$cache/deb"
+        local pkg
+        pkg=$(apt-cache pkgnames linux-image-6.1.0- 2>/dev/null | grep -E '^linux-image-6\.1\.0-[0-9]+-amd64$' | sort -V | tail -n 1 || true)
+        [ -n "$pkg" ] || die "no linux-image-6.1.0-*-amd64 in the apt lists: run apt-get update"
+        (cd "$cache/deb" && apt-get -o APT::Sandbox::User=root download "$pkg" busybox-static >/dev/null) \
+            || die "apt-get download $pkg busybox-static failed"
+        dpkg-deb -x "$cache"/deb/linux-image-*.deb "$cache/kernel"
+        dpkg-deb -x "$cache"/deb/busybox-static_*.deb "$cache/busybox"
+        rm -rf "$cache/deb"
+        echo "$pkg" > "$cache/kernel.done"
+    fi
+    # Rebuild the boot files whenever init.sh or mkvm.py change.
+    local stamp
+    stamp=$(cat "$here/init.sh" "$here/mkvm.py" | sha256sum | cut -c1-16)
+    if [ "$(cat "$cache/boot.stamp" 2>/dev/null)" != "$stamp" ]; then
+        python3 "$here/mkvm.py" --kernel-root "$cache/kernel" --busybox "$cache/busybox/bin/busybox" \
+            --init "$here/init.sh" --out "$cache"
+        echo "$stamp" > "$cache/boot.stamp"
+    fi
 }
 prepare
 
@@ -72,7 +80,7 @@ trap 'rm -rf "$run" "$job"' EXIT
 timeout --foreground -k 10 "$timeout_s" qemu-system-x86_64 \
     -accel tcg,thread=multi -cpu max -smp 2 -m "$mem" \
     -kernel "$cache/vmlinux" -initrd "$cache/initramfs.cpio" \
-    -append "console=ttyS0 $([ -n "${EXC_VM_DEBUG:-}" ] && echo debug || echo quiet) panic=-1 rdinit=/init vmjob=$job" \
+    -append "console=ttyS0 $([ -n "${EXC_VM_DEBUG:-}" ] && echo debug || echo quiet) panic=-1 rdinit=/init vmjob=$job vmkeep=$repo,$cache,$PWD" \
     -display none -monitor none -serial "file:$run/console" -no-reboot -nic none \
     -virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap" \
     -device virtio-serial-pci \
