@@ -28,6 +28,7 @@
     )
 )]
 
+pub mod ekf;
 pub mod monitor;
 pub mod output;
 

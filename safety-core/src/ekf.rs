@@ -1,0 +1,224 @@
+//! Constant-velocity Kalman filter in 3D (thesis 4.3.1).
+//!
+//! State `[x vx y vy z vz]` (eq. 4-3), measurement `[x y z]` (box centre). The model is
+//! linear, so the EKF's Jacobians (eq. 4-4, 4-5) are the constant matrices `F(T)` and `H`;
+//! the update uses the Joseph form so that the covariance stays symmetric positive definite
+//! in f32 over long runs (eq. 4-10 in the printed form loses symmetry numerically).
+//!
+//! Process noise: white acceleration per axis with spectral density `q` (m²/s³), the
+//! standard discretisation `Q = q·[[T³/3, T²/2], [T²/2, T]]`.
+
+use nalgebra::{SMatrix, SVector};
+
+/// State vector `[x vx y vy z vz]`.
+pub type State = SVector<f32, 6>;
+/// State covariance.
+pub type Cov = SMatrix<f32, 6, 6>;
+/// Measurement `[x y z]`.
+pub type Meas = SVector<f32, 3>;
+/// Measurement-space covariance.
+pub type MeasCov = SMatrix<f32, 3, 3>;
+/// Kalman gain.
+pub type Gain = SMatrix<f32, 6, 3>;
+
+/// Noise parameters (from config).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfConfig {
+    /// White-acceleration spectral density per axis (x, y, z), m²/s³.
+    pub accel_psd: [f32; 3],
+    /// Measurement standard deviation per axis, m.
+    pub meas_std_m: [f32; 3],
+    /// Initial velocity standard deviation of a new track, m/s.
+    pub init_vel_std_m_s: f32,
+}
+
+impl Default for EkfConfig {
+    /// Workers walk at ≤ 2 m/s and change pace within a second: q = 1 m²/s³ horizontally,
+    /// 0.1 vertically; box centres from 0.4 m clustering are good to ~0.1 m (VLP-16 ±3 cm plus
+    /// cluster shape); a new track's velocity is unknown within ~2 m/s.
+    fn default() -> Self {
+        Self {
+            accel_psd: [1.0, 1.0, 0.1],
+            meas_std_m: [0.1, 0.1, 0.1],
+            init_vel_std_m_s: 2.0,
+        }
+    }
+}
+
+/// (position, velocity) indices of each axis in the state.
+const AXES: [(usize, usize); 3] = [(0, 1), (2, 3), (4, 5)];
+
+fn set<const R: usize, const C: usize>(m: &mut SMatrix<f32, R, C>, r: usize, c: usize, v: f32) {
+    if let Some(e) = m.get_mut((r, c)) {
+        *e = v;
+    }
+}
+
+/// `F(T)`, eq. (4-3).
+pub fn transition(dt_s: f32) -> Cov {
+    let mut f = Cov::identity();
+    for (p, v) in AXES {
+        set(&mut f, p, v, dt_s);
+    }
+    f
+}
+
+/// Discrete white-acceleration process noise `W_k` of eq. (4-7).
+pub fn process_noise(dt_s: f32, cfg: &EkfConfig) -> Cov {
+    let mut q = Cov::zeros();
+    let (t, t2, t3) = (dt_s, dt_s * dt_s, dt_s * dt_s * dt_s);
+    for ((p, v), psd) in AXES.iter().copied().zip(cfg.accel_psd) {
+        set(&mut q, p, p, psd * t3 / 3.0);
+        set(&mut q, p, v, psd * t2 / 2.0);
+        set(&mut q, v, p, psd * t2 / 2.0);
+        set(&mut q, v, v, psd * t);
+    }
+    q
+}
+
+/// Observation matrix `H` (eq. 4-5): picks the positions.
+pub fn observation() -> SMatrix<f32, 3, 6> {
+    let mut h = SMatrix::<f32, 3, 6>::zeros();
+    for (row, (p, _)) in AXES.iter().enumerate() {
+        set(&mut h, row, *p, 1.0);
+    }
+    h
+}
+
+/// Measurement noise `V_k`.
+pub fn meas_noise(cfg: &EkfConfig) -> MeasCov {
+    let s = cfg.meas_std_m;
+    MeasCov::from_diagonal(&SVector::<f32, 3>::new(s[0] * s[0], s[1] * s[1], s[2] * s[2]))
+}
+
+/// Position part of a state.
+pub fn position(x: &State) -> Meas {
+    Meas::new(x.x, x.z, x.a)
+}
+
+/// Velocity part of a state.
+pub fn velocity(x: &State) -> Meas {
+    Meas::new(x.y, x.w, x.b)
+}
+
+/// A new track's state and covariance from a first measurement.
+pub fn initiate(z: &Meas, cfg: &EkfConfig) -> (State, Cov) {
+    let x = State::new(z[0], 0.0, z[1], 0.0, z[2], 0.0);
+    let mut p = Cov::zeros();
+    let vv = cfg.init_vel_std_m_s * cfg.init_vel_std_m_s;
+    for ((pi, vi), s) in AXES.iter().copied().zip(cfg.meas_std_m) {
+        set(&mut p, pi, pi, s * s);
+        set(&mut p, vi, vi, vv);
+    }
+    (x, p)
+}
+
+/// Prediction, eq. (4-6) and (4-7).
+pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {
+    let f = transition(dt_s);
+    let xp = f * x;
+    let pp = f * p * f.transpose() + process_noise(dt_s, cfg);
+    (xp, symmetrize(&pp))
+}
+
+/// Predicted measurement and innovation covariance `S = H P Hᵀ + V`.
+pub fn innovation_cov(p: &Cov, cfg: &EkfConfig) -> MeasCov {
+    let h = observation();
+    let s = h * p * h.transpose() + meas_noise(cfg);
+    (s + s.transpose()) * 0.5
+}
+
+/// Kalman gain, eq. (4-8); `None` if `S` is not invertible (never for a PSD `P` and `V > 0`).
+pub fn gain(p: &Cov, s: &MeasCov) -> Option<Gain> {
+    let s_inv = s.try_inverse()?;
+    Some(p * observation().transpose() * s_inv)
+}
+
+/// Joseph-form update with one measurement, eq. (4-9) and (4-10):
+/// `P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K V Kᵀ`.
+pub fn update(x: &State, p: &Cov, z: &Meas, cfg: &EkfConfig) -> Option<(State, Cov)> {
+    let s = innovation_cov(p, cfg);
+    let k = gain(p, &s)?;
+    let nu = z - observation() * x;
+    Some((x + k * nu, joseph(p, &k, cfg)))
+}
+
+/// The Joseph-form posterior covariance for gain `k`.
+pub fn joseph(p: &Cov, k: &Gain, cfg: &EkfConfig) -> Cov {
+    let i_kh = Cov::identity() - k * observation();
+    symmetrize(&(i_kh * p * i_kh.transpose() + k * meas_noise(cfg) * k.transpose()))
+}
+
+/// `(A + Aᵀ)/2`.
+pub fn symmetrize(a: &Cov) -> Cov {
+    (a + a.transpose()) * 0.5
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn eq_4_3_moves_position_by_velocity() {
+        let x = State::new(1.0, 2.0, 3.0, -1.0, 0.5, 0.0);
+        let xp = transition(0.1) * x;
+        assert!((xp[0] - 1.2).abs() < 1e-6);
+        assert!((xp[2] - 2.9).abs() < 1e-6);
+        assert!((xp[4] - 0.5).abs() < 1e-6);
+        assert_eq!(velocity(&xp), velocity(&x));
+    }
+
+    #[test]
+    fn hand_worked_1d_update() {
+        // x axis only: P = diag(1, 1) on (x, vx), R = 1 → K = [0.5, 0], x⁺ = 0.5 z.
+        let cfg = EkfConfig { accel_psd: [0.0; 3], meas_std_m: [1.0; 3], init_vel_std_m_s: 1.0 };
+        let x = State::zeros();
+        let p = Cov::identity();
+        let (x1, p1) = update(&x, &p, &Meas::new(2.0, 0.0, 0.0), &cfg).expect("update");
+        assert!((x1[0] - 1.0).abs() < 1e-6);
+        assert!(x1[1].abs() < 1e-6);
+        assert!((p1[(0, 0)] - 0.5).abs() < 1e-6, "(1 − 0.5)²·1 + 0.5²·1 = 0.5");
+        assert!((p1[(1, 1)] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn converges_on_constant_velocity() {
+        let cfg = EkfConfig::default();
+        let (mut x, mut p) = initiate(&Meas::new(10.0, 0.0, 0.9), &cfg);
+        for k in 1..50 {
+            let t = k as f32 * 0.1;
+            let (xp, pp) = predict(&x, &p, 0.1, &cfg);
+            let z = Meas::new(10.0 - 1.0 * t, 0.5 * t, 0.9);
+            (x, p) = update(&xp, &pp, &z, &cfg).expect("update");
+        }
+        assert!((x[1] + 1.0).abs() < 0.1, "vx {}", x[1]);
+        assert!((x[3] - 0.5).abs() < 0.1, "vy {}", x[3]);
+    }
+
+    fn is_spd(p: &Cov) -> bool {
+        let sym = (p - p.transpose()).abs().max() <= 1e-4 * p.abs().max().max(1.0);
+        sym && nalgebra::Cholesky::new(*p).is_some()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, rng_seed: proptest::test_runner::RngSeed::Fixed(0x5AFE), ..ProptestConfig::default() })]
+        /// Over random sequences of predictions (dt 1 ms..0.5 s) and measurements (±50 m,
+        /// sometimes missing), the covariance stays symmetric positive definite.
+        #[test]
+        fn covariance_stays_spd(steps in proptest::collection::vec((0.001f32..0.5, -50.0f32..50.0, -50.0f32..50.0, -2.0f32..3.0, any::<bool>()), 1..200)) {
+            let cfg = EkfConfig::default();
+            let (mut x, mut p) = initiate(&Meas::new(0.0, 0.0, 0.0), &cfg);
+            for (dt, mx, my, mz, measured) in steps {
+                let (xp, pp) = predict(&x, &p, dt, &cfg);
+                prop_assert!(is_spd(&pp), "prior not SPD: {pp}");
+                (x, p) = if measured {
+                    update(&xp, &pp, &Meas::new(mx, my, mz), &cfg).expect("S invertible")
+                } else {
+                    (xp, pp)
+                };
+                prop_assert!(is_spd(&p), "posterior not SPD: {p}");
+            }
+        }
+    }
+}
