@@ -88,7 +88,11 @@ pub fn observation() -> SMatrix<f32, 3, 6> {
 /// Measurement noise `V_k`.
 pub fn meas_noise(cfg: &EkfConfig) -> MeasCov {
     let s = cfg.meas_std_m;
-    MeasCov::from_diagonal(&SVector::<f32, 3>::new(s[0] * s[0], s[1] * s[1], s[2] * s[2]))
+    MeasCov::from_diagonal(&SVector::<f32, 3>::new(
+        s[0] * s[0],
+        s[1] * s[1],
+        s[2] * s[2],
+    ))
 }
 
 /// Position part of a state.
@@ -172,13 +176,20 @@ mod tests {
     #[test]
     fn hand_worked_1d_update() {
         // x axis only: P = diag(1, 1) on (x, vx), R = 1 → K = [0.5, 0], x⁺ = 0.5 z.
-        let cfg = EkfConfig { accel_psd: [0.0; 3], meas_std_m: [1.0; 3], init_vel_std_m_s: 1.0 };
+        let cfg = EkfConfig {
+            accel_psd: [0.0; 3],
+            meas_std_m: [1.0; 3],
+            init_vel_std_m_s: 1.0,
+        };
         let x = State::zeros();
         let p = Cov::identity();
         let (x1, p1) = update(&x, &p, &Meas::new(2.0, 0.0, 0.0), &cfg).expect("update");
         assert!((x1[0] - 1.0).abs() < 1e-6);
         assert!(x1[1].abs() < 1e-6);
-        assert!((p1[(0, 0)] - 0.5).abs() < 1e-6, "(1 − 0.5)²·1 + 0.5²·1 = 0.5");
+        assert!(
+            (p1[(0, 0)] - 0.5).abs() < 1e-6,
+            "(1 − 0.5)²·1 + 0.5²·1 = 0.5"
+        );
         assert!((p1[(1, 1)] - 1.0).abs() < 1e-6);
     }
 

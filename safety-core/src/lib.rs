@@ -29,6 +29,7 @@
 )]
 
 pub mod ekf;
+pub mod jpda;
 pub mod monitor;
 pub mod output;
 

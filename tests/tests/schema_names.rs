@@ -9,7 +9,10 @@ fn check<T: Topic>() {
     // iceoryx2's type check; calling it has no precondition.
     let iox = unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() };
     assert_eq!(iox, T::TYPE_NAME);
-    assert!(iox.starts_with(&format!("exc::v{}::", ipc_schema::SCHEMA_VERSION)), "{iox}");
+    assert!(
+        iox.starts_with(&format!("exc::v{}::", ipc_schema::SCHEMA_VERSION)),
+        "{iox}"
+    );
 }
 
 #[test]
