@@ -32,6 +32,7 @@ pub mod ekf;
 pub mod jpda;
 pub mod monitor;
 pub mod output;
+pub mod tracker;
 
 pub use monitor::{InputMonitor, MonitorConfig};
 pub use output::CanOutputs;
