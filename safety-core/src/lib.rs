@@ -30,6 +30,7 @@
 
 pub mod ekf;
 pub mod jpda;
+pub mod kinematics;
 pub mod monitor;
 pub mod output;
 pub mod tracker;

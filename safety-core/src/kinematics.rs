@@ -1,0 +1,483 @@
+//! Excavator kinematics (thesis 5.2.2.1, fig. 4.8, fig. 5.9-5.10, table 5.1): cylinder lengths
+//! ↔ joint angles, forward kinematics of the main points, and the Jacobian of eq. (4-13).
+//!
+//! ## Conventions and the corrections to the printed equations
+//! - Angles: `θ_b` boom from the horizontal, `θ_a` arm relative to the boom, `θ_k` bucket
+//!   relative to the arm (eq. 5-13, 5-14 sum them), radians; joint limits from the machine file
+//!   (boom −29..79°, arm −155..−59°, bucket −157..−11°).
+//! - Boom, eq. (5-2), (5-3): the law of cosines needs `2·FB·FG` in the denominator (printed
+//!   `2·FB·FB`): `Φ_b = acos((FB² + FG² − S_b²)/(2·FB·FG))`, `θ_b = π − β_b − α_b − Φ_b`.
+//! - Arm, eq. (5-4), (5-5): `Φ_a = acos((S_a² − HC² − CK²)/(2·HC·CK))` and
+//!   `2π − β_a − α_a − Φ_a` give the *magnitude* of the arm angle (59°..155° over the joint
+//!   range, which is exactly the table's limits); the arm angle is its negative.
+//! - Bucket, eq. (5-6)..(5-12): `β_4` in (5-7) is table 5.1's `β_k`; `NP`, which table 5.1
+//!   does not list, is the rocker `NM` (the four-bar is N-M(=P)-Q-D with ground link ND,
+//!   rocker NM, coupler PQ, bucket link DQ); (5-9) divides by `2·ND·k1` (printed `2·FB·k1`).
+//!   With these readings the table's dimensions map a cylinder length of 0.44..0.72 m
+//!   monotonically onto −11°..−157°, the bucket's joint range — the check that they are right.
+//! - Cylinder length = retracted pin length + LVDT stroke. The thesis gives no retracted
+//!   lengths: we take the shortest pin-to-pin length over the joint range as stroke 0
+//!   (ASSUMPTION: each cylinder's stroke spans its joint range), and [`Kinematics::new`]
+//!   refuses a geometry whose range exceeds the LVDT's measurement length.
+//! - Points in the arm plane: `r` horizontal distance from the swing axis (boom foot at `d`,
+//!   fig. 4.8), `h` height relative to the boom foot. P1 arm joint, P2 bucket joint, P3-1
+//!   bucket tip, P3-2 bucket midpoint (ASSUMPTION: half the bucket link along it).
+
+use ipc_schema::config::MachineConfig;
+use nalgebra::SMatrix;
+
+/// Joint angles, rad.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointAngles {
+    /// Boom, from the horizontal.
+    pub boom_rad: f32,
+    /// Arm, relative to the boom.
+    pub arm_rad: f32,
+    /// Bucket, relative to the arm.
+    pub bucket_rad: f32,
+}
+
+impl JointAngles {
+    /// As an array (boom, arm, bucket).
+    pub fn as_array(&self) -> [f32; 3] {
+        [self.boom_rad, self.arm_rad, self.bucket_rad]
+    }
+    /// From an array (boom, arm, bucket).
+    pub fn from_array(a: [f32; 3]) -> Self {
+        Self {
+            boom_rad: a[0],
+            arm_rad: a[1],
+            bucket_rad: a[2],
+        }
+    }
+}
+
+/// The main points of fig. 4.8 as (horizontal distance from the swing axis, height above the
+/// boom foot), m: P1, P2, P3-1 (tip), P3-2 (bucket middle).
+pub type MainPoints = [[f32; 2]; 4];
+
+/// Why a stroke or geometry was refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum KinematicsError {
+    /// The stroke gives a cylinder length the linkage cannot have (acos out of domain).
+    #[error("{link} stroke {stroke_m} m is outside what the linkage allows ({min_m}..={max_m} m)")]
+    StrokeOutOfRange {
+        /// boom, arm or bucket.
+        link: &'static str,
+        /// The stroke.
+        stroke_m: f32,
+        /// Smallest valid stroke.
+        min_m: f32,
+        /// Largest valid stroke.
+        max_m: f32,
+    },
+    /// The configured geometry needs a longer stroke than the LVDT measures.
+    #[error("{link}: the joint range needs {needed_m} m of stroke, the LVDT measures {lvdt_m} m; check table 5.1 values and joint limits")]
+    GeometryInconsistent {
+        /// boom, arm or bucket.
+        link: &'static str,
+        /// Stroke the joint range needs.
+        needed_m: f32,
+        /// LVDT range.
+        lvdt_m: f32,
+    },
+}
+
+fn acos_checked(c: f32) -> Option<f32> {
+    if c.is_finite() && (-1.0..=1.0).contains(&c) {
+        Some(libm::acosf(c))
+    } else {
+        None
+    }
+}
+
+const PI: f32 = core::f32::consts::PI;
+
+/// The kinematics of one machine (all constants from its config, derived once).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kinematics {
+    len_m: [f32; 3],
+    limits_rad: [[f32; 2]; 3],
+    d_m: f32,
+    fb: f32,
+    fg: f32,
+    hc: f32,
+    ck: f32,
+    ln: f32,
+    nm: f32,
+    pq: f32,
+    dq: f32,
+    nd: f32,
+    a_b: f32,
+    b_b: f32,
+    a_a: f32,
+    b_a: f32,
+    a_k: f32,
+    b_k: f32,
+    /// Retracted pin length (stroke 0) per cylinder, m.
+    retracted_m: [f32; 3],
+    /// Largest valid stroke per cylinder, m.
+    stroke_max_m: [f32; 3],
+}
+
+const LINKS: [&str; 3] = ["boom", "arm", "bucket"];
+
+impl Kinematics {
+    /// Derives the kinematics from a validated machine config.
+    pub fn new(cfg: &MachineConfig) -> Result<Self, KinematicsError> {
+        let g = &cfg.geometry;
+        let t = &g.table_5_1_m;
+        let a = &g.table_5_1_deg;
+        let l = g.links.as_array();
+        let mut k = Self {
+            len_m: [l[0].length_m, l[1].length_m, l[2].length_m],
+            limits_rad: l.map(|x| [x.limits_deg[0].to_radians(), x.limits_deg[1].to_radians()]),
+            d_m: g.boom_foot_offset_m,
+            fb: t.fb,
+            fg: t.fg,
+            hc: t.hc,
+            ck: t.ck,
+            ln: t.ln,
+            nm: t.nm,
+            pq: t.pq,
+            dq: t.dq,
+            nd: t.nd,
+            a_b: a.alpha_b.to_radians(),
+            b_b: a.beta_b.to_radians(),
+            a_a: a.alpha_a.to_radians(),
+            b_a: a.beta_a.to_radians(),
+            a_k: a.alpha_k.to_radians(),
+            b_k: a.beta_k.to_radians(),
+            retracted_m: [0.0; 3],
+            stroke_max_m: [0.0; 3],
+        };
+        let lvdt = cfg.sensors.lvdt.as_array();
+        for (j, name) in LINKS.iter().enumerate() {
+            let lim = k.limits_rad.get(j).copied().unwrap_or([0.0, 0.0]);
+            let (s0, s1) = (k.pin_length(j, lim[0]), k.pin_length(j, lim[1]));
+            let (lo, hi) = (s0.min(s1), s0.max(s1));
+            let lvdt_m = lvdt.get(j).map_or(0.0, |c| c.stroke_max_m);
+            if !(lo.is_finite() && hi.is_finite()) || hi - lo > lvdt_m {
+                return Err(KinematicsError::GeometryInconsistent {
+                    link: name,
+                    needed_m: hi - lo,
+                    lvdt_m,
+                });
+            }
+            if let Some(r) = k.retracted_m.get_mut(j) {
+                *r = lo;
+            }
+            if let Some(m) = k.stroke_max_m.get_mut(j) {
+                *m = hi - lo;
+            }
+        }
+        Ok(k)
+    }
+
+    /// Link lengths (boom, arm, bucket), m.
+    pub fn link_lengths_m(&self) -> [f32; 3] {
+        self.len_m
+    }
+
+    /// Joint limits [min, max] per link, rad.
+    pub fn limits_rad(&self) -> [[f32; 2]; 3] {
+        self.limits_rad
+    }
+
+    /// Largest valid stroke per cylinder, m.
+    pub fn stroke_range_m(&self) -> [f32; 3] {
+        self.stroke_max_m
+    }
+
+    /// Boom angle from the boom cylinder's pin length, eq. (5-2), (5-3) (corrected).
+    pub fn boom_angle(&self, s_m: f32) -> Option<f32> {
+        let phi = acos_checked(
+            (self.fb * self.fb + self.fg * self.fg - s_m * s_m) / (2.0 * self.fb * self.fg),
+        )?;
+        Some(PI - self.b_b - self.a_b - phi)
+    }
+
+    /// Arm angle from the arm cylinder's pin length, eq. (5-4), (5-5) (sign: see module docs).
+    pub fn arm_angle(&self, s_m: f32) -> Option<f32> {
+        let phi = acos_checked(
+            (s_m * s_m - self.hc * self.hc - self.ck * self.ck) / (2.0 * self.hc * self.ck),
+        )?;
+        Some(-(2.0 * PI - self.b_a - self.a_a - phi))
+    }
+
+    /// Bucket angle from the bucket cylinder's pin length, eq. (5-6)..(5-12) (see module docs).
+    pub fn bucket_angle(&self, s_m: f32) -> Option<f32> {
+        let phi_k = acos_checked(
+            (self.ln * self.ln + self.nm * self.nm - s_m * s_m) / (2.0 * self.ln * self.nm),
+        )?;
+        let mnd = PI - self.b_k - phi_k; // (5-7)
+        let k1 = libm::sqrtf(
+            self.nm * self.nm + self.nd * self.nd - 2.0 * self.nd * self.nm * libm::cosf(mnd),
+        ); // (5-8)
+        if k1 <= 0.0 {
+            return None;
+        }
+        let alpha =
+            acos_checked((self.nd * self.nd + k1 * k1 - self.nm * self.nm) / (2.0 * self.nd * k1))?; // (5-9)
+        let beta =
+            acos_checked((k1 * k1 + self.dq * self.dq - self.pq * self.pq) / (2.0 * self.dq * k1))?; // (5-10)
+        let mu = alpha + beta; // (5-11)
+        let th = 3.0 * PI - mu - self.a_k; // (5-12)
+                                           // to [−3π/2, π/2): contains the joint range and keeps the angle monotonic in S
+        let wrapped = th - 2.0 * PI * libm::floorf((th + 1.5 * PI) / (2.0 * PI));
+        Some(wrapped)
+    }
+
+    fn angle(&self, j: usize, s_m: f32) -> Option<f32> {
+        match j {
+            0 => self.boom_angle(s_m),
+            1 => self.arm_angle(s_m),
+            _ => self.bucket_angle(s_m),
+        }
+    }
+
+    /// Pin length that gives joint angle `theta` (inverse of the angle functions): closed
+    /// form for boom and arm, 48 bisection steps for the bucket four-bar.
+    pub fn pin_length(&self, j: usize, theta: f32) -> f32 {
+        match j {
+            0 => {
+                let phi = PI - self.b_b - self.a_b - theta;
+                libm::sqrtf(
+                    self.fb * self.fb + self.fg * self.fg
+                        - 2.0 * self.fb * self.fg * libm::cosf(phi),
+                )
+            }
+            1 => {
+                let phi = 2.0 * PI - self.b_a - self.a_a + theta;
+                libm::sqrtf(
+                    self.hc * self.hc
+                        + self.ck * self.ck
+                        + 2.0 * self.hc * self.ck * libm::cosf(phi),
+                )
+            }
+            _ => {
+                // bucket angle decreases monotonically with pin length over LN−NM..LN+NM
+                let (mut lo, mut hi) = ((self.ln - self.nm).abs() + 1e-4, self.ln + self.nm - 1e-4);
+                for _ in 0..48 {
+                    let mid = 0.5 * (lo + hi);
+                    match self.bucket_angle(mid) {
+                        Some(a) if a > theta => lo = mid,
+                        Some(_) => hi = mid,
+                        None => lo = mid,
+                    }
+                }
+                0.5 * (lo + hi)
+            }
+        }
+    }
+
+    /// Joint angles from the three LVDT strokes (m). Refuses a stroke outside the linkage's
+    /// range (beyond 2 mm of rounding) instead of returning NaN.
+    pub fn angles_from_strokes(&self, stroke_m: [f32; 3]) -> Result<JointAngles, KinematicsError> {
+        let mut out = [0.0f32; 3];
+        for (j, name) in LINKS.iter().enumerate() {
+            let s = stroke_m.get(j).copied().unwrap_or(f32::NAN);
+            let max = self.stroke_max_m.get(j).copied().unwrap_or(0.0);
+            let err = KinematicsError::StrokeOutOfRange {
+                link: name,
+                stroke_m: s,
+                min_m: 0.0,
+                max_m: max,
+            };
+            if !s.is_finite() || s < -0.002 || s > max + 0.002 {
+                return Err(err);
+            }
+            let pin = self.retracted_m.get(j).copied().unwrap_or(0.0) + s.clamp(0.0, max);
+            let a = self.angle(j, pin).ok_or(err)?;
+            let lim = self.limits_rad.get(j).copied().unwrap_or([a, a]);
+            if let Some(o) = out.get_mut(j) {
+                *o = a.clamp(lim[0], lim[1]);
+            }
+        }
+        Ok(JointAngles::from_array(out))
+    }
+
+    /// Strokes (m) that give `angles` (inverse, for the simulator and the round-trip tests).
+    pub fn strokes_from_angles(&self, angles: &JointAngles) -> [f32; 3] {
+        let a = angles.as_array();
+        let mut s = [0.0f32; 3];
+        for (j, slot) in s.iter_mut().enumerate() {
+            let th = a.get(j).copied().unwrap_or(0.0);
+            *slot = self.pin_length(j, th) - self.retracted_m.get(j).copied().unwrap_or(0.0);
+        }
+        s
+    }
+
+    /// Main points, eq. (5-13), (5-14) with the boom-foot offset `d` of fig. 4.8.
+    pub fn points(&self, q: &JointAngles) -> MainPoints {
+        let [lb, la, lk] = self.len_m;
+        let c1 = q.boom_rad;
+        let c2 = c1 + q.arm_rad;
+        let c3 = c2 + q.bucket_rad;
+        let p1 = [self.d_m + lb * libm::cosf(c1), lb * libm::sinf(c1)];
+        let p2 = [p1[0] + la * libm::cosf(c2), p1[1] + la * libm::sinf(c2)];
+        let tip = [p2[0] + lk * libm::cosf(c3), p2[1] + lk * libm::sinf(c3)];
+        let mid = [
+            p2[0] + 0.5 * lk * libm::cosf(c3),
+            p2[1] + 0.5 * lk * libm::sinf(c3),
+        ];
+        [p1, p2, tip, mid]
+    }
+
+    /// Jacobian of the main points' horizontal distances with respect to (θ_b, θ_a, θ_k),
+    /// eq. (4-13), analytic. Rows: P1, P2, P3-1, P3-2.
+    pub fn jacobian(&self, q: &JointAngles) -> SMatrix<f32, 4, 3> {
+        let [lb, la, lk] = self.len_m;
+        let c1 = q.boom_rad;
+        let c2 = c1 + q.arm_rad;
+        let c3 = c2 + q.bucket_rad;
+        let (s1, s2, s3) = (
+            lb * libm::sinf(c1),
+            la * libm::sinf(c2),
+            lk * libm::sinf(c3),
+        );
+        SMatrix::<f32, 4, 3>::new(
+            -s1,
+            0.0,
+            0.0, //
+            -s1 - s2,
+            -s2,
+            0.0, //
+            -s1 - s2 - s3,
+            -s2 - s3,
+            -s3, //
+            -s1 - s2 - 0.5 * s3,
+            -s2 - 0.5 * s3,
+            -0.5 * s3,
+        )
+    }
+
+    /// Maximum working radius: every link fully extended (`x_{3-1}` of fig. 4.8), m.
+    pub fn max_reach_m(&self) -> f32 {
+        self.d_m + self.len_m.iter().sum::<f32>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kin() -> Kinematics {
+        Kinematics::new(&MachineConfig::thesis_default().expect("cfg")).expect("kinematics")
+    }
+
+    #[test]
+    fn eq_5_2_hand_worked() {
+        // Φ_b = 60°: S² = 0.175² + 0.576² − 2·0.175·0.576·0.5 = 0.261601 → S = 0.511469 m;
+        // θ_b = 180° − 31° − 45° − 60° = 44°.
+        let k = kin();
+        let th = k.boom_angle(0.511_469).expect("in range");
+        assert!((th.to_degrees() - 44.0).abs() < 0.05, "{}", th.to_degrees());
+    }
+
+    #[test]
+    fn arm_and_bucket_ranges_match_the_joint_limits() {
+        let k = kin();
+        let r = k.stroke_range_m();
+        for (j, s) in r.iter().enumerate() {
+            assert!(*s > 0.1 && *s <= 0.5, "link {j}: stroke range {s} m");
+        }
+        let lo = k.angles_from_strokes([0.0; 3]).expect("stroke 0");
+        let hi = k.angles_from_strokes(r).expect("full stroke");
+        let deg = |a: &JointAngles| a.as_array().map(f32::to_degrees);
+        let (lo, hi) = (deg(&lo), deg(&hi));
+        // each end of the stroke is one end of the joint range
+        let lims = [[-29.0, 79.0], [-155.0, -59.0], [-157.0, -11.0]];
+        for j in 0..3 {
+            let ends = [lo[j].min(hi[j]), lo[j].max(hi[j])];
+            assert!(
+                (ends[0] - lims[j][0]).abs() < 0.3 && (ends[1] - lims[j][1]).abs() < 0.3,
+                "link {j}: {ends:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn round_trip_angles_strokes_angles_over_the_joint_range() {
+        let k = kin();
+        let lim = k.limits_rad();
+        let n = 25;
+        for i in 0..=n {
+            for j in 0..=n {
+                for m in 0..=n {
+                    let f = |l: [f32; 2], t: usize| l[0] + (l[1] - l[0]) * t as f32 / n as f32;
+                    let q = JointAngles {
+                        boom_rad: f(lim[0], i),
+                        arm_rad: f(lim[1], j),
+                        bucket_rad: f(lim[2], m),
+                    };
+                    let s = k.strokes_from_angles(&q);
+                    let back = k.angles_from_strokes(s).expect("valid strokes");
+                    for (a, b) in q.as_array().iter().zip(back.as_array()) {
+                        assert!((a - b).abs() < 2e-3, "{q:?} → {s:?} → {back:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_strokes_are_refused_not_nan() {
+        let k = kin();
+        assert!(matches!(
+            k.angles_from_strokes([0.6, 0.1, 0.1]),
+            Err(KinematicsError::StrokeOutOfRange { link: "boom", .. })
+        ));
+        assert!(matches!(
+            k.angles_from_strokes([0.1, f32::NAN, 0.1]),
+            Err(KinematicsError::StrokeOutOfRange { link: "arm", .. })
+        ));
+    }
+
+    #[test]
+    fn forward_kinematics_hand_worked_and_max_reach() {
+        let k = kin();
+        // all links horizontal: tip at d + 1.4605 + 0.86995 + 0.61595 = 0.25 + 2.9464
+        let q = JointAngles::default();
+        let p = k.points(&q);
+        assert!((p[2][0] - 3.196_4).abs() < 1e-4);
+        assert!((k.max_reach_m() - 3.196_4).abs() < 1e-4);
+        // boom at 90°, arm −90°, bucket 0: P1 = (d, 1.4605), P2 = (d + 0.86995, 1.4605)
+        let q = JointAngles {
+            boom_rad: PI / 2.0,
+            arm_rad: -PI / 2.0,
+            bucket_rad: 0.0,
+        };
+        let p = k.points(&q);
+        assert!((p[0][0] - 0.25).abs() < 1e-5 && (p[0][1] - 1.4605).abs() < 1e-5);
+        assert!((p[1][0] - 1.119_95).abs() < 1e-5 && (p[1][1] - 1.4605).abs() < 1e-5);
+        assert!((p[3][0] - (1.119_95 + 0.307_975)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let k = kin();
+        let q = JointAngles {
+            boom_rad: 0.4,
+            arm_rad: -1.5,
+            bucket_rad: -1.0,
+        };
+        let jac = k.jacobian(&q);
+        let h = 1e-3;
+        for c in 0..3 {
+            let mut a = q.as_array();
+            a[c] += h;
+            let plus = k.points(&JointAngles::from_array(a));
+            a[c] -= 2.0 * h;
+            let minus = k.points(&JointAngles::from_array(a));
+            for r in 0..4 {
+                let fd = (plus[r][0] - minus[r][0]) / (2.0 * h);
+                assert!(
+                    (jac[(r, c)] - fd).abs() < 2e-3,
+                    "J[{r},{c}] = {} vs {fd}",
+                    jac[(r, c)]
+                );
+            }
+        }
+    }
+}
