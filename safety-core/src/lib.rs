@@ -29,6 +29,7 @@
 )]
 
 pub mod ekf;
+pub mod indices;
 pub mod jpda;
 pub mod kinematics;
 pub mod monitor;

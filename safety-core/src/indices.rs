@@ -1,0 +1,379 @@
+//! Working areas (thesis 4.4.1), time to collision (4.4.2) and warning index (4.4.3).
+//!
+//! ## The physically consistent reading of the printed equations
+//! The printed TTC equations (4-18, 4-19) are garbled; this module implements:
+//! - range `r = √(x² + y²)` from the swing axis (4-15) and bearing `atan2(y, x)`;
+//! - angle to collision `θ_ATC = bearing − φ_sw`, wrapped to (−π, π] (4-16);
+//! - the angular half-width that the bucket clearance `B_c` and the object's half extent
+//!   subtend, `δ = asin((B_c + e/2)/r)`; the angular gap `g = |θ_ATC| − δ` and the arc
+//!   clearance `c = r·g` (4-17);
+//! - the closing angular rate `ω_c = (ω_sw − ω_obj)·sign(θ_ATC)`, `ω_obj = (x·v_y − y·v_x)/r²`
+//!   from the track's velocity; first-order `TTC = g/ω_c`, infinite when `ω_c ≤ 0` (not closing);
+//! - second-order TTC with the current swing acceleration `α` until the swing reaches its
+//!   maximum rate (time `t_m`), constant rate after; the reported TTC is the smaller of the two;
+//! - braking distance `c_br = r·ω_c²/(2·α_decel,max)` (4-20), safety margin
+//!   `c_sm = r·asin((u_sensor + u_control + d_min)/r)` (4-21, an arc of the lumped margins) and
+//!   warning index `x = (c − c_sm)/c_br` (4-22), infinite when not closing.
+//!
+//! Objects radially outside the predicted working area (`r − e/2 > reach + B_c`) cannot be hit
+//! by the swing: they are reported as `OutsideWorkingArea` with infinite TTC and index.
+
+use crate::kinematics::{JointAngles, Kinematics};
+
+/// Parameters of the safety indices (from config; the thesis gives no numbers, see each).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IndexConfig {
+    /// Prediction horizon of the working area, s.
+    pub horizon_s: f32,
+    /// Steps over the horizon (eq. 4-12's `i`).
+    pub horizon_steps: u8,
+    /// σ of the joint-rate noise (eq. 4-12), rad/s.
+    pub joint_rate_noise_std_rad_s: f32,
+    /// Bucket clearance `B_c`, m.
+    pub bucket_clearance_m: f32,
+    /// Largest swing deceleration `α_decel,max`, rad/s².
+    pub swing_decel_max_rad_s2: f32,
+    /// Largest swing rate, rad/s.
+    pub swing_rate_max_rad_s: f32,
+    /// Sensor uncertainty `u_sensor`, m.
+    pub u_sensor_m: f32,
+    /// Control uncertainty `u_control`, m.
+    pub u_control_m: f32,
+    /// Minimum clearance `d_min`, m.
+    pub d_min_m: f32,
+}
+
+impl Default for IndexConfig {
+    /// 1 s horizon in 10 steps (fig. 6.4 predicts 1 s); σ 0.02 rad/s (LVDT-derived rates);
+    /// B_c 0.3 m (half a bucket width); mini-excavator swing: 1.0 rad/s max, 1.5 rad/s² braking;
+    /// u_sensor 0.05 m (VLP-16 ±3 cm + box), u_control 0.1 m, d_min 0.5 m.
+    fn default() -> Self {
+        Self {
+            horizon_s: 1.0,
+            horizon_steps: 10,
+            joint_rate_noise_std_rad_s: 0.02,
+            bucket_clearance_m: 0.3,
+            swing_decel_max_rad_s2: 1.5,
+            swing_rate_max_rad_s: 1.0,
+            u_sensor_m: 0.05,
+            u_control_m: 0.1,
+            d_min_m: 0.5,
+        }
+    }
+}
+
+/// Working-area radii (m).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WorkingAreas {
+    /// All links extended.
+    pub max_m: f32,
+    /// Largest horizontal reach of the main points now.
+    pub actual_m: f32,
+    /// Largest horizontal reach over the horizon (eq. 4-12..4-14), ≥ actual.
+    pub predicted_m: f32,
+}
+
+/// Working areas for joint angles `q` moving at `rates` (rad/s).
+///
+/// Eq. (4-12): `Δθ_i = (θ̇ + 3σ)·i·Δt`; the sign of the `3σ` term is taken both ways for every
+/// joint (8 combinations) and the worst reach kept; angles stay within the joint limits.
+/// Eq. (4-13), (4-14): displacements `J·Δθ_i` from the analytic Jacobian at `q`.
+pub fn working_areas(
+    kin: &Kinematics,
+    q: &JointAngles,
+    rates: [f32; 3],
+    cfg: &IndexConfig,
+) -> WorkingAreas {
+    let pts = kin.points(q);
+    let actual = pts.iter().map(|p| p[0].abs()).fold(0.0f32, f32::max);
+    let jac = kin.jacobian(q);
+    let lim = kin.limits_rad();
+    let qa = q.as_array();
+    let steps = cfg.horizon_steps.max(1);
+    let dt = cfg.horizon_s / f32::from(steps);
+    let noise = 3.0 * cfg.joint_rate_noise_std_rad_s;
+    let mut predicted = actual;
+    for i in 1..=steps {
+        let t = f32::from(i) * dt;
+        for signs in 0u8..8 {
+            let mut dq = nalgebra::SVector::<f32, 3>::zeros();
+            for j in 0..3 {
+                let s = if signs & (1 << j) != 0 { 1.0 } else { -1.0 };
+                let rate = rates.get(j).copied().unwrap_or(0.0);
+                let th = qa.get(j).copied().unwrap_or(0.0);
+                let l = lim.get(j).copied().unwrap_or([th, th]);
+                let target = (th + (rate + s * noise) * t).clamp(l[0], l[1]);
+                if let Some(v) = dq.get_mut(j) {
+                    *v = target - th;
+                }
+            }
+            let dx = jac * dq;
+            for (p, d) in pts.iter().zip(dx.iter()) {
+                predicted = predicted.max((p[0] + d).abs());
+            }
+        }
+    }
+    WorkingAreas {
+        max_m: kin.max_reach_m(),
+        actual_m: actual,
+        predicted_m: predicted,
+    }
+}
+
+/// An object as the indices see it (machine frame, horizontal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Object {
+    /// Position x, y, m.
+    pub pos_m: [f32; 2],
+    /// Velocity, m/s.
+    pub vel_m_s: [f32; 2],
+    /// Half of the larger horizontal box side, m.
+    pub half_extent_m: f32,
+}
+
+/// The swing's motion.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Swing {
+    /// Angle, rad.
+    pub angle_rad: f32,
+    /// Rate, rad/s.
+    pub rate_rad_s: f32,
+    /// Acceleration, rad/s².
+    pub accel_rad_s2: f32,
+}
+
+/// Indices of one object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Indices {
+    /// Radially outside the working area used: the swing cannot reach it.
+    pub outside: bool,
+    /// Range from the swing axis, m.
+    pub range_m: f32,
+    /// θ_ATC, rad.
+    pub angle_to_collision_rad: f32,
+    /// Arc clearance c, m.
+    pub clearance_m: f32,
+    /// Safety margin c_sm, m.
+    pub margin_m: f32,
+    /// TTC (min of first and second order), s; +inf when not closing.
+    pub ttc_s: f32,
+    /// First-order TTC, s.
+    pub ttc_first_s: f32,
+    /// Warning index x; +inf when not closing.
+    pub warning_index: f32,
+}
+
+fn wrap_pi(a: f32) -> f32 {
+    let tau = 2.0 * core::f32::consts::PI;
+    let w = a - tau * libm::floorf((a + core::f32::consts::PI) / tau);
+    if w <= -core::f32::consts::PI {
+        w + tau
+    } else {
+        w
+    }
+}
+
+fn asin_clamped(v: f32) -> f32 {
+    libm::asinf(v.clamp(0.0, 1.0))
+}
+
+/// Second-order time to cover `gap` rad from rate `w` with acceleration `a`, the rate capped at
+/// `w_max`.
+fn ttc_second_order(gap: f32, w: f32, a: f32, w_max: f32) -> f32 {
+    if gap <= 0.0 {
+        return 0.0;
+    }
+    if a.abs() < 1e-6 {
+        return if w > 0.0 { gap / w } else { f32::INFINITY };
+    }
+    if a > 0.0 {
+        let t_m = ((w_max - w) / a).max(0.0);
+        let gap_m = w * t_m + 0.5 * a * t_m * t_m;
+        if gap <= gap_m {
+            (-w + libm::sqrtf(w * w + 2.0 * a * gap)) / a
+        } else if w_max > 0.0 {
+            t_m + (gap - gap_m) / w_max
+        } else {
+            f32::INFINITY
+        }
+    } else {
+        let disc = w * w + 2.0 * a * gap;
+        if w <= 0.0 || disc < 0.0 {
+            f32::INFINITY
+        } else {
+            (w - libm::sqrtf(disc)) / -a
+        }
+    }
+}
+
+/// The indices of `obj` against the swing, with working radius `reach_m`.
+pub fn indices(obj: &Object, swing: &Swing, reach_m: f32, cfg: &IndexConfig) -> Indices {
+    let [x, y] = obj.pos_m;
+    let [vx, vy] = obj.vel_m_s;
+    let r = libm::hypotf(x, y).max(1.0e-3); // (4-15)
+    let theta = wrap_pi(libm::atan2f(y, x) - swing.angle_rad); // (4-16)
+    let delta = asin_clamped((cfg.bucket_clearance_m + obj.half_extent_m) / r);
+    let gap = (theta.abs() - delta).max(0.0);
+    let c = r * gap; // (4-17)
+    let c_sm = r * asin_clamped((cfg.u_sensor_m + cfg.u_control_m + cfg.d_min_m) / r); // (4-21)
+    let outside = r - obj.half_extent_m > reach_m + cfg.bucket_clearance_m;
+    if outside {
+        return Indices {
+            outside,
+            range_m: r,
+            angle_to_collision_rad: theta,
+            clearance_m: c,
+            margin_m: c_sm,
+            ttc_s: f32::INFINITY,
+            ttc_first_s: f32::INFINITY,
+            warning_index: f32::INFINITY,
+        };
+    }
+    let dir = if theta >= 0.0 { 1.0 } else { -1.0 };
+    let w_obj = (x * vy - y * vx) / (r * r);
+    let w_c = (swing.rate_rad_s - w_obj) * dir;
+    let a_c = swing.accel_rad_s2 * dir;
+    let ttc1 = if gap <= 0.0 {
+        0.0
+    } else if w_c > 0.0 {
+        gap / w_c
+    } else {
+        f32::INFINITY
+    };
+    let ttc2 = ttc_second_order(gap, w_c, a_c, cfg.swing_rate_max_rad_s);
+    let c_br = r * w_c * w_c / (2.0 * cfg.swing_decel_max_rad_s2.max(1.0e-3)); // (4-20)
+    let x_idx = if w_c > 0.0 && c_br > 1.0e-6 {
+        (c - c_sm) / c_br
+    } else {
+        f32::INFINITY
+    }; // (4-22)
+    Indices {
+        outside,
+        range_m: r,
+        angle_to_collision_rad: theta,
+        clearance_m: c,
+        margin_m: c_sm,
+        ttc_s: ttc1.min(ttc2),
+        ttc_first_s: ttc1,
+        warning_index: x_idx,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::config::MachineConfig;
+
+    fn kin() -> Kinematics {
+        Kinematics::new(&MachineConfig::thesis_default().expect("cfg")).expect("kin")
+    }
+
+    #[test]
+    fn ttc_hand_worked() {
+        // Object at 2 m, 90° left of the boom, static, half extent 0.25 m; swing at 0.5 rad/s
+        // towards it, no acceleration. δ = asin((0.3 + 0.25)/2) = 0.27862 rad,
+        // gap = π/2 − 0.27862 = 1.29218 rad → TTC = 2.58435 s;
+        // c = 2·1.29218 = 2.58435 m, c_br = 2·0.25/3 = 0.16667 m,
+        // c_sm = 2·asin(0.65/2) = 0.66217 m → x = (2.58435 − 0.66217)/0.16667 = 11.533.
+        let cfg = IndexConfig::default();
+        let obj = Object {
+            pos_m: [0.0, 2.0],
+            vel_m_s: [0.0, 0.0],
+            half_extent_m: 0.25,
+        };
+        let sw = Swing {
+            angle_rad: 0.0,
+            rate_rad_s: 0.5,
+            accel_rad_s2: 0.0,
+        };
+        let i = indices(&obj, &sw, 3.0, &cfg);
+        assert!(!i.outside);
+        assert!((i.ttc_s - 2.584_35).abs() < 1e-3, "{}", i.ttc_s);
+        assert!(
+            (i.warning_index - 11.533).abs() < 0.01,
+            "{}",
+            i.warning_index
+        );
+        // swinging away: never
+        let away = Swing {
+            rate_rad_s: -0.5,
+            ..sw
+        };
+        let i = indices(&obj, &away, 3.0, &cfg);
+        assert_eq!(i.ttc_s, f32::INFINITY);
+        assert_eq!(i.warning_index, f32::INFINITY);
+    }
+
+    #[test]
+    fn object_walking_into_a_static_swing_closes() {
+        // boom at 0 rad, object at (2, 1) walking in −y at 1 m/s: its angle decreases towards
+        // the boom, so ω_c = (0 − ω_obj)·(+1) > 0.
+        let cfg = IndexConfig::default();
+        let obj = Object {
+            pos_m: [2.0, 1.0],
+            vel_m_s: [0.0, -1.0],
+            half_extent_m: 0.25,
+        };
+        let i = indices(&obj, &Swing::default(), 3.0, &cfg);
+        assert!(i.ttc_s.is_finite() && i.ttc_s > 0.0, "{i:?}");
+    }
+
+    #[test]
+    fn second_order_accelerating_swing_is_sooner() {
+        let cfg = IndexConfig::default();
+        let obj = Object {
+            pos_m: [0.0, 2.0],
+            vel_m_s: [0.0, 0.0],
+            half_extent_m: 0.25,
+        };
+        let sw = Swing {
+            angle_rad: 0.0,
+            rate_rad_s: 0.2,
+            accel_rad_s2: 0.5,
+        };
+        let i = indices(&obj, &sw, 3.0, &cfg);
+        assert!(i.ttc_s < i.ttc_first_s, "{i:?}");
+        // hand-worked: gap 1.29218, w 0.2, a 0.5, w_max 1 → t_m = 1.6 s covers 0.96 rad;
+        // rest 0.33218 rad at 1 rad/s → 1.93218 s
+        assert!((i.ttc_s - 1.932_18).abs() < 1e-3, "{}", i.ttc_s);
+    }
+
+    #[test]
+    fn outside_the_working_area_is_not_rated() {
+        let cfg = IndexConfig::default();
+        let obj = Object {
+            pos_m: [8.0, 0.5],
+            vel_m_s: [0.0, 0.0],
+            half_extent_m: 0.25,
+        };
+        let sw = Swing {
+            angle_rad: 0.0,
+            rate_rad_s: 1.0,
+            accel_rad_s2: 0.0,
+        };
+        let i = indices(&obj, &sw, 3.2, &cfg);
+        assert!(i.outside);
+        assert_eq!(i.ttc_s, f32::INFINITY);
+    }
+
+    #[test]
+    fn working_areas_grow_with_extending_motion() {
+        let k = kin();
+        let cfg = IndexConfig::default();
+        let q = JointAngles {
+            boom_rad: 0.5,
+            arm_rad: -1.8,
+            bucket_rad: -1.2,
+        };
+        let still = working_areas(&k, &q, [0.0; 3], &cfg);
+        assert!(still.actual_m > 0.0 && still.actual_m <= still.max_m);
+        assert!(still.predicted_m >= still.actual_m);
+        // opening the arm (towards −59°) extends the reach
+        let moving = working_areas(&k, &q, [0.0, 0.5, 0.0], &cfg);
+        assert!(
+            moving.predicted_m > still.predicted_m + 0.1,
+            "{moving:?} vs {still:?}"
+        );
+        assert!(moving.predicted_m <= moving.max_m + 1e-3);
+    }
+}
