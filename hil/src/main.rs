@@ -114,7 +114,7 @@ fn main() -> Result<()> {
                 anyhow::bail!("scenario {s:?}: the HIL simulator is not in this build yet; run without --scenario");
             }
             println!("hil run: the simulated machine, site and sensors are not in this build yet.");
-            println!("Running the real processes (heartbeat loops; safety-core brakes with NO_ANALYSIS) for {duration} s and checking the safety frames on the bus as the ECU would.");
+            println!("Running the real processes for {duration} s and checking the safety frames on the bus as the ECU would. Without the simulator nobody sends machine state or detections, so safety-core must brake (faults DETECTIONS_STALE and MACHINE_STATE_STALE).");
             let namespace = format!("hil{}", std::process::id());
             let can = can_arg(&can);
             let f = LaunchFile::builtin_default()?;

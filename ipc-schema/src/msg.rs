@@ -358,12 +358,14 @@ pub mod fault {
     pub const MACHINE_STATE_E2E: u32 = 1 << 3;
     /// An input carried a value that is not finite or out of range.
     pub const INPUT_INVALID: u32 = 1 << 4;
-    /// The hazard analysis is not implemented in this build (fails towards BRAKE).
+    /// The hazard analysis is not available in this build (fails towards BRAKE).
     pub const NO_ANALYSIS: u32 = 1 << 5;
     /// The CAN bus refused a frame.
     pub const CAN_TX: u32 = 1 << 6;
+    /// More objects than the track capacity: some cannot be rated.
+    pub const TRACK_CAPACITY: u32 = 1 << 7;
     /// Every defined bit.
-    pub const ALL: u32 = (1 << 7) - 1;
+    pub const ALL: u32 = (1 << 8) - 1;
 }
 
 /// One track as rated by safety-core (64 bytes).
@@ -424,7 +426,7 @@ pub struct WorkingArea {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[cfg_attr(feature = "zero-copy", type_name("exc::v1::SafetyStatus"))]
 pub struct SafetyStatus {
-    /// E2E header; time of validity = the newest input used.
+    /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
     /// Cycle counter.
     pub cycle: u64,

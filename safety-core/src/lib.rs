@@ -10,10 +10,15 @@
 //! the environment, or trust an input that is stale, unchecked, out of range or inconsistent:
 //! anything doubtful resolves to BRAKE, with the reason reported.
 //!
-//! State of this crate: the input monitor (freshness and E2E verdicts of detections and
-//! machine state) and the CAN outputs are complete. The hazard analysis of thesis ch. 4
-//! (tracking, JPDA, working area, TTC, warning index) is not implemented yet, and the core
-//! therefore fails towards safety: it requests BRAKE with `fault::NO_ANALYSIS` in every cycle.
+//! Pipeline of one cycle: [`monitor`] (freshness and E2E verdicts of both inputs) →
+//! [`tracker`] ([`ekf`] + [`jpda`], on each new detection frame) → [`kinematics`] (strokes →
+//! joint angles and rates, on each machine state) → [`indices`] (working areas, TTC, warning
+//! index per confirmed track, now and 1 s ahead) → [`decision`] (level with hysteresis) →
+//! [`output`] (brake command + heartbeat frames). Capacities: `TRACKS` tracks, `DETECTIONS`
+//! detections per frame (64 each, the message capacities).
+//!
+//! Dependencies: `nalgebra` fixed-size matrices (`SMatrix`, no heap; compile-time dimensions),
+//! `heapless` fixed-capacity vectors, `libm` for no_std float functions.
 
 #![no_std]
 #![forbid(unsafe_code)]
@@ -28,6 +33,7 @@
     )
 )]
 
+pub mod decision;
 pub mod ekf;
 pub mod indices;
 pub mod jpda;
@@ -39,23 +45,48 @@ pub mod tracker;
 pub use monitor::{InputMonitor, MonitorConfig};
 pub use output::CanOutputs;
 
+use decision::{Hysteresis, Thresholds};
+use indices::{IndexConfig, Indices, Object, Swing, WorkingAreas};
 use ipc_schema::can::RawFrame;
-use ipc_schema::msg::{fault, SafetyLevel};
+use ipc_schema::msg::{
+    fault, DetectionList, MachineState, Rating, SafetyLevel, SafetyStatus, TrackState, TrackStatus,
+    DETECTION_CAPACITY, TRACK_CAPACITY,
+};
+use kinematics::{JointAngles, Kinematics};
+use tracker::{Tracker, TrackerConfig};
+
+/// Track capacity of the core.
+pub const TRACKS: usize = TRACK_CAPACITY;
+/// Detections per frame the core takes.
+pub const DETECTIONS: usize = DETECTION_CAPACITY;
 
 /// Fixed configuration of the core (from the machine's TOML, validated at start).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CoreConfig {
     /// Input freshness limits.
     pub monitor: MonitorConfig,
+    /// Tracker.
+    pub tracker: TrackerConfig,
+    /// Safety indices.
+    pub index: IndexConfig,
+    /// Level thresholds.
+    pub thresholds: Thresholds,
+    /// How far ahead the predicted state is evaluated (fig. 6.4: 1 s), s.
+    pub predict_ahead_s: f32,
     /// Swing deceleration commanded with BRAKE, rad/s².
     pub brake_decel_rad_s2: f32,
 }
 
 impl Default for CoreConfig {
     fn default() -> Self {
+        let index = IndexConfig::default();
         Self {
             monitor: MonitorConfig::default(),
-            brake_decel_rad_s2: 1.5,
+            tracker: TrackerConfig::default(),
+            index,
+            thresholds: Thresholds::default(),
+            predict_ahead_s: 1.0,
+            brake_decel_rad_s2: index.swing_decel_max_rad_s2,
         }
     }
 }
@@ -65,8 +96,12 @@ impl Default for CoreConfig {
 pub struct Decision {
     /// Cycle counter.
     pub cycle: u64,
-    /// Overall level.
+    /// Overall level (with hysteresis; EMERGENCY on any fault).
     pub level: SafetyLevel,
+    /// Level on the current state, before hysteresis.
+    pub level_now: SafetyLevel,
+    /// Level on the predicted state, before hysteresis.
+    pub level_predicted: SafetyLevel,
     /// Brake requested.
     pub brake: bool,
     /// `ipc_schema::msg::fault` bits.
@@ -77,41 +112,257 @@ pub struct Decision {
     pub heartbeat_frame: RawFrame,
 }
 
-/// The safety function's state (all of it; fixed size).
+/// Why an input was refused by the core.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum InputError {
+    /// The strokes do not fit the linkage.
+    #[error("machine state refused: {0}")]
+    Kinematics(#[from] kinematics::KinematicsError),
+    /// The payload failed validation.
+    #[error("input refused: {0}")]
+    Invalid(#[from] ipc_schema::ValidationError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MachineSample {
+    tov_ns: u64,
+    angles: JointAngles,
+    rates: [f32; 3],
+    swing: Swing,
+}
+
+/// One rated track of the last cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RatedTrack {
+    /// Track id.
+    pub id: u32,
+    /// Life cycle.
+    pub state: TrackState,
+    /// Rating.
+    pub rating: Rating,
+    /// Position now, m.
+    pub position_m: [f32; 3],
+    /// Velocity, m/s.
+    pub velocity_m_s: [f32; 3],
+    /// √ of the largest position variance (upper bound: the trace), m.
+    pub position_std_m: f32,
+    /// Predicted position (`predict_ahead_s`), m.
+    pub predicted_m: [f32; 3],
+    /// Indices now.
+    pub now: Indices,
+    /// Indices on the predicted state.
+    pub predicted: Indices,
+    /// Level of this track (worst of now and predicted).
+    pub level: SafetyLevel,
+}
+
+/// The safety function's state (all of it; fixed size, no heap).
 #[derive(Debug, Clone)]
 pub struct SafetyCore {
     cfg: CoreConfig,
+    kin: Kinematics,
     monitor: InputMonitor,
     outputs: CanOutputs,
+    tracker: Tracker<TRACKS, DETECTIONS>,
+    machine: Option<MachineSample>,
+    hysteresis: Hysteresis,
+    capacity_fault_ns: Option<u64>,
+    rated: heapless::Vec<RatedTrack, TRACKS>,
+    areas: WorkingAreas,
+    swing_predicted_rad: f32,
+    newest_input_ns: u64,
     cycle: u64,
+}
+
+fn worst(a: SafetyLevel, b: SafetyLevel) -> SafetyLevel {
+    a.max(b)
 }
 
 impl SafetyCore {
     /// A core in its initial state (no input seen: BRAKE until both inputs are fresh).
-    pub const fn new(cfg: CoreConfig) -> Self {
+    pub fn new(cfg: CoreConfig, kin: Kinematics) -> Self {
         Self {
             monitor: InputMonitor::new(cfg.monitor),
             outputs: CanOutputs::new(),
+            tracker: Tracker::new(cfg.tracker),
+            machine: None,
+            hysteresis: Hysteresis::default(),
+            capacity_fault_ns: None,
+            rated: heapless::Vec::new(),
+            areas: WorkingAreas::default(),
+            swing_predicted_rad: 0.0,
+            newest_input_ns: 0,
             cfg,
+            kin,
             cycle: 0,
         }
     }
 
-    /// The input monitor, for the shell to report each received input's verdict.
+    /// The input monitor, for the shell to report rejected inputs.
     pub fn monitor_mut(&mut self) -> &mut InputMonitor {
         &mut self.monitor
+    }
+
+    /// The tracker (read-only).
+    pub fn tracker(&self) -> &Tracker<TRACKS, DETECTIONS> {
+        &self.tracker
+    }
+
+    /// Tracks rated in the last cycle.
+    pub fn rated(&self) -> &[RatedTrack] {
+        &self.rated
+    }
+
+    /// A detection frame that passed its E2E check: validated again, then tracked.
+    pub fn on_detections(&mut self, d: &DetectionList) -> Result<(), InputError> {
+        use ipc_schema::Message;
+        let tov = d.header.time_of_validity_ns;
+        if let Err(e) = d.validate() {
+            self.monitor.input_invalid(tov);
+            return Err(e.into());
+        }
+        let n = (d.count as usize).min(DETECTIONS);
+        let stats = self.tracker.update(tov, d.boxes.get(..n).unwrap_or(&[]));
+        if stats.dropped_for_capacity > 0 {
+            self.capacity_fault_ns = Some(tov);
+        }
+        self.monitor.detections_ok(tov);
+        self.newest_input_ns = self.newest_input_ns.max(tov);
+        Ok(())
+    }
+
+    /// A machine state that passed its CAN checks: strokes → angles, rates from the previous
+    /// sample.
+    pub fn on_machine_state(&mut self, m: &MachineState) -> Result<(), InputError> {
+        use ipc_schema::Message;
+        let tov = m.header.time_of_validity_ns;
+        if let Err(e) = m.validate() {
+            self.monitor.input_invalid(tov);
+            return Err(e.into());
+        }
+        let angles = match self.kin.angles_from_strokes(m.stroke_m) {
+            Ok(a) => a,
+            Err(e) => {
+                self.monitor.input_invalid(tov);
+                return Err(e.into());
+            }
+        };
+        let (rates, accel) = match self.machine {
+            Some(prev) if tov > prev.tov_ns && tov.saturating_sub(prev.tov_ns) < 200_000_000 => {
+                let dt = tov.saturating_sub(prev.tov_ns) as f32 * 1.0e-9;
+                let (a, p) = (angles.as_array(), prev.angles.as_array());
+                let rates = [(a[0] - p[0]) / dt, (a[1] - p[1]) / dt, (a[2] - p[2]) / dt];
+                (rates, (m.swing_rate_rad_s - prev.swing.rate_rad_s) / dt)
+            }
+            Some(prev) => (prev.rates, 0.0),
+            None => ([0.0; 3], 0.0),
+        };
+        self.machine = Some(MachineSample {
+            tov_ns: tov,
+            angles,
+            rates,
+            swing: Swing {
+                angle_rad: m.swing_rad,
+                rate_rad_s: m.swing_rate_rad_s,
+                accel_rad_s2: accel,
+            },
+        });
+        self.monitor.machine_state_ok(tov);
+        self.newest_input_ns = self.newest_input_ns.max(tov);
+        Ok(())
+    }
+
+    fn rate_tracks(&mut self, now_ns: u64, m: &MachineSample) -> (SafetyLevel, SafetyLevel) {
+        let cfg = &self.cfg;
+        self.areas = indices::working_areas(&self.kin, &m.angles, m.rates, &cfg.index);
+        let t = cfg.predict_ahead_s;
+        let w_max = cfg.index.swing_rate_max_rad_s;
+        let w_pred = (m.swing.rate_rad_s + m.swing.accel_rad_s2 * t).clamp(-w_max, w_max);
+        let swing_pred = Swing {
+            angle_rad: m.swing.angle_rad + 0.5 * (m.swing.rate_rad_s + w_pred) * t,
+            rate_rad_s: w_pred,
+            accel_rad_s2: m.swing.accel_rad_s2,
+        };
+        self.swing_predicted_rad = swing_pred.angle_rad;
+        let (mut now_level, mut pred_level) = (SafetyLevel::Safe, SafetyLevel::Safe);
+        self.rated.clear();
+        for tr in self.tracker.tracks() {
+            let (x, p) = self.tracker.predict_to(tr, now_ns);
+            let pos = ekf::position(&x);
+            let vel = ekf::velocity(&x);
+            let half = 0.5 * tr.extent_m[0].max(tr.extent_m[1]);
+            let obj = Object {
+                pos_m: [pos.x, pos.y],
+                vel_m_s: [vel.x, vel.y],
+                half_extent_m: half,
+            };
+            let ahead = [pos.x + vel.x * t, pos.y + vel.y * t, pos.z + vel.z * t];
+            let obj_pred = Object {
+                pos_m: [ahead[0], ahead[1]],
+                ..obj
+            };
+            let i_now = indices::indices(&obj, &m.swing, self.areas.predicted_m, &cfg.index);
+            let i_pred =
+                indices::indices(&obj_pred, &swing_pred, self.areas.predicted_m, &cfg.index);
+            let rated = tr.state != TrackState::Tentative;
+            let (l_now, l_pred) = if rated {
+                (
+                    decision::level_of(&i_now, &cfg.thresholds),
+                    decision::level_of(&i_pred, &cfg.thresholds),
+                )
+            } else {
+                (SafetyLevel::Safe, SafetyLevel::Safe)
+            };
+            now_level = worst(now_level, l_now);
+            pred_level = worst(pred_level, l_pred);
+            let trace: f32 = [(0, 0), (2, 2), (4, 4)]
+                .iter()
+                .filter_map(|ij| p.get(*ij))
+                .sum();
+            let _ = self.rated.push(RatedTrack {
+                id: tr.id,
+                state: tr.state,
+                rating: if !rated {
+                    Rating::NotRated
+                } else if i_now.outside && i_pred.outside {
+                    Rating::OutsideWorkingArea
+                } else {
+                    Rating::Rated
+                },
+                position_m: [pos.x, pos.y, pos.z],
+                velocity_m_s: [vel.x, vel.y, vel.z],
+                position_std_m: libm::sqrtf(trace.max(0.0)),
+                predicted_m: ahead,
+                now: i_now,
+                predicted: i_pred,
+                level: worst(l_now, l_pred),
+            });
+        }
+        (now_level, pred_level)
     }
 
     /// One cycle at `now_ns`: evaluates the inputs and returns the decision with its frames.
     pub fn step(&mut self, now_ns: u64) -> Decision {
         let mut reasons = self.monitor.faults(now_ns);
-        // Hazard analysis not implemented yet: never report SAFE without it.
-        reasons |= fault::NO_ANALYSIS;
-        let level = if reasons != 0 {
+        let hold = self.cfg.monitor.fault_hold_ns;
+        if matches!(self.capacity_fault_ns, Some(t) if now_ns.saturating_sub(t) <= hold) {
+            reasons |= fault::TRACK_CAPACITY;
+        }
+        let (level_now, level_predicted) = match self.machine {
+            Some(m) => self.rate_tracks(now_ns, &m),
+            None => {
+                self.rated.clear();
+                (SafetyLevel::Emergency, SafetyLevel::Emergency)
+            }
+        };
+        let candidate = if reasons != 0 {
             SafetyLevel::Emergency
         } else {
-            SafetyLevel::Safe
+            worst(level_now, level_predicted)
         };
+        let level = self
+            .hysteresis
+            .apply(candidate, now_ns, self.cfg.thresholds.release_hold_s);
         let brake = level == SafetyLevel::Emergency;
         let cycle = self.cycle;
         self.cycle = self.cycle.wrapping_add(1);
@@ -121,45 +372,67 @@ impl SafetyCore {
         Decision {
             cycle,
             level,
+            level_now,
+            level_predicted,
             brake,
             fault_reasons: reasons,
             brake_frame,
             heartbeat_frame,
         }
     }
-}
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use ipc_schema::can::BusFrame;
-
-    #[test]
-    fn brakes_without_inputs_and_without_analysis() {
-        let mut core = SafetyCore::new(CoreConfig::default());
-        let d = core.step(1_000);
-        assert!(d.brake);
-        assert_eq!(d.level, SafetyLevel::Emergency);
-        assert_ne!(d.fault_reasons & fault::DETECTIONS_STALE, 0);
-        assert_ne!(d.fault_reasons & fault::MACHINE_STATE_STALE, 0);
-        assert_ne!(d.fault_reasons & fault::NO_ANALYSIS, 0);
-        match BusFrame::decode(&d.brake_frame) {
-            Ok(BusFrame::Brake(b)) => {
-                assert!(b.brake);
-                assert_eq!(b.level, 2);
-                assert_eq!(b.decel_mrad_s2, 1500);
-            }
-            other => panic!("not a brake frame: {other:?}"),
+    /// Writes the last cycle's results into a status payload (header left to the publisher).
+    pub fn fill_status(&self, d: &Decision, s: &mut SafetyStatus) {
+        s.cycle = d.cycle;
+        s.level = d.level as u8;
+        s.predicted_level = d.level_predicted as u8;
+        s.brake_request = u8::from(d.brake);
+        s.fault_reasons = d.fault_reasons;
+        let wa = &self.areas;
+        let swing = self.machine.map_or(0.0, |m| m.swing.angle_rad);
+        let tau = 2.0 * core::f32::consts::PI;
+        s.working_area.max_reach_m = wa.max_m;
+        s.working_area.actual_reach_m = wa.actual_m;
+        s.working_area.predicted_reach_m = wa.predicted_m;
+        s.working_area.swing_rad = swing;
+        s.working_area.predicted_swing_rad = self.swing_predicted_rad.clamp(-tau, 2.0 * tau);
+        let mut n = 0u32;
+        for (slot, r) in s.tracks.iter_mut().zip(self.rated.iter()) {
+            let clamp = |v: f32| {
+                if v.is_finite() {
+                    v.clamp(-200.0, 200.0)
+                } else {
+                    0.0
+                }
+            };
+            *slot = TrackStatus {
+                id: r.id,
+                state: r.state as u8,
+                level: r.level as u8,
+                rating: r.rating as u8,
+                _reserved: 0,
+                position_m: r.position_m.map(clamp),
+                velocity_m_s: r.velocity_m_s.map(|v| {
+                    if v.is_finite() {
+                        v.clamp(-100.0, 100.0)
+                    } else {
+                        0.0
+                    }
+                }),
+                position_std_m: r.position_std_m.clamp(0.0, 1.0e3),
+                predicted_position_m: r.predicted_m.map(clamp),
+                ttc_s: r.now.ttc_s,
+                ttc_predicted_s: r.predicted.ttc_s,
+                warning_index: r.now.warning_index,
+                range_m: r.now.range_m.clamp(0.0, 400.0),
+            };
+            n = n.saturating_add(1);
         }
+        s.track_count = n;
     }
 
-    #[test]
-    fn still_brakes_with_fresh_inputs_until_analysis_exists() {
-        let mut core = SafetyCore::new(CoreConfig::default());
-        core.monitor_mut().detections_ok(1_000);
-        core.monitor_mut().machine_state_ok(1_000);
-        let d = core.step(2_000);
-        assert_eq!(d.fault_reasons, fault::NO_ANALYSIS);
-        assert!(d.brake);
+    /// Time of validity of the newest input used, ns.
+    pub fn newest_input_ns(&self) -> u64 {
+        self.newest_input_ns
     }
 }

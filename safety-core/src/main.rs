@@ -17,6 +17,7 @@ use ipc_schema::msg::{DetectionList, ProcessKind, ProcessState, SafetyStatus};
 use ipc_schema::transport::{
     self, Ipc, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
 };
+use safety_core::kinematics::Kinematics;
 use safety_core::{CoreConfig, SafetyCore};
 use std::path::PathBuf;
 
@@ -132,13 +133,11 @@ impl Shell {
             }
         }
         self.can_tx_failed = !tx_ok;
-        let published = self.status.publish(now, monotonic_ns(), |s| {
-            s.cycle = d.cycle;
-            s.level = d.level as u8;
-            s.predicted_level = d.level as u8;
-            s.brake_request = u8::from(d.brake);
-            s.fault_reasons = d.fault_reasons;
-        });
+        let core = &self.core;
+        // Tracks are predicted to the cycle time: that is the status's time of validity.
+        let published = self
+            .status
+            .publish(now, monotonic_ns(), |s| core.fill_status(&d, s));
         if let Err(e) = published {
             log::error!("{e}");
         }
@@ -181,15 +180,15 @@ fn main() -> Result<()> {
         IdFilter::exact(can::id::MACHINE_SWING),
     ])?;
     let core_cfg = CoreConfig::default();
+    let kin = Kinematics::new(&machine).context("machine geometry")?;
     let mut shell = Shell {
-        core: SafetyCore::new(core_cfg),
+        core: SafetyCore::new(core_cfg, kin),
         status,
         heartbeat,
         bus,
         decoder: MachineStateDecoder::new(machine, 2),
         can_tx_failed: false,
     };
-    log::warn!("hazard analysis not implemented in this build: BRAKE is requested in every cycle (fault NO_ANALYSIS)");
 
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()

@@ -16,8 +16,9 @@ use std::time::{Duration, Instant};
 fn latest_status(sub: &TopicSubscriber<SafetyStatus>) -> Option<SafetyStatus> {
     let mut last = None;
     while let Some(d) = sub.receive(monotonic_ns()).expect("receive") {
-        if let Ok(s) = d.accepted() {
-            last = Some(*s);
+        match d.accepted() {
+            Ok(s) => last = Some(*s),
+            Err(e) => eprintln!("status rejected: {e}"),
         }
     }
     last
