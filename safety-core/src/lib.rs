@@ -39,6 +39,8 @@ pub mod indices;
 pub mod jpda;
 pub mod kinematics;
 pub mod monitor;
+#[cfg(feature = "process")]
+pub mod offline;
 pub mod output;
 pub mod tracker;
 

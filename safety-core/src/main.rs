@@ -49,6 +49,21 @@ enum Cmd {
         #[arg(long)]
         duration_s: Option<f64>,
     },
+    /// Run the tracker and safety indices offline on recorded inputs (deterministic).
+    Track {
+        /// Detections CSV: t_s,x_m,y_m,z_m,l_m,w_m,h_m.
+        #[arg(long)]
+        detections: PathBuf,
+        /// Machine CSV: t_s,boom_stroke_m,arm_stroke_m,bucket_stroke_m,swing_rad,swing_rate_rad_s.
+        #[arg(long)]
+        machine: PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        out: PathBuf,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 /// Frames handled per cycle at most (4 machine frames per 10 ms; the rest waits a cycle).
@@ -158,12 +173,37 @@ impl Shell {
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run {
-        namespace,
-        can,
-        config,
-        duration_s,
-    } = Cli::parse().cmd;
+    let (namespace, can, config, duration_s) = match Cli::parse().cmd {
+        Cmd::Run {
+            namespace,
+            can,
+            config,
+            duration_s,
+        } => (namespace, can, config, duration_s),
+        Cmd::Track {
+            detections,
+            machine,
+            out,
+            config,
+        } => {
+            let cfg = match &config {
+                Some(p) => MachineConfig::load(p)?,
+                None => MachineConfig::thesis_default()?,
+            };
+            let kin = Kinematics::new(&cfg).context("machine geometry")?;
+            let read = |p: &PathBuf| {
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
+            };
+            let text = safety_core::offline::track(
+                &read(&detections)?,
+                &read(&machine)?,
+                kin,
+                CoreConfig::default(),
+            )?;
+            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            return Ok(());
+        }
+    };
     let machine = match &config {
         Some(p) => MachineConfig::load(p)?,
         None => MachineConfig::thesis_default()?,
