@@ -42,6 +42,8 @@ pub mod monitor;
 #[cfg(feature = "process")]
 pub mod offline;
 pub mod output;
+#[cfg(feature = "process")]
+pub mod shell;
 pub mod tracker;
 
 pub use monitor::{InputMonitor, MonitorConfig};
@@ -198,6 +200,11 @@ impl SafetyCore {
             kin,
             cycle: 0,
         }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CoreConfig {
+        &self.cfg
     }
 
     /// The input monitor, for the shell to report rejected inputs.

@@ -1,0 +1,256 @@
+//! The safety-core process shell (feature `process`): wires iceoryx2 (detections in, safety
+//! status out), the CAN bus (machine state in, brake command + heartbeat out) and the clock to
+//! [`SafetyCore::step`]. A cycle runs on every detection notification and at least every
+//! 10 ms (WaitSet interval); the brake command and heartbeat leave in the same cycle. Nothing in
+//! a cycle allocates (a test counts), every loop is bounded, and the clock is the one given.
+
+extern crate std;
+use crate::kinematics::{Kinematics, KinematicsError};
+use crate::{CoreConfig, Decision, SafetyCore};
+use core::time::Duration;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use ipc_schema::bus::{self, BusChoice, CanBus, CanBusError, IdFilter};
+use ipc_schema::can;
+use ipc_schema::config::MachineConfig;
+use ipc_schema::convert::{MachineFrameError, MachineStateDecoder};
+use ipc_schema::e2e::SourceId;
+use ipc_schema::msg::{DetectionList, ProcessKind, ProcessState, SafetyStatus};
+use ipc_schema::transport::{
+    self, Ipc, OpenError, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
+};
+use std::boxed::Box;
+
+/// Could not start the process.
+#[derive(Debug, thiserror::Error)]
+pub enum ShellError {
+    /// iceoryx2.
+    #[error(transparent)]
+    Ipc(#[from] OpenError),
+    /// CAN.
+    #[error(transparent)]
+    Can(#[from] CanBusError),
+    /// Machine geometry.
+    #[error("machine geometry: {0}")]
+    Geometry(#[from] KinematicsError),
+    /// The WaitSet.
+    #[error("iceoryx2 WaitSet: {0}")]
+    WaitSet(std::string::String),
+}
+
+/// Frames handled per cycle at most (4 machine frames per 10 ms; the rest waits a cycle).
+const MAX_FRAMES_PER_CYCLE: usize = 64;
+/// Detection messages handled per cycle at most (the topic queue holds 4).
+const MAX_DETECTIONS_PER_CYCLE: usize = 8;
+/// The safety cycle's floor: a cycle runs at least this often.
+pub const CYCLE: Duration = Duration::from_millis(10);
+const HEARTBEAT_EVERY_CYCLES: u64 = 10;
+
+/// The process around the core: its CAN bus, publishers and machine-state decoder.
+#[allow(missing_debug_implementations)] // holds a `dyn CanBus` and iceoryx2 ports
+pub struct Shell {
+    core: Box<SafetyCore>,
+    clock: fn() -> u64,
+    status: TopicPublisher<SafetyStatus>,
+    heartbeat: ProcessHeartbeat,
+    bus: Box<dyn CanBus>,
+    decoder: MachineStateDecoder,
+    can_tx_failed: bool,
+    shm_bus: bool,
+    loans: u32,
+}
+
+impl Shell {
+    /// One cycle: drains detections and CAN frames (bounded), steps the core, sends the brake
+    /// command and heartbeat, publishes the status (and every 10th cycle the heartbeat topic).
+    pub fn cycle(&mut self, detections: &TopicSubscriber<DetectionList>) -> Decision {
+        let start = (self.clock)();
+        let now = start;
+        for _ in 0..MAX_DETECTIONS_PER_CYCLE {
+            match detections.receive(now) {
+                Ok(Some(d)) => match d.accepted() {
+                    Ok(m) => {
+                        if let Err(e) = self.core.on_detections(m) {
+                            log::warn!("detections rejected: {e}");
+                        }
+                    }
+                    Err(Rejection::E2e(s)) => {
+                        log::warn!("detections rejected: {s}");
+                        self.core.monitor_mut().detections_e2e_failed(now);
+                    }
+                    Err(Rejection::Invalid(e)) => {
+                        log::warn!("detections rejected: {e}");
+                        self.core.monitor_mut().input_invalid(now);
+                    }
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    log::error!("{e}");
+                    self.core.monitor_mut().detections_e2e_failed(now);
+                    break;
+                }
+            }
+        }
+        for _ in 0..MAX_FRAMES_PER_CYCLE {
+            match self.bus.receive(Duration::ZERO) {
+                Ok(Some(frame)) => match self.decoder.push(&frame, now) {
+                    Ok(Some(m)) => {
+                        if let Err(e) = self.core.on_machine_state(&m) {
+                            log::warn!("machine state: {e}");
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(e @ MachineFrameError::Invalid(_))
+                    | Err(e @ MachineFrameError::Decode(can::CanDecodeError::SignalRange { .. })) =>
+                    {
+                        log::warn!("machine state: {e}");
+                        self.core.monitor_mut().input_invalid(now);
+                    }
+                    Err(e) => {
+                        log::warn!("machine state: {e}");
+                        self.core.monitor_mut().machine_state_e2e_failed(now);
+                    }
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    log::error!("{e}");
+                    self.core.monitor_mut().machine_state_e2e_failed(now);
+                    break;
+                }
+            }
+        }
+        let d = self.core.step(now);
+        let mut loans = 0u32;
+        let mut tx_ok = true;
+        for f in [&d.brake_frame, &d.heartbeat_frame] {
+            loans = loans.saturating_add(u32::from(self.shm_bus));
+            if let Err(e) = self.bus.send(f) {
+                tx_ok = false;
+                if !self.can_tx_failed {
+                    log::error!("{e}; the ECU watchdog will brake");
+                }
+            }
+        }
+        self.can_tx_failed = !tx_ok;
+        let core = &self.core;
+        // Tracks are predicted to the cycle time: that is the status's time of validity.
+        loans = loans.saturating_add(1);
+        let published = self
+            .status
+            .publish(now, (self.clock)(), |s| core.fill_status(&d, s));
+        if let Err(e) = published {
+            log::error!("{e}");
+        }
+        let end = (self.clock)();
+        self.heartbeat.cycle_done(end.saturating_sub(start));
+        if d.cycle.is_multiple_of(HEARTBEAT_EVERY_CYCLES) {
+            let state = if d.fault_reasons == 0 {
+                ProcessState::Running
+            } else {
+                ProcessState::Degraded
+            };
+            loans = loans.saturating_add(1);
+            if let Err(e) = self.heartbeat.beat(end, state) {
+                log::error!("{e}");
+            }
+        }
+        self.loans = loans;
+        d
+    }
+
+    /// iceoryx2 sample loans made by the last cycle. iceoryx2 0.10 allocates one 48-byte
+    /// reference-counted handle per loan (freed when the sample is sent); it is the only heap
+    /// use in a cycle, and the process-level allocation test pins the count to this number.
+    pub fn ipc_loans_last_cycle(&self) -> u32 {
+        self.loans
+    }
+}
+
+impl Shell {
+    /// Opens the endpoints and the bus; returns the shell and the detection subscriber (kept
+    /// apart: a WaitSet guard borrows the subscriber's listener while the shell runs).
+    pub fn open(
+        ipc: &Ipc,
+        can: &BusChoice,
+        machine: MachineConfig,
+        core_cfg: CoreConfig,
+        clock: fn() -> u64,
+    ) -> Result<(Self, TopicSubscriber<DetectionList>), ShellError> {
+        let detections = transport::detections(ipc)?.subscriber()?;
+        let status = transport::safety_status(ipc)?.publisher(SourceId::SafetyCore)?;
+        let heartbeat = ProcessHeartbeat::open(ipc, ProcessKind::SafetyCore, SourceId::SafetyCore)?;
+        let mut bus = bus::open(can, ipc.namespace())?;
+        let shm_bus = bus.describe().starts_with("shm:");
+        bus.set_filters(&[
+            IdFilter::exact(can::id::MACHINE_LVDT),
+            IdFilter::exact(can::id::MACHINE_PRESSURE_HEAD),
+            IdFilter::exact(can::id::MACHINE_PRESSURE_ROD),
+            IdFilter::exact(can::id::MACHINE_SWING),
+        ])?;
+        let kin = Kinematics::new(&machine)?;
+        let shell = Self {
+            core: Box::new(SafetyCore::new(core_cfg, kin)),
+            clock,
+            status,
+            heartbeat,
+            bus,
+            decoder: MachineStateDecoder::new(machine, 2),
+            can_tx_failed: false,
+            shm_bus,
+            loans: 0,
+        };
+        Ok((shell, detections))
+    }
+
+    /// The core (read-only).
+    pub fn core(&self) -> &SafetyCore {
+        &self.core
+    }
+
+    /// Runs cycles until `stop_at_ns` (by the shell's clock) or SIGINT/SIGTERM.
+    pub fn run(
+        &mut self,
+        detections: &TopicSubscriber<DetectionList>,
+        stop_at_ns: Option<u64>,
+    ) -> Result<WaitSetRunResult, ShellError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| ShellError::WaitSet(std::format!("create: {e:?}")))?;
+        let tick = waitset
+            .attach_interval(CYCLE)
+            .map_err(|e| ShellError::WaitSet(std::format!("interval: {e:?}")))?;
+        let deadline = Duration::from_nanos(self.core.config().monitor.detections_max_age_ns);
+        let det_guard = waitset
+            .attach_deadline(detections.listener(), deadline)
+            .map_err(|e| ShellError::WaitSet(std::format!("deadline: {e:?}")))?;
+        log::info!("running: cycle {CYCLE:?}, detections deadline {deadline:?}");
+        let clock = self.clock;
+        let mut missed_logged = false;
+        let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+            if id.has_event_from(&det_guard) {
+                detections.drain_events();
+                missed_logged = false;
+                self.cycle(detections);
+            } else if id.has_missed_deadline(&det_guard) {
+                if !missed_logged {
+                    log::warn!("no detections for {deadline:?}: braking (DETECTIONS_STALE)");
+                    missed_logged = true;
+                }
+                self.cycle(detections);
+            } else if id.has_event_from(&tick) {
+                self.cycle(detections);
+            }
+            match stop_at_ns {
+                Some(t) if clock() >= t => CallbackProgression::Stop,
+                _ => CallbackProgression::Continue,
+            }
+        };
+        let result = waitset
+            .wait_and_process(on_event)
+            .map_err(|e| ShellError::WaitSet(std::format!("wait: {e:?}")))?;
+        drop(det_guard);
+        drop(tick);
+        let _ = self.heartbeat.beat(clock(), ProcessState::Stopping);
+        Ok(result)
+    }
+}
