@@ -95,6 +95,7 @@ pub struct Association<const T: usize, const D: usize> {
     /// Joint events enumerated in the last run.
     pub events: u32,
     ratio: [[f64; D]; T],
+    gate_cache: (f32, f32),
     parent: [u16; 128],
     acc: [[f64; D]; T],
 }
@@ -109,6 +110,7 @@ impl<const T: usize, const D: usize> Default for Association<T, D> {
             fallback_clusters: 0,
             events: 0,
             ratio: [[0.0; D]; T],
+            gate_cache: (f32::NAN, 0.0),
             parent: [0; 128],
             acc: [[0.0; D]; T],
         }
@@ -149,7 +151,11 @@ impl<const T: usize, const D: usize> Association<T, D> {
         let pg = f64::from(cfg.gate_probability.clamp(0.0, 1.0));
         let lambda = f64::from(cfg.clutter_density_per_m3.max(1.0e-9));
         let miss = (1.0 - pd * pg).max(1.0e-9);
-        let gate = chi2_3_quantile(cfg.gate_probability);
+        // the chi-square quantile (60 bisection steps) only when the probability changes
+        if self.gate_cache.0.to_bits() != cfg.gate_probability.to_bits() {
+            self.gate_cache = (cfg.gate_probability, chi2_3_quantile(cfg.gate_probability));
+        }
+        let gate = self.gate_cache.1;
         let norm = libm::pow(2.0 * core::f64::consts::PI, 1.5);
         self.fallback_clusters = 0;
         self.events = 0;
@@ -157,11 +163,12 @@ impl<const T: usize, const D: usize> Association<T, D> {
             *p = i as u16;
         }
         // 1-2: gate, likelihood ratios, validation matrix
-        for t in 0..T {
+        // Only the used corner is cleared: every reader is bounded by the same `nt`, `nd`.
+        for t in 0..nt {
             if let Some(b) = self.beta0.get_mut(t) {
                 *b = 1.0;
             }
-            for d in 0..D {
+            for d in 0..nd {
                 self.set_td(t, d, false, 0.0);
             }
         }

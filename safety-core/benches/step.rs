@@ -1,0 +1,168 @@
+//! Step-time benchmark of the safety core (figures printed, not asserted).
+//!
+//! `cargo bench -p safety-core --bench step` runs:
+//! - typical: 4 objects (two far static, two moving near the swing), machine state every
+//!   10 ms step, detections every 10th step;
+//! - worst case: 64 tracks × 64 detections in one crowded cluster on *every* step (the JPDA
+//!   event budget is exceeded and the cheap-JPDA fallback runs).
+//!
+//! Each over ≥ 100,000 steps: median, p99, p99.9 and max of one step (`on_machine_state` +
+//! `on_detections` when due + `step` + `fill_status`), against the targets
+//! (typical ≤ 10 µs p99.9, worst case ≤ 250 µs max).
+//!
+//! `cargo bench -p safety-core --bench step -- callgrind` runs a single worst-case step after
+//! warm-up inside `worst_case_step`, for `safety-core/benches/callgrind.sh`, which counts its
+//! instructions with valgrind (deterministic, unlike wall time on a shared machine).
+use ipc_schema::config::MachineConfig;
+use ipc_schema::msg::{Detection, DetectionList, MachineState, SafetyStatus, DETECTION_CAPACITY};
+use safety_core::kinematics::{JointAngles, Kinematics};
+use safety_core::{CoreConfig, SafetyCore};
+use std::hint::black_box;
+use std::time::Instant;
+
+struct Scene {
+    core: Box<SafetyCore>,
+    machine: MachineState,
+    dets: Box<DetectionList>,
+    status: Box<SafetyStatus>,
+}
+
+fn scene() -> Scene {
+    let k = Kinematics::new(&MachineConfig::thesis_default().expect("cfg")).expect("kin");
+    let q = JointAngles {
+        boom_rad: 0.3,
+        arm_rad: -1.6,
+        bucket_rad: -1.2,
+    };
+    Scene {
+        core: Box::new(SafetyCore::new(CoreConfig::default(), k)),
+        machine: MachineState {
+            stroke_m: k.strokes_from_angles(&q),
+            swing_rate_rad_s: 0.3,
+            ..Default::default()
+        },
+        dets: bytemuck::allocation::zeroed_box(),
+        status: bytemuck::allocation::zeroed_box(),
+    }
+}
+
+fn typical_boxes(d: &mut DetectionList, t_s: f32) {
+    let objs = [
+        (6.0, -5.0),
+        (-7.0, 4.0),
+        (1.2, 1.8 - 0.3 * (t_s % 10.0)),
+        (-1.5 + 0.2 * (t_s % 10.0), -1.2),
+    ];
+    d.count = objs.len() as u32;
+    for (b, (x, y)) in d.boxes.iter_mut().zip(objs) {
+        *b = Detection {
+            x_m: x,
+            y_m: y,
+            z_m: 0.9,
+            l_m: 0.5,
+            w_m: 0.5,
+            h_m: 1.8,
+            point_count: 50,
+            yaw_rad: 0.0,
+        };
+    }
+}
+
+fn crowded_boxes(d: &mut DetectionList, i: u64) {
+    d.count = DETECTION_CAPACITY as u32;
+    let jitter = (i % 7) as f32 * 0.01;
+    for (j, b) in d.boxes.iter_mut().enumerate() {
+        let a = j as f32 * 0.12;
+        *b = Detection {
+            x_m: 2.5 * a.cos() + jitter,
+            y_m: 2.5 * a.sin(),
+            z_m: 0.9,
+            l_m: 0.5,
+            w_m: 0.5,
+            h_m: 1.8,
+            point_count: 30,
+            yaw_rad: 0.0,
+        };
+    }
+}
+
+#[inline(never)]
+fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
+    let t = i * 10_000_000;
+    s.machine.header.time_of_validity_ns = t;
+    s.machine.swing_rad = (0.3 * t as f32 * 1e-9) % std::f32::consts::TAU;
+    let _ = s.core.on_machine_state(&s.machine);
+    if detections_due {
+        s.dets.header.time_of_validity_ns = t;
+        if crowded {
+            crowded_boxes(&mut s.dets, i);
+        } else {
+            typical_boxes(&mut s.dets, t as f32 * 1e-9);
+        }
+        let _ = s.core.on_detections(&s.dets);
+    }
+    let d = s.core.step(t);
+    s.core.fill_status(&d, &mut s.status);
+    black_box(&s.status);
+}
+
+#[inline(never)]
+fn worst_case_step(s: &mut Scene, i: u64) {
+    one_step(s, i, true, true);
+}
+
+fn stats(name: &str, mut ns: Vec<u64>, target: &str) {
+    ns.sort_unstable();
+    let q = |p: f64| ns[((ns.len() as f64 - 1.0) * p) as usize] as f64 / 1000.0;
+    println!(
+        "{name:<28} n={:>7}  median {:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs   target {target}",
+        ns.len(),
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        *ns.last().unwrap_or(&0) as f64 / 1000.0
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "callgrind") {
+        let mut s = scene();
+        for i in 0..50 {
+            worst_case_step(&mut s, i);
+        }
+        worst_case_step(&mut s, 50);
+        return;
+    }
+    let steps: u64 = std::env::var("STEPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100_000);
+    println!("safety-core step time, {steps} steps per case (one thread; wall clock, noisy on shared machines)");
+
+    let mut s = scene();
+    for i in 0..1_000 {
+        one_step(&mut s, i, i % 10 == 0, false);
+    }
+    let mut times = Vec::with_capacity(steps as usize);
+    for i in 1_000..1_000 + steps {
+        let t0 = Instant::now();
+        one_step(&mut s, i, i % 10 == 0, false);
+        times.push(t0.elapsed().as_nanos() as u64);
+    }
+    stats("typical (4 objects)", times, "p99.9 <= 10 µs");
+    println!("  tracks at the end: {}", s.core.tracker().tracks().len());
+
+    let mut s = scene();
+    for i in 0..100 {
+        one_step(&mut s, i, true, true);
+    }
+    let mut times = Vec::with_capacity(steps as usize);
+    for i in 100..100 + steps {
+        let t0 = Instant::now();
+        worst_case_step(&mut s, i);
+        times.push(t0.elapsed().as_nanos() as u64);
+    }
+    stats("worst case (64 x 64 crowd)", times, "max <= 250 µs");
+    println!("  tracks at the end: {}", s.core.tracker().tracks().len());
+}
