@@ -185,3 +185,42 @@ fn multi_object_only_reachable_objects_are_rated() {
     );
     assert!(braked);
 }
+
+/// Fail-safe: a NaN in a box or in a stroke is refused with its reason and brakes; the fault
+/// is released only after the hold time with good inputs.
+#[test]
+fn nan_inputs_are_refused_and_brake() {
+    let k = kin();
+    let mut core = SafetyCore::new(CoreConfig::default(), k);
+    // settle to SAFE on an empty site
+    for i in 0..200u64 {
+        let t = i * 10 * MS;
+        core.on_machine_state(&machine(&k, t, i, 0.0, 0.0))
+            .expect("machine");
+        if i % 10 == 0 {
+            core.on_detections(&detections(t, i / 10, &[]))
+                .expect("dets");
+        }
+        core.step(t);
+    }
+    let t = 200 * 10 * MS;
+    assert!(!core.step(t).brake);
+    let mut bad = detections(t, 20, &[(3.0, 0.0)]);
+    bad.boxes[0].x_m = f32::NAN;
+    let e = core.on_detections(&bad).unwrap_err();
+    assert!(e.to_string().contains("boxes.x_m"), "{e}");
+    let d = core.step(t + MS);
+    assert!(d.brake);
+    assert_ne!(d.fault_reasons & ipc_schema::msg::fault::INPUT_INVALID, 0);
+
+    let mut m = machine(&k, t + 2 * MS, 201, 0.0, 0.0);
+    m.stroke_m[1] = f32::NAN;
+    let e = core.on_machine_state(&m).unwrap_err();
+    assert!(e.to_string().contains("stroke_m"), "{e}");
+    // a stroke beyond the linkage: refused by the kinematics, not NaN angles
+    let mut m = machine(&k, t + 3 * MS, 202, 0.0, 0.0);
+    m.stroke_m[0] = 0.45;
+    let e = core.on_machine_state(&m).unwrap_err();
+    assert!(e.to_string().contains("boom stroke"), "{e}");
+    assert!(core.step(t + 4 * MS).brake);
+}
