@@ -12,6 +12,13 @@ use safety_core::shell::Shell;
 use safety_core::CoreConfig;
 use std::path::PathBuf;
 
+mod pool_alloc;
+
+/// The process's allocator: the system heap during start-up, a static fixed-block pool for
+/// small allocations after (`pool_alloc`), so that a cycle never reaches the system heap.
+#[global_allocator]
+static ALLOC: pool_alloc::PoolAlloc = pool_alloc::PoolAlloc::new();
+
 #[derive(Parser, Debug)]
 #[command(
     name = "safety-core",
@@ -105,8 +112,16 @@ fn main() -> Result<()> {
     .context("starting safety-core")?;
     realtime::lock_memory_and_raise_priority();
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
-    let result = shell.run(&detections, stop_at)?;
-    log::info!("stopping ({result:?})");
+    let result = shell.run(&detections, stop_at, &|| ALLOC.activate());
+    ALLOC.deactivate();
+    log::info!(
+        "stopping ({result:?}); after start-up {} allocations came from the static pool (peak {} of {} blocks), {} from the system heap (log lines, late subscribers)",
+        ALLOC.served(),
+        ALLOC.peak_blocks(),
+        pool_alloc::BLOCKS,
+        ALLOC.system_allocations_while_active()
+    );
+    result?;
     Ok(())
 }
 

@@ -45,6 +45,8 @@ const MAX_DETECTIONS_PER_CYCLE: usize = 8;
 /// The safety cycle's floor: a cycle runs at least this often.
 pub const CYCLE: Duration = Duration::from_millis(10);
 const HEARTBEAT_EVERY_CYCLES: u64 = 10;
+/// Wake-ups (cycles) before `run` reports the process ready.
+const WARM_UP_WAKEUPS: u32 = 20;
 
 /// The process around the core: its CAN bus, publishers and machine-state decoder.
 #[allow(missing_debug_implementations)] // holds a `dyn CanBus` and iceoryx2 ports
@@ -207,11 +209,16 @@ impl Shell {
         &self.core
     }
 
-    /// Runs cycles until `stop_at_ns` (by the shell's clock) or SIGINT/SIGTERM.
+    /// Runs cycles until `stop_at_ns` (by the shell's clock) or SIGINT/SIGTERM. `on_ready` is
+    /// called once everything is set up, after the first 20 wake-ups (iceoryx2 allocates its
+    /// connection state lazily at the first sends; the process switches its allocator to the
+    /// static pool there). A subscriber that connects later makes iceoryx2 allocate again; the
+    /// process counts and reports that at exit.
     pub fn run(
         &mut self,
         detections: &TopicSubscriber<DetectionList>,
         stop_at_ns: Option<u64>,
+        on_ready: &dyn Fn(),
     ) -> Result<WaitSetRunResult, ShellError> {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
@@ -226,7 +233,14 @@ impl Shell {
         log::info!("running: cycle {CYCLE:?}, detections deadline {deadline:?}");
         let clock = self.clock;
         let mut missed_logged = false;
+        let mut wakeups = 0u32;
         let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+            // After the first cycles iceoryx2 has set up its connections to the current
+            // subscribers (it allocates that state lazily, at the first sends).
+            wakeups = wakeups.saturating_add(1);
+            if wakeups == WARM_UP_WAKEUPS {
+                on_ready();
+            }
             if id.has_event_from(&det_guard) {
                 detections.drain_events();
                 missed_logged = false;

@@ -1,13 +1,14 @@
 //! The real process loop (`safety_core::shell::Shell::cycle`: iceoryx2 detections in, CAN
 //! machine state in, core step, brake + heartbeat frames out, safety status and heartbeat
-//! published) under a counting global allocator, 10,000 cycles at full load (64 detections every
-//! 10th cycle, a machine-state cycle every cycle).
+//! published), 10,000 cycles at full load (64 detections every 10th cycle, a machine-state
+//! cycle every cycle), with the process's own global allocator (`src/pool_alloc.rs`).
 //!
-//! Known limitation: iceoryx2 0.10 allocates one 48-byte reference-counted handle per loaned
-//! sample (`ChunkMutSharedState::new`), freed at send. So the test pins every cycle's
-//! allocations to exactly the number of iceoryx2 loans the shell made — nothing of the stack's
-//! own (E2E checks, decoding, tracking, JPDA, kinematics, indices, CAN codec) allocates, and
-//! nothing grows with load. The library step alone is proven allocation-free in `zero_alloc.rs`.
+//! iceoryx2 0.10 allocates one 48-byte reference-counted handle per loaned sample
+//! (`ChunkMutSharedState::new`), freed at send; the process serves those from its static pool
+//! after start-up. The test proves: zero system-heap allocations after start-up, exactly one
+//! pool block per iceoryx2 loan (nothing of the stack's own code allocates), and a small,
+//! constant peak of blocks in use. The library step alone is proven allocation-free (no pool at
+//! all) in `zero_alloc.rs`.
 use ipc_schema::bus::shm::ShmCanBus;
 use ipc_schema::bus::{BusChoice, CanBus};
 use ipc_schema::config::MachineConfig;
@@ -18,33 +19,14 @@ use ipc_schema::transport::{self, Ipc};
 use safety_core::kinematics::{JointAngles, Kinematics};
 use safety_core::shell::Shell;
 use safety_core::CoreConfig;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
-struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+#[path = "../src/pool_alloc.rs"]
+#[allow(dead_code)]
+mod pool_alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static POOL: pool_alloc::PoolAlloc = pool_alloc::PoolAlloc::new();
 
 /// Simulated time: the test advances it 10 ms per cycle (the shell takes its clock as an
 /// argument, so the loop runs as fast as the machine allows with realistic time stamps).
@@ -54,7 +36,7 @@ fn sim_clock() -> u64 {
 }
 
 #[test]
-fn ten_thousand_process_cycles_allocate_only_iceoryx2_loan_handles() {
+fn ten_thousand_process_cycles_never_touch_the_system_heap() {
     let _ = env_logger::builder().is_test(true).try_init();
     let ns = format!("za{}", std::process::id());
     let machine = MachineConfig::thesis_default().expect("cfg");
@@ -85,8 +67,8 @@ fn ten_thousand_process_cycles_allocate_only_iceoryx2_loan_handles() {
         swing_rad: 0.0,
         ..Default::default()
     };
-    let mut allocs_beyond_loans = 0u64;
     let mut loans_total = 0u64;
+    let mut served_at_start = 0u64;
     let mut brakes = 0u64;
     for i in 0..10_200u64 {
         // inputs (not counted)
@@ -122,17 +104,23 @@ fn ten_thousand_process_cycles_allocate_only_iceoryx2_loan_handles() {
                 })
                 .expect("publish detections");
         }
-        // the process cycle (counted after a warm-up of 200 cycles)
-        let warm = i >= 200;
-        ALLOCS.store(0, Ordering::SeqCst);
-        COUNTING.store(warm, Ordering::SeqCst);
+        // after a warm-up of 200 cycles, start-up is over: the pool takes small allocations
+        if i == 200 {
+            POOL.activate();
+        }
+        let before = POOL.served();
         let d = shell.cycle(&detections);
-        COUNTING.store(false, Ordering::SeqCst);
-        if warm {
+        if i >= 200 {
             let loans = u64::from(shell.ipc_loans_last_cycle());
             assert!(loans <= 4, "cycle {i}: {loans} loans");
+            assert_eq!(
+                POOL.served() - before,
+                loans,
+                "cycle {i}: allocations other than iceoryx2's loan handles"
+            );
             loans_total += loans;
-            allocs_beyond_loans += ALLOCS.load(Ordering::SeqCst).abs_diff(loans);
+        } else {
+            served_at_start = POOL.served();
         }
         brakes += u64::from(d.brake);
         while ecu
@@ -141,9 +129,17 @@ fn ten_thousand_process_cycles_allocate_only_iceoryx2_loan_handles() {
             .is_some()
         {}
     }
+    POOL.deactivate();
+    assert_eq!(served_at_start, 0, "pool inactive during start-up");
     assert_eq!(
-        allocs_beyond_loans, 0,
-        "heap allocations other than iceoryx2's per-loan handle in 10,000 process cycles"
+        POOL.system_allocations_while_active(),
+        0,
+        "system-heap allocations after start-up"
+    );
+    assert!(
+        POOL.peak_blocks() <= 8,
+        "peak pool blocks {}",
+        POOL.peak_blocks()
     );
     assert!(
         loans_total >= 30_000,
