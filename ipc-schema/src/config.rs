@@ -214,6 +214,149 @@ pub struct Table51Angles {
     pub beta_k: f32,
 }
 
+/// Tunables of the safety function (safety-core's `CoreConfig` is built from these; the
+/// meaning and the reason for each default are documented there and in the machine file).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
+#[allow(missing_docs)]
+pub struct SafetyParams {
+    pub detections_max_age_s: f32,
+    pub machine_state_max_age_s: f32,
+    pub fault_hold_s: f32,
+    pub accel_psd_m2_s3: [f32; 3],
+    pub meas_std_m: [f32; 3],
+    pub init_vel_std_m_s: f32,
+    pub gate_probability: f32,
+    pub detection_probability: f32,
+    pub clutter_density_per_m3: f32,
+    pub max_joint_events: u32,
+    pub confirm_hits: u8,
+    pub confirm_window: u8,
+    pub delete_after_misses: u8,
+    pub weak_beta: f32,
+    pub horizon_s: f32,
+    pub horizon_steps: u8,
+    pub joint_rate_noise_std_rad_s: f32,
+    pub bucket_clearance_m: f32,
+    pub swing_decel_max_rad_s2: f32,
+    pub swing_rate_max_rad_s: f32,
+    pub u_sensor_m: f32,
+    pub u_control_m: f32,
+    pub d_min_m: f32,
+    pub warning_ttc_s: f32,
+    pub emergency_ttc_s: f32,
+    pub warning_index: f32,
+    pub emergency_index: f32,
+    pub release_hold_s: f32,
+    pub predict_ahead_s: f32,
+}
+
+impl SafetyParams {
+    fn check(&self) -> Result<(), ConfigError> {
+        let min3 = |a: [f32; 3]| a[0].min(a[1]).min(a[2]);
+        let pos: [(&'static str, f32); 22] = [
+            ("safety.detections_max_age_s", self.detections_max_age_s),
+            (
+                "safety.machine_state_max_age_s",
+                self.machine_state_max_age_s,
+            ),
+            ("safety.fault_hold_s", self.fault_hold_s),
+            ("safety.accel_psd_m2_s3", min3(self.accel_psd_m2_s3)),
+            ("safety.meas_std_m", min3(self.meas_std_m)),
+            ("safety.init_vel_std_m_s", self.init_vel_std_m_s),
+            ("safety.clutter_density_per_m3", self.clutter_density_per_m3),
+            ("safety.weak_beta", self.weak_beta),
+            ("safety.horizon_s", self.horizon_s),
+            (
+                "safety.joint_rate_noise_std_rad_s",
+                self.joint_rate_noise_std_rad_s,
+            ),
+            ("safety.bucket_clearance_m", self.bucket_clearance_m),
+            ("safety.swing_decel_max_rad_s2", self.swing_decel_max_rad_s2),
+            ("safety.swing_rate_max_rad_s", self.swing_rate_max_rad_s),
+            ("safety.u_sensor_m", self.u_sensor_m),
+            ("safety.u_control_m", self.u_control_m),
+            ("safety.d_min_m", self.d_min_m),
+            ("safety.warning_ttc_s", self.warning_ttc_s),
+            ("safety.emergency_ttc_s", self.emergency_ttc_s),
+            ("safety.warning_index", self.warning_index),
+            ("safety.emergency_index", self.emergency_index),
+            ("safety.release_hold_s", self.release_hold_s),
+            ("safety.predict_ahead_s", self.predict_ahead_s),
+        ];
+        for (field, v) in pos {
+            positive(field, v)?;
+        }
+        for (field, v) in [
+            ("safety.gate_probability", self.gate_probability),
+            ("safety.detection_probability", self.detection_probability),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: f64::from(v),
+                    why: "must be a probability strictly between 0 and 1",
+                });
+            }
+        }
+        if self.warning_ttc_s < self.emergency_ttc_s || self.warning_index < self.emergency_index {
+            return Err(ConfigError::Invalid {
+                field: "safety.warning_*",
+                value: f64::from(self.warning_ttc_s),
+                why: "warning thresholds must not be stricter than the emergency ones",
+            });
+        }
+        let ints = [
+            (
+                "safety.max_joint_events",
+                self.max_joint_events,
+                1,
+                1_000_000,
+            ),
+            ("safety.confirm_hits", u32::from(self.confirm_hits), 1, 8),
+            (
+                "safety.confirm_window",
+                u32::from(self.confirm_window),
+                1,
+                8,
+            ),
+            (
+                "safety.delete_after_misses",
+                u32::from(self.delete_after_misses),
+                1,
+                255,
+            ),
+            (
+                "safety.horizon_steps",
+                u32::from(self.horizon_steps),
+                1,
+                100,
+            ),
+        ];
+        for (field, v, lo, hi) in ints {
+            if v < lo || v > hi {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: f64::from(v),
+                    why: "out of its allowed range",
+                });
+            }
+        }
+        if self.confirm_hits > self.confirm_window {
+            return Err(ConfigError::Invalid {
+                field: "safety.confirm_hits",
+                value: f64::from(self.confirm_hits),
+                why: "M of M-of-N cannot exceed N (confirm_window)",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// One machine's configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
@@ -228,6 +371,8 @@ pub struct MachineConfig {
     pub cylinders: PerLink<CylinderCal>,
     /// Transducers.
     pub sensors: SensorCal,
+    /// Safety-function tunables.
+    pub safety: SafetyParams,
 }
 
 fn positive(field: &'static str, v: f32) -> Result<(), ConfigError> {
@@ -331,6 +476,7 @@ impl MachineConfig {
         positive("sensors.pressure.p_max_bar", s.pressure.p_max_bar)?;
         ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
+        self.safety.check()?;
         if !s.swing.offset_deg.is_finite() {
             return Err(ConfigError::Invalid {
                 field: "sensors.swing.offset_deg",
@@ -388,6 +534,12 @@ mod tests {
         let bad = DEFAULT_MACHINE_TOML.replace("stroke_max_m = 0.5", "stroke_max_m = -1.0");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(e.to_string().contains("sensors.lvdt.stroke_max_m"), "{e}");
+        let bad = DEFAULT_MACHINE_TOML.replace("confirm_hits = 3", "confirm_hits = 6");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
+        assert!(e.to_string().contains("safety.confirm_hits"), "{e}");
+        let bad = DEFAULT_MACHINE_TOML.replace("gate_probability = 0.99", "gate_probability = 1.5");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
+        assert!(e.to_string().contains("safety.gate_probability"), "{e}");
         let bad = DEFAULT_MACHINE_TOML.replace("[sensors.swing]", "[sensors.swing]\nbogus = 1");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(e.to_string().contains("bogus"), "{e}");

@@ -95,6 +95,59 @@ impl Default for CoreConfig {
     }
 }
 
+impl CoreConfig {
+    /// From the machine file's `[safety]` section (already validated by `MachineConfig`).
+    pub fn from_params(p: &ipc_schema::config::SafetyParams) -> Self {
+        let s_to_ns = |s: f32| (s.max(0.0) * 1.0e9) as u64;
+        let index = IndexConfig {
+            horizon_s: p.horizon_s,
+            horizon_steps: p.horizon_steps,
+            joint_rate_noise_std_rad_s: p.joint_rate_noise_std_rad_s,
+            bucket_clearance_m: p.bucket_clearance_m,
+            swing_decel_max_rad_s2: p.swing_decel_max_rad_s2,
+            swing_rate_max_rad_s: p.swing_rate_max_rad_s,
+            u_sensor_m: p.u_sensor_m,
+            u_control_m: p.u_control_m,
+            d_min_m: p.d_min_m,
+        };
+        Self {
+            monitor: MonitorConfig {
+                detections_max_age_ns: s_to_ns(p.detections_max_age_s),
+                machine_state_max_age_ns: s_to_ns(p.machine_state_max_age_s),
+                fault_hold_ns: s_to_ns(p.fault_hold_s),
+            },
+            tracker: TrackerConfig {
+                ekf: ekf::EkfConfig {
+                    accel_psd: p.accel_psd_m2_s3,
+                    meas_std_m: p.meas_std_m,
+                    init_vel_std_m_s: p.init_vel_std_m_s,
+                },
+                jpda: jpda::JpdaConfig {
+                    gate_probability: p.gate_probability,
+                    detection_probability: p.detection_probability,
+                    clutter_density_per_m3: p.clutter_density_per_m3,
+                    max_events: p.max_joint_events,
+                },
+                confirm_hits: p.confirm_hits,
+                confirm_window: p.confirm_window,
+                delete_after_misses: p.delete_after_misses,
+                weak_beta: p.weak_beta,
+                max_dt_s: TrackerConfig::default().max_dt_s,
+            },
+            index,
+            thresholds: Thresholds {
+                warning_ttc_s: p.warning_ttc_s,
+                emergency_ttc_s: p.emergency_ttc_s,
+                warning_index: p.warning_index,
+                emergency_index: p.emergency_index,
+                release_hold_s: p.release_hold_s,
+            },
+            predict_ahead_s: p.predict_ahead_s,
+            brake_decel_rad_s2: p.swing_decel_max_rad_s2,
+        }
+    }
+}
+
 /// Result of one cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {

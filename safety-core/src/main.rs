@@ -91,7 +91,7 @@ fn main() -> Result<()> {
                 &read(&detections)?,
                 &read(&machine)?,
                 kin,
-                CoreConfig::default(),
+                CoreConfig::from_params(&cfg.safety),
             )?;
             std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
             return Ok(());
@@ -106,7 +106,7 @@ fn main() -> Result<()> {
         &ipc,
         &BusChoice::parse(&can),
         machine,
-        CoreConfig::default(),
+        CoreConfig::from_params(&machine.safety),
         monotonic_ns,
     )
     .context("starting safety-core")?;

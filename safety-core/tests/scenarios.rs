@@ -224,3 +224,11 @@ fn nan_inputs_are_refused_and_brake() {
     assert!(e.to_string().contains("boom stroke"), "{e}");
     assert!(core.step(t + 4 * MS).brake);
 }
+
+/// The defaults in the code and the shipped machine file agree (one source of truth for the
+/// numbers a safety engineer reviews: the file; the code's defaults document them).
+#[test]
+fn shipped_safety_params_equal_the_documented_defaults() {
+    let cfg = MachineConfig::thesis_default().expect("cfg");
+    assert_eq!(CoreConfig::from_params(&cfg.safety), CoreConfig::default());
+}
