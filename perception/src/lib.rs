@@ -8,9 +8,85 @@
 //! after warm-up, or drop malformed input silently (it is counted and reported with its byte
 //! offset).
 //!
-//! State: the process shell opens its endpoints and publishes its heartbeat; decoding and the
-//! detection pipeline come with the perception issue. Until then no detections are published,
-//! which safety-core treats as stale input (BRAKE).
+//! State: VLP-16 decoding ([`vlp16`]), PCAP replay and revolution assembly ([`source`]) and
+//! the `perception decode` command are in; the detection pipeline and the process's
+//! publishing come next. Until then the process publishes no detections, which safety-core
+//! treats as stale input (BRAKE).
+//!
+//! Dependencies: `pcap-file` (classic PCAP, both byte orders, µs and ns) and `etherparse`
+//! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
+
+pub mod source;
+pub mod vlp16;
 
 /// Endpoints the perception process opens (names of its iceoryx2 topics).
 pub const PUBLISHES: [&str; 3] = ["detections", "lidar_cloud", "heartbeat"];
+
+/// Writes the `perception decode` CSV of a PCAP image: `revolution,x,y,z,intensity,ring,
+/// azimuth_deg,time_offset_us`, sensor frame. Returns the replay statistics (malformed
+/// records are counted there, never fatal).
+pub fn decode_pcap_csv(
+    data: &[u8],
+    out: &mut impl std::io::Write,
+) -> Result<(source::ReplayStats, u32), DecodeError> {
+    use std::io::Write as _;
+    let mut w = std::io::BufWriter::new(out);
+    writeln!(
+        w,
+        "revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us"
+    )?;
+    let mut asm = source::Assembler::new();
+    let mut io_err: Option<std::io::Error> = None;
+    let mut revs = 0u32;
+    let mut write_rev = |r: &source::Revolution<'_>, w: &mut std::io::BufWriter<&mut _>| {
+        revs += 1;
+        for p in r.points {
+            if let Err(e) = writeln!(
+                w,
+                "{},{:.3},{:.3},{:.3},{},{},{:.2},{:.3}",
+                r.index,
+                p.p.x_m,
+                p.p.y_m,
+                p.p.z_m,
+                p.p.intensity,
+                p.p.ring,
+                f32::from(p.p.azimuth_cdeg) * 0.01,
+                p.time_offset_ns as f64 * 1e-3
+            ) {
+                io_err.get_or_insert(e);
+            }
+        }
+    };
+    let mut refused = Vec::new();
+    let mut stats = source::replay(data, source::DATA_PORT, |pkt| {
+        if let Err(e) = asm.push(pkt.payload, |r| write_rev(r, &mut w)) {
+            refused.push(source::Malformed {
+                offset: pkt.offset,
+                reason: e.to_string(),
+            });
+        }
+    })?;
+    asm.finish(|r| write_rev(r, &mut w));
+    for m in refused {
+        stats.malformed_count += 1;
+        if stats.malformed.len() < 100 {
+            stats.malformed.push(m);
+        }
+    }
+    if let Some(e) = io_err {
+        return Err(e.into());
+    }
+    w.flush()?;
+    Ok((stats, revs))
+}
+
+/// `decode_pcap_csv` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// The input is not a PCAP.
+    #[error(transparent)]
+    Pcap(#[from] source::PcapHeaderError),
+    /// Writing failed.
+    #[error("writing the output: {0}")]
+    Io(#[from] std::io::Error),
+}

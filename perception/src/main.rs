@@ -29,14 +29,41 @@ enum Cmd {
         #[arg(long)]
         duration_s: Option<f64>,
     },
+    /// Decode a VLP-16 PCAP capture to points (CSV: revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us).
+    Decode {
+        /// Classic PCAP file (Ethernet/IPv4/UDP, data on port 2368).
+        #[arg(long)]
+        pcap: std::path::PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run {
-        namespace,
-        duration_s,
-    } = Cli::parse().cmd;
+    let (namespace, duration_s) = match Cli::parse().cmd {
+        Cmd::Run {
+            namespace,
+            duration_s,
+        } => (namespace, duration_s),
+        Cmd::Decode { pcap, out } => {
+            use anyhow::Context as _;
+            let data =
+                std::fs::read(&pcap).with_context(|| format!("reading {}", pcap.display()))?;
+            let mut f = std::fs::File::create(&out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            let (st, revs) = perception::decode_pcap_csv(&data, &mut f)?;
+            println!(
+                "{}: {} records, {} data packets, {} position packets skipped, {} other, {} revolutions, {} malformed",
+                pcap.display(), st.records, st.data_packets, st.position_packets, st.other, revs, st.malformed_count
+            );
+            for m in &st.malformed {
+                println!("  malformed at byte {}: {}", m.offset, m.reason);
+            }
+            return Ok(());
+        }
+    };
     let ipc = Ipc::open("perception", &namespace)?;
     let _detections = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
     let _cloud = transport::lidar_cloud(&ipc)?.publisher(SourceId::Perception)?;

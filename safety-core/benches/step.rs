@@ -145,12 +145,23 @@ fn main() {
         one_step(&mut s, i, i % 10 == 0, false);
     }
     let mut times = Vec::with_capacity(steps as usize);
+    let mut with_dets = Vec::with_capacity(steps as usize / 10 + 1);
     for i in 1_000..1_000 + steps {
+        let due = i % 10 == 0;
         let t0 = Instant::now();
-        one_step(&mut s, i, i % 10 == 0, false);
-        times.push(t0.elapsed().as_nanos() as u64);
+        one_step(&mut s, i, due, false);
+        let dt = t0.elapsed().as_nanos() as u64;
+        times.push(dt);
+        if due {
+            with_dets.push(dt);
+        }
     }
     stats("typical (4 objects)", times, "p99.9 <= 10 µs");
+    stats(
+        "  of which detection steps",
+        with_dets,
+        "(tracker + JPDA + indices)",
+    );
     println!("  tracks at the end: {}", s.core.tracker().tracks().len());
 
     let mut s = scene();

@@ -1,0 +1,248 @@
+//! Packet sources: classic PCAP replay (Ethernet / IPv4 / UDP, via the `pcap-file` and
+//! `etherparse` crates — maintained, fuzzed parsers instead of hand-rolled offsets) and the
+//! assembly of revolutions on azimuth wrap. Malformed input is counted and reported with its
+//! byte offset; processing goes on with the next packet.
+
+use crate::vlp16::{self, PacketInfo, Point, DATA_PACKET_LEN, POSITION_PACKET_LEN};
+use pcap_file::pcap::PcapParser;
+
+/// Default UDP port of VLP-16 data packets.
+pub const DATA_PORT: u16 = 2368;
+/// Default UDP port of VLP-16 position packets.
+pub const POSITION_PORT: u16 = 8308;
+
+/// One malformed item of the input.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Malformed {
+    /// Byte offset in the file of the record (or of the truncated tail).
+    pub offset: usize,
+    /// What was wrong.
+    pub reason: String,
+}
+
+/// What a replay saw.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReplayStats {
+    /// PCAP records.
+    pub records: u64,
+    /// VLP-16 data packets decoded.
+    pub data_packets: u64,
+    /// Position packets recognised and skipped.
+    pub position_packets: u64,
+    /// Other UDP or non-UDP records skipped.
+    pub other: u64,
+    /// Malformed records (first 100 kept in `malformed`).
+    pub malformed_count: u64,
+    /// The first malformed records.
+    pub malformed: Vec<Malformed>,
+}
+
+impl ReplayStats {
+    fn bad(&mut self, offset: usize, reason: String) {
+        self.malformed_count += 1;
+        if self.malformed.len() < 100 {
+            self.malformed.push(Malformed { offset, reason });
+        }
+    }
+}
+
+/// The file itself is not a PCAP.
+#[derive(Debug, thiserror::Error)]
+#[error("not a classic PCAP file: {0}; pcapng is not supported, convert with `editcap -F pcap`")]
+pub struct PcapHeaderError(String);
+
+/// A data packet from the replay.
+#[derive(Debug, Clone, Copy)]
+pub struct DataPacket<'a> {
+    /// Byte offset of the record.
+    pub offset: usize,
+    /// Capture time, ns since the epoch.
+    pub capture_ns: u64,
+    /// The UDP payload.
+    pub payload: &'a [u8],
+}
+
+/// Iterates the VLP-16 data packets of a PCAP image (`data_port` filters the UDP port).
+pub fn replay<'a>(
+    data: &'a [u8],
+    data_port: u16,
+    mut each: impl FnMut(DataPacket<'a>),
+) -> Result<ReplayStats, PcapHeaderError> {
+    let (mut rem, parser) = PcapParser::new(data).map_err(|e| PcapHeaderError(e.to_string()))?;
+    let mut st = ReplayStats::default();
+    while !rem.is_empty() {
+        let offset = data.len() - rem.len();
+        match parser.next_packet(rem) {
+            Ok((next, pkt)) => {
+                rem = next;
+                st.records += 1;
+                let bytes: &'a [u8] = match pkt.data {
+                    std::borrow::Cow::Borrowed(b) => b,
+                    std::borrow::Cow::Owned(_) => {
+                        st.bad(offset, "record data not borrowable".into());
+                        continue;
+                    }
+                };
+                // Lax slicing: VLP-16 position packets carry a wrong IPv4 total length (a known
+                // firmware quirk); the UDP header and payload are still good.
+                let sliced = match etherparse::LaxSlicedPacket::from_ethernet(bytes) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        st.bad(offset, format!("not Ethernet/IP: {e}"));
+                        continue;
+                    }
+                };
+                let Some(etherparse::TransportSlice::Udp(udp)) = sliced.transport else {
+                    st.other += 1;
+                    continue;
+                };
+                let payload = udp.payload();
+                let port = udp.destination_port();
+                if port == data_port {
+                    if payload.len() != DATA_PACKET_LEN {
+                        st.bad(
+                            offset,
+                            format!(
+                                "short or long data packet: {} bytes, 1206 expected",
+                                payload.len()
+                            ),
+                        );
+                        continue;
+                    }
+                    st.data_packets += 1;
+                    each(DataPacket {
+                        offset,
+                        capture_ns: pkt.timestamp.as_nanos() as u64,
+                        payload,
+                    });
+                } else if port == POSITION_PORT && payload.len() == POSITION_PACKET_LEN {
+                    st.position_packets += 1;
+                } else {
+                    st.other += 1;
+                }
+            }
+            Err(pcap_file::PcapError::IncompleteBuffer) => {
+                st.bad(
+                    offset,
+                    format!("truncated record: {} bytes left", rem.len()),
+                );
+                break;
+            }
+            Err(e) => {
+                st.bad(offset, format!("record header: {e}"));
+                break;
+            }
+        }
+    }
+    Ok(st)
+}
+
+/// A point of a revolution with its time from the revolution's first firing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RevPoint {
+    /// The point.
+    pub p: Point,
+    /// ns after the revolution's first firing.
+    pub time_offset_ns: u64,
+}
+
+/// Assembles revolutions from data packets: a revolution ends where the azimuth wraps.
+#[derive(Debug, Default)]
+pub struct Assembler {
+    points: Vec<RevPoint>,
+    revolution: u32,
+    start_us: Option<u64>,
+    last_az: Option<u16>,
+    hour_base_us: u64,
+    last_ts_us: Option<u32>,
+    /// Packets refused by the decoder.
+    pub refused: u64,
+}
+
+/// A complete revolution (borrowed from the assembler).
+#[derive(Debug)]
+pub struct Revolution<'a> {
+    /// Index in the stream, from 0.
+    pub index: u32,
+    /// Sensor time of the first firing, µs (monotonic across hour wraps).
+    pub start_us: u64,
+    /// Points in firing order.
+    pub points: &'a [RevPoint],
+}
+
+impl Assembler {
+    /// An assembler with room for one revolution (28,800 firings) reserved up front.
+    pub fn new() -> Self {
+        Self {
+            points: Vec::with_capacity(32_768),
+            ..Default::default()
+        }
+    }
+
+    /// Feeds one data packet; calls `done` for each revolution it completes.
+    pub fn push(
+        &mut self,
+        payload: &[u8],
+        mut done: impl FnMut(&Revolution<'_>),
+    ) -> Result<PacketInfo, vlp16::PacketError> {
+        // decode into a small stack buffer first: a refused packet adds nothing
+        let mut buf = [None::<Point>; 384];
+        let mut n = 0usize;
+        let info = vlp16::decode_packet(payload, |p| {
+            if let Some(slot) = buf.get_mut(n) {
+                *slot = Some(p);
+                n += 1;
+            }
+        });
+        let info = match info {
+            Ok(i) => i,
+            Err(e) => {
+                self.refused += 1;
+                return Err(e);
+            }
+        };
+        // sensor time, made monotonic across the top of the hour
+        if let Some(prev) = self.last_ts_us {
+            if info.timestamp_us < prev && prev - info.timestamp_us > 1_800_000_000 {
+                self.hour_base_us += 3_600_000_000;
+            }
+        }
+        self.last_ts_us = Some(info.timestamp_us);
+        let packet_us = self.hour_base_us + u64::from(info.timestamp_us);
+        for p in buf.iter().take(n).flatten() {
+            if let Some(last) = self.last_az {
+                if p.azimuth_cdeg + 18_000 < last {
+                    self.flush(&mut done);
+                }
+            }
+            self.last_az = Some(p.azimuth_cdeg);
+            let t_us_ns = packet_us * 1000 + u64::from(p.time_offset_ns);
+            let start_ns = *self.start_us.get_or_insert(t_us_ns / 1000) * 1000;
+            self.points.push(RevPoint {
+                p: *p,
+                time_offset_ns: t_us_ns.saturating_sub(start_ns),
+            });
+        }
+        Ok(info)
+    }
+
+    fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>)) {
+        if let Some(start_us) = self.start_us {
+            done(&Revolution {
+                index: self.revolution,
+                start_us,
+                points: &self.points,
+            });
+            self.revolution += 1;
+        }
+        self.points.clear();
+        self.start_us = None;
+    }
+
+    /// Emits the last, possibly partial, revolution.
+    pub fn finish(&mut self, mut done: impl FnMut(&Revolution<'_>)) {
+        if !self.points.is_empty() {
+            self.flush(&mut done);
+        }
+    }
+}
