@@ -16,6 +16,7 @@
 //! Dependencies: `pcap-file` (classic PCAP, both byte orders, µs and ns) and `etherparse`
 //! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
+pub mod detect;
 pub mod source;
 pub mod vlp16;
 

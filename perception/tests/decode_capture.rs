@@ -194,3 +194,43 @@ fn truncated_capture_keeps_what_came_before() {
     assert!(revs.len() >= 12);
     assert!(source::replay(b"not a pcap at all", 2368, |_| {}).is_err());
 }
+
+/// The capture is of a moving, tilted sensor (median range 0.7 m in the first revolutions,
+/// 2.5 m later; heights spread to ±8 m): its cluster counts change legitimately. The test
+/// reports them and checks that the pipeline is deterministic on real data and finds objects.
+#[test]
+fn detections_on_the_capture_are_reported_and_deterministic() {
+    use ipc_schema::msg::Detection;
+    use perception::detect::{DetectConfig, Detector};
+    let (_, revs, _) = revolutions(CAPTURE);
+    // The capture's mount is unknown: sensor frame as machine frame, a short-range scene.
+    let cfg = DetectConfig {
+        sensor_position_m: [0.0, 0.0, 0.0],
+        min_range_m: 0.3,
+        ..DetectConfig::default()
+    };
+    let run = || {
+        let mut det = Detector::new(cfg);
+        let mut counts = Vec::new();
+        for r in &revs[1..revs.len() - 1] {
+            let mut out = [Detection::default(); 64];
+            let (n, st) = det.detect(
+                r.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
+                &mut out,
+            );
+            counts.push((n, st.clusters, st.ground_points, st.roi_points));
+        }
+        counts
+    };
+    let counts = run();
+    println!("boxes, clusters, ground points, ROI points per full revolution: {counts:?}");
+    assert_eq!(counts, run(), "same revolutions, same result");
+    assert!(
+        counts.iter().all(|c| c.0 >= 1),
+        "a revolution without any object"
+    );
+    assert!(
+        counts.iter().all(|c| c.2 > c.3 / 3),
+        "ground not found in a revolution"
+    );
+}

@@ -1,0 +1,298 @@
+//! Detection pipeline (thesis 4.2): sensor → machine transform, region of interest (4.2.2),
+//! ground removal by MSAC plane fitting (4.2.1, deterministic seed), Euclidean clustering with
+//! 0.4 m tolerance over a sorted voxel grid (not O(n²)), size limits from "smaller than a
+//! human" to "larger than a vehicle", and axis-aligned boxes `[x y z l w h]` from min/max
+//! (4.2.3).
+//!
+//! Clustering tolerance: 0.4 m horizontally, as the thesis. Vertically the VLP-16's rings are
+//! 2° apart, 0.4 m apart already at 11.5 m: with an isotropic 0.4 m a person further away falls
+//! apart into single rings. The vertical tolerance therefore grows with range to 1.2 × the ring
+//! spacing (`max(0.4, 1.2·r·tan 2°)`). All buffers are kept between calls: after the first revolution nothing allocates
+//! unless a revolution is larger than any before.
+
+use ipc_schema::msg::Detection;
+
+/// Pipeline parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectConfig {
+    /// Sensor position in the machine frame, m (tripod at the boom base, 6.3.1).
+    pub sensor_position_m: [f32; 3],
+    /// Sensor yaw in the machine frame, rad.
+    pub sensor_yaw_rad: f32,
+    /// Region of interest: horizontal radius around the sensor, m.
+    pub roi_radius_m: f32,
+    /// Points closer than this to the sensor are the machine or the tripod, m.
+    pub min_range_m: f32,
+    /// MSAC inlier threshold: distance to the ground plane, m.
+    pub ground_threshold_m: f32,
+    /// MSAC iterations (fixed: bounded time).
+    pub ground_iterations: u32,
+    /// Largest ground tilt accepted, rad.
+    pub ground_max_tilt_rad: f32,
+    /// Seed of the deterministic sampler.
+    pub seed: u64,
+    /// Euclidean clustering tolerance, m (thesis: 0.4 m).
+    pub cluster_tolerance_m: f32,
+    /// Fewest points in a cluster.
+    pub min_points: u32,
+    /// Smallest box side kept along each axis (l, w, h), m — smaller than a human is noise.
+    pub min_size_m: [f32; 3],
+    /// Largest box side, m — larger than a vehicle is a structure or a merge.
+    pub max_size_m: [f32; 3],
+}
+
+impl Default for DetectConfig {
+    fn default() -> Self {
+        Self {
+            sensor_position_m: [0.0, 0.0, 1.8],
+            sensor_yaw_rad: 0.0,
+            roi_radius_m: 30.0,
+            min_range_m: 1.0,
+            ground_threshold_m: 0.15,
+            ground_iterations: 200,
+            ground_max_tilt_rad: 25f32.to_radians(),
+            seed: 0x5EED_0001,
+            cluster_tolerance_m: 0.4,
+            min_points: 4,
+            min_size_m: [0.0, 0.0, 0.3],
+            max_size_m: [12.0, 12.0, 4.5],
+        }
+    }
+}
+
+/// What one run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DetectStats {
+    /// Points in the ROI.
+    pub roi_points: u32,
+    /// Of those, ground.
+    pub ground_points: u32,
+    /// Clusters found before the size filter.
+    pub clusters: u32,
+    /// Boxes kept.
+    pub boxes: u32,
+    /// Boxes dropped because the output is full.
+    pub dropped_boxes: u32,
+    /// Fitted ground plane `n·p + d = 0` (unit normal, up).
+    pub plane: [f32; 4],
+}
+
+/// The detector with its reusable buffers.
+#[derive(Debug, Default)]
+pub struct Detector {
+    cfg: DetectConfig,
+    pts: Vec<[f32; 3]>,
+    obstacle: Vec<u32>,
+    keys: Vec<(u64, u32)>,
+    label: Vec<u32>,
+    queue: Vec<u32>,
+    rng: u64,
+}
+
+fn xorshift(s: &mut u64) -> u64 {
+    let mut x = *s;
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    *s = x;
+    x
+}
+
+const NO_LABEL: u32 = u32::MAX;
+
+impl Detector {
+    /// A detector.
+    pub fn new(cfg: DetectConfig) -> Self {
+        Self {
+            cfg,
+            ..Default::default()
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DetectConfig {
+        &self.cfg
+    }
+
+    /// Runs the pipeline on sensor-frame points; writes up to `out.len()` boxes (machine frame)
+    /// and returns how many with the statistics.
+    pub fn detect(
+        &mut self,
+        sensor_pts: impl Iterator<Item = [f32; 3]>,
+        out: &mut [Detection],
+    ) -> (usize, DetectStats) {
+        let c = self.cfg;
+        let mut st = DetectStats::default();
+        let (sy, cy) = c.sensor_yaw_rad.sin_cos();
+        let [tx, ty, tz] = c.sensor_position_m;
+        self.pts.clear();
+        for [x, y, z] in sensor_pts {
+            let r2 = x * x + y * y;
+            if r2 > c.roi_radius_m * c.roi_radius_m
+                || r2 < c.min_range_m * c.min_range_m
+                || !(x.is_finite() && y.is_finite() && z.is_finite())
+            {
+                continue;
+            }
+            self.pts
+                .push([cy * x - sy * y + tx, sy * x + cy * y + ty, z + tz]);
+        }
+        st.roi_points = self.pts.len() as u32;
+        // MSAC ground plane (deterministic): best of `ground_iterations` 3-point samples
+        self.rng = c.seed | 1;
+        let n = self.pts.len();
+        let t2 = c.ground_threshold_m * c.ground_threshold_m;
+        let mut best = (f32::INFINITY, [0.0f32, 0.0, 1.0, 0.0]);
+        let cos_tilt = c.ground_max_tilt_rad.cos();
+        if n >= 3 {
+            // score on a bounded, evenly spaced subset for speed
+            let stride = (n / 2_000).max(1);
+            for _ in 0..c.ground_iterations {
+                let i = (xorshift(&mut self.rng) % n as u64) as usize;
+                let j = (xorshift(&mut self.rng) % n as u64) as usize;
+                let k = (xorshift(&mut self.rng) % n as u64) as usize;
+                let (a, b, cc) = (self.pts[i], self.pts[j], self.pts[k]);
+                let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+                let v = [cc[0] - a[0], cc[1] - a[1], cc[2] - a[2]];
+                let mut nrm = [
+                    u[1] * v[2] - u[2] * v[1],
+                    u[2] * v[0] - u[0] * v[2],
+                    u[0] * v[1] - u[1] * v[0],
+                ];
+                let len = (nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]).sqrt();
+                if len < 1e-6 {
+                    continue;
+                }
+                if nrm[2] < 0.0 {
+                    nrm = [-nrm[0], -nrm[1], -nrm[2]];
+                }
+                let nrm = [nrm[0] / len, nrm[1] / len, nrm[2] / len];
+                if nrm[2] < cos_tilt {
+                    continue; // a wall, not the ground
+                }
+                let d = -(nrm[0] * a[0] + nrm[1] * a[1] + nrm[2] * a[2]);
+                let mut cost = 0.0f32;
+                for p in self.pts.iter().step_by(stride) {
+                    let e = nrm[0] * p[0] + nrm[1] * p[1] + nrm[2] * p[2] + d;
+                    cost += (e * e).min(t2);
+                }
+                if cost < best.0 {
+                    best = (cost, [nrm[0], nrm[1], nrm[2], d]);
+                }
+            }
+        }
+        let pl = best.1;
+        st.plane = pl;
+        self.obstacle.clear();
+        for (i, p) in self.pts.iter().enumerate() {
+            let e = pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] + pl[3];
+            if e > c.ground_threshold_m {
+                self.obstacle.push(i as u32);
+            } else {
+                st.ground_points += 1;
+            }
+        }
+        // Euclidean clustering over a voxel grid (cells tol × tol × tol_z,max), sorted by key
+        let tol = c.cluster_tolerance_m.max(0.01);
+        let ring_gap = 2f32.to_radians().tan() * 1.2;
+        let tol_z_of = |p: &[f32; 3]| -> f32 {
+            let r = ((p[0] - tx).powi(2) + (p[1] - ty).powi(2)).sqrt();
+            tol.max(ring_gap * r)
+        };
+        let cell_z = tol.max(ring_gap * c.roi_radius_m);
+        let cell = |p: &[f32; 3]| -> (i64, i64, i64) {
+            (
+                (p[0] / tol).floor() as i64,
+                (p[1] / tol).floor() as i64,
+                (p[2] / cell_z).floor() as i64,
+            )
+        };
+        let key = |(a, b, cc): (i64, i64, i64)| -> u64 {
+            (((a + (1 << 20)) as u64) << 42)
+                | (((b + (1 << 20)) as u64) << 21)
+                | ((cc + (1 << 20)) as u64)
+        };
+        self.keys.clear();
+        for &i in &self.obstacle {
+            self.keys.push((key(cell(&self.pts[i as usize])), i));
+        }
+        self.keys.sort_unstable();
+        self.label.clear();
+        self.label.resize(self.pts.len(), NO_LABEL);
+        let mut nboxes = 0usize;
+        let tol2 = tol * tol;
+        for s in 0..self.keys.len() {
+            let seed = self.keys[s].1;
+            if self.label[seed as usize] != NO_LABEL {
+                continue;
+            }
+            let id = st.clusters;
+            st.clusters += 1;
+            self.label[seed as usize] = id;
+            self.queue.clear();
+            self.queue.push(seed);
+            let mut lo = self.pts[seed as usize];
+            let mut hi = lo;
+            let mut count = 0u32;
+            let mut qi = 0;
+            while qi < self.queue.len() {
+                let pi = self.queue[qi];
+                qi += 1;
+                let p = self.pts[pi as usize];
+                count += 1;
+                for a in 0..3 {
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
+                }
+                let (cx, cyy, cz) = cell(&p);
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let k = key((cx + dx, cyy + dy, cz + dz));
+                            let start = self.keys.partition_point(|e| e.0 < k);
+                            for e in &self.keys[start..] {
+                                if e.0 != k {
+                                    break;
+                                }
+                                let j = e.1 as usize;
+                                if self.label[j] != NO_LABEL {
+                                    continue;
+                                }
+                                let q = self.pts[j];
+                                let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                                if d2 <= tol2 && (q[2] - p[2]).abs() <= tol_z_of(&p) {
+                                    self.label[j] = id;
+                                    self.queue.push(e.1);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+            let ok = count >= c.min_points
+                && (0..3).all(|a| size[a] >= c.min_size_m[a] && size[a] <= c.max_size_m[a]);
+            if !ok {
+                continue;
+            }
+            match out.get_mut(nboxes) {
+                Some(slot) => {
+                    *slot = Detection {
+                        x_m: 0.5 * (lo[0] + hi[0]),
+                        y_m: 0.5 * (lo[1] + hi[1]),
+                        z_m: 0.5 * (lo[2] + hi[2]),
+                        l_m: size[0],
+                        w_m: size[1],
+                        h_m: size[2],
+                        point_count: count,
+                        yaw_rad: 0.0,
+                    };
+                    nboxes += 1;
+                }
+                None => st.dropped_boxes += 1,
+            }
+        }
+        st.boxes = nboxes as u32;
+        (nboxes, st)
+    }
+}

@@ -1,0 +1,194 @@
+//! The detection pipeline on synthetic VLP-16 scans (ray-cast here with the real laser angles):
+//! workers (0.5 × 0.5 × 1.8 m) at 5-30 m and a vehicle (2 × 4 × 2 m), on flat and 10°-sloped
+//! ground. Every object is found, each box lies within 10 cm of the true box, its top is within
+//! the beam spacing of the true top, and the ground yields no box.
+use ipc_schema::msg::Detection;
+use perception::detect::{DetectConfig, Detector};
+use perception::vlp16::VERTICAL_DEG;
+
+#[derive(Clone, Copy, Debug)]
+struct Obj {
+    c: [f32; 2],
+    size: [f32; 3],
+}
+
+const SENSOR_Z: f32 = 1.2;
+
+fn ground_z(slope: f32, x: f32) -> f32 {
+    slope.tan() * x
+}
+
+/// Ray-casts one revolution (0.2° steps) in the sensor frame; ±1 cm deterministic noise.
+fn scan(objs: &[Obj], slope: f32) -> Vec<[f32; 3]> {
+    let mut out = Vec::new();
+    let mut rng = 0x1234_5678_9abc_def1u64;
+    let s = [0.0f32, 0.0, SENSOR_Z];
+    let n = [-slope.sin(), 0.0, slope.cos()];
+    for step in 0..1800 {
+        let a = (step as f32 * 0.2).to_radians();
+        for w_deg in VERTICAL_DEG {
+            let w = w_deg.to_radians();
+            let d = [w.cos() * a.cos(), -w.cos() * a.sin(), w.sin()];
+            let mut best = f32::INFINITY;
+            let nd = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+            if nd < -1e-6 {
+                let t = -(n[0] * s[0] + n[1] * s[1] + n[2] * s[2]) / nd;
+                if t > 0.0 {
+                    best = t;
+                }
+            }
+            for o in objs {
+                let zb = ground_z(slope, o.c[0]);
+                let lo = [o.c[0] - o.size[0] / 2.0, o.c[1] - o.size[1] / 2.0, zb];
+                let hi = [
+                    o.c[0] + o.size[0] / 2.0,
+                    o.c[1] + o.size[1] / 2.0,
+                    zb + o.size[2],
+                ];
+                let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+                let mut hit = true;
+                for k in 0..3 {
+                    if d[k].abs() < 1e-9 {
+                        if s[k] < lo[k] || s[k] > hi[k] {
+                            hit = false;
+                        }
+                    } else {
+                        let (ta, tb) = ((lo[k] - s[k]) / d[k], (hi[k] - s[k]) / d[k]);
+                        t0 = t0.max(ta.min(tb));
+                        t1 = t1.min(ta.max(tb));
+                    }
+                }
+                if hit && t0 <= t1 && t0 > 0.0 {
+                    best = best.min(t0);
+                }
+            }
+            if best < 100.0 {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                let noise = ((rng % 2001) as f32 / 1000.0 - 1.0) * 0.01;
+                let t = best + noise;
+                out.push([t * d[0], t * d[1], t * d[2]]);
+            }
+        }
+    }
+    out
+}
+
+fn check(objs: &[Obj], slope: f32) {
+    let cfg = DetectConfig {
+        sensor_position_m: [0.0, 0.0, SENSOR_Z],
+        ..DetectConfig::default()
+    };
+    let mut det = Detector::new(cfg);
+    let pts = scan(objs, slope);
+    let mut out = [Detection::default(); 64];
+    let (n, st) = det.detect(pts.iter().copied(), &mut out);
+    let boxes = &out[..n];
+    assert_eq!(n, objs.len(), "boxes {boxes:#?}\nstats {st:?}");
+    for o in objs {
+        let zb = ground_z(slope, o.c[0]);
+        let b = boxes
+            .iter()
+            .find(|b| (b.x_m - o.c[0]).abs() < o.size[0] && (b.y_m - o.c[1]).abs() < o.size[1])
+            .unwrap_or_else(|| panic!("{o:?} not detected: {boxes:#?}"));
+        let (blo, bhi) = (
+            [
+                b.x_m - b.l_m / 2.0,
+                b.y_m - b.w_m / 2.0,
+                b.z_m - b.h_m / 2.0,
+            ],
+            [
+                b.x_m + b.l_m / 2.0,
+                b.y_m + b.w_m / 2.0,
+                b.z_m + b.h_m / 2.0,
+            ],
+        );
+        let (tlo, thi) = (
+            [o.c[0] - o.size[0] / 2.0, o.c[1] - o.size[1] / 2.0, zb],
+            [
+                o.c[0] + o.size[0] / 2.0,
+                o.c[1] + o.size[1] / 2.0,
+                zb + o.size[2],
+            ],
+        );
+        for k in 0..3 {
+            assert!(
+                blo[k] >= tlo[k] - 0.1 && bhi[k] <= thi[k] + 0.1,
+                "{o:?}: box {b:?} not within 10 cm of the true box (axis {k})"
+            );
+        }
+        let range = (o.c[0].powi(2) + o.c[1].powi(2)).sqrt();
+        let beam_gap = range * 2f32.to_radians().tan() + 0.1;
+        assert!(
+            thi[2] - bhi[2] <= beam_gap,
+            "{o:?}: top {} vs {} (beam gap {beam_gap})",
+            bhi[2],
+            thi[2]
+        );
+    }
+}
+
+fn worker(x: f32, y: f32) -> Obj {
+    Obj {
+        c: [x, y],
+        size: [0.5, 0.5, 1.8],
+    }
+}
+
+fn scene() -> Vec<Obj> {
+    vec![
+        worker(5.0, 0.0),
+        worker(0.0, 10.0),
+        worker(-14.0, -14.0),
+        worker(20.0, -3.0),
+        worker(-29.5, 2.0),
+        Obj {
+            c: [3.0, -12.0],
+            size: [2.0, 4.0, 2.0],
+        },
+    ]
+}
+
+#[test]
+fn workers_and_a_vehicle_on_flat_ground() {
+    check(&scene(), 0.0);
+}
+
+#[test]
+fn workers_and_a_vehicle_on_a_10_degree_slope() {
+    check(&scene(), 10f32.to_radians());
+}
+
+#[test]
+fn empty_ground_gives_no_box() {
+    for slope in [0.0, 10f32.to_radians()] {
+        let mut det = Detector::new(DetectConfig {
+            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            ..DetectConfig::default()
+        });
+        let mut out = [Detection::default(); 64];
+        let (n, st) = det.detect(scan(&[], slope).into_iter(), &mut out);
+        assert_eq!(
+            n,
+            0,
+            "ground false positives at slope {slope}: {:?} {st:?}",
+            &out[..n]
+        );
+    }
+}
+
+#[test]
+fn same_scan_same_boxes() {
+    let pts = scan(&scene(), 0.0);
+    let run = || {
+        let mut det = Detector::new(DetectConfig {
+            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            ..DetectConfig::default()
+        });
+        let mut out = [Detection::default(); 64];
+        let (n, _) = det.detect(pts.iter().copied(), &mut out);
+        out[..n].to_vec()
+    };
+    assert_eq!(run(), run());
+}
