@@ -17,6 +17,7 @@
 //! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
 pub mod detect;
+pub mod process;
 pub mod source;
 pub mod vlp16;
 
@@ -60,7 +61,7 @@ pub fn decode_pcap_csv(
     };
     let mut refused = Vec::new();
     let mut stats = source::replay(data, source::DATA_PORT, |pkt| {
-        if let Err(e) = asm.push(pkt.payload, |r| write_rev(r, &mut w)) {
+        if let Err(e) = asm.push(pkt.payload, pkt.capture_ns, |r| write_rev(r, &mut w)) {
             refused.push(source::Malformed {
                 offset: pkt.offset,
                 reason: e.to_string(),

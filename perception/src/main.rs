@@ -1,11 +1,15 @@
-//! perception process shell.
-use anyhow::Result;
+//! perception process: VLP-16 packets from a live UDP socket or a PCAP replay, through the
+//! library's assembler and detector, published on iceoryx2; and the `decode` tool.
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use core::time::Duration;
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::ProcessKind;
-use ipc_schema::transport::{self, Ipc, ProcessHeartbeat};
+use ipc_schema::msg::{ProcessKind, ProcessState};
+use ipc_schema::transport::{Ipc, ProcessHeartbeat};
+use perception::detect::DetectConfig;
+use perception::process::Perception;
+use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -25,7 +29,16 @@ enum Cmd {
         /// iceoryx2 namespace.
         #[arg(long, default_value = "exc")]
         namespace: String,
-        /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+        /// Replay this PCAP instead of listening on UDP.
+        #[arg(long)]
+        pcap: Option<PathBuf>,
+        /// Replay as fast as possible instead of at the capture's pace.
+        #[arg(long)]
+        fast: bool,
+        /// UDP address to listen on for data packets (live sensor).
+        #[arg(long, default_value = "0.0.0.0:2368")]
+        udp: String,
+        /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
         #[arg(long)]
         duration_s: Option<f64>,
     },
@@ -33,22 +46,19 @@ enum Cmd {
     Decode {
         /// Classic PCAP file (Ethernet/IPv4/UDP, data on port 2368).
         #[arg(long)]
-        pcap: std::path::PathBuf,
+        pcap: PathBuf,
         /// Output CSV.
         #[arg(long)]
-        out: std::path::PathBuf,
+        out: PathBuf,
     },
 }
 
+const HEARTBEAT_NS: u64 = 100_000_000;
+
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let (namespace, duration_s) = match Cli::parse().cmd {
-        Cmd::Run {
-            namespace,
-            duration_s,
-        } => (namespace, duration_s),
+    match Cli::parse().cmd {
         Cmd::Decode { pcap, out } => {
-            use anyhow::Context as _;
             let data =
                 std::fs::read(&pcap).with_context(|| format!("reading {}", pcap.display()))?;
             let mut f = std::fs::File::create(&out)
@@ -56,24 +66,106 @@ fn main() -> Result<()> {
             let (st, revs) = perception::decode_pcap_csv(&data, &mut f)?;
             println!(
                 "{}: {} records, {} data packets, {} position packets skipped, {} other, {} revolutions, {} malformed",
-                pcap.display(), st.records, st.data_packets, st.position_packets, st.other, revs, st.malformed_count
+                pcap.display(),
+                st.records,
+                st.data_packets,
+                st.position_packets,
+                st.other,
+                revs,
+                st.malformed_count
             );
             for m in &st.malformed {
                 println!("  malformed at byte {}: {}", m.offset, m.reason);
             }
-            return Ok(());
+            Ok(())
         }
-    };
-    let ipc = Ipc::open("perception", &namespace)?;
-    let _detections = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
-    let _cloud = transport::lidar_cloud(&ipc)?.publisher(SourceId::Perception)?;
-    let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
-    log::info!(
-        "endpoints open ({:?}); no LiDAR pipeline in this build yet",
-        perception::PUBLISHES
-    );
-    let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
-    let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(100), stop_at, |_| {});
-    log::info!("stopping ({end:?})");
-    Ok(())
+        Cmd::Run {
+            namespace,
+            pcap,
+            fast,
+            udp,
+            duration_s,
+        } => {
+            let ipc = Ipc::open("perception", &namespace)?;
+            let mut p = Perception::open(&ipc, DetectConfig::default(), monotonic_ns)?;
+            let mut hb =
+                ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
+            let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+            let mut last_hb = 0u64;
+            let mut beat = |hb: &mut ProcessHeartbeat, now: u64| {
+                if now.saturating_sub(last_hb) >= HEARTBEAT_NS {
+                    last_hb = now;
+                    if let Err(e) = hb.beat(now, ProcessState::Running) {
+                        log::error!("{e}");
+                    }
+                }
+            };
+            let stop = |ipc: &Ipc, now: u64| {
+                ipc.node().wait(Duration::ZERO).is_err() || matches!(stop_at, Some(t) if now >= t)
+            };
+            if let Some(path) = pcap {
+                let data =
+                    std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+                let mut packets = Vec::new();
+                let st = perception::source::replay(&data, perception::source::DATA_PORT, |pkt| {
+                    packets.push(pkt)
+                })?;
+                log::info!(
+                    "replaying {} ({} data packets, {} malformed records){}",
+                    path.display(),
+                    st.data_packets,
+                    st.malformed_count,
+                    if fast { ", as fast as possible" } else { "" }
+                );
+                let t0 = monotonic_ns();
+                let c0 = packets.first().map_or(0, |p| p.capture_ns);
+                for pkt in &packets {
+                    if !fast {
+                        let due = t0 + pkt.capture_ns.saturating_sub(c0);
+                        let now = monotonic_ns();
+                        if due > now {
+                            std::thread::sleep(Duration::from_nanos(due - now));
+                        }
+                    }
+                    let now = monotonic_ns();
+                    if let Err(e) = p.on_packet(pkt.payload, now) {
+                        log::warn!("packet at byte {} refused: {e}", pkt.offset);
+                    }
+                    beat(&mut hb, now);
+                    if stop(&ipc, now) {
+                        break;
+                    }
+                }
+            } else {
+                let sock = std::net::UdpSocket::bind(&udp)
+                    .with_context(|| format!("binding UDP {udp}"))?;
+                sock.set_read_timeout(Some(Duration::from_millis(50)))?;
+                log::info!("listening for VLP-16 data on UDP {udp}");
+                let mut buf = [0u8; 2048];
+                loop {
+                    let now = monotonic_ns();
+                    match sock.recv_from(&mut buf) {
+                        Ok((n, from)) => {
+                            if let Err(e) = p.on_packet(&buf[..n], monotonic_ns()) {
+                                log::warn!("packet from {from} refused: {e}");
+                            }
+                        }
+                        Err(e)
+                            if matches!(
+                                e.kind(),
+                                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                            ) => {}
+                        Err(e) => log::error!("UDP receive: {e}"),
+                    }
+                    beat(&mut hb, now);
+                    if stop(&ipc, now) {
+                        break;
+                    }
+                }
+            }
+            let _ = hb.beat(monotonic_ns(), ProcessState::Stopping);
+            log::info!("stopping: {:?}", p.counters);
+            Ok(())
+        }
+    }
 }

@@ -155,6 +155,8 @@ pub struct Assembler {
     last_az: Option<u16>,
     hour_base_us: u64,
     last_ts_us: Option<u32>,
+    start_rx_ns: u64,
+    started_at_wrap: bool,
     /// Packets refused by the decoder.
     pub refused: u64,
 }
@@ -166,6 +168,11 @@ pub struct Revolution<'a> {
     pub index: u32,
     /// Sensor time of the first firing, µs (monotonic across hour wraps).
     pub start_us: u64,
+    /// Receive time (the caller's clock) of the packet holding the first firing, ns.
+    pub rx_ns: u64,
+    /// False for the stream's first revolution when it did not start at the azimuth wrap
+    /// (the sensor was already mid-turn), and for a last one cut short by `finish`.
+    pub complete: bool,
     /// Points in firing order.
     pub points: &'a [RevPoint],
 }
@@ -179,10 +186,12 @@ impl Assembler {
         }
     }
 
-    /// Feeds one data packet; calls `done` for each revolution it completes.
+    /// Feeds one data packet received at `rx_ns` (the caller's clock); calls `done` for
+    /// each revolution it completes.
     pub fn push(
         &mut self,
         payload: &[u8],
+        rx_ns: u64,
         mut done: impl FnMut(&Revolution<'_>),
     ) -> Result<PacketInfo, vlp16::PacketError> {
         // decode into a small stack buffer first: a refused packet adds nothing
@@ -212,11 +221,15 @@ impl Assembler {
         for p in buf.iter().take(n).flatten() {
             if let Some(last) = self.last_az {
                 if p.azimuth_cdeg + 18_000 < last {
-                    self.flush(&mut done);
+                    self.flush(&mut done, false);
+                    self.started_at_wrap = true;
                 }
             }
             self.last_az = Some(p.azimuth_cdeg);
             let t_us_ns = packet_us * 1000 + u64::from(p.time_offset_ns);
+            if self.start_us.is_none() {
+                self.start_rx_ns = rx_ns;
+            }
             let start_ns = *self.start_us.get_or_insert(t_us_ns / 1000) * 1000;
             self.points.push(RevPoint {
                 p: *p,
@@ -226,11 +239,13 @@ impl Assembler {
         Ok(info)
     }
 
-    fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>)) {
+    fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>), at_end: bool) {
         if let Some(start_us) = self.start_us {
             done(&Revolution {
                 index: self.revolution,
                 start_us,
+                rx_ns: self.start_rx_ns,
+                complete: self.started_at_wrap && !at_end,
                 points: &self.points,
             });
             self.revolution += 1;
@@ -242,7 +257,7 @@ impl Assembler {
     /// Emits the last, possibly partial, revolution.
     pub fn finish(&mut self, mut done: impl FnMut(&Revolution<'_>)) {
         if !self.points.is_empty() {
-            self.flush(&mut done);
+            self.flush(&mut done, true);
         }
     }
 }

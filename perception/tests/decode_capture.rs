@@ -14,7 +14,7 @@ fn revolutions(data: &[u8]) -> (source::ReplayStats, Vec<Rev>, Vec<(usize, Strin
     let mut revs = Vec::new();
     let mut refused = Vec::new();
     let st = source::replay(data, source::DATA_PORT, |pkt| {
-        if let Err(e) = asm.push(pkt.payload, |r| {
+        if let Err(e) = asm.push(pkt.payload, pkt.capture_ns, |r| {
             revs.push(Rev {
                 points: r.points.to_vec(),
             })

@@ -102,7 +102,7 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
     assert!(
         stderr
             .lines()
-            .any(|l| l.starts_with("[perception] ") && l.contains("endpoints open")),
+            .any(|l| l.starts_with("[perception] ") && l.contains("listening for VLP-16 data")),
         "child logs are forwarded with a prefix:\n{stderr}"
     );
     for name in ["safety-core", "perception", "mapping"] {

@@ -1,0 +1,151 @@
+//! The perception process's work, callable from tests: packets in, a revolution assembled,
+//! detections and the cloud published through iceoryx2 with the revolution's time of validity.
+
+use crate::detect::{DetectConfig, DetectStats, Detector};
+use crate::source::{Assembler, Revolution};
+use crate::vlp16::{self, PacketError};
+use ipc_schema::e2e::SourceId;
+use ipc_schema::msg::{
+    CoordFrame, Detection, DetectionList, FrameKind, LidarFrame, LidarPoint, DETECTION_CAPACITY,
+    LIDAR_FRAME_CAPACITY,
+};
+use ipc_schema::transport::{self, Ipc, OpenError, PublishError, TopicPublisher};
+
+/// Counters of the process.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Counters {
+    /// Revolutions processed.
+    pub revolutions: u64,
+    /// Incomplete revolutions (the stream's first, started mid-turn) not published.
+    pub partial_revolutions: u64,
+    /// Detection lists published.
+    pub detection_lists: u64,
+    /// Clouds published.
+    pub clouds: u64,
+    /// Packets the decoder refused.
+    pub refused_packets: u64,
+    /// Publishes that failed.
+    pub publish_errors: u64,
+    /// Points beyond the cloud capacity (not published).
+    pub points_over_capacity: u64,
+    /// Last revolution's pipeline statistics.
+    pub last: DetectStats,
+}
+
+/// Perception's publishers, assembler and detector.
+pub struct Perception {
+    asm: Assembler,
+    det: Detector,
+    detections: TopicPublisher<DetectionList>,
+    cloud: TopicPublisher<LidarFrame>,
+    boxes: [Detection; DETECTION_CAPACITY],
+    clock: fn() -> u64,
+    /// Counters.
+    pub counters: Counters,
+}
+
+impl core::fmt::Debug for Perception {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "Perception({:?})", self.counters)
+    }
+}
+
+impl Perception {
+    /// Opens the publishers.
+    pub fn open(ipc: &Ipc, cfg: DetectConfig, clock: fn() -> u64) -> Result<Self, OpenError> {
+        Ok(Self {
+            asm: Assembler::new(),
+            det: Detector::new(cfg),
+            detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
+            cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
+            boxes: [Detection::default(); DETECTION_CAPACITY],
+            clock,
+            counters: Counters::default(),
+        })
+    }
+
+    /// One UDP payload received at `rx_ns`.
+    pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
+        let Self {
+            asm,
+            det,
+            detections,
+            cloud,
+            boxes,
+            clock,
+            counters,
+        } = self;
+        let r = asm.push(payload, rx_ns, |rev| {
+            if let Err(e) = publish_revolution(rev, det, detections, cloud, boxes, *clock, counters)
+            {
+                counters.publish_errors += 1;
+                log::error!("{e}");
+            }
+        });
+        if r.is_err() {
+            counters.refused_packets += 1;
+        }
+        r.map(|_| ())
+    }
+}
+
+fn publish_revolution(
+    rev: &Revolution<'_>,
+    det: &mut Detector,
+    detections: &mut TopicPublisher<DetectionList>,
+    cloud: &mut TopicPublisher<LidarFrame>,
+    boxes: &mut [Detection; DETECTION_CAPACITY],
+    clock: fn() -> u64,
+    c: &mut Counters,
+) -> Result<(), PublishError> {
+    if !rev.complete {
+        c.partial_revolutions += 1;
+        return Ok(());
+    }
+    c.revolutions += 1;
+    let (n, st) = det.detect(
+        rev.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
+        boxes,
+    );
+    c.last = st;
+    let tov = rev.rx_ns;
+    detections.publish(tov, clock(), |m| {
+        m.frame_index = rev.index;
+        m.count = n as u32;
+        m.boxes[..n].copy_from_slice(&boxes[..n]);
+    })?;
+    c.detection_lists += 1;
+    let total = rev.points.len();
+    c.points_over_capacity += total.saturating_sub(LIDAR_FRAME_CAPACITY) as u64;
+    let first_az = rev.points.first().map_or(0, |p| p.p.azimuth_cdeg);
+    let last_az = rev.points.last().map_or(0, |p| p.p.azimuth_cdeg);
+    cloud.publish(tov, clock(), |m| {
+        m.revolution = rev.index;
+        m.kind = FrameKind::Revolution as u8;
+        m.frame = CoordFrame::Sensor as u8;
+        m.return_mode = vlp16::RETURN_STRONGEST;
+        m.product_id = vlp16::PRODUCT_VLP16;
+        m.start_azimuth_rad = (f32::from(first_az) * 0.01)
+            .to_radians()
+            .min(core::f32::consts::TAU);
+        m.end_azimuth_rad = (f32::from(last_az) * 0.01)
+            .to_radians()
+            .min(core::f32::consts::TAU);
+        let mut k = 0usize;
+        for (slot, p) in m.points.iter_mut().zip(rev.points.iter()) {
+            *slot = LidarPoint {
+                x_m: p.p.x_m,
+                y_m: p.p.y_m,
+                z_m: p.p.z_m,
+                time_offset_ns: p.time_offset_ns.min(u64::from(u32::MAX)) as u32,
+                intensity: p.p.intensity,
+                ring: p.p.ring,
+                _reserved: [0; 2],
+            };
+            k += 1;
+        }
+        m.point_count = k as u32;
+    })?;
+    c.clouds += 1;
+    Ok(())
+}
