@@ -84,7 +84,9 @@ pub struct Detector {
     pts: Vec<[f32; 3]>,
     obstacle: Vec<u32>,
     keys: Vec<(u64, u32)>,
-    label: Vec<u32>,
+    cells: Vec<Voxel>,
+    nbrs: Vec<[u32; MAX_NBRS]>,
+    cell_of: Vec<u32>,
     queue: Vec<u32>,
     rng: u64,
 }
@@ -98,7 +100,17 @@ fn xorshift(s: &mut u64) -> u64 {
     x
 }
 
-const NO_LABEL: u32 = u32::MAX;
+/// Neighbour voxels looked at (3 × 3 × 3).
+const MAX_NBRS: usize = 27;
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Voxel {
+    key: u64,
+    start: u32,
+    end: u32,
+    cursor: u32,
+    nbrs_done: bool,
+}
 
 impl Detector {
     /// A detector.
@@ -121,8 +133,16 @@ impl Detector {
         sensor_pts: impl Iterator<Item = [f32; 3]>,
         out: &mut [Detection],
     ) -> (usize, DetectStats) {
-        let c = self.cfg;
         let mut st = DetectStats::default();
+        self.load(sensor_pts, &mut st);
+        self.remove_ground(&mut st);
+        let n = self.cluster(out, &mut st);
+        (n, st)
+    }
+
+    /// Stage 1: transform to the machine frame and apply the region of interest.
+    pub fn load(&mut self, sensor_pts: impl Iterator<Item = [f32; 3]>, st: &mut DetectStats) {
+        let c = self.cfg;
         let (sy, cy) = c.sensor_yaw_rad.sin_cos();
         let [tx, ty, tz] = c.sensor_position_m;
         self.pts.clear();
@@ -138,6 +158,11 @@ impl Detector {
                 .push([cy * x - sy * y + tx, sy * x + cy * y + ty, z + tz]);
         }
         st.roi_points = self.pts.len() as u32;
+    }
+
+    /// Stage 2: MSAC ground plane; keeps the points above it.
+    pub fn remove_ground(&mut self, st: &mut DetectStats) {
+        let c = self.cfg;
         // MSAC ground plane (deterministic): best of `ground_iterations` 3-point samples
         self.rng = c.seed | 1;
         let n = self.pts.len();
@@ -192,7 +217,17 @@ impl Detector {
                 st.ground_points += 1;
             }
         }
-        // Euclidean clustering over a voxel grid (cells tol × tol × tol_z,max), sorted by key
+    }
+
+    /// Stage 3: Euclidean clustering and boxes; returns the number of boxes written.
+    ///
+    /// Points are sorted by voxel (tol × tol × tol_z,max); each voxel keeps a cursor that
+    /// separates its labelled points from the unlabelled ones, so that a point is examined by
+    /// a neighbour search only while it is still unlabelled, and each voxel's 27 neighbours are
+    /// looked up once. Exact Euclidean clustering, near-linear on dense scans.
+    pub fn cluster(&mut self, out: &mut [Detection], st: &mut DetectStats) -> usize {
+        let c = self.cfg;
+        let [tx, ty, _] = c.sensor_position_m;
         let tol = c.cluster_tolerance_m.max(0.01);
         let ring_gap = 2f32.to_radians().tan() * 1.2;
         let tol_z_of = |p: &[f32; 3]| -> f32 {
@@ -212,87 +247,141 @@ impl Detector {
                 | (((b + (1 << 20)) as u64) << 21)
                 | ((cc + (1 << 20)) as u64)
         };
+        // points sorted by voxel key
         self.keys.clear();
         for &i in &self.obstacle {
             self.keys.push((key(cell(&self.pts[i as usize])), i));
         }
         self.keys.sort_unstable();
-        self.label.clear();
-        self.label.resize(self.pts.len(), NO_LABEL);
+        // voxels: [start, end) ranges into `keys`, a cursor (first unlabelled), neighbours
+        self.cells.clear();
+        let mut i = 0;
+        while i < self.keys.len() {
+            let k = self.keys[i].0;
+            let mut j = i;
+            while j < self.keys.len() && self.keys[j].0 == k {
+                j += 1;
+            }
+            self.cells.push(Voxel {
+                key: k,
+                start: i as u32,
+                end: j as u32,
+                cursor: i as u32,
+                nbrs_done: false,
+            });
+            i = j;
+        }
+        self.nbrs.clear();
+        self.nbrs.resize(self.cells.len(), [u32::MAX; MAX_NBRS]);
+        // slot of each key entry's voxel
+        self.cell_of.clear();
+        self.cell_of.resize(self.keys.len(), 0);
+        for (ci, v) in self.cells.iter().enumerate() {
+            for e in v.start..v.end {
+                self.cell_of[e as usize] = ci as u32;
+            }
+        }
+        let unpack = |k: u64| -> (i64, i64, i64) {
+            (
+                ((k >> 42) & 0x1F_FFFF) as i64 - (1 << 20),
+                ((k >> 21) & 0x1F_FFFF) as i64 - (1 << 20),
+                (k & 0x1F_FFFF) as i64 - (1 << 20),
+            )
+        };
         let mut nboxes = 0usize;
         let tol2 = tol * tol;
-        for s in 0..self.keys.len() {
-            let seed = self.keys[s].1;
-            if self.label[seed as usize] != NO_LABEL {
-                continue;
-            }
-            let id = st.clusters;
-            st.clusters += 1;
-            self.label[seed as usize] = id;
-            self.queue.clear();
-            self.queue.push(seed);
-            let mut lo = self.pts[seed as usize];
-            let mut hi = lo;
-            let mut count = 0u32;
-            let mut qi = 0;
-            while qi < self.queue.len() {
-                let pi = self.queue[qi];
-                qi += 1;
-                let p = self.pts[pi as usize];
-                count += 1;
-                for a in 0..3 {
-                    lo[a] = lo[a].min(p[a]);
-                    hi[a] = hi[a].max(p[a]);
-                }
-                let (cx, cyy, cz) = cell(&p);
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let k = key((cx + dx, cyy + dy, cz + dz));
-                            let start = self.keys.partition_point(|e| e.0 < k);
-                            for e in &self.keys[start..] {
-                                if e.0 != k {
-                                    break;
-                                }
-                                let j = e.1 as usize;
-                                if self.label[j] != NO_LABEL {
-                                    continue;
-                                }
-                                let q = self.pts[j];
-                                let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-                                if d2 <= tol2 && (q[2] - p[2]).abs() <= tol_z_of(&p) {
-                                    self.label[j] = id;
-                                    self.queue.push(e.1);
+        for seed_cell in 0..self.cells.len() {
+            while self.cells[seed_cell].cursor < self.cells[seed_cell].end {
+                // take the first unlabelled point of this voxel as a new cluster's seed
+                let v = self.cells[seed_cell];
+                let seed_entry = v.cursor as usize;
+                self.cells[seed_cell].cursor += 1;
+                let id = st.clusters;
+                st.clusters += 1;
+                self.queue.clear();
+                self.queue.push(seed_entry as u32);
+                let mut lo = self.pts[self.keys[seed_entry].1 as usize];
+                let mut hi = lo;
+                let mut count = 0u32;
+                let mut qi = 0;
+                while qi < self.queue.len() {
+                    let e = self.queue[qi] as usize;
+                    qi += 1;
+                    let p = self.pts[self.keys[e].1 as usize];
+                    count += 1;
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(p[a]);
+                        hi[a] = hi[a].max(p[a]);
+                    }
+                    let tz = tol_z_of(&p);
+                    let ci = self.cell_of[e] as usize;
+                    if !self.cells[ci].nbrs_done {
+                        let (cx, cy, cz) = unpack(self.cells[ci].key);
+                        // voxels are as tall as the largest vertical tolerance: ±1 suffices
+                        let kz = 1i64;
+                        let mut n = 0;
+                        for dx in -1..=1 {
+                            for dy in -1..=1 {
+                                for dz in -kz..=kz {
+                                    let k = key((cx + dx, cy + dy, cz + dz));
+                                    let at = self.cells.partition_point(|v| v.key < k);
+                                    if at < self.cells.len() && self.cells[at].key == k {
+                                        self.nbrs[ci][n] = at as u32;
+                                        n += 1;
+                                    }
                                 }
                             }
                         }
+                        self.cells[ci].nbrs_done = true;
+                    }
+                    let _ = id;
+                    for slot in 0..MAX_NBRS {
+                        let nc = self.nbrs[ci][slot];
+                        if nc == u32::MAX {
+                            break;
+                        }
+                        let nc = nc as usize;
+                        let mut m = self.cells[nc].cursor as usize;
+                        let end = self.cells[nc].end as usize;
+                        while m < end {
+                            let q = self.pts[self.keys[m].1 as usize];
+                            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                            if d2 <= tol2 && (q[2] - p[2]).abs() <= tz {
+                                // label: swap to the cursor, advance it, enqueue
+                                let cur = self.cells[nc].cursor as usize;
+                                self.keys.swap(m, cur);
+                                self.cells[nc].cursor += 1;
+                                self.queue.push(cur as u32);
+                            }
+                            m += 1;
+                        }
                     }
                 }
-            }
-            let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-            let ok = count >= c.min_points
-                && (0..3).all(|a| size[a] >= c.min_size_m[a] && size[a] <= c.max_size_m[a]);
-            if !ok {
-                continue;
-            }
-            match out.get_mut(nboxes) {
-                Some(slot) => {
-                    *slot = Detection {
-                        x_m: 0.5 * (lo[0] + hi[0]),
-                        y_m: 0.5 * (lo[1] + hi[1]),
-                        z_m: 0.5 * (lo[2] + hi[2]),
-                        l_m: size[0],
-                        w_m: size[1],
-                        h_m: size[2],
-                        point_count: count,
-                        yaw_rad: 0.0,
-                    };
-                    nboxes += 1;
+                let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+                let ok = count >= c.min_points
+                    && (0..3).all(|a| size[a] >= c.min_size_m[a] && size[a] <= c.max_size_m[a]);
+                if !ok {
+                    continue;
                 }
-                None => st.dropped_boxes += 1,
+                match out.get_mut(nboxes) {
+                    Some(slot) => {
+                        *slot = Detection {
+                            x_m: 0.5 * (lo[0] + hi[0]),
+                            y_m: 0.5 * (lo[1] + hi[1]),
+                            z_m: 0.5 * (lo[2] + hi[2]),
+                            l_m: size[0],
+                            w_m: size[1],
+                            h_m: size[2],
+                            point_count: count,
+                            yaw_rad: 0.0,
+                        };
+                        nboxes += 1;
+                    }
+                    None => st.dropped_boxes += 1,
+                }
             }
         }
         st.boxes = nboxes as u32;
-        (nboxes, st)
+        nboxes
     }
 }

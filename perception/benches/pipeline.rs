@@ -1,0 +1,157 @@
+//! Per-revolution cost of the perception pipeline on the shipped capture, one thread, against
+//! Patchwork++ ground segmentation alone on the same revolutions (its Python package
+//! `pypatchworkpp`, run by `patchwork_bench.py` in the same bench run), with the ratio.
+//! Figures are printed, not asserted. `cargo bench -p perception --bench pipeline`
+//! (`REPEATS=N` repeats the 11 revolutions; default 50).
+use ipc_schema::msg::Detection;
+use perception::detect::{DetectConfig, DetectStats, Detector};
+use perception::source::{self, Assembler};
+use std::time::Instant;
+
+const CAPTURE: &[u8] = include_bytes!("../tests/data/VLP_16_Single.pcap");
+
+fn q(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 - 1.0) * p) as usize]
+}
+
+fn line(name: &str, v: &mut [f64]) -> f64 {
+    let med = q(v, 0.5);
+    println!(
+        "{name:<22} median {:>8.3} ms  p99 {:>8.3} ms  max {:>8.3} ms  (n={})",
+        med,
+        q(v, 0.99),
+        q(v, 1.0),
+        v.len()
+    );
+    med
+}
+
+fn main() {
+    let repeats: usize = std::env::var("REPEATS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50);
+    // the packets of each full revolution
+    let mut packets = Vec::new();
+    source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
+    let mut revs: Vec<Vec<[f32; 4]>> = Vec::new();
+    let mut asm = Assembler::new();
+    for p in &packets {
+        let _ = asm.push(p, 0, |r| {
+            if r.complete {
+                revs.push(
+                    r.points
+                        .iter()
+                        .map(|q| [q.p.x_m, q.p.y_m, q.p.z_m, f32::from(q.p.intensity)])
+                        .collect(),
+                );
+            }
+        });
+    }
+    println!(
+        "perception pipeline on {} full revolutions of VLP_16_Single.pcap x {repeats}",
+        revs.len()
+    );
+    let cfg = DetectConfig {
+        sensor_position_m: [0.0, 0.0, 0.0],
+        min_range_m: 0.3,
+        ..DetectConfig::default()
+    };
+    let mut det = Detector::new(cfg);
+    let mut out = [Detection::default(); 64];
+    let (mut t_dec, mut t_load, mut t_ground, mut t_cluster, mut t_total) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let per_rev = packets.len() / revs.len().max(1);
+    for _ in 0..repeats {
+        // decode: one revolution's worth of packets through the assembler
+        let mut a = Assembler::new();
+        for chunk in packets.chunks(per_rev) {
+            let t0 = Instant::now();
+            for p in chunk {
+                let _ = a.push(p, 0, |r| {
+                    std::hint::black_box(r.points.len());
+                });
+            }
+            t_dec.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        for r in &revs {
+            let mut st = DetectStats::default();
+            let t0 = Instant::now();
+            det.load(r.iter().map(|p| [p[0], p[1], p[2]]), &mut st);
+            let t1 = Instant::now();
+            det.remove_ground(&mut st);
+            let t2 = Instant::now();
+            std::hint::black_box(det.cluster(&mut out, &mut st));
+            let t3 = Instant::now();
+            t_load.push((t1 - t0).as_secs_f64() * 1e3);
+            t_ground.push((t2 - t1).as_secs_f64() * 1e3);
+            t_cluster.push((t3 - t2).as_secs_f64() * 1e3);
+        }
+    }
+    let dec = line("decode (per revolution)", &mut t_dec);
+    line("transform + ROI", &mut t_load);
+    line("ground (MSAC)", &mut t_ground);
+    line("clustering + boxes", &mut t_cluster);
+    for i in 0..t_load.len() {
+        t_total.push(t_load[i] + t_ground[i] + t_cluster[i]);
+    }
+    let det_med = line("detect total", &mut t_total);
+    let total = dec + det_med;
+    println!("pipeline total (median decode + median detect): {total:.3} ms per revolution");
+
+    // Patchwork++ on the same revolutions
+    let dir = std::env::temp_dir().join(format!("exc-pw-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp");
+    for (k, r) in revs.iter().enumerate() {
+        let bytes: Vec<u8> = r
+            .iter()
+            .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+            .collect();
+        std::fs::write(dir.join(format!("rev_{k:03}.bin")), bytes).expect("write");
+    }
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/patchwork_bench.py");
+    match std::process::Command::new(&python)
+        .arg(script)
+        .arg(&dir)
+        .arg(repeats.to_string())
+        .output()
+    {
+        Ok(o) if o.status.success() => {
+            let s = String::from_utf8_lossy(&o.stdout);
+            let f: Vec<f64> = s
+                .split_whitespace()
+                .skip(1)
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            if let [med, p99, max, n] = f[..] {
+                println!(
+                    "{:<22} median {med:>8.3} ms  p99 {p99:>8.3} ms  max {max:>8.3} ms  (n={n})",
+                    "Patchwork++ ground"
+                );
+                println!(
+                    "ratio: our whole pipeline / Patchwork++ ground alone = {:.2} (target <= 1)",
+                    total / med
+                );
+            }
+        }
+        Ok(o) => println!(
+            "Patchwork++ not measured: {}(pip install pypatchworkpp numpy)",
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ),
+        Err(e) => println!("Patchwork++ not measured: cannot run {python}: {e}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    if let Ok(status) = std::fs::read_to_string("/proc/self/status") {
+        if let Some(l) = status.lines().find(|l| l.starts_with("VmHWM")) {
+            println!(
+                "peak RSS of this bench process: {}",
+                l.trim_start_matches("VmHWM:").trim()
+            );
+        }
+    }
+}

@@ -1,0 +1,66 @@
+//! After warm-up the hot path (decode, assemble, detect) allocates nothing per revolution:
+//! all buffers are reused. A counting allocator watches the second pass over the capture.
+use ipc_schema::msg::Detection;
+use perception::detect::{DetectConfig, Detector};
+use perception::source::{self, Assembler};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+struct Counting;
+static ON: AtomicBool = AtomicBool::new(false);
+static N: AtomicU64 = AtomicU64::new(0);
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ON.load(Ordering::Relaxed) {
+            N.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ON.load(Ordering::Relaxed) {
+            N.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+#[global_allocator]
+static A: Counting = Counting;
+
+const CAPTURE: &[u8] = include_bytes!("data/VLP_16_Single.pcap");
+
+#[test]
+fn second_pass_over_the_capture_allocates_nothing() {
+    let mut packets = Vec::new();
+    source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
+    let cfg = DetectConfig {
+        sensor_position_m: [0.0, 0.0, 0.0],
+        min_range_m: 0.3,
+        ..DetectConfig::default()
+    };
+    let mut det = Detector::new(cfg);
+    let mut asm = Assembler::new();
+    let mut out = [Detection::default(); 64];
+    let mut revolutions = 0;
+    for pass in 0..2 {
+        ON.store(pass == 1, Ordering::SeqCst);
+        for p in &packets {
+            let _ = asm.push(p, 0, |r| {
+                det.detect(
+                    r.points.iter().map(|q| [q.p.x_m, q.p.y_m, q.p.z_m]),
+                    &mut out,
+                );
+                revolutions += 1;
+            });
+        }
+        ON.store(false, Ordering::SeqCst);
+    }
+    assert!(revolutions >= 20);
+    assert_eq!(
+        N.load(Ordering::SeqCst),
+        0,
+        "allocations in the second pass"
+    );
+}
