@@ -341,6 +341,23 @@ impl Detector {
                             break;
                         }
                         let nc = nc as usize;
+                        if self.cells[nc].cursor >= self.cells[nc].end {
+                            continue; // every point of that voxel is labelled
+                        }
+                        // skip a voxel whose box is farther than the tolerance from `p`
+                        let (vx, vy, vz) = unpack(self.cells[nc].key);
+                        let gap = |v: i64, size: f32, x: f32| -> f32 {
+                            let lo = v as f32 * size;
+                            (lo - x).max(x - (lo + size)).max(0.0)
+                        };
+                        let (gx, gy, gz) = (
+                            gap(vx, tol, p[0]),
+                            gap(vy, tol, p[1]),
+                            gap(vz, cell_z, p[2]),
+                        );
+                        if gx * gx + gy * gy > tol2 || gz > tz {
+                            continue;
+                        }
                         let mut m = self.cells[nc].cursor as usize;
                         let end = self.cells[nc].end as usize;
                         while m < end {

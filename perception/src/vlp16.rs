@@ -215,12 +215,12 @@ pub fn decode_packet(
                 let refl = payload[ch + 2];
                 let t_in_block = seq as f32 * SEQUENCE_US + laser as f32 * FIRING_US;
                 let azc = (f32::from(az[b]) + gap * t_in_block / block_us).round() as u32 % 36_000;
-                let alpha = (azc as f32 * 0.01).to_radians();
+                let (sin_a, cos_a) = (azc as f32 * 0.01).to_radians().sin_cos();
                 let r = f32::from(raw) * DISTANCE_UNIT_M;
                 let xy = r * cos_w[laser];
                 out(Point {
-                    x_m: xy * alpha.cos(),
-                    y_m: -xy * alpha.sin(),
+                    x_m: xy * cos_a,
+                    y_m: -xy * sin_a,
                     z_m: r * sin_w[laser],
                     range_m: r,
                     intensity: refl,
