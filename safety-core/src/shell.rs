@@ -10,6 +10,8 @@ use crate::{CoreConfig, Decision, SafetyCore};
 use core::time::Duration;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
+use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use ipc_schema::bus::{self, BusChoice, CanBus, CanBusError, IdFilter};
 use ipc_schema::can;
 use ipc_schema::config::MachineConfig;
@@ -20,6 +22,18 @@ use ipc_schema::transport::{
     self, Ipc, OpenError, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
 };
 use std::boxed::Box;
+
+/// The CAN socket's fd, borrowed (not closed on drop), for the WaitSet.
+#[derive(Debug)]
+struct CanFd(FileDescriptor);
+
+impl FileDescriptorBased for CanFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for CanFd {}
 
 /// Could not start the process.
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +82,26 @@ impl Shell {
     pub fn cycle(&mut self, detections: &TopicSubscriber<DetectionList>) -> Decision {
         let start = (self.clock)();
         let now = start;
+        self.drain_detections(detections, now);
+        self.drain_can(now);
+        self.step_and_send(start, now)
+    }
+
+    /// A cycle woken by the CAN socket: drains the frames and steps only if they completed a
+    /// machine state (the 10 ms interval still guarantees the heartbeat).
+    pub fn cycle_on_can(
+        &mut self,
+        detections: &TopicSubscriber<DetectionList>,
+    ) -> Option<Decision> {
+        let start = (self.clock)();
+        if self.drain_can(start) == 0 {
+            return None;
+        }
+        self.drain_detections(detections, start);
+        Some(self.step_and_send(start, start))
+    }
+
+    fn drain_detections(&mut self, detections: &TopicSubscriber<DetectionList>, now: u64) {
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
             match detections.receive(now) {
                 Ok(Some(d)) => match d.accepted() {
@@ -93,10 +127,16 @@ impl Shell {
                 }
             }
         }
+    }
+
+    /// Drains up to 64 CAN frames; returns how many machine states they completed.
+    fn drain_can(&mut self, now: u64) -> u32 {
+        let mut states = 0u32;
         for _ in 0..MAX_FRAMES_PER_CYCLE {
             match self.bus.receive(Duration::ZERO) {
                 Ok(Some(frame)) => match self.decoder.push(&frame, now) {
                     Ok(Some(m)) => {
+                        states = states.saturating_add(1);
                         if let Err(e) = self.core.on_machine_state(&m) {
                             log::warn!("machine state: {e}");
                         }
@@ -121,6 +161,10 @@ impl Shell {
                 }
             }
         }
+        states
+    }
+
+    fn step_and_send(&mut self, start: u64, now: u64) -> Decision {
         let d = self.core.step(now);
         let mut loans = 0u32;
         let mut tx_ok = true;
@@ -230,7 +274,29 @@ impl Shell {
         let det_guard = waitset
             .attach_deadline(detections.listener(), deadline)
             .map_err(|e| ShellError::WaitSet(std::format!("deadline: {e:?}")))?;
-        log::info!("running: cycle {CYCLE:?}, detections deadline {deadline:?}");
+        // The CAN socket (SocketCAN) waits beside the detections: a machine state is acted on
+        // when it arrives, not at the next tick. The shm stand-in has no fd and is polled.
+        let can_fd = self
+            .bus
+            .raw_fd()
+            .and_then(FileDescriptor::non_owning_new)
+            .map(CanFd);
+        let can_guard = match &can_fd {
+            Some(fd) => Some(
+                waitset
+                    .attach_notification(fd)
+                    .map_err(|e| ShellError::WaitSet(std::format!("CAN fd: {e:?}")))?,
+            ),
+            None => None,
+        };
+        log::info!(
+            "running: cycle {CYCLE:?}, detections deadline {deadline:?}, CAN {}",
+            if can_guard.is_some() {
+                "in the WaitSet"
+            } else {
+                "polled every cycle"
+            }
+        );
         let clock = self.clock;
         let mut missed_logged = false;
         let mut wakeups = 0u32;
@@ -253,6 +319,8 @@ impl Shell {
                 self.cycle(detections);
             } else if id.has_event_from(&tick) {
                 self.cycle(detections);
+            } else if can_guard.as_ref().is_some_and(|g| id.has_event_from(g)) {
+                let _ = self.cycle_on_can(detections);
             }
             match stop_at_ns {
                 Some(t) if clock() >= t => CallbackProgression::Stop,
@@ -262,6 +330,7 @@ impl Shell {
         let result = waitset
             .wait_and_process(on_event)
             .map_err(|e| ShellError::WaitSet(std::format!("wait: {e:?}")))?;
+        drop(can_guard);
         drop(det_guard);
         drop(tick);
         let _ = self.heartbeat.beat(clock(), ProcessState::Stopping);

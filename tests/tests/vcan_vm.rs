@@ -144,6 +144,16 @@ fn cansend_to_socketcan_with_filters() -> Result<(), String> {
 }
 
 fn safety_core_process_on_vcan0() -> Result<(), String> {
+    use ipc_schema::clock::monotonic_ns;
+    use ipc_schema::config::MachineConfig;
+    use ipc_schema::convert::{encode_machine_cycle, MachineCycle};
+    use ipc_schema::msg::fault;
+    use ipc_schema::transport::{self, Ipc};
+    let ns = tests::unique_namespace("vm");
+    let ipc = Ipc::open("vm-test", &ns).map_err(|e| e.to_string())?;
+    let status = transport::safety_status(&ipc)
+        .and_then(|t| t.subscriber())
+        .map_err(|e| e.to_string())?;
     let mut bus = SocketCanBus::open("vcan0").map_err(|e| e.to_string())?;
     bus.set_filters(&[
         IdFilter::exact(can::id::BRAKE_COMMAND),
@@ -154,22 +164,41 @@ fn safety_core_process_on_vcan0() -> Result<(), String> {
         .args([
             "run",
             "--namespace",
-            &tests::unique_namespace("vm"),
+            &ns,
             "--can",
             "vcan0",
             "--duration-s",
-            "3",
+            "4",
         ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| format!("safety-core: {e}"))?;
+    // act as the ECU: machine-state cycles at 100 Hz on vcan0
+    let cfg = MachineConfig::thesis_default().map_err(|e| e.to_string())?;
+    let cyc = MachineCycle {
+        stroke_m: [0.2; 3],
+        head_pa: [50e5; 3],
+        rod_pa: [10e5; 3],
+        swing_rad: 0.5,
+        ..Default::default()
+    };
     let mut brakes = 0;
     let mut beats = 0;
+    let mut fresh_machine = 0;
+    let mut counter = 0u8;
+    let mut next_ecu = Instant::now();
     let t = Instant::now();
-    while beats < 50 && t.elapsed() < Duration::from_secs(20) {
+    while (beats < 100 || fresh_machine < 5) && t.elapsed() < Duration::from_secs(30) {
+        if Instant::now() >= next_ecu {
+            counter = (counter + 1) & 0x0F;
+            for f in &encode_machine_cycle(&cfg, counter, &cyc) {
+                bus.send(f).map_err(|e| e.to_string())?;
+            }
+            next_ecu += Duration::from_millis(10);
+        }
         if let Some(f) = bus
-            .receive(Duration::from_millis(100))
+            .receive(Duration::from_millis(2))
             .map_err(|e| e.to_string())?
         {
             match BusFrame::decode(&f) {
@@ -178,19 +207,33 @@ fn safety_core_process_on_vcan0() -> Result<(), String> {
                 other => return Err(format!("unexpected frame {other:?}")),
             }
         }
+        while let Some(d) = status.receive(monotonic_ns()).map_err(|e| e.to_string())? {
+            if let Ok(s) = d.accepted() {
+                if s.fault_reasons & fault::MACHINE_STATE_STALE == 0
+                    && s.fault_reasons & fault::MACHINE_STATE_E2E == 0
+                {
+                    fresh_machine += 1;
+                }
+            }
+        }
     }
     let out = core.wait_with_output().map_err(|e| e.to_string())?;
     let log = String::from_utf8_lossy(&out.stderr);
     if !out.status.success() {
         return Err(format!("safety-core failed:\n{log}"));
     }
-    if !log.contains("using socketcan:vcan0") {
-        return Err(format!("safety-core did not use SocketCAN:\n{log}"));
+    if !log.contains("using socketcan:vcan0") || !log.contains("CAN in the WaitSet") {
+        return Err(format!(
+            "safety-core did not wait on the SocketCAN fd:\n{log}"
+        ));
     }
-    if beats < 50 || brakes < 50 {
+    if beats < 100 || brakes < 50 {
         return Err(format!(
             "{beats} heartbeats and {brakes} brake frames on vcan0"
         ));
+    }
+    if fresh_machine < 5 {
+        return Err(format!("machine state sent on vcan0 never reached the core ({fresh_machine} fresh statuses):\n{log}"));
     }
     Ok(())
 }
