@@ -16,6 +16,7 @@
 //! Dependencies: `pcap-file` (classic PCAP, both byte orders, µs and ns) and `etherparse`
 //! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
+pub mod cloud_io;
 pub mod detect;
 pub mod process;
 pub mod source;
@@ -91,4 +92,53 @@ pub enum DecodeError {
     /// Writing failed.
     #[error("writing the output: {0}")]
     Io(#[from] std::io::Error),
+}
+
+/// Collects the points (x, y, z, intensity) of every revolution of a PCAP image.
+pub fn pcap_points(
+    data: &[u8],
+) -> Result<(source::ReplayStats, Vec<cloud_io::FilePoint>), DecodeError> {
+    let mut asm = source::Assembler::new();
+    let mut pts = Vec::new();
+    let mut push = |r: &source::Revolution<'_>| {
+        pts.extend(
+            r.points
+                .iter()
+                .map(|p| [p.p.x_m, p.p.y_m, p.p.z_m, f32::from(p.p.intensity)]),
+        )
+    };
+    let mut refused = 0u64;
+    let mut st = source::replay(data, source::DATA_PORT, |pkt| {
+        if asm.push(pkt.payload, pkt.capture_ns, &mut push).is_err() {
+            refused += 1;
+        }
+    })?;
+    asm.finish(&mut push);
+    st.malformed_count += refused;
+    Ok((st, pts))
+}
+
+/// Writes `perception detect` rows (`revolution,id,x,y,z,l,w,h,points`, machine frame) for each
+/// cloud; returns the number of boxes.
+pub fn detect_csv<'a>(
+    clouds: impl Iterator<Item = (u32, &'a [cloud_io::FilePoint])>,
+    cfg: detect::DetectConfig,
+    out: &mut impl std::io::Write,
+) -> std::io::Result<usize> {
+    writeln!(out, "revolution,id,x,y,z,l,w,h,points")?;
+    let mut det = detect::Detector::new(cfg);
+    let mut boxes = [ipc_schema::msg::Detection::default(); ipc_schema::msg::DETECTION_CAPACITY];
+    let mut total = 0;
+    for (rev, pts) in clouds {
+        let (n, _) = det.detect(pts.iter().map(|p| [p[0], p[1], p[2]]), &mut boxes);
+        for (id, b) in boxes.iter().take(n).enumerate() {
+            writeln!(
+                out,
+                "{rev},{id},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
+                b.x_m, b.y_m, b.z_m, b.l_m, b.w_m, b.h_m, b.point_count
+            )?;
+        }
+        total += n;
+    }
+    Ok(total)
 }

@@ -42,11 +42,23 @@ enum Cmd {
         #[arg(long)]
         duration_s: Option<f64>,
     },
-    /// Decode a VLP-16 PCAP capture to points (CSV: revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us).
+    /// Decode a VLP-16 PCAP capture to points: `.csv` (revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us), `.pcd` or `.ply`.
     Decode {
         /// Classic PCAP file (Ethernet/IPv4/UDP, data on port 2368).
         #[arg(long)]
         pcap: PathBuf,
+        /// Output file; the extension picks the format.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Detect objects in a PCAP (per revolution) or a PCD cloud: CSV revolution,id,x,y,z,l,w,h,points.
+    Detect {
+        /// Classic PCAP file.
+        #[arg(long, conflicts_with = "pcd")]
+        pcap: Option<PathBuf>,
+        /// PCD file (one cloud, sensor frame).
+        #[arg(long)]
+        pcd: Option<PathBuf>,
         /// Output CSV.
         #[arg(long)]
         out: PathBuf,
@@ -58,9 +70,76 @@ const HEARTBEAT_NS: u64 = 100_000_000;
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
+        Cmd::Detect { pcap, pcd, out } => {
+            let cfg = DetectConfig::default();
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(&out)
+                    .with_context(|| format!("creating {}", out.display()))?,
+            );
+            let n = match (pcap, pcd) {
+                (Some(p), None) => {
+                    let data =
+                        std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+                    let mut revs: Vec<Vec<[f32; 4]>> = Vec::new();
+                    let mut asm = perception::source::Assembler::new();
+                    perception::source::replay(&data, perception::source::DATA_PORT, |pkt| {
+                        let _ = asm.push(pkt.payload, pkt.capture_ns, |r| {
+                            revs.push(
+                                r.points
+                                    .iter()
+                                    .map(|q| [q.p.x_m, q.p.y_m, q.p.z_m, f32::from(q.p.intensity)])
+                                    .collect(),
+                            )
+                        });
+                    })?;
+                    perception::detect_csv(
+                        revs.iter()
+                            .enumerate()
+                            .map(|(k, r)| (k as u32, r.as_slice())),
+                        cfg,
+                        &mut f,
+                    )?
+                }
+                (None, Some(p)) => {
+                    let data =
+                        std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+                    let pts = perception::cloud_io::read_pcd(&data)
+                        .with_context(|| format!("{}", p.display()))?;
+                    perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
+                }
+                _ => anyhow::bail!("give --pcap or --pcd"),
+            };
+            println!("{n} boxes written to {}", out.display());
+            Ok(())
+        }
         Cmd::Decode { pcap, out } => {
             let data =
                 std::fs::read(&pcap).with_context(|| format!("reading {}", pcap.display()))?;
+            let ext = out
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("csv")
+                .to_ascii_lowercase();
+            if ext == "pcd" || ext == "ply" {
+                let (st, pts) = perception::pcap_points(&data)?;
+                let mut f = std::io::BufWriter::new(
+                    std::fs::File::create(&out)
+                        .with_context(|| format!("creating {}", out.display()))?,
+                );
+                if ext == "pcd" {
+                    perception::cloud_io::write_pcd(&mut f, &pts)?;
+                } else {
+                    perception::cloud_io::write_ply(&mut f, &pts)?;
+                }
+                println!(
+                    "{}: {} points written to {} ({} malformed)",
+                    pcap.display(),
+                    pts.len(),
+                    out.display(),
+                    st.malformed_count
+                );
+                return Ok(());
+            }
             let mut f = std::fs::File::create(&out)
                 .with_context(|| format!("creating {}", out.display()))?;
             let (st, revs) = perception::decode_pcap_csv(&data, &mut f)?;
