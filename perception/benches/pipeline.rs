@@ -4,7 +4,7 @@
 //! Figures are printed, not asserted. `cargo bench -p perception --bench pipeline`
 //! (`REPEATS=N` repeats the 11 revolutions; default 50).
 use ipc_schema::msg::Detection;
-use perception::detect::{DetectConfig, DetectStats, Detector};
+use perception::detect::{DetectConfig, DetectStats, Detector, GroundModel};
 use perception::source::{self, Assembler};
 use std::time::Instant;
 
@@ -53,16 +53,8 @@ fn main() {
         "perception pipeline on {} full revolutions of VLP_16_Single.pcap x {repeats}",
         revs.len()
     );
-    let cfg = DetectConfig {
-        sensor_position_m: [0.0, 0.0, 0.0],
-        min_range_m: 0.3,
-        ..DetectConfig::default()
-    };
-    let mut det = Detector::new(cfg);
-    let mut out = [Detection::default(); 64];
-    let (mut t_dec, mut t_load, mut t_ground, mut t_cluster, mut t_total) =
-        (vec![], vec![], vec![], vec![], vec![]);
     let per_rev = packets.len() / revs.len().max(1);
+    let mut t_dec = vec![];
     for _ in 0..repeats {
         // decode: one revolution's worth of packets through the assembler
         let mut a = Assembler::new();
@@ -75,30 +67,47 @@ fn main() {
             }
             t_dec.push(t0.elapsed().as_secs_f64() * 1e3);
         }
-        for r in &revs {
-            let mut st = DetectStats::default();
-            let t0 = Instant::now();
-            det.load(r.iter().map(|p| [p[0], p[1], p[2]]), &mut st);
-            let t1 = Instant::now();
-            det.remove_ground(&mut st);
-            let t2 = Instant::now();
-            std::hint::black_box(det.cluster(&mut out, &mut st));
-            let t3 = Instant::now();
-            t_load.push((t1 - t0).as_secs_f64() * 1e3);
-            t_ground.push((t2 - t1).as_secs_f64() * 1e3);
-            t_cluster.push((t3 - t2).as_secs_f64() * 1e3);
-        }
     }
     let dec = line("decode (per revolution)", &mut t_dec);
-    line("transform + ROI", &mut t_load);
-    line("ground (MSAC)", &mut t_ground);
-    line("clustering + boxes", &mut t_cluster);
-    for i in 0..t_load.len() {
-        t_total.push(t_load[i] + t_ground[i] + t_cluster[i]);
+    let mut total = 0.0;
+    for model in [GroundModel::Zones, GroundModel::Plane] {
+        println!("-- ground model {model:?}");
+        let cfg = DetectConfig {
+            sensor_position_m: [0.0, 0.0, 0.0],
+            min_range_m: 0.3,
+            ground: model,
+            ..DetectConfig::default()
+        };
+        let mut det = Detector::new(cfg);
+        let mut out = [Detection::default(); 64];
+        let (mut t_load, mut t_ground, mut t_cluster, mut t_total) =
+            (vec![], vec![], vec![], vec![]);
+        for _ in 0..repeats {
+            for r in &revs {
+                let mut st = DetectStats::default();
+                let t0 = Instant::now();
+                det.load(r.iter().map(|p| [p[0], p[1], p[2]]), &mut st);
+                let t1 = Instant::now();
+                det.remove_ground(&mut st);
+                let t2 = Instant::now();
+                std::hint::black_box(det.cluster(&mut out, &mut st));
+                let t3 = Instant::now();
+                t_load.push((t1 - t0).as_secs_f64() * 1e3);
+                t_ground.push((t2 - t1).as_secs_f64() * 1e3);
+                t_cluster.push((t3 - t2).as_secs_f64() * 1e3);
+                t_total.push((t3 - t0).as_secs_f64() * 1e3);
+            }
+        }
+        line("transform + ROI", &mut t_load);
+        line("ground", &mut t_ground);
+        line("clustering + boxes", &mut t_cluster);
+        let det_med = line("detect total", &mut t_total);
+        let t = dec + det_med;
+        println!("pipeline total (median decode + median detect): {t:.3} ms per revolution");
+        if model == GroundModel::Zones {
+            total = t; // the default model is the one compared with Patchwork++
+        }
     }
-    let det_med = line("detect total", &mut t_total);
-    let total = dec + det_med;
-    println!("pipeline total (median decode + median detect): {total:.3} ms per revolution");
 
     // Patchwork++ on the same revolutions
     let dir = std::env::temp_dir().join(format!("exc-pw-{}", std::process::id()));
@@ -131,7 +140,7 @@ fn main() {
                     "Patchwork++ ground"
                 );
                 println!(
-                    "ratio: our whole pipeline / Patchwork++ ground alone = {:.2} (target <= 1)",
+                    "ratio: our whole pipeline (zones) / Patchwork++ ground alone = {:.2} (target <= 1)",
                     total / med
                 );
             }

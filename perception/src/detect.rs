@@ -12,6 +12,15 @@
 
 use ipc_schema::msg::Detection;
 
+/// How the ground is modelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroundModel {
+    /// One MSAC plane (thesis 4.2.1): right for flat or uniformly sloped ground.
+    Plane,
+    /// A plane per concentric-zone bin (Patchwork++-like): right for dug ground, piles, steps.
+    Zones,
+}
+
 /// Pipeline parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectConfig {
@@ -31,6 +40,8 @@ pub struct DetectConfig {
     pub ground_max_tilt_rad: f32,
     /// Seed of the deterministic sampler.
     pub seed: u64,
+    /// Ground model: one MSAC plane, or a plane per zone bin.
+    pub ground: GroundModel,
     /// Euclidean clustering tolerance, m (thesis: 0.4 m).
     pub cluster_tolerance_m: f32,
     /// Fewest points in a cluster.
@@ -52,6 +63,7 @@ impl Default for DetectConfig {
             ground_iterations: 200,
             ground_max_tilt_rad: 25f32.to_radians(),
             seed: 0x5EED_0001,
+            ground: GroundModel::Zones,
             cluster_tolerance_m: 0.4,
             min_points: 4,
             min_size_m: [0.0, 0.0, 0.3],
@@ -209,14 +221,142 @@ impl Detector {
         let pl = best.1;
         st.plane = pl;
         self.obstacle.clear();
-        for (i, p) in self.pts.iter().enumerate() {
-            let e = pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] + pl[3];
-            if e > c.ground_threshold_m {
-                self.obstacle.push(i as u32);
-            } else {
-                st.ground_points += 1;
+        match c.ground {
+            GroundModel::Plane => {
+                for (i, p) in self.pts.iter().enumerate() {
+                    let e = pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] + pl[3];
+                    if e > c.ground_threshold_m {
+                        self.obstacle.push(i as u32);
+                    } else {
+                        st.ground_points += 1;
+                    }
+                }
             }
+            GroundModel::Zones => self.zone_ground(pl, st),
         }
+    }
+
+    /// Zone-wise ground (in the spirit of Patchwork++): concentric zones split into rings and
+    /// sectors; in every bin a plane is fitted (PCA) to its lowest points, accepted when it is
+    /// upright and flat, and the bin's points within the threshold of it are ground. A bin with
+    /// too few points, or whose plane is rejected, falls back to the global MSAC plane.
+    fn zone_ground(&mut self, global: [f32; 4], st: &mut DetectStats) {
+        let c = self.cfg;
+        let [tx, ty, _] = c.sensor_position_m;
+        // (outer radius, rings, sectors) per zone, after Patchwork++'s concentric zone model
+        const ZONES: [(f32, u32, u32); 4] = [
+            (4.0, 2, 16),
+            (12.0, 4, 32),
+            (22.0, 4, 54),
+            (f32::INFINITY, 4, 32),
+        ];
+        let bin_of = |p: &[f32; 3]| -> u32 {
+            let (dx, dy) = (p[0] - tx, p[1] - ty);
+            let r = (dx * dx + dy * dy).sqrt();
+            let a = dy.atan2(dx).rem_euclid(core::f32::consts::TAU);
+            let mut base = 0u32;
+            let mut inner = c.min_range_m;
+            for (outer, rings, sectors) in ZONES {
+                if r < outer || outer.is_infinite() {
+                    let outer = if outer.is_infinite() {
+                        c.roi_radius_m.max(inner + 1.0)
+                    } else {
+                        outer
+                    };
+                    let ring = (((r - inner) / (outer - inner)) * rings as f32)
+                        .clamp(0.0, rings as f32 - 1.0) as u32;
+                    let sector = ((a / core::f32::consts::TAU) * sectors as f32)
+                        .min(sectors as f32 - 1.0) as u32;
+                    return base + ring * sectors + sector;
+                }
+                base += rings * sectors;
+                inner = outer;
+            }
+            base
+        };
+        self.keys.clear();
+        for (i, p) in self.pts.iter().enumerate() {
+            self.keys.push((
+                u64::from(bin_of(p)) << 32
+                    | (p[2].to_bits() ^ if p[2] < 0.0 { u32::MAX } else { 1 << 31 }) as u64,
+                i as u32,
+            ));
+        }
+        // sorted by bin, then by height (the bit trick orders f32 heights as integers)
+        self.keys.sort_unstable();
+        let thr = c.ground_threshold_m;
+        let cos_up = 45f32.to_radians().cos();
+        let mut i = 0;
+        while i < self.keys.len() {
+            let bin = self.keys[i].0 >> 32;
+            let mut j = i;
+            while j < self.keys.len() && self.keys[j].0 >> 32 == bin {
+                j += 1;
+            }
+            let n = j - i;
+            // seeds (as Patchwork++): points no higher than the mean of the lowest 20 % + 0.35 m
+            // (a 2 m bin on a 10° slope spans 0.35 m)
+            let lpr_n = (n / 5).max(1).min(n);
+            let lpr: f32 = self.keys[i..i + lpr_n]
+                .iter()
+                .map(|e| self.pts[e.1 as usize][2])
+                .sum::<f32>()
+                / lpr_n as f32;
+            let seeds = self.keys[i..j]
+                .partition_point(|e| self.pts[e.1 as usize][2] <= lpr + 0.35)
+                .max(1);
+            let mut plane = global;
+            if seeds >= 6 {
+                let mut mean = [0.0f32; 3];
+                for e in &self.keys[i..i + seeds] {
+                    let p = self.pts[e.1 as usize];
+                    for a in 0..3 {
+                        mean[a] += p[a] / seeds as f32;
+                    }
+                }
+                let mut cov = nalgebra::Matrix3::<f32>::zeros();
+                for e in &self.keys[i..i + seeds] {
+                    let p = self.pts[e.1 as usize];
+                    let d = nalgebra::Vector3::new(p[0] - mean[0], p[1] - mean[1], p[2] - mean[2]);
+                    cov += d * d.transpose();
+                }
+                let eig = nalgebra::SymmetricEigen::new(cov / seeds as f32);
+                let k = eig.eigenvalues.imin();
+                let mut nrm = eig.eigenvectors.column(k).into_owned();
+                if nrm.z < 0.0 {
+                    nrm = -nrm;
+                }
+                let flat = eig.eigenvalues[k] < (thr * thr);
+                // the seeds must span an area: one ring's arc is a line, its "plane" is arbitrary
+                let mut ev = [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]];
+                ev.sort_by(f32::total_cmp);
+                let flat = flat && ev[1] > 0.05 * 0.05;
+                // a local plane must also stay near the global ground (not a roof or a table)
+                let near_global =
+                    (global[0] * mean[0] + global[1] * mean[1] + global[2] * mean[2] + global[3])
+                        .abs()
+                        < 1.5;
+                if nrm.z >= cos_up && flat && near_global {
+                    plane = [
+                        nrm.x,
+                        nrm.y,
+                        nrm.z,
+                        -(nrm.x * mean[0] + nrm.y * mean[1] + nrm.z * mean[2]),
+                    ];
+                }
+            }
+            for e in &self.keys[i..j] {
+                let p = self.pts[e.1 as usize];
+                let d = plane[0] * p[0] + plane[1] * p[1] + plane[2] * p[2] + plane[3];
+                if d > thr {
+                    self.obstacle.push(e.1);
+                } else {
+                    st.ground_points += 1;
+                }
+            }
+            i = j;
+        }
+        self.obstacle.sort_unstable();
     }
 
     /// Stage 3: Euclidean clustering and boxes; returns the number of boxes written.

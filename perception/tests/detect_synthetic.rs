@@ -3,7 +3,7 @@
 //! ground. Every object is found, each box lies within 10 cm of the true box, its top is within
 //! the beam spacing of the true top, and the ground yields no box.
 use ipc_schema::msg::Detection;
-use perception::detect::{DetectConfig, Detector};
+use perception::detect::{DetectConfig, Detector, GroundModel};
 use perception::vlp16::VERTICAL_DEG;
 
 #[derive(Clone, Copy, Debug)]
@@ -15,7 +15,24 @@ struct Obj {
 const SENSOR_Z: f32 = 1.2;
 
 fn ground_z(slope: f32, x: f32) -> f32 {
-    slope.tan() * x
+    if slope.is_nan() {
+        terrace_z(x)
+    } else {
+        slope.tan() * x
+    }
+}
+
+/// Dug ground: flat at 0 up to x = 8 m, a 15° ramp to 0.67 m at x = 10.5 m, flat beyond.
+/// (`slope = NaN` selects it in `scan`.)
+fn terrace_z(x: f32) -> f32 {
+    let ramp = 15f32.to_radians().tan();
+    if x < 8.0 {
+        0.0
+    } else if x < 10.5 {
+        (x - 8.0) * ramp
+    } else {
+        2.5 * ramp
+    }
 }
 
 /// Ray-casts one revolution (0.2° steps) in the sensor frame; ±1 cm deterministic noise.
@@ -24,17 +41,38 @@ fn scan(objs: &[Obj], slope: f32) -> Vec<[f32; 3]> {
     let mut rng = 0x1234_5678_9abc_def1u64;
     let s = [0.0f32, 0.0, SENSOR_Z];
     let n = [-slope.sin(), 0.0, slope.cos()];
+    let n = if slope.is_nan() { [0.0, 0.0, 1.0] } else { n };
     for step in 0..1800 {
         let a = (step as f32 * 0.2).to_radians();
         for w_deg in VERTICAL_DEG {
             let w = w_deg.to_radians();
             let d = [w.cos() * a.cos(), -w.cos() * a.sin(), w.sin()];
             let mut best = f32::INFINITY;
-            let nd = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
-            if nd < -1e-6 {
-                let t = -(n[0] * s[0] + n[1] * s[1] + n[2] * s[2]) / nd;
-                if t > 0.0 {
-                    best = t;
+            if slope.is_nan() {
+                // piecewise ground: z = z0 + k (x − x0) on [x0, x1)
+                let ramp = 15f32.to_radians().tan();
+                for (x0, x1, z0, k) in [
+                    (-1e3f32, 8.0f32, 0.0f32, 0.0f32),
+                    (8.0, 10.5, 0.0, ramp),
+                    (10.5, 1e3, 2.5 * ramp, 0.0),
+                ] {
+                    let den = d[2] - k * d[0];
+                    if den.abs() < 1e-9 {
+                        continue;
+                    }
+                    let t = (z0 + k * (s[0] - x0) - s[2]) / den;
+                    let x = s[0] + t * d[0];
+                    if t > 0.0 && x >= x0 && x < x1 {
+                        best = best.min(t);
+                    }
+                }
+            } else {
+                let nd = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+                if nd < -1e-6 {
+                    let t = -(n[0] * s[0] + n[1] * s[1] + n[2] * s[2]) / nd;
+                    if t > 0.0 {
+                        best = t;
+                    }
                 }
             }
             for o in objs {
@@ -76,8 +114,14 @@ fn scan(objs: &[Obj], slope: f32) -> Vec<[f32; 3]> {
 }
 
 fn check(objs: &[Obj], slope: f32) {
+    check_with(objs, slope, GroundModel::Zones);
+    check_with(objs, slope, GroundModel::Plane);
+}
+
+fn check_with(objs: &[Obj], slope: f32, ground: GroundModel) {
     let cfg = DetectConfig {
         sensor_position_m: [0.0, 0.0, SENSOR_Z],
+        ground,
         ..DetectConfig::default()
     };
     let mut det = Detector::new(cfg);
@@ -120,6 +164,15 @@ fn check(objs: &[Obj], slope: f32) {
         }
         let range = (o.c[0].powi(2) + o.c[1].powi(2)).sqrt();
         let beam_gap = range * 2f32.to_radians().tan() + 0.1;
+        if range <= 15.0 {
+            // near objects are seen down to the ground threshold (plus a ring gap)
+            assert!(
+                blo[2] - tlo[2] <= 0.15 + beam_gap,
+                "{o:?}: bottom {} vs {} with {ground:?}",
+                blo[2],
+                tlo[2]
+            );
+        }
         assert!(
             thi[2] - bhi[2] <= beam_gap,
             "{o:?}: top {} vs {} (beam gap {beam_gap})",
@@ -191,4 +244,36 @@ fn same_scan_same_boxes() {
         out[..n].to_vec()
     };
     assert_eq!(run(), run());
+}
+
+/// Dug ground (a ramp up to a 0.67 m terrace): one plane cannot hold it — the ramp and the
+/// terrace rise above the plane's threshold and become obstacle points — while the zone-wise
+/// model keeps them as ground and still finds every object.
+#[test]
+fn dug_ground_needs_the_zone_model() {
+    let objs = [worker(14.0, 2.0), worker(5.0, -2.0), worker(0.0, 9.0)];
+    check_with(&objs, f32::NAN, GroundModel::Zones);
+    let ground_of = |model| {
+        let cfg = DetectConfig {
+            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            ground: model,
+            ..DetectConfig::default()
+        };
+        let mut det = Detector::new(cfg);
+        let mut out = [Detection::default(); 64];
+        let (n, st) = det.detect(scan(&[], f32::NAN).into_iter(), &mut out);
+        (n, st.ground_points, st.roi_points)
+    };
+    let (zn, zg, roi) = ground_of(GroundModel::Zones);
+    let (_, pg, _) = ground_of(GroundModel::Plane);
+    assert_eq!(zn, 0, "the empty terrace gives no box with zones");
+    assert!(
+        zg > pg,
+        "zones keep more of the dug ground as ground: {zg} vs {pg} of {roi}"
+    );
+    println!("terrace ground points: zones {zg}, one plane {pg}, of {roi}");
+    assert!(
+        zg as f32 > 0.9 * roi as f32,
+        "zones: {zg} of {roi} ground points"
+    );
 }
