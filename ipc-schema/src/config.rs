@@ -171,6 +171,12 @@ pub struct Geometry {
     pub links: PerLink<LinkGeometry>,
     /// Distance from the swing axis to the boom foot, m ("d" in fig. 4.8).
     pub boom_foot_offset_m: f32,
+    /// Height of the boom foot above the ground (machine-frame z), m.
+    pub boom_foot_height_m: f32,
+    /// Radius of the upper structure (cab, counterweight) around the swing axis, m.
+    pub body_radius_m: f32,
+    /// Height of the upper structure's top above the ground, m.
+    pub body_height_m: f32,
     /// Table 5.1 lengths, m: FB, FG, HC, CK, LN, NM, PQ, DQ, ND.
     pub table_5_1_m: Table51Lengths,
     /// Table 5.1 angles, degrees.
@@ -411,6 +417,9 @@ impl MachineConfig {
             positive(name, l.length_m)?;
             ordered(name, l.limits_deg[0], l.limits_deg[1])?;
         }
+        positive("geometry.boom_foot_height_m", g.boom_foot_height_m)?;
+        positive("geometry.body_radius_m", g.body_radius_m)?;
+        positive("geometry.body_height_m", g.body_height_m)?;
         if !(g.boom_foot_offset_m.is_finite() && g.boom_foot_offset_m >= 0.0) {
             return Err(ConfigError::Invalid {
                 field: "geometry.boom_foot_offset_m",

@@ -77,6 +77,8 @@ impl Default for DetectConfig {
 pub struct DetectStats {
     /// Points in the ROI.
     pub roi_points: u32,
+    /// Points removed as the machine's own.
+    pub masked_points: u32,
     /// Of those, ground.
     pub ground_points: u32,
     /// Clusters found before the size filter.
@@ -101,6 +103,7 @@ pub struct Detector {
     cell_of: Vec<u32>,
     queue: Vec<u32>,
     rng: u64,
+    mask: Option<crate::mask::MachineMask>,
 }
 
 fn xorshift(s: &mut u64) -> u64 {
@@ -138,6 +141,11 @@ impl Detector {
         &self.cfg
     }
 
+    /// The machine's envelope to remove from the next clouds (None: no machine state yet).
+    pub fn set_machine_mask(&mut self, mask: Option<crate::mask::MachineMask>) {
+        self.mask = mask;
+    }
+
     /// Runs the pipeline on sensor-frame points; writes up to `out.len()` boxes (machine frame)
     /// and returns how many with the statistics.
     pub fn detect(
@@ -166,8 +174,12 @@ impl Detector {
             {
                 continue;
             }
-            self.pts
-                .push([cy * x - sy * y + tx, sy * x + cy * y + ty, z + tz]);
+            let p = [cy * x - sy * y + tx, sy * x + cy * y + ty, z + tz];
+            if self.mask.is_some_and(|m| m.contains(p)) {
+                st.masked_points += 1;
+                continue;
+            }
+            self.pts.push(p);
         }
         st.roi_points = self.pts.len() as u32;
     }

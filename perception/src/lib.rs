@@ -18,6 +18,7 @@
 
 pub mod cloud_io;
 pub mod detect;
+pub mod mask;
 pub mod process;
 pub mod source;
 pub mod vlp16;

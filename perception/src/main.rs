@@ -38,6 +38,12 @@ enum Cmd {
         /// UDP address to listen on for data packets (live sensor).
         #[arg(long, default_value = "0.0.0.0:2368")]
         udp: String,
+        /// CAN bus with the machine state (to mask the machine's own points): auto[:IFACE], shm[:IFACE] or an interface.
+        #[arg(long, default_value = "auto:vcan0")]
+        can: String,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -66,6 +72,60 @@ enum Cmd {
 }
 
 const HEARTBEAT_NS: u64 = 100_000_000;
+/// A machine state older than this no longer masks (the machine then shows up as an object).
+const MASK_MAX_AGE_NS: u64 = 100_000_000;
+
+/// Machine state from the CAN bus, turned into the mask of the machine's own points.
+struct MachineInput {
+    bus: Box<dyn ipc_schema::bus::CanBus>,
+    decoder: ipc_schema::convert::MachineStateDecoder,
+    masks: perception::mask::MaskBuilder,
+    last_ns: Option<u64>,
+}
+
+impl MachineInput {
+    fn open(
+        can: &str,
+        namespace: &str,
+        machine: ipc_schema::config::MachineConfig,
+    ) -> Result<Self> {
+        let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(can), namespace)?;
+        Ok(Self {
+            bus,
+            decoder: ipc_schema::convert::MachineStateDecoder::new(machine, 2),
+            masks: perception::mask::MaskBuilder::new(&machine, 0.35)?,
+            last_ns: None,
+        })
+    }
+
+    /// Drains up to 64 frames; updates the mask; drops it when the machine state is stale.
+    fn poll(&mut self, p: &mut Perception, now: u64) {
+        for _ in 0..64 {
+            match self.bus.receive(Duration::ZERO) {
+                Ok(Some(f)) => match self.decoder.push(&f, now) {
+                    Ok(Some(m)) => match self.masks.mask(&m) {
+                        Ok(mask) => {
+                            p.set_machine_mask(Some(mask));
+                            self.last_ns = Some(now);
+                        }
+                        Err(e) => log::warn!("machine state not usable for the mask: {e}"),
+                    },
+                    Ok(None) => {}
+                    Err(e) => log::warn!("machine state: {e}"),
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    log::warn!("CAN: {e}");
+                    break;
+                }
+            }
+        }
+        if matches!(self.last_ns, Some(t) if now.saturating_sub(t) > MASK_MAX_AGE_NS) {
+            p.set_machine_mask(None);
+            self.last_ns = None;
+        }
+    }
+}
 
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
@@ -163,9 +223,16 @@ fn main() -> Result<()> {
             pcap,
             fast,
             udp,
+            can,
+            config,
             duration_s,
         } => {
             let ipc = Ipc::open("perception", &namespace)?;
+            let machine = match &config {
+                Some(p) => ipc_schema::config::MachineConfig::load(p)?,
+                None => ipc_schema::config::MachineConfig::thesis_default()?,
+            };
+            let mut machine_in = MachineInput::open(&can, &namespace, machine)?;
             let mut p = Perception::open(&ipc, DetectConfig::default(), monotonic_ns)?;
             let mut hb =
                 ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
@@ -207,6 +274,7 @@ fn main() -> Result<()> {
                         }
                     }
                     let now = monotonic_ns();
+                    machine_in.poll(&mut p, now);
                     if let Err(e) = p.on_packet(pkt.payload, now) {
                         log::warn!("packet at byte {} refused: {e}", pkt.offset);
                     }
@@ -223,6 +291,7 @@ fn main() -> Result<()> {
                 let mut buf = [0u8; 2048];
                 loop {
                     let now = monotonic_ns();
+                    machine_in.poll(&mut p, now);
                     match sock.recv_from(&mut buf) {
                         Ok((n, from)) => {
                             if let Err(e) = p.on_packet(&buf[..n], monotonic_ns()) {

@@ -64,6 +64,13 @@ impl Perception {
         })
     }
 
+    /// The machine's current envelope (from the latest machine state), or None when there is
+    /// no fresh machine state: then the machine's own points are not removed, and the machine
+    /// shows up as an object — the safe direction.
+    pub fn set_machine_mask(&mut self, mask: Option<crate::mask::MachineMask>) {
+        self.det.set_machine_mask(mask);
+    }
+
     /// One UDP payload received at `rx_ns`.
     pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
         let Self {

@@ -277,3 +277,80 @@ fn dug_ground_needs_the_zone_model() {
         "zones: {zg} of {roi} ground points"
     );
 }
+
+/// The machine does not detect itself: the arm (boxes rasterised along the links of the
+/// current pose) is masked from the kinematics of the machine state; a worker beside it is
+/// still found.
+#[test]
+fn the_machines_own_arm_is_masked() {
+    use ipc_schema::config::MachineConfig;
+    use ipc_schema::msg::MachineState;
+    use perception::mask::MaskBuilder;
+    use safety_core::kinematics::{JointAngles, Kinematics};
+    let cfg = MachineConfig::thesis_default().expect("cfg");
+    let kin = Kinematics::new(&cfg).expect("kin");
+    let q = JointAngles {
+        boom_rad: 30f32.to_radians(),
+        arm_rad: -100f32.to_radians(),
+        bucket_rad: -60f32.to_radians(),
+    };
+    let state = MachineState {
+        stroke_m: kin.strokes_from_angles(&q),
+        swing_rad: 0.0,
+        ..Default::default()
+    };
+    let mask = MaskBuilder::new(&cfg, 0.35)
+        .expect("mask")
+        .mask(&state)
+        .expect("pose");
+    // The sensor stands 2 m to the side of the swing axis (machine frame y = 2), so that it
+    // sees the arm from the side. Objects are given to `scan` relative to the sensor.
+    let off = [0.0f32, 2.0f32];
+    // the arm as 0.2 m columns along the three links (swing 0: along +x)
+    let mut objs = vec![worker(3.0 - off[0], -3.0 - off[1])];
+    for (a, b) in mask.segments {
+        for k in 0..=10 {
+            let t = k as f32 / 10.0;
+            let c = [
+                a[0] + t * (b[0] - a[0]),
+                a[1] + t * (b[1] - a[1]),
+                a[2] + t * (b[2] - a[2]),
+            ];
+            // an AABB floating at height c[2]: emulate with a box from the ground cut by `scan`
+            objs.push(Obj {
+                c: [c[0] - off[0], c[1] - off[1]],
+                size: [0.2, 0.2, c[2] + 0.1],
+            });
+        }
+    }
+    let pts = scan(&objs, 0.0);
+    let run = |m| {
+        let cfg = DetectConfig {
+            sensor_position_m: [off[0], off[1], SENSOR_Z],
+            ..DetectConfig::default()
+        };
+        let mut det = Detector::new(cfg);
+        det.set_machine_mask(m);
+        let mut out = [Detection::default(); 64];
+        let (n, st) = det.detect(pts.iter().copied(), &mut out);
+        (out[..n].to_vec(), st)
+    };
+    let near_arm = |b: &Detection| b.y_m.abs() < 0.6 && b.x_m > 0.0 && b.x_m < 3.5;
+    let (unmasked, _) = run(None);
+    assert!(
+        unmasked.iter().any(near_arm),
+        "without the mask the arm is an object: {unmasked:#?}"
+    );
+    let (masked, st) = run(Some(mask));
+    assert!(st.masked_points > 0);
+    assert!(
+        !masked.iter().any(near_arm),
+        "the arm is detected despite the mask: {masked:#?}"
+    );
+    assert!(
+        masked
+            .iter()
+            .any(|b| (b.x_m - 3.0).abs() < 0.5 && (b.y_m + 3.0).abs() < 0.5),
+        "worker lost: {masked:#?}"
+    );
+}
