@@ -109,6 +109,33 @@ fn main() {
         }
     }
 
+    // per-sector streaming: detection over the sliding 360° window at every 36° boundary
+    {
+        let cfg = DetectConfig {
+            sensor_position_m: [0.0, 0.0, 0.0],
+            min_range_m: 0.3,
+            ..DetectConfig::default()
+        };
+        let mut det = Detector::new(cfg);
+        let mut out = [Detection::default(); 64];
+        let mut t_sector = vec![];
+        for _ in 0..repeats.div_ceil(5) {
+            let mut w = perception::source::SectorWindow::new(36.0);
+            for p in &packets {
+                let _ = w.push(p, 0, |sec| {
+                    let t0 = Instant::now();
+                    std::hint::black_box(det.detect(
+                        sec.points.iter().map(|q| [q.p.x_m, q.p.y_m, q.p.z_m]),
+                        &mut out,
+                    ));
+                    t_sector.push(t0.elapsed().as_secs_f64() * 1e3);
+                });
+            }
+        }
+        let med = line("detect per 36° sector", &mut t_sector);
+        println!("per-sector latency bound: sector period 10 ms + detect {med:.3} ms (median) = {:.3} ms; target <= sector period + 2 ms", 10.0 + med);
+    }
+
     // Patchwork++ on the same revolutions
     let dir = std::env::temp_dir().join(format!("exc-pw-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("tmp");

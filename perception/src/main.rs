@@ -44,6 +44,9 @@ enum Cmd {
         /// Machine configuration (TOML); the built-in thesis machine when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Publish detections every this many degrees over a sliding 360° window (0: once per revolution).
+        #[arg(long, default_value_t = 36.0)]
+        sector_deg: f32,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -225,6 +228,7 @@ fn main() -> Result<()> {
             udp,
             can,
             config,
+            sector_deg,
             duration_s,
         } => {
             let ipc = Ipc::open("perception", &namespace)?;
@@ -233,7 +237,12 @@ fn main() -> Result<()> {
                 None => ipc_schema::config::MachineConfig::thesis_default()?,
             };
             let mut machine_in = MachineInput::open(&can, &namespace, machine)?;
-            let mut p = Perception::open(&ipc, DetectConfig::default(), monotonic_ns)?;
+            let mut p = Perception::open(
+                &ipc,
+                DetectConfig::default(),
+                (sector_deg > 0.0).then_some(sector_deg),
+                monotonic_ns,
+            )?;
             let mut hb =
                 ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
             let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);

@@ -1,8 +1,9 @@
-//! The perception process's work, callable from tests: packets in, a revolution assembled,
-//! detections and the cloud published through iceoryx2 with the revolution's time of validity.
+//! The perception process's work, callable from tests: packets in, a revolution (or a sector
+//! window) assembled, detections and the cloud published through iceoryx2 with the data's time
+//! of validity.
 
 use crate::detect::{DetectConfig, DetectStats, Detector};
-use crate::source::{Assembler, Revolution};
+use crate::source::{Assembler, Revolution, SectorWindow};
 use crate::vlp16::{self, PacketError};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{
@@ -28,13 +29,14 @@ pub struct Counters {
     pub publish_errors: u64,
     /// Points beyond the cloud capacity (not published).
     pub points_over_capacity: u64,
-    /// Last revolution's pipeline statistics.
+    /// Last detection run's pipeline statistics.
     pub last: DetectStats,
 }
 
-/// Perception's publishers, assembler and detector.
+/// Perception's publishers, assembler, sector window and detector.
 pub struct Perception {
     asm: Assembler,
+    sectors: Option<SectorWindow>,
     det: Detector,
     detections: TopicPublisher<DetectionList>,
     cloud: TopicPublisher<LidarFrame>,
@@ -50,11 +52,41 @@ impl core::fmt::Debug for Perception {
     }
 }
 
+fn publish_detections(
+    detections: &mut TopicPublisher<DetectionList>,
+    boxes: &[Detection; DETECTION_CAPACITY],
+    n: usize,
+    frame_index: u32,
+    tov: u64,
+    now: u64,
+    c: &mut Counters,
+) {
+    let r = detections.publish(tov, now, |m| {
+        m.frame_index = frame_index;
+        m.count = n as u32;
+        m.boxes[..n].copy_from_slice(&boxes[..n]);
+    });
+    match r {
+        Ok(_) => c.detection_lists += 1,
+        Err(e) => {
+            c.publish_errors += 1;
+            log::error!("{e}");
+        }
+    }
+}
+
 impl Perception {
-    /// Opens the publishers.
-    pub fn open(ipc: &Ipc, cfg: DetectConfig, clock: fn() -> u64) -> Result<Self, OpenError> {
+    /// Opens the publishers. With `sector_deg`, detections are published every sector over a
+    /// sliding 360° window (clouds stay per revolution); without, once per revolution.
+    pub fn open(
+        ipc: &Ipc,
+        cfg: DetectConfig,
+        sector_deg: Option<f32>,
+        clock: fn() -> u64,
+    ) -> Result<Self, OpenError> {
         Ok(Self {
             asm: Assembler::new(),
+            sectors: sector_deg.map(SectorWindow::new),
             det: Detector::new(cfg),
             detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
             cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
@@ -75,6 +107,7 @@ impl Perception {
     pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
         let Self {
             asm,
+            sectors,
             det,
             detections,
             cloud,
@@ -82,51 +115,74 @@ impl Perception {
             clock,
             counters,
         } = self;
+        let per_sector = sectors.is_some();
+        if let Some(w) = sectors.as_mut() {
+            let r = w.push(payload, rx_ns, |sec| {
+                let (n, st) = det.detect(
+                    sec.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
+                    boxes,
+                );
+                counters.last = st;
+                publish_detections(
+                    detections,
+                    boxes,
+                    n,
+                    sec.index,
+                    sec.rx_ns,
+                    clock(),
+                    counters,
+                );
+            });
+            if let Err(e) = r {
+                counters.refused_packets += 1;
+                return Err(e);
+            }
+        }
         let r = asm.push(payload, rx_ns, |rev| {
-            if let Err(e) = publish_revolution(rev, det, detections, cloud, boxes, *clock, counters)
-            {
+            if !rev.complete {
+                counters.partial_revolutions += 1;
+                return;
+            }
+            counters.revolutions += 1;
+            if !per_sector {
+                let (n, st) = det.detect(
+                    rev.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
+                    boxes,
+                );
+                counters.last = st;
+                publish_detections(
+                    detections,
+                    boxes,
+                    n,
+                    rev.index,
+                    rev.rx_ns,
+                    clock(),
+                    counters,
+                );
+            }
+            if let Err(e) = publish_cloud(rev, cloud, *clock, counters) {
                 counters.publish_errors += 1;
                 log::error!("{e}");
             }
         });
-        if r.is_err() {
+        if r.is_err() && !per_sector {
             counters.refused_packets += 1;
         }
         r.map(|_| ())
     }
 }
 
-fn publish_revolution(
+fn publish_cloud(
     rev: &Revolution<'_>,
-    det: &mut Detector,
-    detections: &mut TopicPublisher<DetectionList>,
     cloud: &mut TopicPublisher<LidarFrame>,
-    boxes: &mut [Detection; DETECTION_CAPACITY],
     clock: fn() -> u64,
     c: &mut Counters,
 ) -> Result<(), PublishError> {
-    if !rev.complete {
-        c.partial_revolutions += 1;
-        return Ok(());
-    }
-    c.revolutions += 1;
-    let (n, st) = det.detect(
-        rev.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
-        boxes,
-    );
-    c.last = st;
-    let tov = rev.rx_ns;
-    detections.publish(tov, clock(), |m| {
-        m.frame_index = rev.index;
-        m.count = n as u32;
-        m.boxes[..n].copy_from_slice(&boxes[..n]);
-    })?;
-    c.detection_lists += 1;
     let total = rev.points.len();
     c.points_over_capacity += total.saturating_sub(LIDAR_FRAME_CAPACITY) as u64;
     let first_az = rev.points.first().map_or(0, |p| p.p.azimuth_cdeg);
     let last_az = rev.points.last().map_or(0, |p| p.p.azimuth_cdeg);
-    cloud.publish(tov, clock(), |m| {
+    cloud.publish(rev.rx_ns, clock(), |m| {
         m.revolution = rev.index;
         m.kind = FrameKind::Revolution as u8;
         m.frame = CoordFrame::Sensor as u8;

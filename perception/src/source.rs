@@ -261,3 +261,108 @@ impl Assembler {
         }
     }
 }
+
+/// Per-sector streaming: a sliding window of the last 360° of returns, handed out every time
+/// the azimuth crosses a sector boundary (default 36° = 10 ms at 10 Hz), so that objects on
+/// sector borders stay whole and a detection never waits for the end of a revolution.
+#[derive(Debug)]
+pub struct SectorWindow {
+    sector_cdeg: u16,
+    window: Vec<WindowPoint>,
+    /// Sector index of the last point (named for the boundary it started after).
+    next_boundary: Option<u16>,
+    last_az: u16,
+    sectors: u32,
+    newest_rx_ns: u64,
+    hour_base_us: u64,
+    last_ts_us: Option<u32>,
+}
+
+/// A return with its absolute sensor time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowPoint {
+    /// The return.
+    pub p: Point,
+    /// Sensor time of the firing, ns (monotonic across hour wraps).
+    pub t_ns: u64,
+}
+
+/// One sector's view of the last revolution.
+#[derive(Debug)]
+pub struct Sector<'a> {
+    /// Sector counter from 0.
+    pub index: u32,
+    /// Receive time of the newest packet, ns (caller's clock).
+    pub rx_ns: u64,
+    /// The last 360° of returns, oldest first.
+    pub points: &'a [WindowPoint],
+}
+
+/// One revolution of firings at 10 Hz, ns (the window keeps this much).
+const WINDOW_NS: u64 = 100_000_000;
+
+impl SectorWindow {
+    /// A window emitting every `sector_deg` degrees (1..=360).
+    pub fn new(sector_deg: f32) -> Self {
+        Self {
+            sector_cdeg: (sector_deg.clamp(1.0, 360.0) * 100.0) as u16,
+            window: Vec::with_capacity(2 * 32_768),
+            next_boundary: None,
+            last_az: 0,
+            sectors: 0,
+            newest_rx_ns: 0,
+            hour_base_us: 0,
+            last_ts_us: None,
+        }
+    }
+
+    /// Feeds one data packet received at `rx_ns`; calls `done` for each sector boundary crossed.
+    pub fn push(
+        &mut self,
+        payload: &[u8],
+        rx_ns: u64,
+        mut done: impl FnMut(&Sector<'_>),
+    ) -> Result<PacketInfo, vlp16::PacketError> {
+        let mut buf = [None::<Point>; 384];
+        let mut n = 0usize;
+        let info = vlp16::decode_packet(payload, |p| {
+            if let Some(slot) = buf.get_mut(n) {
+                *slot = Some(p);
+                n += 1;
+            }
+        })?;
+        if let Some(prev) = self.last_ts_us {
+            if info.timestamp_us < prev && prev - info.timestamp_us > 1_800_000_000 {
+                self.hour_base_us += 3_600_000_000;
+            }
+        }
+        self.last_ts_us = Some(info.timestamp_us);
+        let packet_ns = (self.hour_base_us + u64::from(info.timestamp_us)) * 1000;
+        self.newest_rx_ns = rx_ns;
+        let mut crossed = false;
+        let mut newest_t = 0u64;
+        for p in buf.iter().take(n).flatten() {
+            let az = p.azimuth_cdeg;
+            let t_ns = packet_ns + u64::from(p.time_offset_ns);
+            newest_t = newest_t.max(t_ns);
+            // a boundary is crossed whenever the sector index of the azimuth changes
+            let sector = az / self.sector_cdeg;
+            crossed |= matches!(self.next_boundary, Some(prev) if prev != sector);
+            self.next_boundary = Some(sector);
+            self.last_az = az;
+            self.window.push(WindowPoint { p: *p, t_ns });
+        }
+        // at most one window per packet, after the whole packet is in
+        if crossed {
+            let oldest = newest_t.saturating_sub(WINDOW_NS);
+            self.window.retain(|w| w.t_ns >= oldest);
+            done(&Sector {
+                index: self.sectors,
+                rx_ns: self.newest_rx_ns,
+                points: &self.window,
+            });
+            self.sectors += 1;
+        }
+        Ok(info)
+    }
+}

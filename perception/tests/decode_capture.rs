@@ -234,3 +234,37 @@ fn detections_on_the_capture_are_reported_and_deterministic() {
         "ground not found in a revolution"
     );
 }
+
+/// Per-sector streaming over the capture: ten windows per revolution, each holding about one
+/// revolution of returns once the first revolution has passed.
+#[test]
+fn sector_windows_every_36_degrees() {
+    let mut packets = Vec::new();
+    source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
+    let (_, revs, _) = revolutions(CAPTURE);
+    let mut w = source::SectorWindow::new(36.0);
+    let mut sizes = Vec::new();
+    for p in &packets {
+        w.push(p, 0, |s| sizes.push(s.points.len()))
+            .expect("decode");
+    }
+    let full = revs.len() - 2;
+    // about ten per revolution: the capture turns 3,960° (110 boundaries); a boundary in a
+    // stretch without any return merges with the next
+    assert!(
+        (85..=125).contains(&sizes.len()),
+        "{} sectors for {full} revolutions",
+        sizes.len()
+    );
+    let per_rev = revs[1..revs.len() - 1]
+        .iter()
+        .map(|r| r.points.len())
+        .sum::<usize>()
+        / full;
+    for s in &sizes[12..] {
+        assert!(
+            (*s as f64) > 0.8 * per_rev as f64 && (*s as f64) < 1.25 * per_rev as f64,
+            "window of {s} points, a revolution has ~{per_rev}"
+        );
+    }
+}
