@@ -137,6 +137,52 @@ pub fn replay<'a>(
     Ok(st)
 }
 
+/// Returns of one packet, decoded into a fixed buffer (a refused packet yields nothing).
+struct PacketPoints {
+    buf: [Option<Point>; 384],
+    n: usize,
+}
+
+impl PacketPoints {
+    fn decode(payload: &[u8]) -> Result<(Self, PacketInfo), vlp16::PacketError> {
+        let mut pp = Self {
+            buf: [None; 384],
+            n: 0,
+        };
+        let info = vlp16::decode_packet(payload, |p| {
+            if let Some(slot) = pp.buf.get_mut(pp.n) {
+                *slot = Some(p);
+                pp.n += 1;
+            }
+        })?;
+        Ok((pp, info))
+    }
+
+    fn iter(&self) -> impl Iterator<Item = &Point> {
+        self.buf.iter().take(self.n).flatten()
+    }
+}
+
+/// The sensor's "µs past the hour" timestamps made monotonic across the top of the hour.
+#[derive(Debug, Default, Clone, Copy)]
+struct SensorClock {
+    hour_base_us: u64,
+    last_ts_us: Option<u32>,
+}
+
+impl SensorClock {
+    /// Sensor time of a packet's first firing, µs.
+    fn packet_us(&mut self, ts_us: u32) -> u64 {
+        if let Some(prev) = self.last_ts_us {
+            if ts_us < prev && prev - ts_us > 1_800_000_000 {
+                self.hour_base_us += 3_600_000_000;
+            }
+        }
+        self.last_ts_us = Some(ts_us);
+        self.hour_base_us + u64::from(ts_us)
+    }
+}
+
 /// A point of a revolution with its time from the revolution's first firing.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RevPoint {
@@ -153,8 +199,7 @@ pub struct Assembler {
     revolution: u32,
     start_us: Option<u64>,
     last_az: Option<u16>,
-    hour_base_us: u64,
-    last_ts_us: Option<u32>,
+    clock: SensorClock,
     start_rx_ns: u64,
     started_at_wrap: bool,
     /// Packets refused by the decoder.
@@ -194,31 +239,15 @@ impl Assembler {
         rx_ns: u64,
         mut done: impl FnMut(&Revolution<'_>),
     ) -> Result<PacketInfo, vlp16::PacketError> {
-        // decode into a small stack buffer first: a refused packet adds nothing
-        let mut buf = [None::<Point>; 384];
-        let mut n = 0usize;
-        let info = vlp16::decode_packet(payload, |p| {
-            if let Some(slot) = buf.get_mut(n) {
-                *slot = Some(p);
-                n += 1;
-            }
-        });
-        let info = match info {
-            Ok(i) => i,
+        let (pts, info) = match PacketPoints::decode(payload) {
+            Ok(v) => v,
             Err(e) => {
                 self.refused += 1;
                 return Err(e);
             }
         };
-        // sensor time, made monotonic across the top of the hour
-        if let Some(prev) = self.last_ts_us {
-            if info.timestamp_us < prev && prev - info.timestamp_us > 1_800_000_000 {
-                self.hour_base_us += 3_600_000_000;
-            }
-        }
-        self.last_ts_us = Some(info.timestamp_us);
-        let packet_us = self.hour_base_us + u64::from(info.timestamp_us);
-        for p in buf.iter().take(n).flatten() {
+        let packet_us = self.clock.packet_us(info.timestamp_us);
+        for p in pts.iter() {
             if let Some(last) = self.last_az {
                 if p.azimuth_cdeg + 18_000 < last {
                     self.flush(&mut done, false);
@@ -274,8 +303,7 @@ pub struct SectorWindow {
     last_az: u16,
     sectors: u32,
     newest_rx_ns: u64,
-    hour_base_us: u64,
-    last_ts_us: Option<u32>,
+    clock: SensorClock,
 }
 
 /// A return with its absolute sensor time.
@@ -311,8 +339,7 @@ impl SectorWindow {
             last_az: 0,
             sectors: 0,
             newest_rx_ns: 0,
-            hour_base_us: 0,
-            last_ts_us: None,
+            clock: SensorClock::default(),
         }
     }
 
@@ -323,25 +350,12 @@ impl SectorWindow {
         rx_ns: u64,
         mut done: impl FnMut(&Sector<'_>),
     ) -> Result<PacketInfo, vlp16::PacketError> {
-        let mut buf = [None::<Point>; 384];
-        let mut n = 0usize;
-        let info = vlp16::decode_packet(payload, |p| {
-            if let Some(slot) = buf.get_mut(n) {
-                *slot = Some(p);
-                n += 1;
-            }
-        })?;
-        if let Some(prev) = self.last_ts_us {
-            if info.timestamp_us < prev && prev - info.timestamp_us > 1_800_000_000 {
-                self.hour_base_us += 3_600_000_000;
-            }
-        }
-        self.last_ts_us = Some(info.timestamp_us);
-        let packet_ns = (self.hour_base_us + u64::from(info.timestamp_us)) * 1000;
+        let (pts, info) = PacketPoints::decode(payload)?;
+        let packet_ns = self.clock.packet_us(info.timestamp_us) * 1000;
         self.newest_rx_ns = rx_ns;
         let mut crossed = false;
         let mut newest_t = 0u64;
-        for p in buf.iter().take(n).flatten() {
+        for p in pts.iter() {
             let az = p.azimuth_cdeg;
             let t_ns = packet_ns + u64::from(p.time_offset_ns);
             newest_t = newest_t.max(t_ns);
