@@ -23,9 +23,6 @@ pub mod process;
 pub mod source;
 pub mod vlp16;
 
-/// Endpoints the perception process opens (names of its iceoryx2 topics).
-pub const PUBLISHES: [&str; 3] = ["detections", "lidar_cloud", "heartbeat"];
-
 /// Writes the `perception decode` CSV of a PCAP image: `revolution,x,y,z,intensity,ring,
 /// azimuth_deg,time_offset_us`, sensor frame. Returns the replay statistics (malformed
 /// records are counted there, never fatal).

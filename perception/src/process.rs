@@ -3,7 +3,7 @@
 //! of validity.
 
 use crate::detect::{DetectConfig, DetectStats, Detector};
-use crate::source::{Assembler, Revolution, SectorWindow};
+use crate::source::{Assembler, PacketPoints, Revolution, SectorWindow};
 use crate::vlp16::{self, PacketError};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{
@@ -115,9 +115,17 @@ impl Perception {
             clock,
             counters,
         } = self;
+        // decode once; the sector window and the revolution assembler share the packet
+        let (pts, info) = match PacketPoints::decode(payload) {
+            Ok(v) => v,
+            Err(e) => {
+                counters.refused_packets += 1;
+                return Err(e);
+            }
+        };
         let per_sector = sectors.is_some();
         if let Some(w) = sectors.as_mut() {
-            let r = w.push(payload, rx_ns, |sec| {
+            w.push_decoded(&pts, info, rx_ns, |sec| {
                 let (n, st) = det.detect(
                     sec.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
                     boxes,
@@ -133,12 +141,8 @@ impl Perception {
                     counters,
                 );
             });
-            if let Err(e) = r {
-                counters.refused_packets += 1;
-                return Err(e);
-            }
         }
-        let r = asm.push(payload, rx_ns, |rev| {
+        asm.push_decoded(&pts, info, rx_ns, |rev| {
             if !rev.complete {
                 counters.partial_revolutions += 1;
                 return;
@@ -165,10 +169,7 @@ impl Perception {
                 log::error!("{e}");
             }
         });
-        if r.is_err() && !per_sector {
-            counters.refused_packets += 1;
-        }
-        r.map(|_| ())
+        Ok(())
     }
 }
 

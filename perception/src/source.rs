@@ -138,13 +138,16 @@ pub fn replay<'a>(
 }
 
 /// Returns of one packet, decoded into a fixed buffer (a refused packet yields nothing).
-struct PacketPoints {
+/// Decode once and feed the same packet to several consumers (`push_decoded`).
+#[derive(Debug)]
+pub struct PacketPoints {
     buf: [Option<Point>; 384],
     n: usize,
 }
 
 impl PacketPoints {
-    fn decode(payload: &[u8]) -> Result<(Self, PacketInfo), vlp16::PacketError> {
+    /// Decodes a data packet.
+    pub fn decode(payload: &[u8]) -> Result<(Self, PacketInfo), vlp16::PacketError> {
         let mut pp = Self {
             buf: [None; 384],
             n: 0,
@@ -158,7 +161,8 @@ impl PacketPoints {
         Ok((pp, info))
     }
 
-    fn iter(&self) -> impl Iterator<Item = &Point> {
+    /// The returns in firing order.
+    pub fn iter(&self) -> impl Iterator<Item = &Point> {
         self.buf.iter().take(self.n).flatten()
     }
 }
@@ -246,6 +250,18 @@ impl Assembler {
                 return Err(e);
             }
         };
+        self.push_decoded(&pts, info, rx_ns, &mut done);
+        Ok(info)
+    }
+
+    /// Feeds one already decoded packet.
+    pub fn push_decoded(
+        &mut self,
+        pts: &PacketPoints,
+        info: PacketInfo,
+        rx_ns: u64,
+        mut done: impl FnMut(&Revolution<'_>),
+    ) {
         let packet_us = self.clock.packet_us(info.timestamp_us);
         for p in pts.iter() {
             if let Some(last) = self.last_az {
@@ -265,7 +281,6 @@ impl Assembler {
                 time_offset_ns: t_us_ns.saturating_sub(start_ns),
             });
         }
-        Ok(info)
     }
 
     fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>), at_end: bool) {
@@ -351,6 +366,18 @@ impl SectorWindow {
         mut done: impl FnMut(&Sector<'_>),
     ) -> Result<PacketInfo, vlp16::PacketError> {
         let (pts, info) = PacketPoints::decode(payload)?;
+        self.push_decoded(&pts, info, rx_ns, &mut done);
+        Ok(info)
+    }
+
+    /// Feeds one already decoded packet.
+    pub fn push_decoded(
+        &mut self,
+        pts: &PacketPoints,
+        info: PacketInfo,
+        rx_ns: u64,
+        mut done: impl FnMut(&Sector<'_>),
+    ) {
         let packet_ns = self.clock.packet_us(info.timestamp_us) * 1000;
         self.newest_rx_ns = rx_ns;
         let mut crossed = false;
@@ -377,6 +404,5 @@ impl SectorWindow {
             });
             self.sectors += 1;
         }
-        Ok(info)
     }
 }

@@ -227,7 +227,6 @@ pub struct SafetyCore {
     rated: heapless::Vec<RatedTrack, TRACKS>,
     areas: WorkingAreas,
     swing_predicted_rad: f32,
-    newest_input_ns: u64,
     cycle: u64,
 }
 
@@ -248,7 +247,6 @@ impl SafetyCore {
             rated: heapless::Vec::new(),
             areas: WorkingAreas::default(),
             swing_predicted_rad: 0.0,
-            newest_input_ns: 0,
             cfg,
             kin,
             cycle: 0,
@@ -289,7 +287,6 @@ impl SafetyCore {
             self.capacity_fault_ns = Some(tov);
         }
         self.monitor.detections_ok(tov);
-        self.newest_input_ns = self.newest_input_ns.max(tov);
         Ok(())
     }
 
@@ -330,7 +327,6 @@ impl SafetyCore {
             },
         });
         self.monitor.machine_state_ok(tov);
-        self.newest_input_ns = self.newest_input_ns.max(tov);
         Ok(())
     }
 
@@ -491,10 +487,5 @@ impl SafetyCore {
             n = n.saturating_add(1);
         }
         s.track_count = n;
-    }
-
-    /// Time of validity of the newest input used, ns.
-    pub fn newest_input_ns(&self) -> u64 {
-        self.newest_input_ns
     }
 }
