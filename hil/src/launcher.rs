@@ -69,6 +69,10 @@ pub struct ProcessSpec {
     /// Whether the stack stops when this process is gone for good.
     #[serde(default)]
     pub critical: bool,
+    /// The run ends (the others are stopped) when this process exits successfully: the
+    /// simulator, whose scenario is over.
+    #[serde(default)]
+    pub end_on_exit: bool,
 }
 
 fn default_restart() -> RestartPolicy {
@@ -177,10 +181,12 @@ pub struct LaunchOptions {
     pub bin_dir: Option<PathBuf>,
     /// Set to request shutdown (e.g. by SIGINT/SIGTERM handlers).
     pub stop: Arc<AtomicBool>,
+    /// Fault injection: SIGKILL the named process this long after the start.
+    pub kills: Vec<(Duration, String)>,
 }
 
 /// What happened to one process.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct ProcessReport {
     /// Name.
     pub name: String,
@@ -188,6 +194,8 @@ pub struct ProcessReport {
     pub starts: u32,
     /// Exits before shutdown, as text (`exit status: 1`, `signal: 9 (SIGKILL)`).
     pub unexpected_exits: Vec<String>,
+    /// Fault injection: times it was killed on purpose (s after the start).
+    pub killed_at_s: Vec<f64>,
     /// How it ended at shutdown: `exited 0`, `SIGTERM`, `killed after grace`, or its last exit.
     pub final_status: String,
 }
@@ -203,6 +211,8 @@ pub enum LaunchEnd {
     CriticalFailure(String),
     /// Every process ended by itself and none is to be restarted.
     AllExited,
+    /// A process marked `end_on_exit` finished successfully.
+    Finished(String),
 }
 
 /// Result of a launch.
@@ -322,7 +332,29 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
         });
     }
     let started = Instant::now();
+    let mut kills = opts.kills.clone();
+    kills.sort();
+    let mut kills = kills.into_iter().peekable();
     let end = loop {
+        while let Some((at, _)) = kills.peek() {
+            if started.elapsed() < *at {
+                break;
+            }
+            let Some((_, name)) = kills.next() else { break };
+            match procs.iter_mut().find(|p| p.spec.name == name) {
+                Some(p) => {
+                    if let Some(c) = &p.child {
+                        log::warn!("fault injection: SIGKILL {name} (pid {})", c.id());
+                        if let Some(pid) = rustix::process::Pid::from_raw(c.id() as i32) {
+                            let _ =
+                                rustix::process::kill_process(pid, rustix::process::Signal::KILL);
+                        }
+                        p.report.killed_at_s.push(started.elapsed().as_secs_f64());
+                    }
+                }
+                None => log::error!("fault injection: no process named {name:?}"),
+            }
+        }
         if opts.stop.load(Ordering::SeqCst) {
             break LaunchEnd::Stopped;
         }
@@ -330,9 +362,17 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
             break LaunchEnd::DurationElapsed;
         }
         let mut critical = None;
+        let mut finished = None;
         for p in procs.iter_mut() {
             if let Some(child) = p.child.as_mut() {
                 match child.try_wait() {
+                    Ok(Some(status)) if p.spec.end_on_exit && status.success() => {
+                        log::info!("{} finished", p.spec.name);
+                        p.report.final_status = describe(status);
+                        p.child = None;
+                        p.done = true;
+                        finished = Some(p.spec.name.clone());
+                    }
                     Ok(Some(status)) => {
                         let text = describe(status);
                         log::warn!("{} exited unexpectedly: {text}", p.spec.name);
@@ -387,6 +427,9 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
         }
         if let Some(name) = critical {
             break LaunchEnd::CriticalFailure(name);
+        }
+        if let Some(name) = finished {
+            break LaunchEnd::Finished(name);
         }
         if procs.iter().all(|p| p.done) {
             break LaunchEnd::AllExited;
@@ -450,6 +493,7 @@ mod tests {
             duration: Some(Duration::from_secs_f64(duration_s)),
             bin_dir: None,
             stop: Arc::new(AtomicBool::new(false)),
+            kills: Vec::new(),
         }
     }
 

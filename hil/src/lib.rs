@@ -15,3 +15,6 @@
 
 pub mod launcher;
 pub mod monitor;
+pub mod report;
+pub mod runner;
+pub mod sim;

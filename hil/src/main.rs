@@ -36,17 +36,56 @@ enum Cmd {
         #[arg(long)]
         duration: Option<f64>,
     },
-    /// Run the stack on the default scenario and check the safety frames on the bus.
+    /// Run the stack against the simulated machine and site: writes a JSON report, the CAN log
+    /// (candump -L), the timeline and the tracks to DIR, and checks the scenario's verdicts.
     Run {
-        /// Scenario (only the built-in default until the HIL simulator lands).
+        /// Scenario: a shipped name (single-object, multi-object, no-hazard, digs-uniform,
+        /// digs-varied, occlusion, materials) or a TOML file. Default: multi-object.
         #[arg(long)]
         scenario: Option<String>,
-        /// CAN bus: auto, vcan0 (SocketCAN) or shm.
+        /// CAN bus: auto (vcan0 if the kernel has it, else the shared-memory bus), vcan0 or shm.
         #[arg(long, default_value = "auto")]
         can: String,
-        /// Seconds to run.
-        #[arg(long, default_value_t = 5.0)]
-        duration: f64,
+        /// Seconds to run (default: the scenario's).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Output folder (default: a new folder under runs/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Publish detections once per revolution instead of every 36° sector.
+        #[arg(long)]
+        per_revolution: bool,
+        /// Fault injection: SIGKILL the safety-core process this many seconds after the start.
+        #[arg(long)]
+        kill_safety_at: Option<f64>,
+        /// Run the whole thing inside the project's vcan VM (kernel CAN on vcan0).
+        #[arg(long)]
+        vm: bool,
+    },
+    /// The simulator process alone (started by `hil run`): machine + ECU on CAN, VLP-16 on UDP,
+    /// stereo camera on iceoryx2.
+    Sim {
+        /// Scenario name or file.
+        #[arg(long, default_value = hil::sim::scenario::DEFAULT)]
+        scenario: String,
+        /// iceoryx2 namespace.
+        #[arg(long, default_value = "exc")]
+        namespace: String,
+        /// CAN bus: auto[:IFACE], shm[:IFACE] or an interface.
+        #[arg(long, default_value = "auto:vcan0")]
+        can: String,
+        /// Where perception listens.
+        #[arg(long, default_value = "127.0.0.1:2368")]
+        udp: String,
+        /// Seconds to run (default: the scenario's).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
 }
 
@@ -92,6 +131,7 @@ fn main() -> Result<()> {
                 duration: duration.map(Duration::from_secs_f64),
                 bin_dir: bin_dir(),
                 stop: stop_flag()?,
+                kills: Vec::new(),
             };
             let r = launcher::launch(&f, &opts)?;
             for p in &r.processes {
@@ -109,53 +149,105 @@ fn main() -> Result<()> {
             scenario,
             can,
             duration,
+            out,
+            per_revolution,
+            kill_safety_at,
+            vm,
         } => {
-            if let Some(s) = scenario {
-                anyhow::bail!("scenario {s:?}: the HIL simulator is not in this build yet; run without --scenario");
+            if vm {
+                return run_in_vm();
             }
-            println!("hil run: the simulated machine, site and sensors are not in this build yet.");
-            println!("Running the real processes for {duration} s and checking the safety frames on the bus as the ECU would. Without the simulator nobody sends machine state or detections, so safety-core must brake (faults DETECTIONS_STALE and MACHINE_STATE_STALE).");
-            let namespace = format!("hil{}", std::process::id());
-            let can = can_arg(&can);
-            let f = LaunchFile::builtin_default()?;
-            let opts = LaunchOptions {
-                namespace: namespace.clone(),
-                can: can.clone(),
-                duration: Some(Duration::from_secs_f64(duration)),
+            let sc = hil::sim::scenario::Scenario::load(
+                scenario.as_deref().unwrap_or(hil::sim::scenario::DEFAULT),
+            )?;
+            let opts = hil::runner::RunOptions {
+                duration_s: duration.unwrap_or(sc.duration_s),
+                scenario: sc,
+                can: can_arg(&can),
+                out: out.unwrap_or_else(hil::runner::default_out),
+                per_sector: !per_revolution,
+                kill_safety_at_s: kill_safety_at,
                 bin_dir: bin_dir(),
-                stop: stop_flag()?,
             };
-            let (bus_can, bus_ns) = (can.clone(), namespace.clone());
-            // The bus is opened in the monitor's thread: iceoryx2 ports are single-threaded.
-            let watcher = std::thread::spawn(move || -> Result<hil::monitor::BusSummary> {
-                let mut ecu_bus = bus::open(&BusChoice::parse(&bus_can), &bus_ns)?;
-                Ok(hil::monitor::watch(
-                    ecu_bus.as_mut(),
-                    Duration::from_secs_f64(duration),
-                ))
-            });
-            let r = launcher::launch(&f, &opts)?;
-            let s = watcher
-                .join()
-                .map_err(|_| anyhow::anyhow!("bus monitor thread panicked"))??;
-            for p in &r.processes {
-                println!(
-                    "{}: started {}x, unexpected exits {:?}, final {}",
-                    p.name, p.starts, p.unexpected_exits, p.final_status
+            let r = hil::runner::run(&opts, stop_flag()?)?;
+            print!("{}", r.summary());
+            if !r.passed() {
+                anyhow::bail!(
+                    "scenario {}: verdicts failed (report in {})",
+                    opts.scenario.name,
+                    opts.out.display()
                 );
-            }
-            println!(
-                "bus ({can}): {} brake frames ({} requesting BRAKE, max level {}, fault bits {:#04x}), {} heartbeats (max gap {:.1} ms), {} refused, {} counter errors",
-                s.brake_frames, s.brake_requested, s.max_level, s.fault_bits, s.heartbeats,
-                s.max_heartbeat_gap_us as f64 / 1000.0, s.refused, s.counter_errors
-            );
-            if let Some(why) = &s.first_refusal {
-                println!("first refused frame: {why}");
-            }
-            if s.heartbeats == 0 {
-                anyhow::bail!("no safety heartbeat on the bus: the ECU watchdog would brake");
             }
             Ok(())
         }
+        Cmd::Sim {
+            scenario,
+            namespace,
+            can,
+            udp,
+            duration,
+            out,
+            config,
+        } => {
+            let sc = hil::sim::scenario::Scenario::load(&scenario)?;
+            let machine = match config {
+                Some(p) => ipc_schema::config::MachineConfig::load(&p)?,
+                None => ipc_schema::config::MachineConfig::thesis_default()?,
+            };
+            let det = perception::detect::DetectConfig::default();
+            let opts = hil::sim::run::SimOptions {
+                duration_s: duration.unwrap_or(sc.duration_s),
+                scenario: sc,
+                machine,
+                udp_target: udp,
+                lidar_position_m: det.sensor_position_m,
+                lidar_yaw_rad: det.sensor_yaw_rad,
+                namespace: Some(namespace.clone()),
+                out,
+            };
+            let mut ecu_bus = bus::open(&BusChoice::parse(&can), &namespace)?;
+            log::info!("ECU on {}", ecu_bus.describe());
+            let progress = std::sync::Mutex::new(hil::sim::run::Progress::default());
+            let stop = stop_flag()?;
+            let r = hil::sim::run::run(&opts, ecu_bus.as_mut(), &stop, &progress)?;
+            log::info!(
+                "simulated {:.1} s: {} ECU cycles, {} VLP-16 packets ({} late), {} stereo clouds, {} EMERGENCY episodes",
+                r.duration_s, r.ecu_cycles, r.lidar_packets, r.lidar_late_packets, r.stereo_clouds, r.emergency_episodes
+            );
+            Ok(())
+        }
     }
+}
+
+/// `hil run --vm …`: the same command inside the vcan VM, on vcan0.
+fn run_in_vm() -> Result<()> {
+    let exe = std::env::current_exe().context("locating the hil executable")?;
+    let mut args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--vm").collect();
+    // the VM has kernel CAN: use it
+    if let Some(i) = args.iter().position(|a| a == "--can") {
+        args.drain(i..(i + 2).min(args.len()));
+    }
+    args.retain(|a| !a.starts_with("--can="));
+    args.extend(["--can".into(), "vcan0".into()]);
+    let script = exe
+        .ancestors()
+        .find_map(|d| {
+            let p = d.join("hil/vm/run-in-vm.sh");
+            p.is_file().then_some(p)
+        })
+        .or_else(|| {
+            let p = PathBuf::from("hil/vm/run-in-vm.sh");
+            p.is_file().then_some(p)
+        })
+        .context("hil/vm/run-in-vm.sh not found: run from the repository")?;
+    let status = std::process::Command::new(script)
+        .arg("--")
+        .arg(&exe)
+        .args(&args)
+        .status()
+        .context("starting the vcan VM")?;
+    if !status.success() {
+        anyhow::bail!("hil run in the VM failed: {status}");
+    }
+    Ok(())
 }

@@ -1,0 +1,410 @@
+//! What `hil run` writes and checks: the safety status recorder (levels and indices per track
+//! over time, from the safety core's iceoryx2 status topic), the bus-log analysis (watchdog
+//! latency measured on the candump log) and the scenario verdicts.
+
+use crate::sim::run::{parse_candump_line, SimReport};
+use crate::sim::scenario::{Emergency, Scenario};
+use ipc_schema::can::{ecu_status, BusFrame};
+use ipc_schema::msg::SafetyStatus;
+use serde::Serialize;
+use std::io::Write;
+use std::path::Path;
+
+/// One track's figures in one status.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct TrackSample {
+    /// Time since the run's start, s.
+    pub t_s: f64,
+    /// Track id.
+    pub id: u32,
+    /// Track state code.
+    pub state: u8,
+    /// Level code (worst of now and predicted).
+    pub level: u8,
+    /// Rating code.
+    pub rating: u8,
+    /// Position, m.
+    pub x_m: f32,
+    /// m.
+    pub y_m: f32,
+    /// TTC now, s.
+    pub ttc_s: f32,
+    /// TTC on the predicted state, s.
+    pub ttc_predicted_s: f32,
+    /// Warning index.
+    pub warning_index: f32,
+}
+
+/// What the status recorder saw.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct StatusSummary {
+    /// Status messages received (accepted).
+    pub statuses: u64,
+    /// Refused by E2E or validation.
+    pub refused: u64,
+    /// Highest level now.
+    pub max_level: u8,
+    /// Highest predicted level.
+    pub max_predicted_level: u8,
+    /// First status with level now SAFE and predicted EMERGENCY, s (the thesis' narrative:
+    /// the approaching worker is EMERGENCY on the predicted state while the current is SAFE).
+    pub first_safe_now_emergency_predicted_s: Option<f64>,
+    /// First status with predicted level ≥ WARNING, s.
+    pub first_predicted_warning_s: Option<f64>,
+    /// Most tracks at once.
+    pub max_tracks: u32,
+    /// Distinct track ids seen.
+    pub track_ids: Vec<u32>,
+    /// Per sample, the working areas (t, max, actual, predicted reach, swing), for the plots.
+    #[serde(skip)]
+    pub areas: Vec<[f32; 5]>,
+    /// Per track sample.
+    #[serde(skip)]
+    pub tracks: Vec<TrackSample>,
+    /// Level and predicted level over time `(t, now, predicted)`.
+    #[serde(skip)]
+    pub levels: Vec<(f64, u8, u8)>,
+}
+
+impl StatusSummary {
+    /// Adds one accepted status at `t_s`; `released` says start-up is over.
+    pub fn push(&mut self, s: &SafetyStatus, t_s: f64, released: bool) {
+        self.statuses += 1;
+        self.levels.push((t_s, s.level, s.predicted_level));
+        if !released {
+            return;
+        }
+        self.max_level = self.max_level.max(s.level);
+        self.max_predicted_level = self.max_predicted_level.max(s.predicted_level);
+        if s.level == 0 && s.predicted_level == 2 {
+            self.first_safe_now_emergency_predicted_s.get_or_insert(t_s);
+        }
+        if s.predicted_level >= 1 {
+            self.first_predicted_warning_s.get_or_insert(t_s);
+        }
+        let n = (s.track_count as usize).min(s.tracks.len());
+        self.max_tracks = self.max_tracks.max(n as u32);
+        let w = &s.working_area;
+        self.areas.push([
+            t_s as f32,
+            w.max_reach_m,
+            w.actual_reach_m,
+            w.predicted_reach_m,
+            w.swing_rad,
+        ]);
+        for tr in &s.tracks[..n] {
+            if !self.track_ids.contains(&tr.id) {
+                self.track_ids.push(tr.id);
+            }
+            self.tracks.push(TrackSample {
+                t_s,
+                id: tr.id,
+                state: tr.state,
+                level: tr.level,
+                rating: tr.rating,
+                x_m: tr.position_m[0],
+                y_m: tr.position_m[1],
+                ttc_s: tr.ttc_s,
+                ttc_predicted_s: tr.ttc_predicted_s,
+                warning_index: tr.warning_index,
+            });
+        }
+    }
+
+    /// Writes `tracks.csv`.
+    pub fn write_tracks_csv(&self, path: &Path) -> std::io::Result<()> {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(
+            f,
+            "t_s,id,state,level,rating,x_m,y_m,ttc_s,ttc_predicted_s,warning_index"
+        )?;
+        for t in &self.tracks {
+            writeln!(
+                f,
+                "{:.3},{},{},{},{},{:.3},{:.3},{},{},{}",
+                t.t_s,
+                t.id,
+                t.state,
+                t.level,
+                t.rating,
+                t.x_m,
+                t.y_m,
+                t.ttc_s,
+                t.ttc_predicted_s,
+                t.warning_index
+            )?;
+        }
+        f.flush()
+    }
+}
+
+/// A watchdog event found in the bus log.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct WatchdogEvent {
+    /// Time of the last valid heartbeat before the silence (unix s).
+    pub last_heartbeat_unix_s: f64,
+    /// Time of the first ECU frame reporting the watchdog brake (unix s).
+    pub brake_frame_unix_s: f64,
+    /// The two apart, ms.
+    pub latency_ms: f64,
+}
+
+/// Reads a candump log and finds every silence of the safety heartbeat longer than
+/// `silence_ms`, with the first ECU swing frame that reports `WATCHDOG_TRIPPED` after it
+/// (`None`: the silence lasted past `silence_ms` + 20 ms with no watchdog frame).
+pub fn watchdog_events(log: &str, silence_ms: f64) -> Vec<(f64, Option<WatchdogEvent>)> {
+    let mut out = Vec::new();
+    let mut last_hb: Option<f64> = None;
+    let mut reported: Option<f64> = None;
+    for line in log.lines() {
+        let Some((t, _, f)) = parse_candump_line(line) else {
+            continue;
+        };
+        match BusFrame::decode(&f) {
+            Ok(BusFrame::Heartbeat(_)) => last_hb = Some(t),
+            Ok(BusFrame::Swing(s)) => {
+                let Some(h) = last_hb else { continue };
+                if reported == Some(h) {
+                    continue;
+                }
+                let gap_ms = (t - h) * 1e3;
+                if s.ecu_status & ecu_status::WATCHDOG_TRIPPED != 0 && gap_ms >= silence_ms {
+                    out.push((
+                        h,
+                        Some(WatchdogEvent {
+                            last_heartbeat_unix_s: h,
+                            brake_frame_unix_s: t,
+                            latency_ms: gap_ms,
+                        }),
+                    ));
+                    reported = Some(h);
+                } else if gap_ms > silence_ms + 20.0 {
+                    out.push((h, None));
+                    reported = Some(h);
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// One verdict.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Verdict {
+    /// Short name.
+    pub name: String,
+    /// Passed, failed, or not checked (with the reason).
+    pub outcome: Outcome,
+    /// The figures behind it.
+    pub detail: String,
+}
+
+/// A verdict's outcome.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Outcome {
+    /// Passed.
+    Pass,
+    /// Failed.
+    Fail,
+    /// Not checked in this run (the detail says why).
+    NotChecked,
+}
+
+fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
+    Verdict {
+        name: name.into(),
+        outcome: if pass { Outcome::Pass } else { Outcome::Fail },
+        detail,
+    }
+}
+
+/// The scenario's verdicts from the simulator's ground truth, the status record and the bus
+/// log. `killed` says whether a process was killed on purpose; `d_min_m` is the machine's
+/// configured minimum clearance.
+pub fn verdicts(
+    sc: &Scenario,
+    sim: &SimReport,
+    st: &StatusSummary,
+    can_log: &str,
+    killed: bool,
+    d_min_m: f32,
+) -> Vec<Verdict> {
+    let mut v = Vec::new();
+    v.push(verdict(
+        "machine released after start-up",
+        sim.released_s.is_some(),
+        format!(
+            "first \"no brake\" command at {:?} s (the ECU starts braked until the safety core is alive)",
+            sim.released_s
+        ),
+    ));
+    let hazards: Vec<_> = sim
+        .actors
+        .iter()
+        .filter(|a| sc.expect.hazard_actors.is_empty() || sc.expect.hazard_actors.contains(&a.name))
+        .collect();
+    match sc.expect.emergency {
+        Emergency::Required => {
+            let first = sim.first_emergency_s;
+            let contact = hazards
+                .iter()
+                .filter_map(|a| a.contact_s)
+                .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.min(c))));
+            v.push(verdict(
+                "EMERGENCY brake frame before contact",
+                first.is_some() && contact.is_none_or(|c| first.is_some_and(|f| f < c)),
+                format!("first EMERGENCY at {first:?} s, first contact at {contact:?} s"),
+            ));
+            for a in &hazards {
+                v.push(verdict(
+                    &format!("{}: clearance kept ≥ d_min", a.name),
+                    a.min_clearance_m >= d_min_m,
+                    format!(
+                        "smallest clearance {:.2} m (at rest after the brake: {:?}), d_min {d_min_m} m",
+                        a.min_clearance_m, a.clearance_at_stop_m
+                    ),
+                ));
+            }
+            v.push(verdict(
+                "predicted EMERGENCY while current SAFE",
+                st.first_safe_now_emergency_predicted_s.is_some(),
+                format!(
+                    "first status SAFE now / EMERGENCY predicted at {:?} s; first predicted WARNING at {:?} s",
+                    st.first_safe_now_emergency_predicted_s, st.first_predicted_warning_s
+                ),
+            ));
+        }
+        Emergency::Forbidden => {
+            v.push(verdict(
+                "no EMERGENCY (false alarms)",
+                sim.emergency_frames == 0,
+                format!(
+                    "{} EMERGENCY frames in {} episodes; {} WARNING episodes ({} frames)",
+                    sim.emergency_frames,
+                    sim.emergency_episodes,
+                    sim.warning_episodes,
+                    sim.warning_frames
+                ),
+            ));
+        }
+        Emergency::Any => {}
+    }
+    let events = watchdog_events(can_log, crate::sim::ecu::WATCHDOG_MS as f64);
+    let bound = crate::sim::ecu::WATCHDOG_MS as f64 + crate::sim::run::ECU_PERIOD_MS as f64 + 2.0;
+    if killed {
+        let braked: Vec<f64> = events
+            .iter()
+            .filter_map(|(_, e)| e.map(|e| e.latency_ms))
+            .collect();
+        let missed = events.iter().filter(|(_, e)| e.is_none()).count();
+        v.push(verdict(
+            "watchdog brakes when the safety core dies",
+            !braked.is_empty() && missed == 0 && braked.iter().all(|l| *l <= bound),
+            format!(
+                "{} silences, watchdog brake on the bus {:?} ms after the last heartbeat (≤ {bound} ms: 50 ms watchdog + the ECU's 10 ms frame period), {missed} without a brake",
+                events.len(),
+                braked
+            ),
+        ));
+    } else {
+        v.push(verdict(
+            "no watchdog trip without an injected fault",
+            sim.watchdog_trips_s.is_empty(),
+            format!(
+                "trips at {:?} s; longest heartbeat gap {:.1} ms",
+                sim.watchdog_trips_s, sim.max_heartbeat_gap_ms
+            ),
+        ));
+        v.push(verdict(
+            "every safety frame accepted by the ECU",
+            sim.frames_refused == 0,
+            format!(
+                "{} refused, first: {:?}",
+                sim.frames_refused, sim.first_refusal
+            ),
+        ));
+    }
+    if !sc.machine.dig.is_empty() {
+        v.push(Verdict {
+            name: "mapping volume within 5 % of the ground truth".into(),
+            outcome: Outcome::NotChecked,
+            detail: format!(
+                "ground truth cut per dig {:?} m³ (total {:.4} m³); the mapping process does not report volumes yet (mapping issue 1/2)",
+                sim.cut_per_dig_m3, sim.cut_total_m3
+            ),
+        });
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::run::candump_line;
+    use ipc_schema::can::{SafetyHeartbeat, SwingFrame};
+
+    fn hb(us: u128, c: u8) -> String {
+        candump_line(
+            us,
+            "vcan0",
+            &BusFrame::Heartbeat(SafetyHeartbeat {
+                counter: c,
+                state: 1,
+                cycle: 0,
+            })
+            .encode(),
+        )
+    }
+
+    fn swing(us: u128, c: u8, status: u8) -> String {
+        candump_line(
+            us,
+            "vcan0",
+            &BusFrame::Swing(SwingFrame {
+                counter: c,
+                encoder_mv: 1000,
+                ecu_status: status,
+                ecu_time_ms: 0,
+            })
+            .encode(),
+        )
+    }
+
+    #[test]
+    fn watchdog_latency_is_measured_on_the_bus_log() {
+        let t0 = 1_000_000_000u128;
+        let mut lines = Vec::new();
+        for k in 0..10u8 {
+            lines.push(hb(t0 + u128::from(k) * 10_000, k));
+            lines.push(swing(t0 + u128::from(k) * 10_000 + 5_000, k, 0));
+        }
+        // silence from 90 ms; the ECU reports the trip at 145 ms
+        let last = t0 + 90_000;
+        for k in 10..20u8 {
+            let t = t0 + u128::from(k) * 10_000 + 5_000;
+            let status = if t >= last + 55_000 {
+                ecu_status::WATCHDOG_TRIPPED | ecu_status::BRAKE_APPLIED
+            } else {
+                0
+            };
+            lines.push(swing(t, k, status));
+        }
+        let log = lines.join("\n");
+        let ev = watchdog_events(&log, 50.0);
+        assert_eq!(ev.len(), 1, "{ev:?}");
+        let e = ev[0].1.expect("braked");
+        assert!((e.latency_ms - 55.0).abs() < 0.01, "{e:?}");
+        // the same silence without a watchdog frame is reported as missed
+        let log2: Vec<_> = lines
+            .iter()
+            .take(20)
+            .cloned()
+            .chain((10..20u8).map(|k| swing(t0 + u128::from(k) * 10_000 + 5_000, k, 0)))
+            .collect();
+        let ev = watchdog_events(&log2.join("\n"), 50.0);
+        assert_eq!(ev.len(), 1);
+        assert!(ev[0].1.is_none());
+    }
+}

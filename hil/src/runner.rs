@@ -1,0 +1,325 @@
+//! `hil run`: the real perception, safety-core and mapping processes and the simulator,
+//! started through the launcher on one iceoryx2 namespace and one CAN bus; the safety status
+//! recorded with a progress line; then the report (JSON), the tracks (CSV) and the verdicts.
+
+use crate::launcher::{
+    self, LaunchEnd, LaunchFile, LaunchOptions, ProcessReport, ProcessSpec, RestartPolicy,
+};
+use crate::report::{self, Outcome, StatusSummary, Verdict};
+use crate::sim::run::SimReport;
+use crate::sim::scenario::Scenario;
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Run length, s.
+    pub duration_s: f64,
+    /// CAN bus for every process: `auto:vcan0`, `shm:vcan0` or an interface.
+    pub can: String,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Perception per sector (true) or per revolution.
+    pub per_sector: bool,
+    /// Fault injection: SIGKILL safety-core at this time, s.
+    pub kill_safety_at_s: Option<f64>,
+    /// Where the process binaries are.
+    pub bin_dir: Option<PathBuf>,
+}
+
+/// A new folder under `runs/` named by the time.
+pub fn default_out() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!("run-{secs}-{}", std::process::id()))
+}
+
+/// The report `hil run` writes as `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// What it reproduces.
+    pub description: String,
+    /// Output folder.
+    pub out: String,
+    /// Perception mode.
+    pub perception: &'static str,
+    /// The simulator's ground truth and bus figures.
+    pub sim: SimReport,
+    /// The safety core's status as recorded.
+    pub safety: StatusSummary,
+    /// Per process.
+    pub processes: Vec<ProcessOutcome>,
+    /// How the launch ended.
+    pub launch_end: String,
+    /// Verdicts.
+    pub verdicts: Vec<Verdict>,
+}
+
+/// One process's run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessOutcome {
+    /// Name.
+    pub name: String,
+    /// Starts.
+    pub starts: u32,
+    /// Unexpected exits.
+    pub unexpected_exits: Vec<String>,
+    /// Killed on purpose at, s.
+    pub killed_at_s: Vec<f64>,
+    /// Final status.
+    pub final_status: String,
+}
+
+impl From<&ProcessReport> for ProcessOutcome {
+    fn from(p: &ProcessReport) -> Self {
+        Self {
+            name: p.name.clone(),
+            starts: p.starts,
+            unexpected_exits: p.unexpected_exits.clone(),
+            killed_at_s: p.killed_at_s.clone(),
+            final_status: p.final_status.clone(),
+        }
+    }
+}
+
+impl RunReport {
+    /// Whether no verdict failed.
+    pub fn passed(&self) -> bool {
+        self.verdicts.iter().all(|v| v.outcome != Outcome::Fail)
+    }
+
+    /// A few lines for the terminal.
+    pub fn summary(&self) -> String {
+        let s = &self.sim;
+        let mut t = format!(
+            "scenario {} ({} s, {}, perception {}): {} ECU cycles, {} VLP-16 packets, {} stereo clouds, {} brake frames ({} EMERGENCY, {} WARNING episodes), {} safety statuses, tracks {:?}\n",
+            self.scenario,
+            s.duration_s.round(),
+            s.can,
+            self.perception,
+            s.ecu_cycles,
+            s.lidar_packets,
+            s.stereo_clouds,
+            s.brake_frames,
+            s.emergency_episodes,
+            s.warning_episodes,
+            self.safety.statuses,
+            self.safety.track_ids,
+        );
+        for v in &self.verdicts {
+            let o = match v.outcome {
+                Outcome::Pass => "PASS",
+                Outcome::Fail => "FAIL",
+                Outcome::NotChecked => "n/a ",
+            };
+            t.push_str(&format!("  {o} {}: {}\n", v.name, v.detail));
+        }
+        t.push_str(&format!("report: {}/report.json\n", self.out));
+        t
+    }
+}
+
+fn free_udp_port() -> Result<u16> {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port")?;
+    Ok(s.local_addr()?.port())
+}
+
+const LEVELS: [&str; 3] = ["SAFE", "WARNING", "EMERGENCY"];
+
+fn level_name(l: u8) -> &'static str {
+    LEVELS.get(usize::from(l)).copied().unwrap_or("?")
+}
+
+/// Records the safety status until `done`; prints a progress line every second.
+fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<StatusSummary> {
+    let ipc = ipc_schema::transport::Ipc::open("hil-run", namespace)?;
+    let sub = ipc_schema::transport::safety_status(&ipc)?.subscriber()?;
+    let mut sum = StatusSummary::default();
+    let start = Instant::now();
+    let mut released = false;
+    let mut next_print = 1.0;
+    let mut last = (0u8, 0u8, 0u32, 0u8);
+    while !done.load(Ordering::Relaxed) {
+        sub.wait(Duration::from_millis(50));
+        loop {
+            match sub.receive(ipc_schema::clock::monotonic_ns()) {
+                Ok(Some(d)) => match d.accepted() {
+                    Ok(s) => {
+                        let t = start.elapsed().as_secs_f64();
+                        released |= s.brake_request == 0;
+                        sum.push(s, t, released);
+                        last = (s.level, s.predicted_level, s.track_count, s.brake_request);
+                    }
+                    Err(_) => sum.refused += 1,
+                },
+                Ok(None) => break,
+                Err(_) => {
+                    sum.refused += 1;
+                    break;
+                }
+            }
+        }
+        let t = start.elapsed().as_secs_f64();
+        if t >= next_print {
+            next_print += 1.0;
+            eprintln!(
+                "hil: t = {t:5.1} / {duration_s:.0} s   level {:9} predicted {:9} tracks {:2}  brake {}",
+                level_name(last.0),
+                level_name(last.1),
+                last.2,
+                if last.3 != 0 { "ON" } else { "off" }
+            );
+        }
+    }
+    Ok(sum)
+}
+
+/// Runs the scenario and writes the report.
+pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating the output folder {}", opts.out.display()))?;
+    let out = opts.out.canonicalize().unwrap_or_else(|_| opts.out.clone());
+    let scenario_file = out.join("scenario.toml");
+    std::fs::write(
+        &scenario_file,
+        toml_of(&opts.scenario).context("writing the scenario into the run folder")?,
+    )?;
+    let namespace = format!(
+        "hil{}x{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_micros())
+            .unwrap_or(0)
+    );
+    let udp = format!("127.0.0.1:{}", free_udp_port()?);
+    let mut file = LaunchFile::builtin_default()?;
+    for p in file.process.iter_mut() {
+        if p.name == "perception" {
+            p.args.extend(["--udp".to_string(), udp.clone()]);
+            if !opts.per_sector {
+                p.args.extend(["--sector-deg".to_string(), "0".to_string()]);
+            }
+            p.args.extend(["--can".to_string(), "{can}".to_string()]);
+        }
+    }
+    file.process.push(ProcessSpec {
+        name: "sim".into(),
+        command: "hil".into(),
+        args: vec![
+            "sim".into(),
+            "--scenario".into(),
+            scenario_file.display().to_string(),
+            "--namespace".into(),
+            "{namespace}".into(),
+            "--can".into(),
+            "{can}".into(),
+            "--udp".into(),
+            udp.clone(),
+            "--duration".into(),
+            opts.duration_s.to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ],
+        env: Default::default(),
+        restart: RestartPolicy::Never,
+        max_restarts: 0,
+        restart_delay_s: 0.0,
+        critical: true,
+        end_on_exit: true,
+    });
+    let lo = LaunchOptions {
+        namespace: namespace.clone(),
+        can: opts.can.clone(),
+        duration: Some(Duration::from_secs_f64(opts.duration_s + 10.0)),
+        bin_dir: opts.bin_dir.clone(),
+        stop,
+        kills: opts
+            .kill_safety_at_s
+            .map(|t| vec![(Duration::from_secs_f64(t), "safety-core".to_string())])
+            .unwrap_or_default(),
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let rec = {
+        let (ns, done, d) = (namespace.clone(), Arc::clone(&done), opts.duration_s);
+        std::thread::spawn(move || record_status(&ns, &done, d))
+    };
+    let launched = launcher::launch(&file, &lo);
+    done.store(true, Ordering::Relaxed);
+    let status = rec
+        .join()
+        .map_err(|_| anyhow::anyhow!("status recorder panicked"))?
+        .context("recording the safety status")?;
+    let launched = launched?;
+    let sim_path = out.join("sim.json");
+    let sim: SimReport =
+        serde_json::from_str(&std::fs::read_to_string(&sim_path).with_context(|| {
+            format!(
+                "the simulator wrote no {} (see its log above; launch ended {:?})",
+                sim_path.display(),
+                launched.end
+            )
+        })?)
+        .context("reading sim.json")?;
+    let can_log = std::fs::read_to_string(out.join("can.log")).context("reading can.log")?;
+    let machine = ipc_schema::config::MachineConfig::thesis_default()?;
+    let mut verdicts = report::verdicts(
+        &opts.scenario,
+        &sim,
+        &status,
+        &can_log,
+        opts.kill_safety_at_s.is_some(),
+        machine.safety.d_min_m,
+    );
+    verdicts.insert(
+        0,
+        Verdict {
+            name: "every process ran to the end".into(),
+            outcome: if matches!(launched.end, LaunchEnd::Finished(_)) {
+                Outcome::Pass
+            } else {
+                Outcome::Fail
+            },
+            detail: format!("launch ended {:?}", launched.end),
+        },
+    );
+    status.write_tracks_csv(&out.join("tracks.csv"))?;
+    let rep = RunReport {
+        scenario: opts.scenario.name.clone(),
+        description: opts.scenario.description.clone(),
+        out: out.display().to_string(),
+        perception: if opts.per_sector {
+            "per sector (36°)"
+        } else {
+            "per revolution"
+        },
+        sim,
+        safety: status,
+        processes: launched
+            .processes
+            .iter()
+            .map(ProcessOutcome::from)
+            .collect(),
+        launch_end: format!("{:?}", launched.end),
+        verdicts,
+    };
+    std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
+        .context("writing report.json")?;
+    Ok(rep)
+}
+
+/// The scenario as TOML, so that the simulator process reads exactly what was chosen.
+fn toml_of(s: &Scenario) -> Result<String> {
+    Ok(toml::to_string(s)?)
+}

@@ -1,0 +1,174 @@
+//! A VLP-16 simulator: ray-casts the scene with the sensor's real vertical angles and firing
+//! timing (16 lasers fired 2.304 µs apart, a sequence every 55.296 µs, 12 blocks of two
+//! sequences per packet, 600 rpm → 754 packets/s), adds range noise (σ 1.5 cm, clipped at the
+//! datasheet's ±3 cm), quantises to 2 mm and writes real-format 1206-byte data packets
+//! (strongest return, product id 0x22), which perception decodes exactly as the sensor's.
+//! Angles and timing are perception's constants, so that the two cannot disagree.
+
+use super::scene::Scene;
+use perception::vlp16::{
+    DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
+    VERTICAL_DEG,
+};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// Range noise σ, m.
+pub const RANGE_NOISE_STD_M: f32 = 0.015;
+/// Range noise bound, m (VLP-16 datasheet: typical accuracy ±3 cm).
+pub const RANGE_NOISE_MAX_M: f32 = 0.03;
+/// Largest range reported, m (VLP-16: 100 m).
+pub const MAX_RANGE_M: f32 = 100.0;
+/// Smallest range reported, m.
+pub const MIN_RANGE_M: f32 = 0.3;
+
+/// The simulated sensor.
+#[derive(Debug)]
+pub struct Vlp16Sim {
+    position_m: [f32; 3],
+    yaw_rad: f32,
+    rate_hz: f32,
+    /// Azimuth of the next block, deg (any real; wrapped when written).
+    azimuth_deg: f64,
+    /// Sensor time of the next packet's first firing, µs since start.
+    t_us: f64,
+    rng: rand::rngs::StdRng,
+    noise: Normal<f32>,
+    trig: [(f32, f32); 16],
+    /// Returns written so far.
+    pub returns: u64,
+}
+
+impl Vlp16Sim {
+    /// A sensor at `position_m` with `yaw_rad` in the machine frame turning at `rate_hz`.
+    pub fn new(position_m: [f32; 3], yaw_rad: f32, rate_hz: f32, seed: u64) -> Self {
+        let mut trig = [(0.0, 0.0); 16];
+        for (t, v) in trig.iter_mut().zip(VERTICAL_DEG) {
+            *t = v.to_radians().sin_cos();
+        }
+        Self {
+            position_m,
+            yaw_rad,
+            rate_hz,
+            azimuth_deg: 0.0,
+            t_us: 0.0,
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+            noise: Normal::new(0.0, RANGE_NOISE_STD_M).expect("positive σ"),
+            trig,
+            returns: 0,
+        }
+    }
+
+    /// Packets per second at this rotation rate (12 blocks × 2 sequences per packet).
+    pub fn packet_period_us(&self) -> f64 {
+        24.0 * f64::from(SEQUENCE_US)
+    }
+
+    /// Sensor time of the next packet's first firing, µs since start.
+    pub fn next_time_us(&self) -> f64 {
+        self.t_us
+    }
+
+    /// Writes the next data packet into `out`, ray-casting `scene`; `stamp_us` is the trailer's
+    /// timestamp (µs past the top of the hour). Returns the packet's first-firing time, µs.
+    pub fn next_packet(
+        &mut self,
+        scene: &Scene,
+        stamp_us: u32,
+        out: &mut [u8; DATA_PACKET_LEN],
+    ) -> f64 {
+        let deg_per_us = f64::from(self.rate_hz) * 360.0 * 1e-6;
+        let t0 = self.t_us;
+        for b in 0..12 {
+            let base = b * 100;
+            out[base] = 0xFF;
+            out[base + 1] = 0xEE;
+            let t_block = f64::from(b as u32) * 2.0 * f64::from(SEQUENCE_US);
+            let az_block = self.azimuth_deg + t_block * deg_per_us;
+            let az_cdeg = ((az_block.rem_euclid(360.0)) * 100.0).round() as u32 % 36_000;
+            out[base + 2..base + 4].copy_from_slice(&(az_cdeg as u16).to_le_bytes());
+            for seq in 0..2 {
+                for laser in 0..16 {
+                    let dt = f64::from(seq as u32) * f64::from(SEQUENCE_US)
+                        + f64::from(laser as u32) * f64::from(FIRING_US);
+                    // the decoder interpolates from the block's (rounded) azimuth: fire there
+                    let az = (f64::from(az_cdeg) * 0.01 + dt * deg_per_us).to_radians() as f32;
+                    let (sw, cw) = self.trig[laser];
+                    // sensor frame as the ROS driver: x forward, y left, azimuth clockwise
+                    let (sa, ca) = az.sin_cos();
+                    let ds = [cw * ca, -cw * sa, sw];
+                    let (sy, cy) = self.yaw_rad.sin_cos();
+                    let d = [ds[0] * cy - ds[1] * sy, ds[0] * sy + ds[1] * cy, ds[2]];
+                    let ch = base + 4 + (seq * 16 + laser) * 3;
+                    let (raw, refl) = match scene.cast(self.position_m, d, MAX_RANGE_M) {
+                        Some(h) if h.range_m >= MIN_RANGE_M => {
+                            let n = self
+                                .noise
+                                .sample(&mut self.rng)
+                                .clamp(-RANGE_NOISE_MAX_M, RANGE_NOISE_MAX_M);
+                            let r = (h.range_m + n).max(MIN_RANGE_M);
+                            self.returns += 1;
+                            (
+                                (r / DISTANCE_UNIT_M).round().min(65_535.0) as u16,
+                                h.reflectivity,
+                            )
+                        }
+                        _ => (0u16, 0u8),
+                    };
+                    out[ch..ch + 2].copy_from_slice(&raw.to_le_bytes());
+                    out[ch + 2] = refl;
+                }
+            }
+        }
+        out[1200..1204].copy_from_slice(&stamp_us.to_le_bytes());
+        out[1204] = RETURN_STRONGEST;
+        out[1205] = PRODUCT_VLP16;
+        let period = self.packet_period_us();
+        self.azimuth_deg += period * deg_per_us;
+        self.t_us += period;
+        t0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::scenario::Scenario;
+    use perception::vlp16::decode_packet;
+
+    #[test]
+    fn packets_decode_to_points_on_the_scene() {
+        let s = Scenario::parse(
+            "name='t'\ndescription='t'\nduration_s=1\n[[actor]]\nname='w'\nkind='worker'\npath=[[0, 4.0, 1.0]]\n",
+            "t",
+        )
+        .expect("s");
+        let scene = Scene::new(&s);
+        let pos = [0.0, 0.0, 1.8];
+        let mut sim = Vlp16Sim::new(pos, 0.0, 10.0, 3);
+        let mut pkt = [0u8; DATA_PACKET_LEN];
+        let (mut ground, mut worker, mut n) = (0, 0, 0);
+        // one revolution
+        for _ in 0..75 {
+            sim.next_packet(&scene, 0, &mut pkt);
+            decode_packet(&pkt, |p| {
+                n += 1;
+                let m = [p.x_m + pos[0], p.y_m + pos[1], p.z_m + pos[2]];
+                if (m[2] - scene.height([m[0], m[1]])).abs() < 0.05 {
+                    ground += 1;
+                } else if (m[0] - 4.0).abs() < 0.3 && (m[1] - 1.0).abs() < 0.3 && m[2] < 1.85 {
+                    worker += 1;
+                }
+            })
+            .expect("a valid packet");
+        }
+        // every return is on the ground or on the worker, within the noise
+        assert_eq!(ground + worker, n, "{ground} + {worker} != {n}");
+        assert!(worker > 30, "{worker} returns on the worker");
+        // 7 of the 8 downward lasers reach the ground within 100 m (−1° meets it at 103 m):
+        // 7/16 of 75·384 firings
+        assert!(n > 12_000 && n < 13_500, "{n}");
+        // 75 packets: the azimuth advanced by just under 360° (75.4 packets per turn)
+        assert!((sim.azimuth_deg - 358.3).abs() < 0.5, "{}", sim.azimuth_deg);
+    }
+}

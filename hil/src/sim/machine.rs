@@ -1,0 +1,425 @@
+//! The simulated excavator: boom, arm and bucket driven towards scripted targets at limited
+//! joint rates, the swing with a maximum rate and acceleration, the swing brake at the commanded
+//! deceleration (capped by the machine's maximum), and a digging-load model that turns the
+//! bucket's cut into cylinder pressures. Geometry and kinematics are safety-core's (the same
+//! code and machine file as the processes under test).
+
+use super::scenario::{Command, Dig, MachineScript};
+use super::scene::Scene;
+use ipc_schema::config::MachineConfig;
+use safety_core::kinematics::{JointAngles, Kinematics, KinematicsError};
+use std::f32::consts::PI;
+
+/// Largest joint rate of boom, arm and bucket, rad/s (a 0.5 t mini excavator's cylinders;
+/// ASSUMPTION, the thesis gives none).
+pub const JOINT_RATE_MAX_RAD_S: f32 = 0.8;
+/// Largest swing acceleration when not braking, rad/s² (ASSUMPTION).
+pub const SWING_ACCEL_MAX_RAD_S2: f32 = 1.0;
+/// Bucket width, m (thesis 6.5.1: 15 in).
+pub const BUCKET_WIDTH_M: f32 = 0.381;
+/// Rod-side back pressure, Pa.
+const BACK_PRESSURE_PA: f32 = 10.0e5;
+/// Holding forces of boom, arm, bucket without load, N (the links' weight; ASSUMPTION).
+const HOLD_FORCE_N: [f32; 3] = [9_000.0, 3_500.0, 1_200.0];
+/// Share of the digging force each cylinder carries (boom, arm, bucket).
+const DIG_SHARE: [f32; 3] = [0.3, 1.0, 0.8];
+
+/// How the swing is driven.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SwingDrive {
+    Rate(f32),
+    To(f32),
+}
+
+/// The machine's state as its transducers see it (before noise).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MachineNow {
+    /// Joint angles.
+    pub q: JointAngles,
+    /// Cylinder strokes, m.
+    pub stroke_m: [f32; 3],
+    /// Head and rod pressures, Pa.
+    pub head_pa: [f32; 3],
+    /// Rod pressures, Pa.
+    pub rod_pa: [f32; 3],
+    /// Swing angle, rad (any real; the encoder wraps it).
+    pub swing_rad: f32,
+    /// Swing rate, rad/s.
+    pub swing_rate_rad_s: f32,
+    /// Bucket tip, machine frame, m.
+    pub tip_m: [f32; 3],
+    /// The links as segments foot→P1→P2→tip, machine frame, m.
+    pub links_m: [[f32; 3]; 4],
+    /// Digging force on the bucket edge, N.
+    pub dig_force_n: f32,
+    /// Whether the swing brake is applied.
+    pub braking: bool,
+}
+
+/// The simulated machine.
+#[derive(Debug, Clone)]
+pub struct MachineSim {
+    kin: Kinematics,
+    cfg: MachineConfig,
+    q: [f32; 3],
+    target: [f32; 3],
+    swing_rad: f32,
+    swing_rate: f32,
+    drive: SwingDrive,
+    commands: Vec<Command>,
+    next_cmd: usize,
+    t_s: f32,
+    last: MachineNow,
+}
+
+impl MachineSim {
+    /// The machine at the script's initial pose; dig cycles are expanded into commands.
+    pub fn new(cfg: &MachineConfig, script: &MachineScript) -> Result<Self, KinematicsError> {
+        let kin = Kinematics::new(cfg)?;
+        let p = script.initial;
+        let q = [
+            p.boom_deg.to_radians(),
+            p.arm_deg.to_radians(),
+            p.bucket_deg.to_radians(),
+        ];
+        let mut commands = script.command.clone();
+        for d in &script.dig {
+            commands.extend(dig_commands(&kin, cfg, d));
+        }
+        commands.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        let mut m = Self {
+            kin,
+            cfg: *cfg,
+            q,
+            target: q,
+            swing_rad: p.swing_deg.to_radians(),
+            swing_rate: 0.0,
+            drive: SwingDrive::Rate(0.0),
+            commands,
+            next_cmd: 0,
+            t_s: 0.0,
+            last: MachineNow {
+                q: JointAngles::from_array(q),
+                stroke_m: [0.0; 3],
+                head_pa: [0.0; 3],
+                rod_pa: [0.0; 3],
+                swing_rad: 0.0,
+                swing_rate_rad_s: 0.0,
+                tip_m: [0.0; 3],
+                links_m: [[0.0; 3]; 4],
+                dig_force_n: 0.0,
+                braking: false,
+            },
+        };
+        m.last = m.observe(0.0, false);
+        Ok(m)
+    }
+
+    /// The kinematics in use.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
+    }
+
+    /// The state after the last step.
+    pub fn now(&self) -> &MachineNow {
+        &self.last
+    }
+
+    /// Advances by `dt_s`. `brake_decel` is the deceleration the ECU applies (None: released);
+    /// while braking, the swing decelerates and the other joints hold. Cuts the ground where
+    /// the bucket edge is below it.
+    pub fn step(&mut self, dt_s: f32, brake_decel: Option<f32>, scene: &mut Scene) -> &MachineNow {
+        self.t_s += dt_s;
+        while let Some(c) = self.commands.get(self.next_cmd) {
+            if c.t_s > self.t_s {
+                break;
+            }
+            for (j, v) in [c.boom_deg, c.arm_deg, c.bucket_deg]
+                .into_iter()
+                .enumerate()
+            {
+                if let Some(d) = v {
+                    self.target[j] = d.to_radians();
+                }
+            }
+            if let Some(r) = c.swing_rate_deg_s {
+                self.drive = SwingDrive::Rate(r.to_radians());
+            }
+            if let Some(a) = c.swing_to_deg {
+                self.drive = SwingDrive::To(a.to_radians());
+            }
+            self.next_cmd += 1;
+        }
+        let s = &self.cfg.safety;
+        let braking = brake_decel.is_some();
+        if let Some(decel) = brake_decel {
+            let a = decel.clamp(0.0, s.swing_decel_max_rad_s2) * dt_s;
+            self.swing_rate = if self.swing_rate.abs() <= a {
+                0.0
+            } else {
+                self.swing_rate - a * self.swing_rate.signum()
+            };
+        } else {
+            let rate_max = s.swing_rate_max_rad_s;
+            let want = match self.drive {
+                SwingDrive::Rate(r) => r.clamp(-rate_max, rate_max),
+                SwingDrive::To(a) => {
+                    let err = wrap_pi(a - self.swing_rad);
+                    let v = (2.0 * SWING_ACCEL_MAX_RAD_S2 * err.abs() * 0.9).sqrt();
+                    if err.abs() < 1e-3 {
+                        0.0
+                    } else {
+                        v.min(rate_max) * err.signum()
+                    }
+                }
+            };
+            let dv = (want - self.swing_rate).clamp(
+                -SWING_ACCEL_MAX_RAD_S2 * dt_s,
+                SWING_ACCEL_MAX_RAD_S2 * dt_s,
+            );
+            self.swing_rate += dv;
+            let lim = self.kin.limits_rad();
+            let step = JOINT_RATE_MAX_RAD_S * dt_s;
+            for ((q, target), l) in self.q.iter_mut().zip(self.target).zip(lim) {
+                let err = target.clamp(l[0], l[1]) - *q;
+                *q += err.clamp(-step, step);
+            }
+        }
+        self.swing_rad += self.swing_rate * dt_s;
+        // the bucket edge cuts where it is below the ground
+        let tip = self.tip3();
+        let ground = scene.height([tip[0], tip[1]]);
+        let mut force = 0.0;
+        if tip[2] < ground {
+            let (sn, cs) = self.swing_rad.sin_cos();
+            scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], BUCKET_WIDTH_M);
+            let resistance = scene
+                .material([tip[0], tip[1]])
+                .map_or(60_000.0, |m| m.resistance_n_m2);
+            force = resistance * BUCKET_WIDTH_M * (ground - tip[2]);
+        }
+        self.last = self.observe(force, braking);
+        &self.last
+    }
+
+    fn tip3(&self) -> [f32; 3] {
+        let pts = self.kin.points(&JointAngles::from_array(self.q));
+        self.to3(pts[2])
+    }
+
+    fn to3(&self, rh: [f32; 2]) -> [f32; 3] {
+        let (s, c) = self.swing_rad.sin_cos();
+        [
+            rh[0] * c,
+            rh[0] * s,
+            rh[1] + self.cfg.geometry.boom_foot_height_m,
+        ]
+    }
+
+    fn observe(&self, dig_force_n: f32, braking: bool) -> MachineNow {
+        let q = JointAngles::from_array(self.q);
+        let pts = self.kin.points(&q);
+        let foot = self.to3([self.cfg.geometry.boom_foot_offset_m, 0.0]);
+        let mut head = [0.0; 3];
+        let mut rod = [0.0; 3];
+        for j in 0..3 {
+            let cyl = self.cfg.cylinders.as_array()[j];
+            let f = HOLD_FORCE_N[j] + DIG_SHARE[j] * dig_force_n;
+            rod[j] = BACK_PRESSURE_PA;
+            head[j] = ((f + BACK_PRESSURE_PA * cyl.rod_area_m2) / cyl.head_area_m2)
+                .clamp(0.0, self.cfg.sensors.pressure.p_max_bar * 0.95e5);
+        }
+        MachineNow {
+            q,
+            stroke_m: self.kin.strokes_from_angles(&q),
+            head_pa: head,
+            rod_pa: rod,
+            swing_rad: self.swing_rad,
+            swing_rate_rad_s: self.swing_rate,
+            tip_m: self.to3(pts[2]),
+            links_m: [foot, self.to3(pts[0]), self.to3(pts[1]), self.to3(pts[2])],
+            dig_force_n,
+            braking,
+        }
+    }
+}
+
+/// `a` wrapped to (−π, π].
+pub fn wrap_pi(a: f32) -> f32 {
+    let r = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if r <= -PI {
+        r + 2.0 * PI
+    } else {
+        r
+    }
+}
+
+/// Joint angles (boom, arm, bucket), deg, that put the bucket tip at horizontal distance `r_m`
+/// from the swing axis and height `h_m` above the boom foot with the bucket link at absolute
+/// angle `phi_deg`; clamped to the joint limits.
+pub fn tip_ik(kin: &Kinematics, d_m: f32, r_m: f32, h_m: f32, phi_deg: f32) -> [f32; 3] {
+    let [l1, l2, l3] = kin.link_lengths_m();
+    let phi = phi_deg.to_radians();
+    let (x, y) = (r_m - l3 * phi.cos() - d_m, h_m - l3 * phi.sin());
+    let c = ((x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
+    let lim = kin.limits_rad();
+    let a = (-c.acos()).clamp(lim[1][0], lim[1][1]);
+    let b = (y.atan2(x) - (l2 * a.sin()).atan2(l1 + l2 * a.cos())).clamp(lim[0][0], lim[0][1]);
+    let k = (phi - a - b).clamp(lim[2][0], lim[2][1]);
+    [b.to_degrees(), a.to_degrees(), k.to_degrees()]
+}
+
+/// A dig cycle as operator commands (15 s): swing to the site and reach out, penetrate to the
+/// depth, drag towards the machine, curl and lift, swing to the dump side, dump, swing back.
+pub fn dig_commands(kin: &Kinematics, cfg: &MachineConfig, d: &Dig) -> Vec<Command> {
+    let foot_h = cfg.geometry.boom_foot_height_m;
+    let off = cfg.geometry.boom_foot_offset_m;
+    let ground_h = -foot_h; // flat ground at the dig site, relative to the boom foot
+    let (r_far, r_near) = (2.1f32, 1.4f32);
+    let pose = |t: f32, r: f32, h: f32, phi: f32| {
+        let [b, a, k] = tip_ik(kin, off, r, h, phi);
+        Command {
+            t_s: t,
+            swing_rate_deg_s: None,
+            swing_to_deg: None,
+            boom_deg: Some(b),
+            arm_deg: Some(a),
+            bucket_deg: Some(k),
+        }
+    };
+    let t = d.t_s;
+    let mut v = vec![Command {
+        swing_to_deg: Some(d.swing_deg),
+        ..pose(t, r_far, ground_h + 0.4, -80.0)
+    }];
+    v.push(pose(t + 3.0, r_far, ground_h - d.depth_m, -80.0));
+    let n = 12;
+    for i in 1..=n {
+        let f = i as f32 / n as f32;
+        v.push(pose(
+            t + 4.0 + 3.0 * f,
+            r_far + (r_near - r_far) * f,
+            ground_h - d.depth_m,
+            -80.0 - 40.0 * f,
+        ));
+    }
+    v.push(pose(t + 7.5, r_near + 0.2, ground_h + 0.7, -170.0));
+    v.push(Command {
+        t_s: t + 8.5,
+        swing_to_deg: Some(d.dump_deg),
+        ..Default::default()
+    });
+    v.push(Command {
+        t_s: t + 11.0,
+        bucket_deg: Some(-15.0),
+        ..Default::default()
+    });
+    v.push(Command {
+        swing_to_deg: Some(d.swing_deg),
+        ..pose(t + 12.0, r_far, ground_h + 0.4, -80.0)
+    });
+    v
+}
+
+impl Default for Command {
+    fn default() -> Self {
+        Self {
+            t_s: 0.0,
+            swing_rate_deg_s: None,
+            swing_to_deg: None,
+            boom_deg: None,
+            arm_deg: None,
+            bucket_deg: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::scenario::Scenario;
+
+    fn cfg() -> MachineConfig {
+        MachineConfig::thesis_default().expect("cfg")
+    }
+
+    #[test]
+    fn ik_reaches_the_tip_it_is_asked_for() {
+        let c = cfg();
+        let kin = Kinematics::new(&c).expect("kin");
+        let off = c.geometry.boom_foot_offset_m;
+        for (r, h, phi) in [(2.1, -0.8, -80.0), (1.5, -0.7, -120.0), (1.8, 0.0, -100.0)] {
+            let q = tip_ik(&kin, off, r, h, phi);
+            let p = kin.points(&JointAngles::from_array(q.map(f32::to_radians)));
+            assert!(
+                (p[2][0] - r).abs() < 0.01 && (p[2][1] - h).abs() < 0.01,
+                "{q:?} {p:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_brake_stops_the_swing_at_the_deceleration() {
+        let c = cfg();
+        let s = Scenario::parse(
+            "name='t'\ndescription='t'\nduration_s=5\n[[machine.command]]\nt_s=0\nswing_rate_deg_s=40\n",
+            "t",
+        )
+        .expect("scenario");
+        let mut m = MachineSim::new(&c, &s.machine).expect("machine");
+        let mut scene = Scene::new(&s);
+        for _ in 0..300 {
+            m.step(0.01, None, &mut scene);
+        }
+        let w0 = m.now().swing_rate_rad_s;
+        assert!((w0 - c.safety.swing_rate_max_rad_s.min(40f32.to_radians())).abs() < 1e-3);
+        let mut steps = 0;
+        while m.now().swing_rate_rad_s > 0.0 {
+            m.step(0.01, Some(c.safety.swing_decel_max_rad_s2), &mut scene);
+            steps += 1;
+        }
+        let expect = w0 / c.safety.swing_decel_max_rad_s2 / 0.01;
+        assert!((steps as f32 - expect).abs() <= 1.5, "{steps} vs {expect}");
+        // a deceleration above the machine's maximum is capped
+        let mut m2 = MachineSim::new(&c, &s.machine).expect("machine");
+        for _ in 0..300 {
+            m2.step(0.01, None, &mut scene);
+        }
+        m2.step(0.01, Some(100.0), &mut scene);
+        assert!(m2.now().swing_rate_rad_s > 0.0);
+    }
+
+    #[test]
+    fn a_dig_cycle_cuts_the_ground_and_loads_the_cylinders() {
+        let c = cfg();
+        let s = Scenario::parse(
+            "name='t'\ndescription='t'\nduration_s=15\n[[machine.dig]]\nt_s=0\nswing_deg=0\ndepth_m=0.15\n",
+            "t",
+        )
+        .expect("scenario");
+        let mut m = MachineSim::new(&c, &s.machine).expect("machine");
+        let mut scene = Scene::new(&s);
+        let mut max_force = 0.0f32;
+        let mut min_tip = f32::MAX;
+        let idle_head = m.now().head_pa[2];
+        let mut max_head = 0.0f32;
+        for _ in 0..1500 {
+            let n = m.step(0.01, None, &mut scene);
+            max_force = max_force.max(n.dig_force_n);
+            min_tip = min_tip.min(n.tip_m[2]);
+            max_head = max_head.max(n.head_pa[2]);
+        }
+        assert!(min_tip < -0.1 && min_tip > -0.2, "tip went to {min_tip}");
+        let v = scene.cut_m3();
+        // a 0.381 m wide, ≈0.7 m long, ≈0.15 m deep trench
+        assert!(v > 0.01 && v < 0.08, "cut {v} m³");
+        assert!(max_force > 1000.0);
+        assert!(max_head > idle_head * 1.2, "{max_head} vs {idle_head}");
+        // and it swung to the dump side and back
+        assert!(
+            wrap_pi(m.now().swing_rad).abs() < 0.05,
+            "{}",
+            m.now().swing_rad
+        );
+    }
+}

@@ -1,0 +1,548 @@
+//! Scenario files: the site (ground, features, material patches), the workers and vehicles on
+//! their scripted paths, the machine's script (joint targets, swing rates, dig cycles) and what
+//! the run must show. Shipped scenarios live in `hil/scenarios/*.toml`, one per thesis test.
+
+use serde::Deserialize;
+use std::path::Path;
+
+/// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
+pub const BUILTIN: [(&str, &str); 7] = [
+    (
+        "single-object",
+        include_str!("../../scenarios/single-object.toml"),
+    ),
+    (
+        "multi-object",
+        include_str!("../../scenarios/multi-object.toml"),
+    ),
+    ("no-hazard", include_str!("../../scenarios/no-hazard.toml")),
+    (
+        "digs-uniform",
+        include_str!("../../scenarios/digs-uniform.toml"),
+    ),
+    (
+        "digs-varied",
+        include_str!("../../scenarios/digs-varied.toml"),
+    ),
+    ("occlusion", include_str!("../../scenarios/occlusion.toml")),
+    ("materials", include_str!("../../scenarios/materials.toml")),
+];
+
+/// The scenario `hil run` runs without `--scenario` (the thesis' multiple-objects test).
+pub const DEFAULT: &str = "multi-object";
+
+/// Why a scenario could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not a shipped name and not a readable file.
+    #[error("scenario {0:?} is neither a shipped scenario ({names}) nor a readable file: {1}", names = builtin_names())]
+    NotFound(String, std::io::Error),
+    /// TOML syntax or an unknown key.
+    #[error("scenario {origin}: {source}")]
+    Parse {
+        /// File or name.
+        origin: String,
+        /// The parser's message (line and column).
+        source: Box<toml::de::Error>,
+    },
+    /// A value out of range.
+    #[error("scenario {origin}: {field} = {value}: {why}")]
+    Invalid {
+        /// File or name.
+        origin: String,
+        /// Which key.
+        field: String,
+        /// The value given.
+        value: String,
+        /// What is expected.
+        why: &'static str,
+    },
+}
+
+fn builtin_names() -> String {
+    BUILTIN
+        .iter()
+        .map(|(n, _)| *n)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// One scenario.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name (the file's stem for shipped ones).
+    pub name: String,
+    /// What it reproduces (thesis section and figure).
+    pub description: String,
+    /// Default run length, s (`hil run --duration` overrides).
+    pub duration_s: f64,
+    /// Seed of every random draw (sensor noise), for repeatable runs.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// The ground.
+    #[serde(default)]
+    pub ground: Ground,
+    /// Material patches on the ground (reflectivity and digging resistance).
+    #[serde(default)]
+    pub material: Vec<Material>,
+    /// Workers and vehicles.
+    #[serde(default)]
+    pub actor: Vec<Actor>,
+    /// The machine's script.
+    #[serde(default)]
+    pub machine: MachineScript,
+    /// What the run must show.
+    #[serde(default)]
+    pub expect: Expect,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// Base plane `z = height + slope·(x, y)` plus features.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Ground {
+    /// Height at the swing axis, m (machine frame: 0 is the ground the machine stands on).
+    #[serde(default)]
+    pub height_m: f32,
+    /// dz/dx, dz/dy.
+    #[serde(default)]
+    pub slope: [f32; 2],
+    /// LiDAR reflectivity of bare ground, 0..255.
+    #[serde(default = "default_ground_reflectivity")]
+    pub reflectivity: u8,
+    /// Pits and piles.
+    #[serde(default)]
+    pub feature: Vec<Feature>,
+}
+
+fn default_ground_reflectivity() -> u8 {
+    20
+}
+
+impl Default for Ground {
+    fn default() -> Self {
+        Self {
+            height_m: 0.0,
+            slope: [0.0, 0.0],
+            reflectivity: default_ground_reflectivity(),
+            feature: Vec::new(),
+        }
+    }
+}
+
+/// Kind of ground feature.
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeatureKind {
+    /// A depression with a cosine profile.
+    Pit,
+    /// A cone of loose material.
+    Pile,
+}
+
+/// A pit or a pile: round footprint, height offset `±amplitude·profile(r/radius)`.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Feature {
+    /// Pit or pile.
+    pub kind: FeatureKind,
+    /// Centre, machine frame, m.
+    pub center_m: [f32; 2],
+    /// Footprint radius, m.
+    pub radius_m: f32,
+    /// Depth (pit) or height (pile), m.
+    pub amplitude_m: f32,
+}
+
+/// A rectangular patch of one material.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Name (sand, gravel, clay, …).
+    pub name: String,
+    /// Patch centre, m.
+    pub center_m: [f32; 2],
+    /// Half sizes along x and y, m.
+    pub half_size_m: [f32; 2],
+    /// LiDAR reflectivity, 0..255.
+    pub reflectivity: u8,
+    /// Digging resistance: force on the bucket edge per metre of edge and metre of depth, N/m².
+    pub resistance_n_m2: f32,
+}
+
+/// Worker or vehicle.
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorKind {
+    /// 0.5 × 0.5 × 1.8 m.
+    Worker,
+    /// 2 × 4 × 2 m (width × length × height).
+    Vehicle,
+}
+
+impl ActorKind {
+    /// Default size (length along the heading, width, height), m.
+    pub fn size_m(self) -> [f32; 3] {
+        match self {
+            Self::Worker => [0.5, 0.5, 1.8],
+            Self::Vehicle => [4.0, 2.0, 2.0],
+        }
+    }
+}
+
+/// An object on a piecewise-linear path.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Actor {
+    /// Name for the report.
+    pub name: String,
+    /// Worker or vehicle.
+    pub kind: ActorKind,
+    /// Size override (length, width, height), m.
+    #[serde(default)]
+    pub size_m: Option<[f32; 3]>,
+    /// Waypoints `[t_s, x_m, y_m]`, in time order; before the first and after the last the actor
+    /// stands still.
+    pub path: Vec<[f32; 3]>,
+    /// Heading when standing still, deg (otherwise the direction of travel).
+    #[serde(default)]
+    pub heading_deg: f32,
+    /// LiDAR reflectivity, 0..255.
+    #[serde(default = "default_actor_reflectivity")]
+    pub reflectivity: u8,
+}
+
+fn default_actor_reflectivity() -> u8 {
+    60
+}
+
+/// Joint angles, deg.
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    /// Boom from the horizontal.
+    pub boom_deg: f32,
+    /// Arm relative to the boom.
+    pub arm_deg: f32,
+    /// Bucket relative to the arm.
+    pub bucket_deg: f32,
+    /// Swing angle.
+    pub swing_deg: f32,
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Self {
+            boom_deg: 20.0,
+            arm_deg: -100.0,
+            bucket_deg: -90.0,
+            swing_deg: 0.0,
+        }
+    }
+}
+
+/// One command of the operator-like script, effective from `t_s`.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Command {
+    /// Start time, s.
+    pub t_s: f32,
+    /// Swing rate demanded, deg/s (held until the next command that sets it).
+    #[serde(default)]
+    pub swing_rate_deg_s: Option<f32>,
+    /// Swing target, deg (the swing goes there at the maximum rate and stops).
+    #[serde(default)]
+    pub swing_to_deg: Option<f32>,
+    /// Boom target, deg.
+    #[serde(default)]
+    pub boom_deg: Option<f32>,
+    /// Arm target, deg.
+    #[serde(default)]
+    pub arm_deg: Option<f32>,
+    /// Bucket target, deg.
+    #[serde(default)]
+    pub bucket_deg: Option<f32>,
+}
+
+/// A dig cycle: swing to the dig site, lower, drag the bucket through the ground to the
+/// depth, curl, raise, swing to the dump side, dump, swing back.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Dig {
+    /// Start time, s.
+    pub t_s: f32,
+    /// Bearing of the dig site, deg.
+    pub swing_deg: f32,
+    /// Cut depth below the current ground, m.
+    pub depth_m: f32,
+    /// Bearing of the dump site, deg.
+    #[serde(default = "default_dump_deg")]
+    pub dump_deg: f32,
+}
+
+fn default_dump_deg() -> f32 {
+    90.0
+}
+
+/// The machine's script.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct MachineScript {
+    /// Pose at t = 0.
+    #[serde(default)]
+    pub initial: Pose,
+    /// Operator commands in time order.
+    #[serde(default)]
+    pub command: Vec<Command>,
+    /// Dig cycles in time order.
+    #[serde(default)]
+    pub dig: Vec<Dig>,
+}
+
+/// Whether a run must, must not, or may show EMERGENCY.
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Emergency {
+    /// An EMERGENCY brake frame before any contact.
+    Required,
+    /// Not one EMERGENCY frame (false alarms are counted).
+    Forbidden,
+    /// No verdict on it.
+    #[default]
+    Any,
+}
+
+/// What the run must show.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    /// EMERGENCY verdict.
+    #[serde(default)]
+    pub emergency: Emergency,
+    /// Actors whose approach must be braked for (by name); empty: any.
+    #[serde(default)]
+    pub hazard_actors: Vec<String>,
+}
+
+impl Scenario {
+    /// A shipped scenario by name, or a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::parse(text, name_or_path);
+        }
+        let text = std::fs::read_to_string(Path::new(name_or_path))
+            .map_err(|e| ScenarioError::NotFound(name_or_path.into(), e))?;
+        Self::parse(&text, name_or_path)
+    }
+
+    /// Parses and validates.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        let s: Self = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            origin: origin.into(),
+            source: Box::new(e),
+        })?;
+        s.validate(origin)?;
+        Ok(s)
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let bad = |field: String, value: String, why| {
+            Err(ScenarioError::Invalid {
+                origin: origin.into(),
+                field,
+                value,
+                why,
+            })
+        };
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0) {
+            return bad(
+                "duration_s".into(),
+                self.duration_s.to_string(),
+                "must be in (0, 3600] s",
+            );
+        }
+        let g = &self.ground;
+        if !g.height_m.is_finite() || g.slope.iter().any(|s| !s.is_finite() || s.abs() > 1.0) {
+            return bad(
+                "ground".into(),
+                format!("{g:?}"),
+                "height must be finite and |slope| ≤ 1",
+            );
+        }
+        for (i, f) in g.feature.iter().enumerate() {
+            let radius_ok = f.radius_m > 0.1 && f.radius_m < 50.0;
+            let amplitude_ok = f.amplitude_m >= 0.0 && f.amplitude_m < 5.0;
+            if !radius_ok || !amplitude_ok || f.center_m.iter().any(|c| !c.is_finite())
+            {
+                return bad(
+                    format!("ground.feature[{i}]"),
+                    format!("{f:?}"),
+                    "radius in (0.1, 50) m, amplitude in [0, 5) m, finite centre",
+                );
+            }
+        }
+        for (i, m) in self.material.iter().enumerate() {
+            if m.half_size_m.iter().any(|h| !(*h > 0.0 && h.is_finite()))
+                || !(m.resistance_n_m2 >= 0.0 && m.resistance_n_m2.is_finite())
+            {
+                return bad(
+                    format!("material[{i}] ({})", m.name),
+                    format!("{m:?}"),
+                    "half sizes > 0, resistance ≥ 0",
+                );
+            }
+        }
+        for (i, a) in self.actor.iter().enumerate() {
+            if a.path.is_empty() {
+                return bad(
+                    format!("actor[{i}] ({}).path", a.name),
+                    "[]".into(),
+                    "needs at least one waypoint [t_s, x_m, y_m]",
+                );
+            }
+            if a.path.iter().flatten().any(|v| !v.is_finite())
+                || a.path.windows(2).any(|w| w[1][0] < w[0][0])
+            {
+                return bad(
+                    format!("actor[{i}] ({}).path", a.name),
+                    format!("{:?}", a.path),
+                    "waypoints must be finite and in time order",
+                );
+            }
+            if let Some(sz) = a.size_m {
+                if sz.iter().any(|v| !(*v > 0.05 && *v < 20.0)) {
+                    return bad(
+                        format!("actor[{i}] ({}).size_m", a.name),
+                        format!("{sz:?}"),
+                        "each side in (0.05, 20) m",
+                    );
+                }
+            }
+        }
+        let m = &self.machine;
+        if m.command.windows(2).any(|w| w[1].t_s < w[0].t_s)
+            || m.dig.windows(2).any(|w| w[1].t_s < w[0].t_s)
+        {
+            return bad(
+                "machine".into(),
+                "commands/digs".into(),
+                "commands and digs must be in time order",
+            );
+        }
+        for (i, d) in m.dig.iter().enumerate() {
+            if !(d.depth_m > 0.0 && d.depth_m <= 0.5) {
+                return bad(
+                    format!("machine.dig[{i}].depth_m"),
+                    d.depth_m.to_string(),
+                    "must be in (0, 0.5] m",
+                );
+            }
+        }
+        for name in &self.expect.hazard_actors {
+            if !self.actor.iter().any(|a| &a.name == name) {
+                return bad(
+                    "expect.hazard_actors".into(),
+                    name.clone(),
+                    "names no actor of this scenario",
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Actor {
+    /// Size (length, width, height), m.
+    pub fn size(&self) -> [f32; 3] {
+        self.size_m.unwrap_or_else(|| self.kind.size_m())
+    }
+
+    /// Position `[x, y]` and heading (rad) at `t_s`, and velocity `[vx, vy]`.
+    pub fn at(&self, t_s: f32) -> ([f32; 2], f32, [f32; 2]) {
+        let p = &self.path;
+        let still = self.heading_deg.to_radians();
+        let first = p[0];
+        if t_s <= first[0] || p.len() == 1 {
+            return ([first[1], first[2]], still, [0.0, 0.0]);
+        }
+        for w in p.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if t_s <= b[0] {
+                let dt = b[0] - a[0];
+                if dt <= 0.0 {
+                    return ([b[1], b[2]], still, [0.0, 0.0]);
+                }
+                let f = (t_s - a[0]) / dt;
+                let v = [(b[1] - a[1]) / dt, (b[2] - a[2]) / dt];
+                let heading = if v[0] == 0.0 && v[1] == 0.0 {
+                    still
+                } else {
+                    v[1].atan2(v[0])
+                };
+                return (
+                    [a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])],
+                    heading,
+                    v,
+                );
+            }
+        }
+        let last = p[p.len() - 1];
+        ([last[1], last[2]], still, [0.0, 0.0])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_scenario_parses_and_validates() {
+        for (name, _) in BUILTIN {
+            let s = Scenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(s.name, name);
+        }
+        assert!(BUILTIN.iter().any(|(n, _)| *n == DEFAULT));
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = Scenario::parse(
+            "name='x'\ndescription='d'\nduration_s=5\n[[actor]]\nname='w'\nkind='worker'\npath=[]\n",
+            "t",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("actor[0] (w).path"), "{e}");
+        let e = Scenario::parse("name='x'\ndescription='d'\nduration_s=5\nbogus=1\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bogus"), "{e}");
+        let e = Scenario::load("no-such-scenario").unwrap_err().to_string();
+        assert!(e.contains("multi-object"), "{e}");
+    }
+
+    #[test]
+    fn actors_follow_their_paths() {
+        let a = Actor {
+            name: "w".into(),
+            kind: ActorKind::Worker,
+            size_m: None,
+            path: vec![[1.0, 0.0, 0.0], [3.0, 2.0, 0.0]],
+            heading_deg: 90.0,
+            reflectivity: 60,
+        };
+        assert_eq!(a.at(0.0).0, [0.0, 0.0]);
+        let (p, h, v) = a.at(2.0);
+        assert_eq!(p, [1.0, 0.0]);
+        assert_eq!(h, 0.0);
+        assert_eq!(v, [1.0, 0.0]);
+        let (p, h, v) = a.at(9.0);
+        assert_eq!(p, [2.0, 0.0]);
+        assert!((h - 90f32.to_radians()).abs() < 1e-6);
+        assert_eq!(v, [0.0, 0.0]);
+    }
+}

@@ -1,0 +1,473 @@
+//! The simulated site: ground (base plane, pits and piles, and the cut the bucket makes),
+//! material patches, workers and vehicles as oriented boxes, and ray casting against all of it
+//! (machine frame: origin on the swing axis at ground level, x forward, z up).
+//!
+//! Ray casting is analytic where it can be (the base plane, the boxes) and marches in 4 cm steps,
+//! refined by bisection, only over the parts of a ray that cross a pit, a pile or the dug area, so
+//! that a full VLP-16 revolution (≈ 29,000 rays) costs a few milliseconds.
+//! The machine itself is not in the scene: perception's self-masking is tested on its own.
+
+use super::scenario::{Actor, FeatureKind, Ground, Material, Scenario};
+
+/// Cell size of the dug-ground grid, m.
+pub const DIG_CELL_M: f32 = 0.05;
+/// Half size of the square dug-ground grid around the swing axis, m.
+pub const DIG_HALF_M: f32 = 5.0;
+const DIG_N: usize = (2.0 * DIG_HALF_M / DIG_CELL_M) as usize;
+const MARCH_STEP_M: f32 = 0.04;
+
+/// What a ray hit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Distance along the (unit) ray, m.
+    pub range_m: f32,
+    /// LiDAR reflectivity, 0..255.
+    pub reflectivity: u8,
+    /// Index of the actor hit, or `None` for the ground.
+    pub actor: Option<usize>,
+}
+
+/// An actor's box at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxNow {
+    /// Centre of the footprint, m.
+    pub center_m: [f32; 2],
+    /// Bottom height, m.
+    pub z0_m: f32,
+    /// Heading, rad.
+    pub heading_rad: f32,
+    /// Half length, half width, height, m.
+    pub half_m: [f32; 3],
+    /// Velocity, m/s.
+    pub vel_m_s: [f32; 2],
+}
+
+impl BoxNow {
+    /// The footprint's four corners, m.
+    pub fn corners(&self) -> [[f32; 2]; 4] {
+        let (s, c) = self.heading_rad.sin_cos();
+        let [hl, hw, _] = self.half_m;
+        [[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]].map(|[a, b]| {
+            [
+                self.center_m[0] + a * c - b * s,
+                self.center_m[1] + a * s + b * c,
+            ]
+        })
+    }
+
+    /// Horizontal distance from a point to the footprint (0 inside), m.
+    pub fn distance_xy(&self, p: [f32; 2]) -> f32 {
+        let (s, c) = self.heading_rad.sin_cos();
+        let (dx, dy) = (p[0] - self.center_m[0], p[1] - self.center_m[1]);
+        let (lx, ly) = (dx * c + dy * s, -dx * s + dy * c);
+        let ex = (lx.abs() - self.half_m[0]).max(0.0);
+        let ey = (ly.abs() - self.half_m[1]).max(0.0);
+        (ex * ex + ey * ey).sqrt()
+    }
+}
+
+/// The site at one instant, plus the ground the bucket has cut so far.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    ground: Ground,
+    materials: Vec<Material>,
+    actors: Vec<Actor>,
+    /// Boxes at the current time.
+    boxes: Vec<BoxNow>,
+    /// Dug depth per cell (≥ 0), m, row-major from (−half, −half).
+    dug_m: Vec<f32>,
+    /// Bounding box of dug cells `[x0, y0, x1, y1]`, m.
+    dug_bounds: Option<[f32; 4]>,
+    /// Volume removed so far, m³.
+    cut_m3: f64,
+}
+
+impl Scene {
+    /// The scenario's site at t = 0.
+    pub fn new(s: &Scenario) -> Self {
+        let mut scene = Self {
+            ground: s.ground.clone(),
+            materials: s.material.clone(),
+            actors: s.actor.clone(),
+            boxes: Vec::new(),
+            dug_m: vec![0.0; DIG_N * DIG_N],
+            dug_bounds: None,
+            cut_m3: 0.0,
+        };
+        scene.set_time(0.0);
+        scene
+    }
+
+    /// Moves the actors to time `t_s`.
+    pub fn set_time(&mut self, t_s: f32) {
+        self.boxes.clear();
+        for a in &self.actors {
+            let (c, h, v) = a.at(t_s);
+            let [l, w, ht] = a.size();
+            let z0 = self.base_height(c);
+            self.boxes.push(BoxNow {
+                center_m: c,
+                z0_m: z0,
+                heading_rad: h,
+                half_m: [l / 2.0, w / 2.0, ht],
+                vel_m_s: v,
+            });
+        }
+    }
+
+    /// The actors' boxes now.
+    pub fn boxes(&self) -> &[BoxNow] {
+        &self.boxes
+    }
+
+    /// Names of the actors, in box order.
+    pub fn actor_names(&self) -> impl Iterator<Item = &str> {
+        self.actors.iter().map(|a| a.name.as_str())
+    }
+
+    fn base_height(&self, p: [f32; 2]) -> f32 {
+        self.ground.height_m + self.ground.slope[0] * p[0] + self.ground.slope[1] * p[1]
+    }
+
+    fn feature_offset(&self, p: [f32; 2]) -> f32 {
+        let mut off = 0.0;
+        for f in &self.ground.feature {
+            let r = ((p[0] - f.center_m[0]).powi(2) + (p[1] - f.center_m[1]).powi(2)).sqrt();
+            if r < f.radius_m {
+                let u = r / f.radius_m;
+                off += match f.kind {
+                    FeatureKind::Pit => {
+                        -f.amplitude_m * 0.5 * (1.0 + (std::f32::consts::PI * u).cos())
+                    }
+                    FeatureKind::Pile => f.amplitude_m * (1.0 - u),
+                };
+            }
+        }
+        off
+    }
+
+    fn cell(p: [f32; 2]) -> Option<usize> {
+        let i = ((p[0] + DIG_HALF_M) / DIG_CELL_M).floor();
+        let j = ((p[1] + DIG_HALF_M) / DIG_CELL_M).floor();
+        if i >= 0.0 && j >= 0.0 && (i as usize) < DIG_N && (j as usize) < DIG_N {
+            Some(j as usize * DIG_N + i as usize)
+        } else {
+            None
+        }
+    }
+
+    /// Ground height before any digging, m.
+    pub fn undug_height(&self, p: [f32; 2]) -> f32 {
+        self.base_height(p) + self.feature_offset(p)
+    }
+
+    /// Ground height now, m.
+    pub fn height(&self, p: [f32; 2]) -> f32 {
+        let dug = Self::cell(p).map_or(0.0, |k| self.dug_m[k]);
+        self.undug_height(p) - dug
+    }
+
+    /// Material at a ground point (the last patch listed wins), if any.
+    pub fn material(&self, p: [f32; 2]) -> Option<&Material> {
+        self.materials.iter().rev().find(|m| {
+            (p[0] - m.center_m[0]).abs() <= m.half_size_m[0]
+                && (p[1] - m.center_m[1]).abs() <= m.half_size_m[1]
+        })
+    }
+
+    /// Volume removed so far, m³ (the ground truth of the excavation volume).
+    pub fn cut_m3(&self) -> f64 {
+        self.cut_m3
+    }
+
+    /// The bucket's cutting edge at `edge` (centre, m, and height `z_m`) across the direction
+    /// `across` (unit, horizontal), `width_m` wide: lowers every cell under the edge to `z_m`.
+    /// Returns the volume removed by this cut, m³.
+    pub fn cut(&mut self, edge: [f32; 2], z_m: f32, across: [f32; 2], width_m: f32) -> f64 {
+        let n = (width_m / (DIG_CELL_M * 0.5)).ceil().max(1.0) as i32;
+        let mut removed = 0.0f64;
+        for k in 0..=n {
+            let s = -width_m / 2.0 + width_m * k as f32 / n as f32;
+            let p = [edge[0] + across[0] * s, edge[1] + across[1] * s];
+            let Some(idx) = Self::cell(p) else { continue };
+            // the cell's centre, so that every point of the cell sees the same cut
+            let cx = (idx % DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
+            let cy = (idx / DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
+            let undug = self.undug_height([cx, cy]);
+            let want = (undug - z_m).max(0.0);
+            if want > self.dug_m[idx] {
+                removed += f64::from(want - self.dug_m[idx]) * f64::from(DIG_CELL_M * DIG_CELL_M);
+                self.dug_m[idx] = want;
+                let (x0, y0) = (cx - DIG_CELL_M, cy - DIG_CELL_M);
+                let (x1, y1) = (cx + DIG_CELL_M, cy + DIG_CELL_M);
+                self.dug_bounds = Some(match self.dug_bounds {
+                    None => [x0, y0, x1, y1],
+                    Some(b) => [b[0].min(x0), b[1].min(y0), b[2].max(x1), b[3].max(y1)],
+                });
+            }
+        }
+        self.cut_m3 += removed;
+        removed
+    }
+
+    /// Casts a ray from `o` along the unit vector `d` up to `max_m`.
+    pub fn cast(&self, o: [f32; 3], d: [f32; 3], max_m: f32) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        let mut tmax = max_m;
+        for (k, b) in self.boxes.iter().enumerate() {
+            if let Some(t) = ray_box(o, d, b) {
+                if t < tmax {
+                    tmax = t;
+                    best = Some(Hit {
+                        range_m: t,
+                        reflectivity: self.actors[k].reflectivity,
+                        actor: Some(k),
+                    });
+                }
+            }
+        }
+        if let Some(t) = self.cast_ground(o, d, tmax) {
+            let p = [o[0] + d[0] * t, o[1] + d[1] * t];
+            best = Some(Hit {
+                range_m: t,
+                reflectivity: self
+                    .material(p)
+                    .map_or(self.ground.reflectivity, |m| m.reflectivity),
+                actor: None,
+            });
+        }
+        best
+    }
+
+    /// Regions `[x0, y0, x1, y1]` where the ground departs from the base plane.
+    fn bumps(&self) -> impl Iterator<Item = [f32; 4]> + '_ {
+        self.ground
+            .feature
+            .iter()
+            .map(|f| {
+                [
+                    f.center_m[0] - f.radius_m,
+                    f.center_m[1] - f.radius_m,
+                    f.center_m[0] + f.radius_m,
+                    f.center_m[1] + f.radius_m,
+                ]
+            })
+            .chain(self.dug_bounds)
+    }
+
+    fn cast_ground(&self, o: [f32; 3], d: [f32; 3], tmax: f32) -> Option<f32> {
+        let above = |t: f32| {
+            let p = [o[0] + d[0] * t, o[1] + d[1] * t];
+            o[2] + d[2] * t - self.height(p)
+        };
+        let mut best: Option<f32> = None;
+        let mut in_bump_at_plane = false;
+        // the base plane, analytically
+        let g = &self.ground;
+        let denom = d[2] - g.slope[0] * d[0] - g.slope[1] * d[1];
+        let plane_t = if denom < -1e-6 {
+            let t = (g.height_m + g.slope[0] * o[0] + g.slope[1] * o[1] - o[2]) / denom;
+            (t > 0.0 && t < tmax).then_some(t)
+        } else {
+            None
+        };
+        let mut limit = tmax;
+        for r in self.bumps() {
+            let Some((t0, t1)) = slab_xy(o, d, r, limit) else {
+                continue;
+            };
+            if let Some(pt) = plane_t {
+                let p = [o[0] + d[0] * pt, o[1] + d[1] * pt];
+                if p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3] {
+                    in_bump_at_plane = true;
+                }
+            }
+            if let Some(t) = march(&above, t0, t1) {
+                if t < limit {
+                    limit = t;
+                    best = Some(t);
+                }
+            }
+        }
+        if !in_bump_at_plane {
+            if let Some(pt) = plane_t {
+                if best.is_none_or(|b| pt < b) {
+                    best = Some(pt);
+                }
+            }
+        }
+        best
+    }
+}
+
+/// First zero crossing (above → below) of `f` over `[t0, t1]`, refined by bisection.
+fn march(f: &impl Fn(f32) -> f32, t0: f32, t1: f32) -> Option<f32> {
+    let mut a = t0;
+    let mut fa = f(a);
+    if fa <= 0.0 {
+        return (t0 > 0.0).then_some(t0);
+    }
+    while a < t1 {
+        let b = (a + MARCH_STEP_M).min(t1);
+        let fb = f(b);
+        if fb <= 0.0 {
+            let (mut lo, mut hi) = (a, b);
+            for _ in 0..10 {
+                let m = 0.5 * (lo + hi);
+                if f(m) > 0.0 {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            return Some(0.5 * (lo + hi));
+        }
+        a = b;
+        fa = fb;
+    }
+    let _ = fa;
+    None
+}
+
+/// The ray's parameter interval inside the vertical prism over `r` = `[x0, y0, x1, y1]`.
+fn slab_xy(o: [f32; 3], d: [f32; 3], r: [f32; 4], tmax: f32) -> Option<(f32, f32)> {
+    let (mut t0, mut t1) = (0.0f32, tmax);
+    for (k, (lo, hi)) in [(r[0], r[2]), (r[1], r[3])].into_iter().enumerate() {
+        if d[k].abs() < 1e-9 {
+            if o[k] < lo || o[k] > hi {
+                return None;
+            }
+        } else {
+            let (a, b) = ((lo - o[k]) / d[k], (hi - o[k]) / d[k]);
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
+}
+
+/// Ray against an oriented box (slabs in the box frame); the entry distance.
+fn ray_box(o: [f32; 3], d: [f32; 3], b: &BoxNow) -> Option<f32> {
+    let (s, c) = b.heading_rad.sin_cos();
+    let (ox, oy) = (o[0] - b.center_m[0], o[1] - b.center_m[1]);
+    let lo = [ox * c + oy * s, -ox * s + oy * c, o[2] - b.z0_m];
+    let ld = [d[0] * c + d[1] * s, -d[0] * s + d[1] * c, d[2]];
+    let bounds = [
+        (-b.half_m[0], b.half_m[0]),
+        (-b.half_m[1], b.half_m[1]),
+        (0.0, b.half_m[2]),
+    ];
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for k in 0..3 {
+        let (lo_b, hi_b) = bounds[k];
+        if ld[k].abs() < 1e-9 {
+            if lo[k] < lo_b || lo[k] > hi_b {
+                return None;
+            }
+        } else {
+            let (a, bb) = ((lo_b - lo[k]) / ld[k], (hi_b - lo[k]) / ld[k]);
+            t0 = t0.max(a.min(bb));
+            t1 = t1.min(a.max(bb));
+        }
+    }
+    (t0 <= t1 && t0 > 0.0).then_some(t0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::scenario::{ActorKind, Feature};
+
+    fn scenario(ground: Ground, actors: Vec<Actor>) -> Scenario {
+        Scenario {
+            name: "t".into(),
+            description: "t".into(),
+            duration_s: 1.0,
+            seed: 1,
+            ground,
+            material: vec![],
+            actor: actors,
+            machine: Default::default(),
+            expect: Default::default(),
+        }
+    }
+
+    fn down(elev_deg: f32, az_deg: f32) -> [f32; 3] {
+        let (e, a) = (elev_deg.to_radians(), az_deg.to_radians());
+        [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()]
+    }
+
+    #[test]
+    fn flat_ground_range_is_height_over_sine() {
+        let s = Scene::new(&scenario(Ground::default(), vec![]));
+        let h = s
+            .cast([0.0, 0.0, 1.8], down(-15.0, 30.0), 100.0)
+            .expect("hit");
+        assert!(
+            (h.range_m - 1.8 / 15f32.to_radians().sin()).abs() < 1e-4,
+            "{h:?}"
+        );
+        assert!(s.cast([0.0, 0.0, 1.8], down(5.0, 0.0), 100.0).is_none());
+    }
+
+    #[test]
+    fn a_pit_is_deeper_and_a_pile_is_nearer() {
+        let mut g = Ground::default();
+        g.feature.push(Feature {
+            kind: FeatureKind::Pit,
+            center_m: [5.0, 0.0],
+            radius_m: 1.5,
+            amplitude_m: 0.5,
+        });
+        g.feature.push(Feature {
+            kind: FeatureKind::Pile,
+            center_m: [-5.0, 0.0],
+            radius_m: 1.5,
+            amplitude_m: 1.0,
+        });
+        let s = Scene::new(&scenario(g, vec![]));
+        let flat = 1.8 / (1.8f32 / 5.0).atan().sin();
+        let e = -(1.8f32 / 5.0).atan().to_degrees();
+        let pit = s.cast([0.0, 0.0, 1.8], down(e, 0.0), 100.0).expect("pit");
+        assert!(pit.range_m > flat + 0.3, "{pit:?} vs {flat}");
+        let p = [pit.range_m * down(e, 0.0)[0], 0.0];
+        assert!((1.8 + pit.range_m * down(e, 0.0)[2] - s.height(p)).abs() < 0.01);
+        let pile = s
+            .cast([0.0, 0.0, 1.8], down(e, 180.0), 100.0)
+            .expect("pile");
+        assert!(pile.range_m < flat - 0.5, "{pile:?} vs {flat}");
+    }
+
+    #[test]
+    fn boxes_occlude_the_ground_and_cuts_are_counted() {
+        let w = Actor {
+            name: "w".into(),
+            kind: ActorKind::Worker,
+            size_m: None,
+            path: vec![[0.0, 4.0, 0.0]],
+            heading_deg: 0.0,
+            reflectivity: 99,
+        };
+        let mut s = Scene::new(&scenario(Ground::default(), vec![w]));
+        let h = s
+            .cast([0.0, 0.0, 1.8], down(-10.0, 0.0), 100.0)
+            .expect("hit");
+        assert_eq!(h.actor, Some(0));
+        assert_eq!(h.reflectivity, 99);
+        assert!(
+            (h.range_m * down(-10.0, 0.0)[0] - 3.75).abs() < 1e-3,
+            "{h:?}"
+        );
+        let v = s.cut([2.0, 0.0], -0.2, [0.0, 1.0], 0.4);
+        assert!(v > 0.0 && (s.cut_m3() - v).abs() < 1e-12);
+        assert!((s.height([2.0, 0.0]) + 0.2).abs() < 1e-6);
+        // cutting the same place again removes nothing
+        assert_eq!(s.cut([2.0, 0.0], -0.2, [0.0, 1.0], 0.4), 0.0);
+        let e = -(1.8f32 / 2.0).atan().to_degrees();
+        let dug = s.cast([0.0, 0.0, 1.8], down(e, 0.0), 100.0).expect("dug");
+        assert!(
+            dug.range_m > 1.8 / (-e).to_radians().sin() + 0.05,
+            "{dug:?}"
+        );
+    }
+}
