@@ -259,12 +259,17 @@ pub struct SafetyParams {
     pub emergency_index: f32,
     pub release_hold_s: f32,
     pub predict_ahead_s: f32,
+    pub swing_angle_std_rad: f32,
+    pub swing_jerk_psd_rad2_s5: f32,
+    pub joint_angle_std_rad: f32,
+    pub joint_jerk_psd_rad2_s5: f32,
+    pub swing_accel_deadband_rad_s2: f32,
 }
 
 impl SafetyParams {
     fn check(&self) -> Result<(), ConfigError> {
         let min3 = |a: [f32; 3]| a[0].min(a[1]).min(a[2]);
-        let pos: [(&'static str, f32); 22] = [
+        let pos: [(&'static str, f32); 27] = [
             ("safety.detections_max_age_s", self.detections_max_age_s),
             (
                 "safety.machine_state_max_age_s",
@@ -293,6 +298,14 @@ impl SafetyParams {
             ("safety.emergency_index", self.emergency_index),
             ("safety.release_hold_s", self.release_hold_s),
             ("safety.predict_ahead_s", self.predict_ahead_s),
+            ("safety.swing_angle_std_rad", self.swing_angle_std_rad),
+            ("safety.swing_jerk_psd_rad2_s5", self.swing_jerk_psd_rad2_s5),
+            ("safety.joint_angle_std_rad", self.joint_angle_std_rad),
+            ("safety.joint_jerk_psd_rad2_s5", self.joint_jerk_psd_rad2_s5),
+            (
+                "safety.swing_accel_deadband_rad_s2",
+                self.swing_accel_deadband_rad_s2,
+            ),
         ];
         for (field, v) in pos {
             positive(field, v)?;

@@ -430,14 +430,15 @@ pub struct SafetyStatus {
     pub header: Header,
     /// Cycle counter.
     pub cycle: u64,
-    /// Overall [`SafetyLevel`] code now.
+    /// Overall [`SafetyLevel`] code, with hysteresis (what the brake command follows).
     pub level: u8,
-    /// Overall [`SafetyLevel`] code on the predicted state (1 s ahead).
+    /// Overall [`SafetyLevel`] code on the predicted state (1 s ahead), before hysteresis.
     pub predicted_level: u8,
     /// 1 when the brake is requested (sent on CAN in the same cycle).
     pub brake_request: u8,
-    /// Reserved, 0.
-    pub _reserved: u8,
+    /// Overall [`SafetyLevel`] code on the current state, before hysteresis (fig. 6.8's
+    /// "current" next to the predicted level).
+    pub current_level: u8,
     /// [`fault`] bits.
     pub fault_reasons: u32,
     /// Valid entries in `tracks`.
@@ -461,6 +462,7 @@ impl SafetyStatus {
     fn check(&self) -> Result<(), ValidationError> {
         validate::code::<SafetyLevel>("level", self.level)?;
         validate::code::<SafetyLevel>("predicted_level", self.predicted_level)?;
+        validate::code::<SafetyLevel>("current_level", self.current_level)?;
         if self.brake_request > 1 {
             return Err(ValidationError::InvalidCode {
                 field: "brake_request",

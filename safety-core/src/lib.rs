@@ -12,7 +12,7 @@
 //!
 //! Pipeline of one cycle: [`monitor`] (freshness and E2E verdicts of both inputs) →
 //! [`tracker`] ([`ekf`] + [`jpda`], on each new detection frame) → [`kinematics`] (strokes →
-//! joint angles and rates, on each machine state) → [`indices`] (working areas, TTC, warning
+//! joint angles, on each machine state) → [`motion`] (filtered joint and swing rates) → [`indices`] (working areas, TTC, warning
 //! index per confirmed track, now and 1 s ahead) → [`decision`] (level with hysteresis) →
 //! [`output`] (brake command + heartbeat frames). Capacities: `TRACKS` tracks, `DETECTIONS`
 //! detections per frame (64 each, the message capacities).
@@ -39,6 +39,7 @@ pub mod indices;
 pub mod jpda;
 pub mod kinematics;
 pub mod monitor;
+pub mod motion;
 #[cfg(feature = "process")]
 pub mod offline;
 pub mod output;
@@ -79,6 +80,8 @@ pub struct CoreConfig {
     pub predict_ahead_s: f32,
     /// Swing deceleration commanded with BRAKE, rad/s².
     pub brake_decel_rad_s2: f32,
+    /// Rate filters of the swing and the joints.
+    pub motion: motion::MotionConfig,
 }
 
 impl Default for CoreConfig {
@@ -91,6 +94,7 @@ impl Default for CoreConfig {
             thresholds: Thresholds::default(),
             predict_ahead_s: 1.0,
             brake_decel_rad_s2: index.swing_decel_max_rad_s2,
+            motion: motion::MotionConfig::default(),
         }
     }
 }
@@ -144,6 +148,22 @@ impl CoreConfig {
             },
             predict_ahead_s: p.predict_ahead_s,
             brake_decel_rad_s2: p.swing_decel_max_rad_s2,
+            motion: {
+                let d = motion::MotionConfig::default();
+                motion::MotionConfig {
+                    swing: motion::ChannelConfig {
+                        angle_std_rad: p.swing_angle_std_rad,
+                        jerk_psd_rad2_s5: p.swing_jerk_psd_rad2_s5,
+                        accel_deadband_rad_s2: p.swing_accel_deadband_rad_s2,
+                        ..d.swing
+                    },
+                    joints: motion::ChannelConfig {
+                        angle_std_rad: p.joint_angle_std_rad,
+                        jerk_psd_rad2_s5: p.joint_jerk_psd_rad2_s5,
+                        ..d.joints
+                    },
+                }
+            },
         }
     }
 }
@@ -222,6 +242,8 @@ pub struct SafetyCore {
     outputs: CanOutputs,
     tracker: Tracker<TRACKS, DETECTIONS>,
     machine: Option<MachineSample>,
+    swing_filter: motion::AngleFilter,
+    joint_filters: [motion::AngleFilter; 3],
     hysteresis: Hysteresis,
     capacity_fault_ns: Option<u64>,
     rated: heapless::Vec<RatedTrack, TRACKS>,
@@ -242,6 +264,8 @@ impl SafetyCore {
             outputs: CanOutputs::new(),
             tracker: Tracker::new(cfg.tracker),
             machine: None,
+            swing_filter: motion::AngleFilter::new(cfg.motion.swing),
+            joint_filters: [motion::AngleFilter::new(cfg.motion.joints); 3],
             hysteresis: Hysteresis::default(),
             capacity_fault_ns: None,
             rated: heapless::Vec::new(),
@@ -306,24 +330,25 @@ impl SafetyCore {
                 return Err(e.into());
             }
         };
-        let (rates, accel) = match self.machine {
-            Some(prev) if tov > prev.tov_ns && tov.saturating_sub(prev.tov_ns) < 200_000_000 => {
-                let dt = tov.saturating_sub(prev.tov_ns) as f32 * 1.0e-9;
-                let (a, p) = (angles.as_array(), prev.angles.as_array());
-                let rates = [(a[0] - p[0]) / dt, (a[1] - p[1]) / dt, (a[2] - p[2]) / dt];
-                (rates, (m.swing_rate_rad_s - prev.swing.rate_rad_s) / dt)
-            }
-            Some(prev) => (prev.rates, 0.0),
-            None => ([0.0; 3], 0.0),
-        };
+        // rates from the filters (a finite difference of two noisy samples is noise)
+        let mut rates = [0.0f32; 3];
+        for ((r, f), a) in rates
+            .iter_mut()
+            .zip(self.joint_filters.iter_mut())
+            .zip(angles.as_array())
+        {
+            *r = f.update(tov, a).rate_rad_s;
+        }
+        let sw = self.swing_filter.update(tov, m.swing_rad);
         self.machine = Some(MachineSample {
             tov_ns: tov,
             angles,
             rates,
             swing: Swing {
                 angle_rad: m.swing_rad,
-                rate_rad_s: m.swing_rate_rad_s,
-                accel_rad_s2: accel,
+                rate_rad_s: sw.rate_rad_s,
+                accel_rad_s2: sw
+                    .significant_accel_rad_s2(self.cfg.motion.swing.accel_deadband_rad_s2),
             },
         });
         self.monitor.machine_state_ok(tov);
@@ -444,6 +469,7 @@ impl SafetyCore {
         s.cycle = d.cycle;
         s.level = d.level as u8;
         s.predicted_level = d.level_predicted as u8;
+        s.current_level = d.level_now as u8;
         s.brake_request = u8::from(d.brake);
         s.fault_reasons = d.fault_reasons;
         let wa = &self.areas;
