@@ -35,6 +35,23 @@ pub struct TrackSample {
     pub warning_index: f32,
 }
 
+/// One track over the run.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct TrackSummary {
+    /// Track id.
+    pub id: u32,
+    /// First seen, s.
+    pub first_s: f64,
+    /// Position when first seen, m.
+    pub first_xy_m: [f32; 2],
+    /// Highest level.
+    pub max_level: u8,
+    /// Whether its indices were ever computed (rating `Rated`).
+    pub ever_rated: bool,
+    /// Smallest TTC on the current state, s (`null`: never closing).
+    pub min_ttc_s: Option<f32>,
+}
+
 /// What the status recorder saw.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct StatusSummary {
@@ -55,6 +72,8 @@ pub struct StatusSummary {
     pub max_tracks: u32,
     /// Distinct track ids seen.
     pub track_ids: Vec<u32>,
+    /// Per track.
+    pub per_track: Vec<TrackSummary>,
     /// Per sample, the working areas (t, max, actual, predicted reach, swing), for the plots.
     #[serde(skip)]
     pub areas: Vec<[f32; 5]>,
@@ -76,7 +95,7 @@ impl StatusSummary {
         }
         self.max_level = self.max_level.max(s.level);
         self.max_predicted_level = self.max_predicted_level.max(s.predicted_level);
-        if s.level == 0 && s.predicted_level == 2 {
+        if s.current_level == 0 && s.predicted_level == 2 {
             self.first_safe_now_emergency_predicted_s.get_or_insert(t_s);
         }
         if s.predicted_level >= 1 {
@@ -95,6 +114,21 @@ impl StatusSummary {
         for tr in &s.tracks[..n] {
             if !self.track_ids.contains(&tr.id) {
                 self.track_ids.push(tr.id);
+                self.per_track.push(TrackSummary {
+                    id: tr.id,
+                    first_s: t_s,
+                    first_xy_m: [tr.position_m[0], tr.position_m[1]],
+                    max_level: 0,
+                    ever_rated: false,
+                    min_ttc_s: None,
+                });
+            }
+            if let Some(p) = self.per_track.iter_mut().find(|p| p.id == tr.id) {
+                p.max_level = p.max_level.max(tr.level);
+                p.ever_rated |= tr.rating == ipc_schema::msg::Rating::Rated as u8;
+                if tr.ttc_s.is_finite() {
+                    p.min_ttc_s = Some(p.min_ttc_s.map_or(tr.ttc_s, |m| m.min(tr.ttc_s)));
+                }
             }
             self.tracks.push(TrackSample {
                 t_s,
@@ -222,7 +256,7 @@ fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
 
 /// The scenario's verdicts from the simulator's ground truth, the status record and the bus
 /// log. `killed` says whether a process was killed on purpose; `d_min_m` is the machine's
-/// configured minimum clearance.
+/// configured minimum clearance, `max_reach_m` its maximum working radius.
 pub fn verdicts(
     sc: &Scenario,
     sim: &SimReport,
@@ -230,6 +264,7 @@ pub fn verdicts(
     can_log: &str,
     killed: bool,
     d_min_m: f32,
+    max_reach_m: f32,
 ) -> Vec<Verdict> {
     let mut v = Vec::new();
     v.push(verdict(
@@ -290,6 +325,38 @@ pub fn verdicts(
             ));
         }
         Emergency::Any => {}
+    }
+    // objects that stay beyond the maximum working area are never rated (fig. 6.2-6.6)
+    let reach = max_reach_m + 0.3;
+    for a in &sc.actor {
+        let half = 0.5 * a.size()[0].max(a.size()[1]);
+        let beyond = a
+            .path
+            .iter()
+            .all(|w| (w[1] * w[1] + w[2] * w[2]).sqrt() - half > reach + 1.0);
+        if !beyond {
+            continue;
+        }
+        let matched: Vec<&TrackSummary> = st
+            .per_track
+            .iter()
+            .filter(|p| {
+                let (pos, _, _) = a.at(p.first_s as f32);
+                let d = ((p.first_xy_m[0] - pos[0]).powi(2) + (p.first_xy_m[1] - pos[1]).powi(2))
+                    .sqrt();
+                d < half + 1.0
+            })
+            .collect();
+        v.push(verdict(
+            &format!("{}: beyond the maximum working area, never rated", a.name),
+            !matched.is_empty() && matched.iter().all(|p| !p.ever_rated && p.max_level == 0),
+            format!(
+                "tracks {:?} (rated {:?}, max level {:?}); maximum working area {max_reach_m:.2} m",
+                matched.iter().map(|p| p.id).collect::<Vec<_>>(),
+                matched.iter().map(|p| p.ever_rated).collect::<Vec<_>>(),
+                matched.iter().map(|p| p.max_level).collect::<Vec<_>>(),
+            ),
+        ));
     }
     let events = watchdog_events(can_log, crate::sim::ecu::WATCHDOG_MS as f64);
     let bound = crate::sim::ecu::WATCHDOG_MS as f64 + crate::sim::run::ECU_PERIOD_MS as f64 + 2.0;

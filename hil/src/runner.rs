@@ -149,7 +149,7 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
     let start = Instant::now();
     let mut released = false;
     let mut next_print = 1.0;
-    let mut last = (0u8, 0u8, 0u32, 0u8);
+    let mut last = (0u8, 0u8, 0u32, 0u8, 0u8);
     while !done.load(Ordering::Relaxed) {
         sub.wait(Duration::from_millis(50));
         loop {
@@ -159,7 +159,13 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
                         let t = start.elapsed().as_secs_f64();
                         released |= s.brake_request == 0;
                         sum.push(s, t, released);
-                        last = (s.level, s.predicted_level, s.track_count, s.brake_request);
+                        last = (
+                            s.level,
+                            s.predicted_level,
+                            s.track_count,
+                            s.brake_request,
+                            s.current_level,
+                        );
                     }
                     Err(_) => sum.refused += 1,
                 },
@@ -174,8 +180,9 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
         if t >= next_print {
             next_print += 1.0;
             eprintln!(
-                "hil: t = {t:5.1} / {duration_s:.0} s   level {:9} predicted {:9} tracks {:2}  brake {}",
+                "hil: t = {t:5.1} / {duration_s:.0} s   level {:9} (current {:9} predicted {:9}) tracks {:2}  brake {}",
                 level_name(last.0),
+                level_name(last.4),
                 level_name(last.1),
                 last.2,
                 if last.3 != 0 { "ON" } else { "off" }
@@ -281,6 +288,9 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         &can_log,
         opts.kill_safety_at_s.is_some(),
         machine.safety.d_min_m,
+        safety_core::kinematics::Kinematics::new(&machine)
+            .map(|k| k.max_reach_m())
+            .context("the machine file's kinematics")?,
     );
     verdicts.insert(
         0,

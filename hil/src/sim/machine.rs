@@ -83,8 +83,24 @@ impl MachineSim {
             p.bucket_deg.to_radians(),
         ];
         let mut commands = script.command.clone();
+        // a dig at the bearing of earlier ones cuts below their bottom (±5°: the same trench)
+        let mut bottoms: Vec<(f32, f32)> = Vec::new();
         for d in &script.dig {
-            commands.extend(dig_commands(&kin, cfg, d));
+            let below = bottoms
+                .iter()
+                .filter(|(b, _)| (b - d.swing_deg).abs() <= 5.0)
+                .map(|(_, z)| *z)
+                .fold(0.0f32, f32::max);
+            let total = below + d.depth_m;
+            commands.extend(dig_commands(
+                &kin,
+                cfg,
+                &Dig {
+                    depth_m: total,
+                    ..d.clone()
+                },
+            ));
+            bottoms.push((d.swing_deg, total));
         }
         commands.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         let mut m = Self {
@@ -421,5 +437,20 @@ mod tests {
             "{}",
             m.now().swing_rad
         );
+        // a second dig at the same place cuts about as much again, deeper
+        let s2 = Scenario::parse(
+            "name='t'\ndescription='t'\nduration_s=30\n[[machine.dig]]\nt_s=0\nswing_deg=0\ndepth_m=0.15\n[[machine.dig]]\nt_s=15\nswing_deg=2\ndepth_m=0.15\n",
+            "t",
+        )
+        .expect("scenario");
+        let mut m = MachineSim::new(&c, &s2.machine).expect("machine");
+        let mut scene = Scene::new(&s2);
+        let mut min_tip = f32::MAX;
+        for _ in 0..3000 {
+            min_tip = min_tip.min(m.step(0.01, None, &mut scene).tip_m[2]);
+        }
+        let v2 = scene.cut_m3() - v;
+        assert!(v2 > 0.5 * v && v2 < 2.0 * v, "second dig {v2} vs first {v}");
+        assert!(min_tip < -0.25, "{min_tip}");
     }
 }

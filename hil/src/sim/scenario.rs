@@ -277,7 +277,8 @@ pub struct Dig {
     pub t_s: f32,
     /// Bearing of the dig site, deg.
     pub swing_deg: f32,
-    /// Cut depth below the current ground, m.
+    /// Cut depth, m: below the undisturbed ground, or below the bottom left by earlier digs at
+    /// the same bearing (±5°), so that successive digs deepen the trench.
     pub depth_m: f32,
     /// Bearing of the dump site, deg.
     #[serde(default = "default_dump_deg")]
@@ -376,8 +377,7 @@ impl Scenario {
         for (i, f) in g.feature.iter().enumerate() {
             let radius_ok = f.radius_m > 0.1 && f.radius_m < 50.0;
             let amplitude_ok = f.amplitude_m >= 0.0 && f.amplitude_m < 5.0;
-            if !radius_ok || !amplitude_ok || f.center_m.iter().any(|c| !c.is_finite())
-            {
+            if !radius_ok || !amplitude_ok || f.center_m.iter().any(|c| !c.is_finite()) {
                 return bad(
                     format!("ground.feature[{i}]"),
                     format!("{f:?}"),

@@ -1,0 +1,180 @@
+//! Hardware-in-the-loop scenarios: `hil run` starts the real perception, safety-core and
+//! mapping processes and the simulator (machine + ECU on the CAN bus, VLP-16 on UDP, stereo on
+//! iceoryx2) and writes `report.json`; these tests check the report's verdicts and the facts
+//! behind them. They use the shared-memory CAN bus (this host has no kernel CAN); the same
+//! runs on vcan0 are `hil run --vm`. One scenario at a time: each one needs both cores.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn out_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("exc-hil-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Runs `hil run` and returns the report and the process output.
+fn hil_run(tag: &str, args: &[&str]) -> (Value, String, PathBuf) {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = out_dir(tag);
+    let o = Command::new(tests::workspace_bin("hil"))
+        .args(["run", "--can", "shm", "--out"])
+        .arg(&out)
+        .args(args)
+        .output()
+        .expect("start hil run");
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report = std::fs::read_to_string(out.join("report.json"))
+        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{text}"));
+    let v: Value = serde_json::from_str(&report).expect("report.json is JSON");
+    assert!(
+        o.status.success(),
+        "hil run failed (verdicts: {}); output tail:\n{}",
+        v["verdicts"],
+        tail(&text)
+    );
+    (v, text, out)
+}
+
+fn tail(s: &str) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(40)..].join("\n")
+}
+
+fn verdicts_pass(v: &Value) {
+    let vs = v["verdicts"].as_array().expect("verdicts");
+    assert!(!vs.is_empty());
+    for x in vs {
+        assert_ne!(x["outcome"], "fail", "{x}");
+    }
+}
+
+fn verdict<'a>(v: &'a Value, name_part: &str) -> &'a Value {
+    v["verdicts"]
+        .as_array()
+        .expect("verdicts")
+        .iter()
+        .find(|x| x["name"].as_str().is_some_and(|n| n.contains(name_part)))
+        .unwrap_or_else(|| panic!("no verdict {name_part:?} in {}", v["verdicts"]))
+}
+
+fn actor<'a>(v: &'a Value, name_part: &str) -> &'a Value {
+    v["sim"]["actors"]
+        .as_array()
+        .expect("actors")
+        .iter()
+        .find(|a| a["name"].as_str().is_some_and(|n| n.contains(name_part)))
+        .unwrap_or_else(|| panic!("no actor {name_part:?}"))
+}
+
+/// The CAN log is candump -L: `(sec.usec) IFACE ID#DATA`, every line.
+fn check_candump(path: &Path) -> usize {
+    let log = std::fs::read_to_string(path).expect("can.log");
+    let mut n = 0;
+    for line in log.lines() {
+        let parts: Vec<&str> = line.split_whitespace().collect();
+        assert_eq!(parts.len(), 3, "{line}");
+        assert!(
+            parts[0].starts_with('(') && parts[0].ends_with(')'),
+            "{line}"
+        );
+        let (id, data) = parts[2].split_once('#').expect("ID#DATA");
+        assert_eq!(id.len(), 3, "{line}");
+        assert_eq!(data.len(), 16, "{line}");
+        n += 1;
+    }
+    n
+}
+
+/// Fig. 6.2-6.6, the default scenario: the worker walking into the swing is braked for before
+/// contact with clearance to spare, the prediction says EMERGENCY while the current state is
+/// still SAFE, and the objects beyond the maximum working area are never rated.
+#[test]
+fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
+    let (v, _, out) = hil_run("multi", &["--scenario", "multi-object"]);
+    verdicts_pass(&v);
+    let c = actor(&v, "C worker");
+    assert!(c["contact_s"].is_null(), "{c}");
+    assert!(
+        c["min_clearance_m"].as_f64().expect("clearance") >= 0.5,
+        "{c}"
+    );
+    assert!(v["sim"]["first_emergency_s"].as_f64().is_some());
+    assert_eq!(verdict(&v, "A vehicle")["outcome"], "pass");
+    assert_eq!(verdict(&v, "B worker")["outcome"], "pass");
+    assert_eq!(verdict(&v, "current SAFE")["outcome"], "pass");
+    // all four objects were tracked
+    assert!(
+        v["safety"]["max_tracks"].as_u64().expect("tracks") >= 4,
+        "{}",
+        v["safety"]
+    );
+    // the real-rate sensor: ~754 packets/s over 20 s
+    let packets = v["sim"]["lidar_packets"].as_u64().expect("packets");
+    assert!(packets > 14_000, "{packets}");
+    // the bus log holds every frame both ways, in candump format
+    let frames = check_candump(&out.join("can.log"));
+    let sent = v["sim"]["frames_sent"].as_u64().expect("sent") as usize;
+    let rx = v["sim"]["frames_received"].as_u64().expect("rx") as usize;
+    assert_eq!(frames, sent + rx);
+    assert!(out.join("tracks.csv").is_file() && out.join("timeline.csv").is_file());
+}
+
+/// Digging with nobody near: not one EMERGENCY, and the cut is logged as ground truth.
+#[test]
+fn no_hazard_digging_raises_no_false_emergency() {
+    let (v, _, _) = hil_run("nohazard", &["--scenario", "no-hazard"]);
+    verdicts_pass(&v);
+    assert_eq!(v["sim"]["emergency_frames"], 0);
+    let cuts = v["sim"]["cut_per_dig_m3"].as_array().expect("cuts");
+    assert_eq!(cuts.len(), 2);
+    for c in cuts {
+        assert!(c.as_f64().expect("m³") > 0.01, "{cuts:?}");
+    }
+}
+
+/// Kill the safety core mid-swing: the ECU's watchdog brakes within 50 ms of silence (plus
+/// at most one 10 ms ECU frame period until the bus shows it), measured on the bus log; the
+/// launcher restarts the safety core and the machine is released again.
+#[test]
+fn killing_safety_core_mid_swing_trips_the_ecu_watchdog() {
+    let (v, text, _) = hil_run(
+        "kill",
+        &[
+            "--scenario",
+            "single-object",
+            "--duration",
+            "9",
+            "--kill-safety-at",
+            "5.0",
+        ],
+    );
+    verdicts_pass(&v);
+    let w = verdict(&v, "watchdog brakes");
+    assert_eq!(w["outcome"], "pass", "{w}");
+    assert!(
+        text.contains("fault injection: SIGKILL safety-core"),
+        "{}",
+        tail(&text)
+    );
+    let p = v["processes"]
+        .as_array()
+        .expect("processes")
+        .iter()
+        .find(|p| p["name"] == "safety-core")
+        .expect("safety-core");
+    assert_eq!(p["starts"], 2, "{p}");
+    assert_eq!(p["killed_at_s"].as_array().map(Vec::len), Some(1));
+    assert_eq!(
+        v["sim"]["watchdog_trips_s"].as_array().map(Vec::len),
+        Some(1)
+    );
+}
