@@ -13,8 +13,10 @@
 //! This crate must never: be linked into a process of the machine (it is test and bench
 //! tooling), or leave a child process running after it returns.
 
+pub mod latency;
 pub mod launcher;
 pub mod monitor;
+pub mod plots;
 pub mod report;
 pub mod runner;
 pub mod sim;

@@ -62,6 +62,28 @@ enum Cmd {
         #[arg(long)]
         vm: bool,
     },
+    /// The latency benchmark: a long crowded run (≥ 100,000 safety cycles by default), the
+    /// latency chain per stage from HDR histograms, against the scan-to-brake target.
+    BenchLatency {
+        /// Safety cycles to cover (the run lasts about cycles / 200 s).
+        #[arg(long, default_value_t = 100_000)]
+        cycles: u64,
+        /// Scenario (default: crowded).
+        #[arg(long, default_value = "crowded")]
+        scenario: String,
+        /// Perception once per revolution instead of per 36° sector.
+        #[arg(long)]
+        per_revolution: bool,
+        /// Keep the other core busy with a spinning thread meanwhile.
+        #[arg(long)]
+        stress: bool,
+        /// CAN bus: auto, vcan0 or shm.
+        #[arg(long, default_value = "auto")]
+        can: String,
+        /// Output folder (default: a new folder under runs/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The simulator process alone (started by `hil run`): machine + ECU on CAN, VLP-16 on UDP,
     /// stereo camera on iceoryx2.
     Sim {
@@ -178,6 +200,58 @@ fn main() -> Result<()> {
                     opts.out.display()
                 );
             }
+            Ok(())
+        }
+        Cmd::BenchLatency {
+            cycles,
+            scenario,
+            per_revolution,
+            stress,
+            can,
+            out,
+        } => {
+            let mut sc = hil::sim::scenario::Scenario::load(&scenario)?;
+            // safety-core runs ≈ 200 cycles/s (10 ms floor + every detection list)
+            let duration_s = (cycles as f64 / 200.0 * 1.05).max(10.0);
+            sc.duration_s = duration_s;
+            let opts = hil::runner::RunOptions {
+                duration_s,
+                scenario: sc,
+                can: can_arg(&can),
+                out: out.unwrap_or_else(hil::runner::default_out),
+                per_sector: !per_revolution,
+                kill_safety_at_s: None,
+                bin_dir: bin_dir(),
+            };
+            println!(
+                "hil bench-latency: {} for {duration_s:.0} s (≈ {cycles} safety cycles), perception {}, {}",
+                opts.scenario.name,
+                if per_revolution { "per revolution" } else { "per 36° sector" },
+                if stress { "the other core kept busy" } else { "no extra load" }
+            );
+            let spin_done = Arc::new(AtomicBool::new(false));
+            let spinner = stress.then(|| {
+                let d = Arc::clone(&spin_done);
+                std::thread::spawn(move || {
+                    let mut x = 0u64;
+                    while !d.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            });
+            let r = hil::runner::run(&opts, stop_flag()?);
+            spin_done.store(true, std::sync::atomic::Ordering::Relaxed);
+            if let Some(h) = spinner {
+                let _ = h.join();
+            }
+            let r = r?;
+            print!("{}", r.latency.table());
+            println!(
+                "safety statuses recorded: {} (asked for ≥ {cycles}); report: {}/report.json",
+                r.safety.statuses, r.out
+            );
             Ok(())
         }
         Cmd::Sim {

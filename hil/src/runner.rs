@@ -2,6 +2,7 @@
 //! started through the launcher on one iceoryx2 namespace and one CAN bus; the safety status
 //! recorded with a progress line; then the report (JSON), the tracks (CSV) and the verdicts.
 
+use crate::latency::{DetRecord, LatencyReport, StatusRecord};
 use crate::launcher::{
     self, LaunchEnd, LaunchFile, LaunchOptions, ProcessReport, ProcessSpec, RestartPolicy,
 };
@@ -64,6 +65,10 @@ pub struct RunReport {
     pub launch_end: String,
     /// Verdicts.
     pub verdicts: Vec<Verdict>,
+    /// The latency chain, stage by stage.
+    pub latency: LatencyReport,
+    /// PNG plots written.
+    pub plots: Vec<String>,
 }
 
 /// One process's run.
@@ -125,6 +130,7 @@ impl RunReport {
             };
             t.push_str(&format!("  {o} {}: {}\n", v.name, v.detail));
         }
+        t.push_str(&self.latency.table());
         t.push_str(&format!("report: {}/report.json\n", self.out));
         t
     }
@@ -141,10 +147,21 @@ fn level_name(l: u8) -> &'static str {
     LEVELS.get(usize::from(l)).copied().unwrap_or("?")
 }
 
-/// Records the safety status until `done`; prints a progress line every second.
-fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<StatusSummary> {
+/// What the recorder collected.
+struct Recorded {
+    summary: StatusSummary,
+    dets: Vec<DetRecord>,
+    statuses: Vec<StatusRecord>,
+}
+
+/// Records the safety status (and the detection lists' stamps) until `done`; prints a progress
+/// line every second.
+fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<Recorded> {
     let ipc = ipc_schema::transport::Ipc::open("hil-run", namespace)?;
     let sub = ipc_schema::transport::safety_status(&ipc)?.subscriber()?;
+    let det_sub = ipc_schema::transport::detections(&ipc)?.subscriber()?;
+    let mut dets: Vec<DetRecord> = Vec::new();
+    let mut statuses: Vec<StatusRecord> = Vec::new();
     let mut sum = StatusSummary::default();
     let start = Instant::now();
     let mut released = false;
@@ -159,6 +176,12 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
                         let t = start.elapsed().as_secs_f64();
                         released |= s.brake_request == 0;
                         sum.push(s, t, released);
+                        statuses.push(StatusRecord {
+                            cycle: s.cycle,
+                            det_tov_ns: s.detections_tov_ns,
+                            det_rx_ns: s.detections_rx_ns,
+                            brake_written_ns: s.brake_written_ns,
+                        });
                         last = (
                             s.level,
                             s.predicted_level,
@@ -176,6 +199,14 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
                 }
             }
         }
+        while let Ok(Some(d)) = det_sub.receive(ipc_schema::clock::monotonic_ns()) {
+            if let Ok(m) = d.accepted() {
+                dets.push(DetRecord {
+                    tov_ns: m.header.time_of_validity_ns,
+                    publish_ns: m.header.publish_time_ns,
+                });
+            }
+        }
         let t = start.elapsed().as_secs_f64();
         if t >= next_print {
             next_print += 1.0;
@@ -189,7 +220,11 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
             );
         }
     }
-    Ok(sum)
+    Ok(Recorded {
+        summary: sum,
+        dets,
+        statuses,
+    })
 }
 
 /// Runs the scenario and writes the report.
@@ -264,10 +299,11 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     };
     let launched = launcher::launch(&file, &lo);
     done.store(true, Ordering::Relaxed);
-    let status = rec
+    let recorded = rec
         .join()
         .map_err(|_| anyhow::anyhow!("status recorder panicked"))?
         .context("recording the safety status")?;
+    let status = recorded.summary;
     let launched = launched?;
     let sim_path = out.join("sim.json");
     let sim: SimReport =
@@ -305,6 +341,34 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         },
     );
     status.write_tracks_csv(&out.join("tracks.csv"))?;
+    let latency = latency_of(&out, &recorded.dets, &recorded.statuses, opts.per_sector)?;
+    let mut plots = Vec::new();
+    let mut plot = |name: &str, r: Result<(), Box<dyn std::error::Error>>| match r {
+        Ok(()) => plots.push(name.to_string()),
+        Err(e) => log::warn!("plot {name} not drawn: {e}"),
+    };
+    plot(
+        "latency.png",
+        crate::plots::latency_histogram(
+            &out.join("latency.png"),
+            &latency.scan_to_brake_ms,
+            latency.target_ms,
+        ),
+    );
+    plot(
+        "tracks.png",
+        crate::plots::tracks_over_time(&out.join("tracks.png"), &status.tracks, &status.levels),
+    );
+    plot(
+        "top_view.png",
+        crate::plots::top_view(&out.join("top_view.png"), &status, &opts.scenario),
+    );
+    if !sim.cut_per_dig_m3.is_empty() {
+        plot(
+            "volume.png",
+            crate::plots::volume_per_dig(&out.join("volume.png"), &sim.cut_per_dig_m3),
+        );
+    }
     let rep = RunReport {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
@@ -323,10 +387,56 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             .collect(),
         launch_end: format!("{:?}", launched.end),
         verdicts,
+        latency,
+        plots,
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
         .context("writing report.json")?;
     Ok(rep)
+}
+
+/// Reads the simulator's packet and brake stamps and builds the latency report.
+fn latency_of(
+    out: &std::path::Path,
+    dets: &[DetRecord],
+    statuses: &[StatusRecord],
+    per_sector: bool,
+) -> Result<LatencyReport> {
+    let raw = std::fs::read(out.join(crate::sim::run::LIDAR_TX_FILE))
+        .context("reading the packet send times")?;
+    let mut tx: Vec<u64> = raw
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+        .collect();
+    tx.sort_unstable();
+    let text = std::fs::read_to_string(out.join(crate::sim::run::BRAKE_RX_FILE))
+        .context("reading brake_rx.csv")?;
+    let mut rx = Vec::new();
+    for (k, line) in text.lines().enumerate().skip(1) {
+        let mut it = line.split(',');
+        let (Some(t), Some(c)) = (it.next(), it.next()) else {
+            anyhow::bail!(
+                "brake_rx.csv line {}: {line:?} is not rx_ns,cycle16,level",
+                k + 1
+            );
+        };
+        rx.push((
+            t.parse::<u64>()
+                .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
+            c.parse::<u16>()
+                .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
+        ));
+    }
+    let rev_ns = 100_000_000u64;
+    let (window, target_ms) = if per_sector {
+        (rev_ns / 10, 15.0)
+    } else {
+        (rev_ns, 105.0)
+    };
+    let packet_ns = (24.0 * f64::from(perception::vlp16::SEQUENCE_US) * 1000.0) as u64;
+    Ok(crate::latency::analyse(
+        &tx, dets, statuses, &rx, window, packet_ns, target_ms,
+    ))
 }
 
 /// The scenario as TOML, so that the simulator process reads exactly what was chosen.

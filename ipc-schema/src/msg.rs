@@ -71,7 +71,7 @@ macro_rules! code_enum {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::LidarPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::LidarPoint"))]
 pub struct LidarPoint {
     /// Position in the frame given by [`LidarFrame::frame`], m.
     pub x_m: f32,
@@ -102,7 +102,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::LidarFrame"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::LidarFrame"))]
 pub struct LidarFrame {
     /// E2E header; time of validity = first firing of the frame.
     pub header: Header,
@@ -127,7 +127,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v1::LidarFrame");
+message!(LidarFrame, "exc::v2::LidarFrame");
 
 impl LidarFrame {
     fn used_bytes(&self) -> usize {
@@ -175,7 +175,7 @@ impl LidarFrame {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::Detection"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::Detection"))]
 pub struct Detection {
     /// Box centre in the machine frame, m.
     pub x_m: f32,
@@ -199,7 +199,7 @@ pub struct Detection {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::DetectionList"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::DetectionList"))]
 pub struct DetectionList {
     /// E2E header; time of validity = the LiDAR frame's.
     pub header: Header,
@@ -210,7 +210,7 @@ pub struct DetectionList {
     /// Boxes; only `..count` are valid.
     pub boxes: [Detection; DETECTION_CAPACITY],
 }
-message!(DetectionList, "exc::v1::DetectionList");
+message!(DetectionList, "exc::v2::DetectionList");
 
 /// Largest box side accepted, m (larger than any site vehicle).
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
@@ -263,7 +263,7 @@ pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::MachineState"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::MachineState"))]
 pub struct MachineState {
     /// E2E header; time of validity = reception of the cycle's first CAN frame.
     pub header: Header,
@@ -284,7 +284,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v1::MachineState");
+message!(MachineState, "exc::v2::MachineState");
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -372,7 +372,7 @@ pub mod fault {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::TrackStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::TrackStatus"))]
 pub struct TrackStatus {
     /// Stable id (T1, T2, … as in thesis fig. 6.2).
     pub id: u32,
@@ -406,7 +406,7 @@ pub struct TrackStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::WorkingArea"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::WorkingArea"))]
 pub struct WorkingArea {
     /// Radius with every link fully extended, m.
     pub max_reach_m: f32,
@@ -420,11 +420,11 @@ pub struct WorkingArea {
     pub predicted_swing_rad: f32,
 }
 
-/// Output of one safety-core cycle (4,176 bytes).
+/// Output of one safety-core cycle (4,200 bytes). v2: the latency-chain stamps.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::SafetyStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::SafetyStatus"))]
 pub struct SafetyStatus {
     /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
@@ -445,6 +445,14 @@ pub struct SafetyStatus {
     pub track_count: u32,
     /// Reserved, 0.
     pub _reserved2: u32,
+    /// Latency chain: time of validity of the detection list the tracks were last updated
+    /// with (perception's reception of the list's last packet), monotonic ns; 0 before any.
+    pub detections_tov_ns: u64,
+    /// Latency chain: when this process received that list, monotonic ns; 0 before any.
+    pub detections_rx_ns: u64,
+    /// Latency chain: when this cycle's brake command was written to the CAN bus, monotonic ns
+    /// (0 if the write failed).
+    pub brake_written_ns: u64,
     /// Working areas.
     pub working_area: WorkingArea,
     /// Reserved, 0.
@@ -452,7 +460,7 @@ pub struct SafetyStatus {
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
-message!(SafetyStatus, "exc::v1::SafetyStatus");
+message!(SafetyStatus, "exc::v2::SafetyStatus");
 
 impl SafetyStatus {
     fn used_bytes(&self) -> usize {
@@ -540,7 +548,7 @@ impl SafetyStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::StereoPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::StereoPoint"))]
 pub struct StereoPoint {
     /// Machine frame, m.
     pub x_m: f32,
@@ -556,7 +564,7 @@ pub struct StereoPoint {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::StereoCloud"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::StereoCloud"))]
 pub struct StereoCloud {
     /// E2E header; time of validity = image exposure.
     pub header: Header,
@@ -567,7 +575,7 @@ pub struct StereoCloud {
     /// Points; only `..point_count` are valid.
     pub points: [StereoPoint; STEREO_CAPACITY],
 }
-message!(StereoCloud, "exc::v1::StereoCloud");
+message!(StereoCloud, "exc::v2::StereoCloud");
 
 impl StereoCloud {
     fn used_bytes(&self) -> usize {
@@ -592,7 +600,7 @@ impl StereoCloud {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::MapReport"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::MapReport"))]
 pub struct MapReport {
     /// E2E header; time of validity = newest cloud merged.
     pub header: Header,
@@ -623,7 +631,7 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v1::MapReport");
+message!(MapReport, "exc::v2::MapReport");
 
 impl MapReport {
     fn used_bytes(&self) -> usize {
@@ -674,7 +682,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v1::Heartbeat"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v2::Heartbeat"))]
 pub struct Heartbeat {
     /// E2E header; time of validity = when the heartbeat was produced.
     pub header: Header,
@@ -693,7 +701,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v1::Heartbeat");
+message!(Heartbeat, "exc::v2::Heartbeat");
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {
@@ -728,8 +736,9 @@ mod tests {
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
         assert_eq!(size_of::<WorkingArea>(), 20);
-        assert_eq!(size_of::<SafetyStatus>(), 4_176);
-        assert_eq!(offset_of!(SafetyStatus, tracks), 80);
+        assert_eq!(size_of::<SafetyStatus>(), 4_200);
+        assert_eq!(offset_of!(SafetyStatus, detections_tov_ns), 56);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 104);
         assert_eq!(size_of::<StereoPoint>(), 16);
         assert_eq!(size_of::<StereoCloud>(), 1_048_616);
         assert_eq!(size_of::<MapReport>(), 67_656);

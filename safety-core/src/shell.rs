@@ -74,6 +74,8 @@ pub struct Shell {
     can_tx_failed: bool,
     shm_bus: bool,
     loans: u32,
+    /// Latency chain: the last accepted detection list's time of validity and reception.
+    last_detections: (u64, u64),
 }
 
 impl Shell {
@@ -105,11 +107,10 @@ impl Shell {
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
             match detections.receive(now) {
                 Ok(Some(d)) => match d.accepted() {
-                    Ok(m) => {
-                        if let Err(e) = self.core.on_detections(m) {
-                            log::warn!("detections rejected: {e}");
-                        }
-                    }
+                    Ok(m) => match self.core.on_detections(m) {
+                        Ok(()) => self.last_detections = (m.header.time_of_validity_ns, now),
+                        Err(e) => log::warn!("detections rejected: {e}"),
+                    },
                     Err(Rejection::E2e(s)) => {
                         log::warn!("detections rejected: {s}");
                         self.core.monitor_mut().detections_e2e_failed(now);
@@ -168,12 +169,17 @@ impl Shell {
         let d = self.core.step(now);
         let mut loans = 0u32;
         let mut tx_ok = true;
-        for f in [&d.brake_frame, &d.heartbeat_frame] {
+        let mut brake_written_ns = 0u64;
+        for (k, f) in [&d.brake_frame, &d.heartbeat_frame].into_iter().enumerate() {
             loans = loans.saturating_add(u32::from(self.shm_bus));
-            if let Err(e) = self.bus.send(f) {
-                tx_ok = false;
-                if !self.can_tx_failed {
-                    log::error!("{e}; the ECU watchdog will brake");
+            match self.bus.send(f) {
+                Ok(()) if k == 0 => brake_written_ns = (self.clock)(),
+                Ok(()) => {}
+                Err(e) => {
+                    tx_ok = false;
+                    if !self.can_tx_failed {
+                        log::error!("{e}; the ECU watchdog will brake");
+                    }
                 }
             }
         }
@@ -181,9 +187,13 @@ impl Shell {
         let core = &self.core;
         // Tracks are predicted to the cycle time: that is the status's time of validity.
         loans = loans.saturating_add(1);
-        let published = self
-            .status
-            .publish(now, (self.clock)(), |s| core.fill_status(&d, s));
+        let (det_tov, det_rx) = self.last_detections;
+        let published = self.status.publish(now, (self.clock)(), |s| {
+            core.fill_status(&d, s);
+            s.detections_tov_ns = det_tov;
+            s.detections_rx_ns = det_rx;
+            s.brake_written_ns = brake_written_ns;
+        });
         if let Err(e) = published {
             log::error!("{e}");
         }
@@ -244,6 +254,7 @@ impl Shell {
             can_tx_failed: false,
             shm_bus,
             loans: 0,
+            last_detections: (0, 0),
         };
         Ok((shell, detections))
     }

@@ -126,6 +126,37 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
     let rx = v["sim"]["frames_received"].as_u64().expect("rx") as usize;
     assert_eq!(frames, sent + rx);
     assert!(out.join("tracks.csv").is_file() && out.join("timeline.csv").is_file());
+    // plots as PNG
+    let plots = v["plots"].as_array().expect("plots");
+    for name in ["latency.png", "tracks.png", "top_view.png"] {
+        assert!(plots.iter().any(|p| p == name), "{name} not in {plots:?}");
+        let bytes = std::fs::read(out.join(name)).expect("png");
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}");
+    }
+    // the latency chain: every stage measured on most detection lists, in order
+    let lat = &v["latency"];
+    let chains = lat["chains"].as_u64().expect("chains");
+    assert!(chains > 1000, "{lat}");
+    assert!(
+        lat["unmatched"].as_u64().expect("unmatched") < chains / 10,
+        "{lat}"
+    );
+    let stages = lat["stages"].as_array().expect("stages");
+    assert_eq!(stages.len(), 6);
+    for s in stages {
+        assert_eq!(s["count"].as_u64(), Some(chains), "{s}");
+        let (min, p50, max) = (
+            s["min_us"].as_f64().expect("min"),
+            s["p50_us"].as_f64().expect("p50"),
+            s["max_us"].as_f64().expect("max"),
+        );
+        assert!(min <= p50 && p50 <= max, "{s}");
+    }
+    // scan-to-brake includes the 10 ms sector wait
+    assert!(
+        lat["scan_to_brake"]["min_us"].as_f64().expect("s2b") > 8_000.0,
+        "{lat}"
+    );
 }
 
 /// Digging with nobody near: not one EMERGENCY, and the cut is logged as ground truth.

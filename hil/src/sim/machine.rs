@@ -68,6 +68,9 @@ pub struct MachineSim {
     drive: SwingDrive,
     commands: Vec<Command>,
     next_cmd: usize,
+    repeat_s: Option<f32>,
+    /// Start of the current repetition of the script, s.
+    t_offset_s: f32,
     t_s: f32,
     last: MachineNow,
 }
@@ -103,6 +106,7 @@ impl MachineSim {
             bottoms.push((d.swing_deg, total));
         }
         commands.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        let repeat_s = script.repeat_s.filter(|p| *p > 0.0);
         let mut m = Self {
             kin,
             cfg: *cfg,
@@ -113,6 +117,8 @@ impl MachineSim {
             drive: SwingDrive::Rate(0.0),
             commands,
             next_cmd: 0,
+            repeat_s,
+            t_offset_s: 0.0,
             t_s: 0.0,
             last: MachineNow {
                 q: JointAngles::from_array(q),
@@ -146,8 +152,14 @@ impl MachineSim {
     /// the bucket edge is below it.
     pub fn step(&mut self, dt_s: f32, brake_decel: Option<f32>, scene: &mut Scene) -> &MachineNow {
         self.t_s += dt_s;
+        if let Some(p) = self.repeat_s {
+            if self.t_s - self.t_offset_s >= p {
+                self.t_offset_s += p;
+                self.next_cmd = 0;
+            }
+        }
         while let Some(c) = self.commands.get(self.next_cmd) {
-            if c.t_s > self.t_s {
+            if c.t_s + self.t_offset_s > self.t_s {
                 break;
             }
             for (j, v) in [c.boom_deg, c.arm_deg, c.bucket_deg]

@@ -24,6 +24,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+/// Send times of the VLP-16 packets (monotonic ns, little-endian u64 each).
+pub const LIDAR_TX_FILE: &str = "lidar_tx_ns.bin";
+/// Brake commands as the ECU received them (`rx_ns,cycle16,level`).
+pub const BRAKE_RX_FILE: &str = "brake_rx.csv";
+
 /// ECU cycle, ms.
 pub const ECU_PERIOD_MS: u64 = 10;
 /// Stereo frame period, ms (ZED-like depth at 5 Hz over the dig area).
@@ -242,7 +247,7 @@ pub fn run(
         );
         std::thread::Builder::new()
             .name("vlp16-sim".into())
-            .spawn(move || -> Result<(u64, u64)> {
+            .spawn(move || -> Result<(u64, u64, Vec<u64>)> {
                 let sock = std::net::UdpSocket::bind("127.0.0.1:0")
                     .context("binding the simulator's UDP socket")?;
                 sock.connect(&target)
@@ -254,6 +259,8 @@ pub fn run(
                     .clone();
                 let mut pkt = [0u8; perception::vlp16::DATA_PACKET_LEN];
                 let (mut sent, mut late) = (0u64, 0u64);
+                // send times, for the latency chain (perception stamps its reception)
+                let mut tx_ns: Vec<u64> = Vec::with_capacity(1 << 16);
                 let mut refreshed = Instant::now();
                 while !done.load(Ordering::Relaxed) {
                     let due = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
@@ -273,13 +280,16 @@ pub fn run(
                     let stamp = (unix_us() % 3_600_000_000) as u32;
                     sim.next_packet(&local, stamp, &mut pkt);
                     match sock.send(&pkt) {
-                        Ok(_) => sent += 1,
+                        Ok(_) => {
+                            sent += 1;
+                            tx_ns.push(ipc_schema::clock::monotonic_ns());
+                        }
                         // nobody listening yet (perception starting): the sensor sends anyway
                         Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e).context("sending a VLP-16 packet"),
                     }
                 }
-                Ok((sent, late))
+                Ok((sent, late, tx_ns))
             })
             .context("starting the VLP-16 thread")?
     };
@@ -372,6 +382,8 @@ pub fn run(
     let mut cycle = 0u64;
     let mut last_t = 0.0f64;
     let mut result = Ok(());
+    // brake commands as the ECU received them: (rx ns, cycle low 16 bits, level)
+    let mut brake_rx: Vec<(u64, u16, u8)> = Vec::with_capacity(1 << 14);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         let tick = start + Duration::from_millis(cycle * ECU_PERIOD_MS);
@@ -386,8 +398,10 @@ pub fn run(
                     rep.frames_received += 1;
                     let _ = writeln!(can_log, "{}", candump_line(unix_us(), &iface, &f));
                     let t_s = start.elapsed().as_secs_f64();
-                    match ecu.on_frame(&f, ipc_schema::clock::monotonic_ns()) {
+                    let rx_ns = ipc_schema::clock::monotonic_ns();
+                    match ecu.on_frame(&f, rx_ns) {
                         Received::Brake(b) => {
+                            brake_rx.push((rx_ns, b.cycle, b.level));
                             rep.brake_frames += 1;
                             if rep.released_s.is_none() && !b.brake {
                                 rep.released_s = Some(t_s);
@@ -523,9 +537,12 @@ pub fn run(
             .push((end - dig_cut_at_start[i]).max(0.0));
     }
     match lidar.join() {
-        Ok(Ok((sent, late))) => {
+        Ok(Ok((sent, late, tx_ns))) => {
             rep.lidar_packets = sent;
             rep.lidar_late_packets = late;
+            let bytes: Vec<u8> = tx_ns.iter().flat_map(|t| t.to_le_bytes()).collect();
+            std::fs::write(opts.out.join(LIDAR_TX_FILE), bytes)
+                .context("writing the packet send times")?;
         }
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),
         Err(_) => anyhow::bail!("VLP-16 simulator thread panicked"),
@@ -539,6 +556,14 @@ pub fn run(
     }
     can_log.flush()?;
     timeline.flush()?;
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(opts.out.join(BRAKE_RX_FILE)).context("creating brake_rx.csv")?,
+    );
+    writeln!(f, "rx_ns,cycle16,level")?;
+    for (t, c, l) in &brake_rx {
+        writeln!(f, "{t},{c},{l}")?;
+    }
+    f.flush()?;
     result?;
     let json = serde_json::to_string_pretty(&rep)?;
     std::fs::write(opts.out.join("sim.json"), json).context("writing sim.json")?;

@@ -6,7 +6,7 @@ use serde::Deserialize;
 use std::path::Path;
 
 /// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
-pub const BUILTIN: [(&str, &str); 7] = [
+pub const BUILTIN: [(&str, &str); 8] = [
     (
         "single-object",
         include_str!("../../scenarios/single-object.toml"),
@@ -26,6 +26,7 @@ pub const BUILTIN: [(&str, &str); 7] = [
     ),
     ("occlusion", include_str!("../../scenarios/occlusion.toml")),
     ("materials", include_str!("../../scenarios/materials.toml")),
+    ("crowded", include_str!("../../scenarios/crowded.toml")),
 ];
 
 /// The scenario `hil run` runs without `--scenario` (the thesis' multiple-objects test).
@@ -214,6 +215,9 @@ pub struct Actor {
     /// LiDAR reflectivity, 0..255.
     #[serde(default = "default_actor_reflectivity")]
     pub reflectivity: u8,
+    /// Walk the path again and again (time modulo the last waypoint's time).
+    #[serde(default)]
+    pub repeat: bool,
 }
 
 fn default_actor_reflectivity() -> u8 {
@@ -302,6 +306,9 @@ pub struct MachineScript {
     /// Dig cycles in time order.
     #[serde(default)]
     pub dig: Vec<Dig>,
+    /// Repeat the commands with this period, s (for long benchmark runs).
+    #[serde(default)]
+    pub repeat_s: Option<f32>,
 }
 
 /// Whether a run must, must not, or may show EMERGENCY.
@@ -464,6 +471,12 @@ impl Actor {
     /// Position `[x, y]` and heading (rad) at `t_s`, and velocity `[vx, vy]`.
     pub fn at(&self, t_s: f32) -> ([f32; 2], f32, [f32; 2]) {
         let p = &self.path;
+        let period = p[p.len() - 1][0];
+        let t_s = if self.repeat && period > 0.0 {
+            t_s.rem_euclid(period)
+        } else {
+            t_s
+        };
         let still = self.heading_deg.to_radians();
         let first = p[0];
         if t_s <= first[0] || p.len() == 1 {
@@ -534,6 +547,7 @@ mod tests {
             path: vec![[1.0, 0.0, 0.0], [3.0, 2.0, 0.0]],
             heading_deg: 90.0,
             reflectivity: 60,
+            repeat: false,
         };
         assert_eq!(a.at(0.0).0, [0.0, 0.0]);
         let (p, h, v) = a.at(2.0);

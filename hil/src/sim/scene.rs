@@ -447,6 +447,7 @@ mod tests {
             path: vec![[0.0, 4.0, 0.0]],
             heading_deg: 0.0,
             reflectivity: 99,
+            repeat: false,
         };
         let mut s = Scene::new(&scenario(Ground::default(), vec![w]));
         let h = s
