@@ -184,25 +184,39 @@ pub struct WatchdogEvent {
 }
 
 /// Reads a candump log and finds every silence of the safety heartbeat longer than
-/// `silence_ms`, with the first ECU swing frame that reports `WATCHDOG_TRIPPED` after it
-/// (`None`: the silence lasted past `silence_ms` + 20 ms with no watchdog frame).
+/// `silence_ms` (seen when the next heartbeat comes late, or while it is still missing), with
+/// the first ECU swing frame that reports `WATCHDOG_TRIPPED` after it (`None`: no such frame
+/// within `silence_ms` + 20 ms of the last heartbeat).
 pub fn watchdog_events(log: &str, silence_ms: f64) -> Vec<(f64, Option<WatchdogEvent>)> {
     let mut out = Vec::new();
     let mut last_hb: Option<f64> = None;
-    let mut reported: Option<f64> = None;
+    // the heartbeat before an open silence, and before the last one closed
+    let mut pending: Option<f64> = None;
+    let mut closed: Option<f64> = None;
     for line in log.lines() {
         let Some((t, _, f)) = parse_candump_line(line) else {
             continue;
         };
         match BusFrame::decode(&f) {
-            Ok(BusFrame::Heartbeat(_)) => last_hb = Some(t),
-            Ok(BusFrame::Swing(s)) => {
-                let Some(h) = last_hb else { continue };
-                if reported == Some(h) {
-                    continue;
+            Ok(BusFrame::Heartbeat(_)) => {
+                if let Some(h) = last_hb {
+                    if pending.is_none() && closed != Some(h) && (t - h) * 1e3 > silence_ms {
+                        pending = Some(h);
+                    }
                 }
+                last_hb = Some(t);
+            }
+            Ok(BusFrame::Swing(s)) => {
+                if pending.is_none() {
+                    if let Some(h) = last_hb {
+                        if closed != Some(h) && (t - h) * 1e3 > silence_ms {
+                            pending = Some(h);
+                        }
+                    }
+                }
+                let Some(h) = pending else { continue };
                 let gap_ms = (t - h) * 1e3;
-                if s.ecu_status & ecu_status::WATCHDOG_TRIPPED != 0 && gap_ms >= silence_ms {
+                if s.ecu_status & ecu_status::WATCHDOG_TRIPPED != 0 {
                     out.push((
                         h,
                         Some(WatchdogEvent {
@@ -211,10 +225,10 @@ pub fn watchdog_events(log: &str, silence_ms: f64) -> Vec<(f64, Option<WatchdogE
                             latency_ms: gap_ms,
                         }),
                     ));
-                    reported = Some(h);
+                    closed = pending.take();
                 } else if gap_ms > silence_ms + 20.0 {
                     out.push((h, None));
-                    reported = Some(h);
+                    closed = pending.take();
                 }
             }
             _ => {}
@@ -254,18 +268,40 @@ fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
     }
 }
 
-/// The scenario's verdicts from the simulator's ground truth, the status record and the bus
-/// log. `killed` says whether a process was killed on purpose; `d_min_m` is the machine's
-/// configured minimum clearance, `max_reach_m` its maximum working radius.
-pub fn verdicts(
-    sc: &Scenario,
-    sim: &SimReport,
-    st: &StatusSummary,
-    can_log: &str,
-    killed: bool,
-    d_min_m: f32,
-    max_reach_m: f32,
-) -> Vec<Verdict> {
+/// What the verdicts are drawn from.
+#[derive(Debug, Clone, Copy)]
+pub struct Evidence<'a> {
+    /// The scenario run.
+    pub scenario: &'a Scenario,
+    /// The simulator's ground truth and bus figures.
+    pub sim: &'a SimReport,
+    /// The safety status as recorded.
+    pub status: &'a StatusSummary,
+    /// The mapping process's reports: (dig index, excavated m³, cumulative m³).
+    pub mapping_digs: &'a [(u32, f32, f32)],
+    /// The candump log.
+    pub can_log: &'a str,
+    /// Whether a process was killed on purpose.
+    pub killed: bool,
+    /// The machine's configured minimum clearance, m.
+    pub d_min_m: f32,
+    /// Its maximum working radius, m.
+    pub max_reach_m: f32,
+}
+
+/// The scenario's verdicts from the simulator's ground truth, the status record, the mapping
+/// reports and the bus log.
+pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
+    let Evidence {
+        scenario: sc,
+        sim,
+        status: st,
+        mapping_digs,
+        can_log,
+        killed,
+        d_min_m,
+        max_reach_m,
+    } = *e;
     let mut v = Vec::new();
     v.push(verdict(
         "machine released after start-up",
@@ -394,14 +430,33 @@ pub fn verdicts(
         ));
     }
     if !sc.machine.dig.is_empty() {
-        v.push(Verdict {
-            name: "mapping volume within 5 % of the ground truth".into(),
-            outcome: Outcome::NotChecked,
-            detail: format!(
-                "ground truth cut per dig {:?} m³ (total {:.4} m³); the mapping process does not report volumes yet (mapping issue 1/2)",
-                sim.cut_per_dig_m3, sim.cut_total_m3
-            ),
-        });
+        // the last dig may end after the run: compare the digs both sides have
+        let mut errs = Vec::new();
+        let mut ok = !mapping_digs.is_empty();
+        for (i, truth) in sim.cut_per_dig_m3.iter().enumerate() {
+            let Some((_, measured, _)) = mapping_digs.iter().find(|d| d.0 as usize == i + 1) else {
+                continue;
+            };
+            let rel = (f64::from(*measured) - truth) / truth.max(1e-9);
+            ok &= rel.abs() <= 0.05;
+            errs.push(format!(
+                "dig {}: {measured:.4} vs {truth:.4} m³ ({:+.1} %)",
+                i + 1,
+                rel * 100.0
+            ));
+        }
+        v.push(verdict(
+            "mapping volume per dig within 5 % of the ground truth",
+            ok,
+            if errs.is_empty() {
+                format!(
+                    "no map report from the mapping process; ground truth per dig {:?} m³",
+                    sim.cut_per_dig_m3
+                )
+            } else {
+                errs.join("; ")
+            },
+        ));
     }
     v
 }
@@ -473,5 +528,14 @@ mod tests {
         let ev = watchdog_events(&log2.join("\n"), 50.0);
         assert_eq!(ev.len(), 1);
         assert!(ev[0].1.is_none());
+        // a heartbeat 51 ms late (the restarted safety core), the trip shown 6 ms after it
+        let mut l3: Vec<String> = (0..5u8)
+            .map(|k| hb(t0 + u128::from(k) * 10_000, k))
+            .collect();
+        l3.push(hb(t0 + 40_000 + 51_000, 0));
+        l3.push(swing(t0 + 40_000 + 57_000, 1, ecu_status::WATCHDOG_TRIPPED));
+        let ev = watchdog_events(&l3.join("\n"), 50.0);
+        assert_eq!(ev.len(), 1, "{ev:?}");
+        assert!((ev[0].1.expect("braked").latency_ms - 57.0).abs() < 0.01);
     }
 }

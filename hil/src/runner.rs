@@ -69,6 +69,19 @@ pub struct RunReport {
     pub latency: LatencyReport,
     /// PNG plots written.
     pub plots: Vec<String>,
+    /// The mapping process's report after each dig.
+    pub mapping_digs: Vec<MappingDig>,
+}
+
+/// One map report.
+#[derive(Debug, Clone, Serialize)]
+pub struct MappingDig {
+    /// Dig index (1, 2, …).
+    pub dig: u32,
+    /// Excavated volume the mapping process measured, m³.
+    pub excavated_m3: f32,
+    /// Its cumulative volume, m³.
+    pub cumulative_m3: f32,
 }
 
 /// One process's run.
@@ -150,6 +163,8 @@ fn level_name(l: u8) -> &'static str {
 /// What the recorder collected.
 struct Recorded {
     summary: StatusSummary,
+    /// Map reports: (dig index, excavated m³, cumulative m³).
+    digs: Vec<(u32, f32, f32)>,
     dets: Vec<DetRecord>,
     statuses: Vec<StatusRecord>,
 }
@@ -160,6 +175,8 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
     let ipc = ipc_schema::transport::Ipc::open("hil-run", namespace)?;
     let sub = ipc_schema::transport::safety_status(&ipc)?.subscriber()?;
     let det_sub = ipc_schema::transport::detections(&ipc)?.subscriber()?;
+    let map_sub = ipc_schema::transport::map_report(&ipc)?.subscriber()?;
+    let mut digs = Vec::new();
     let mut dets: Vec<DetRecord> = Vec::new();
     let mut statuses: Vec<StatusRecord> = Vec::new();
     let mut sum = StatusSummary::default();
@@ -207,6 +224,11 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
                 });
             }
         }
+        while let Ok(Some(d)) = map_sub.receive(ipc_schema::clock::monotonic_ns()) {
+            if let Ok(m) = d.accepted() {
+                digs.push((m.dig_index, m.excavated_volume_m3, m.cumulative_volume_m3));
+            }
+        }
         let t = start.elapsed().as_secs_f64();
         if t >= next_print {
             next_print += 1.0;
@@ -222,6 +244,7 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
     }
     Ok(Recorded {
         summary: sum,
+        digs,
         dets,
         statuses,
     })
@@ -253,7 +276,6 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             if !opts.per_sector {
                 p.args.extend(["--sector-deg".to_string(), "0".to_string()]);
             }
-            p.args.extend(["--can".to_string(), "{can}".to_string()]);
         }
     }
     file.process.push(ProcessSpec {
@@ -317,17 +339,18 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         .context("reading sim.json")?;
     let can_log = std::fs::read_to_string(out.join("can.log")).context("reading can.log")?;
     let machine = ipc_schema::config::MachineConfig::thesis_default()?;
-    let mut verdicts = report::verdicts(
-        &opts.scenario,
-        &sim,
-        &status,
-        &can_log,
-        opts.kill_safety_at_s.is_some(),
-        machine.safety.d_min_m,
-        safety_core::kinematics::Kinematics::new(&machine)
+    let mut verdicts = report::verdicts(&report::Evidence {
+        scenario: &opts.scenario,
+        sim: &sim,
+        status: &status,
+        mapping_digs: &recorded.digs,
+        can_log: &can_log,
+        killed: opts.kill_safety_at_s.is_some(),
+        d_min_m: machine.safety.d_min_m,
+        max_reach_m: safety_core::kinematics::Kinematics::new(&machine)
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
-    );
+    });
     verdicts.insert(
         0,
         Verdict {
@@ -389,6 +412,15 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         verdicts,
         latency,
         plots,
+        mapping_digs: recorded
+            .digs
+            .iter()
+            .map(|(i, v, c)| MappingDig {
+                dig: *i,
+                excavated_m3: *v,
+                cumulative_m3: *c,
+            })
+            .collect(),
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
         .context("writing report.json")?;

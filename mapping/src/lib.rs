@@ -7,8 +7,19 @@
 //! This crate must never: share a lock or a buffer with the safety path, or hold up a
 //! publisher (it reads with bounded queues and skips frames when late, counting them).
 //!
-//! State: the process shell subscribes to its inputs, counts what it receives and publishes its
-//! heartbeat; the algorithms come with the mapping issues.
+//! In this build: the elevation grid ([`grid`]), two-scan excavation volume with cut, fill,
+//! coverage and uncertainty ([`volume`], eq. 6-1), and dig cycles from the bucket trajectory with
+//! a volume per dig ([`dig`]); the process merges the stereo clouds and publishes a map report
+//! after each dig. Registration (NDT, ICP, CPD), bucket volume, progress, occlusion filling and
+//! the 5D map come next (mapping issues 1/2 and 2/2).
+//!
+//! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
+//! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
+//! implementation of the file formats), `serde_json` for the CLI's JSON.
+
+pub mod dig;
+pub mod grid;
+pub mod volume;
 
 /// Counts of what the process received, per input.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]

@@ -1,12 +1,18 @@
-//! mapping process shell.
-use anyhow::Result;
-use clap::{Parser, Subcommand};
+//! mapping process shell and command line: wires iceoryx2, CAN, clock and config to the
+//! library (`mapping::dig`, `mapping::volume`).
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
 use core::time::Duration;
 use ipc_schema::clock::monotonic_ns;
+use ipc_schema::config::MachineConfig;
 use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::ProcessKind;
+use ipc_schema::msg::{MapReport, ProcessKind, MAP_GRID_SIDE};
 use ipc_schema::transport::{self, Ipc, ProcessHeartbeat, Topic, TopicSubscriber};
+use mapping::dig::{DigConfig, DigReport, DigTracker};
+use mapping::grid::{ElevationGrid, GridSpec};
+use mapping::volume::{volume, EmptyCells, VolumeOptions};
 use mapping::InputCounts;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -19,6 +25,14 @@ struct Cli {
     cmd: Cmd,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Empty {
+    /// Leave cells one scan did not see out of the sum.
+    Leave,
+    /// Interpolate them from the same scan's neighbours when surrounded.
+    Interpolate,
+}
+
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run the mapping process.
@@ -26,18 +40,52 @@ enum Cmd {
         /// iceoryx2 namespace.
         #[arg(long, default_value = "exc")]
         namespace: String,
+        /// CAN bus with the machine state (dig cycles from the bucket trajectory): auto[:IFACE], shm[:IFACE] or an interface.
+        #[arg(long, default_value = "auto:vcan0")]
+        can: String,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Elevation grid cell, m.
+        #[arg(long, default_value_t = 0.05)]
+        cell: f32,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM).
         #[arg(long)]
         duration_s: Option<f64>,
     },
+    /// Excavated volume between two ground scans (PCD, same frame): JSON with volume_m3 (net,
+    /// positive when removed), cut_m3, fill_m3, coverage, uncertainty_m3.
+    Volume {
+        /// Scan before digging.
+        #[arg(long)]
+        before: PathBuf,
+        /// Scan after digging.
+        #[arg(long)]
+        after: PathBuf,
+        /// Cell size, m.
+        #[arg(long, default_value_t = 0.05)]
+        cell: f32,
+        /// Cells one scan did not see.
+        #[arg(long, value_enum, default_value_t = Empty::Interpolate)]
+        empty: Empty,
+    },
 }
 
-fn drain<M: Topic>(sub: &TopicSubscriber<M>, now: u64, ok: &mut u64, rejected: &mut u64) {
+fn drain<M: Topic>(
+    sub: &TopicSubscriber<M>,
+    now: u64,
+    ok: &mut u64,
+    rejected: &mut u64,
+    mut f: impl FnMut(&M),
+) {
     // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
     for _ in 0..64 {
         match sub.receive(now) {
             Ok(Some(d)) => match d.accepted() {
-                Ok(_) => *ok += 1,
+                Ok(m) => {
+                    *ok += 1;
+                    f(m);
+                }
                 Err(e) => {
                     *rejected += 1;
                     log::warn!("{}: {e}", M::NAME);
@@ -52,24 +100,175 @@ fn drain<M: Topic>(sub: &TopicSubscriber<M>, now: u64, ok: &mut u64, rejected: &
     }
 }
 
-fn main() -> Result<()> {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let Cmd::Run {
-        namespace,
-        duration_s,
-    } = Cli::parse().cmd;
+fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let pts = perception::cloud_io::read_pcd(&bytes)
+        .with_context(|| format!("{} is not a usable PCD file", path.display()))?;
+    if pts.is_empty() {
+        anyhow::bail!("{} holds no points: nothing to measure", path.display());
+    }
+    Ok(pts.into_iter().map(|p| [p[0], p[1], p[2]]).collect())
+}
+
+/// The dig area's grid in the machine frame: 0.5..4.5 m ahead, ±2.5 m across (fits the
+/// 128 × 128 cells of a map report at 5 cm... and up to 4 cm).
+fn dig_area(cell: f32) -> Result<GridSpec> {
+    Ok(GridSpec::covering(0.5, -2.5, 4.5, 2.5, cell)?)
+}
+
+fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &ElevationGrid) {
+    r.dig_index = d.index;
+    r.excavated_volume_m3 = d.volume.volume_m3 as f32;
+    r.cumulative_volume_m3 = cumulative as f32;
+    let s = grid.spec();
+    r.grid_origin_x_m = s.origin_m[0];
+    r.grid_origin_y_m = s.origin_m[1];
+    r.cell_size_m = s.cell_m;
+    let (cols, rows) = (s.cols.min(MAP_GRID_SIDE), s.rows.min(MAP_GRID_SIDE));
+    r.cols = cols as u16;
+    r.rows = rows as u16;
+    for row in 0..rows {
+        for col in 0..cols {
+            if let Some(c) = grid.cell(col, row).filter(|c| c.observed()) {
+                let k = row * MAP_GRID_SIDE + col;
+                r.elevation_m[k] = c.mean_m;
+                r.known[k / 32] |= 1 << (k % 32);
+            }
+        }
+    }
+}
+
+fn run(
+    namespace: String,
+    can: String,
+    config: Option<PathBuf>,
+    cell: f32,
+    duration_s: Option<f64>,
+) -> Result<()> {
+    let machine = match config {
+        Some(p) => MachineConfig::load(&p)?,
+        None => MachineConfig::thesis_default()?,
+    };
     let ipc = Ipc::open("mapping", &namespace)?;
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
-    let _report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
+    let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
-    log::info!("endpoints open; no mapping algorithms in this build yet");
+    let mut bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&can), &namespace)?;
+    let mut decoder = ipc_schema::convert::MachineStateDecoder::new(machine, 2);
+    let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
+    log::info!(
+        "mapping: elevation grid {:?}, machine state from {}",
+        tracker.current().spec(),
+        bus.describe()
+    );
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     let mut counts = InputCounts::default();
-    let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(100), stop_at, |now| {
-        drain(&lidar, now, &mut counts.lidar_ok, &mut counts.rejected);
-        drain(&stereo, now, &mut counts.stereo_ok, &mut counts.rejected);
+    let mut cloud: Vec<[f32; 3]> = Vec::with_capacity(ipc_schema::msg::STEREO_CAPACITY);
+    let mut reports: Vec<DigReport> = Vec::new();
+    let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(20), stop_at, |now| {
+        // machine state first: the dig phase decides whether a cloud is merged
+        for _ in 0..256 {
+            match bus.receive(Duration::ZERO) {
+                Ok(Some(f)) => match decoder.push(&f, now) {
+                    Ok(Some(m)) => {
+                        if let Err(e) = tracker.on_machine_state(&m) {
+                            log::warn!("machine state not usable for the bucket trajectory: {e}");
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(e) => log::warn!("machine state: {e}"),
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    log::warn!("CAN: {e}");
+                    break;
+                }
+            }
+        }
+        drain(
+            &lidar,
+            now,
+            &mut counts.lidar_ok,
+            &mut counts.rejected,
+            |_| {},
+        );
+        let mut done: Vec<DigReport> = Vec::new();
+        drain(
+            &stereo,
+            now,
+            &mut counts.stereo_ok,
+            &mut counts.rejected,
+            |m| {
+                cloud.clear();
+                let n = (m.point_count as usize).min(m.points.len());
+                cloud.extend(m.points[..n].iter().map(|p| [p.x_m, p.y_m, p.z_m]));
+                match tracker.on_cloud(&cloud) {
+                    Some(Ok(d)) => done.push(d),
+                    Some(Err(e)) => log::warn!("dig volume not computed: {e}"),
+                    None => {}
+                }
+            },
+        );
+        for d in done {
+            log::info!(
+                "dig {}: excavated {:.4} m³ (cut {:.4}, fill {:.4}, coverage {:.2}, ±{:.4}), cumulative {:.4} m³",
+                d.index, d.volume.volume_m3, d.volume.cut_m3, d.volume.fill_m3, d.volume.coverage,
+                d.volume.uncertainty_m3, tracker.cumulative_m3
+            );
+            let cumulative = tracker.cumulative_m3;
+            let grid = tracker.current();
+            if let Err(e) = report.publish(now, monotonic_ns(), |r| {
+                fill_report(r, &d, cumulative, grid)
+            }) {
+                log::error!("map report not published: {e}");
+            }
+            reports.push(d);
+        }
     });
-    log::info!("stopping ({end:?}); received {counts:?}");
+    log::info!(
+        "stopping ({end:?}); received {counts:?}; {} digs",
+        reports.len()
+    );
     Ok(())
+}
+
+fn main() -> Result<()> {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
+    match Cli::parse().cmd {
+        Cmd::Run {
+            namespace,
+            can,
+            config,
+            cell,
+            duration_s,
+        } => run(namespace, can, config, cell, duration_s),
+        Cmd::Volume {
+            before,
+            after,
+            cell,
+            empty,
+        } => {
+            let (b, a) = (read_cloud(&before)?, read_cloud(&after)?);
+            let spec = GridSpec::around([b.as_slice(), a.as_slice()], cell)?;
+            let (mut gb, mut ga) = (ElevationGrid::new(spec), ElevationGrid::new(spec));
+            gb.insert(&b);
+            ga.insert(&a);
+            let opts = VolumeOptions {
+                empty: match empty {
+                    Empty::Leave => EmptyCells::Leave,
+                    Empty::Interpolate => EmptyCells::Interpolate,
+                },
+                ..Default::default()
+            };
+            let v = volume(&gb, &ga, &opts)
+                .with_context(|| format!("{} vs {}", before.display(), after.display()))?;
+            let mut j = serde_json::to_value(v)?;
+            j["cell_m"] = serde_json::json!(cell);
+            j["points_before"] = serde_json::json!(b.len());
+            j["points_after"] = serde_json::json!(a.len());
+            println!("{}", serde_json::to_string_pretty(&j)?);
+            Ok(())
+        }
+    }
 }

@@ -159,7 +159,8 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
     );
 }
 
-/// Digging with nobody near: not one EMERGENCY, and the cut is logged as ground truth.
+/// Digging with nobody near: not one EMERGENCY; the mapping process measures each dig's volume
+/// within 5 % of the simulator's ground truth.
 #[test]
 fn no_hazard_digging_raises_no_false_emergency() {
     let (v, _, _) = hil_run("nohazard", &["--scenario", "no-hazard"]);
@@ -170,6 +171,18 @@ fn no_hazard_digging_raises_no_false_emergency() {
     for c in cuts {
         assert!(c.as_f64().expect("m³") > 0.01, "{cuts:?}");
     }
+    // the mapping process found both digs from the bucket trajectory and measured each from
+    // the stereo clouds within 5 % of the simulator's ground truth
+    let digs = v["mapping_digs"].as_array().expect("mapping_digs");
+    assert_eq!(digs.len(), 2, "{digs:?}");
+    for (d, truth) in digs.iter().zip(cuts) {
+        let (m, t) = (
+            d["excavated_m3"].as_f64().expect("m³"),
+            truth.as_f64().expect("m³"),
+        );
+        assert!(((m - t) / t).abs() <= 0.05, "measured {m} vs truth {t}");
+    }
+    assert_eq!(verdict(&v, "mapping volume")["outcome"], "pass");
 }
 
 /// Kill the safety core mid-swing: the ECU's watchdog brakes within 50 ms of silence (plus

@@ -88,8 +88,11 @@ impl Ecu {
         }
     }
 
-    /// One frame from the bus at `now_ns`.
+    /// One frame from the bus at `now_ns`. The watchdog is evaluated first, so that a silence
+    /// longer than [`WATCHDOG_MS`] trips it even when the next heartbeat arrives between two
+    /// ECU cycles.
     pub fn on_frame(&mut self, f: &RawFrame, now_ns: u64) -> Received {
+        self.watchdog(now_ns);
         match BusFrame::decode(f) {
             Ok(BusFrame::Heartbeat(h)) => match self.hb_counter.check(h.counter) {
                 CounterStatus::Ok | CounterStatus::OkSomeLost { .. } => {
@@ -127,6 +130,22 @@ impl Ecu {
     /// Runs the watchdog at `now_ns` and says whether and why the swing brake is applied, and
     /// at what deceleration (rad/s²).
     pub fn brake(&mut self, now_ns: u64) -> Option<(BrakeReason, f32)> {
+        self.watchdog(now_ns);
+        let max = self.cfg.safety.swing_decel_max_rad_s2;
+        if self.tripped {
+            return Some((BrakeReason::Watchdog, max));
+        }
+        match self.last_brake {
+            Some(b) if b.brake => Some((
+                BrakeReason::Commanded,
+                (f32::from(b.decel_mrad_s2) * 1e-3).min(max),
+            )),
+            _ => None,
+        }
+    }
+
+    /// Trips (or releases) the watchdog at `now_ns`.
+    fn watchdog(&mut self, now_ns: u64) {
         let fresh =
             |t: Option<u64>| t.is_some_and(|t| now_ns.saturating_sub(t) <= WATCHDOG_MS * 1_000_000);
         let alive = fresh(self.last_hb_ns) && fresh(self.last_brake_ns);
@@ -139,17 +158,6 @@ impl Ecu {
             self.good_heartbeats = 0;
         } else if self.tripped && self.good_heartbeats >= RELEASE_AFTER_HEARTBEATS {
             self.tripped = false;
-        }
-        let max = self.cfg.safety.swing_decel_max_rad_s2;
-        if self.tripped {
-            return Some((BrakeReason::Watchdog, max));
-        }
-        match self.last_brake {
-            Some(b) if b.brake => Some((
-                BrakeReason::Commanded,
-                (f32::from(b.decel_mrad_s2) * 1e-3).min(max),
-            )),
-            _ => None,
         }
     }
 
@@ -325,6 +333,21 @@ mod tests {
             Some(BrakeReason::Watchdog)
         );
         assert_eq!(ecu.watchdog_trips, 1);
+        // a heartbeat arriving 51 ms after the last one trips the watchdog on arrival, even
+        // though no ECU cycle ran in between
+        let t2 = t + 200 * MS;
+        for c in 0..5u8 {
+            ecu.on_frame(&hb(c + 6), t2 + u64::from(c) * 10 * MS);
+            ecu.on_frame(&brake(c + 6, false), t2 + u64::from(c) * 10 * MS);
+        }
+        assert_eq!(ecu.brake(t2 + 40 * MS), None);
+        let before = ecu.watchdog_trips;
+        ecu.on_frame(&hb(11), t2 + 40 * MS + 51 * MS);
+        assert_eq!(ecu.watchdog_trips, before + 1);
+        assert_eq!(
+            ecu.brake(t2 + 92 * MS).map(|b| b.0),
+            Some(BrakeReason::Watchdog)
+        );
         // a corrupted heartbeat does not count
         let mut bad = hb(5);
         bad.data[7] ^= 0x5A;

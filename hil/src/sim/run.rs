@@ -386,6 +386,8 @@ pub fn run(
     let mut brake_rx: Vec<(u64, u16, u8)> = Vec::with_capacity(1 << 14);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
+        // trips seen in this cycle, on a frame's arrival or at the tick
+        let trips_before = ecu.watchdog_trips;
         let tick = start + Duration::from_millis(cycle * ECU_PERIOD_MS);
         // receive until the tick
         loop {
@@ -451,7 +453,6 @@ pub fn run(
         let dt = (t_s - last_t) as f32;
         last_t = t_s;
         let now_ns = ipc_schema::clock::monotonic_ns();
-        let trips_before = ecu.watchdog_trips;
         let brake = ecu.brake(now_ns);
         if ecu.watchdog_trips > trips_before && rep.released_s.is_some() {
             rep.watchdog_trips_s.push(t_s);
