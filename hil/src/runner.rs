@@ -271,6 +271,11 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let udp = format!("127.0.0.1:{}", free_udp_port()?);
     let mut file = LaunchFile::builtin_default()?;
     for p in file.process.iter_mut() {
+        // a restart within the 50 ms watchdog would hide the watchdog from the fault test:
+        // hold the restarted safety core back long enough for the ECU to act alone
+        if p.name == "safety-core" && opts.kill_safety_at_s.is_some() {
+            p.restart_delay_s = p.restart_delay_s.max(0.2);
+        }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.clone()]);
             if !opts.per_sector {
