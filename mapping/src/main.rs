@@ -33,8 +33,35 @@ enum Empty {
     Interpolate,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum RegMethod {
+    /// Point-to-point ICP.
+    Icp,
+    /// Point-to-plane ICP.
+    P2plane,
+}
+
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    /// Register SOURCE onto TARGET (PCD): JSON with transform (4×4, row-major, source → target
+    /// frame), converged (and the reason when not), iterations, fitness, rmse_m, time_ms.
+    Register {
+        /// Cloud to move.
+        #[arg(long)]
+        source: PathBuf,
+        /// Reference cloud.
+        #[arg(long)]
+        target: PathBuf,
+        /// Method.
+        #[arg(long, value_enum, default_value_t = RegMethod::Icp)]
+        method: RegMethod,
+        /// Initial guess x,y,z,roll,pitch,yaw (m, rad), e.g. from odometry.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        init: Option<Vec<f64>>,
+        /// Largest partner distance, m.
+        #[arg(long, default_value_t = 0.5)]
+        max_correspondence: f64,
+    },
     /// Run the mapping process.
     Run {
         /// iceoryx2 namespace.
@@ -243,6 +270,35 @@ fn main() -> Result<()> {
             cell,
             duration_s,
         } => run(namespace, can, config, cell, duration_s),
+        Cmd::Register {
+            source,
+            target,
+            method,
+            init,
+            max_correspondence,
+        } => {
+            let (s, t) = (read_cloud(&source)?, read_cloud(&target)?);
+            let init = match init.as_deref() {
+                Some([x, y, z, r, p, w]) => mapping::register::pose(*x, *y, *z, *r, *p, *w),
+                Some(v) => anyhow::bail!(
+                    "--init needs six numbers x,y,z,roll,pitch,yaw, got {}",
+                    v.len()
+                ),
+                None => nalgebra::Matrix4::identity(),
+            };
+            let cfg = mapping::register::IcpConfig {
+                max_correspondence_m: max_correspondence,
+                ..Default::default()
+            };
+            let m = match method {
+                RegMethod::Icp => mapping::register::Method::Icp,
+                RegMethod::P2plane => mapping::register::Method::PointToPlane,
+            };
+            let r = mapping::register::register(&s, &t, m, init, &cfg)
+                .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
+            Ok(())
+        }
         Cmd::Volume {
             before,
             after,

@@ -1,0 +1,381 @@
+//! Rigid registration of two clouds (thesis 5.1.1, table 1.2): point-to-point ICP (closed-form
+//! SVD step, Arun/Umeyama) and point-to-plane ICP (Gauss-Newton on the linearised plane
+//! distances), nearest neighbours from a k-d tree (`kiddo`, a maintained, allocation-light
+//! k-d tree: no reason to write one), target normals from the 10 nearest neighbours.
+//!
+//! The result says honestly whether it converged: the step must have become small, enough of
+//! the source must have found partners (fitness), their RMS distance must be small, and the
+//! geometry must constrain all six degrees of freedom (the smallest eigenvalue of the
+//! point-to-plane information matrix against the largest). A bad initial guess or a featureless
+//! pair comes back as "not converged" with the reason, not as a confident wrong pose.
+//! NDT and CPD come next (mapping issue 1/2).
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
+use std::num::NonZero;
+use std::time::Instant;
+
+/// The method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Point-to-point ICP.
+    Icp,
+    /// Point-to-plane ICP.
+    PointToPlane,
+}
+
+/// Parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IcpConfig {
+    /// Iteration limit.
+    pub max_iterations: u32,
+    /// Pairs farther apart than this are not partners at the start, m; the limit shrinks by
+    /// `shrink` every iteration down to `min_correspondence_m` (coarse to fine: far partners
+    /// pull a rough guess in, near ones make the fine alignment exact).
+    pub max_correspondence_m: f64,
+    /// Smallest partner distance limit, m.
+    pub min_correspondence_m: f64,
+    /// Factor per iteration.
+    pub shrink: f64,
+    /// Converged when a step moves less than this, m …
+    pub step_translation_m: f64,
+    /// … and turns less than this, rad.
+    pub step_rotation_rad: f64,
+    /// Fewest share of source points with a partner for a trusted result.
+    pub min_fitness: f64,
+    /// Largest RMS partner distance for a trusted result, m.
+    pub max_rmse_m: f64,
+    /// Smallest ratio of the information matrix's eigenvalues (degeneracy test).
+    pub min_conditioning: f64,
+}
+
+impl Default for IcpConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 60,
+            max_correspondence_m: 0.5,
+            min_correspondence_m: 0.1,
+            shrink: 0.85,
+            step_translation_m: 1e-5,
+            step_rotation_rad: 1e-6,
+            min_fitness: 0.5,
+            max_rmse_m: 0.03,
+            min_conditioning: 1e-3,
+        }
+    }
+}
+
+/// What a registration did.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Registration {
+    /// 4×4, row-major, maps source points into the target frame.
+    pub transform: [[f64; 4]; 4],
+    /// Trusted result (see the module docs).
+    pub converged: bool,
+    /// Why not, when not.
+    pub reason: Option<String>,
+    /// Iterations run.
+    pub iterations: u32,
+    /// Share of source points with a partner within the correspondence distance.
+    pub fitness: f64,
+    /// RMS partner distance, m.
+    pub rmse_m: f64,
+    /// Partners in the last iteration.
+    pub correspondences: usize,
+    /// Smallest over largest eigenvalue of the (normalised) point-to-plane information matrix
+    /// at the result: near 0 when a direction is unconstrained.
+    pub conditioning: f64,
+    /// Wall time, ms.
+    pub time_ms: f64,
+    /// Method.
+    pub method: Method,
+}
+
+/// Why registration could not run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RegisterError {
+    /// Too few points.
+    #[error("{which} cloud has {n} finite points; registration needs at least 10")]
+    TooFew {
+        /// "source" or "target".
+        which: &'static str,
+        /// Finite points.
+        n: usize,
+    },
+}
+
+fn finite(c: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    c.iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+        .collect()
+}
+
+fn v3(p: &[f64; 3]) -> Vector3<f64> {
+    Vector3::new(p[0], p[1], p[2])
+}
+
+/// Unit normals of `pts` from their `k` nearest neighbours (smallest principal axis).
+fn normals(pts: &[[f64; 3]], tree: &ImmutableKdTree<f64, 3>, k: usize) -> Vec<Vector3<f64>> {
+    let k = NonZero::new(k.max(3)).unwrap_or(NonZero::<usize>::MIN);
+    pts.iter()
+        .map(|p| {
+            let nn = tree.nearest_n::<SquaredEuclidean>(p, k);
+            let mut mean = Vector3::zeros();
+            for n in &nn {
+                mean += v3(&pts[n.item as usize]);
+            }
+            mean /= nn.len().max(1) as f64;
+            let mut cov = Matrix3::zeros();
+            for n in &nn {
+                let d = v3(&pts[n.item as usize]) - mean;
+                cov += d * d.transpose();
+            }
+            let e = cov.symmetric_eigen();
+            let (i, _) = e
+                .eigenvalues
+                .iter()
+                .enumerate()
+                .fold(
+                    (0, f64::MAX),
+                    |b, (i, v)| if *v < b.1 { (i, *v) } else { b },
+                );
+            let n = e.eigenvectors.column(i).into_owned();
+            if n.norm() > 0.0 {
+                n.normalize()
+            } else {
+                Vector3::z()
+            }
+        })
+        .collect()
+}
+
+/// Registers `source` onto `target` from the initial guess `init` (source → target).
+pub fn register(
+    source: &[[f32; 3]],
+    target: &[[f32; 3]],
+    method: Method,
+    init: Matrix4<f64>,
+    cfg: &IcpConfig,
+) -> Result<Registration, RegisterError> {
+    let t0 = Instant::now();
+    let src = finite(source);
+    let tgt = finite(target);
+    if src.len() < 10 {
+        return Err(RegisterError::TooFew {
+            which: "source",
+            n: src.len(),
+        });
+    }
+    if tgt.len() < 10 {
+        return Err(RegisterError::TooFew {
+            which: "target",
+            n: tgt.len(),
+        });
+    }
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
+    let nrm = normals(&tgt, &tree, 10);
+    let mut rot = init.fixed_view::<3, 3>(0, 0).into_owned();
+    let mut tr = init.fixed_view::<3, 1>(0, 3).into_owned();
+    let mut limit = cfg.max_correspondence_m;
+    let mut pairs: Vec<(Vector3<f64>, usize)> = Vec::with_capacity(src.len());
+    let mut iterations = 0;
+    let mut small_step = false;
+    for _ in 0..cfg.max_iterations {
+        iterations += 1;
+        let max_d2 = limit * limit;
+        pairs.clear();
+        for p in &src {
+            let q = rot * v3(p) + tr;
+            let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+            if nn.distance <= max_d2 {
+                pairs.push((q, nn.item as usize));
+            }
+        }
+        if pairs.len() < 6 {
+            break;
+        }
+        // adaptive partner distance: a few times the current RMS (Zhang's rule), never below the
+        // floor nor above the start, shrinking by at most `shrink` per iteration
+        let rms = (pairs
+            .iter()
+            .map(|(q, j)| (q - v3(&tgt[*j])).norm_squared())
+            .sum::<f64>()
+            / pairs.len() as f64)
+            .sqrt();
+        let floor = cfg.min_correspondence_m.min(cfg.max_correspondence_m);
+        limit = (3.0 * rms)
+            .clamp(floor, cfg.max_correspondence_m)
+            .max(limit * cfg.shrink);
+        let (d_rot, d_tr) = match method {
+            Method::Icp => {
+                let n = pairs.len() as f64;
+                let cs = pairs.iter().map(|(q, _)| *q).sum::<Vector3<f64>>() / n;
+                let ct = pairs
+                    .iter()
+                    .map(|(_, j)| v3(&tgt[*j]))
+                    .sum::<Vector3<f64>>()
+                    / n;
+                let mut h = Matrix3::zeros();
+                for (q, j) in &pairs {
+                    h += (q - cs) * (v3(&tgt[*j]) - ct).transpose();
+                }
+                let svd = h.svd(true, true);
+                let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+                    break;
+                };
+                let mut d = Matrix3::identity();
+                if (vt.transpose() * u.transpose()).determinant() < 0.0 {
+                    d[(2, 2)] = -1.0;
+                }
+                let r = vt.transpose() * d * u.transpose();
+                (r, ct - r * cs)
+            }
+            Method::PointToPlane => {
+                let mut a = Matrix6::zeros();
+                let mut b = Vector6::zeros();
+                for (q, j) in &pairs {
+                    let n = nrm[*j];
+                    let r = (q - v3(&tgt[*j])).dot(&n);
+                    let c = q.cross(&n);
+                    let jrow = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
+                    a += jrow * jrow.transpose();
+                    b -= jrow * r;
+                }
+                let Some(x) = a.cholesky().map(|c| c.solve(&b)) else {
+                    break;
+                };
+                let r = Rotation3::from_scaled_axis(Vector3::new(x[0], x[1], x[2])).into_inner();
+                (r, Vector3::new(x[3], x[4], x[5]))
+            }
+        };
+        rot = d_rot * rot;
+        tr = d_rot * tr + d_tr;
+        let angle = rotation_angle(&d_rot);
+        if d_tr.norm() < cfg.step_translation_m && angle < cfg.step_rotation_rad {
+            small_step = true;
+            break;
+        }
+    }
+    // final figures at the final pose, with the final partner distance
+    let max_d2 = limit * limit;
+    pairs.clear();
+    let mut sq = 0.0;
+    let mut info = Matrix6::<f64>::zeros();
+    // rotations about the cloud's centroid, scaled by its RMS radius, so that turning and
+    // sliding are compared in the same unit (metres at the cloud's size)
+    let centre = src.iter().map(v3).sum::<Vector3<f64>>() / src.len() as f64;
+    let centre = rot * centre + tr;
+    let radius = (src
+        .iter()
+        .map(|p| (rot * v3(p) + tr - centre).norm_squared())
+        .sum::<f64>()
+        / src.len() as f64)
+        .sqrt()
+        .max(1e-6);
+    for p in &src {
+        let q = rot * v3(p) + tr;
+        let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+        if nn.distance <= max_d2 {
+            sq += nn.distance;
+            let n = nrm[nn.item as usize];
+            let c = (q - centre).cross(&n) / radius;
+            let jrow = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
+            info += jrow * jrow.transpose();
+            pairs.push((q, nn.item as usize));
+        }
+    }
+    let fitness = pairs.len() as f64 / src.len() as f64;
+    let rmse = if pairs.is_empty() {
+        f64::INFINITY
+    } else {
+        (sq / pairs.len() as f64).sqrt()
+    };
+    let eig = info.symmetric_eigen().eigenvalues;
+    let (lo, hi) = eig
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(l, h), v| (l.min(*v), h.max(*v)));
+    let conditioning = if hi > 0.0 { lo / hi } else { 0.0 };
+    let reason = if conditioning < cfg.min_conditioning {
+        Some(format!(
+            "the geometry does not constrain all six degrees of freedom (eigenvalue ratio {conditioning:.1e} < {:.0e}): a featureless pair, e.g. flat ground slides",
+            cfg.min_conditioning
+        ))
+    } else if !small_step {
+        Some(format!(
+            "the step did not settle within {} iterations",
+            cfg.max_iterations
+        ))
+    } else if fitness < cfg.min_fitness {
+        Some(format!(
+            "only {:.0} % of the source found a partner within {} m (need {:.0} %): a bad initial guess or too little overlap",
+            fitness * 100.0,
+            limit,
+            cfg.min_fitness * 100.0
+        ))
+    } else if rmse > cfg.max_rmse_m {
+        Some(format!(
+            "RMS partner distance {rmse:.3} m is above {} m",
+            cfg.max_rmse_m
+        ))
+    } else {
+        None
+    };
+    let mut m = [[0.0; 4]; 4];
+    for (i, row) in m.iter_mut().enumerate().take(3) {
+        for (j, v) in row.iter_mut().enumerate().take(3) {
+            *v = rot[(i, j)];
+        }
+        row[3] = tr[i];
+    }
+    m[3][3] = 1.0;
+    Ok(Registration {
+        transform: m,
+        converged: reason.is_none(),
+        reason,
+        iterations,
+        fitness,
+        rmse_m: rmse,
+        correspondences: pairs.len(),
+        conditioning,
+        time_ms: t0.elapsed().as_secs_f64() * 1e3,
+        method,
+    })
+}
+
+/// The transform of `x, y, z, roll, pitch, yaw` (m, rad; R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+pub fn pose(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Matrix4<f64> {
+    let r = Rotation3::from_euler_angles(roll, pitch, yaw).into_inner();
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    m[(0, 3)] = x;
+    m[(1, 3)] = y;
+    m[(2, 3)] = z;
+    m
+}
+
+/// Applies a 4×4 transform to points.
+pub fn transformed(pts: &[[f32; 3]], t: &Matrix4<f64>) -> Vec<[f32; 3]> {
+    pts.iter()
+        .map(|p| {
+            let q =
+                t * nalgebra::Vector4::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]), 1.0);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect()
+}
+
+/// Translation (m) and rotation (rad) between two transforms.
+pub fn pose_error(a: &[[f64; 4]; 4], b: &Matrix4<f64>) -> (f64, f64) {
+    let ma = Matrix4::from_fn(|i, j| a[i][j]);
+    let d = ma.try_inverse().unwrap_or_else(Matrix4::identity) * b;
+    let t = Vector3::new(d[(0, 3)], d[(1, 3)], d[(2, 3)]).norm();
+    let r = rotation_angle(&d.fixed_view::<3, 3>(0, 0).into_owned());
+    (t, r)
+}
+
+/// Angle of a rotation matrix, rad (acos of the clamped trace: no NaN from rounding).
+fn rotation_angle(r: &Matrix3<f64>) -> f64 {
+    ((r.trace() - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
+}
