@@ -131,7 +131,8 @@ pub struct MachineStateDecoder {
     head: [u16; 3],
     rod: [u16; 3],
     swing: can::SwingFrame,
-    last_swing: Option<(u64, f32)>,
+    /// Previous cycle: reception time, swing angle, ECU time (ms).
+    last_swing: Option<(u64, f32, u16)>,
     sequence: u64,
 }
 
@@ -249,9 +250,19 @@ impl MachineStateDecoder {
         }
         let angle = swing_rad(&s.swing, mv_to_volts(self.swing.encoder_mv));
         m.swing_rad = angle;
+        // The rate's time base is the ECU's own clock (ms, wrapping), not the reception time:
+        // two cycles drained together arrive microseconds apart, and a difference over that
+        // would be nonsense. Without a usable ECU time the reception times are used, but never
+        // less than half the 10 ms cycle apart.
+        let ecu_ms = self.swing.ecu_time_ms;
         m.swing_rate_rad_s = match self.last_swing {
-            Some((t0, a0)) if self.first_rx_ns > t0 => {
-                let dt_s = (self.first_rx_ns - t0) as f32 * 1.0e-9;
+            Some((t0, a0, e0)) if self.first_rx_ns > t0 => {
+                let de_ms = ecu_ms.wrapping_sub(e0);
+                let dt_s = if (1..=1000).contains(&de_ms) {
+                    f32::from(de_ms) * 1.0e-3
+                } else {
+                    ((self.first_rx_ns - t0) as f32 * 1.0e-9).max(0.005)
+                };
                 // shortest signed angle difference
                 let mut d = angle - a0;
                 let pi = core::f32::consts::PI;
@@ -264,7 +275,7 @@ impl MachineStateDecoder {
             }
             _ => 0.0,
         };
-        self.last_swing = Some((self.first_rx_ns, angle));
+        self.last_swing = Some((self.first_rx_ns, angle, ecu_ms));
         m.ecu_status = u32::from(self.swing.ecu_status);
         m.alive_counter = u32::from(self.cycle_counter);
         m.header.source = crate::e2e::SourceId::Hil as u16;
@@ -415,6 +426,25 @@ mod tests {
         let mut out = None;
         for f in &frames {
             out = d.push(f, 10_001_000).expect("valid");
+        }
+        let m = out.expect("complete");
+        assert!(
+            (m.swing_rate_rad_s - 1.0).abs() < 0.2,
+            "{}",
+            m.swing_rate_rad_s
+        );
+        // the next cycle drained together with it, 2 µs later by reception but 10 ms later by
+        // the ECU's clock: still 1 rad/s, not 5,000
+        let cyc = MachineCycle {
+            stroke_m: [0.1; 3],
+            swing_rad: 1.02,
+            ecu_time_ms: 20,
+            ..Default::default()
+        };
+        let frames = encode_machine_cycle(&c, 7, &cyc);
+        let mut out = None;
+        for f in &frames {
+            out = d.push(f, 10_003_000).expect("valid");
         }
         let m = out.expect("complete");
         assert!(
