@@ -159,7 +159,8 @@ impl Perception {
                     boxes,
                     n,
                     rev.index,
-                    rev.rx_ns,
+                    // like a sector's: valid when the window's last packet arrived
+                    rev.end_rx_ns,
                     clock(),
                     counters,
                 );

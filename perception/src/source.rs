@@ -205,6 +205,7 @@ pub struct Assembler {
     last_az: Option<u16>,
     clock: SensorClock,
     start_rx_ns: u64,
+    last_rx_ns: u64,
     started_at_wrap: bool,
     /// Packets refused by the decoder.
     pub refused: u64,
@@ -219,6 +220,9 @@ pub struct Revolution<'a> {
     pub start_us: u64,
     /// Receive time (the caller's clock) of the packet holding the first firing, ns.
     pub rx_ns: u64,
+    /// Receive time of the packet holding the last firing, ns: when the revolution was
+    /// complete (the time of validity of detections made from it, as for a sector).
+    pub end_rx_ns: u64,
     /// False for the stream's first revolution when it did not start at the azimuth wrap
     /// (the sensor was already mid-turn), and for a last one cut short by `finish`.
     pub complete: bool,
@@ -280,6 +284,7 @@ impl Assembler {
                 p: *p,
                 time_offset_ns: t_us_ns.saturating_sub(start_ns),
             });
+            self.last_rx_ns = rx_ns;
         }
     }
 
@@ -289,6 +294,7 @@ impl Assembler {
                 index: self.revolution,
                 start_us,
                 rx_ns: self.start_rx_ns,
+                end_rx_ns: self.last_rx_ns,
                 complete: self.started_at_wrap && !at_end,
                 points: &self.points,
             });
