@@ -252,6 +252,9 @@ impl DigTracker {
             &after,
             &VolumeOptions {
                 empty: EmptyCells::Interpolate,
+                // the bucket's path is the region of change: no significance mask inside it
+                // (in a deep trench the walls' variance would hide a shallow new cut)
+                change_sigma: None,
                 ..Default::default()
             },
         )
