@@ -373,14 +373,18 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
         if !beyond {
             continue;
         }
+        // a track belongs to the actor nearest to where it was first seen (in a crowd several
+        // actors may be within reach of one track)
+        let dist = |b: &crate::sim::scenario::Actor, p: &TrackSummary| {
+            let (pos, _, _) = b.at(p.first_s as f32);
+            ((p.first_xy_m[0] - pos[0]).powi(2) + (p.first_xy_m[1] - pos[1]).powi(2)).sqrt()
+        };
         let matched: Vec<&TrackSummary> = st
             .per_track
             .iter()
             .filter(|p| {
-                let (pos, _, _) = a.at(p.first_s as f32);
-                let d = ((p.first_xy_m[0] - pos[0]).powi(2) + (p.first_xy_m[1] - pos[1]).powi(2))
-                    .sqrt();
-                d < half + 1.0
+                let d = dist(a, p);
+                d < half + 1.0 && sc.actor.iter().all(|b| dist(b, p) >= d)
             })
             .collect();
         v.push(verdict(
