@@ -211,8 +211,10 @@ fn main() -> Result<()> {
             out,
         } => {
             let mut sc = hil::sim::scenario::Scenario::load(&scenario)?;
-            // safety-core runs ≈ 200 cycles/s (10 ms floor + every detection list)
-            let duration_s = (cycles as f64 / 200.0 * 1.05).max(10.0);
+            // safety-core runs ≈ 200 cycles/s per sector (10 ms floor + every detection list),
+            // ≈ 110 per revolution (measured)
+            let per_s = if per_revolution { 110.0 } else { 200.0 };
+            let duration_s = (cycles as f64 / per_s * 1.05).max(10.0);
             sc.duration_s = duration_s;
             let opts = hil::runner::RunOptions {
                 duration_s,
