@@ -17,6 +17,7 @@ use crate::grid::{ElevationGrid, GridSpec};
 use crate::volume::{volume, EmptyCells, VolumeError, VolumeOptions, VolumeResult};
 use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::MachineState;
+use safety_core::indices::wrap_pi;
 use safety_core::kinematics::{Kinematics, KinematicsError};
 
 /// Tunables.
@@ -259,11 +260,6 @@ impl DigTracker {
             },
         )
     }
-}
-
-fn wrap_pi(a: f32) -> f32 {
-    let t = std::f32::consts::TAU;
-    a - t * ((a + std::f32::consts::PI) / t).floor()
 }
 
 #[cfg(test)]

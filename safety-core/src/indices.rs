@@ -163,7 +163,8 @@ pub struct Indices {
     pub warning_index: f32,
 }
 
-fn wrap_pi(a: f32) -> f32 {
+/// `a` wrapped to (−π, π] (the one angle wrap of the stack; mapping and hil use it too).
+pub fn wrap_pi(a: f32) -> f32 {
     let tau = 2.0 * core::f32::consts::PI;
     let w = a - tau * libm::floorf((a + core::f32::consts::PI) / tau);
     if w <= -core::f32::consts::PI {

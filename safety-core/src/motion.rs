@@ -9,6 +9,7 @@
 //! follow a 1 rad/s² swing start within ≈ 0.15 s while keeping the rate noise at rest below 0.04 rad/s and the acceleration
 //! noise below 0.3 rad/s² (test below, with the simulator's noise).
 
+use crate::indices::wrap_pi;
 use nalgebra::{SMatrix, SVector};
 
 type M3 = SMatrix<f32, 3, 3>;
@@ -94,11 +95,6 @@ pub struct AngleFilter {
     x: V3,
     p: M3,
     last_ns: Option<u64>,
-}
-
-fn wrap_pi(a: f32) -> f32 {
-    let two_pi = 2.0 * core::f32::consts::PI;
-    a - two_pi * libm::floorf((a + core::f32::consts::PI) / two_pi)
 }
 
 impl AngleFilter {

@@ -7,8 +7,8 @@
 use super::scenario::{Command, Dig, MachineScript};
 use super::scene::Scene;
 use ipc_schema::config::MachineConfig;
+pub use safety_core::indices::wrap_pi;
 use safety_core::kinematics::{JointAngles, Kinematics, KinematicsError};
-use std::f32::consts::PI;
 
 /// Largest joint rate of boom, arm and bucket, rad/s (a 0.5 t mini excavator's cylinders;
 /// ASSUMPTION, the thesis gives none).
@@ -269,16 +269,6 @@ impl MachineSim {
             dig_force_n,
             braking,
         }
-    }
-}
-
-/// `a` wrapped to (−π, π].
-pub fn wrap_pi(a: f32) -> f32 {
-    let r = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if r <= -PI {
-        r + 2.0 * PI
-    } else {
-        r
     }
 }
 
