@@ -7,8 +7,8 @@
 //! machine, its ECU on the CAN bus, the site and the sensors; [`runner`] is `hil run`: the
 //! stack and the simulator on one namespace and bus, the safety status recorded, then the
 //! report ([`report`]: verdicts), the latency chain ([`latency`]) and the plots ([`plots`]).
-//! The bus monitor ([`monitor`]) checks safety frames as an ECU would; `vm/` holds the runner
-//! that executes a command inside a small VM whose kernel has vcan.
+//! The simulator's ECU checks every safety frame as the machine's would; `vm/` holds the
+//! runner that executes a command inside a small VM whose kernel has vcan.
 //!
 //! Dependencies: `signal-hook` turns SIGINT/SIGTERM into a flag without our own `unsafe`;
 //! `rustix` sends signals to children safely; `toml`/`serde` read launch and scenario files;
@@ -22,7 +22,6 @@
 
 pub mod latency;
 pub mod launcher;
-pub mod monitor;
 pub mod plots;
 pub mod report;
 pub mod runner;
