@@ -294,8 +294,10 @@ fn main() -> Result<()> {
                 RegMethod::Icp => mapping::register::Method::Icp,
                 RegMethod::P2plane => mapping::register::Method::PointToPlane,
             };
-            let r = mapping::register::register(&s, &t, m, init, &cfg)
+            let t0 = std::time::Instant::now();
+            let mut r = mapping::register::register(&s, &t, m, init, &cfg)
                 .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
+            r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             println!("{}", serde_json::to_string_pretty(&r)?);
             Ok(())
         }

@@ -13,7 +13,6 @@
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
 use std::num::NonZero;
-use std::time::Instant;
 
 /// The method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -86,7 +85,7 @@ pub struct Registration {
     /// Smallest over largest eigenvalue of the (normalised) point-to-plane information matrix
     /// at the result: near 0 when a direction is unconstrained.
     pub conditioning: f64,
-    /// Wall time, ms.
+    /// Wall time, ms: set by the caller that timed the call (the library reads no clock).
     pub time_ms: f64,
     /// Method.
     pub method: Method,
@@ -159,7 +158,6 @@ pub fn register(
     init: Matrix4<f64>,
     cfg: &IcpConfig,
 ) -> Result<Registration, RegisterError> {
-    let t0 = Instant::now();
     let src = finite(source);
     let tgt = finite(target);
     if src.len() < 10 {
@@ -339,7 +337,7 @@ pub fn register(
         rmse_m: rmse,
         correspondences: pairs.len(),
         conditioning,
-        time_ms: t0.elapsed().as_secs_f64() * 1e3,
+        time_ms: 0.0,
         method,
     })
 }
