@@ -9,18 +9,21 @@
 //!
 //! In this build: the elevation grid ([`grid`]), two-scan excavation volume with cut, fill,
 //! coverage and uncertainty ([`volume`], eq. 6-1), and dig cycles from the bucket trajectory with
-//! a volume per dig ([`dig`]); point-to-point and point-to-plane ICP with an honest convergence
-//! verdict ([`register`]); the process merges the stereo clouds and publishes a map report
-//! after each dig. NDT and CPD registration, bucket volume, progress, occlusion filling and
-//! the 5D map come next (mapping issues 1/2 and 2/2).
+//! a volume per dig ([`dig`]); point-to-point and point-to-plane ICP ([`register`]) and
+//! multi-resolution point-to-distribution NDT ([`ndt`]), all judged by one honest convergence
+//! verdict; the process merges the stereo clouds and publishes a map report after each dig.
+//! CPD registration, bucket volume, progress, occlusion filling and the 5D map come next
+//! (mapping issues 1/2 and 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
 //! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
-//! neighbours, `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
+//! neighbours, `rustc-hash` for NDT's cube index, `nalgebra` for the small dense algebra (SVD,
+//! Cholesky, eigenvalues).
 
 pub mod dig;
 pub mod grid;
+pub mod ndt;
 pub mod register;
 pub mod volume;
 

@@ -39,6 +39,8 @@ enum RegMethod {
     Icp,
     /// Point-to-plane ICP.
     P2plane,
+    /// Point-to-distribution NDT (multi-resolution).
+    Ndt,
 }
 
 #[derive(Subcommand, Debug)]
@@ -286,13 +288,12 @@ fn main() -> Result<()> {
                 ),
                 None => nalgebra::Matrix4::identity(),
             };
-            let cfg = mapping::register::IcpConfig {
-                max_correspondence_m: max_correspondence,
-                ..Default::default()
-            };
+            let mut cfg = mapping::register::RegisterConfig::default();
+            cfg.icp.max_correspondence_m = max_correspondence;
             let m = match method {
                 RegMethod::Icp => mapping::register::Method::Icp,
                 RegMethod::P2plane => mapping::register::Method::PointToPlane,
+                RegMethod::Ndt => mapping::register::Method::Ndt,
             };
             let t0 = std::time::Instant::now();
             let mut r = mapping::register::register(&s, &t, m, init, &cfg)

@@ -8,7 +8,9 @@
 //! geometry must constrain all six degrees of freedom (the smallest eigenvalue of the
 //! point-to-plane information matrix against the largest). A bad initial guess or a featureless
 //! pair comes back as "not converged" with the reason, not as a confident wrong pose.
-//! NDT and CPD come next (mapping issue 1/2).
+//!
+//! NDT ([`crate::ndt`]) shares this module's result type and verdict ([`assess`]), so every
+//! method is judged by the same rules.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
@@ -22,6 +24,43 @@ pub enum Method {
     Icp,
     /// Point-to-plane ICP.
     PointToPlane,
+    /// Magnusson's point-to-distribution NDT, multi-resolution, Newton steps.
+    Ndt,
+}
+
+/// Parameters of every method and of the verdict.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RegisterConfig {
+    /// ICP (both variants).
+    pub icp: IcpConfig,
+    /// NDT.
+    pub ndt: crate::ndt::NdtConfig,
+    /// When a result is trusted.
+    pub accept: Acceptance,
+}
+
+/// When a result is trusted (the same rules for every method).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Acceptance {
+    /// Fewest share of source points with a partner for a trusted result.
+    pub min_fitness: f64,
+    /// Largest RMS partner distance for a trusted result, m.
+    pub max_rmse_m: f64,
+    /// Smallest ratio of the information matrix's eigenvalues (degeneracy test).
+    pub min_conditioning: f64,
+    /// Partner distance for the verdict of methods without their own (NDT), m.
+    pub partner_m: f64,
+}
+
+impl Default for Acceptance {
+    fn default() -> Self {
+        Self {
+            min_fitness: 0.5,
+            max_rmse_m: 0.03,
+            min_conditioning: 1e-3,
+            partner_m: 0.1,
+        }
+    }
 }
 
 /// Parameters.
@@ -41,12 +80,6 @@ pub struct IcpConfig {
     pub step_translation_m: f64,
     /// … and turns less than this, rad.
     pub step_rotation_rad: f64,
-    /// Fewest share of source points with a partner for a trusted result.
-    pub min_fitness: f64,
-    /// Largest RMS partner distance for a trusted result, m.
-    pub max_rmse_m: f64,
-    /// Smallest ratio of the information matrix's eigenvalues (degeneracy test).
-    pub min_conditioning: f64,
 }
 
 impl Default for IcpConfig {
@@ -58,9 +91,6 @@ impl Default for IcpConfig {
             shrink: 0.85,
             step_translation_m: 1e-5,
             step_rotation_rad: 1e-6,
-            min_fitness: 0.5,
-            max_rmse_m: 0.03,
-            min_conditioning: 1e-3,
         }
     }
 }
@@ -104,60 +134,70 @@ pub enum RegisterError {
     },
 }
 
-fn finite(c: &[[f32; 3]]) -> Vec<[f64; 3]> {
+pub(crate) fn finite(c: &[[f32; 3]]) -> Vec<[f64; 3]> {
     c.iter()
         .filter(|p| p.iter().all(|v| v.is_finite()))
         .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
         .collect()
 }
 
-fn v3(p: &[f64; 3]) -> Vector3<f64> {
+pub(crate) fn v3(p: &[f64; 3]) -> Vector3<f64> {
     Vector3::new(p[0], p[1], p[2])
 }
 
 /// Unit normals of `pts` from their `k` nearest neighbours (smallest principal axis).
 fn normals(pts: &[[f64; 3]], tree: &ImmutableKdTree<f64, 3>, k: usize) -> Vec<Vector3<f64>> {
-    let k = NonZero::new(k.max(3)).unwrap_or(NonZero::<usize>::MIN);
-    pts.iter()
-        .map(|p| {
-            let nn = tree.nearest_n::<SquaredEuclidean>(p, k);
-            let mut mean = Vector3::zeros();
-            for n in &nn {
-                mean += v3(&pts[n.item as usize]);
-            }
-            mean /= nn.len().max(1) as f64;
-            let mut cov = Matrix3::zeros();
-            for n in &nn {
-                let d = v3(&pts[n.item as usize]) - mean;
-                cov += d * d.transpose();
-            }
-            let e = cov.symmetric_eigen();
-            let (i, _) = e
-                .eigenvalues
-                .iter()
-                .enumerate()
-                .fold(
-                    (0, f64::MAX),
-                    |b, (i, v)| if *v < b.1 { (i, *v) } else { b },
-                );
-            let n = e.eigenvectors.column(i).into_owned();
-            if n.norm() > 0.0 {
-                n.normalize()
-            } else {
-                Vector3::z()
-            }
-        })
-        .collect()
+    pts.iter().map(|p| normal_at(pts, tree, p, k)).collect()
 }
 
-/// Registers `source` onto `target` from the initial guess `init` (source → target).
-pub fn register(
+/// The unit normal of the surface of `pts` at `p` from its `k` nearest neighbours (the
+/// smallest principal axis of their scatter).
+pub(crate) fn normal_at(
+    pts: &[[f64; 3]],
+    tree: &ImmutableKdTree<f64, 3>,
+    p: &[f64; 3],
+    k: usize,
+) -> Vector3<f64> {
+    let k = NonZero::new(k.max(3)).unwrap_or(NonZero::<usize>::MIN);
+    let nn = tree.nearest_n::<SquaredEuclidean>(p, k);
+    let at = |i: u64| pts.get(i as usize).map(v3).unwrap_or_else(Vector3::zeros);
+    let mut mean = Vector3::zeros();
+    for n in &nn {
+        mean += at(n.item);
+    }
+    mean /= nn.len().max(1) as f64;
+    let mut cov = Matrix3::zeros();
+    for n in &nn {
+        let d = at(n.item) - mean;
+        cov += d * d.transpose();
+    }
+    smallest_axis(&cov)
+}
+
+/// The unit eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix (+z when none).
+pub(crate) fn smallest_axis(cov: &Matrix3<f64>) -> Vector3<f64> {
+    let e = cov.symmetric_eigen();
+    let (i, _) =
+        e.eigenvalues.iter().enumerate().fold(
+            (0, f64::MAX),
+            |b, (i, v)| if *v < b.1 { (i, *v) } else { b },
+        );
+    let n = e.eigenvectors.column(i).into_owned();
+    if n.norm() > 0.0 {
+        n.normalize()
+    } else {
+        Vector3::z()
+    }
+}
+
+/// Finite points in double precision.
+pub(crate) type Cloud = Vec<[f64; 3]>;
+
+/// The finite points of both clouds, or why there are too few.
+pub(crate) fn checked(
     source: &[[f32; 3]],
     target: &[[f32; 3]],
-    method: Method,
-    init: Matrix4<f64>,
-    cfg: &IcpConfig,
-) -> Result<Registration, RegisterError> {
+) -> Result<(Cloud, Cloud), RegisterError> {
     let src = finite(source);
     let tgt = finite(target);
     if src.len() < 10 {
@@ -172,6 +212,32 @@ pub fn register(
             n: tgt.len(),
         });
     }
+    Ok((src, tgt))
+}
+
+/// Registers `source` onto `target` from the initial guess `init` (source → target).
+pub fn register(
+    source: &[[f32; 3]],
+    target: &[[f32; 3]],
+    method: Method,
+    init: Matrix4<f64>,
+    cfg: &RegisterConfig,
+) -> Result<Registration, RegisterError> {
+    match method {
+        Method::Icp | Method::PointToPlane => icp(source, target, method, init, cfg),
+        Method::Ndt => crate::ndt::register_ndt(source, target, init, &cfg.ndt, &cfg.accept),
+    }
+}
+
+fn icp(
+    source: &[[f32; 3]],
+    target: &[[f32; 3]],
+    method: Method,
+    init: Matrix4<f64>,
+    rcfg: &RegisterConfig,
+) -> Result<Registration, RegisterError> {
+    let cfg = &rcfg.icp;
+    let (src, tgt) = checked(source, target)?;
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
     let nrm = normals(&tgt, &tree, 10);
     let mut rot = init.fixed_view::<3, 3>(0, 0).into_owned();
@@ -230,7 +296,7 @@ pub fn register(
                 let r = vt.transpose() * d * u.transpose();
                 (r, ct - r * cs)
             }
-            Method::PointToPlane => {
+            Method::PointToPlane | Method::Ndt => {
                 let mut a = Matrix6::zeros();
                 let mut b = Vector6::zeros();
                 for (q, j) in &pairs {
@@ -256,39 +322,75 @@ pub fn register(
             break;
         }
     }
-    // final figures at the final pose, with the final partner distance
+    let why_not_settled = (!small_step).then(|| {
+        format!(
+            "the step did not settle within {} iterations",
+            cfg.max_iterations
+        )
+    });
+    Ok(assess(
+        &src,
+        &tree,
+        |j, _| nrm[j],
+        &rot,
+        &tr,
+        limit,
+        why_not_settled,
+        iterations,
+        method,
+        &rcfg.accept,
+    ))
+}
+
+/// The verdict every method gets at its final pose `rot`, `tr`: fitness (share of the source
+/// with a target partner within `limit`), RMS partner distance, and the conditioning of the
+/// point-to-plane information matrix from the partners' normals (`normal(target index, moved
+/// source point)`); `unsettled` is the method's own reason when its iterations did not settle.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn assess(
+    src: &[[f64; 3]],
+    tree: &ImmutableKdTree<f64, 3>,
+    normal: impl Fn(usize, &Vector3<f64>) -> Vector3<f64>,
+    rot: &Matrix3<f64>,
+    tr: &Vector3<f64>,
+    limit: f64,
+    unsettled: Option<String>,
+    iterations: u32,
+    method: Method,
+    cfg: &Acceptance,
+) -> Registration {
     let max_d2 = limit * limit;
-    pairs.clear();
+    let mut partners = 0usize;
     let mut sq = 0.0;
     let mut info = Matrix6::<f64>::zeros();
     // rotations about the cloud's centroid, scaled by its RMS radius, so that turning and
     // sliding are compared in the same unit (metres at the cloud's size)
-    let centre = src.iter().map(v3).sum::<Vector3<f64>>() / src.len() as f64;
+    let centre = src.iter().map(v3).sum::<Vector3<f64>>() / src.len().max(1) as f64;
     let centre = rot * centre + tr;
     let radius = (src
         .iter()
         .map(|p| (rot * v3(p) + tr - centre).norm_squared())
         .sum::<f64>()
-        / src.len() as f64)
+        / src.len().max(1) as f64)
         .sqrt()
         .max(1e-6);
-    for p in &src {
+    for p in src {
         let q = rot * v3(p) + tr;
         let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
         if nn.distance <= max_d2 {
             sq += nn.distance;
-            let n = nrm[nn.item as usize];
+            let n = normal(nn.item as usize, &q);
             let c = (q - centre).cross(&n) / radius;
             let jrow = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
             info += jrow * jrow.transpose();
-            pairs.push((q, nn.item as usize));
+            partners += 1;
         }
     }
-    let fitness = pairs.len() as f64 / src.len() as f64;
-    let rmse = if pairs.is_empty() {
+    let fitness = partners as f64 / src.len().max(1) as f64;
+    let rmse = if partners == 0 {
         f64::INFINITY
     } else {
-        (sq / pairs.len() as f64).sqrt()
+        (sq / partners as f64).sqrt()
     };
     let eig = info.symmetric_eigen().eigenvalues;
     let (lo, hi) = eig
@@ -300,11 +402,8 @@ pub fn register(
             "the geometry does not constrain all six degrees of freedom (eigenvalue ratio {conditioning:.1e} < {:.0e}): a featureless pair, e.g. flat ground slides",
             cfg.min_conditioning
         ))
-    } else if !small_step {
-        Some(format!(
-            "the step did not settle within {} iterations",
-            cfg.max_iterations
-        ))
+    } else if let Some(why) = unsettled {
+        Some(why)
     } else if fitness < cfg.min_fitness {
         Some(format!(
             "only {:.0} % of the source found a partner within {} m (need {:.0} %): a bad initial guess or too little overlap",
@@ -328,18 +427,18 @@ pub fn register(
         row[3] = tr[i];
     }
     m[3][3] = 1.0;
-    Ok(Registration {
+    Registration {
         transform: m,
         converged: reason.is_none(),
         reason,
         iterations,
         fitness,
         rmse_m: rmse,
-        correspondences: pairs.len(),
+        correspondences: partners,
         conditioning,
         time_ms: 0.0,
         method,
-    })
+    }
 }
 
 /// The transform of `x, y, z, roll, pitch, yaw` (m, rad; R = Rz(yaw)·Ry(pitch)·Rx(roll)).
@@ -374,6 +473,6 @@ pub fn pose_error(a: &[[f64; 4]; 4], b: &Matrix4<f64>) -> (f64, f64) {
 }
 
 /// Angle of a rotation matrix, rad (acos of the clamped trace: no NaN from rounding).
-fn rotation_angle(r: &Matrix3<f64>) -> f64 {
+pub(crate) fn rotation_angle(r: &Matrix3<f64>) -> f64 {
     ((r.trace() - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
 }

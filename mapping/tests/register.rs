@@ -2,7 +2,7 @@
 //! perception/tests/data/NOTICE) and a synthetic dig site, moved by a known rigid transform;
 //! plus the cases that must come back "not converged" with a reason.
 
-use mapping::register::{pose, pose_error, register, transformed, IcpConfig, Method};
+use mapping::register::{pose, pose_error, register, transformed, Method, RegisterConfig};
 use perception::source::{self, Assembler};
 
 const CAPTURE: &[u8] = include_bytes!("../../perception/tests/data/VLP_16_Single.pcap");
@@ -113,7 +113,8 @@ fn check_recovers(
 ) {
     let inv = t.try_inverse().expect("invertible");
     let source = noisy(&transformed(target, &inv), noise_m, 11);
-    let r = register(&source, target, method, init, &IcpConfig::default()).expect("registration");
+    let r =
+        register(&source, target, method, init, &RegisterConfig::default()).expect("registration");
     let (dt, dr) = pose_error(&r.transform, &t);
     assert!(r.converged, "{method:?}: {r:?}");
     assert!(
@@ -134,6 +135,17 @@ fn icp_recovers_a_known_transform_on_a_real_vlp16_revolution() {
         small(),
         nalgebra::Matrix4::identity(),
     );
+}
+
+#[test]
+fn ndt_recovers_known_transforms_on_a_real_vlp16_revolution() {
+    let rev = real_revolution();
+    let id = nalgebra::Matrix4::identity();
+    check_recovers(&rev, Method::Ndt, 0.0, small(), id);
+    // multi-resolution: the coarse cubes pull in an offset outside ICP's basin, from zero
+    check_recovers(&rev, Method::Ndt, 0.0, large(), id);
+    // and with ±3 cm range-like noise on every coordinate
+    check_recovers(&rev, Method::Ndt, 0.03, small(), id);
 }
 
 #[test]
@@ -160,7 +172,7 @@ fn a_large_offset_on_real_rings_is_not_converged_until_odometry_helps() {
             &rev,
             m,
             nalgebra::Matrix4::identity(),
-            &IcpConfig::default(),
+            &RegisterConfig::default(),
         )
         .expect("registration");
         let (dt, dr) = pose_error(&r.transform, &t);
@@ -192,6 +204,13 @@ fn both_methods_recover_a_known_transform_on_a_noisy_dig_site() {
         large(),
         nalgebra::Matrix4::identity(),
     );
+    check_recovers(
+        &s,
+        Method::Ndt,
+        0.01,
+        large(),
+        nalgebra::Matrix4::identity(),
+    );
 }
 
 #[test]
@@ -206,13 +225,13 @@ fn flat_ground_is_reported_as_featureless_not_as_a_pose() {
         })
         .collect();
     let moved = transformed(&flat, &pose(0.3, 0.2, 0.0, 0.0, 0.0, 0.0));
-    for m in [Method::Icp, Method::PointToPlane] {
+    for m in [Method::Icp, Method::PointToPlane, Method::Ndt] {
         let r = register(
             &moved,
             &flat,
             m,
             nalgebra::Matrix4::identity(),
-            &IcpConfig::default(),
+            &RegisterConfig::default(),
         )
         .expect("registration");
         assert!(!r.converged, "{m:?}: {r:?}");
@@ -228,11 +247,20 @@ fn a_bad_initial_guess_is_reported_as_not_converged() {
     let source = transformed(&s, &t.try_inverse().expect("inv"));
     // 3 m and 120° off
     let init = pose(3.0, 0.0, 0.0, 0.0, 0.0, 120f64.to_radians());
-    let r = register(&source, &s, Method::Icp, init, &IcpConfig::default()).expect("registration");
-    assert!(!r.converged, "{r:?}");
-    assert!(r.reason.is_some());
+    for m in [Method::Icp, Method::PointToPlane, Method::Ndt] {
+        let r = register(&source, &s, m, init, &RegisterConfig::default()).expect("registration");
+        assert!(!r.converged, "{m:?}: {r:?}");
+        assert!(r.reason.is_some());
+    }
     // too few points is an error, not a result
-    assert!(register(&[[0.0; 3]; 3], &s, Method::Icp, init, &IcpConfig::default()).is_err());
+    assert!(register(
+        &[[0.0; 3]; 3],
+        &s,
+        Method::Icp,
+        init,
+        &RegisterConfig::default()
+    )
+    .is_err());
 }
 
 #[test]
@@ -253,7 +281,11 @@ fn register_cli_prints_the_transform_as_json() {
         &transformed(&s, &t.try_inverse().expect("inv")),
     );
     let tgt = write("target.pcd", &s);
-    for (method, init) in [("p2plane", None), ("icp", Some("0.25,-0.2,0.05,0,0,0.07"))] {
+    for (method, init) in [
+        ("p2plane", None),
+        ("ndt", None),
+        ("icp", Some("0.25,-0.2,0.05,0,0,0.07")),
+    ] {
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mapping"));
         cmd.args(["register", "--source"])
             .arg(&src)

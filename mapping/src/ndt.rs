@@ -1,0 +1,487 @@
+//! Point-to-distribution NDT (thesis 5.1.1; Magnusson, "The Three-Dimensional
+//! Normal-Distributions Transform", 2009, ch. 6), multi-resolution.
+//!
+//! The target is cut into cubes of one resolution; a cube with at least `min_points` points
+//! (3 in the thesis) holds the normal distribution N(q, Σ) of its points, q the mean and
+//! Σ = 1/n Σ (x − q)(x − q)ᵀ as the thesis writes it, its small eigenvalues raised to 1 % of the
+//! largest (Magnusson 6.2: a flat or linear cube is otherwise singular). A source point x moved
+//! by the pose scores −d₁·exp(−d₂/2 · x′ᵀΣ⁻¹x′), x′ = T(x) − q, summed over the distributions
+//! of its cube and the six face neighbours (DIRECT7, the default: the score stays smooth where
+//! points cross cube faces; [`Neighbourhood::Direct1`], Magnusson's basic form, takes about half
+//! the time but stalls on the synthetic dig site of the tests), d₁, d₂ from the outlier ratio
+//! and the resolution (Magnusson eq. 6.8). The pose is improved by Newton steps with the
+//! analytic gradient and Hessian of that score (Magnusson eq. 6.12, 6.13), the Hessian made
+//! positive definite (eigenvalues mirrored and floored) and the step halved until the score
+//! improves. The pose is perturbed on the left, T ← Exp(δ)·T with δ = (v, ω): at δ = 0 the
+//! moved point's Jacobian is [I | −[q]×] and its second derivatives
+//! ∂²q/∂ωᵢ∂ωⱼ = ½(eᵢqⱼ + eⱼqᵢ) − δᵢⱼ q (from Exp(ω) ≈ I + [ω]× + ½[ω]×²), which keeps
+//! Magnusson's structure without Euler-angle singularities.
+//!
+//! Coarse to fine: each resolution starts from the previous result (2 m, 1 m, 0.5 m by
+//! default, so a guess a metre off is pulled in and the last level is exact); the coarse
+//! levels use an even subsample of the source, the finest all of it. Averaging the source into
+//! voxels was tried and dropped: on VLP-16 rings it biased the pose by 2° (shared capture). The result is judged by the same rules as
+//! ICP ([`crate::register::assess`]): settled, fitness, RMS, six-DOF conditioning.
+//!
+//! `rustc-hash` gives the cube index its fast, deterministic hasher (the standard SipHash costs
+//! several times more per lookup, and lookups are the inner loop here).
+
+use crate::register::{self, Acceptance, Method, RegisterError, Registration};
+use kiddo::ImmutableKdTree;
+use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
+use rustc_hash::FxHashMap;
+
+/// NDT parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NdtConfig {
+    /// Cube sizes, coarse to fine, m.
+    pub resolutions_m: Vec<f64>,
+    /// Fewest points for a cube to hold a distribution (3 in the thesis).
+    pub min_points: usize,
+    /// Share of points assumed to be outliers (Magnusson's c; 0.55 as in PCL).
+    pub outlier_ratio: f64,
+    /// Newton iterations per resolution.
+    pub max_iterations: u32,
+    /// Settled when a step moves less than this, m …
+    pub step_translation_m: f64,
+    /// … and turns less than this, rad.
+    pub step_rotation_rad: f64,
+    /// Source points used at the coarser resolutions (an even stride; the finest uses all):
+    /// they only have to bring the pose into the fine level's basin.
+    pub coarse_points: usize,
+    /// Source voxel size as a share of the resolution (0 keeps every point: averaging ring
+    /// points of a VLP-16 into voxels biases the fit by degrees, measured on the shared capture).
+    pub source_leaf_ratio: f64,
+    /// Which cubes a point is scored against.
+    pub neighbourhood: Neighbourhood,
+}
+
+/// Which cubes a point is scored against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Neighbourhood {
+    /// The cube it falls in (Magnusson's basic form; fastest, rougher score).
+    Direct1,
+    /// That cube and its six face neighbours (smoother score across faces).
+    Direct7,
+}
+
+impl Default for NdtConfig {
+    fn default() -> Self {
+        Self {
+            resolutions_m: vec![2.0, 1.0, 0.5],
+            min_points: 3,
+            outlier_ratio: 0.55,
+            max_iterations: 30,
+            step_translation_m: 5e-4,
+            step_rotation_rad: 5e-5,
+            coarse_points: 4000,
+            source_leaf_ratio: 0.0,
+            neighbourhood: Neighbourhood::Direct7,
+        }
+    }
+}
+
+/// One cube's distribution.
+#[derive(Debug, Clone, Copy)]
+struct Dist {
+    mean: Vector3<f64>,
+    icov: Matrix3<f64>,
+}
+
+/// The distributions of one resolution.
+#[derive(Debug)]
+struct Level {
+    res: f64,
+    index: FxHashMap<[i32; 3], u32>,
+    dists: Vec<Dist>,
+    d1: f64,
+    d2: f64,
+}
+
+fn key(p: &Vector3<f64>, res: f64) -> Option<[i32; 3]> {
+    let k = |v: f64| {
+        let c = (v / res).floor();
+        (c.abs() < f64::from(i32::MAX / 2)).then_some(c as i32)
+    };
+    Some([k(p.x)?, k(p.y)?, k(p.z)?])
+}
+
+/// Face neighbours and the cube itself (DIRECT7).
+const NEIGHBOURS: [[i32; 3]; 7] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [-1, 0, 0],
+    [0, 1, 0],
+    [0, -1, 0],
+    [0, 0, 1],
+    [0, 0, -1],
+];
+
+impl Level {
+    fn build(pts: &[[f64; 3]], res: f64, cfg: &NdtConfig) -> Self {
+        // n, Σx, Σxxᵀ per cube
+        let mut acc: FxHashMap<[i32; 3], (usize, Vector3<f64>, Matrix3<f64>)> =
+            FxHashMap::default();
+        for p in pts {
+            let v = register::v3(p);
+            if let Some(k) = key(&v, res) {
+                let e = acc
+                    .entry(k)
+                    .or_insert((0, Vector3::zeros(), Matrix3::zeros()));
+                e.0 += 1;
+                e.1 += v;
+                e.2 += v * v.transpose();
+            }
+        }
+        let mut keys: Vec<_> = acc.into_iter().collect();
+        // deterministic order (the hash map's is too, but say so)
+        keys.sort_by_key(|(k, _)| *k);
+        let mut index = FxHashMap::default();
+        let mut dists = Vec::new();
+        for (k, (n, s, ss)) in keys {
+            if n < cfg.min_points.max(3) {
+                continue;
+            }
+            let nf = n as f64;
+            let mean = s / nf;
+            let cov = ss / nf - mean * mean.transpose();
+            let e = cov.symmetric_eigen();
+            let max = e.eigenvalues.max();
+            if !(max.is_finite() && max > 1e-12) {
+                continue;
+            }
+            let floor = 0.01 * max;
+            let inv = Vector3::from_fn(|i, _| 1.0 / e.eigenvalues[i].max(floor));
+            let icov = e.eigenvectors * Matrix3::from_diagonal(&inv) * e.eigenvectors.transpose();
+            index.insert(k, dists.len() as u32);
+            dists.push(Dist { mean, icov });
+        }
+        // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
+        // approximated by a Gaussian with these factors
+        let c = cfg.outlier_ratio.clamp(1e-6, 1.0 - 1e-6);
+        let c1 = 10.0 * (1.0 - c);
+        let c2 = c / (res * res * res);
+        let d3 = -c2.ln();
+        let d1 = -(c1 + c2).ln() - d3;
+        let d2 = -2.0 * ((-(c1 * (-0.5f64).exp() + c2).ln() - d3) / d1).ln();
+        Self {
+            res,
+            index,
+            dists,
+            d1,
+            d2,
+        }
+    }
+
+    /// Score (to minimise), and when `derivatives`, gradient and Hessian at δ = 0 of the points
+    /// `pts` moved by (`rot`, `tr`); also how many point-distribution pairs contributed.
+    fn evaluate(
+        &self,
+        pts: &[Vector3<f64>],
+        rot: &Matrix3<f64>,
+        tr: &Vector3<f64>,
+        neighbourhood: Neighbourhood,
+        derivatives: bool,
+    ) -> (f64, Vector6<f64>, Matrix6<f64>, usize) {
+        let mut f = 0.0;
+        let mut g = Vector6::zeros();
+        let mut h = Matrix6::zeros();
+        let mut pairs = 0;
+        let (d1, d2) = (self.d1, self.d2);
+        for x in pts {
+            let q = rot * x + tr;
+            let Some(k) = key(&q, self.res) else {
+                continue;
+            };
+            let n = match neighbourhood {
+                Neighbourhood::Direct1 => 1,
+                Neighbourhood::Direct7 => NEIGHBOURS.len(),
+            };
+            // per point, summed over its pairs (J depends on the point only):
+            // K = Σ w (Σ⁻¹ − d₂ a aᵀ), A = Σ w a, with w = −d₁ d₂ e and a = Σ⁻¹ x′, so that
+            // g = Jᵀ A and H = Jᵀ K J + [0 0; 0 Σ w aᵀ∂²q/∂ω²]
+            let mut kk = Matrix3::zeros();
+            let mut aw = Vector3::zeros();
+            let mut any = false;
+            for o in NEIGHBOURS.iter().take(n) {
+                let Some(&i) = self.index.get(&[k[0] + o[0], k[1] + o[1], k[2] + o[2]]) else {
+                    continue;
+                };
+                let Some(d) = self.dists.get(i as usize) else {
+                    continue;
+                };
+                let xp = q - d.mean;
+                let a = d.icov * xp;
+                let s = xp.dot(&a);
+                // beyond exp(−12) a pair adds nothing a double can hold against the near ones
+                if !(s.is_finite() && 0.5 * d2 * s < 12.0) {
+                    continue;
+                }
+                let e = (-0.5 * d2 * s).exp();
+                pairs += 1;
+                f += d1 * e;
+                if derivatives {
+                    let w = -d1 * d2 * e;
+                    kk += (d.icov - a * a.transpose() * d2) * w;
+                    aw += a * w;
+                    any = true;
+                }
+            }
+            if any {
+                // Jᵀ A = [A ; q × A] with J = [I | −[q]×]
+                let qa = q.cross(&aw);
+                g += Vector6::new(aw.x, aw.y, aw.z, qa.x, qa.y, qa.z);
+                let qx = q.cross_matrix();
+                let kj = kk * (-qx);
+                // Σ w aᵀ ∂²q/∂ωᵢ∂ωⱼ = ½(Aᵢqⱼ + Aⱼqᵢ) − δᵢⱼ A·q
+                let aq = aw * q.transpose();
+                let second = (aq + aq.transpose()) * 0.5 - Matrix3::identity() * aw.dot(&q);
+                let mut tl = h.fixed_view_mut::<3, 3>(0, 0);
+                tl += kk;
+                let mut tr_ = h.fixed_view_mut::<3, 3>(0, 3);
+                tr_ += kj;
+                let mut bl = h.fixed_view_mut::<3, 3>(3, 0);
+                bl += kj.transpose();
+                let mut br = h.fixed_view_mut::<3, 3>(3, 3);
+                br += qx.transpose() * kj * -1.0 + second;
+            }
+        }
+        (f, g, h, pairs)
+    }
+}
+
+/// Voxel centroids of `pts` at `leaf` (all points when `leaf` is 0), in a deterministic order.
+fn downsampled(pts: &[[f64; 3]], leaf: f64) -> Vec<Vector3<f64>> {
+    if leaf <= 0.0 {
+        return pts.iter().map(register::v3).collect();
+    }
+    let mut acc: FxHashMap<[i32; 3], (usize, Vector3<f64>)> = FxHashMap::default();
+    for p in pts {
+        let v = register::v3(p);
+        if let Some(k) = key(&v, leaf) {
+            let e = acc.entry(k).or_insert((0, Vector3::zeros()));
+            e.0 += 1;
+            e.1 += v;
+        }
+    }
+    let mut v: Vec<_> = acc.into_iter().collect();
+    v.sort_by_key(|(k, _)| *k);
+    v.into_iter().map(|(_, (n, s))| s / n as f64).collect()
+}
+
+/// The Newton direction −H⁻¹g with H made positive definite (eigenvalues mirrored, floored).
+fn newton_step(g: &Vector6<f64>, h: &Matrix6<f64>) -> Vector6<f64> {
+    let e = h.symmetric_eigen();
+    let top = e.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let floor = (top * 1e-6).max(1e-9);
+    let gv = e.eigenvectors.transpose() * g;
+    let scaled = Vector6::from_fn(|i, _| -gv[i] / e.eigenvalues[i].abs().max(floor));
+    e.eigenvectors * scaled
+}
+
+/// Registers `source` onto `target` with NDT from `init` (source → target).
+pub fn register_ndt(
+    source: &[[f32; 3]],
+    target: &[[f32; 3]],
+    init: Matrix4<f64>,
+    cfg: &NdtConfig,
+    accept: &Acceptance,
+) -> Result<Registration, RegisterError> {
+    let (src, tgt) = register::checked(source, target)?;
+    let mut rot = init.fixed_view::<3, 3>(0, 0).into_owned();
+    let mut tr = init.fixed_view::<3, 1>(0, 3).into_owned();
+    let mut iterations = 0;
+    let mut settled = false;
+    let mut resolutions: Vec<f64> = cfg
+        .resolutions_m
+        .iter()
+        .copied()
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .collect();
+    if resolutions.is_empty() {
+        resolutions.push(1.0);
+    }
+    let levels = resolutions.len();
+    let finest = resolutions.last().copied().unwrap_or(1.0);
+    for (li, &res) in resolutions.iter().enumerate() {
+        let level = Level::build(&tgt, res, cfg);
+        let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
+        if li + 1 < levels && cfg.coarse_points > 0 && pts.len() > cfg.coarse_points {
+            let stride = pts.len().div_ceil(cfg.coarse_points);
+            pts = pts.into_iter().step_by(stride).collect();
+        }
+        let nb = cfg.neighbourhood;
+        // a coarse level settles at a proportionally coarser step: it only feeds the next
+        let (tol_t, tol_r) = (
+            cfg.step_translation_m * res / finest,
+            cfg.step_rotation_rad * res / finest,
+        );
+        let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
+        settled = false;
+        for _ in 0..cfg.max_iterations {
+            iterations += 1;
+            let mut delta = newton_step(&g, &h);
+            // never jump more than half a cube or ~6° in one step
+            let (t, w) = (
+                delta.fixed_rows::<3>(0).norm(),
+                delta.fixed_rows::<3>(3).norm(),
+            );
+            let scale = (0.5 * res / t.max(1e-12)).min(0.1 / w.max(1e-12)).min(1.0);
+            delta *= scale;
+            if delta.fixed_rows::<3>(0).norm() < tol_t && delta.fixed_rows::<3>(3).norm() < tol_r {
+                // Newton says the optimum is this close: taking the step changes nothing
+                settled = true;
+                break;
+            }
+            let mut accepted = None;
+            for _ in 0..6 {
+                let r =
+                    Rotation3::from_scaled_axis(delta.fixed_rows::<3>(3).into_owned()).into_inner();
+                let v = delta.fixed_rows::<3>(0).into_owned();
+                let (nr, nt) = (r * rot, r * tr + v);
+                // the score alone decides; derivatives only where the step is taken
+                let (nf, ..) = level.evaluate(&pts, &nr, &nt, nb, false);
+                if nf <= f {
+                    accepted = Some((nr, nt));
+                    break;
+                }
+                delta *= 0.5;
+            }
+            let Some((nr, nt)) = accepted else {
+                // no descent along the Newton direction: at the optimum of this level
+                settled = true;
+                break;
+            };
+            (rot, tr) = (nr, nt);
+            (f, g, h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
+            if delta.fixed_rows::<3>(0).norm() < tol_t && delta.fixed_rows::<3>(3).norm() < tol_r {
+                settled = true;
+                break;
+            }
+        }
+    }
+    // the verdict, on at most ~2000 source points (statistics, not the fit), normals from the
+    // target's 10 nearest neighbours
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
+    let stride = src.len().div_ceil(2000).max(1);
+    let sample: Vec<[f64; 3]> = src.iter().step_by(stride).copied().collect();
+    let unsettled = (!settled).then(|| {
+        format!(
+            "the Newton steps did not settle within {} iterations at {} m",
+            cfg.max_iterations,
+            resolutions.last().copied().unwrap_or(1.0)
+        )
+    });
+    Ok(register::assess(
+        &sample,
+        &tree,
+        |j, _| register::normal_at(&tgt, &tree, tgt.get(j).unwrap_or(&[0.0; 3]), 10),
+        &rot,
+        &tr,
+        accept.partner_m,
+        unsettled,
+        iterations,
+        Method::Ndt,
+        accept,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cloud with structure in all directions: a paraboloid bowl and two walls.
+    fn scene() -> Vec<[f32; 3]> {
+        let mut v = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                let (x, y) = (-3.0 + 0.1 * i as f32, -3.0 + 0.1 * j as f32);
+                v.push([x, y, 0.05 * (x * x + 0.5 * y * y)]);
+            }
+        }
+        for i in 0..60 {
+            for h in 0..20 {
+                let (s, z) = (-3.0 + 0.1 * i as f32, 0.1 * h as f32);
+                v.push([3.0, s, z]);
+                v.push([s, 3.0 + 0.3 * s, z]);
+            }
+        }
+        v
+    }
+
+    /// Finite differences of the score confirm the analytic gradient and Hessian.
+    #[test]
+    fn gradient_and_hessian_match_finite_differences() {
+        let tgt: Vec<[f64; 3]> = scene()
+            .iter()
+            .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+            .collect();
+        let cfg = NdtConfig::default();
+        // cubes large enough that no point changes cube within the differences (the score
+        // jumps where a point crosses a cube face)
+        let level = Level::build(&tgt, 4.0, &cfg);
+        let pts: Vec<Vector3<f64>> = tgt
+            .iter()
+            .step_by(7)
+            .map(|p| register::v3(p) + Vector3::new(0.07, -0.04, 0.03))
+            .collect();
+        let rot = Rotation3::from_euler_angles(0.01, -0.02, 0.03).into_inner();
+        let tr = Vector3::new(0.02, 0.01, -0.01);
+        let (_, g, h, pairs) = level.evaluate(&pts, &rot, &tr, Neighbourhood::Direct7, true);
+        assert!(pairs > 100, "{pairs}");
+        let at = |d: &Vector6<f64>| {
+            let r = Rotation3::from_scaled_axis(d.fixed_rows::<3>(3).into_owned()).into_inner();
+            let v = d.fixed_rows::<3>(0).into_owned();
+            level.evaluate(
+                &pts,
+                &(r * rot),
+                &(r * tr + v),
+                Neighbourhood::Direct7,
+                true,
+            )
+        };
+        let f = |d: &Vector6<f64>| at(d).0;
+        let unit = |i: usize, e: f64| {
+            let mut d = Vector6::zeros();
+            d[i] = e;
+            d
+        };
+        let eps = 1e-6;
+        for i in 0..6 {
+            let num = (f(&unit(i, eps)) - f(&unit(i, -eps))) / (2.0 * eps);
+            assert!(
+                (num - g[i]).abs() <= 1e-4 * (1.0 + g[i].abs()),
+                "gradient {i}: {num} vs {}",
+                g[i]
+            );
+        }
+        // second differences of the score itself in δ (the local gradients at moved poses are
+        // in other tangent spaces, so differencing them would not give this Hessian)
+        let eps = 2e-5;
+        for i in 0..6 {
+            for j in 0..6 {
+                let (a, b) = (unit(i, eps), unit(j, eps));
+                let num =
+                    (f(&(a + b)) - f(&(a - b)) - f(&(b - a)) + f(&(-a - b))) / (4.0 * eps * eps);
+                assert!(
+                    (num - h[(i, j)]).abs() <= 1e-3 * (1.0 + h[(i, j)].abs()),
+                    "hessian {i},{j}: {num} vs {}",
+                    h[(i, j)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn cubes_with_fewer_than_three_points_hold_no_distribution() {
+        let pts = [[0.1, 0.1, 0.1], [0.2, 0.2, 0.1], [5.1, 5.1, 0.0]];
+        let level = Level::build(&pts, 1.0, &NdtConfig::default());
+        assert!(level.dists.is_empty());
+        let mut more = pts.to_vec();
+        more.push([0.3, 0.1, 0.2]);
+        let level = Level::build(&more, 1.0, &NdtConfig::default());
+        assert_eq!(level.dists.len(), 1);
+        let m = level.dists[0].mean;
+        assert!((m - Vector3::new(0.2, 0.4 / 3.0, 0.4 / 3.0)).norm() < 1e-12);
+    }
+}
