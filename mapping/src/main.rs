@@ -43,6 +43,18 @@ enum RegMethod {
     Ndt,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum VolReg {
+    /// The scans share a frame.
+    None,
+    /// Point-distribution NDT.
+    Ndt,
+    /// Point-to-point ICP.
+    Icp,
+    /// Point-to-plane ICP.
+    P2plane,
+}
+
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Register SOURCE onto TARGET (PCD): JSON with transform (4×4, row-major, source → target
@@ -82,8 +94,8 @@ enum Cmd {
         #[arg(long)]
         duration_s: Option<f64>,
     },
-    /// Excavated volume between two ground scans (PCD, same frame): JSON with volume_m3 (net,
-    /// positive when removed), cut_m3, fill_m3, coverage, uncertainty_m3.
+    /// Excavated volume between two ground scans (PCD): JSON with volume_m3 (net, positive
+    /// when removed), cut_m3, fill_m3, coverage, uncertainty_m3, transform (after → before).
     Volume {
         /// Scan before digging.
         #[arg(long)]
@@ -97,6 +109,13 @@ enum Cmd {
         /// Cells one scan did not see.
         #[arg(long, value_enum, default_value_t = Empty::Interpolate)]
         empty: Empty,
+        /// Register AFTER onto BEFORE first (scans from different poses); `none` when both are
+        /// in one frame already.
+        #[arg(long, value_enum, default_value_t = VolReg::None)]
+        register: VolReg,
+        /// NDT cube sizes for --register ndt, coarse to fine, m (dig-area scale).
+        #[arg(long, value_delimiter = ',', default_value = "1.0,0.5,0.25")]
+        ndt_resolution: Vec<f64>,
     },
 }
 
@@ -307,8 +326,46 @@ fn main() -> Result<()> {
             after,
             cell,
             empty,
+            register,
+            ndt_resolution,
         } => {
-            let (b, a) = (read_cloud(&before)?, read_cloud(&after)?);
+            let (b, mut a) = (read_cloud(&before)?, read_cloud(&after)?);
+            let mut transform = nalgebra::Matrix4::<f64>::identity();
+            let mut registration = None;
+            let method = match register {
+                VolReg::None => None,
+                VolReg::Ndt => Some(mapping::register::Method::Ndt),
+                VolReg::Icp => Some(mapping::register::Method::Icp),
+                VolReg::P2plane => Some(mapping::register::Method::PointToPlane),
+            };
+            if let Some(m) = method {
+                let mut cfg = mapping::register::RegisterConfig::default();
+                cfg.ndt.resolutions_m = ndt_resolution;
+                // dense stereo clouds: an even subsample carries the shape at a fraction of
+                // the time
+                let (sa, sb) = (
+                    mapping::register::subsampled(&a, 20_000),
+                    mapping::register::subsampled(&b, 20_000),
+                );
+                let t0 = std::time::Instant::now();
+                let mut r =
+                    mapping::register::register(&sa, &sb, m, nalgebra::Matrix4::identity(), &cfg)
+                        .with_context(|| {
+                        format!("registering {} onto {}", after.display(), before.display())
+                    })?;
+                r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+                if !r.converged {
+                    anyhow::bail!(
+                        "registering {} onto {} did not converge ({}); no volume computed. Use --register none if both scans are in one frame, or another --register method",
+                        after.display(),
+                        before.display(),
+                        r.reason.as_deref().unwrap_or("no reason given")
+                    );
+                }
+                transform = nalgebra::Matrix4::from_fn(|i, j| r.transform[i][j]);
+                a = mapping::register::transformed(&a, &transform);
+                registration = Some(r);
+            }
             let spec = GridSpec::around([b.as_slice(), a.as_slice()], cell)?;
             let (mut gb, mut ga) = (ElevationGrid::new(spec), ElevationGrid::new(spec));
             gb.insert(&b);
@@ -326,6 +383,13 @@ fn main() -> Result<()> {
             j["cell_m"] = serde_json::json!(cell);
             j["points_before"] = serde_json::json!(b.len());
             j["points_after"] = serde_json::json!(a.len());
+            let rows: Vec<Vec<f64>> = (0..4)
+                .map(|i| (0..4).map(|k| transform[(i, k)]).collect())
+                .collect();
+            j["transform"] = serde_json::json!(rows);
+            if let Some(r) = registration {
+                j["registration"] = serde_json::to_value(r)?;
+            }
             println!("{}", serde_json::to_string_pretty(&j)?);
             Ok(())
         }

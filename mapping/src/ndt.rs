@@ -86,6 +86,9 @@ impl Default for NdtConfig {
 struct Dist {
     mean: Vector3<f64>,
     icov: Matrix3<f64>,
+    /// Surface normal (smallest axis) × √planarity, planarity (λ₂ − λ₁)/λ₃ of the sorted
+    /// eigenvalues: 1 for a plane, 0 for a line or a blob, whose smallest axis means nothing.
+    normal: Vector3<f64>,
 }
 
 /// The distributions of one resolution.
@@ -153,8 +156,12 @@ impl Level {
             let floor = 0.01 * max;
             let inv = Vector3::from_fn(|i, _| 1.0 / e.eigenvalues[i].max(floor));
             let icov = e.eigenvectors * Matrix3::from_diagonal(&inv) * e.eigenvectors.transpose();
+            let mut l = [e.eigenvalues[0], e.eigenvalues[1], e.eigenvalues[2]];
+            l.sort_by(f64::total_cmp);
+            let planarity = ((l[1] - l[0]) / l[2]).clamp(0.0, 1.0);
+            let normal = register::smallest_axis(&cov) * planarity.sqrt();
             index.insert(k, dists.len() as u32);
-            dists.push(Dist { mean, icov });
+            dists.push(Dist { mean, icov, normal });
         }
         // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
         // approximated by a Gaussian with these factors
@@ -247,6 +254,16 @@ impl Level {
             }
         }
         (f, g, h, pairs)
+    }
+}
+
+impl Level {
+    /// The weighted normal of the cube holding `q` (zero where there is no distribution).
+    fn normal_at(&self, q: &Vector3<f64>) -> Vector3<f64> {
+        key(q, self.res)
+            .and_then(|k| self.index.get(&k))
+            .and_then(|&i| self.dists.get(i as usize))
+            .map_or_else(Vector3::zeros, |d| d.normal)
     }
 }
 
@@ -360,22 +377,23 @@ pub fn register_ndt(
             }
         }
     }
-    // the verdict, on at most ~2000 source points (statistics, not the fit), normals from the
-    // target's 10 nearest neighbours
+    // the verdict, on at most ~2000 source points (statistics, not the fit); the normals from
+    // the finest cubes weighted by their planarity (k-nearest normals of a noisy dense stereo
+    // cloud point anywhere; a cube's distribution averages the noise)
+    let finest_level = Level::build(&tgt, finest.max(0.5), cfg);
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
     let stride = src.len().div_ceil(2000).max(1);
     let sample: Vec<[f64; 3]> = src.iter().step_by(stride).copied().collect();
     let unsettled = (!settled).then(|| {
         format!(
             "the Newton steps did not settle within {} iterations at {} m",
-            cfg.max_iterations,
-            resolutions.last().copied().unwrap_or(1.0)
+            cfg.max_iterations, finest
         )
     });
     Ok(register::assess(
         &sample,
         &tree,
-        |j, _| register::normal_at(&tgt, &tree, tgt.get(j).unwrap_or(&[0.0; 3]), 10),
+        |_, q| finest_level.normal_at(q),
         &rot,
         &tr,
         accept.partner_m,

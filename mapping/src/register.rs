@@ -331,7 +331,7 @@ fn icp(
     Ok(assess(
         &src,
         &tree,
-        |j, _| nrm[j],
+        |j, _| nrm.get(j).copied().unwrap_or_else(Vector3::zeros),
         &rot,
         &tr,
         limit,
@@ -344,8 +344,11 @@ fn icp(
 
 /// The verdict every method gets at its final pose `rot`, `tr`: fitness (share of the source
 /// with a target partner within `limit`), RMS partner distance, and the conditioning of the
-/// point-to-plane information matrix from the partners' normals (`normal(target index, moved
-/// source point)`); `unsettled` is the method's own reason when its iterations did not settle.
+/// point-to-plane information matrix of the partners (rotations about the cloud's centre
+/// scaled by its radius, so that turning and sliding compare in metres), from the target
+/// surface normal `normal(partner index, moved source point)`, scaled by how much it can be
+/// trusted (length ≤ 1); `unsettled` is the method's own reason when its iterations did not
+/// settle.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn assess(
     src: &[[f64; 3]],
@@ -450,6 +453,12 @@ pub fn pose(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Matrix4<
     m[(1, 3)] = y;
     m[(2, 3)] = z;
     m
+}
+
+/// At most `max` points of `pts`, an even stride through them (all when fewer).
+pub fn subsampled(pts: &[[f32; 3]], max: usize) -> Vec<[f32; 3]> {
+    let stride = pts.len().div_ceil(max.max(1)).max(1);
+    pts.iter().step_by(stride).copied().collect()
 }
 
 /// Applies a 4×4 transform to points.

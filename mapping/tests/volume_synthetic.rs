@@ -3,6 +3,7 @@
 //! LiDAR-like sensor (±3 cm range noise), through the library and through `mapping volume`.
 
 use mapping::grid::{ElevationGrid, GridSpec};
+use mapping::register::{pose, pose_error, transformed};
 use mapping::volume::{volume, VolumeOptions};
 use std::process::Command;
 
@@ -43,6 +44,28 @@ fn bowl_volume_m3() -> f64 {
 /// every point moved along its ray by `rel_err` × range × noise (stereo) or by `abs_err` ×
 /// noise (LiDAR).
 fn scan(dug: bool, rel_err: f32, abs_err: f32, seed: u64) -> Vec<[f32; 3]> {
+    scan_of(|_, _| 0.0, dug, rel_err, abs_err, seed)
+}
+
+/// The dig area with landmarks that stay: a pile (0.5 m cone) and a ridge, on a 3 % slope.
+fn landmarks(x: f32, y: f32) -> f32 {
+    let rp = ((x - 1.6).powi(2) + (y + 0.9).powi(2)).sqrt();
+    let pile = if rp < 0.6 {
+        0.5 * (1.0 - rp / 0.6)
+    } else {
+        0.0
+    };
+    let ridge = 0.3 * (-((y - 1.15) / 0.15).powi(2)).exp() * (x / 4.0);
+    pile + ridge + 0.03 * (x - 1.0)
+}
+
+fn scan_of(
+    ground: impl Fn(f32, f32) -> f32,
+    dug: bool,
+    rel_err: f32,
+    abs_err: f32,
+    seed: u64,
+) -> Vec<[f32; 3]> {
     let cam = [0.0f32, 0.0, 2.2];
     let mut n = Noise(seed);
     let mut pts = Vec::new();
@@ -52,7 +75,7 @@ fn scan(dug: bool, rel_err: f32, abs_err: f32, seed: u64) -> Vec<[f32; 3]> {
     while x < 4.0 {
         let mut y = -1.5f32;
         while y < 1.5 {
-            let z = if dug { bowl(x, y) } else { 0.0 };
+            let z = ground(x, y) + if dug { bowl(x, y) } else { 0.0 };
             let d = [x - cam[0], y - cam[1], z - cam[2]];
             let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let e = 1.0 + (rel_err * r + abs_err) * n.unit() / r;
@@ -151,5 +174,86 @@ fn volume_cli_prints_json_and_refuses_bad_files_by_name() {
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains(&*f.to_string_lossy()) && e.contains(what), "{e}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The second scan from another pose (6 cm, 1.5° yaw, tilted 0.4°/0.6°): without registration
+/// the volume is far off; `--register ndt` (the thesis' method) recovers the pose and the
+/// volume within 2 %. On flat featureless ground the registration says it cannot, and no
+/// volume is printed.
+#[test]
+fn volume_cli_registers_a_misaligned_pair_with_ndt_first() {
+    let dir = std::env::temp_dir().join(format!("exc-mapping-volreg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let t = pose(
+        0.06,
+        -0.04,
+        0.03,
+        0.4f64.to_radians(),
+        -0.6f64.to_radians(),
+        1.5f64.to_radians(),
+    );
+    let (a, b) = (dir.join("before.pcd"), dir.join("after.pcd"));
+    write_pcd(&a, &scan_of(landmarks, false, 0.02, 0.0, 21));
+    let after = scan_of(landmarks, true, 0.02, 0.0, 22);
+    write_pcd(&b, &transformed(&after, &t.try_inverse().expect("inv")));
+    let truth = bowl_volume_m3();
+    let run = |extra: &[&str]| {
+        let o = Command::new(mapping_bin())
+            .args(["volume", "--before"])
+            .arg(&a)
+            .arg("--after")
+            .arg(&b)
+            .args(extra)
+            .output()
+            .expect("run mapping volume");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).expect("JSON")
+    };
+    let raw = run(&[]);
+    let v = raw["volume_m3"].as_f64().expect("volume");
+    assert!(
+        ((v - truth) / truth).abs() > 0.10,
+        "unregistered should be far off: {v} vs {truth}"
+    );
+    let j = run(&["--register", "ndt"]);
+    let v = j["volume_m3"].as_f64().expect("volume");
+    let err = (v - truth) / truth;
+    assert!(err.abs() <= 0.02, "{:.2} %: {j}", err * 100.0);
+    let m = j["transform"].as_array().expect("transform");
+    let mut tm = [[0.0f64; 4]; 4];
+    for (i, row) in m.iter().enumerate() {
+        for (k, x) in row.as_array().expect("row").iter().enumerate() {
+            tm[i][k] = x.as_f64().expect("number");
+        }
+    }
+    let (dt, dr) = pose_error(&tm, &t);
+    assert!(
+        dt <= 0.02 && dr <= 0.2f64.to_radians(),
+        "{dt} m {dr} rad: {j}"
+    );
+    assert_eq!(j["registration"]["converged"], true, "{j}");
+    // featureless: flat ground slides, so no volume from a guessed pose
+    let (fa, fb) = (dir.join("flat_a.pcd"), dir.join("flat_b.pcd"));
+    write_pcd(&fa, &scan(false, 0.02, 0.0, 23));
+    write_pcd(&fb, &transformed(&scan(true, 0.02, 0.0, 24), &t));
+    let o = Command::new(mapping_bin())
+        .args(["volume", "--before"])
+        .arg(&fa)
+        .arg("--after")
+        .arg(&fb)
+        .args(["--register", "ndt"])
+        .output()
+        .expect("run");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "{e} {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(
+        e.contains("did not converge") && e.contains("flat_b.pcd"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
