@@ -12,7 +12,8 @@
 //! a volume per dig ([`dig`]); point-to-point and point-to-plane ICP ([`register`]) and
 //! multi-resolution point-to-distribution NDT ([`ndt`]), all judged by one honest convergence
 //! verdict; the process merges the stereo clouds and publishes a map report after each dig.
-//! CPD registration, bucket volume, progress, occlusion filling and the 5D map come next
+//! Progress rates from a dig log ([`progress`], tables 6.1-6.2). CPD registration, bucket
+//! volume, occlusion filling and the 5D map come next
 //! (mapping issues 1/2 and 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
@@ -24,6 +25,7 @@
 pub mod dig;
 pub mod grid;
 pub mod ndt;
+pub mod progress;
 pub mod register;
 pub mod volume;
 

@@ -76,6 +76,21 @@ enum Cmd {
         #[arg(long, default_value_t = 0.5)]
         max_correspondence: f64,
     },
+    /// Excavation progress from a dig log (CSV: ground_m3,bucket_m3 per dig, or
+    /// accumulated_ground_m3,accumulated_bucket_m3): JSON rows as tables 6.1/6.2 (rates as
+    /// shares), the ground-bucket line and the offset used.
+    Progress {
+        /// The dig log.
+        #[arg(long)]
+        log: PathBuf,
+        /// Planned (initial) ground volume of the job, m³.
+        #[arg(long)]
+        planned: f64,
+        /// Ground-bucket offset for the bucket-based rate: `fit` (intercept of the line),
+        /// `mean` (mean difference) or a value in m³.
+        #[arg(long, default_value = "fit")]
+        offset: String,
+    },
     /// Run the mapping process.
     Run {
         /// iceoryx2 namespace.
@@ -319,6 +334,36 @@ fn main() -> Result<()> {
                 .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
             r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             println!("{}", serde_json::to_string_pretty(&r)?);
+            Ok(())
+        }
+        Cmd::Progress {
+            log,
+            planned,
+            offset,
+        } => {
+            use mapping::progress::{self, Log, Offset};
+            let text = std::fs::read_to_string(&log)
+                .with_context(|| format!("reading {}", log.display()))?;
+            let parsed = progress::parse_log(&text)
+                .with_context(|| format!("{} is not a usable dig log", log.display()))?;
+            let offset = match offset.as_str() {
+                "fit" => Offset::Fitted,
+                "mean" => Offset::MeanDifference,
+                v => Offset::Given(
+                    v.parse::<f64>()
+                        .ok()
+                        .filter(|x| x.is_finite())
+                        .with_context(|| {
+                            format!("--offset takes fit, mean or a number of m³, not `{v}`")
+                        })?,
+                ),
+            };
+            let p = match parsed {
+                Log::PerDig(d) => progress::progress(&d, planned, offset),
+                Log::Accumulated(a) => progress::from_accumulated(&a, planned, offset),
+            }
+            .with_context(|| format!("progress from {}", log.display()))?;
+            println!("{}", serde_json::to_string_pretty(&p)?);
             Ok(())
         }
         Cmd::Volume {
