@@ -12,16 +12,18 @@
 //! a volume per dig ([`dig`]); point-to-point and point-to-plane ICP ([`register`]) and
 //! multi-resolution point-to-distribution NDT ([`ndt`]), all judged by one honest convergence
 //! verdict; the process merges the stereo clouds and publishes a map report after each dig.
-//! Progress rates from a dig log ([`progress`], tables 6.1-6.2). CPD registration, bucket
-//! volume, occlusion filling and the 5D map come next
-//! (mapping issues 1/2 and 2/2).
+//! Bucket volume against an STL model ([`bucket`]) and progress rates from a dig log
+//! ([`progress`], tables 6.1-6.2). CPD registration, occlusion filling and the 5D map come
+//! next (mapping issues 1/2 and 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
 //! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
-//! neighbours, `rustc-hash` for NDT's cube index, `nalgebra` for the small dense algebra (SVD,
+//! neighbours, `rustc-hash` for NDT's cube index, `stl_io` and `spade` for the bucket model
+//! (see [`bucket`]), `nalgebra` for the small dense algebra (SVD,
 //! Cholesky, eigenvalues).
 
+pub mod bucket;
 pub mod dig;
 pub mod grid;
 pub mod ndt;

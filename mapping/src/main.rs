@@ -91,6 +91,28 @@ enum Cmd {
         #[arg(long, default_value = "fit")]
         offset: String,
     },
+    /// Soil in the bucket from a scan of the filled bucket (PCD): registered onto the bucket
+    /// model, gaps triangulated; JSON volume (volume_m3, coverage, cells) and registration.
+    BucketVolume {
+        /// Scan of the filled bucket (roughly in the model's frame, or see --init).
+        #[arg(long)]
+        scan: PathBuf,
+        /// Bucket model (STL, m, opening +z); the parametric thesis bucket when omitted.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Initial guess scan → model x,y,z,roll,pitch,yaw (m, rad), e.g. from the kinematics.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        init: Option<Vec<f64>>,
+        /// Height-field cell, m.
+        #[arg(long, default_value_t = 0.01)]
+        cell: f64,
+    },
+    /// Write the parametric thesis bucket (0.381 m wide) as a binary STL.
+    BucketModel {
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Run the mapping process.
     Run {
         /// iceoryx2 namespace.
@@ -161,6 +183,18 @@ fn drain<M: Topic>(
             }
         }
     }
+}
+
+/// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
+fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
+    Ok(match v {
+        Some([x, y, z, r, p, w]) => mapping::register::pose(*x, *y, *z, *r, *p, *w),
+        Some(v) => anyhow::bail!(
+            "--init needs six numbers x,y,z,roll,pitch,yaw, got {}",
+            v.len()
+        ),
+        None => nalgebra::Matrix4::identity(),
+    })
 }
 
 fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
@@ -314,14 +348,7 @@ fn main() -> Result<()> {
             max_correspondence,
         } => {
             let (s, t) = (read_cloud(&source)?, read_cloud(&target)?);
-            let init = match init.as_deref() {
-                Some([x, y, z, r, p, w]) => mapping::register::pose(*x, *y, *z, *r, *p, *w),
-                Some(v) => anyhow::bail!(
-                    "--init needs six numbers x,y,z,roll,pitch,yaw, got {}",
-                    v.len()
-                ),
-                None => nalgebra::Matrix4::identity(),
-            };
+            let init = parse_init(init.as_deref())?;
             let mut cfg = mapping::register::RegisterConfig::default();
             cfg.icp.max_correspondence_m = max_correspondence;
             let m = match method {
@@ -334,6 +361,53 @@ fn main() -> Result<()> {
                 .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
             r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             println!("{}", serde_json::to_string_pretty(&r)?);
+            Ok(())
+        }
+        Cmd::BucketModel { out } => {
+            let mut f = std::fs::File::create(&out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            mapping::bucket::BucketParams::default()
+                .mesh()
+                .write_stl(&mut f)
+                .with_context(|| format!("writing {}", out.display()))?;
+            Ok(())
+        }
+        Cmd::BucketVolume {
+            scan,
+            model,
+            init,
+            cell,
+        } => {
+            use mapping::bucket::{measure, BucketOptions, BucketParams, Mesh};
+            let mesh = match &model {
+                Some(p) => {
+                    let bytes =
+                        std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+                    Mesh::read_stl(&bytes)
+                        .with_context(|| format!("{} is not a usable bucket model", p.display()))?
+                }
+                None => BucketParams::default().mesh(),
+            };
+            let s = read_cloud(&scan)?;
+            let init = parse_init(init.as_deref())?;
+            let opts = BucketOptions {
+                cell_m: cell,
+                ..Default::default()
+            };
+            let t0 = std::time::Instant::now();
+            let mut m = measure(&mesh, &s, init, &opts).with_context(|| {
+                format!(
+                    "measuring {} against {}",
+                    scan.display(),
+                    model
+                        .as_ref()
+                        .map_or("the parametric bucket".into(), |p| p.display().to_string())
+                )
+            })?;
+            m.registration.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let mut j = serde_json::to_value(&m.volume)?;
+            j["registration"] = serde_json::to_value(&m.registration)?;
+            println!("{}", serde_json::to_string_pretty(&j)?);
             Ok(())
         }
         Cmd::Progress {

@@ -394,6 +394,7 @@ pub fn register_ndt(
         &sample,
         &tree,
         |_, q| finest_level.normal_at(q),
+        |_| true,
         &rot,
         &tr,
         accept.partner_m,

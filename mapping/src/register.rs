@@ -76,6 +76,11 @@ pub struct IcpConfig {
     pub min_correspondence_m: f64,
     /// Factor per iteration.
     pub shrink: f64,
+    /// Keep the limit at three times the partners' RMS distance while that is larger (Zhang's
+    /// rule: a rough start is not cut off too early). Off for partial overlap where the
+    /// non-overlapping part sits just off the surface (soil in a bucket): there it would hold
+    /// the limit open and let that part pull.
+    pub follow_rms: bool,
     /// Converged when a step moves less than this, m …
     pub step_translation_m: f64,
     /// … and turns less than this, rad.
@@ -89,6 +94,7 @@ impl Default for IcpConfig {
             max_correspondence_m: 0.5,
             min_correspondence_m: 0.1,
             shrink: 0.85,
+            follow_rms: true,
             step_translation_m: 1e-5,
             step_rotation_rad: 1e-6,
         }
@@ -236,10 +242,117 @@ fn icp(
     init: Matrix4<f64>,
     rcfg: &RegisterConfig,
 ) -> Result<Registration, RegisterError> {
-    let cfg = &rcfg.icp;
     let (src, tgt) = checked(source, target)?;
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
     let nrm = normals(&tgt, &tree, 10);
+    Ok(icp_core(
+        &src,
+        &tgt,
+        &tree,
+        &nrm,
+        method,
+        init,
+        rcfg,
+        |_| true,
+    ))
+}
+
+/// Point-to-plane ICP of `source` onto a one-sided surface: `target` points with outward
+/// `target_normals` (pointing to the side where other things may lie, e.g. the inside of a
+/// bucket). A source point more than `inside_m` on that side of its partner's plane is not on
+/// the surface (soil in the bucket) and is neither a partner nor counted in the verdict: it
+/// must not pull the fit towards the surface; nor is a source point whose own surface (normal
+/// from its 20 nearest neighbours) turns more than `max_normal_angle_rad` from its partner's.
+pub fn register_onto_surface(
+    source: &[[f32; 3]],
+    target: &[[f32; 3]],
+    target_normals: &[[f32; 3]],
+    init: Matrix4<f64>,
+    cfg: &RegisterConfig,
+    inside_m: f64,
+    max_normal_angle_rad: f64,
+) -> Result<Registration, RegisterError> {
+    let src = finite(source);
+    let (tgt, nrm): (Cloud, Vec<Vector3<f64>>) = target
+        .iter()
+        .zip(target_normals)
+        .filter(|(p, n)| p.iter().chain(n.iter()).all(|v| v.is_finite()))
+        .filter_map(|(p, n)| {
+            let n = Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
+            (n.norm() > 0.0).then(|| {
+                (
+                    [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])],
+                    n.normalize(),
+                )
+            })
+        })
+        .unzip();
+    if src.len() < 10 {
+        return Err(RegisterError::TooFew {
+            which: "source",
+            n: src.len(),
+        });
+    }
+    if tgt.len() < 10 {
+        return Err(RegisterError::TooFew {
+            which: "target",
+            n: tgt.len(),
+        });
+    }
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
+    // the band follows the partner limit down to `inside_m`: a tight band from the start
+    // would keep only the surface that the first guess happens to put outside, and bias it
+    // and a partner's surface must face the way the source's does (soil meeting a wall lies
+    // within the band of the wall but faces up: it must not pull the scan into the wall)
+    let src_tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&src);
+    let src_nrm = normals(&src, &src_tree, 20);
+    let cos_min = max_normal_angle_rad.cos();
+    let keep = |p: &Pair<'_>| match (tgt.get(p.target), nrm.get(p.target), src_nrm.get(p.source)) {
+        (Some(t), Some(n), Some(ns)) => {
+            (p.moved - v3(t)).dot(n) <= inside_m.max(0.5 * p.limit)
+                && (p.rot * ns).dot(n).abs() >= cos_min
+        }
+        _ => false,
+    };
+    Ok(icp_core(
+        &src,
+        &tgt,
+        &tree,
+        &nrm,
+        Method::PointToPlane,
+        init,
+        cfg,
+        keep,
+    ))
+}
+
+/// A candidate partner pair, for a method's own filter.
+pub(crate) struct Pair<'a> {
+    /// Index into the source.
+    pub source: usize,
+    /// Index into the target.
+    pub target: usize,
+    /// The source point moved by the current pose.
+    pub moved: &'a Vector3<f64>,
+    /// The current rotation.
+    pub rot: &'a Matrix3<f64>,
+    /// The current partner distance limit, m.
+    pub limit: f64,
+}
+
+/// ICP proper: pairs are nearest neighbours within the shrinking limit that `keep` accepts.
+#[allow(clippy::too_many_arguments)]
+fn icp_core(
+    src: &[[f64; 3]],
+    tgt: &[[f64; 3]],
+    tree: &ImmutableKdTree<f64, 3>,
+    nrm: &[Vector3<f64>],
+    method: Method,
+    init: Matrix4<f64>,
+    rcfg: &RegisterConfig,
+    keep: impl Fn(&Pair<'_>) -> bool,
+) -> Registration {
+    let cfg = &rcfg.icp;
     let mut rot = init.fixed_view::<3, 3>(0, 0).into_owned();
     let mut tr = init.fixed_view::<3, 1>(0, 3).into_owned();
     let mut limit = cfg.max_correspondence_m;
@@ -250,10 +363,17 @@ fn icp(
         iterations += 1;
         let max_d2 = limit * limit;
         pairs.clear();
-        for p in &src {
+        for (i, p) in src.iter().enumerate() {
             let q = rot * v3(p) + tr;
             let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
-            if nn.distance <= max_d2 {
+            let pair = Pair {
+                source: i,
+                target: nn.item as usize,
+                moved: &q,
+                rot: &rot,
+                limit,
+            };
+            if nn.distance <= max_d2 && keep(&pair) {
                 pairs.push((q, nn.item as usize));
             }
         }
@@ -269,9 +389,13 @@ fn icp(
             / pairs.len() as f64)
             .sqrt();
         let floor = cfg.min_correspondence_m.min(cfg.max_correspondence_m);
-        limit = (3.0 * rms)
-            .clamp(floor, cfg.max_correspondence_m)
-            .max(limit * cfg.shrink);
+        limit = if cfg.follow_rms {
+            (3.0 * rms)
+                .clamp(floor, cfg.max_correspondence_m)
+                .max(limit * cfg.shrink)
+        } else {
+            (limit * cfg.shrink).max(floor)
+        };
         let (d_rot, d_tr) = match method {
             Method::Icp => {
                 let n = pairs.len() as f64;
@@ -328,10 +452,11 @@ fn icp(
             cfg.max_iterations
         )
     });
-    Ok(assess(
-        &src,
-        &tree,
+    assess(
+        src,
+        tree,
         |j, _| nrm.get(j).copied().unwrap_or_else(Vector3::zeros),
+        &keep,
         &rot,
         &tr,
         limit,
@@ -339,7 +464,7 @@ fn icp(
         iterations,
         method,
         &rcfg.accept,
-    ))
+    )
 }
 
 /// The verdict every method gets at its final pose `rot`, `tr`: fitness (share of the source
@@ -354,6 +479,7 @@ pub(crate) fn assess(
     src: &[[f64; 3]],
     tree: &ImmutableKdTree<f64, 3>,
     normal: impl Fn(usize, &Vector3<f64>) -> Vector3<f64>,
+    keep: impl Fn(&Pair<'_>) -> bool,
     rot: &Matrix3<f64>,
     tr: &Vector3<f64>,
     limit: f64,
@@ -377,10 +503,17 @@ pub(crate) fn assess(
         / src.len().max(1) as f64)
         .sqrt()
         .max(1e-6);
-    for p in src {
+    for (i, p) in src.iter().enumerate() {
         let q = rot * v3(p) + tr;
         let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
-        if nn.distance <= max_d2 {
+        let pair = Pair {
+            source: i,
+            target: nn.item as usize,
+            moved: &q,
+            rot,
+            limit,
+        };
+        if nn.distance <= max_d2 && keep(&pair) {
             sq += nn.distance;
             let n = normal(nn.item as usize, &q);
             let c = (q - centre).cross(&n) / radius;

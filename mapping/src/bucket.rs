@@ -1,0 +1,595 @@
+//! Bucket volume (thesis 5.1.3-5.1.4): the empty bucket as a CAD mesh (STL), sampled to
+//! ~10,000 points; a scan of the filled bucket registered onto it; gaps in the soil surface
+//! filled by triangulation; the soil volume above the empty bucket's inner surface.
+//!
+//! Frame of the model: opening up (+z), x from the back wall towards the cutting edge, y across
+//! the width, the lowest point of the inner surface at z = 0. Seen from above, every point of
+//! the opening has one inner-surface height z_b(x, y) (the highest surface of the mesh there: the
+//! inner skin of a CAD solid, the sheet of the parametric model); the soil volume is
+//! ∫ max(0, z_soil − z_b) dA over the opening, heaped soil included.
+//!
+//! Crates: `stl_io` reads and writes STL (ASCII and binary; maintained, small), `spade` does
+//! the Delaunay triangulation that fills the soil surface where the scan has holes (robust
+//! predicates; no reason to write one).
+
+use crate::register::{self, Acceptance, RegisterConfig, RegisterError, Registration};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix4, Vector3};
+use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
+
+/// The parametric bucket (the thesis' bucket: 15 in = 0.381 m wide; the rest of its profile
+/// is not printed, so these are the proportions of a mini-excavator bucket of that width with
+/// the link length of table 5.1). Profile in x-z: a flat floor from the cutting edge back to a
+/// circular bottom of radius `radius_m`, which turns up into a back wall that leans out by
+/// `back_lean_m` over `back_height_m`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BucketParams {
+    /// Inner width, m.
+    pub width_m: f64,
+    /// Radius of the curved bottom, m.
+    pub radius_m: f64,
+    /// Flat floor from the bottom of the curve to the cutting edge, m.
+    pub floor_m: f64,
+    /// Straight back wall above the curve, m.
+    pub back_height_m: f64,
+    /// How far the back wall leans out (towards −x) over its height, m.
+    pub back_lean_m: f64,
+}
+
+impl Default for BucketParams {
+    fn default() -> Self {
+        Self {
+            width_m: 0.381,
+            radius_m: 0.20,
+            floor_m: 0.12,
+            back_height_m: 0.08,
+            back_lean_m: 0.03,
+        }
+    }
+}
+
+impl BucketParams {
+    /// The inner profile from the top of the back wall to the cutting edge, (x, z), m.
+    pub fn profile(&self, arc_steps: usize) -> Vec<[f64; 2]> {
+        let r = self.radius_m;
+        let mut v = vec![[-r - self.back_lean_m, r + self.back_height_m]];
+        let n = arc_steps.max(2);
+        for i in 0..=n {
+            // from the back (180°) down to the bottom (270°)
+            let a = std::f64::consts::PI * (1.0 + 0.5 * i as f64 / n as f64);
+            v.push([r * a.cos(), r + r * a.sin()]);
+        }
+        v.push([self.floor_m, 0.0]);
+        v
+    }
+
+    /// The inner surface height at `x`, m (None outside the opening).
+    pub fn floor_z(&self, x: f64) -> Option<f64> {
+        let r = self.radius_m;
+        let xb = -r - self.back_lean_m;
+        if x < xb || x > self.floor_m {
+            None
+        } else if x < -r {
+            Some(r + self.back_height_m * (-r - x) / self.back_lean_m.max(1e-9))
+        } else if x < 0.0 {
+            Some(r - (r * r - x * x).max(0.0).sqrt())
+        } else {
+            Some(0.0)
+        }
+    }
+
+    /// The mesh: the inner sheet (profile across the width) and the two side plates (between
+    /// the profile and the strike line from the back top to the cutting edge).
+    pub fn mesh(&self) -> Mesh {
+        let prof = self.profile(24);
+        let h = self.width_m / 2.0;
+        let mut t = Vec::new();
+        for w in prof.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let p = |q: [f64; 2], y: f64| Vector3::new(q[0], y, q[1]);
+            t.push([p(a, -h), p(b, -h), p(b, h)]);
+            t.push([p(a, -h), p(b, h), p(a, h)]);
+        }
+        // side plates: a fan from the back top over the profile
+        let apex = prof[0];
+        for y in [-h, h] {
+            for w in prof[1..].windows(2) {
+                t.push([
+                    Vector3::new(apex[0], y, apex[1]),
+                    Vector3::new(w[0][0], y, w[0][1]),
+                    Vector3::new(w[1][0], y, w[1][1]),
+                ]);
+            }
+        }
+        // every face turned to the inside (the right-hand normal towards a point inside the
+        // bucket), as the inner skin of a CAD solid is
+        let inside = Vector3::new(
+            0.5 * (prof[0][0] + self.floor_m),
+            0.0,
+            0.5 * (self.radius_m + self.back_height_m),
+        );
+        for tri in &mut t {
+            let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+            if n.dot(&(inside - tri[0])) < 0.0 {
+                tri.swap(1, 2);
+            }
+        }
+        Mesh { triangles: t }
+    }
+}
+
+/// A triangle mesh, m.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh {
+    /// Triangles.
+    pub triangles: Vec<[Vector3<f64>; 3]>,
+}
+
+/// Why a model could not be read or used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// Not an STL file.
+    #[error("not a readable STL file (ASCII or binary): {0}")]
+    Stl(#[from] std::io::Error),
+    /// No usable triangles.
+    #[error("the model has no triangles with area")]
+    Empty,
+    /// Not finite.
+    #[error("the model has a vertex that is not a finite number")]
+    NotFinite,
+    /// Nothing to measure against.
+    #[error("the model has no upward inner surface (opening must face +z)")]
+    NoOpening,
+}
+
+impl Mesh {
+    /// Reads an STL (ASCII or binary), in metres.
+    pub fn read_stl(bytes: &[u8]) -> Result<Self, ModelError> {
+        let mut c = std::io::Cursor::new(bytes);
+        let m = stl_io::read_stl(&mut c)?;
+        let v = |i: usize| -> Result<Vector3<f64>, ModelError> {
+            let p = m.vertices.get(i).ok_or(ModelError::NotFinite)?;
+            let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            if q.iter().all(|x| x.is_finite()) {
+                Ok(q)
+            } else {
+                Err(ModelError::NotFinite)
+            }
+        };
+        let mut triangles = Vec::with_capacity(m.faces.len());
+        for f in &m.faces {
+            let t = [v(f.vertices[0])?, v(f.vertices[1])?, v(f.vertices[2])?];
+            if (t[1] - t[0]).cross(&(t[2] - t[0])).norm() > 1e-12 {
+                triangles.push(t);
+            }
+        }
+        if triangles.is_empty() {
+            return Err(ModelError::Empty);
+        }
+        Ok(Self { triangles })
+    }
+
+    /// Writes a binary STL.
+    pub fn write_stl(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        let f = |v: &Vector3<f64>| stl_io::Vector::new([v.x as f32, v.y as f32, v.z as f32]);
+        let tris: Vec<stl_io::Triangle> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let n = (t[1] - t[0]).cross(&(t[2] - t[0])).normalize();
+                stl_io::Triangle {
+                    normal: f(&n),
+                    vertices: [f(&t[0]), f(&t[1]), f(&t[2])],
+                }
+            })
+            .collect();
+        stl_io::write_stl(w, tris.iter())
+    }
+
+    /// About `n` points on the surface, spread by area (5.1.3: the thesis samples its CAD
+    /// mesh to ~10,000 points); the same `seed` gives the same points.
+    pub fn sample(&self, n: usize, seed: u64) -> Vec<[f32; 3]> {
+        self.sample_with_normals(n, seed).0
+    }
+
+    /// [`Mesh::sample`] with each point's face normal (right-hand rule: towards the inside of
+    /// a bucket whose faces are oriented as a CAD solid's).
+    pub fn sample_with_normals(&self, n: usize, seed: u64) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let areas: Vec<f64> = self
+            .triangles
+            .iter()
+            .map(|t| 0.5 * (t[1] - t[0]).cross(&(t[2] - t[0])).norm())
+            .collect();
+        let total: f64 = areas.iter().sum();
+        let mut rng = SplitMix(seed);
+        let mut out = Vec::with_capacity(n + self.triangles.len());
+        let mut normals = Vec::with_capacity(n + self.triangles.len());
+        let mut carry = 0.0;
+        for (t, a) in self.triangles.iter().zip(&areas) {
+            let nv = (t[1] - t[0]).cross(&(t[2] - t[0])).normalize();
+            // deterministic share per triangle, the fractions carried over
+            carry += a / total.max(1e-300) * n as f64;
+            while carry >= 1.0 {
+                carry -= 1.0;
+                let (mut u, mut v) = (rng.unit(), rng.unit());
+                if u + v > 1.0 {
+                    (u, v) = (1.0 - u, 1.0 - v);
+                }
+                let p = t[0] + (t[1] - t[0]) * u + (t[2] - t[0]) * v;
+                out.push([p.x as f32, p.y as f32, p.z as f32]);
+                normals.push([nv.x as f32, nv.y as f32, nv.z as f32]);
+            }
+        }
+        (out, normals)
+    }
+}
+
+/// splitmix64 (Steele et al.): a few lines, fixed by its seed; enough to spread samples.
+struct SplitMix(u64);
+impl SplitMix {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as f64 / u64::MAX as f64
+    }
+}
+
+/// The inner surface as a height field over the opening.
+#[derive(Debug, Clone)]
+pub struct HeightField {
+    x0: f64,
+    y0: f64,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    z: Vec<Option<f64>>,
+}
+
+impl HeightField {
+    /// Rasterises the upward-facing surfaces of `mesh` (the highest at each cell centre).
+    pub fn of(mesh: &Mesh, cell_m: f64) -> Result<Self, ModelError> {
+        let cell = cell_m.max(1e-4);
+        let (mut lo, mut hi) = (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN));
+        for t in &mesh.triangles {
+            for v in t {
+                lo = lo.inf(v);
+                hi = hi.sup(v);
+            }
+        }
+        let nx = (((hi.x - lo.x) / cell).ceil() as usize).clamp(1, 4096);
+        let ny = (((hi.y - lo.y) / cell).ceil() as usize).clamp(1, 4096);
+        let mut z = vec![None::<f64>; nx * ny];
+        for t in &mesh.triangles {
+            let (a, b, c) = (t[0], t[1], t[2]);
+            let d = (b.x - a.x) * (c.y - a.y) - (c.x - a.x) * (b.y - a.y);
+            // vertical faces (side plates) have no height field
+            if d.abs() < 1e-12 {
+                continue;
+            }
+            let i0 = (((a.x.min(b.x).min(c.x) - lo.x) / cell).floor().max(0.0)) as usize;
+            let i1 = (((a.x.max(b.x).max(c.x) - lo.x) / cell).ceil() as usize).min(nx);
+            let j0 = (((a.y.min(b.y).min(c.y) - lo.y) / cell).floor().max(0.0)) as usize;
+            let j1 = (((a.y.max(b.y).max(c.y) - lo.y) / cell).ceil() as usize).min(ny);
+            for j in j0..j1 {
+                for i in i0..i1 {
+                    let (px, py) = (
+                        lo.x + (i as f64 + 0.5) * cell,
+                        lo.y + (j as f64 + 0.5) * cell,
+                    );
+                    let u = ((px - a.x) * (c.y - a.y) - (c.x - a.x) * (py - a.y)) / d;
+                    let v = ((b.x - a.x) * (py - a.y) - (px - a.x) * (b.y - a.y)) / d;
+                    let eps = -1e-9;
+                    if u >= eps && v >= eps && u + v <= 1.0 - eps {
+                        let h = a.z + u * (b.z - a.z) + v * (c.z - a.z);
+                        if let Some(slot) = z.get_mut(j * nx + i) {
+                            *slot = Some(slot.map_or(h, |o: f64| o.max(h)));
+                        }
+                    }
+                }
+            }
+        }
+        if z.iter().all(Option::is_none) {
+            return Err(ModelError::NoOpening);
+        }
+        Ok(Self {
+            x0: lo.x,
+            y0: lo.y,
+            cell,
+            nx,
+            ny,
+            z,
+        })
+    }
+
+    fn index(&self, x: f64, y: f64) -> Option<usize> {
+        let i = ((x - self.x0) / self.cell).floor();
+        let j = ((y - self.y0) / self.cell).floor();
+        (i >= 0.0 && j >= 0.0 && (i as usize) < self.nx && (j as usize) < self.ny)
+            .then(|| j as usize * self.nx + i as usize)
+    }
+
+    fn centre(&self, k: usize) -> (f64, f64) {
+        (
+            self.x0 + ((k % self.nx) as f64 + 0.5) * self.cell,
+            self.y0 + ((k / self.nx) as f64 + 0.5) * self.cell,
+        )
+    }
+}
+
+/// What the bucket holds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BucketVolume {
+    /// Soil above the inner surface, m³.
+    pub volume_m3: f64,
+    /// Share of the opening's cells the scan saw.
+    pub coverage: f64,
+    /// Cells filled from the triangulated soil surface.
+    pub interpolated_cells: usize,
+    /// Cells neither seen nor inside the triangulation (counted as empty).
+    pub missing_cells: usize,
+    /// Scan points inside the opening.
+    pub points_used: usize,
+    /// Cell size, m.
+    pub cell_m: f64,
+}
+
+struct Depth {
+    p: Point2<f64>,
+    d: f64,
+}
+impl HasPosition for Depth {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        self.p
+    }
+}
+
+/// The soil volume of a scan already in the model's frame. `on_model(p)` says whether a point
+/// lies on the bucket itself (bare inner surface, side plates, rim): such points show a cell
+/// is seen but hold no soil, and never stand for the soil surface (a side plate's points rise
+/// to the rim inside the outermost cells).
+pub fn volume_in_frame(
+    field: &HeightField,
+    scan: &[[f32; 3]],
+    on_model: impl Fn(&[f32; 3]) -> bool,
+) -> BucketVolume {
+    let n = field.z.len();
+    let (mut sum, mut cnt) = (vec![0.0f64; n], vec![0u32; n]);
+    let mut bare = vec![false; n];
+    let mut used = 0;
+    for p in scan {
+        let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            continue;
+        }
+        if let Some(k) = field.index(x, y) {
+            if field.z.get(k).copied().flatten().is_some() {
+                used += 1;
+                if on_model(p) {
+                    bare[k] = true;
+                } else {
+                    sum[k] += z;
+                    cnt[k] += 1;
+                }
+            }
+        }
+    }
+    // soil depth per seen cell: the mean surface height above the inner surface
+    let mut depth = vec![None::<f64>; n];
+    let mut tri = DelaunayTriangulation::<Depth>::new();
+    let (mut opening, mut seen) = (0usize, 0usize);
+    for k in 0..n {
+        let Some(zb) = field.z.get(k).copied().flatten() else {
+            continue;
+        };
+        opening += 1;
+        if cnt[k] > 0 || bare[k] {
+            seen += 1;
+            let d = if cnt[k] > 0 {
+                (sum[k] / f64::from(cnt[k]) - zb).max(0.0)
+            } else {
+                0.0
+            };
+            depth[k] = Some(d);
+            let (x, y) = field.centre(k);
+            // a failed insertion (a duplicate position) only loses a support point
+            let _ = tri.insert(Depth {
+                p: Point2::new(x, y),
+                d,
+            });
+        }
+    }
+    let bary = tri.barycentric();
+    let (mut vol, mut interp, mut missing) = (0.0, 0usize, 0usize);
+    let area = field.cell * field.cell;
+    for (k, seen_depth) in depth.iter().enumerate() {
+        if field.z.get(k).copied().flatten().is_none() {
+            continue;
+        }
+        let d = match *seen_depth {
+            Some(d) => d,
+            None => {
+                let (x, y) = field.centre(k);
+                match bary.interpolate(|v| v.data().d, Point2::new(x, y)) {
+                    Some(d) => {
+                        interp += 1;
+                        d.max(0.0)
+                    }
+                    None => {
+                        missing += 1;
+                        0.0
+                    }
+                }
+            }
+        };
+        vol += d * area;
+    }
+    BucketVolume {
+        volume_m3: vol,
+        coverage: seen as f64 / opening.max(1) as f64,
+        interpolated_cells: interp,
+        missing_cells: missing,
+        points_used: used,
+        cell_m: field.cell,
+    }
+}
+
+/// Why a bucket volume could not be measured.
+#[derive(Debug, thiserror::Error)]
+pub enum BucketError {
+    /// The model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Registration could not run.
+    #[error(transparent)]
+    Register(#[from] RegisterError),
+    /// Registration ran but is not trusted.
+    #[error("the scan did not register onto the bucket model ({}); give a better --init (the bucket pose from the kinematics)", .0.reason.as_deref().unwrap_or("no reason"))]
+    NotConverged(Box<Registration>),
+}
+
+/// Options of a bucket measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BucketOptions {
+    /// Model sample count (5.1.3: ~10,000).
+    pub samples: usize,
+    /// Height-field cell, m.
+    pub cell_m: f64,
+    /// A scan point this close to the model's samples is the bucket, not soil, m (a few
+    /// times the scan noise plus the sample spacing: soil thinner than this is not seen).
+    pub on_model_m: f32,
+    /// A scan point is a partner only where its surface faces within this angle of the
+    /// model's there, rad: soil meeting the back wall lies within `on_model_m` of it but faces
+    /// up, and without this test it pulled the fit 8 mm / 0.5° into the wall (10 % of the
+    /// volume, measured on the synthetic bucket).
+    pub max_normal_angle_rad: f64,
+    /// Registration: point-to-plane ICP onto the one-sided inner surface (a scan point inside
+    /// the bucket by more than `on_model_m`, or facing another way, is soil: no partner), a
+    /// tight final partner distance, and a low fitness bar (much of a full bucket's scan is
+    /// soil).
+    pub register: RegisterConfig,
+}
+
+impl Default for BucketOptions {
+    fn default() -> Self {
+        let mut register = RegisterConfig::default();
+        register.icp.max_correspondence_m = 0.05;
+        register.icp.min_correspondence_m = 0.008;
+        register.icp.max_iterations = 80;
+        register.icp.follow_rms = false;
+        // the partner set changes at the edge of the soil every step: settle at 0.05 mm
+        register.icp.step_translation_m = 5e-5;
+        register.icp.step_rotation_rad = 5e-5;
+        register.accept = Acceptance {
+            min_fitness: 0.15,
+            max_rmse_m: 0.01,
+            ..Acceptance::default()
+        };
+        Self {
+            samples: 10_000,
+            cell_m: 0.01,
+            on_model_m: 0.008,
+            max_normal_angle_rad: 25f64.to_radians(),
+            register,
+        }
+    }
+}
+
+/// A measured bucket: volume and the registration that put the scan into the model's frame.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BucketMeasurement {
+    /// Volume.
+    pub volume: BucketVolume,
+    /// Registration (scan → model).
+    pub registration: Registration,
+}
+
+/// Registers `scan` (from `init`, scan → model) onto the model's samples and measures the soil.
+pub fn measure(
+    mesh: &Mesh,
+    scan: &[[f32; 3]],
+    init: Matrix4<f64>,
+    opts: &BucketOptions,
+) -> Result<BucketMeasurement, BucketError> {
+    let field = HeightField::of(mesh, opts.cell_m)?;
+    let (model, normals) = mesh.sample_with_normals(opts.samples, 1);
+    let reg = register::register_onto_surface(
+        scan,
+        &model,
+        &normals,
+        init,
+        &opts.register,
+        f64::from(opts.on_model_m),
+        opts.max_normal_angle_rad,
+    )?;
+    if !reg.converged {
+        return Err(BucketError::NotConverged(Box::new(reg)));
+    }
+    let t = Matrix4::from_fn(|i, j| reg.transform[i][j]);
+    let moved = register::transformed(scan, &t);
+    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&model);
+    let tol2 = opts.on_model_m * opts.on_model_m;
+    let on_model = |p: &[f32; 3]| tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;
+    Ok(BucketMeasurement {
+        volume: volume_in_frame(&field, &moved, on_model),
+        registration: reg,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_parametric_bucket_round_trips_through_stl_and_samples_by_area() {
+        let m = BucketParams::default().mesh();
+        let mut buf = Vec::new();
+        m.write_stl(&mut buf).expect("write");
+        let back = Mesh::read_stl(&buf).expect("read");
+        assert_eq!(back.triangles.len(), m.triangles.len());
+        let s = back.sample(10_000, 7);
+        assert!((9_990..=10_000).contains(&s.len()), "{}", s.len());
+        assert_eq!(s, back.sample(10_000, 7));
+        // every sample on the model: inside the width, above the inner surface's lowest point
+        assert!(s
+            .iter()
+            .all(|p| p[1].abs() <= 0.191 && p[2] >= -1e-6 && p[2] <= 0.281));
+    }
+
+    #[test]
+    fn the_height_field_is_the_inner_profile() {
+        let b = BucketParams::default();
+        let f = HeightField::of(&b.mesh(), 0.005).expect("field");
+        for x in [-0.21, -0.15, -0.05, 0.0, 0.06] {
+            let k = f.index(x, 0.0).expect("inside");
+            let (cx, _) = f.centre(k);
+            let z = f.z[k].expect("surface");
+            let truth = b.floor_z(cx).expect("profile");
+            // the mesh is the profile in 24 chords: within a millimetre
+            assert!((z - truth).abs() < 1e-3, "x {cx}: {z} vs {truth}");
+        }
+    }
+
+    #[test]
+    fn corrupt_models_are_refused() {
+        assert!(matches!(
+            Mesh::read_stl(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n"),
+            Err(ModelError::Stl(_))
+        ));
+        assert!(Mesh::read_stl(&[0u8; 10]).is_err());
+        // a mesh with only vertical faces has no opening
+        let wall = Mesh {
+            triangles: vec![[
+                Vector3::new(0.0, 0.0, 0.0),
+                Vector3::new(1.0, 0.0, 0.0),
+                Vector3::new(0.0, 0.0, 1.0),
+            ]],
+        };
+        assert!(matches!(
+            HeightField::of(&wall, 0.01),
+            Err(ModelError::NoOpening)
+        ));
+    }
+}
