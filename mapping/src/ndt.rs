@@ -13,15 +13,15 @@
 //! analytic gradient and Hessian of that score (Magnusson eq. 6.12, 6.13), the Hessian made
 //! positive definite (eigenvalues mirrored and floored) and the step halved until the score
 //! improves. The pose is perturbed on the left, T ← Exp(δ)·T with δ = (v, ω): at δ = 0 the
-//! moved point's Jacobian is [I | −[q]×] and its second derivatives
-//! ∂²q/∂ωᵢ∂ωⱼ = ½(eᵢqⱼ + eⱼqᵢ) − δᵢⱼ q (from Exp(ω) ≈ I + [ω]× + ½[ω]×²), which keeps
+//! moved point's Jacobian is `[I | −[q]×]` and its second derivatives
+//! ∂²q/∂ωᵢ∂ωⱼ = ½(eᵢqⱼ + eⱼqᵢ) − δᵢⱼ q (from `Exp(ω) ≈ I + [ω]× + ½[ω]×²`), which keeps
 //! Magnusson's structure without Euler-angle singularities.
 //!
 //! Coarse to fine: each resolution starts from the previous result (2 m, 1 m, 0.5 m by
 //! default, so a guess a metre off is pulled in and the last level is exact); the coarse
 //! levels use an even subsample of the source, the finest all of it. Averaging the source into
 //! voxels was tried and dropped: on VLP-16 rings it biased the pose by 2° (shared capture). The result is judged by the same rules as
-//! ICP ([`crate::register::assess`]): settled, fitness, RMS, six-DOF conditioning.
+//! ICP (the register module's verdict): settled, fitness, RMS, six-DOF conditioning.
 //!
 //! `rustc-hash` gives the cube index its fast, deterministic hasher (the standard SipHash costs
 //! several times more per lookup, and lookups are the inner loop here).

@@ -9,7 +9,7 @@
 //! point-to-plane information matrix against the largest). A bad initial guess or a featureless
 //! pair comes back as "not converged" with the reason, not as a confident wrong pose.
 //!
-//! NDT ([`crate::ndt`]) shares this module's result type and verdict ([`assess`]), so every
+//! NDT ([`crate::ndt`]) shares this module's result type and verdict, so every
 //! method is judged by the same rules.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
