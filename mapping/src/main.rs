@@ -41,6 +41,8 @@ enum RegMethod {
     P2plane,
     /// Point-to-distribution NDT (multi-resolution).
     Ndt,
+    /// Rigid coherent point drift.
+    Cpd,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -355,6 +357,7 @@ fn main() -> Result<()> {
                 RegMethod::Icp => mapping::register::Method::Icp,
                 RegMethod::P2plane => mapping::register::Method::PointToPlane,
                 RegMethod::Ndt => mapping::register::Method::Ndt,
+                RegMethod::Cpd => mapping::register::Method::Cpd,
             };
             let t0 = std::time::Instant::now();
             let mut r = mapping::register::register(&s, &t, m, init, &cfg)

@@ -26,6 +26,8 @@ pub enum Method {
     PointToPlane,
     /// Magnusson's point-to-distribution NDT, multi-resolution, Newton steps.
     Ndt,
+    /// Rigid coherent point drift (Myronenko & Song), EM over a Gaussian mixture.
+    Cpd,
 }
 
 /// Parameters of every method and of the verdict.
@@ -35,6 +37,8 @@ pub struct RegisterConfig {
     pub icp: IcpConfig,
     /// NDT.
     pub ndt: crate::ndt::NdtConfig,
+    /// CPD.
+    pub cpd: crate::cpd::CpdConfig,
     /// When a result is trusted.
     pub accept: Acceptance,
 }
@@ -232,6 +236,7 @@ pub fn register(
     match method {
         Method::Icp | Method::PointToPlane => icp(source, target, method, init, cfg),
         Method::Ndt => crate::ndt::register_ndt(source, target, init, &cfg.ndt, &cfg.accept),
+        Method::Cpd => crate::cpd::register_cpd(source, target, init, &cfg.cpd, &cfg.accept),
     }
 }
 
@@ -420,7 +425,7 @@ fn icp_core(
                 let r = vt.transpose() * d * u.transpose();
                 (r, ct - r * cs)
             }
-            Method::PointToPlane | Method::Ndt => {
+            Method::PointToPlane | Method::Ndt | Method::Cpd => {
                 let mut a = Matrix6::zeros();
                 let mut b = Vector6::zeros();
                 for (q, j) in &pairs {

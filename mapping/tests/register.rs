@@ -213,6 +213,19 @@ fn both_methods_recover_a_known_transform_on_a_noisy_dig_site() {
     );
 }
 
+/// CPD (table 1.2's third method) on the dig site: it weighs every pair, so it needs no
+/// partner distance; it is thinned to 1,500 points per cloud, which bounds its precision.
+#[test]
+fn cpd_recovers_a_known_transform_on_a_noisy_dig_site() {
+    check_recovers(
+        &site(),
+        Method::Cpd,
+        0.01,
+        large(),
+        nalgebra::Matrix4::identity(),
+    );
+}
+
 #[test]
 fn flat_ground_is_reported_as_featureless_not_as_a_pose() {
     let flat: Vec<[f32; 3]> = (0..10_000)
@@ -225,7 +238,7 @@ fn flat_ground_is_reported_as_featureless_not_as_a_pose() {
         })
         .collect();
     let moved = transformed(&flat, &pose(0.3, 0.2, 0.0, 0.0, 0.0, 0.0));
-    for m in [Method::Icp, Method::PointToPlane, Method::Ndt] {
+    for m in [Method::Icp, Method::PointToPlane, Method::Ndt, Method::Cpd] {
         let r = register(
             &moved,
             &flat,
@@ -247,10 +260,15 @@ fn a_bad_initial_guess_is_reported_as_not_converged() {
     let source = transformed(&s, &t.try_inverse().expect("inv"));
     // 3 m and 120° off
     let init = pose(3.0, 0.0, 0.0, 0.0, 0.0, 120f64.to_radians());
-    for m in [Method::Icp, Method::PointToPlane, Method::Ndt] {
+    for m in [Method::Icp, Method::PointToPlane, Method::Ndt, Method::Cpd] {
         let r = register(&source, &s, m, init, &RegisterConfig::default()).expect("registration");
-        assert!(!r.converged, "{m:?}: {r:?}");
-        assert!(r.reason.is_some());
+        let (dt, dr) = pose_error(&r.transform, &t);
+        // not converged, or (CPD weighs every pair and may find its way back) right
+        assert!(
+            !r.converged || (dt <= 0.02 && dr <= 0.2f64.to_radians()),
+            "{m:?}: {r:?}"
+        );
+        assert!(r.converged || r.reason.is_some());
     }
     // too few points is an error, not a result
     assert!(register(
