@@ -14,7 +14,7 @@
 //! verdict; the process merges the stereo clouds and publishes a map report after each dig.
 //! Bucket volume against an STL model ([`bucket`]) and progress rates from a dig log
 //! ([`progress`], tables 6.1-6.2); rigid CPD ([`cpd`]) so that table 1.2's comparison can
-//! be re-run. Occlusion filling and the 5D map come next (mapping issue 2/2).
+//! be re-run; the preprocessing of fig. 1.3 ([`cloud`]). Occlusion filling and the 5D map come next (mapping issue 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
@@ -24,6 +24,7 @@
 //! Cholesky, eigenvalues).
 
 pub mod bucket;
+pub mod cloud;
 pub mod cpd;
 pub mod dig;
 pub mod grid;
