@@ -40,8 +40,10 @@ pub struct NdtConfig {
     pub min_points: usize,
     /// Share of points assumed to be outliers (Magnusson's c; 0.55 as in PCL).
     pub outlier_ratio: f64,
-    /// Newton iterations per resolution.
+    /// Newton iterations at the finest resolution.
     pub max_iterations: u32,
+    /// … and at each coarser one (it only has to bring the pose into the next one's basin).
+    pub coarse_iterations: u32,
     /// Settled when a step moves less than this, m …
     pub step_translation_m: f64,
     /// … and turns less than this, rad.
@@ -49,6 +51,8 @@ pub struct NdtConfig {
     /// Source points used at the coarser resolutions (an even stride; the finest uses all):
     /// they only have to bring the pose into the fine level's basin.
     pub coarse_points: usize,
+    /// Source points used at the finest resolution (an even stride; 0 = all).
+    pub fine_points: usize,
     /// Source voxel size as a share of the resolution (0 keeps every point: averaging ring
     /// points of a VLP-16 into voxels biases the fit by degrees, measured on the shared capture).
     pub source_leaf_ratio: f64,
@@ -72,9 +76,11 @@ impl Default for NdtConfig {
             min_points: 3,
             outlier_ratio: 0.55,
             max_iterations: 30,
+            coarse_iterations: 10,
             step_translation_m: 5e-4,
             step_rotation_rad: 5e-5,
             coarse_points: 4000,
+            fine_points: 0,
             source_leaf_ratio: 0.0,
             neighbourhood: Neighbourhood::Direct7,
         }
@@ -92,10 +98,37 @@ struct Dist {
 }
 
 /// The distributions of one resolution.
+/// The distributions a point in one cube is scored against: its own first (if any), then
+/// those of the face neighbours, so that a point costs one lookup whatever the neighbourhood.
+#[derive(Debug, Clone, Copy)]
+struct Near {
+    own: Option<u32>,
+    list: [u32; 7],
+    n: u8,
+}
+
+impl Near {
+    const EMPTY: Self = Self {
+        own: None,
+        list: [0; 7],
+        n: 0,
+    };
+
+    fn get(&self, nb: Neighbourhood) -> &[u32] {
+        match nb {
+            Neighbourhood::Direct7 => self.list.get(..usize::from(self.n)).unwrap_or(&[]),
+            Neighbourhood::Direct1 => match self.own {
+                Some(_) => self.list.get(..1).unwrap_or(&[]),
+                None => &[],
+            },
+        }
+    }
+}
+
 #[derive(Debug)]
 struct Level {
     res: f64,
-    index: FxHashMap<[i32; 3], u32>,
+    index: FxHashMap<[i32; 3], Near>,
     dists: Vec<Dist>,
     d1: f64,
     d2: f64,
@@ -160,8 +193,31 @@ impl Level {
             l.sort_by(f64::total_cmp);
             let planarity = ((l[1] - l[0]) / l[2]).clamp(0.0, 1.0);
             let normal = register::smallest_axis(&cov) * planarity.sqrt();
-            index.insert(k, dists.len() as u32);
+            let id = dists.len() as u32;
             dists.push(Dist { mean, icov, normal });
+            // this distribution is in the neighbourhood of its own cube and of the six around
+            for o in NEIGHBOURS {
+                let c = [k[0] - o[0], k[1] - o[1], k[2] - o[2]];
+                let e = index.entry(c).or_insert(Near::EMPTY);
+                if o == [0, 0, 0] {
+                    // own first: Direct1 takes the head of the list
+                    e.own = Some(id);
+                    if let Some(first) = e.list.first().copied() {
+                        if e.n > 0 {
+                            if let Some(slot) = e.list.get_mut(usize::from(e.n)) {
+                                *slot = first;
+                            }
+                        }
+                    }
+                    if let Some(slot) = e.list.first_mut() {
+                        *slot = id;
+                    }
+                    e.n = (e.n + 1).min(7);
+                } else if let Some(slot) = e.list.get_mut(usize::from(e.n)) {
+                    *slot = id;
+                    e.n += 1;
+                }
+            }
         }
         // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
         // approximated by a Gaussian with these factors
@@ -200,9 +256,8 @@ impl Level {
             let Some(k) = key(&q, self.res) else {
                 continue;
             };
-            let n = match neighbourhood {
-                Neighbourhood::Direct1 => 1,
-                Neighbourhood::Direct7 => NEIGHBOURS.len(),
+            let Some(near) = self.index.get(&k) else {
+                continue;
             };
             // per point, summed over its pairs (J depends on the point only):
             // K = Σ w (Σ⁻¹ − d₂ a aᵀ), A = Σ w a, with w = −d₁ d₂ e and a = Σ⁻¹ x′, so that
@@ -210,10 +265,7 @@ impl Level {
             let mut kk = Matrix3::zeros();
             let mut aw = Vector3::zeros();
             let mut any = false;
-            for o in NEIGHBOURS.iter().take(n) {
-                let Some(&i) = self.index.get(&[k[0] + o[0], k[1] + o[1], k[2] + o[2]]) else {
-                    continue;
-                };
+            for &i in near.get(neighbourhood) {
                 let Some(d) = self.dists.get(i as usize) else {
                     continue;
                 };
@@ -262,7 +314,8 @@ impl Level {
     fn normal_at(&self, q: &Vector3<f64>) -> Vector3<f64> {
         key(q, self.res)
             .and_then(|k| self.index.get(&k))
-            .and_then(|&i| self.dists.get(i as usize))
+            .and_then(|n| n.own)
+            .and_then(|i| self.dists.get(i as usize))
             .map_or_else(Vector3::zeros, |d| d.normal)
     }
 }
@@ -323,8 +376,13 @@ pub fn register_ndt(
     for (li, &res) in resolutions.iter().enumerate() {
         let level = Level::build(&tgt, res, cfg);
         let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
-        if li + 1 < levels && cfg.coarse_points > 0 && pts.len() > cfg.coarse_points {
-            let stride = pts.len().div_ceil(cfg.coarse_points);
+        let cap = if li + 1 < levels {
+            cfg.coarse_points
+        } else {
+            cfg.fine_points
+        };
+        if cap > 0 && pts.len() > cap {
+            let stride = pts.len().div_ceil(cap);
             pts = pts.into_iter().step_by(stride).collect();
         }
         let nb = cfg.neighbourhood;
@@ -335,7 +393,12 @@ pub fn register_ndt(
         );
         let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
         settled = false;
-        for _ in 0..cfg.max_iterations {
+        let budget = if li + 1 < levels {
+            cfg.coarse_iterations.min(cfg.max_iterations)
+        } else {
+            cfg.max_iterations
+        };
+        for _ in 0..budget {
             iterations += 1;
             let mut delta = newton_step(&g, &h);
             // never jump more than half a cube or ~6° in one step
@@ -356,21 +419,20 @@ pub fn register_ndt(
                     Rotation3::from_scaled_axis(delta.fixed_rows::<3>(3).into_owned()).into_inner();
                 let v = delta.fixed_rows::<3>(0).into_owned();
                 let (nr, nt) = (r * rot, r * tr + v);
-                // the score alone decides; derivatives only where the step is taken
-                let (nf, ..) = level.evaluate(&pts, &nr, &nt, nb, false);
+                // derivatives with the score: the full step is nearly always taken
+                let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb, true);
                 if nf <= f {
-                    accepted = Some((nr, nt));
+                    accepted = Some((nr, nt, nf, ng, nh));
                     break;
                 }
                 delta *= 0.5;
             }
-            let Some((nr, nt)) = accepted else {
+            let Some((nr, nt, nf, ng, nh)) = accepted else {
                 // no descent along the Newton direction: at the optimum of this level
                 settled = true;
                 break;
             };
-            (rot, tr) = (nr, nt);
-            (f, g, h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
+            (rot, tr, f, g, h) = (nr, nt, nf, ng, nh);
             if delta.fixed_rows::<3>(0).norm() < tol_t && delta.fixed_rows::<3>(3).norm() < tol_r {
                 settled = true;
                 break;
