@@ -74,7 +74,6 @@ enum Phase {
 pub struct DigTracker {
     cfg: DigConfig,
     kin: Kinematics,
-    foot_height_m: f32,
     phase: Phase,
     current: ElevationGrid,
     reference: ElevationGrid,
@@ -89,16 +88,10 @@ pub struct DigTracker {
     pub frames_merged: u64,
 }
 
-/// The tip in the machine frame, m.
-pub fn tip_m(
-    kin: &Kinematics,
-    cfg_foot_h: f32,
-    m: &MachineState,
-) -> Result<[f32; 3], KinematicsError> {
+/// The tip in the machine frame, m (safety-core's kinematics).
+pub fn tip_m(kin: &Kinematics, m: &MachineState) -> Result<[f32; 3], KinematicsError> {
     let q = kin.angles_from_strokes(m.stroke_m)?;
-    let p = kin.points(&q)[2];
-    let (s, c) = m.swing_rad.sin_cos();
-    Ok([p[0] * c, p[0] * s, p[1] + cfg_foot_h])
+    Ok(kin.machine_points(&q, m.swing_rad)[3])
 }
 
 impl DigTracker {
@@ -111,7 +104,6 @@ impl DigTracker {
         Ok(Self {
             cfg,
             kin: Kinematics::new(machine)?,
-            foot_height_m: machine.geometry.boom_foot_height_m,
             phase: Phase::Idle,
             current: ElevationGrid::new(spec),
             reference: ElevationGrid::new(spec),
@@ -150,7 +142,7 @@ impl DigTracker {
 
     /// One machine state; the phase moves on with the bucket.
     pub fn on_machine_state(&mut self, m: &MachineState) -> Result<(), KinematicsError> {
-        let tip = tip_m(&self.kin, self.foot_height_m, m)?;
+        let tip = tip_m(&self.kin, m)?;
         let ground = self.ground_at(tip[0], tip[1]);
         let t = m.header.time_of_validity_ns;
         match self.phase {
@@ -303,22 +295,12 @@ mod tests {
         let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
         let kin = Kinematics::new(&machine).expect("kin");
         let (low, high) = ([-10.0, -75.0, -60.0], [35.0, -80.0, -120.0]);
-        let tip = tip_m(
-            &kin,
-            machine.geometry.boom_foot_height_m,
-            &state(&kin, 0, low, 0.0),
-        )
-        .expect("tip");
+        let tip = tip_m(&kin, &state(&kin, 0, low, 0.0)).expect("tip");
         assert!(
             tip[2] < -0.1,
             "the test pose must reach below the ground: {tip:?}"
         );
-        let up = tip_m(
-            &kin,
-            machine.geometry.boom_foot_height_m,
-            &state(&kin, 0, high, 0.0),
-        )
-        .expect("tip");
+        let up = tip_m(&kin, &state(&kin, 0, high, 0.0)).expect("tip");
         assert!(up[2] > 0.3, "{up:?}");
         // idle above the ground; clouds merged
         d.on_machine_state(&state(&kin, 0, high, 0.0))

@@ -24,7 +24,6 @@ pub struct MachineMask {
 #[derive(Debug, Clone, Copy)]
 pub struct MaskBuilder {
     kin: Kinematics,
-    foot_height_m: f32,
     body_radius_m: f32,
     body_height_m: f32,
     link_radius_m: f32,
@@ -35,7 +34,6 @@ impl MaskBuilder {
     pub fn new(cfg: &MachineConfig, link_radius_m: f32) -> Result<Self, KinematicsError> {
         Ok(Self {
             kin: Kinematics::new(cfg)?,
-            foot_height_m: cfg.geometry.boom_foot_height_m,
             body_radius_m: cfg.geometry.body_radius_m,
             body_height_m: cfg.geometry.body_height_m,
             link_radius_m,
@@ -45,12 +43,7 @@ impl MaskBuilder {
     /// The mask for one machine state (strokes → angles → main points, rotated by the swing).
     pub fn mask(&self, m: &MachineState) -> Result<MachineMask, KinematicsError> {
         let q = self.kin.angles_from_strokes(m.stroke_m)?;
-        let pts = self.kin.points(&q);
-        let (s, c) = m.swing_rad.sin_cos();
-        let foot_r = pts[0][0] - self.kin.link_lengths_m()[0] * q.boom_rad.cos();
-        let to3 = |rh: [f32; 2]| [rh[0] * c, rh[0] * s, rh[1] + self.foot_height_m];
-        let foot = to3([foot_r, 0.0]);
-        let (p1, p2, tip) = (to3(pts[0]), to3(pts[1]), to3(pts[2]));
+        let [foot, p1, p2, tip] = self.kin.machine_points(&q, m.swing_rad);
         Ok(MachineMask {
             segments: [(foot, p1), (p1, p2), (p2, tip)],
             link_radius_m: self.link_radius_m,

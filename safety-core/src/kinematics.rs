@@ -99,6 +99,8 @@ pub struct Kinematics {
     len_m: [f32; 3],
     limits_rad: [[f32; 2]; 3],
     d_m: f32,
+    /// Boom-foot pin height above the ground, m.
+    foot_h_m: f32,
     fb: f32,
     fg: f32,
     hc: f32,
@@ -133,6 +135,7 @@ impl Kinematics {
             len_m: [l[0].length_m, l[1].length_m, l[2].length_m],
             limits_rad: l.map(|x| [x.limits_deg[0].to_radians(), x.limits_deg[1].to_radians()]),
             d_m: g.boom_foot_offset_m,
+            foot_h_m: g.boom_foot_height_m,
             fb: t.fb,
             fg: t.fg,
             hc: t.hc,
@@ -324,6 +327,18 @@ impl Kinematics {
         [p1, p2, tip, mid]
     }
 
+    /// The boom foot and the main points P1, P2, P3-1 (tip) in the machine frame (x forward
+    /// at zero swing, y left, z up from the ground), m: the arm-plane points of [`Self::points`]
+    /// (radius from the swing axis, height above the boom foot) turned by the swing angle
+    /// and lifted by the foot height. The one place where arm-plane points become 3D (the
+    /// perception self-mask, mapping's dig tracker and the simulator all use it).
+    pub fn machine_points(&self, q: &JointAngles, swing_rad: f32) -> [[f32; 3]; 4] {
+        let p = self.points(q);
+        let (s, c) = (libm::sinf(swing_rad), libm::cosf(swing_rad));
+        let to3 = |rh: [f32; 2]| [rh[0] * c, rh[0] * s, rh[1] + self.foot_h_m];
+        [to3([self.d_m, 0.0]), to3(p[0]), to3(p[1]), to3(p[2])]
+    }
+
     /// Jacobian of the main points' horizontal distances with respect to (θ_b, θ_a, θ_k),
     /// eq. (4-13), analytic. Rows: P1, P2, P3-1, P3-2.
     pub fn jacobian(&self, q: &JointAngles) -> SMatrix<f32, 4, 3> {
@@ -452,6 +467,27 @@ mod tests {
         assert!((p[0][0] - 0.25).abs() < 1e-5 && (p[0][1] - 1.4605).abs() < 1e-5);
         assert!((p[1][0] - 1.119_95).abs() < 1e-5 && (p[1][1] - 1.4605).abs() < 1e-5);
         assert!((p[3][0] - (1.119_95 + 0.307_975)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn machine_points_turn_with_the_swing_and_stand_on_the_foot() {
+        let k = kin();
+        let cfg = MachineConfig::thesis_default().expect("cfg");
+        let h = cfg.geometry.boom_foot_height_m;
+        let q = JointAngles {
+            boom_rad: PI / 2.0,
+            arm_rad: -PI / 2.0,
+            bucket_rad: 0.0,
+        };
+        // swing 0: x = radius, z = height + foot height
+        let [foot, p1, _, tip] = k.machine_points(&q, 0.0);
+        assert!((foot[0] - 0.25).abs() < 1e-5 && (foot[2] - h).abs() < 1e-6 && foot[1] == 0.0);
+        assert!((p1[2] - (1.4605 + h)).abs() < 1e-5);
+        let r = k.points(&q)[2][0];
+        assert!((tip[0] - r).abs() < 1e-5);
+        // swing 90° (left): the same radius along +y
+        let [_, _, _, tip] = k.machine_points(&q, PI / 2.0);
+        assert!(tip[0].abs() < 1e-5 && (tip[1] - r).abs() < 1e-5);
     }
 
     #[test]

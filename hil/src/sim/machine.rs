@@ -231,23 +231,13 @@ impl MachineSim {
     }
 
     fn tip3(&self) -> [f32; 3] {
-        let pts = self.kin.points(&JointAngles::from_array(self.q));
-        self.to3(pts[2])
-    }
-
-    fn to3(&self, rh: [f32; 2]) -> [f32; 3] {
-        let (s, c) = self.swing_rad.sin_cos();
-        [
-            rh[0] * c,
-            rh[0] * s,
-            rh[1] + self.cfg.geometry.boom_foot_height_m,
-        ]
+        self.kin
+            .machine_points(&JointAngles::from_array(self.q), self.swing_rad)[3]
     }
 
     fn observe(&self, dig_force_n: f32, braking: bool) -> MachineNow {
         let q = JointAngles::from_array(self.q);
-        let pts = self.kin.points(&q);
-        let foot = self.to3([self.cfg.geometry.boom_foot_offset_m, 0.0]);
+        let links = self.kin.machine_points(&q, self.swing_rad);
         let mut head = [0.0; 3];
         let mut rod = [0.0; 3];
         for j in 0..3 {
@@ -264,8 +254,8 @@ impl MachineSim {
             rod_pa: rod,
             swing_rad: self.swing_rad,
             swing_rate_rad_s: self.swing_rate,
-            tip_m: self.to3(pts[2]),
-            links_m: [foot, self.to3(pts[0]), self.to3(pts[1]), self.to3(pts[2])],
+            tip_m: links[3],
+            links_m: links,
             dig_force_n,
             braking,
         }
