@@ -109,6 +109,27 @@ enum Cmd {
         #[arg(long, default_value_t = 0.01)]
         cell: f64,
     },
+    /// Preprocess a cloud (fig. 1.3): tilt removal (eq. 5-1), statistical outlier removal,
+    /// voxel down-sampling, in that order; writes PCD, PLY or CSV by extension and prints JSON
+    /// counts.
+    Preprocess {
+        /// Input (PCD or PLY).
+        #[arg(long = "in")]
+        input: PathBuf,
+        /// Output (.pcd, .ply or .csv; intensity is kept unless --outliers or --voxel merge or
+        /// drop points).
+        #[arg(long)]
+        out: PathBuf,
+        /// Camera-tilt removal angles ax,ay,az in degrees (eq. 5-1: Rx·Ry·Rz, row vectors).
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        tilt_deg: Option<Vec<f64>>,
+        /// Statistical outlier removal: K neighbours, standard-deviation ratio, e.g. 8,1.0.
+        #[arg(long, value_delimiter = ',')]
+        outliers: Option<Vec<f64>>,
+        /// Voxel size, m.
+        #[arg(long)]
+        voxel: Option<f32>,
+    },
     /// Write the parametric thesis bucket (0.381 m wide) as a binary STL.
     BucketModel {
         /// Output file.
@@ -199,14 +220,33 @@ fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
     })
 }
 
+/// Is `path` a PLY file (by extension; anything else is read as PCD)?
+fn is_ply(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("ply"))
+}
+
 fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
+    Ok(read_cloud_i(path)?
+        .into_iter()
+        .map(|p| [p[0], p[1], p[2]])
+        .collect())
+}
+
+/// A PCD or PLY cloud with intensity.
+fn read_cloud_i(path: &Path) -> Result<Vec<[f32; 4]>> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let pts = perception::cloud_io::read_pcd(&bytes)
-        .with_context(|| format!("{} is not a usable PCD file", path.display()))?;
+    let pts = if is_ply(path) {
+        perception::cloud_io::read_ply(&bytes)
+            .with_context(|| format!("{} is not a usable PLY file", path.display()))?
+    } else {
+        perception::cloud_io::read_pcd(&bytes)
+            .with_context(|| format!("{} is not a usable PCD file", path.display()))?
+    };
     if pts.is_empty() {
         anyhow::bail!("{} holds no points: nothing to measure", path.display());
     }
-    Ok(pts.into_iter().map(|p| [p[0], p[1], p[2]]).collect())
+    Ok(pts)
 }
 
 /// The dig area's grid in the machine frame: 0.5..4.5 m ahead, ±2.5 m across (fits the
@@ -364,6 +404,86 @@ fn main() -> Result<()> {
                 .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
             r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             println!("{}", serde_json::to_string_pretty(&r)?);
+            Ok(())
+        }
+        Cmd::Preprocess {
+            input,
+            out,
+            tilt_deg,
+            outliers,
+            voxel,
+        } => {
+            use mapping::cloud;
+            let src = read_cloud_i(&input)?;
+            let n_in = src.len();
+            let mut pts: Vec<[f32; 3]> = src.iter().map(|p| [p[0], p[1], p[2]]).collect();
+            if let Some(t) = tilt_deg.as_deref() {
+                let [ax, ay, az] = t else {
+                    anyhow::bail!("--tilt-deg needs three angles ax,ay,az, got {}", t.len());
+                };
+                let m = cloud::tilt_removal(ax.to_radians(), ay.to_radians(), az.to_radians());
+                pts = mapping::register::transformed(&pts, &cloud::to_column(&m));
+            }
+            let mut removed = 0;
+            if let Some(o) = outliers.as_deref() {
+                let [k, ratio] = o else {
+                    anyhow::bail!(
+                        "--outliers needs K,STD_RATIO (e.g. 8,1.0), got {} values",
+                        o.len()
+                    );
+                };
+                if !(*k >= 1.0 && k.fract() == 0.0 && ratio.is_finite() && *ratio > 0.0) {
+                    anyhow::bail!("--outliers: K must be a whole number ≥ 1 and the ratio positive, got {k},{ratio}");
+                }
+                let (kept, r) = cloud::remove_outliers(&pts, *k as usize, *ratio as f32);
+                pts = kept;
+                removed = r;
+            }
+            let mut dropped = 0;
+            if let Some(v) = voxel {
+                if !(v.is_finite() && v > 0.0) {
+                    anyhow::bail!("--voxel must be a positive size in m, got {v}");
+                }
+                let (d, n) = cloud::voxel_downsample(&pts, v);
+                pts = d;
+                dropped = n;
+            }
+            // intensity survives only where points map one to one
+            let fp: Vec<[f32; 4]> = if voxel.is_none() && outliers.is_none() {
+                pts.iter()
+                    .zip(&src)
+                    .map(|(p, s)| [p[0], p[1], p[2], s[3]])
+                    .collect()
+            } else {
+                pts.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect()
+            };
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(&out)
+                    .with_context(|| format!("creating {}", out.display()))?,
+            );
+            let ext = out
+                .extension()
+                .map(|e| e.to_string_lossy().to_lowercase())
+                .unwrap_or_default();
+            match ext.as_str() {
+                "ply" => perception::cloud_io::write_ply(&mut f, &fp),
+                "csv" => perception::cloud_io::write_csv(&mut f, &fp),
+                "pcd" => perception::cloud_io::write_pcd(&mut f, &fp),
+                other => anyhow::bail!(
+                    "{}: unknown output format `{other}` (pcd, ply or csv)",
+                    out.display()
+                ),
+            }
+            .with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "{}",
+                serde_json::json!({
+                    "points_in": n_in,
+                    "outliers_removed": removed,
+                    "not_finite_dropped": dropped,
+                    "points_out": fp.len(),
+                })
+            );
             Ok(())
         }
         Cmd::BucketModel { out } => {
