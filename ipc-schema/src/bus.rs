@@ -147,6 +147,77 @@ pub fn open(choice: &BusChoice, namespace: &str) -> Result<Box<dyn CanBus>, CanB
     }
 }
 
+/// Machine state from a CAN bus, for the processes that follow the machine (perception's
+/// self-mask, mapping's bucket trajectory): drains what has arrived, without waiting, and
+/// decodes complete cycles. Bad frames and bus errors are logged and counted, never fatal.
+pub struct MachineStateInput {
+    bus: Box<dyn CanBus>,
+    decoder: crate::convert::MachineStateDecoder,
+    /// Frames the decoder refused (CRC, counter, layout).
+    pub refused: u64,
+}
+
+impl core::fmt::Debug for MachineStateInput {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("MachineStateInput")
+            .field("bus", &self.bus.describe())
+            .field("refused", &self.refused)
+            .finish()
+    }
+}
+
+impl MachineStateInput {
+    /// Opens the bus `can` (see [`BusChoice::parse`]) for `machine` (two lost cycles allowed).
+    pub fn open(
+        can: &str,
+        namespace: &str,
+        machine: crate::config::MachineConfig,
+    ) -> Result<Self, CanBusError> {
+        Ok(Self {
+            bus: open(&BusChoice::parse(can), namespace)?,
+            decoder: crate::convert::MachineStateDecoder::new(machine, 2),
+            refused: 0,
+        })
+    }
+
+    /// Backend and interface.
+    pub fn describe(&self) -> String {
+        self.bus.describe()
+    }
+
+    /// Takes at most `max_frames` frames that have arrived (received at `now_ns`) and calls
+    /// `on_state` with every machine state they complete. Returns the frames taken.
+    pub fn poll(
+        &mut self,
+        now_ns: u64,
+        max_frames: usize,
+        mut on_state: impl FnMut(&crate::msg::MachineState),
+    ) -> usize {
+        let mut taken = 0;
+        while taken < max_frames {
+            match self.bus.receive(Duration::ZERO) {
+                Ok(Some(f)) => {
+                    taken += 1;
+                    match self.decoder.push(&f, now_ns) {
+                        Ok(Some(m)) => on_state(&m),
+                        Ok(None) => {}
+                        Err(e) => {
+                            self.refused += 1;
+                            log::warn!("machine state: {e}");
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    log::warn!("CAN: {e}");
+                    break;
+                }
+            }
+        }
+        taken
+    }
+}
+
 #[cfg(feature = "socketcan")]
 pub mod socket {
     //! SocketCAN backend (the `socketcan` crate: maintained, covers raw sockets, filters and

@@ -293,13 +293,12 @@ fn run(
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
     let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
-    let mut bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&can), &namespace)?;
-    let mut decoder = ipc_schema::convert::MachineStateDecoder::new(machine, 2);
+    let mut machine_in = ipc_schema::bus::MachineStateInput::open(&can, &namespace, machine)?;
     let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
     log::info!(
         "mapping: elevation grid {:?}, machine state from {}",
         tracker.current().spec(),
-        bus.describe()
+        machine_in.describe()
     );
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     let mut counts = InputCounts::default();
@@ -307,24 +306,11 @@ fn run(
     let mut reports: Vec<DigReport> = Vec::new();
     let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(20), stop_at, |now| {
         // machine state first: the dig phase decides whether a cloud is merged
-        for _ in 0..256 {
-            match bus.receive(Duration::ZERO) {
-                Ok(Some(f)) => match decoder.push(&f, now) {
-                    Ok(Some(m)) => {
-                        if let Err(e) = tracker.on_machine_state(&m) {
-                            log::warn!("machine state not usable for the bucket trajectory: {e}");
-                        }
-                    }
-                    Ok(None) => {}
-                    Err(e) => log::warn!("machine state: {e}"),
-                },
-                Ok(None) => break,
-                Err(e) => {
-                    log::warn!("CAN: {e}");
-                    break;
-                }
+        machine_in.poll(now, 256, |m| {
+            if let Err(e) = tracker.on_machine_state(m) {
+                log::warn!("machine state not usable for the bucket trajectory: {e}");
             }
-        }
+        });
         drain(
             &lidar,
             now,

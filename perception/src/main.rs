@@ -80,8 +80,7 @@ const MASK_MAX_AGE_NS: u64 = 100_000_000;
 
 /// Machine state from the CAN bus, turned into the mask of the machine's own points.
 struct MachineInput {
-    bus: Box<dyn ipc_schema::bus::CanBus>,
-    decoder: ipc_schema::convert::MachineStateDecoder,
+    input: ipc_schema::bus::MachineStateInput,
     masks: perception::mask::MaskBuilder,
     last_ns: Option<u64>,
 }
@@ -92,10 +91,8 @@ impl MachineInput {
         namespace: &str,
         machine: ipc_schema::config::MachineConfig,
     ) -> Result<Self> {
-        let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(can), namespace)?;
         Ok(Self {
-            bus,
-            decoder: ipc_schema::convert::MachineStateDecoder::new(machine, 2),
+            input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,
             masks: perception::mask::MaskBuilder::new(&machine, 0.35)?,
             last_ns: None,
         })
@@ -103,26 +100,15 @@ impl MachineInput {
 
     /// Drains up to 64 frames; updates the mask; drops it when the machine state is stale.
     fn poll(&mut self, p: &mut Perception, now: u64) {
-        for _ in 0..64 {
-            match self.bus.receive(Duration::ZERO) {
-                Ok(Some(f)) => match self.decoder.push(&f, now) {
-                    Ok(Some(m)) => match self.masks.mask(&m) {
-                        Ok(mask) => {
-                            p.set_machine_mask(Some(mask));
-                            self.last_ns = Some(now);
-                        }
-                        Err(e) => log::warn!("machine state not usable for the mask: {e}"),
-                    },
-                    Ok(None) => {}
-                    Err(e) => log::warn!("machine state: {e}"),
-                },
-                Ok(None) => break,
-                Err(e) => {
-                    log::warn!("CAN: {e}");
-                    break;
-                }
+        let masks = &self.masks;
+        let last = &mut self.last_ns;
+        self.input.poll(now, 64, |m| match masks.mask(m) {
+            Ok(mask) => {
+                p.set_machine_mask(Some(mask));
+                *last = Some(now);
             }
-        }
+            Err(e) => log::warn!("machine state not usable for the mask: {e}"),
+        });
         if matches!(self.last_ns, Some(t) if now.saturating_sub(t) > MASK_MAX_AGE_NS) {
             p.set_machine_mask(None);
             self.last_ns = None;
