@@ -339,6 +339,33 @@ impl Kinematics {
         [to3([self.d_m, 0.0]), to3(p[0]), to3(p[1]), to3(p[2])]
     }
 
+    /// Joint angles that put the tip (P3-1) at radius `r_m` from the swing axis and height
+    /// `h_m` above the boom foot, with the bucket link at absolute angle `phi_rad` (the inverse
+    /// of [`Self::points`] for P3-1, elbow down as the arm hangs), clamped to the joint limits:
+    /// for the simulator's operator and for tests that need a bucket path.
+    pub fn tip_inverse(&self, r_m: f32, h_m: f32, phi_rad: f32) -> JointAngles {
+        let [l1, l2, l3] = self.len_m;
+        let x = r_m - l3 * libm::cosf(phi_rad) - self.d_m;
+        let y = h_m - l3 * libm::sinf(phi_rad);
+        let c = ((x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
+        let lim = self.limits_rad;
+        let clamp = |v: f32, j: usize| {
+            let l = lim.get(j).copied().unwrap_or([v, v]);
+            v.clamp(l[0].min(l[1]), l[0].max(l[1]))
+        };
+        let a = clamp(-libm::acosf(c), 1);
+        let b = clamp(
+            libm::atan2f(y, x) - libm::atan2f(l2 * libm::sinf(a), l1 + l2 * libm::cosf(a)),
+            0,
+        );
+        let k = clamp(phi_rad - a - b, 2);
+        JointAngles {
+            boom_rad: b,
+            arm_rad: a,
+            bucket_rad: k,
+        }
+    }
+
     /// Jacobian of the main points' horizontal distances with respect to (θ_b, θ_a, θ_k),
     /// eq. (4-13), analytic. Rows: P1, P2, P3-1, P3-2.
     pub fn jacobian(&self, q: &JointAngles) -> SMatrix<f32, 4, 3> {
@@ -467,6 +494,23 @@ mod tests {
         assert!((p[0][0] - 0.25).abs() < 1e-5 && (p[0][1] - 1.4605).abs() < 1e-5);
         assert!((p[1][0] - 1.119_95).abs() < 1e-5 && (p[1][1] - 1.4605).abs() < 1e-5);
         assert!((p[3][0] - (1.119_95 + 0.307_975)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn tip_inverse_puts_the_tip_where_asked() {
+        let k = kin();
+        for (r, h, phi) in [
+            (2.1f32, -0.8f32, -80f32),
+            (1.5, -0.7, -120.0),
+            (1.8, 0.0, -100.0),
+        ] {
+            let q = k.tip_inverse(r, h, phi.to_radians());
+            let p = k.points(&q)[2];
+            assert!(
+                (p[0] - r).abs() < 1e-3 && (p[1] - h).abs() < 1e-3,
+                "{r} {h}: {p:?}"
+            );
+        }
     }
 
     #[test]

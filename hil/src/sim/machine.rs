@@ -265,27 +265,20 @@ impl MachineSim {
 /// Joint angles (boom, arm, bucket), deg, that put the bucket tip at horizontal distance `r_m`
 /// from the swing axis and height `h_m` above the boom foot with the bucket link at absolute
 /// angle `phi_deg`; clamped to the joint limits.
-pub fn tip_ik(kin: &Kinematics, d_m: f32, r_m: f32, h_m: f32, phi_deg: f32) -> [f32; 3] {
-    let [l1, l2, l3] = kin.link_lengths_m();
-    let phi = phi_deg.to_radians();
-    let (x, y) = (r_m - l3 * phi.cos() - d_m, h_m - l3 * phi.sin());
-    let c = ((x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
-    let lim = kin.limits_rad();
-    let a = (-c.acos()).clamp(lim[1][0], lim[1][1]);
-    let b = (y.atan2(x) - (l2 * a.sin()).atan2(l1 + l2 * a.cos())).clamp(lim[0][0], lim[0][1]);
-    let k = (phi - a - b).clamp(lim[2][0], lim[2][1]);
-    [b.to_degrees(), a.to_degrees(), k.to_degrees()]
+pub fn tip_ik(kin: &Kinematics, r_m: f32, h_m: f32, phi_deg: f32) -> [f32; 3] {
+    kin.tip_inverse(r_m, h_m, phi_deg.to_radians())
+        .as_array()
+        .map(f32::to_degrees)
 }
 
 /// A dig cycle as operator commands (15 s): swing to the site and reach out, penetrate to the
 /// depth, drag towards the machine, curl and lift, swing to the dump side, dump, swing back.
 pub fn dig_commands(kin: &Kinematics, cfg: &MachineConfig, d: &Dig) -> Vec<Command> {
     let foot_h = cfg.geometry.boom_foot_height_m;
-    let off = cfg.geometry.boom_foot_offset_m;
     let ground_h = -foot_h; // flat ground at the dig site, relative to the boom foot
     let (r_far, r_near) = (2.1f32, 1.4f32);
     let pose = |t: f32, r: f32, h: f32, phi: f32| {
-        let [b, a, k] = tip_ik(kin, off, r, h, phi);
+        let [b, a, k] = tip_ik(kin, r, h, phi);
         Command {
             t_s: t,
             swing_rate_deg_s: None,
@@ -355,9 +348,8 @@ mod tests {
     fn ik_reaches_the_tip_it_is_asked_for() {
         let c = cfg();
         let kin = Kinematics::new(&c).expect("kin");
-        let off = c.geometry.boom_foot_offset_m;
         for (r, h, phi) in [(2.1, -0.8, -80.0), (1.5, -0.7, -120.0), (1.8, 0.0, -100.0)] {
-            let q = tip_ik(&kin, off, r, h, phi);
+            let q = tip_ik(&kin, r, h, phi);
             let p = kin.points(&JointAngles::from_array(q.map(f32::to_radians)));
             assert!(
                 (p[2][0] - r).abs() < 0.01 && (p[2][1] - h).abs() < 0.01,
