@@ -14,14 +14,15 @@
 //! verdict; the process merges the stereo clouds and publishes a map report after each dig.
 //! Bucket volume against an STL model ([`bucket`]) and progress rates from a dig log
 //! ([`progress`], tables 6.1-6.2); rigid CPD ([`cpd`]) so that table 1.2's comparison can
-//! be re-run; the preprocessing of fig. 1.3 ([`cloud`]). Occlusion filling and the 5D map come next (mapping issue 2/2).
+//! be re-run; the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
+//! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5). The 5D map
+//! and material classification come next (mapping issue 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
 //! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
 //! neighbours, `rustc-hash` for NDT's cube index, `stl_io` and `spade` for the bucket model
-//! (see [`bucket`]), `nalgebra` for the small dense algebra (SVD,
-//! Cholesky, eigenvalues).
+//! (see [`bucket`]), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
 
 pub mod bucket;
 pub mod cloud;
@@ -29,6 +30,7 @@ pub mod cpd;
 pub mod dig;
 pub mod grid;
 pub mod ndt;
+pub mod occlusion;
 pub mod progress;
 pub mod register;
 pub mod volume;

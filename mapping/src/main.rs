@@ -130,6 +130,38 @@ enum Cmd {
         #[arg(long)]
         voxel: Option<f32>,
     },
+    /// Fill the ground the sensor could not see from the bucket trajectory (thesis 5.2, 6.5):
+    /// writes the merged map as PLY (cell centres with height, source, visibility) and prints
+    /// JSON (occluded, filled, filled fraction, unseen, in-air cells).
+    Occlusion {
+        /// Ground scan (PCD or PLY, machine frame) after the digging.
+        #[arg(long)]
+        ground: PathBuf,
+        /// Ground scan before the digging (the reference the bucket is compared with); the
+        /// ground scan itself when omitted.
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Machine log (CSV): t_s, swing_rad and boom/arm/bucket_stroke_m or _lvdt_v.
+        #[arg(long)]
+        machine: PathBuf,
+        /// Sensor position x,y,z in the machine frame, m.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_negative_numbers = true,
+            default_value = "0.3,0,1.0"
+        )]
+        sensor: Vec<f32>,
+        /// Output PLY.
+        #[arg(long)]
+        out: PathBuf,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Cell size, m.
+        #[arg(long, default_value_t = 0.05)]
+        cell: f32,
+    },
     /// Write the parametric thesis bucket (0.381 m wide) as a binary STL.
     BucketModel {
         /// Output file.
@@ -358,6 +390,91 @@ fn run(
     Ok(())
 }
 
+fn occlusion(
+    ground: &Path,
+    reference: Option<&Path>,
+    machine_csv: &Path,
+    sensor: &[f32],
+    out: &Path,
+    config: Option<PathBuf>,
+    cell: f32,
+) -> Result<()> {
+    use mapping::occlusion::{
+        merge, read_machine_log, visibility, BucketSweep, Source, Visibility,
+    };
+    let [sx, sy, sz] = sensor else {
+        anyhow::bail!("--sensor needs x,y,z, got {} values", sensor.len());
+    };
+    let machine = match config {
+        Some(p) => {
+            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
+        }
+        None => MachineConfig::thesis_default()?,
+    };
+    let after = read_cloud(ground)?;
+    let before = match reference {
+        Some(r) => read_cloud(r)?,
+        None => after.clone(),
+    };
+    let text = std::fs::read_to_string(machine_csv)
+        .with_context(|| format!("reading {}", machine_csv.display()))?;
+    let states = read_machine_log(&text, &machine)
+        .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
+    let spec = GridSpec::around([after.as_slice(), before.as_slice()], cell)?;
+    let (mut ga, mut gb) = (ElevationGrid::new(spec), ElevationGrid::new(spec));
+    ga.insert(&after);
+    gb.insert(&before);
+    let vis = visibility(&ga, [*sx, *sy, *sz]);
+    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
+    let mut sweep = BucketSweep::new(spec, kin, 0.381);
+    let mut refused = 0usize;
+    for m in &states {
+        if let Err(e) = sweep.push(m) {
+            refused += 1;
+            sweep.break_stroke();
+            log::warn!(
+                "machine state at {} ns not usable: {e}",
+                m.header.time_of_validity_ns
+            );
+        }
+    }
+    let (map, rep) = merge(&ga, &gb, &vis, &sweep, 0.03);
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
+    );
+    use std::io::Write as _;
+    let known: Vec<(usize, &mapping::occlusion::MergedCell)> = map
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.height_m.is_finite())
+        .collect();
+    write!(f, "ply\nformat ascii 1.0\ncomment source: 1 exteroceptive, 2 proprioceptive, 3 both; visibility: 0 observed, 1 occluded, 2 unseen\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar source\nproperty uchar visibility\nend_header\n", known.len())?;
+    for (k, c) in known {
+        let x = spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m;
+        let y = spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m;
+        let s = match c.source {
+            Source::None => 0,
+            Source::Exteroceptive => 1,
+            Source::Proprioceptive => 2,
+            Source::Both => 3,
+        };
+        let v = match c.visibility {
+            Visibility::Observed => 0,
+            Visibility::Occluded => 1,
+            Visibility::Unseen => 2,
+        };
+        writeln!(f, "{x:.3} {y:.3} {:.4} {s} {v}", c.height_m)?;
+    }
+    f.flush()
+        .with_context(|| format!("writing {}", out.display()))?;
+    let mut j = serde_json::to_value(&rep)?;
+    j["machine_states"] = serde_json::json!(states.len());
+    j["machine_states_refused"] = serde_json::json!(refused);
+    j["cell_m"] = serde_json::json!(cell);
+    println!("{}", serde_json::to_string_pretty(&j)?);
+    Ok(())
+}
+
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
@@ -472,6 +589,23 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
+        Cmd::Occlusion {
+            ground,
+            reference,
+            machine,
+            sensor,
+            out,
+            config,
+            cell,
+        } => occlusion(
+            &ground,
+            reference.as_deref(),
+            &machine,
+            &sensor,
+            &out,
+            config,
+            cell,
+        ),
         Cmd::BucketModel { out } => {
             let mut f = std::fs::File::create(&out)
                 .with_context(|| format!("creating {}", out.display()))?;
