@@ -15,8 +15,9 @@
 //! Bucket volume against an STL model ([`bucket`]) and progress rates from a dig log
 //! ([`progress`], tables 6.1-6.2); rigid CPD ([`cpd`]) so that table 1.2's comparison can
 //! be re-run; the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
-//! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5). The 5D map
-//! and material classification come next (mapping issue 2/2).
+//! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5); the 5D map
+//! with a naive Bayes material classifier ([`map5d`], 5.3, 6.6). The soil image classifier
+//! (ONNX) comes next (mapping issue 2/2).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
@@ -29,6 +30,7 @@ pub mod cloud;
 pub mod cpd;
 pub mod dig;
 pub mod grid;
+pub mod map5d;
 pub mod ndt;
 pub mod occlusion;
 pub mod progress;

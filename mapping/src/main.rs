@@ -162,6 +162,37 @@ enum Cmd {
         #[arg(long, default_value_t = 0.05)]
         cell: f32,
     },
+    /// The 5D map (5.3, 6.6): ground heights, LiDAR intensity, the bucket force index at each
+    /// dig's contact point and the digging depth per cell, classified by a Gaussian naive Bayes
+    /// model trained from a labelled CSV; PLY (custom properties) or CSV by extension.
+    Map5d {
+        /// Ground scan (PCD or PLY), machine frame.
+        #[arg(long)]
+        ground: PathBuf,
+        /// LiDAR cloud with intensity (PCD or PLY), already in the machine frame.
+        #[arg(long)]
+        lidar: PathBuf,
+        /// Machine log (CSV): t_s, swing_rad, strokes (see `occlusion`), bucket_head_pa,
+        /// bucket_rod_pa.
+        #[arg(long)]
+        machine: PathBuf,
+        /// Labelled training rows: class plus any of intensity, head_force_n, net_force_n,
+        /// depth_m. Without it, no classes.
+        #[arg(long)]
+        train: Option<PathBuf>,
+        /// Output (.ply or .csv).
+        #[arg(long)]
+        out: PathBuf,
+        /// Machine configuration (TOML); the built-in thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Cell size, m.
+        #[arg(long, default_value_t = 0.05)]
+        cell: f32,
+        /// Ground level for the digging depth, m (machine frame).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        ground_level: f32,
+    },
     /// Write the parametric thesis bucket (0.381 m wide) as a binary STL.
     BucketModel {
         /// Output file.
@@ -390,6 +421,100 @@ fn run(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn map5d(
+    ground: &Path,
+    lidar: &Path,
+    machine_csv: &Path,
+    train: Option<&Path>,
+    out: &Path,
+    config: Option<PathBuf>,
+    cell: f32,
+    ground_level: f32,
+) -> Result<()> {
+    use mapping::map5d::{build, Classifier, ContactFinder};
+    let machine = match config {
+        Some(p) => {
+            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
+        }
+        None => MachineConfig::thesis_default()?,
+    };
+    let g = read_cloud(ground)?;
+    let l = read_cloud_i(lidar)?;
+    let text = std::fs::read_to_string(machine_csv)
+        .with_context(|| format!("reading {}", machine_csv.display()))?;
+    let states = mapping::occlusion::read_machine_log(&text, &machine)
+        .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
+    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
+    let mut finder = ContactFinder::new(kin, machine.cylinders.as_array()[2], ground_level, 0.1);
+    let mut contacts = Vec::new();
+    for m in &states {
+        match finder.push(m) {
+            Ok(Some(c)) => contacts.push(c),
+            Ok(None) => {}
+            Err(e) => log::warn!(
+                "machine state at {} ns not usable: {e}",
+                m.header.time_of_validity_ns
+            ),
+        }
+    }
+    let classifier = match train {
+        Some(p) => {
+            let t =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let rows = Classifier::read_labelled(&t)
+                .with_context(|| format!("{} is not a usable labelled CSV", p.display()))?;
+            Some(
+                Classifier::train(&rows)
+                    .with_context(|| format!("training from {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    let spec = GridSpec::around([g.as_slice()], cell)?;
+    let mut grid = ElevationGrid::new(spec);
+    grid.insert(&g);
+    let map = build(&grid, &l, &contacts, 0.381, classifier.as_ref());
+    let classes = classifier
+        .as_ref()
+        .map(|c| c.classes.clone())
+        .unwrap_or_default();
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
+    );
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "ply" => mapping::map5d::write_ply(&mut f, &map, &classes),
+        "csv" => mapping::map5d::write_csv(&mut f, &map, &classes),
+        other => anyhow::bail!(
+            "{}: unknown output format `{other}` (ply or csv)",
+            out.display()
+        ),
+    }
+    .with_context(|| format!("writing {}", out.display()))?;
+    let mut per_class = vec![0usize; classes.len()];
+    for c in &map {
+        if let Some((i, _)) = c.class {
+            if let Some(n) = per_class.get_mut(i) {
+                *n += 1;
+            }
+        }
+    }
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::json!({
+            "cells": map.iter().filter(|c| c.height_m.is_finite()).count(),
+            "contacts": contacts,
+            "classes": classes,
+            "cells_per_class": per_class,
+        }))?
+    );
+    Ok(())
+}
+
 fn occlusion(
     ground: &Path,
     reference: Option<&Path>,
@@ -605,6 +730,25 @@ fn main() -> Result<()> {
             &out,
             config,
             cell,
+        ),
+        Cmd::Map5d {
+            ground,
+            lidar,
+            machine,
+            train,
+            out,
+            config,
+            cell,
+            ground_level,
+        } => map5d(
+            &ground,
+            &lidar,
+            &machine,
+            train.as_deref(),
+            &out,
+            config,
+            cell,
+            ground_level,
         ),
         Cmd::BucketModel { out } => {
             let mut f = std::fs::File::create(&out)

@@ -424,6 +424,7 @@ pub enum MachineLogError {
 /// Reads a machine log (CSV, header row): `t_s`, `swing_rad` and the strokes converted
 /// (`boom_stroke_m,arm_stroke_m,bucket_stroke_m`, as safety-core's offline machine file) or raw
 /// (`boom_lvdt_v,arm_lvdt_v,bucket_lvdt_v`, converted with the machine's LVDT calibration);
+/// optional cylinder pressures `boom_head_pa,…,bucket_rod_pa` (the force index of the 5D map);
 /// other columns are ignored. A row that is not numbers is refused with its line.
 pub fn read_machine_log(
     text: &str,
@@ -449,6 +450,9 @@ pub fn read_machine_log(
         _ => return Err(MachineLogError::Header(header.to_string())),
     };
     let cal = machine.sensors.lvdt.as_array();
+    let links = ["boom", "arm", "bucket"];
+    let head = links.map(|l| find(&format!("{l}_head_pa")));
+    let rod = links.map(|l| find(&format!("{l}_rod_pa")));
     let mut out = Vec::new();
     for (i, l) in lines {
         let f: Vec<&str> = l.split(',').map(str::trim).collect();
@@ -487,6 +491,14 @@ pub fn read_machine_log(
             swing_rad: num(isw)? as f32,
             ..Default::default()
         };
+        for j in 0..3 {
+            if let Some(c) = head[j] {
+                m.head_pressure_pa[j] = num(c)? as f32;
+            }
+            if let Some(c) = rod[j] {
+                m.rod_pressure_pa[j] = num(c)? as f32;
+            }
+        }
         m.header.time_of_validity_ns = (t * 1e9) as u64;
         out.push(m);
     }

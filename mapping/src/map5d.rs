@@ -1,0 +1,618 @@
+//! The 5D map (thesis 5.3, 6.6): per cell the ground height (stereo geometry), the LiDAR
+//! intensity, and the force index of the bucket cylinder — head force P_H·A_H and net force
+//! P_H·A_H − P_R·A_R (eq. 3-2) at the digging contact point, the lowest point of the bucket
+//! trajectory in each excavation cycle (6.6.2) — with the digging depth; and a material
+//! classifier over those features.
+//!
+//! The classifier is Gaussian naive Bayes (per class and feature a mean and a variance,
+//! learnt from a labelled CSV): small, explainable (each feature's log-likelihood is its share
+//! of the decision, see [`Classifier::explain`]), gives per-cell class probabilities, and
+//! skips a feature a cell does not have (a cell the bucket never dug has no force) instead of
+//! guessing it. It is not a hard-coded threshold table.
+
+use crate::grid::ElevationGrid;
+use ipc_schema::config::CylinderCal;
+use ipc_schema::msg::MachineState;
+use safety_core::kinematics::{Kinematics, KinematicsError};
+
+/// The digging contact of one excavation cycle.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Contact {
+    /// Time of the machine state, ns.
+    pub t_ns: u64,
+    /// Tip position, machine frame, m.
+    pub position_m: [f32; 3],
+    /// Bucket cylinder head force P_H·A_H, N.
+    pub head_force_n: f32,
+    /// Bucket cylinder net force P_H·A_H − P_R·A_R, N.
+    pub net_force_n: f32,
+    /// Digging depth: the tip's height relative to the ground level, m (negative below).
+    pub depth_m: f32,
+}
+
+/// Finds the contact of each excavation cycle from the machine states: a cycle starts when
+/// the tip goes below the ground level and ends when it comes back above it by `lift_m`; its
+/// contact is its lowest tip point.
+#[derive(Debug, Clone)]
+pub struct ContactFinder {
+    kin: Kinematics,
+    bucket: CylinderCal,
+    ground_m: f32,
+    lift_m: f32,
+    best: Option<Contact>,
+}
+
+impl ContactFinder {
+    /// A finder for this machine (`bucket`: its bucket cylinder) over ground at `ground_m`.
+    pub fn new(kin: Kinematics, bucket: CylinderCal, ground_m: f32, lift_m: f32) -> Self {
+        Self {
+            kin,
+            bucket,
+            ground_m,
+            lift_m,
+            best: None,
+        }
+    }
+
+    /// Feeds one machine state; returns the contact when a cycle ends.
+    pub fn push(&mut self, m: &MachineState) -> Result<Option<Contact>, KinematicsError> {
+        let q = self.kin.angles_from_strokes(m.stroke_m)?;
+        let tip = self.kin.machine_points(&q, m.swing_rad)[3];
+        let depth = tip[2] - self.ground_m;
+        if depth < 0.0 {
+            let head = m.head_pressure_pa[2] * self.bucket.head_area_m2;
+            let net = ipc_schema::convert::cylinder_force_n(
+                &self.bucket,
+                m.head_pressure_pa[2],
+                m.rod_pressure_pa[2],
+            );
+            let c = Contact {
+                t_ns: m.header.time_of_validity_ns,
+                position_m: tip,
+                head_force_n: head,
+                net_force_n: net,
+                depth_m: depth,
+            };
+            if self.best.is_none_or(|b| depth < b.depth_m) {
+                self.best = Some(c);
+            }
+            Ok(None)
+        } else if depth > self.lift_m {
+            Ok(self.best.take())
+        } else {
+            Ok(None)
+        }
+    }
+}
+
+/// The features a cell can have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Feature {
+    /// LiDAR intensity.
+    Intensity,
+    /// Bucket head force, N.
+    HeadForce,
+    /// Bucket net force, N.
+    NetForce,
+    /// Digging depth, m.
+    Depth,
+}
+
+/// The order of the feature vector.
+pub const FEATURES: [Feature; 4] = [
+    Feature::Intensity,
+    Feature::HeadForce,
+    Feature::NetForce,
+    Feature::Depth,
+];
+
+/// A cell's features (None: not measured there).
+pub type Features = [Option<f64>; 4];
+
+/// Why a classifier cannot be trained or read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TrainError {
+    /// Header lacks a class column or every feature.
+    #[error("header `{0}`: needs a `class` column and at least one of intensity, head_force_n, net_force_n, depth_m")]
+    Header(String),
+    /// A bad row.
+    #[error("line {line}: {what}")]
+    Row {
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        what: String,
+    },
+    /// A class with too few samples of a feature it uses.
+    #[error(
+        "class `{class}` has {n} samples of {feature:?}; at least 2 are needed for a variance"
+    )]
+    TooFew {
+        /// The class.
+        class: String,
+        /// The feature.
+        feature: Feature,
+        /// Samples.
+        n: usize,
+    },
+    /// No rows.
+    #[error("no labelled rows")]
+    Empty,
+}
+
+/// Gaussian naive Bayes over [`FEATURES`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Classifier {
+    /// Class names.
+    pub classes: Vec<String>,
+    /// Per class: per feature (mean, variance), None when the training data had none.
+    pub stats: Vec<[Option<(f64, f64)>; 4]>,
+    /// Per class prior (share of the training rows).
+    pub prior: Vec<f64>,
+}
+
+impl Classifier {
+    /// Learns from labelled rows.
+    pub fn train(rows: &[(String, Features)]) -> Result<Self, TrainError> {
+        if rows.is_empty() {
+            return Err(TrainError::Empty);
+        }
+        let mut classes: Vec<String> = Vec::new();
+        for (c, _) in rows {
+            if !classes.contains(c) {
+                classes.push(c.clone());
+            }
+        }
+        let mut stats = Vec::with_capacity(classes.len());
+        let mut prior = Vec::with_capacity(classes.len());
+        for c in &classes {
+            let mine: Vec<&Features> = rows.iter().filter(|r| &r.0 == c).map(|r| &r.1).collect();
+            prior.push(mine.len() as f64 / rows.len() as f64);
+            let mut s = [None; 4];
+            for (f, slot) in s.iter_mut().enumerate() {
+                let v: Vec<f64> = mine.iter().filter_map(|x| x[f]).collect();
+                if v.is_empty() {
+                    continue;
+                }
+                if v.len() < 2 {
+                    return Err(TrainError::TooFew {
+                        class: c.clone(),
+                        feature: FEATURES[f],
+                        n: v.len(),
+                    });
+                }
+                let n = v.len() as f64;
+                let mean = v.iter().sum::<f64>() / n;
+                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                // a floor so that one perfectly repeated value does not decide alone
+                *slot = Some((mean, var.max(1e-9 * (1.0 + mean * mean))));
+            }
+            stats.push(s);
+        }
+        Ok(Self {
+            classes,
+            stats,
+            prior,
+        })
+    }
+
+    /// Per-class log-likelihood of each present feature (rows: classes, columns: features;
+    /// None where the cell or the class lacks the feature): why a cell got its class.
+    pub fn explain(&self, x: &Features) -> Vec<[Option<f64>; 4]> {
+        self.stats
+            .iter()
+            .map(|s| {
+                let mut out = [None; 4];
+                for (f, o) in out.iter_mut().enumerate() {
+                    if let (Some(v), Some((m, var))) = (x[f], s[f]) {
+                        *o = Some(
+                            -0.5 * (v - m).powi(2) / var
+                                - 0.5 * (2.0 * std::f64::consts::PI * var).ln(),
+                        );
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// Class probabilities of a cell (sum 1), over the features it has.
+    pub fn predict(&self, x: &Features) -> Vec<f64> {
+        let ll: Vec<f64> = self
+            .explain(x)
+            .iter()
+            .zip(&self.prior)
+            .map(|(e, p)| p.ln() + e.iter().flatten().sum::<f64>())
+            .collect();
+        let top = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = ll.iter().map(|l| (l - top).exp()).collect();
+        let s: f64 = w.iter().sum();
+        w.iter().map(|v| v / s.max(f64::MIN_POSITIVE)).collect()
+    }
+
+    /// Reads labelled rows: CSV with a `class` column and any of `intensity`, `head_force_n`,
+    /// `net_force_n`, `depth_m` (empty field: not measured).
+    pub fn read_labelled(text: &str) -> Result<Vec<(String, Features)>, TrainError> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines
+            .next()
+            .ok_or_else(|| TrainError::Header(String::new()))?;
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        let find = |n: &str| cols.iter().position(|c| *c == n);
+        let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
+        let idx = names.map(find);
+        let Some(ic) = find("class") else {
+            return Err(TrainError::Header(header.to_string()));
+        };
+        if idx.iter().all(Option::is_none) {
+            return Err(TrainError::Header(header.to_string()));
+        }
+        let mut rows = Vec::new();
+        for (i, l) in lines {
+            let f: Vec<&str> = l.split(',').map(str::trim).collect();
+            let class = f.get(ic).copied().unwrap_or("");
+            if class.is_empty() {
+                return Err(TrainError::Row {
+                    line: i + 1,
+                    what: "no class".into(),
+                });
+            }
+            let mut x = [None; 4];
+            for (k, slot) in x.iter_mut().enumerate() {
+                let Some(c) = idx[k] else { continue };
+                match f.get(c).copied().unwrap_or("") {
+                    "" => {}
+                    v => {
+                        *slot = Some(v.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(
+                            || TrainError::Row {
+                                line: i + 1,
+                                what: format!("{} `{v}` is not a finite number", names[k]),
+                            },
+                        )?)
+                    }
+                }
+            }
+            rows.push((class.to_string(), x));
+        }
+        Ok(rows)
+    }
+}
+
+/// One cell of the 5D map.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Cell5 {
+    /// x, y of the cell centre, m.
+    pub xy_m: [f32; 2],
+    /// Ground height, m (stereo geometry; NaN where never observed).
+    pub height_m: f32,
+    /// The features (intensity mean of the LiDAR points in the cell; force and depth of the
+    /// contact whose bucket footprint covers it).
+    pub features: Features,
+    /// Most probable class (index into the classifier's classes) and its probability.
+    pub class: Option<(usize, f64)>,
+}
+
+/// Builds the 5D map: heights from `ground`, intensity from the LiDAR points (x, y, z,
+/// intensity, already in the grid's frame), the force index of each contact over the cells
+/// within half a bucket width of it, classes from `classifier` when given.
+pub fn build(
+    ground: &ElevationGrid,
+    lidar: &[[f32; 4]],
+    contacts: &[Contact],
+    bucket_width_m: f32,
+    classifier: Option<&Classifier>,
+) -> Vec<Cell5> {
+    let spec = *ground.spec();
+    let n = spec.cols * spec.rows;
+    let (mut isum, mut icnt) = (vec![0.0f64; n], vec![0u32; n]);
+    for p in lidar {
+        if !p.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        if let Some(k) = spec.index(p[0], p[1]) {
+            if let (Some(s), Some(c)) = (isum.get_mut(k), icnt.get_mut(k)) {
+                *s += f64::from(p[3]);
+                *c += 1;
+            }
+        }
+    }
+    let h = 0.5 * bucket_width_m;
+    let mut out = Vec::with_capacity(n);
+    for (k, c) in ground.cells().iter().enumerate() {
+        let xy = [
+            spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m,
+            spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
+        ];
+        let mut f: Features = [None; 4];
+        if let (Some(s), Some(&cnt)) = (isum.get(k), icnt.get(k)) {
+            if cnt > 0 {
+                f[0] = Some(s / f64::from(cnt));
+            }
+        }
+        // the nearest contact whose footprint covers the cell
+        let near = contacts
+            .iter()
+            .filter(|ct| {
+                (ct.position_m[0] - xy[0]).abs() <= h && (ct.position_m[1] - xy[1]).abs() <= h
+            })
+            .min_by(|a, b| {
+                let d = |ct: &Contact| {
+                    (ct.position_m[0] - xy[0]).powi(2) + (ct.position_m[1] - xy[1]).powi(2)
+                };
+                d(a).total_cmp(&d(b))
+            });
+        if let Some(ct) = near {
+            f[1] = Some(f64::from(ct.head_force_n));
+            f[2] = Some(f64::from(ct.net_force_n));
+            f[3] = Some(f64::from(ct.depth_m));
+        }
+        let class = classifier
+            .filter(|_| f.iter().any(Option::is_some))
+            .map(|cl| {
+                let p = cl.predict(&f);
+                p.iter()
+                    .enumerate()
+                    .fold((0, 0.0), |b, (i, v)| if *v > b.1 { (i, *v) } else { b })
+            });
+        out.push(Cell5 {
+            xy_m: xy,
+            height_m: if c.observed() { c.mean_m } else { f32::NAN },
+            features: f,
+            class,
+        });
+    }
+    out
+}
+
+/// Writes the 5D map as ASCII PLY with the custom properties `intensity`, `head_force_n`,
+/// `net_force_n`, `depth_m`, `class` (index, −1 none) and `class_prob` (NaN where unknown);
+/// cells without a height are left out.
+pub fn write_ply(
+    out: &mut impl std::io::Write,
+    cells: &[Cell5],
+    classes: &[String],
+) -> std::io::Result<()> {
+    let known: Vec<&Cell5> = cells.iter().filter(|c| c.height_m.is_finite()).collect();
+    write!(out, "ply\nformat ascii 1.0\n")?;
+    for (i, c) in classes.iter().enumerate() {
+        writeln!(out, "comment class {i} {c}")?;
+    }
+    write!(out, "element vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float intensity\nproperty float head_force_n\nproperty float net_force_n\nproperty float depth_m\nproperty int class\nproperty float class_prob\nend_header\n", known.len())?;
+    let v = |o: Option<f64>| o.map_or(f64::NAN, |x| x);
+    for c in known {
+        let (ci, cp) = c.class.map_or((-1i64, f64::NAN), |(i, p)| (i as i64, p));
+        writeln!(
+            out,
+            "{:.3} {:.3} {:.4} {} {} {} {} {ci} {cp:.4}",
+            c.xy_m[0],
+            c.xy_m[1],
+            c.height_m,
+            v(c.features[0]),
+            v(c.features[1]),
+            v(c.features[2]),
+            v(c.features[3]),
+        )?;
+    }
+    Ok(())
+}
+
+/// Writes the 5D map as CSV (header row; empty fields where unknown).
+pub fn write_csv(
+    out: &mut impl std::io::Write,
+    cells: &[Cell5],
+    classes: &[String],
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "x_m,y_m,height_m,intensity,head_force_n,net_force_n,depth_m,class,class_prob"
+    )?;
+    let v = |o: Option<f64>| o.map_or(String::new(), |x| x.to_string());
+    for c in cells.iter().filter(|c| c.height_m.is_finite()) {
+        let (cn, cp) = c.class.map_or((String::new(), String::new()), |(i, p)| {
+            (
+                classes.get(i).cloned().unwrap_or_default(),
+                format!("{p:.4}"),
+            )
+        });
+        writeln!(
+            out,
+            "{:.3},{:.3},{:.4},{},{},{},{},{cn},{cp}",
+            c.xy_m[0],
+            c.xy_m[1],
+            c.height_m,
+            v(c.features[0]),
+            v(c.features[1]),
+            v(c.features[2]),
+            v(c.features[3])
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Table 6.3 (intensity, head force N, net force N) and table 6.4's depths, m.
+    const SEGMENTS: [(&str, f64, f64, f64, Option<f64>); 6] = [
+        ("sand", 70.0, 3205.0, 2050.0, None),
+        ("sand+soil", 22.0, 3200.0, 2000.0, None),
+        ("soil", 14.0, 3100.0, 1900.0, None),
+        ("natural-1", 36.0, 3125.0, 1900.0, Some(-0.55)),
+        ("natural-2", 28.0, 3390.0, 2250.0, Some(-0.65)),
+        ("natural-3", 22.0, 3180.0, 2200.0, Some(-0.58)),
+    ];
+
+    /// Labelled samples around the table's values (deterministic spread: intensity ±2, forces
+    /// ±20 N, depth ±1 cm).
+    fn labelled() -> Vec<(String, Features)> {
+        let mut v = Vec::new();
+        for (name, i, h, n, d) in SEGMENTS {
+            for k in 0..12 {
+                let e = (k as f64 / 11.0) * 2.0 - 1.0;
+                v.push((
+                    name.to_string(),
+                    [
+                        Some(i + 2.0 * e),
+                        Some(h + 20.0 * e),
+                        Some(n - 20.0 * e),
+                        d.map(|d| d + 0.01 * e),
+                    ],
+                ));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn the_six_segments_classify_as_themselves_and_keep_the_thesis_relations() {
+        let cl = Classifier::train(&labelled()).expect("train");
+        for (k, (name, i, h, n, d)) in SEGMENTS.iter().enumerate() {
+            let p = cl.predict(&[Some(*i), Some(*h), Some(*n), *d]);
+            assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+            let best = p
+                .iter()
+                .enumerate()
+                .fold((0, 0.0), |b, (j, v)| if *v > b.1 { (j, *v) } else { b });
+            assert_eq!(cl.classes[best.0], *name, "{name}: {p:?}");
+            assert!(best.1 > 0.9, "{name}: {p:?}");
+            let _ = k;
+        }
+        // sand is the brightest class (table 6.3)
+        let mean = |c: &str, f: usize| {
+            let i = cl.classes.iter().position(|x| x == c).expect("class");
+            cl.stats[i][f].expect("feature").0
+        };
+        assert!(["sand+soil", "soil", "natural-1", "natural-2", "natural-3"]
+            .iter()
+            .all(|c| mean("sand", 0) > mean(c, 0)));
+        // natural ground: depth ranks as net force (table 6.4), intensity does not
+        let nat = ["natural-1", "natural-2", "natural-3"];
+        let order = |f: usize, rev: bool| {
+            let mut v: Vec<(&str, f64)> = nat.iter().map(|c| (*c, mean(c, f))).collect();
+            v.sort_by(|a, b| {
+                if rev {
+                    b.1.total_cmp(&a.1)
+                } else {
+                    a.1.total_cmp(&b.1)
+                }
+            });
+            v.into_iter().map(|x| x.0).collect::<Vec<_>>()
+        };
+        assert_eq!(
+            order(2, true),
+            order(3, false),
+            "deeper digs, larger net force"
+        );
+        assert_ne!(
+            order(0, true),
+            order(2, true),
+            "intensity does not rank the resistance"
+        );
+        // without force (a cell never dug), intensity alone still tells sand from soil
+        let p = cl.predict(&[Some(70.0), None, None, None]);
+        assert_eq!(
+            cl.classes[p
+                .iter()
+                .enumerate()
+                .fold((0, 0.0), |b, (j, v)| if *v > b.1 { (j, *v) } else { b })
+                .0],
+            "sand"
+        );
+    }
+
+    #[test]
+    fn the_contact_is_the_lowest_tip_of_a_cycle_and_its_force_lands_on_the_map() {
+        use crate::grid::GridSpec;
+        let cfg = ipc_schema::config::MachineConfig::thesis_default().expect("machine");
+        let kin = Kinematics::new(&cfg).expect("kin");
+        let foot = cfg.geometry.boom_foot_height_m;
+        let bucket = cfg.cylinders.as_array()[2];
+        let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1);
+        // down to −0.2 m at 2.0 m and up again; pressure rises with depth
+        let heights: Vec<f32> = (0..=40)
+            .map(|i| 0.3 - 0.5 * (1.0 - ((i as f32 - 20.0) / 20.0).abs()))
+            .collect();
+        let mut found = Vec::new();
+        for (i, h) in heights.iter().enumerate() {
+            let q = kin.tip_inverse(2.0, h - foot, (-80f32).to_radians());
+            let mut m = MachineState {
+                stroke_m: kin.strokes_from_angles(&q),
+                ..Default::default()
+            };
+            m.header.time_of_validity_ns = i as u64 * 10_000_000;
+            m.head_pressure_pa[2] = 5e6 * (-h).max(0.0) / 0.2;
+            m.rod_pressure_pa[2] = 1e5;
+            if let Some(c) = f.push(&m).expect("state") {
+                found.push(c);
+            }
+        }
+        assert_eq!(found.len(), 1, "{found:?}");
+        let c = found[0];
+        assert_eq!(c.t_ns, 200_000_000);
+        assert!(
+            (c.depth_m + 0.2).abs() < 0.01 && (c.position_m[0] - 2.0).abs() < 0.01,
+            "{c:?}"
+        );
+        assert!((c.head_force_n - 5e6 * bucket.head_area_m2).abs() < 1.0);
+        assert!(
+            (c.net_force_n - (5e6 * bucket.head_area_m2 - 1e5 * bucket.rod_area_m2)).abs() < 1.0
+        );
+        // the map: intensity everywhere, force only under the bucket around the contact
+        let spec = GridSpec::covering(1.0, -1.0, 3.0, 1.0, 0.1).expect("spec");
+        let mut g = ElevationGrid::new(spec);
+        let mut lidar = Vec::new();
+        let mut pts = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let (x, y) = (1.05 + 0.1 * i as f32, -0.95 + 0.1 * j as f32);
+                pts.push([x, y, 0.0]);
+                lidar.push([x, y, 0.0, if x < 2.0 { 70.0 } else { 14.0 }]);
+            }
+        }
+        g.insert(&pts);
+        let rows = labelled();
+        let cl = Classifier::train(&rows).expect("train");
+        let map = build(&g, &lidar, &found, 0.381, Some(&cl));
+        let at = |x: f32, y: f32| &map[spec.index(x, y).expect("inside")];
+        assert!(at(2.05, 0.05).features[2].is_some());
+        assert!(at(1.25, 0.85).features[2].is_none());
+        assert_eq!(at(1.25, 0.85).features[0], Some(70.0));
+        let (ci, _) = at(1.25, 0.85).class.expect("class");
+        assert_eq!(cl.classes[ci], "sand");
+        let mut ply = Vec::new();
+        write_ply(&mut ply, &map, &cl.classes).expect("ply");
+        let back = perception::cloud_io::read_ply(&ply).expect("readable PLY");
+        assert_eq!(back.len(), 400);
+        assert_eq!(
+            back[0][3], 70.0,
+            "intensity is the PLY's intensity property"
+        );
+        let mut csv = Vec::new();
+        write_csv(&mut csv, &map, &cl.classes).expect("csv");
+        assert_eq!(String::from_utf8_lossy(&csv).lines().count(), 401);
+    }
+
+    #[test]
+    fn labelled_csv_is_read_and_bad_rows_named() {
+        let rows = Classifier::read_labelled(
+            "class,intensity,net_force_n\nsand,70,2050\nsand,71,\nsoil,14,1900\n",
+        )
+        .expect("rows");
+        assert_eq!(rows.len(), 3);
+        assert_eq!(rows[1].1, [Some(71.0), None, None, None]);
+        assert!(matches!(
+            Classifier::read_labelled("x,y\n1,2\n"),
+            Err(TrainError::Header(_))
+        ));
+        let e = Classifier::read_labelled("class,intensity\nsand,x\n").unwrap_err();
+        assert!(e.to_string().contains("line 2"), "{e}");
+        assert!(matches!(
+            Classifier::train(&rows),
+            Err(TrainError::TooFew { .. })
+        ));
+    }
+}
