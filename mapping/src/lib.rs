@@ -16,14 +16,14 @@
 //! ([`progress`], tables 6.1-6.2); rigid CPD ([`cpd`]) so that table 1.2's comparison can
 //! be re-run; the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
 //! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5); the 5D map
-//! with a naive Bayes material classifier ([`map5d`], 5.3, 6.6). The soil image classifier
-//! (ONNX) comes next (mapping issue 2/2).
+//! with a naive Bayes material classifier ([`map5d`], 5.3, 6.6) and the ONNX soil-image class
+//! (`soil_image`, feature `onnx`, 5.3.3).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
 //! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
 //! neighbours, `rustc-hash` for NDT's cube index, `stl_io` and `spade` for the bucket model
-//! (see [`bucket`]), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
+//! (see [`bucket`]), `tract-onnx` for the image classifier (pure Rust: no runtime to download), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
 
 pub mod bucket;
 pub mod cloud;
@@ -35,6 +35,8 @@ pub mod ndt;
 pub mod occlusion;
 pub mod progress;
 pub mod register;
+#[cfg(feature = "onnx")]
+pub mod soil_image;
 pub mod volume;
 
 /// Counts of what the process received, per input.

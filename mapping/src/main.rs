@@ -192,6 +192,17 @@ enum Cmd {
         /// Ground level for the digging depth, m (machine frame).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         ground_level: f32,
+        /// Soil image classifier (ONNX, 1×3×224×224 float in, one value per class out); its
+        /// class is fused into every cell's. A missing or broken model is reported and the
+        /// map is made without it.
+        #[arg(long)]
+        image_model: Option<PathBuf>,
+        /// The image model's class names, in its output order.
+        #[arg(long, value_delimiter = ',')]
+        image_classes: Vec<String>,
+        /// The image of the dig area: raw little-endian float32, NCHW 1×3×224×224.
+        #[arg(long)]
+        image: Option<PathBuf>,
     },
     /// Write the parametric thesis bucket (0.381 m wide) as a binary STL.
     BucketModel {
@@ -421,6 +432,48 @@ fn run(
     Ok(())
 }
 
+/// The image classifier's verdict, or why there is none (never fatal: the map goes on).
+fn image_evidence(
+    model: &Path,
+    image: &Path,
+    classes: Vec<String>,
+) -> std::result::Result<Option<mapping::map5d::ImageEvidence>, String> {
+    #[cfg(feature = "onnx")]
+    {
+        let bytes =
+            std::fs::read(model).map_err(|e| format!("image model {}: {e}", model.display()))?;
+        let m = mapping::soil_image::SoilImageClassifier::load(&bytes, [1, 3, 224, 224], classes)
+            .map_err(|e| format!("image model {}: {e}", model.display()))?;
+        let raw = std::fs::read(image).map_err(|e| format!("image {}: {e}", image.display()))?;
+        if raw.len() % 4 != 0 {
+            return Err(format!(
+                "image {}: {} bytes is not a whole number of float32 values",
+                image.display(),
+                raw.len()
+            ));
+        }
+        let px: Vec<f32> = raw
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let probs = m
+            .classify(&px)
+            .map_err(|e| format!("image {}: {e}", image.display()))?;
+        Ok(Some(mapping::map5d::ImageEvidence {
+            probs,
+            classes: m.classes.clone(),
+        }))
+    }
+    #[cfg(not(feature = "onnx"))]
+    {
+        let _ = (image, classes);
+        Err(format!(
+            "image model {}: this build has no ONNX runtime (feature `onnx`)",
+            model.display()
+        ))
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn map5d(
     ground: &Path,
@@ -431,8 +484,16 @@ fn map5d(
     config: Option<PathBuf>,
     cell: f32,
     ground_level: f32,
+    image: std::result::Result<Option<mapping::map5d::ImageEvidence>, String>,
 ) -> Result<()> {
     use mapping::map5d::{build, Classifier, ContactFinder};
+    let (image, image_error) = match image {
+        Ok(e) => (e, None),
+        Err(e) => {
+            log::warn!("{e}; the map is made without the image class");
+            (None, Some(e))
+        }
+    };
     let machine = match config {
         Some(p) => {
             MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
@@ -474,7 +535,14 @@ fn map5d(
     let spec = GridSpec::around([g.as_slice()], cell)?;
     let mut grid = ElevationGrid::new(spec);
     grid.insert(&g);
-    let map = build(&grid, &l, &contacts, 0.381, classifier.as_ref());
+    let map = build(
+        &grid,
+        &l,
+        &contacts,
+        0.381,
+        classifier.as_ref(),
+        image.as_ref(),
+    );
     let classes = classifier
         .as_ref()
         .map(|c| c.classes.clone())
@@ -510,6 +578,8 @@ fn map5d(
             "contacts": contacts,
             "classes": classes,
             "cells_per_class": per_class,
+            "image_probs": image.as_ref().map(|i| &i.probs),
+            "image_error": image_error,
         }))?
     );
     Ok(())
@@ -740,16 +810,27 @@ fn main() -> Result<()> {
             config,
             cell,
             ground_level,
-        } => map5d(
-            &ground,
-            &lidar,
-            &machine,
-            train.as_deref(),
-            &out,
-            config,
-            cell,
-            ground_level,
-        ),
+            image_model,
+            image_classes,
+            image,
+        } => {
+            let evidence = match (image_model, image) {
+                (Some(m), Some(i)) => image_evidence(&m, &i, image_classes),
+                (None, None) => Ok(None),
+                _ => Err("--image-model and --image go together".to_string()),
+            };
+            map5d(
+                &ground,
+                &lidar,
+                &machine,
+                train.as_deref(),
+                &out,
+                config,
+                cell,
+                ground_level,
+                evidence,
+            )
+        }
         Cmd::BucketModel { out } => {
             let mut f = std::fs::File::create(&out)
                 .with_context(|| format!("creating {}", out.display()))?;

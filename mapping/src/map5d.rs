@@ -281,6 +281,45 @@ impl Classifier {
     }
 }
 
+/// Fuses a cell's class probabilities with an image's (independent evidence: the product,
+/// renormalised), matching classes by name; classes the image model does not know keep
+/// their probability times the mean image probability (no evidence either way).
+pub fn fuse(
+    cell: &[f64],
+    cell_classes: &[String],
+    image: &[f32],
+    image_classes: &[String],
+) -> Vec<f64> {
+    let mean = 1.0 / image.len().max(1) as f64;
+    let w: Vec<f64> = cell
+        .iter()
+        .zip(cell_classes)
+        .map(|(p, c)| {
+            let q = image_classes
+                .iter()
+                .position(|n| n == c)
+                .and_then(|i| image.get(i))
+                .map_or(mean, |q| f64::from(*q));
+            p * q
+        })
+        .collect();
+    let s: f64 = w.iter().sum();
+    if s > 0.0 {
+        w.iter().map(|v| v / s).collect()
+    } else {
+        cell.to_vec()
+    }
+}
+
+/// An image classifier's verdict on the area (5.3.3), fused into every cell's classes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageEvidence {
+    /// Probabilities, in `classes` order.
+    pub probs: Vec<f32>,
+    /// The image model's class names.
+    pub classes: Vec<String>,
+}
+
 /// One cell of the 5D map.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Cell5 {
@@ -304,6 +343,7 @@ pub fn build(
     contacts: &[Contact],
     bucket_width_m: f32,
     classifier: Option<&Classifier>,
+    image: Option<&ImageEvidence>,
 ) -> Vec<Cell5> {
     let spec = *ground.spec();
     let n = spec.cols * spec.rows;
@@ -352,7 +392,10 @@ pub fn build(
         let class = classifier
             .filter(|_| f.iter().any(Option::is_some))
             .map(|cl| {
-                let p = cl.predict(&f);
+                let mut p = cl.predict(&f);
+                if let Some(im) = image {
+                    p = fuse(&p, &cl.classes, &im.probs, &im.classes);
+                }
                 p.iter()
                     .enumerate()
                     .fold((0, 0.0), |b, (i, v)| if *v > b.1 { (i, *v) } else { b })
@@ -576,7 +619,7 @@ mod tests {
         g.insert(&pts);
         let rows = labelled();
         let cl = Classifier::train(&rows).expect("train");
-        let map = build(&g, &lidar, &found, 0.381, Some(&cl));
+        let map = build(&g, &lidar, &found, 0.381, Some(&cl), None);
         let at = |x: f32, y: f32| &map[spec.index(x, y).expect("inside")];
         assert!(at(2.05, 0.05).features[2].is_some());
         assert!(at(1.25, 0.85).features[2].is_none());
@@ -614,5 +657,18 @@ mod tests {
             Classifier::train(&rows),
             Err(TrainError::TooFew { .. })
         ));
+    }
+
+    #[test]
+    fn fusion_multiplies_evidence_and_keeps_unknown_classes_neutral() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let f = fuse(
+            &[0.5, 0.5, 0.0],
+            &names(&["sand", "soil", "natural"]),
+            &[0.9, 0.1],
+            &names(&["sand", "soil"]),
+        );
+        assert!((f.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!((f[0] - 0.9).abs() < 1e-12 && f[2] == 0.0);
     }
 }

@@ -118,6 +118,30 @@ fn map5d_cli_classifies_cells_and_names_bad_training_files() {
         }
     }
     assert!(sand >= 200 && soil_dug > 10, "{sand} {soil_dug}");
+    // a missing image model is reported and the map is made without it
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_mapping"))
+        .args(["map5d", "--ground"])
+        .arg(&g)
+        .arg("--lidar")
+        .arg(&l)
+        .arg("--machine")
+        .arg(&m)
+        .arg("--train")
+        .arg(&t)
+        .arg("--out")
+        .arg(dir.join("map2.ply"))
+        .arg("--image-model")
+        .arg(dir.join("missing.onnx"))
+        .arg("--image")
+        .arg(dir.join("missing.bin"))
+        .args(["--image-classes", "sand,soil,gravel"])
+        .output()
+        .expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let why = j["image_error"].as_str().expect("image_error");
+    assert!(why.contains("missing.onnx"), "{j}");
+    assert!(j["cells_per_class"][0].as_u64().expect("count") > 0, "{j}");
     let bad = dir.join("bad_labels.csv");
     std::fs::write(&bad, "class,intensity\nsand,bright\n").expect("w");
     let o = run(&bad);
