@@ -23,7 +23,8 @@
 //! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
 //! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
 //! neighbours, `rustc-hash` for NDT's cube index, `stl_io` and `spade` for the bucket model
-//! (see [`bucket`]), `tract-onnx` for the image classifier (pure Rust: no runtime to download), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
+//! (see [`bucket`]), `tract-onnx` for the image classifier (pure Rust: no runtime to
+//! download), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
 
 pub mod bucket;
 pub mod cloud;
