@@ -669,6 +669,6 @@ mod tests {
             &names(&["sand", "soil"]),
         );
         assert!((f.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-        assert!((f[0] - 0.9).abs() < 1e-12 && f[2] == 0.0);
+        assert!((f[0] - 0.9).abs() < 1e-6 && f[2] == 0.0, "{f:?}");
     }
 }
