@@ -615,12 +615,34 @@ fn occlusion(
         .with_context(|| format!("reading {}", machine_csv.display()))?;
     let states = read_machine_log(&text, &machine)
         .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
-    let spec = GridSpec::around([after.as_slice(), before.as_slice()], cell)?;
+    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
+    // the map where the bucket worked and up to the sensor (1 m around both): only there can
+    // the trajectory fill anything or something stand in the way, and a LiDAR cloud's whole
+    // extent at 5 cm would be millions of cells to ray-cast
+    let tips: Vec<[f32; 3]> = states
+        .iter()
+        .filter_map(|m| {
+            let q = kin.angles_from_strokes(m.stroke_m).ok()?;
+            Some(kin.machine_points(&q, m.swing_rad)[3])
+        })
+        .collect();
+    let spec = if tips.is_empty() {
+        GridSpec::around([after.as_slice(), before.as_slice()], cell)?
+    } else {
+        // and the sensor: what stands between it and the dig must be in the map
+        let (mut lo, mut hi) = ([*sx, *sy], [*sx, *sy]);
+        for t in &tips {
+            for k in 0..2 {
+                lo[k] = lo[k].min(t[k]);
+                hi[k] = hi[k].max(t[k]);
+            }
+        }
+        GridSpec::covering(lo[0] - 1.0, lo[1] - 1.0, hi[0] + 1.0, hi[1] + 1.0, cell)?
+    };
     let (mut ga, mut gb) = (ElevationGrid::new(spec), ElevationGrid::new(spec));
     ga.insert(&after);
     gb.insert(&before);
     let vis = visibility(&ga, [*sx, *sy, *sz]);
-    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
     let mut sweep = BucketSweep::new(spec, kin, 0.381);
     let mut refused = 0usize;
     for m in &states {

@@ -256,7 +256,7 @@ fn occlusion_cli_writes_the_merged_map_and_names_bad_logs() {
     assert!(j["filled_cells"].as_u64().expect("filled") > 100, "{j}");
     let ply = std::fs::read(&out).expect("ply");
     let pts = perception::cloud_io::read_ply(&ply).expect("a readable PLY");
-    assert!(pts.len() > 5_000);
+    assert!(pts.len() > 1_000, "{}", pts.len());
     let bad = dir.join("bad.csv");
     std::fs::write(
         &bad,
