@@ -236,7 +236,7 @@ impl Level {
         }
     }
 
-    /// Score (to minimise), and when `derivatives`, gradient and Hessian at δ = 0 of the points
+    /// Score (to minimise), gradient and Hessian at δ = 0 of the points
     /// `pts` moved by (`rot`, `tr`); also how many point-distribution pairs contributed.
     fn evaluate(
         &self,
@@ -244,7 +244,6 @@ impl Level {
         rot: &Matrix3<f64>,
         tr: &Vector3<f64>,
         neighbourhood: Neighbourhood,
-        derivatives: bool,
     ) -> (f64, Vector6<f64>, Matrix6<f64>, usize) {
         let mut f = 0.0;
         let mut g = Vector6::zeros();
@@ -279,12 +278,10 @@ impl Level {
                 let e = (-0.5 * d2 * s).exp();
                 pairs += 1;
                 f += d1 * e;
-                if derivatives {
-                    let w = -d1 * d2 * e;
-                    kk += (d.icov - a * a.transpose() * d2) * w;
-                    aw += a * w;
-                    any = true;
-                }
+                let w = -d1 * d2 * e;
+                kk += (d.icov - a * a.transpose() * d2) * w;
+                aw += a * w;
+                any = true;
             }
             if any {
                 // Jᵀ A = [A ; q × A] with J = [I | −[q]×]
@@ -391,7 +388,7 @@ pub fn register_ndt(
             cfg.step_translation_m * res / finest,
             cfg.step_rotation_rad * res / finest,
         );
-        let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
+        let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb);
         settled = false;
         let budget = if li + 1 < levels {
             cfg.coarse_iterations.min(cfg.max_iterations)
@@ -420,7 +417,7 @@ pub fn register_ndt(
                 let v = delta.fixed_rows::<3>(0).into_owned();
                 let (nr, nt) = (r * rot, r * tr + v);
                 // derivatives with the score: the full step is nearly always taken
-                let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb, true);
+                let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb);
                 if nf <= f {
                     accepted = Some((nr, nt, nf, ng, nh));
                     break;
@@ -508,18 +505,12 @@ mod tests {
             .collect();
         let rot = Rotation3::from_euler_angles(0.01, -0.02, 0.03).into_inner();
         let tr = Vector3::new(0.02, 0.01, -0.01);
-        let (_, g, h, pairs) = level.evaluate(&pts, &rot, &tr, Neighbourhood::Direct7, true);
+        let (_, g, h, pairs) = level.evaluate(&pts, &rot, &tr, Neighbourhood::Direct7);
         assert!(pairs > 100, "{pairs}");
         let at = |d: &Vector6<f64>| {
             let r = Rotation3::from_scaled_axis(d.fixed_rows::<3>(3).into_owned()).into_inner();
             let v = d.fixed_rows::<3>(0).into_owned();
-            level.evaluate(
-                &pts,
-                &(r * rot),
-                &(r * tr + v),
-                Neighbourhood::Direct7,
-                true,
-            )
+            level.evaluate(&pts, &(r * rot), &(r * tr + v), Neighbourhood::Direct7)
         };
         let f = |d: &Vector6<f64>| at(d).0;
         let unit = |i: usize, e: f64| {
