@@ -203,6 +203,16 @@ pub(crate) fn smallest_axis(cov: &Matrix3<f64>) -> Vector3<f64> {
 /// Finite points in double precision.
 pub(crate) type Cloud = Vec<[f64; 3]>;
 
+/// Whether both clouds have enough finite points to register (10).
+fn enough(source: usize, target: usize) -> Result<(), RegisterError> {
+    for (which, n) in [("source", source), ("target", target)] {
+        if n < 10 {
+            return Err(RegisterError::TooFew { which, n });
+        }
+    }
+    Ok(())
+}
+
 /// The finite points of both clouds, or why there are too few.
 pub(crate) fn checked(
     source: &[[f32; 3]],
@@ -210,18 +220,7 @@ pub(crate) fn checked(
 ) -> Result<(Cloud, Cloud), RegisterError> {
     let src = finite(source);
     let tgt = finite(target);
-    if src.len() < 10 {
-        return Err(RegisterError::TooFew {
-            which: "source",
-            n: src.len(),
-        });
-    }
-    if tgt.len() < 10 {
-        return Err(RegisterError::TooFew {
-            which: "target",
-            n: tgt.len(),
-        });
-    }
+    enough(src.len(), tgt.len())?;
     Ok((src, tgt))
 }
 
@@ -292,18 +291,7 @@ pub fn register_onto_surface(
             })
         })
         .unzip();
-    if src.len() < 10 {
-        return Err(RegisterError::TooFew {
-            which: "source",
-            n: src.len(),
-        });
-    }
-    if tgt.len() < 10 {
-        return Err(RegisterError::TooFew {
-            which: "target",
-            n: tgt.len(),
-        });
-    }
+    enough(src.len(), tgt.len())?;
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
     // the band follows the partner limit down to `inside_m`: a tight band from the start
     // would keep only the surface that the first guess happens to put outside, and bias it
