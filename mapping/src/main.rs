@@ -282,6 +282,16 @@ fn drain<M: Topic>(
     }
 }
 
+/// The machine file given with `--config`, or the built-in thesis machine.
+fn load_machine(config: Option<PathBuf>) -> Result<MachineConfig> {
+    Ok(match config {
+        Some(p) => {
+            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
+        }
+        None => MachineConfig::thesis_default()?,
+    })
+}
+
 /// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
 fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
     Ok(match v {
@@ -358,10 +368,7 @@ fn run(
     cell: f32,
     duration_s: Option<f64>,
 ) -> Result<()> {
-    let machine = match config {
-        Some(p) => MachineConfig::load(&p)?,
-        None => MachineConfig::thesis_default()?,
-    };
+    let machine = load_machine(config)?;
     let ipc = Ipc::open("mapping", &namespace)?;
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
@@ -494,12 +501,7 @@ fn map5d(
             (None, Some(e))
         }
     };
-    let machine = match config {
-        Some(p) => {
-            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
-        }
-        None => MachineConfig::thesis_default()?,
-    };
+    let machine = load_machine(config)?;
     let g = read_cloud(ground)?;
     let l = read_cloud_i(lidar)?;
     let text = std::fs::read_to_string(machine_csv)
@@ -600,12 +602,7 @@ fn occlusion(
     let [sx, sy, sz] = sensor else {
         anyhow::bail!("--sensor needs x,y,z, got {} values", sensor.len());
     };
-    let machine = match config {
-        Some(p) => {
-            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
-        }
-        None => MachineConfig::thesis_default()?,
-    };
+    let machine = load_machine(config)?;
     let after = read_cloud(ground)?;
     let before = match reference {
         Some(r) => read_cloud(r)?,
