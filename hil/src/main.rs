@@ -266,18 +266,15 @@ fn main() -> Result<()> {
             config,
         } => {
             let sc = hil::sim::scenario::Scenario::load(&scenario)?;
-            let machine = match config {
+            let machine = sc.machine(match config {
                 Some(p) => ipc_schema::config::MachineConfig::load(&p)?,
                 None => ipc_schema::config::MachineConfig::thesis_default()?,
-            };
-            let det = perception::detect::DetectConfig::default();
+            });
             let opts = hil::sim::run::SimOptions {
                 duration_s: duration.unwrap_or(sc.duration_s),
                 scenario: sc,
                 machine,
                 udp_target: udp,
-                lidar_position_m: det.sensor_position_m,
-                lidar_yaw_rad: det.sensor_yaw_rad,
                 namespace: Some(namespace.clone()),
                 out,
             };

@@ -260,6 +260,18 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         &scenario_file,
         toml_of(&opts.scenario).context("writing the scenario into the run folder")?,
     )?;
+    // the machine every process runs with (the scenario may place the LiDAR tripod), written
+    // into the run folder: the run can be repeated from its folder alone
+    let machine = opts
+        .scenario
+        .machine(ipc_schema::config::MachineConfig::thesis_default()?);
+    let machine_file = out.join("machine.toml");
+    std::fs::write(
+        &machine_file,
+        toml::to_string(&machine).context("writing the machine file into the run folder")?,
+    )
+    .with_context(|| format!("writing {}", machine_file.display()))?;
+    let config_args = ["--config".to_string(), machine_file.display().to_string()];
     let namespace = format!(
         "hil{}x{}",
         std::process::id(),
@@ -271,6 +283,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let udp = format!("127.0.0.1:{}", free_udp_port()?);
     let mut file = LaunchFile::builtin_default()?;
     for p in file.process.iter_mut() {
+        p.args.extend(config_args.iter().cloned());
         // a restart within the 50 ms watchdog would hide the watchdog from the fault test:
         // hold the restarted safety core back long enough for the ECU to act alone
         if p.name == "safety-core" && opts.kill_safety_at_s.is_some() {
@@ -300,6 +313,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             opts.duration_s.to_string(),
             "--out".into(),
             out.display().to_string(),
+            config_args[0].clone(),
+            config_args[1].clone(),
         ],
         env: Default::default(),
         restart: RestartPolicy::Never,
@@ -343,7 +358,6 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         })?)
         .context("reading sim.json")?;
     let can_log = std::fs::read_to_string(out.join("can.log")).context("reading can.log")?;
-    let machine = ipc_schema::config::MachineConfig::thesis_default()?;
     let mut verdicts = report::verdicts(&report::Evidence {
         scenario: &opts.scenario,
         sim: &sim,

@@ -40,7 +40,7 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct LvdtCal {
@@ -56,7 +56,7 @@ pub struct LvdtCal {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct PressureCal {
@@ -72,7 +72,7 @@ pub struct PressureCal {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct SwingCal {
@@ -90,7 +90,7 @@ pub struct SwingCal {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct CylinderCal {
@@ -110,7 +110,7 @@ pub struct CylinderCal {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct PerLink<T> {
@@ -133,7 +133,7 @@ impl<T: Copy> PerLink<T> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct SensorCal {
@@ -149,7 +149,7 @@ pub struct SensorCal {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct LinkGeometry {
@@ -163,7 +163,7 @@ pub struct LinkGeometry {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct Geometry {
@@ -187,7 +187,7 @@ pub struct Geometry {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 #[allow(missing_docs)]
@@ -207,7 +207,7 @@ pub struct Table51Lengths {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 #[allow(missing_docs)]
@@ -225,7 +225,7 @@ pub struct Table51Angles {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 #[allow(missing_docs)]
@@ -380,7 +380,7 @@ impl SafetyParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Deserialize),
+    derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
 pub struct MachineConfig {
@@ -392,6 +392,94 @@ pub struct MachineConfig {
     pub sensors: SensorCal,
     /// Safety-function tunables.
     pub safety: SafetyParams,
+    /// Where the LiDAR is (thesis 6.3.1: a tripod at a fixed, calibrated pose); the default
+    /// when the section is absent is 1.8 m above the swing axis, level, facing forward.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub lidar: LidarMount,
+}
+
+/// The LiDAR's pose in the machine frame: a point p in the sensor frame (ROS velodyne
+/// convention: x forward, y left, z up) is `R · p + position_m` in the machine frame, with
+/// R = Rz(yaw) · Ry(pitch) · Rx(roll) (roll about x first, then pitch about y, then yaw
+/// about z; a positive pitch tilts the sensor's forward axis down). Perception, mapping and
+/// the simulator all take the mount from here, so they cannot disagree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct LidarMount {
+    /// Optical centre in the machine frame, m.
+    pub position_m: [f32; 3],
+    /// Rotation about the sensor's x axis, deg.
+    pub roll_deg: f32,
+    /// Rotation about y, deg (positive: forward axis down).
+    pub pitch_deg: f32,
+    /// Rotation about z, deg (positive: counter-clockwise seen from above).
+    pub yaw_deg: f32,
+}
+
+impl Default for LidarMount {
+    fn default() -> Self {
+        Self {
+            position_m: [0.0, 0.0, 1.8],
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            yaw_deg: 0.0,
+        }
+    }
+}
+
+impl LidarMount {
+    /// R (row-major): machine = R · sensor + position.
+    pub fn rotation(&self) -> [[f32; 3]; 3] {
+        let (sr, cr) = self.roll_deg.to_radians().sin_cos();
+        let (sp, cp) = self.pitch_deg.to_radians().sin_cos();
+        let (sy, cy) = self.yaw_deg.to_radians().sin_cos();
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    }
+
+    /// A sensor-frame point in the machine frame.
+    pub fn to_machine(&self, p: [f32; 3]) -> [f32; 3] {
+        let r = self.rotation();
+        let t = self.position_m;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2],
+        ]
+    }
+
+    fn check(&self) -> Result<(), ConfigError> {
+        for v in self.position_m {
+            if !(v.is_finite() && v.abs() <= 100.0) {
+                return Err(ConfigError::Invalid {
+                    field: "lidar.position_m",
+                    value: f64::from(v),
+                    why: "must be finite and within 100 m of the swing axis",
+                });
+            }
+        }
+        for (field, v) in [
+            ("lidar.roll_deg", self.roll_deg),
+            ("lidar.pitch_deg", self.pitch_deg),
+            ("lidar.yaw_deg", self.yaw_deg),
+        ] {
+            if !(v.is_finite() && v.abs() <= 360.0) {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: f64::from(v),
+                    why: "must be an angle within ±360 degrees",
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 fn positive(field: &'static str, v: f32) -> Result<(), ConfigError> {
@@ -499,6 +587,7 @@ impl MachineConfig {
         ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
         self.safety.check()?;
+        self.lidar.check()?;
         if !s.swing.offset_deg.is_finite() {
             return Err(ConfigError::Invalid {
                 field: "sensors.swing.offset_deg",
@@ -549,6 +638,54 @@ mod tests {
         let c = MachineConfig::thesis_default().expect("shipped config");
         assert_eq!(c.geometry.links.boom.length_m, 1.4605);
         assert!(c.cylinders.boom.head_area_m2 > c.cylinders.boom.rod_area_m2);
+    }
+
+    #[test]
+    fn lidar_mount_rotates_then_translates() {
+        let level = LidarMount::default();
+        assert_eq!(level.to_machine([1.0, 0.0, 0.0]), [1.0, 0.0, 1.8]);
+        // facing back (yaw 180°) and tilted 30° down: forward is −x and down
+        let m = LidarMount {
+            position_m: [5.0, 0.0, 2.0],
+            roll_deg: 0.0,
+            pitch_deg: 30.0,
+            yaw_deg: 180.0,
+        };
+        let p = m.to_machine([1.0, 0.0, 0.0]);
+        let want = [5.0 - 30f32.to_radians().cos(), 0.0, 2.0 - 0.5];
+        for (a, b) in p.iter().zip(want) {
+            assert!((a - b).abs() < 1e-5, "{p:?} vs {want:?}");
+        }
+        // the left axis stays horizontal under pitch
+        let l = m.to_machine([0.0, 1.0, 0.0]);
+        assert!((l[2] - 2.0).abs() < 1e-6, "{l:?}");
+        // R is a rotation: orthonormal rows
+        let r = LidarMount {
+            roll_deg: 12.0,
+            ..m
+        }
+        .rotation();
+        for i in 0..3 {
+            for j in 0..3 {
+                let d: f32 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-6, "{r:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_toml() {
+        let mut c = MachineConfig::thesis_default().unwrap();
+        c.lidar.position_m = [4.0, 0.5, 1.2];
+        c.lidar.pitch_deg = 25.0;
+        let text = toml::to_string(&c).unwrap();
+        let back = MachineConfig::from_toml(&text, "round trip").unwrap();
+        assert_eq!(back, c);
+        let bad = DEFAULT_MACHINE_TOML
+            .replace("position_m = [0.0, 0.0, 1.8]", "position_m = [0, 0, 1e9]");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
+        assert!(e.to_string().contains("lidar.position_m"), "{e}");
     }
 
     #[test]

@@ -73,7 +73,10 @@ fn main() {
     for model in [GroundModel::Zones, GroundModel::Plane] {
         println!("-- ground model {model:?}");
         let cfg = DetectConfig {
-            sensor_position_m: [0.0, 0.0, 0.0],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [0.0, 0.0, 0.0],
+                ..Default::default()
+            },
             min_range_m: 0.3,
             ground: model,
             ..DetectConfig::default()
@@ -112,7 +115,10 @@ fn main() {
     // per-sector streaming: detection over the sliding 360° window at every 36° boundary
     {
         let cfg = DetectConfig {
-            sensor_position_m: [0.0, 0.0, 0.0],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [0.0, 0.0, 0.0],
+                ..Default::default()
+            },
             min_range_m: 0.3,
             ..DetectConfig::default()
         };

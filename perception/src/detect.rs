@@ -10,6 +10,7 @@
 //! spacing (`max(0.4, 1.2·r·tan 2°)`). All buffers are kept between calls: after the first revolution nothing allocates
 //! unless a revolution is larger than any before.
 
+use ipc_schema::config::LidarMount;
 use ipc_schema::msg::Detection;
 
 /// How the ground is modelled.
@@ -24,10 +25,9 @@ pub enum GroundModel {
 /// Pipeline parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectConfig {
-    /// Sensor position in the machine frame, m (tripod at the boom base, 6.3.1).
-    pub sensor_position_m: [f32; 3],
-    /// Sensor yaw in the machine frame, rad.
-    pub sensor_yaw_rad: f32,
+    /// The sensor's pose in the machine frame (tripod at the boom base, 6.3.1); the machine
+    /// file's `[lidar]` section.
+    pub mount: LidarMount,
     /// Region of interest: horizontal radius around the sensor, m.
     pub roi_radius_m: f32,
     /// Points closer than this to the sensor are the machine or the tripod, m.
@@ -55,8 +55,7 @@ pub struct DetectConfig {
 impl Default for DetectConfig {
     fn default() -> Self {
         Self {
-            sensor_position_m: [0.0, 0.0, 1.8],
-            sensor_yaw_rad: 0.0,
+            mount: LidarMount::default(),
             roi_radius_m: 30.0,
             min_range_m: 1.0,
             ground_threshold_m: 0.15,
@@ -163,18 +162,24 @@ impl Detector {
     /// Stage 1: transform to the machine frame and apply the region of interest.
     pub fn load(&mut self, sensor_pts: impl Iterator<Item = [f32; 3]>, st: &mut DetectStats) {
         let c = self.cfg;
-        let (sy, cy) = c.sensor_yaw_rad.sin_cos();
-        let [tx, ty, tz] = c.sensor_position_m;
+        let r = c.mount.rotation();
+        let [tx, ty, tz] = c.mount.position_m;
         self.pts.clear();
         for [x, y, z] in sensor_pts {
-            let r2 = x * x + y * y;
-            if r2 > c.roi_radius_m * c.roi_radius_m
-                || r2 < c.min_range_m * c.min_range_m
-                || !(x.is_finite() && y.is_finite() && z.is_finite())
-            {
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
                 continue;
             }
-            let p = [cy * x - sy * y + tx, sy * x + cy * y + ty, z + tz];
+            let p = [
+                r[0][0] * x + r[0][1] * y + r[0][2] * z + tx,
+                r[1][0] * x + r[1][1] * y + r[1][2] * z + ty,
+                r[2][0] * x + r[2][1] * y + r[2][2] * z + tz,
+            ];
+            // horizontal distance from the sensor in the machine frame (a tilted mount's own
+            // x-y plane is not horizontal)
+            let r2 = (p[0] - tx).powi(2) + (p[1] - ty).powi(2);
+            if r2 > c.roi_radius_m * c.roi_radius_m || r2 < c.min_range_m * c.min_range_m {
+                continue;
+            }
             if self.mask.is_some_and(|m| m.contains(p)) {
                 st.masked_points += 1;
                 continue;
@@ -254,7 +259,7 @@ impl Detector {
     /// too few points, or whose plane is rejected, falls back to the global MSAC plane.
     fn zone_ground(&mut self, global: [f32; 4], st: &mut DetectStats) {
         let c = self.cfg;
-        let [tx, ty, _] = c.sensor_position_m;
+        let [tx, ty, _] = c.mount.position_m;
         // (outer radius, rings, sectors) per zone, after Patchwork++'s concentric zone model
         const ZONES: [(f32, u32, u32); 4] = [
             (4.0, 2, 16),
@@ -379,7 +384,7 @@ impl Detector {
     /// looked up once. Exact Euclidean clustering, near-linear on dense scans.
     pub fn cluster(&mut self, out: &mut [Detection], st: &mut DetectStats) -> usize {
         let c = self.cfg;
-        let [tx, ty, _] = c.sensor_position_m;
+        let [tx, ty, _] = c.mount.position_m;
         let tol = c.cluster_tolerance_m.max(0.01);
         let ring_gap = 2f32.to_radians().tan() * 1.2;
         let tol_z_of = |p: &[f32; 3]| -> f32 {

@@ -9,7 +9,7 @@ use ipc_schema::msg::{ProcessKind, ProcessState};
 use ipc_schema::transport::{Ipc, ProcessHeartbeat};
 use perception::detect::DetectConfig;
 use perception::process::Perception;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -71,7 +71,18 @@ enum Cmd {
         /// Output CSV.
         #[arg(long)]
         out: PathBuf,
+        /// Machine configuration (TOML; its `[lidar]` mount places the sensor); the built-in
+        /// thesis machine when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
+}
+
+fn load_machine(config: Option<&Path>) -> Result<ipc_schema::config::MachineConfig> {
+    Ok(match config {
+        Some(p) => ipc_schema::config::MachineConfig::load(p)?,
+        None => ipc_schema::config::MachineConfig::thesis_default()?,
+    })
 }
 
 const HEARTBEAT_NS: u64 = 100_000_000;
@@ -119,8 +130,16 @@ impl MachineInput {
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
-        Cmd::Detect { pcap, pcd, out } => {
-            let cfg = DetectConfig::default();
+        Cmd::Detect {
+            pcap,
+            pcd,
+            out,
+            config,
+        } => {
+            let cfg = DetectConfig {
+                mount: load_machine(config.as_deref())?.lidar,
+                ..DetectConfig::default()
+            };
             let mut f = std::io::BufWriter::new(
                 std::fs::File::create(&out)
                     .with_context(|| format!("creating {}", out.display()))?,
@@ -218,14 +237,14 @@ fn main() -> Result<()> {
             duration_s,
         } => {
             let ipc = Ipc::open("perception", &namespace)?;
-            let machine = match &config {
-                Some(p) => ipc_schema::config::MachineConfig::load(p)?,
-                None => ipc_schema::config::MachineConfig::thesis_default()?,
-            };
+            let machine = load_machine(config.as_deref())?;
             let mut machine_in = MachineInput::open(&can, &namespace, machine)?;
             let mut p = Perception::open(
                 &ipc,
-                DetectConfig::default(),
+                DetectConfig {
+                    mount: machine.lidar,
+                    ..DetectConfig::default()
+                },
                 (sector_deg > 0.0).then_some(sector_deg),
                 monotonic_ns,
             )?;

@@ -205,7 +205,10 @@ fn detections_on_the_capture_are_reported_and_deterministic() {
     let (_, revs, _) = revolutions(CAPTURE);
     // The capture's mount is unknown: sensor frame as machine frame, a short-range scene.
     let cfg = DetectConfig {
-        sensor_position_m: [0.0, 0.0, 0.0],
+        mount: ipc_schema::config::LidarMount {
+            position_m: [0.0, 0.0, 0.0],
+            ..Default::default()
+        },
         min_range_m: 0.3,
         ..DetectConfig::default()
     };

@@ -120,7 +120,10 @@ fn check(objs: &[Obj], slope: f32) {
 
 fn check_with(objs: &[Obj], slope: f32, ground: GroundModel) {
     let cfg = DetectConfig {
-        sensor_position_m: [0.0, 0.0, SENSOR_Z],
+        mount: ipc_schema::config::LidarMount {
+            position_m: [0.0, 0.0, SENSOR_Z],
+            ..Default::default()
+        },
         ground,
         ..DetectConfig::default()
     };
@@ -217,7 +220,10 @@ fn workers_and_a_vehicle_on_a_10_degree_slope() {
 fn empty_ground_gives_no_box() {
     for slope in [0.0, 10f32.to_radians()] {
         let mut det = Detector::new(DetectConfig {
-            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [0.0, 0.0, SENSOR_Z],
+                ..Default::default()
+            },
             ..DetectConfig::default()
         });
         let mut out = [Detection::default(); 64];
@@ -236,7 +242,10 @@ fn same_scan_same_boxes() {
     let pts = scan(&scene(), 0.0);
     let run = || {
         let mut det = Detector::new(DetectConfig {
-            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [0.0, 0.0, SENSOR_Z],
+                ..Default::default()
+            },
             ..DetectConfig::default()
         });
         let mut out = [Detection::default(); 64];
@@ -255,7 +264,10 @@ fn dug_ground_needs_the_zone_model() {
     check_with(&objs, f32::NAN, GroundModel::Zones);
     let ground_of = |model| {
         let cfg = DetectConfig {
-            sensor_position_m: [0.0, 0.0, SENSOR_Z],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [0.0, 0.0, SENSOR_Z],
+                ..Default::default()
+            },
             ground: model,
             ..DetectConfig::default()
         };
@@ -326,7 +338,10 @@ fn the_machines_own_arm_is_masked() {
     let pts = scan(&objs, 0.0);
     let run = |m| {
         let cfg = DetectConfig {
-            sensor_position_m: [off[0], off[1], SENSOR_Z],
+            mount: ipc_schema::config::LidarMount {
+                position_m: [off[0], off[1], SENSOR_Z],
+                ..Default::default()
+            },
             ..DetectConfig::default()
         };
         let mut det = Detector::new(cfg);

@@ -36,7 +36,10 @@ fn second_pass_over_the_capture_allocates_nothing() {
     let mut packets = Vec::new();
     source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
     let cfg = DetectConfig {
-        sensor_position_m: [0.0, 0.0, 0.0],
+        mount: ipc_schema::config::LidarMount {
+            position_m: [0.0, 0.0, 0.0],
+            ..Default::default()
+        },
         min_range_m: 0.3,
         ..DetectConfig::default()
     };

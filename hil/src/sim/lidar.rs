@@ -6,6 +6,7 @@
 //! Angles and timing are perception's constants, so that the two cannot disagree.
 
 use super::scene::Scene;
+use ipc_schema::config::LidarMount;
 use perception::vlp16::{
     DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
     VERTICAL_DEG,
@@ -26,7 +27,7 @@ pub const MIN_RANGE_M: f32 = 0.3;
 #[derive(Debug)]
 pub struct Vlp16Sim {
     position_m: [f32; 3],
-    yaw_rad: f32,
+    rotation: [[f32; 3]; 3],
     rate_hz: f32,
     /// Azimuth of the next block, deg (any real; wrapped when written).
     azimuth_deg: f64,
@@ -40,15 +41,15 @@ pub struct Vlp16Sim {
 }
 
 impl Vlp16Sim {
-    /// A sensor at `position_m` with `yaw_rad` in the machine frame turning at `rate_hz`.
-    pub fn new(position_m: [f32; 3], yaw_rad: f32, rate_hz: f32, seed: u64) -> Self {
+    /// A sensor mounted at `mount` (the machine file's `[lidar]`) turning at `rate_hz`.
+    pub fn new(mount: &LidarMount, rate_hz: f32, seed: u64) -> Self {
         let mut trig = [(0.0, 0.0); 16];
         for (t, v) in trig.iter_mut().zip(VERTICAL_DEG) {
             *t = v.to_radians().sin_cos();
         }
         Self {
-            position_m,
-            yaw_rad,
+            position_m: mount.position_m,
+            rotation: mount.rotation(),
             rate_hz,
             azimuth_deg: 0.0,
             t_us: 0.0,
@@ -97,8 +98,8 @@ impl Vlp16Sim {
                     // sensor frame as the ROS driver: x forward, y left, azimuth clockwise
                     let (sa, ca) = az.sin_cos();
                     let ds = [cw * ca, -cw * sa, sw];
-                    let (sy, cy) = self.yaw_rad.sin_cos();
-                    let d = [ds[0] * cy - ds[1] * sy, ds[0] * sy + ds[1] * cy, ds[2]];
+                    let r = &self.rotation;
+                    let d = [0, 1, 2].map(|i| r[i][0] * ds[0] + r[i][1] * ds[1] + r[i][2] * ds[2]);
                     let ch = base + 4 + (seq * 16 + laser) * 3;
                     let (raw, refl) = match scene.cast(self.position_m, d, MAX_RANGE_M) {
                         Some(h) if h.range_m >= MIN_RANGE_M => {
@@ -145,7 +146,7 @@ mod tests {
         .expect("s");
         let scene = Scene::new(&s);
         let pos = [0.0, 0.0, 1.8];
-        let mut sim = Vlp16Sim::new(pos, 0.0, 10.0, 3);
+        let mut sim = Vlp16Sim::new(&LidarMount::default(), 10.0, 3);
         let mut pkt = [0u8; DATA_PACKET_LEN];
         let (mut ground, mut worker, mut n) = (0, 0, 0);
         // one revolution
@@ -170,5 +171,42 @@ mod tests {
         assert!(n > 12_000 && n < 13_500, "{n}");
         // 75 packets: the azimuth advanced by just under 360° (75.4 packets per turn)
         assert!((sim.azimuth_deg - 358.3).abs() < 0.5, "{}", sim.azimuth_deg);
+    }
+
+    /// A tripod behind the dig area, facing the machine and tilted down: the mount's transform
+    /// (the one perception and mapping use) puts every decoded return back on the ground, and
+    /// the tilt brings the rings onto the near ground that a level sensor cannot see.
+    #[test]
+    fn tilted_mount_returns_land_on_the_ground_through_the_config_transform() {
+        let s = Scenario::parse("name='t'\ndescription='t'\nduration_s=1\n", "t").expect("s");
+        let scene = Scene::new(&s);
+        let mount = LidarMount {
+            position_m: [4.0, 0.0, 1.5],
+            roll_deg: 0.0,
+            pitch_deg: 35.0,
+            yaw_deg: 180.0,
+        };
+        let mut sim = Vlp16Sim::new(&mount, 10.0, 5);
+        let mut pkt = [0u8; DATA_PACKET_LEN];
+        let (mut n, mut near, mut worst) = (0, 0, 0.0f32);
+        for _ in 0..75 {
+            sim.next_packet(&scene, 0, &mut pkt);
+            decode_packet(&pkt, |p| {
+                let m = mount.to_machine([p.x_m, p.y_m, p.z_m]);
+                worst = worst.max((m[2] - scene.height([m[0], m[1]])).abs());
+                n += 1;
+                if m[0].hypot(m[1]) < 2.5 {
+                    near += 1;
+                }
+            })
+            .expect("a valid packet");
+        }
+        // ±3 cm range noise along rays at least ~20° from grazing
+        assert!(worst < 0.05, "a return {worst} m off the ground");
+        assert!(n > 10_000, "{n}");
+        assert!(
+            near > 1_000,
+            "{near} returns within 2.5 m of the swing axis"
+        );
     }
 }

@@ -47,10 +47,6 @@ pub struct SimOptions {
     pub duration_s: f64,
     /// Where perception listens for VLP-16 packets.
     pub udp_target: String,
-    /// LiDAR position and yaw in the machine frame (perception's extrinsics).
-    pub lidar_position_m: [f32; 3],
-    /// Yaw, rad.
-    pub lidar_yaw_rad: f32,
     /// iceoryx2 namespace (for the stereo cloud); None: no stereo camera.
     pub namespace: Option<String>,
     /// Output folder (`can.log`, `timeline.csv`, `sim.json`).
@@ -240,11 +236,7 @@ pub fn run(
         let shared = Arc::clone(&shared_scene);
         let done = Arc::clone(&done);
         let target = opts.udp_target.clone();
-        let (pos, yaw, seed) = (
-            opts.lidar_position_m,
-            opts.lidar_yaw_rad,
-            opts.scenario.seed,
-        );
+        let (mount, seed) = (opts.machine.lidar, opts.scenario.seed);
         std::thread::Builder::new()
             .name("vlp16-sim".into())
             .spawn(move || -> Result<(u64, u64, Vec<u64>)> {
@@ -252,7 +244,7 @@ pub fn run(
                     .context("binding the simulator's UDP socket")?;
                 sock.connect(&target)
                     .with_context(|| format!("UDP target {target}"))?;
-                let mut sim = Vlp16Sim::new(pos, yaw, 10.0, seed ^ 0x11DA);
+                let mut sim = Vlp16Sim::new(&mount, 10.0, seed ^ 0x11DA);
                 let mut local = shared
                     .lock()
                     .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?

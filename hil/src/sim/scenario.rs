@@ -93,6 +93,11 @@ pub struct Scenario {
     /// The machine's script.
     #[serde(default)]
     pub machine: MachineScript,
+    /// Where the LiDAR tripod stands for this scenario (the machine file's `[lidar]` is used
+    /// when absent). `hil run` writes the resulting machine file into the run folder and gives
+    /// it to every process, so sensor, perception and mapping agree.
+    #[serde(default)]
+    pub lidar: Option<ipc_schema::config::LidarMount>,
     /// What the run must show.
     #[serde(default)]
     pub expect: Expect,
@@ -165,6 +170,10 @@ pub struct Feature {
 pub struct Material {
     /// Name (sand, gravel, clay, …).
     pub name: String,
+    /// The class a labelled survey gives this patch (several patches may share one: three
+    /// natural grounds are all "natural ground"); the name when absent.
+    #[serde(default)]
+    pub class: Option<String>,
     /// Patch centre, m.
     pub center_m: [f32; 2],
     /// Half sizes along x and y, m.
@@ -336,7 +345,31 @@ pub struct Expect {
     pub hazard_actors: Vec<String>,
 }
 
+impl Material {
+    /// The survey label: `class`, or the name.
+    pub fn label(&self) -> &str {
+        self.class.as_deref().unwrap_or(&self.name)
+    }
+
+    /// Whether `p` (machine frame, m) is on this patch.
+    pub fn contains(&self, p: [f32; 2]) -> bool {
+        (p[0] - self.center_m[0]).abs() <= self.half_size_m[0]
+            && (p[1] - self.center_m[1]).abs() <= self.half_size_m[1]
+    }
+}
+
 impl Scenario {
+    /// The machine this scenario runs: `base` with the scenario's LiDAR mount, if it has one.
+    pub fn machine(
+        &self,
+        base: ipc_schema::config::MachineConfig,
+    ) -> ipc_schema::config::MachineConfig {
+        ipc_schema::config::MachineConfig {
+            lidar: self.lidar.unwrap_or(base.lidar),
+            ..base
+        }
+    }
+
     /// A shipped scenario by name, or a TOML file.
     pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
         if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {

@@ -169,10 +169,7 @@ impl Scene {
 
     /// Material at a ground point (the last patch listed wins), if any.
     pub fn material(&self, p: [f32; 2]) -> Option<&Material> {
-        self.materials.iter().rev().find(|m| {
-            (p[0] - m.center_m[0]).abs() <= m.half_size_m[0]
-                && (p[1] - m.center_m[1]).abs() <= m.half_size_m[1]
-        })
+        self.materials.iter().rev().find(|m| m.contains(p))
     }
 
     /// Volume removed so far, m³ (the ground truth of the excavation volume).
@@ -388,6 +385,7 @@ mod tests {
             material: vec![],
             actor: actors,
             machine: Default::default(),
+            lidar: None,
             expect: Default::default(),
         }
     }
