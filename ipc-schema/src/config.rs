@@ -159,6 +159,11 @@ pub struct LinkGeometry {
     pub limits_deg: [f32; 2],
 }
 
+#[cfg(feature = "serde")]
+fn thesis_bucket_width_m() -> f32 {
+    0.381
+}
+
 /// Machine geometry; the four-bar dimensions of table 5.1 are used by the kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
@@ -177,6 +182,9 @@ pub struct Geometry {
     pub body_radius_m: f32,
     /// Height of the upper structure's top above the ground, m.
     pub body_height_m: f32,
+    /// Width of the bucket's cutting edge, m (thesis 6.5.1: 15 in = 0.381 m).
+    #[cfg_attr(feature = "serde", serde(default = "thesis_bucket_width_m"))]
+    pub bucket_width_m: f32,
     /// Table 5.1 lengths, m: FB, FG, HC, CK, LN, NM, PQ, DQ, ND.
     pub table_5_1_m: Table51Lengths,
     /// Table 5.1 angles, degrees.
@@ -521,6 +529,7 @@ impl MachineConfig {
         positive("geometry.boom_foot_height_m", g.boom_foot_height_m)?;
         positive("geometry.body_radius_m", g.body_radius_m)?;
         positive("geometry.body_height_m", g.body_height_m)?;
+        positive("geometry.bucket_width_m", g.bucket_width_m)?;
         if !(g.boom_foot_offset_m.is_finite() && g.boom_foot_offset_m >= 0.0) {
             return Err(ConfigError::Invalid {
                 field: "geometry.boom_foot_offset_m",

@@ -15,8 +15,10 @@ use safety_core::kinematics::{JointAngles, Kinematics, KinematicsError};
 pub const JOINT_RATE_MAX_RAD_S: f32 = 0.8;
 /// Largest swing acceleration when not braking, rad/s² (ASSUMPTION).
 pub const SWING_ACCEL_MAX_RAD_S2: f32 = 1.0;
-/// Bucket width, m (thesis 6.5.1: 15 in).
-pub const BUCKET_WIDTH_M: f32 = 0.381;
+/// How much the drag rises from where the bucket entered to where it curls, m.
+const DRAG_RISE_M: f32 = 0.03;
+/// How far ahead of the cutting edge (towards the machine) the soil it faces is taken, m.
+const EDGE_AHEAD_M: f32 = 0.1;
 /// Rod-side back pressure, Pa.
 const BACK_PRESSURE_PA: f32 = 10.0e5;
 /// Holding forces of boom, arm, bucket without load, N (the links' weight; ASSUMPTION).
@@ -214,17 +216,23 @@ impl MachineSim {
             }
         }
         self.swing_rad += self.swing_rate * dt_s;
-        // the bucket edge cuts where it is below the ground
+        // the bucket edge cuts where it is below the ground; the load is the soil the edge
+        // faces: it is embedded to the depth of the uncut ground just ahead of it (the drag
+        // runs towards the machine), so that it meets resistance from the moment it enters,
+        // not only where it cuts a new slice
         let tip = self.tip3();
         let ground = scene.height([tip[0], tip[1]]);
         let mut force = 0.0;
         if tip[2] < ground {
             let (sn, cs) = self.swing_rad.sin_cos();
-            scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], BUCKET_WIDTH_M);
+            let ahead = [tip[0] - EDGE_AHEAD_M * cs, tip[1] - EDGE_AHEAD_M * sn];
+            let embedded_m = ground.max(scene.height(ahead)) - tip[2];
+            let width_m = self.cfg.geometry.bucket_width_m;
+            scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], width_m);
             let resistance = scene
                 .material([tip[0], tip[1]])
                 .map_or(60_000.0, |m| m.resistance_n_m2);
-            force = resistance * BUCKET_WIDTH_M * (ground - tip[2]);
+            force = resistance * width_m * embedded_m;
         }
         self.last = self.observe(force, braking);
         &self.last
@@ -300,7 +308,9 @@ pub fn dig_commands(kin: &Kinematics, cfg: &MachineConfig, d: &Dig) -> Vec<Comma
         v.push(pose(
             t + 4.0 + 3.0 * f,
             r_far + (r_near - r_far) * f,
-            ground_h - d.depth_m,
+            // the drag rises a little towards the machine, as an operator's does: the deepest
+            // point of the cycle (the contact of 6.6.2) is where the bucket went in
+            ground_h - d.depth_m + DRAG_RISE_M * f,
             -80.0 - 40.0 * f,
         ));
     }

@@ -6,7 +6,7 @@
 
 use super::ecu::{BrakeReason, Ecu, Received};
 use super::lidar::Vlp16Sim;
-use super::machine::{MachineNow, MachineSim, BUCKET_WIDTH_M};
+use super::machine::{MachineNow, MachineSim};
 use super::scenario::Scenario;
 use super::scene::{BoxNow, Scene};
 use anyhow::{Context, Result};
@@ -140,8 +140,8 @@ fn unix_us() -> u128 {
 }
 
 /// Horizontal clearance between a box and the arm: the links foot→P1→P2→tip as segments
-/// widened by half the bucket width, m (≤ 0: contact).
-pub fn clearance_m(b: &BoxNow, m: &MachineNow) -> f32 {
+/// widened by half the bucket width (`bucket_width_m`), m (≤ 0: contact).
+pub fn clearance_m(b: &BoxNow, m: &MachineNow, bucket_width_m: f32) -> f32 {
     let mut best = f32::INFINITY;
     let corners = b.corners();
     for w in m.links_m.windows(2) {
@@ -157,7 +157,7 @@ pub fn clearance_m(b: &BoxNow, m: &MachineNow) -> f32 {
             best = best.min(seg_dist(q, a, c));
         }
     }
-    best - BUCKET_WIDTH_M / 2.0
+    best - bucket_width_m / 2.0
 }
 
 fn seg_dist(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
@@ -312,13 +312,13 @@ pub fn run(
                     Err(_) => anyhow::bail!("scene lock poisoned"),
                 };
                 let tov = ipc_schema::clock::monotonic_ns();
-                // dig area: 0.8..4.0 m ahead, ±1.6 m across, every 2.5 cm (≈ 16,000 points)
-                let mut pts: Vec<StereoPoint> = Vec::with_capacity(16_640);
+                // dig area: 0.8..4.0 m ahead, ±2.0 m across, every 2.5 cm (≈ 20,500 points)
+                let mut pts: Vec<StereoPoint> = Vec::with_capacity(20_480);
                 let step = 0.025f32;
                 let mut x = 0.8f32;
                 while x < 4.0 {
-                    let mut y = -1.6f32;
-                    while y < 1.6 {
+                    let mut y = -2.0f32;
+                    while y < 2.0 {
                         let z = snapshot.height([x, y]);
                         let d = [x - cam[0], y - cam[1], z - cam[2]];
                         let e = 1.0 + STEREO_DEPTH_ERROR * unit.sample(&mut rng);
@@ -463,7 +463,7 @@ pub fn run(
         // ground truth
         let mut clear = Vec::with_capacity(scene.boxes().len());
         for (k, b) in scene.boxes().iter().enumerate() {
-            let c = clearance_m(b, &now);
+            let c = clearance_m(b, &now, opts.machine.geometry.bucket_width_m);
             clear.push(c);
             let a = &mut rep.actors[k];
             a.min_clearance_m = a.min_clearance_m.min(c);
@@ -634,8 +634,8 @@ mod tests {
             half_m: [0.25, 0.25, 1.8],
             vel_m_s: [0.0; 2],
         };
-        assert!((clearance_m(&b, &m) - (0.75 - BUCKET_WIDTH_M / 2.0)).abs() < 1e-4);
+        assert!((clearance_m(&b, &m, 0.381) - (0.75 - 0.381 / 2.0)).abs() < 1e-4);
         b.center_m = [2.0, 0.1];
-        assert!(clearance_m(&b, &m) < 0.0);
+        assert!(clearance_m(&b, &m, 0.381) < 0.0);
     }
 }
