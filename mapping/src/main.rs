@@ -192,6 +192,10 @@ enum Cmd {
         /// Ground level for the digging depth, m (machine frame).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         ground_level: f32,
+        /// Machine states either side of the contact the force index is averaged over (0: the
+        /// contact's sample alone).
+        #[arg(long, default_value_t = mapping::map5d::CONTACT_WINDOW)]
+        force_window: usize,
         /// Soil image classifier (ONNX, 1×3×224×224 float in, one value per class out); its
         /// class is fused into every cell's. A missing or broken model is reported and the
         /// map is made without it.
@@ -227,6 +231,16 @@ enum Cmd {
         /// Stop after this many seconds (default: until SIGINT/SIGTERM).
         #[arg(long)]
         duration_s: Option<f64>,
+        /// Folder for the 5D map (`map5d.ply`, `map5d.csv`, rewritten after each dig) and
+        /// `digs.jsonl` (one line per dig: volume and digging contact). None: not written.
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
+        /// Labelled training rows for the 5D map's material classes (see `map5d --train`).
+        #[arg(long)]
+        train: Option<PathBuf>,
+        /// Ground level for the digging depth, m (machine frame).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        ground_level: f32,
     },
     /// Excavated volume between two ground scans (PCD): JSON with volume_m3 (net, positive
     /// when removed), cut_m3, fill_m3, coverage, uncertainty_m3, transform (after → before).
@@ -361,14 +375,97 @@ fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &Elevati
     }
 }
 
-fn run(
+struct RunArgs {
     namespace: String,
     can: String,
     config: Option<PathBuf>,
     cell: f32,
     duration_s: Option<f64>,
+    out_dir: Option<PathBuf>,
+    train: Option<PathBuf>,
+    ground_level: f32,
+}
+
+fn read_classifier(path: &Path) -> Result<mapping::map5d::Classifier> {
+    use mapping::map5d::Classifier;
+    let t = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let rows = Classifier::read_labelled(&t)
+        .with_context(|| format!("{} is not a usable labelled CSV", path.display()))?;
+    Classifier::train(&rows).with_context(|| format!("training from {}", path.display()))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so that a reader never
+/// sees half a map.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+}
+
+/// After a dig: the 5D map over the current ground as PLY and CSV, and the dig's line in
+/// `digs.jsonl`.
+fn export_dig(
+    dir: &Path,
+    live: &mapping::map5d::LiveMap5d,
+    grid: &ElevationGrid,
+    d: &DigReport,
+    cumulative_m3: f64,
 ) -> Result<()> {
+    let map = live.map(grid, None);
+    let classes = live.classes();
+    let mut ply = Vec::new();
+    mapping::map5d::write_ply(&mut ply, &map, classes)?;
+    write_atomic(&dir.join("map5d.ply"), &ply)?;
+    let mut csv = Vec::new();
+    mapping::map5d::write_csv(&mut csv, &map, classes)?;
+    write_atomic(&dir.join("map5d.csv"), &csv)?;
+    // the contact of this dig: the last one that ended by the dig's end
+    let contact = live
+        .contacts
+        .iter()
+        .rev()
+        .find(|c| c.t_ns >= d.start_ns && c.t_ns <= d.end_ns);
+    let line = serde_json::json!({
+        "dig": d.index,
+        "start_ns": d.start_ns,
+        "end_ns": d.end_ns,
+        "volume_m3": d.volume.volume_m3,
+        "cut_m3": d.volume.cut_m3,
+        "fill_m3": d.volume.fill_m3,
+        "coverage": d.volume.coverage,
+        "cumulative_m3": cumulative_m3,
+        "lowest_tip_m": d.lowest_tip_m,
+        "contact": contact,
+        "intensity_cells": live.intensity.observed(),
+        "map_cells": map.iter().filter(|c| c.height_m.is_finite()).count(),
+    });
+    use std::io::Write;
+    let path = dir.join("digs.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    let RunArgs {
+        namespace,
+        can,
+        config,
+        cell,
+        duration_s,
+        out_dir,
+        train,
+        ground_level,
+    } = a;
     let machine = load_machine(config)?;
+    let classifier = train.as_deref().map(read_classifier).transpose()?;
+    if let Some(d) = &out_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
     let ipc = Ipc::open("mapping", &namespace)?;
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
@@ -376,6 +473,8 @@ fn run(
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
     let mut machine_in = ipc_schema::bus::MachineStateInput::open(&can, &namespace, machine)?;
     let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
+    let mut live =
+        mapping::map5d::LiveMap5d::new(&machine, dig_area(cell)?, ground_level, classifier)?;
     log::info!(
         "mapping: elevation grid {:?}, machine state from {}",
         tracker.current().spec(),
@@ -391,13 +490,28 @@ fn run(
             if let Err(e) = tracker.on_machine_state(m) {
                 log::warn!("machine state not usable for the bucket trajectory: {e}");
             }
+            match live.on_machine_state(m) {
+                Ok(Some(c)) => log::info!(
+                    "digging contact at ({:.2}, {:.2}, {:.2}) m: head force {:.0} N, net force {:.0} N, depth {:.3} m",
+                    c.position_m[0], c.position_m[1], c.position_m[2], c.head_force_n, c.net_force_n, c.depth_m
+                ),
+                Ok(None) => {}
+                Err(e) => log::warn!("machine state not usable for the force index: {e}"),
+            }
         });
         drain(
             &lidar,
             now,
             &mut counts.lidar_ok,
             &mut counts.rejected,
-            |_| {},
+            |m| {
+                let n = (m.point_count as usize).min(m.points.len());
+                let pts = m.points[..n]
+                    .iter()
+                    .map(|p| [p.x_m, p.y_m, p.z_m, f32::from(p.intensity)]);
+                let sensor_frame = m.frame != ipc_schema::msg::CoordFrame::Machine as u8;
+                live.on_lidar(pts, sensor_frame, tracker.current());
+            },
         );
         let mut done: Vec<DigReport> = Vec::new();
         drain(
@@ -428,6 +542,14 @@ fn run(
                 fill_report(r, &d, cumulative, grid)
             }) {
                 log::error!("map report not published: {e}");
+            }
+            if let Some(dir) = &out_dir {
+                match export_dig(dir, &live, grid, &d, cumulative) {
+                    Ok(()) => {
+                        log::info!("5D map after dig {} written to {}", d.index, dir.display())
+                    }
+                    Err(e) => log::error!("5D map after dig {} not written: {e:#}", d.index),
+                }
             }
             reports.push(d);
         }
@@ -490,10 +612,10 @@ fn map5d(
     out: &Path,
     config: Option<PathBuf>,
     cell: f32,
-    ground_level: f32,
+    (ground_level, force_window): (f32, usize),
     image: std::result::Result<Option<mapping::map5d::ImageEvidence>, String>,
 ) -> Result<()> {
-    use mapping::map5d::{build, Classifier, ContactFinder};
+    use mapping::map5d::{build, ContactFinder};
     let (image, image_error) = match image {
         Ok(e) => (e, None),
         Err(e) => {
@@ -509,7 +631,13 @@ fn map5d(
     let states = mapping::occlusion::read_machine_log(&text, &machine)
         .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
     let kin = safety_core::kinematics::Kinematics::new(&machine)?;
-    let mut finder = ContactFinder::new(kin, machine.cylinders.as_array()[2], ground_level, 0.1);
+    let mut finder = ContactFinder::new(
+        kin,
+        machine.cylinders.as_array()[2],
+        ground_level,
+        0.1,
+        force_window,
+    );
     let mut contacts = Vec::new();
     for m in &states {
         match finder.push(m) {
@@ -521,27 +649,24 @@ fn map5d(
             ),
         }
     }
-    let classifier = match train {
-        Some(p) => {
-            let t =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let rows = Classifier::read_labelled(&t)
-                .with_context(|| format!("{} is not a usable labelled CSV", p.display()))?;
-            Some(
-                Classifier::train(&rows)
-                    .with_context(|| format!("training from {}", p.display()))?,
-            )
-        }
-        None => None,
-    };
+    let classifier = train.map(read_classifier).transpose()?;
     let spec = GridSpec::around([g.as_slice()], cell)?;
     let mut grid = ElevationGrid::new(spec);
     grid.insert(&g);
+    let mut intensity = mapping::map5d::IntensityGrid::new(spec);
+    intensity.insert(&l, Some(&grid));
+    if intensity.rejected > 0 {
+        log::info!(
+            "{} of {} LiDAR returns left out of the intensity (off the ground, or outside the ground scan)",
+            intensity.rejected,
+            l.len()
+        );
+    }
     let map = build(
         &grid,
-        &l,
+        &intensity,
         &contacts,
-        0.381,
+        machine.geometry.bucket_width_m,
         classifier.as_ref(),
         image.as_ref(),
     );
@@ -640,7 +765,7 @@ fn occlusion(
     ga.insert(&after);
     gb.insert(&before);
     let vis = visibility(&ga, [*sx, *sy, *sz]);
-    let mut sweep = BucketSweep::new(spec, kin, 0.381);
+    let mut sweep = BucketSweep::new(spec, kin, machine.geometry.bucket_width_m);
     let mut refused = 0usize;
     for m in &states {
         if let Err(e) = sweep.push(m) {
@@ -698,7 +823,19 @@ fn main() -> Result<()> {
             config,
             cell,
             duration_s,
-        } => run(namespace, can, config, cell, duration_s),
+            out_dir,
+            train,
+            ground_level,
+        } => run(RunArgs {
+            namespace,
+            can,
+            config,
+            cell,
+            duration_s,
+            out_dir,
+            train,
+            ground_level,
+        }),
         Cmd::Register {
             source,
             target,
@@ -829,6 +966,7 @@ fn main() -> Result<()> {
             config,
             cell,
             ground_level,
+            force_window,
             image_model,
             image_classes,
             image,
@@ -846,7 +984,7 @@ fn main() -> Result<()> {
                 &out,
                 config,
                 cell,
-                ground_level,
+                (ground_level, force_window),
                 evidence,
             )
         }

@@ -10,7 +10,7 @@
 //! skips a feature a cell does not have (a cell the bucket never dug has no force) instead of
 //! guessing it. It is not a hard-coded threshold table.
 
-use crate::grid::ElevationGrid;
+use crate::grid::{ElevationGrid, GridSpec};
 use ipc_schema::config::CylinderCal;
 use ipc_schema::msg::MachineState;
 use safety_core::kinematics::{Kinematics, KinematicsError};
@@ -33,24 +33,46 @@ pub struct Contact {
 /// Finds the contact of each excavation cycle from the machine states: a cycle starts when
 /// the tip goes below the ground level and ends when it comes back above it by `lift_m`; its
 /// contact is its lowest tip point.
+///
+/// The force index is read at that point, averaged over `window` machine states either side
+/// of it (the thesis reads it "at that time"; one sample of a pressure transmitter carries its
+/// full noise — at 100 Hz a window of 10 is ±0.1 s, over which the bucket moves a few
+/// centimetres). `window` 0 takes the single sample.
 #[derive(Debug, Clone)]
 pub struct ContactFinder {
     kin: Kinematics,
     bucket: CylinderCal,
     ground_m: f32,
     lift_m: f32,
+    window: usize,
+    /// The last `window` (head, net) forces, oldest first (a ring; allocated at start).
+    recent: std::collections::VecDeque<(f32, f32)>,
     best: Option<Contact>,
+    /// Force sums and count around the best so far, and the states still to add after it.
+    sum: (f64, f64, u32),
+    after: usize,
 }
 
 impl ContactFinder {
-    /// A finder for this machine (`bucket`: its bucket cylinder) over ground at `ground_m`.
-    pub fn new(kin: Kinematics, bucket: CylinderCal, ground_m: f32, lift_m: f32) -> Self {
+    /// A finder for this machine (`bucket`: its bucket cylinder) over ground at `ground_m`,
+    /// averaging the force index over `window` states either side of the contact.
+    pub fn new(
+        kin: Kinematics,
+        bucket: CylinderCal,
+        ground_m: f32,
+        lift_m: f32,
+        window: usize,
+    ) -> Self {
         Self {
             kin,
             bucket,
             ground_m,
             lift_m,
+            window,
+            recent: std::collections::VecDeque::with_capacity(window + 1),
             best: None,
+            sum: (0.0, 0.0, 0),
+            after: 0,
         }
     }
 
@@ -59,29 +81,53 @@ impl ContactFinder {
         let q = self.kin.angles_from_strokes(m.stroke_m)?;
         let tip = self.kin.machine_points(&q, m.swing_rad)[3];
         let depth = tip[2] - self.ground_m;
-        if depth < 0.0 {
-            let head = m.head_pressure_pa[2] * self.bucket.head_area_m2;
-            let net = ipc_schema::convert::cylinder_force_n(
-                &self.bucket,
-                m.head_pressure_pa[2],
-                m.rod_pressure_pa[2],
-            );
-            let c = Contact {
+        let head = m.head_pressure_pa[2] * self.bucket.head_area_m2;
+        let net = ipc_schema::convert::cylinder_force_n(
+            &self.bucket,
+            m.head_pressure_pa[2],
+            m.rod_pressure_pa[2],
+        );
+        let mut out = None;
+        if depth < 0.0 && self.best.is_none_or(|b| depth < b.depth_m) {
+            // a new lowest point: the window restarts around it
+            self.best = Some(Contact {
                 t_ns: m.header.time_of_validity_ns,
                 position_m: tip,
                 head_force_n: head,
                 net_force_n: net,
                 depth_m: depth,
-            };
-            if self.best.is_none_or(|b| depth < b.depth_m) {
-                self.best = Some(c);
-            }
-            Ok(None)
-        } else if depth > self.lift_m {
-            Ok(self.best.take())
-        } else {
-            Ok(None)
+            });
+            let (h, n) = self.recent.iter().fold((0.0, 0.0), |(a, b), (h, n)| {
+                (a + f64::from(*h), b + f64::from(*n))
+            });
+            self.sum = (
+                h + f64::from(head),
+                n + f64::from(net),
+                self.recent.len() as u32 + 1,
+            );
+            self.after = self.window;
+        } else if self.best.is_some() && self.after > 0 {
+            self.sum.0 += f64::from(head);
+            self.sum.1 += f64::from(net);
+            self.sum.2 += 1;
+            self.after -= 1;
         }
+        if depth > self.lift_m {
+            out = self.best.take().map(|mut c| {
+                let k = f64::from(self.sum.2.max(1));
+                c.head_force_n = (self.sum.0 / k) as f32;
+                c.net_force_n = (self.sum.1 / k) as f32;
+                c
+            });
+            self.after = 0;
+        }
+        if self.window > 0 {
+            if self.recent.len() == self.window {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((head, net));
+        }
+        Ok(out)
     }
 }
 
@@ -140,6 +186,11 @@ pub enum TrainError {
     Empty,
 }
 
+/// A class's variance of a feature is at least this share of the feature's variance over all
+/// training rows (a σ floor of 10 % of the overall spread; cf. scikit-learn's `var_smoothing`,
+/// which adds a share of the largest variance).
+pub const VAR_FLOOR_SHARE: f64 = 0.01;
+
 /// Gaussian naive Bayes over [`FEATURES`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Classifier {
@@ -163,6 +214,15 @@ impl Classifier {
                 classes.push(c.clone());
             }
         }
+        // each feature's variance over all rows: a class's variance is floored at a share of
+        // it, so that a class seen at one dig (every cell of its footprint has the same force)
+        // does not get a zero-width likelihood that only its exact value could match
+        let pooled: [f64; 4] = core::array::from_fn(|f| {
+            let v: Vec<f64> = rows.iter().filter_map(|r| r.1[f]).collect();
+            let n = v.len().max(1) as f64;
+            let m = v.iter().sum::<f64>() / n;
+            v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
+        });
         let mut stats = Vec::with_capacity(classes.len());
         let mut prior = Vec::with_capacity(classes.len());
         for c in &classes {
@@ -185,7 +245,8 @@ impl Classifier {
                 let mean = v.iter().sum::<f64>() / n;
                 let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
                 // a floor so that one perfectly repeated value does not decide alone
-                *slot = Some((mean, var.max(1e-9 * (1.0 + mean * mean))));
+                let floor = (VAR_FLOOR_SHARE * pooled[f]).max(1e-9 * (1.0 + mean * mean));
+                *slot = Some((mean, var.max(floor)));
             }
             stats.push(s);
         }
@@ -334,12 +395,95 @@ pub struct Cell5 {
     pub class: Option<(usize, f64)>,
 }
 
-/// Builds the 5D map: heights from `ground`, intensity from the LiDAR points (x, y, z,
-/// intensity, already in the grid's frame), the force index of each contact over the cells
-/// within half a bucket width of it, classes from `classifier` when given.
+/// The LiDAR intensity per cell: a running mean of the returns that fell in each cell,
+/// kept between clouds (a cloud of one VLP-16 revolution lays only a few rings over the dig
+/// area). Returns off the ground — the arm, the bucket, a worker over the cell — are not the
+/// material's and are left out: only returns within [`IntensityGrid::ground_band_m`] of the
+/// cell's ground height count. Allocated once; merging allocates nothing.
+#[derive(Debug, Clone)]
+pub struct IntensityGrid {
+    spec: GridSpec,
+    sum: Vec<f64>,
+    count: Vec<u32>,
+    /// Largest height difference from the ground a return may have to count, m.
+    pub ground_band_m: f32,
+    /// Returns left out (off the ground, outside the grid, no ground there, not finite).
+    pub rejected: u64,
+}
+
+impl IntensityGrid {
+    /// An empty grid over `spec`; returns within 0.1 m of the ground count.
+    pub fn new(spec: GridSpec) -> Self {
+        let n = spec.cols * spec.rows;
+        Self {
+            spec,
+            sum: vec![0.0; n],
+            count: vec![0; n],
+            ground_band_m: 0.1,
+            rejected: 0,
+        }
+    }
+
+    /// The grid.
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    /// Merges returns (x, y, z, intensity; the grid's frame). With `ground`, only returns
+    /// near its height at their cell count; without, every return in the grid does.
+    pub fn insert(&mut self, pts: &[[f32; 4]], ground: Option<&ElevationGrid>) {
+        for p in pts {
+            let k = p
+                .iter()
+                .all(|v| v.is_finite())
+                .then(|| self.spec.index(p[0], p[1]))
+                .flatten();
+            let on_ground = |k: usize| {
+                match ground {
+                    None => true,
+                    Some(g) => g
+                        .spec()
+                        .index(p[0], p[1])
+                        .and_then(|j| g.cells().get(j))
+                        .is_some_and(|c| {
+                            c.observed() && (p[2] - c.mean_m).abs() <= self.ground_band_m
+                        }),
+                }
+                .then_some(k)
+            };
+            match k.and_then(on_ground) {
+                Some(k) => {
+                    if let (Some(s), Some(c)) = (self.sum.get_mut(k), self.count.get_mut(k)) {
+                        *s += f64::from(p[3]);
+                        *c += 1;
+                    }
+                }
+                None => self.rejected += 1,
+            }
+        }
+    }
+
+    /// Mean intensity at a point, if any return fell in its cell.
+    pub fn at(&self, x: f32, y: f32) -> Option<f64> {
+        let k = self.spec.index(x, y)?;
+        let c = *self.count.get(k)?;
+        (c > 0)
+            .then(|| self.sum.get(k).map(|s| s / f64::from(c)))
+            .flatten()
+    }
+
+    /// Cells with at least one return.
+    pub fn observed(&self) -> usize {
+        self.count.iter().filter(|c| **c > 0).count()
+    }
+}
+
+/// Builds the 5D map: heights from `ground`, intensity from `intensity` at each cell's
+/// centre, the force index of each contact over the cells within half a bucket width of it,
+/// classes from `classifier` when given.
 pub fn build(
     ground: &ElevationGrid,
-    lidar: &[[f32; 4]],
+    intensity: &IntensityGrid,
     contacts: &[Contact],
     bucket_width_m: f32,
     classifier: Option<&Classifier>,
@@ -347,18 +491,6 @@ pub fn build(
 ) -> Vec<Cell5> {
     let spec = *ground.spec();
     let n = spec.cols * spec.rows;
-    let (mut isum, mut icnt) = (vec![0.0f64; n], vec![0u32; n]);
-    for p in lidar {
-        if !p.iter().all(|v| v.is_finite()) {
-            continue;
-        }
-        if let Some(k) = spec.index(p[0], p[1]) {
-            if let (Some(s), Some(c)) = (isum.get_mut(k), icnt.get_mut(k)) {
-                *s += f64::from(p[3]);
-                *c += 1;
-            }
-        }
-    }
     let h = 0.5 * bucket_width_m;
     let mut out = Vec::with_capacity(n);
     for (k, c) in ground.cells().iter().enumerate() {
@@ -367,11 +499,7 @@ pub fn build(
             spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
         ];
         let mut f: Features = [None; 4];
-        if let (Some(s), Some(&cnt)) = (isum.get(k), icnt.get(k)) {
-            if cnt > 0 {
-                f[0] = Some(s / f64::from(cnt));
-            }
-        }
+        f[0] = intensity.at(xy[0], xy[1]);
         // the nearest contact whose footprint covers the cell
         let near = contacts
             .iter()
@@ -408,6 +536,106 @@ pub fn build(
         });
     }
     out
+}
+
+/// Machine states either side of the contact the force index is averaged over (±0.1 s at
+/// 100 Hz).
+pub const CONTACT_WINDOW: usize = 10;
+
+/// The 5D map as the mapping process keeps it between digs: the intensity grid fed by every
+/// LiDAR cloud, the contact of every excavation cycle from the machine states, and the
+/// classifier; [`LiveMap5d::map`] makes the map over the current ground at the end of a dig.
+/// Buffers are allocated at start (the LiDAR scratch grows to the largest cloud once).
+#[derive(Debug, Clone)]
+pub struct LiveMap5d {
+    /// LiDAR intensity per cell.
+    pub intensity: IntensityGrid,
+    finder: ContactFinder,
+    /// Contacts so far, in time order.
+    pub contacts: Vec<Contact>,
+    classifier: Option<Classifier>,
+    bucket_width_m: f32,
+    mount: ipc_schema::config::LidarMount,
+    scratch: Vec<[f32; 4]>,
+}
+
+impl LiveMap5d {
+    /// Over `spec` for `machine` (kinematics, bucket cylinder and width, LiDAR mount), with
+    /// the digging depth measured from `ground_level_m`.
+    pub fn new(
+        machine: &ipc_schema::config::MachineConfig,
+        spec: GridSpec,
+        ground_level_m: f32,
+        classifier: Option<Classifier>,
+    ) -> Result<Self, KinematicsError> {
+        let kin = Kinematics::new(machine)?;
+        Ok(Self {
+            intensity: IntensityGrid::new(spec),
+            finder: ContactFinder::new(
+                kin,
+                machine.cylinders.as_array()[2],
+                ground_level_m,
+                0.1,
+                CONTACT_WINDOW,
+            ),
+            contacts: Vec::with_capacity(64),
+            classifier,
+            bucket_width_m: machine.geometry.bucket_width_m,
+            mount: machine.lidar,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// Feeds a machine state; returns the cycle's contact when one ends.
+    pub fn on_machine_state(
+        &mut self,
+        m: &MachineState,
+    ) -> Result<Option<Contact>, KinematicsError> {
+        let c = self.finder.push(m)?;
+        if let Some(c) = c {
+            self.contacts.push(c);
+        }
+        Ok(c)
+    }
+
+    /// Merges a LiDAR cloud (x, y, z, intensity) into the intensity grid, keeping returns
+    /// near `ground`; a sensor-frame cloud (`sensor_frame`) goes through the machine file's
+    /// mount first.
+    pub fn on_lidar(
+        &mut self,
+        pts: impl Iterator<Item = [f32; 4]>,
+        sensor_frame: bool,
+        ground: &ElevationGrid,
+    ) {
+        self.scratch.clear();
+        let m = self.mount;
+        self.scratch.extend(pts.map(|p| {
+            if sensor_frame {
+                let q = m.to_machine([p[0], p[1], p[2]]);
+                [q[0], q[1], q[2], p[3]]
+            } else {
+                p
+            }
+        }));
+        self.intensity.insert(&self.scratch, Some(ground));
+    }
+
+    /// The classifier's class names (empty without one).
+    pub fn classes(&self) -> &[String] {
+        self.classifier.as_ref().map_or(&[], |c| &c.classes)
+    }
+
+    /// The 5D map over `ground` now.
+    pub fn map(&self, ground: &ElevationGrid, image: Option<&ImageEvidence>) -> Vec<Cell5> {
+        build(
+            ground,
+            &self.intensity,
+            &self.contacts,
+            self.bucket_width_m,
+            self.classifier.as_ref(),
+            image,
+        )
+    }
 }
 
 /// Writes the 5D map as ASCII PLY with the custom properties `intensity`, `head_force_n`,
@@ -567,6 +795,52 @@ mod tests {
         );
     }
 
+    /// Pressure noise on a steady drag: the windowed force index is closer to the true force
+    /// than the single sample at the lowest point, and still the lowest point's position.
+    #[test]
+    fn the_force_index_is_averaged_around_the_contact() {
+        let machine = ipc_schema::config::MachineConfig::thesis_default().expect("machine");
+        let kin = Kinematics::new(&machine).expect("kinematics");
+        let bucket = machine.cylinders.as_array()[2];
+        let foot = machine.geometry.boom_foot_height_m;
+        let true_head_pa = 4e6_f32;
+        let run = |window: usize| {
+            let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1, window);
+            let mut rng = 0x2545_F491_4F6C_DD1Du64;
+            let mut out = None;
+            for i in 0..200 {
+                // down to −0.15 m at sample 100, then up; the pressure steady while below
+                let h = -0.15 + 0.004 * (i as f32 - 100.0).abs();
+                let q = kin.tip_inverse(2.0, h - foot, (-80f32).to_radians());
+                let mut m = MachineState {
+                    stroke_m: kin.strokes_from_angles(&q),
+                    ..Default::default()
+                };
+                m.header.time_of_validity_ns = i as u64 * 10_000_000;
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                let u = (rng >> 11) as f32 / (1u64 << 53) as f32 - 0.5;
+                m.head_pressure_pa[2] = true_head_pa + 4e5 * u;
+                m.rod_pressure_pa[2] = 1e5;
+                if let Some(c) = f.push(&m).expect("state") {
+                    out = Some(c);
+                }
+            }
+            out.expect("one contact")
+        };
+        let (single, avg) = (run(0), run(10));
+        assert_eq!(single.t_ns, avg.t_ns, "the same contact point");
+        let truth = true_head_pa * bucket.head_area_m2;
+        let e1 = (single.head_force_n - truth).abs();
+        let e2 = (avg.head_force_n - truth).abs();
+        assert!(
+            e2 < 0.35 * 0.5 * 4e5 * bucket.head_area_m2,
+            "averaged error {e2} N"
+        );
+        assert!(e2 < e1 || e1 < 1.0, "averaged {e2} N vs single {e1} N");
+    }
+
     #[test]
     fn the_contact_is_the_lowest_tip_of_a_cycle_and_its_force_lands_on_the_map() {
         use crate::grid::GridSpec;
@@ -574,7 +848,7 @@ mod tests {
         let kin = Kinematics::new(&cfg).expect("kin");
         let foot = cfg.geometry.boom_foot_height_m;
         let bucket = cfg.cylinders.as_array()[2];
-        let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1);
+        let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1, 0);
         // down to −0.2 m at 2.0 m and up again; pressure rises with depth
         let heights: Vec<f32> = (0..=40)
             .map(|i| 0.3 - 0.5 * (1.0 - ((i as f32 - 20.0) / 20.0).abs()))
@@ -619,7 +893,13 @@ mod tests {
         g.insert(&pts);
         let rows = labelled();
         let cl = Classifier::train(&rows).expect("train");
-        let map = build(&g, &lidar, &found, 0.381, Some(&cl), None);
+        let mut inten = IntensityGrid::new(spec);
+        // a return on the bucket 0.5 m above the ground is not the ground's material
+        lidar.push([1.25, 0.85, 0.5, 250.0]);
+        inten.insert(&lidar, Some(&g));
+        assert_eq!(inten.rejected, 1);
+        assert_eq!(inten.observed(), 400);
+        let map = build(&g, &inten, &found, 0.381, Some(&cl), None);
         let at = |x: f32, y: f32| &map[spec.index(x, y).expect("inside")];
         assert!(at(2.05, 0.05).features[2].is_some());
         assert!(at(1.25, 0.85).features[2].is_none());

@@ -89,6 +89,8 @@ fn map5d_cli_classifies_cells_and_names_bad_training_files() {
             .arg(train)
             .arg("--out")
             .arg(&out)
+            // the contact's own sample: its force is checked exactly below
+            .args(["--force-window", "0"])
             .output()
             .expect("run")
     };
