@@ -22,6 +22,7 @@
 
 pub mod latency;
 pub mod launcher;
+pub mod materials;
 pub mod plots;
 pub mod report;
 pub mod runner;

@@ -109,6 +109,17 @@ enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Labelled survey rows from a run's 5D map: every cell on a material patch of the run's
+    /// scenario, labelled with the patch's class (`class` or name). Train the mapping
+    /// process's classifier with them (`mapping run --train`, a scenario's `train`).
+    Labels {
+        /// A `hil run` output folder (its `scenario.toml` and `mapping/map5d.csv`).
+        #[arg(long)]
+        run: PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn stop_flag() -> Result<Arc<AtomicBool>> {
@@ -253,6 +264,28 @@ fn main() -> Result<()> {
             println!(
                 "safety statuses recorded: {} (asked for ≥ {cycles}); report: {}/report.json",
                 r.safety.statuses, r.out
+            );
+            Ok(())
+        }
+        Cmd::Labels { run, out } => {
+            let sc_path = run.join("scenario.toml");
+            let sc = hil::sim::scenario::Scenario::load(&sc_path.display().to_string())?;
+            let map_path = run.join("mapping").join("map5d.csv");
+            let text = std::fs::read_to_string(&map_path).with_context(|| {
+                format!(
+                    "reading {} (was it a run with material patches?)",
+                    map_path.display()
+                )
+            })?;
+            let map = hil::materials::read_map(&text, &map_path.display().to_string())?;
+            let rows = hil::materials::labels(&sc, &map);
+            std::fs::write(&out, &rows).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "{} labelled rows from {} cells of {} → {}",
+                rows.lines().count().saturating_sub(1),
+                map.len(),
+                map_path.display(),
+                out.display()
             );
             Ok(())
         }

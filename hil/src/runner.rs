@@ -71,6 +71,32 @@ pub struct RunReport {
     pub plots: Vec<String>,
     /// The mapping process's report after each dig.
     pub mapping_digs: Vec<MappingDig>,
+    /// The material segments of 6.6 as the 5D map shows them (scenarios with materials).
+    pub materials: Option<crate::materials::MaterialsReport>,
+}
+
+/// The materials experiment from the mapping process's files in `dir`.
+fn read_materials(
+    sc: &Scenario,
+    dir: &std::path::Path,
+) -> Result<crate::materials::MaterialsReport, crate::materials::MaterialsError> {
+    use crate::materials::{analyse, read_contacts, read_map, MaterialsError};
+    let read = |name: &str| {
+        let p = dir.join(name);
+        std::fs::read_to_string(&p)
+            .map(|t| (t, p.display().to_string()))
+            .map_err(|source| MaterialsError::Read {
+                path: p.display().to_string(),
+                source,
+            })
+    };
+    let (map, mp) = read("map5d.csv")?;
+    let (digs, dp) = read("digs.jsonl")?;
+    Ok(analyse(
+        sc,
+        &read_map(&map, &mp)?,
+        &read_contacts(&digs, &dp)?,
+    ))
 }
 
 /// One map report.
@@ -144,6 +170,10 @@ impl RunReport {
             t.push_str(&format!("  {o} {}: {}\n", v.name, v.detail));
         }
         t.push_str(&self.latency.table());
+        if let Some(m) = &self.materials {
+            t.push_str("material segments (5D map, thesis 6.6) beside tables 6.3-6.4:\n");
+            t.push_str(&crate::materials::table(m));
+        }
         t.push_str(&format!("report: {}/report.json\n", self.out));
         t
     }
@@ -272,6 +302,18 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     )
     .with_context(|| format!("writing {}", machine_file.display()))?;
     let config_args = ["--config".to_string(), machine_file.display().to_string()];
+    // the mapping process writes its 5D map and digs here; with a survey, it classifies
+    let mapping_dir = out.join("mapping");
+    let mut mapping_args = vec!["--out-dir".to_string(), mapping_dir.display().to_string()];
+    if let Some(text) = opts
+        .scenario
+        .train_csv()
+        .context("the scenario's labelled survey (`train`)")?
+    {
+        let f = out.join("train.csv");
+        std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))?;
+        mapping_args.extend(["--train".to_string(), f.display().to_string()]);
+    }
     let namespace = format!(
         "hil{}x{}",
         std::process::id(),
@@ -288,6 +330,9 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         // hold the restarted safety core back long enough for the ECU to act alone
         if p.name == "safety-core" && opts.kill_safety_at_s.is_some() {
             p.restart_delay_s = p.restart_delay_s.max(0.2);
+        }
+        if p.name == "mapping" {
+            p.args.extend(mapping_args.iter().cloned());
         }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.clone()]);
@@ -370,6 +415,24 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
     });
+    let materials = if opts.scenario.material.is_empty() {
+        None
+    } else {
+        match read_materials(&opts.scenario, &mapping_dir) {
+            Ok(r) => {
+                verdicts.extend(crate::materials::verdicts(&r));
+                Some(r)
+            }
+            Err(e) => {
+                verdicts.push(Verdict {
+                    name: "the 5D map of the material segments was written".into(),
+                    outcome: Outcome::Fail,
+                    detail: format!("{e}"),
+                });
+                None
+            }
+        }
+    };
     verdicts.insert(
         0,
         Verdict {
@@ -431,6 +494,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         verdicts,
         latency,
         plots,
+        materials,
         mapping_digs: recorded
             .digs
             .iter()

@@ -222,3 +222,65 @@ fn killing_safety_core_mid_swing_trips_the_ecu_watchdog() {
         Some(1)
     );
 }
+
+/// Thesis 6.6, the six segments: the real mapping process, fed by the simulated VLP-16 (on a
+/// tilted tripod: the scenario's mount reaches every process through the run's machine file),
+/// the stereo camera and the machine state on the bus, writes its 5D map after each dig; read
+/// back, sand is the brightest, the laid-on materials rank alike in intensity and force
+/// (table 6.3), the natural grounds' depth ranks as their forces (table 6.4), and the
+/// classifier trained from the survey run gives each segment's dug cells its class.
+#[test]
+fn material_segments_rank_and_classify_as_tables_6_3_and_6_4() {
+    let (v, text, out) = hil_run("materials", &["--scenario", "materials"]);
+    verdicts_pass(&v);
+    for name in [
+        "every segment has an intensity",
+        "sand has the highest",
+        "table 6.3",
+        "table 6.4",
+        "survey class",
+    ] {
+        assert_eq!(
+            verdict(&v, name)["outcome"],
+            "pass",
+            "{}",
+            verdict(&v, name)
+        );
+    }
+    let segs = v["materials"]["segments"].as_array().expect("segments");
+    assert_eq!(segs.len(), 6);
+    for s in segs {
+        assert_eq!(s["contacts"], 1, "one dig per segment: {s}");
+        assert!(s["intensity_cells"].as_u64().expect("cells") >= 5, "{s}");
+        let i = s["intensity"].as_f64().expect("intensity");
+        // the LiDAR's calibrated reflectivity of the patch, through decode and the mount
+        let truth = match s["name"].as_str().expect("name") {
+            "sand" => 70.0,
+            "sand + soil" | "natural ground 3" => 22.0,
+            "soil" => 14.0,
+            "natural ground 1" => 36.0,
+            _ => 28.0,
+        };
+        assert!((i - truth).abs() <= 2.0, "{s}");
+    }
+    // the numbers are shown beside the thesis'
+    assert!(text.contains("beside tables 6.3-6.4"), "{}", tail(&text));
+    // the process's own exports: PLY with the custom properties, and one line per dig
+    let ply = std::fs::read_to_string(out.join("mapping/map5d.ply")).expect("map5d.ply");
+    for p in [
+        "intensity",
+        "head_force_n",
+        "net_force_n",
+        "depth_m",
+        "class",
+        "class_prob",
+    ] {
+        assert!(
+            ply.lines()
+                .any(|l| l.starts_with("property") && l.ends_with(&format!(" {p}"))),
+            "{p}"
+        );
+    }
+    let digs = std::fs::read_to_string(out.join("mapping/digs.jsonl")).expect("digs.jsonl");
+    assert_eq!(digs.lines().count(), 6, "{digs}");
+}

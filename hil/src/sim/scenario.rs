@@ -6,7 +6,7 @@ use serde::Deserialize;
 use std::path::Path;
 
 /// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
-pub const BUILTIN: [(&str, &str); 8] = [
+pub const BUILTIN: [(&str, &str); 9] = [
     (
         "single-object",
         include_str!("../../scenarios/single-object.toml"),
@@ -27,7 +27,17 @@ pub const BUILTIN: [(&str, &str); 8] = [
     ("occlusion", include_str!("../../scenarios/occlusion.toml")),
     ("materials", include_str!("../../scenarios/materials.toml")),
     ("crowded", include_str!("../../scenarios/crowded.toml")),
+    (
+        "materials-survey",
+        include_str!("../../scenarios/materials-survey.toml"),
+    ),
 ];
+
+/// Shipped labelled surveys (`train = NAME`), made by `hil labels` from a survey run.
+pub const BUILTIN_TRAIN: &[(&str, &str)] = &[(
+    "materials-train",
+    include_str!("../../scenarios/materials-train.csv"),
+)];
 
 /// The scenario `hil run` runs without `--scenario` (the thesis' multiple-objects test).
 pub const DEFAULT: &str = "multi-object";
@@ -98,6 +108,11 @@ pub struct Scenario {
     /// it to every process, so sensor, perception and mapping agree.
     #[serde(default)]
     pub lidar: Option<ipc_schema::config::LidarMount>,
+    /// Labelled survey rows for the mapping process's material classifier: a shipped name
+    /// (`materials-train`) or a CSV path (`class,intensity,head_force_n,net_force_n,depth_m`;
+    /// `hil labels` makes one from a run). None: the 5D map has no classes.
+    #[serde(default)]
+    pub train: Option<String>,
     /// What the run must show.
     #[serde(default)]
     pub expect: Expect,
@@ -176,8 +191,11 @@ pub struct Material {
     pub class: Option<String>,
     /// Patch centre, m.
     pub center_m: [f32; 2],
-    /// Half sizes along x and y, m.
+    /// Half sizes along the patch's own x and y, m.
     pub half_size_m: [f32; 2],
+    /// The patch's rotation about z, deg (0: sides along the machine's x and y).
+    #[serde(default)]
+    pub yaw_deg: f32,
     /// LiDAR reflectivity, 0..255.
     pub reflectivity: u8,
     /// Digging resistance: force on the bucket edge per metre of edge and metre of depth, N/m².
@@ -353,12 +371,29 @@ impl Material {
 
     /// Whether `p` (machine frame, m) is on this patch.
     pub fn contains(&self, p: [f32; 2]) -> bool {
-        (p[0] - self.center_m[0]).abs() <= self.half_size_m[0]
-            && (p[1] - self.center_m[1]).abs() <= self.half_size_m[1]
+        let (s, c) = self.yaw_deg.to_radians().sin_cos();
+        let (dx, dy) = (p[0] - self.center_m[0], p[1] - self.center_m[1]);
+        // into the patch's frame
+        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+        u.abs() <= self.half_size_m[0] && v.abs() <= self.half_size_m[1]
     }
 }
 
 impl Scenario {
+    /// The labelled survey's text, if the scenario names one: a shipped survey by name, or a
+    /// file.
+    pub fn train_csv(&self) -> Result<Option<String>, ScenarioError> {
+        let Some(t) = &self.train else {
+            return Ok(None);
+        };
+        if let Some((_, text)) = BUILTIN_TRAIN.iter().find(|(n, _)| n == t) {
+            return Ok(Some((*text).to_string()));
+        }
+        std::fs::read_to_string(t)
+            .map(Some)
+            .map_err(|e| ScenarioError::NotFound(t.clone(), e))
+    }
+
     /// The machine this scenario runs: `base` with the scenario's LiDAR mount, if it has one.
     pub fn machine(
         &self,

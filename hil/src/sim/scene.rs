@@ -386,6 +386,7 @@ mod tests {
             actor: actors,
             machine: Default::default(),
             lidar: None,
+            train: None,
             expect: Default::default(),
         }
     }
