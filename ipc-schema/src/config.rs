@@ -442,9 +442,10 @@ impl Default for LidarMount {
 impl LidarMount {
     /// R (row-major): machine = R · sensor + position.
     pub fn rotation(&self) -> [[f32; 3]; 3] {
-        let (sr, cr) = self.roll_deg.to_radians().sin_cos();
-        let (sp, cp) = self.pitch_deg.to_radians().sin_cos();
-        let (sy, cy) = self.yaw_deg.to_radians().sin_cos();
+        // libm: the core is no_std
+        let (sr, cr) = libm::sincosf(self.roll_deg.to_radians());
+        let (sp, cp) = libm::sincosf(self.pitch_deg.to_radians());
+        let (sy, cy) = libm::sincosf(self.yaw_deg.to_radians());
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
