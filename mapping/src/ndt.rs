@@ -370,6 +370,7 @@ pub fn register_ndt(
     }
     let levels = resolutions.len();
     let finest = resolutions.last().copied().unwrap_or(1.0);
+    let mut last_level = None;
     for (li, &res) in resolutions.iter().enumerate() {
         let level = Level::build(&tgt, res, cfg);
         let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
@@ -435,11 +436,16 @@ pub fn register_ndt(
                 break;
             }
         }
+        last_level = Some(level);
     }
     // the verdict, on at most ~2000 source points (statistics, not the fit); the normals from
     // the finest cubes weighted by their planarity (k-nearest normals of a noisy dense stereo
     // cloud point anywhere; a cube's distribution averages the noise)
-    let finest_level = Level::build(&tgt, finest.max(0.5), cfg);
+    // (the finest level's cubes when they are 0.5 m or larger: no second build)
+    let finest_level = match last_level {
+        Some(l) if l.res >= 0.5 => l,
+        _ => Level::build(&tgt, finest.max(0.5), cfg),
+    };
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
     let stride = src.len().div_ceil(2000).max(1);
     let sample: Vec<[f64; 3]> = src.iter().step_by(stride).copied().collect();
