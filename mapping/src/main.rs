@@ -215,33 +215,7 @@ enum Cmd {
         out: PathBuf,
     },
     /// Run the mapping process.
-    Run {
-        /// iceoryx2 namespace.
-        #[arg(long, default_value = "exc")]
-        namespace: String,
-        /// CAN bus with the machine state (dig cycles from the bucket trajectory): auto[:IFACE], shm[:IFACE] or an interface.
-        #[arg(long, default_value = "auto:vcan0")]
-        can: String,
-        /// Machine configuration (TOML); the built-in thesis machine when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Elevation grid cell, m.
-        #[arg(long, default_value_t = 0.05)]
-        cell: f32,
-        /// Stop after this many seconds (default: until SIGINT/SIGTERM).
-        #[arg(long)]
-        duration_s: Option<f64>,
-        /// Folder for the 5D map (`map5d.ply`, `map5d.csv`, rewritten after each dig) and
-        /// `digs.jsonl` (one line per dig: volume and digging contact). None: not written.
-        #[arg(long)]
-        out_dir: Option<PathBuf>,
-        /// Labelled training rows for the 5D map's material classes (see `map5d --train`).
-        #[arg(long)]
-        train: Option<PathBuf>,
-        /// Ground level for the digging depth, m (machine frame).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        ground_level: f32,
-    },
+    Run(RunArgs),
     /// Excavated volume between two ground scans (PCD): JSON with volume_m3 (net, positive
     /// when removed), cut_m3, fill_m3, coverage, uncertainty_m3, transform (after → before).
     Volume {
@@ -375,14 +349,33 @@ fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &Elevati
     }
 }
 
+/// `mapping run`.
+#[derive(clap::Args, Debug)]
 struct RunArgs {
+    /// iceoryx2 namespace.
+    #[arg(long, default_value = "exc")]
     namespace: String,
+    /// CAN bus with the machine state (dig cycles from the bucket trajectory): auto[:IFACE], shm[:IFACE] or an interface.
+    #[arg(long, default_value = "auto:vcan0")]
     can: String,
+    /// Machine configuration (TOML); the built-in thesis machine when omitted.
+    #[arg(long)]
     config: Option<PathBuf>,
+    /// Elevation grid cell, m.
+    #[arg(long, default_value_t = 0.05)]
     cell: f32,
+    /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
     duration_s: Option<f64>,
+    /// Folder for the 5D map (`map5d.ply`, `map5d.csv`, rewritten after each dig) and
+    /// `digs.jsonl` (one line per dig: volume and digging contact). None: not written.
+    #[arg(long)]
     out_dir: Option<PathBuf>,
+    /// Labelled training rows for the 5D map's material classes (see `map5d --train`).
+    #[arg(long)]
     train: Option<PathBuf>,
+    /// Ground level for the digging depth, m (machine frame).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     ground_level: f32,
 }
 
@@ -817,25 +810,7 @@ fn occlusion(
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
-        Cmd::Run {
-            namespace,
-            can,
-            config,
-            cell,
-            duration_s,
-            out_dir,
-            train,
-            ground_level,
-        } => run(RunArgs {
-            namespace,
-            can,
-            config,
-            cell,
-            duration_s,
-            out_dir,
-            train,
-            ground_level,
-        }),
+        Cmd::Run(a) => run(a),
         Cmd::Register {
             source,
             target,
