@@ -11,15 +11,19 @@
 //! the time but stalls on the synthetic dig site of the tests), d₁, d₂ from the outlier ratio
 //! and the resolution (Magnusson eq. 6.8). The pose is improved by Newton steps with the
 //! analytic gradient and Hessian of that score (Magnusson eq. 6.12, 6.13), the Hessian made
-//! positive definite (eigenvalues mirrored and floored) and the step halved until the score
-//! improves. The pose is perturbed on the left, T ← Exp(δ)·T with δ = (v, ω): at δ = 0 the
+//! positive definite (eigenvalues mirrored and floored) and the step shortened until the score
+//! improves (to the minimum of the quadratic through the score, its slope and the rejected
+//! score; a trial step costs the score alone, the derivatives are taken once a step is). The pose is perturbed on the left, T ← Exp(δ)·T with δ = (v, ω): at δ = 0 the
 //! moved point's Jacobian is `[I | −[q]×]` and its second derivatives
 //! ∂²q/∂ωᵢ∂ωⱼ = ½(eᵢqⱼ + eⱼqᵢ) − δᵢⱼ q (from `Exp(ω) ≈ I + [ω]× + ½[ω]×²`), which keeps
 //! Magnusson's structure without Euler-angle singularities.
 //!
 //! Coarse to fine: each resolution starts from the previous result (2 m, 1 m, 0.5 m by
-//! default, so a guess a metre off is pulled in and the last level is exact); the coarse
-//! levels use an even subsample of the source, the finest all of it. Averaging the source into
+//! default, so a guess a metre off is pulled in and the last level is exact); the levels use
+//! an even subsample of the source (2,000 points at the coarse ones, 4,000 at the finest; on
+//! the shared capture's ~10,000-point revolutions that halves the time and keeps the error on
+//! the known-transform pairs within 2.6 mm / 0.02° (all points: 2.4 mm / 0.04°; 3,000 lost a 4° pair),
+//! and a step settles below 1 mm / 0.01°. Averaging the source into
 //! voxels was tried and dropped: on VLP-16 rings it biased the pose by 2° (shared capture). The result is judged by the same rules as
 //! ICP (the register module's verdict): settled, fitness, RMS, six-DOF conditioning.
 //!
@@ -48,8 +52,8 @@ pub struct NdtConfig {
     pub step_translation_m: f64,
     /// … and turns less than this, rad.
     pub step_rotation_rad: f64,
-    /// Source points used at the coarser resolutions (an even stride; the finest uses all):
-    /// they only have to bring the pose into the fine level's basin.
+    /// Source points used at the coarser resolutions (an even stride): they only have to bring
+    /// the pose into the fine level's basin.
     pub coarse_points: usize,
     /// Source points used at the finest resolution (an even stride; 0 = all).
     pub fine_points: usize,
@@ -77,10 +81,10 @@ impl Default for NdtConfig {
             outlier_ratio: 0.55,
             max_iterations: 30,
             coarse_iterations: 10,
-            step_translation_m: 5e-4,
-            step_rotation_rad: 5e-5,
-            coarse_points: 4000,
-            fine_points: 0,
+            step_translation_m: 1e-3,
+            step_rotation_rad: 1.7e-4,
+            coarse_points: 2000,
+            fine_points: 4000,
             source_leaf_ratio: 0.0,
             neighbourhood: Neighbourhood::Direct7,
         }
@@ -95,6 +99,9 @@ struct Dist {
     /// Surface normal (smallest axis) × √planarity, planarity (λ₂ − λ₁)/λ₃ of the sorted
     /// eigenvalues: 1 for a plane, 0 for a line or a blob, whose smallest axis means nothing.
     normal: Vector3<f64>,
+    /// Squared distance from the mean beyond which a point's term is below exp(−12) whatever
+    /// the direction (xᵀΣ⁻¹x ≥ |x|²/λ_max): such a pair is skipped before the product.
+    far2: f64,
 }
 
 /// The distributions of one resolution.
@@ -135,12 +142,31 @@ struct Level {
 }
 
 fn key(p: &Vector3<f64>, res: f64) -> Option<[i32; 3]> {
+    let inv = 1.0 / res;
     let k = |v: f64| {
-        let c = (v / res).floor();
-        (c.abs() < f64::from(i32::MAX / 2)).then_some(c as i32)
+        let c = v * inv;
+        // floor by truncation and a correction: `f64::floor` is a libm call on baseline x86-64
+        // (no SSE4.1 `roundsd`), a twentieth of the whole registration in the profile
+        (c.abs() < f64::from(i32::MAX / 2)).then(|| {
+            let t = c as i32;
+            if f64::from(t) > c {
+                t - 1
+            } else {
+                t
+            }
+        })
     };
     Some([k(p.x)?, k(p.y)?, k(p.z)?])
 }
+
+/// A coarse level has settled when a step moves less than this share of its cube size …
+const COARSE_SETTLE_M_PER_M: f64 = 0.01;
+/// … and turns less than this per metre of cube (0.11° at 1 m, 0.23° at 2 m).
+const COARSE_SETTLE_RAD_PER_M: f64 = 0.002;
+
+/// A pair whose exponent d₂/2 · x′ᵀΣ⁻¹x′ reaches this adds nothing (e⁻¹² against the near
+/// pairs' ~1).
+const SKIP_EXPONENT: f64 = 12.0;
 
 /// Face neighbours and the cube itself (DIRECT7).
 const NEIGHBOURS: [[i32; 3]; 7] = [
@@ -169,9 +195,17 @@ impl Level {
                 e.2 += v * v.transpose();
             }
         }
-        let mut keys: Vec<_> = acc.into_iter().collect();
-        // deterministic order (the hash map's is too, but say so)
-        keys.sort_by_key(|(k, _)| *k);
+        // FxHash has no random seed: the map's order, and so every sum below, is the same
+        // from run to run without sorting the cubes
+        let keys: Vec<_> = acc.into_iter().collect();
+        // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
+        // approximated by a Gaussian with these factors
+        let c = cfg.outlier_ratio.clamp(1e-6, 1.0 - 1e-6);
+        let c1 = 10.0 * (1.0 - c);
+        let c2 = c / (res * res * res);
+        let d3 = -c2.ln();
+        let d1 = -(c1 + c2).ln() - d3;
+        let d2 = -2.0 * ((-(c1 * (-0.5f64).exp() + c2).ln() - d3) / d1).ln();
         let mut index = FxHashMap::default();
         let mut dists = Vec::new();
         for (k, (n, s, ss)) in keys {
@@ -194,7 +228,12 @@ impl Level {
             let planarity = ((l[1] - l[0]) / l[2]).clamp(0.0, 1.0);
             let normal = register::smallest_axis(&cov) * planarity.sqrt();
             let id = dists.len() as u32;
-            dists.push(Dist { mean, icov, normal });
+            dists.push(Dist {
+                mean,
+                icov,
+                normal,
+                far2: 2.0 * SKIP_EXPONENT * max / d2,
+            });
             // this distribution is in the neighbourhood of its own cube and of the six around
             for o in NEIGHBOURS {
                 let c = [k[0] - o[0], k[1] - o[1], k[2] - o[2]];
@@ -219,14 +258,6 @@ impl Level {
                 }
             }
         }
-        // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
-        // approximated by a Gaussian with these factors
-        let c = cfg.outlier_ratio.clamp(1e-6, 1.0 - 1e-6);
-        let c1 = 10.0 * (1.0 - c);
-        let c2 = c / (res * res * res);
-        let d3 = -c2.ln();
-        let d1 = -(c1 + c2).ln() - d3;
-        let d2 = -2.0 * ((-(c1 * (-0.5f64).exp() + c2).ln() - d3) / d1).ln();
         Self {
             res,
             index,
@@ -238,12 +269,15 @@ impl Level {
 
     /// Score (to minimise), gradient and Hessian at δ = 0 of the points
     /// `pts` moved by (`rot`, `tr`); also how many point-distribution pairs contributed.
+    /// Without `derivatives` only the score (gradient and Hessian zero): the line search's
+    /// trial of a halved step needs no more.
     fn evaluate(
         &self,
         pts: &[Vector3<f64>],
         rot: &Matrix3<f64>,
         tr: &Vector3<f64>,
         neighbourhood: Neighbourhood,
+        derivatives: bool,
     ) -> (f64, Vector6<f64>, Matrix6<f64>, usize) {
         let mut f = 0.0;
         let mut g = Vector6::zeros();
@@ -269,15 +303,21 @@ impl Level {
                     continue;
                 };
                 let xp = q - d.mean;
+                // beyond exp(−12) a pair adds nothing a double can hold against the near ones
+                if xp.norm_squared() >= d.far2 {
+                    continue;
+                }
                 let a = d.icov * xp;
                 let s = xp.dot(&a);
-                // beyond exp(−12) a pair adds nothing a double can hold against the near ones
-                if !(s.is_finite() && 0.5 * d2 * s < 12.0) {
+                if !(s.is_finite() && 0.5 * d2 * s < SKIP_EXPONENT) {
                     continue;
                 }
                 let e = (-0.5 * d2 * s).exp();
                 pairs += 1;
                 f += d1 * e;
+                if !derivatives {
+                    continue;
+                }
                 let w = -d1 * d2 * e;
                 kk += (d.icov - a * a.transpose() * d2) * w;
                 aw += a * w;
@@ -384,12 +424,14 @@ pub fn register_ndt(
             pts = pts.into_iter().step_by(stride).collect();
         }
         let nb = cfg.neighbourhood;
-        // a coarse level settles at a proportionally coarser step: it only feeds the next
-        let (tol_t, tol_r) = (
-            cfg.step_translation_m * res / finest,
-            cfg.step_rotation_rad * res / finest,
-        );
-        let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb);
+        // a coarse level settles at a far coarser step: it only has to bring the pose into
+        // the next level's basin (a fraction of its cube)
+        let (tol_t, tol_r) = if li + 1 < levels {
+            (COARSE_SETTLE_M_PER_M * res, COARSE_SETTLE_RAD_PER_M * res)
+        } else {
+            (cfg.step_translation_m, cfg.step_rotation_rad)
+        };
+        let (mut f, mut g, mut h, _) = level.evaluate(&pts, &rot, &tr, nb, true);
         settled = false;
         let budget = if li + 1 < levels {
             cfg.coarse_iterations.min(cfg.max_iterations)
@@ -412,18 +454,34 @@ pub fn register_ndt(
                 break;
             }
             let mut accepted = None;
-            for _ in 0..6 {
+            for trial in 0..6 {
                 let r =
                     Rotation3::from_scaled_axis(delta.fixed_rows::<3>(3).into_owned()).into_inner();
                 let v = delta.fixed_rows::<3>(0).into_owned();
                 let (nr, nt) = (r * rot, r * tr + v);
-                // derivatives with the score: the full step is nearly always taken
-                let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb);
+                // the full step: derivatives with the score (it is usually taken); a halved
+                // one: the score alone, the derivatives once it is taken
+                let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb, trial == 0);
                 if nf <= f {
-                    accepted = Some((nr, nt, nf, ng, nh));
+                    accepted = Some(if trial == 0 {
+                        (nr, nt, nf, ng, nh)
+                    } else {
+                        let (nf, ng, nh, _) = level.evaluate(&pts, &nr, &nt, nb, true);
+                        (nr, nt, nf, ng, nh)
+                    });
                     break;
                 }
-                delta *= 0.5;
+                // backtrack to the minimum of the quadratic through f, its slope along δ and
+                // the rejected score (kept within a tenth and a half of this step): one
+                // rejection, not several halvings, when the Newton step overshoots
+                let slope = g.dot(&delta);
+                let curv = nf - f - slope;
+                let shrink = if slope < 0.0 && curv > 0.0 {
+                    (-slope / (2.0 * curv)).clamp(0.1, 0.5)
+                } else {
+                    0.5
+                };
+                delta *= shrink;
             }
             let Some((nr, nt, nf, ng, nh)) = accepted else {
                 // no descent along the Newton direction: at the optimum of this level
@@ -511,12 +569,18 @@ mod tests {
             .collect();
         let rot = Rotation3::from_euler_angles(0.01, -0.02, 0.03).into_inner();
         let tr = Vector3::new(0.02, 0.01, -0.01);
-        let (_, g, h, pairs) = level.evaluate(&pts, &rot, &tr, Neighbourhood::Direct7);
+        let (_, g, h, pairs) = level.evaluate(&pts, &rot, &tr, Neighbourhood::Direct7, true);
         assert!(pairs > 100, "{pairs}");
         let at = |d: &Vector6<f64>| {
             let r = Rotation3::from_scaled_axis(d.fixed_rows::<3>(3).into_owned()).into_inner();
             let v = d.fixed_rows::<3>(0).into_owned();
-            level.evaluate(&pts, &(r * rot), &(r * tr + v), Neighbourhood::Direct7)
+            level.evaluate(
+                &pts,
+                &(r * rot),
+                &(r * tr + v),
+                Neighbourhood::Direct7,
+                true,
+            )
         };
         let f = |d: &Vector6<f64>| at(d).0;
         let unit = |i: usize, e: f64| {
