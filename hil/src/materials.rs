@@ -14,7 +14,7 @@
 //! Everything here reads files the processes wrote (`mapping/map5d.csv`, `mapping/digs.jsonl`)
 //! and the scenario's ground truth; nothing is taken from the simulator's internals.
 
-use crate::report::{Outcome, Verdict};
+use crate::report::{verdict, Outcome, Verdict};
 use crate::sim::scenario::Scenario;
 use serde::Serialize;
 
@@ -303,14 +303,6 @@ fn names(s: &[&Segment], idx: &[usize]) -> String {
         .filter_map(|&i| s.get(i).map(|x| x.name.as_str()))
         .collect::<Vec<_>>()
         .join(" > ")
-}
-
-fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
-    Verdict {
-        name: name.into(),
-        outcome: if pass { Outcome::Pass } else { Outcome::Fail },
-        detail,
-    }
 }
 
 /// The thesis' readings of tables 6.3-6.4 as verdicts.

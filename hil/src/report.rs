@@ -260,7 +260,8 @@ pub enum Outcome {
     NotChecked,
 }
 
-fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
+/// A passed or failed verdict.
+pub(crate) fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
     Verdict {
         name: name.into(),
         outcome: if pass { Outcome::Pass } else { Outcome::Fail },
