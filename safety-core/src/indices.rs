@@ -102,7 +102,7 @@ pub fn working_areas(
                 let rate = rates.get(j).copied().unwrap_or(0.0);
                 let th = qa.get(j).copied().unwrap_or(0.0);
                 let l = lim.get(j).copied().unwrap_or([th, th]);
-                let target = (th + (rate + s * noise) * t).clamp(l[0], l[1]);
+                let target = crate::clamp(th + (rate + s * noise) * t, l[0], l[1]);
                 if let Some(v) = dq.get_mut(j) {
                     *v = target - th;
                 }
@@ -175,7 +175,7 @@ pub fn wrap_pi(a: f32) -> f32 {
 }
 
 fn asin_clamped(v: f32) -> f32 {
-    libm::asinf(v.clamp(0.0, 1.0))
+    libm::asinf(crate::clamp(v, 0.0, 1.0))
 }
 
 /// Second-order time to cover `gap` rad from rate `w` with acceleration `a`, the rate capped at

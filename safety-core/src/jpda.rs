@@ -66,7 +66,7 @@ pub fn chi2_3_cdf(x: f32) -> f32 {
 
 /// Inverse of [`chi2_3_cdf`] by bisection (60 fixed steps) — the gate threshold for `p`.
 pub fn chi2_3_quantile(p: f32) -> f32 {
-    let p = p.clamp(0.0, 0.999_999);
+    let p = crate::clamp(p, 0.0, 0.999_999);
     let (mut lo, mut hi) = (0.0f32, 100.0f32);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
@@ -147,8 +147,8 @@ impl<const T: usize, const D: usize> Association<T, D> {
     pub fn associate(&mut self, tracks: &[Prediction], dets: &[Meas], cfg: &JpdaConfig) {
         let nt = tracks.len().min(T);
         let nd = dets.len().min(D).min(128usize.saturating_sub(nt));
-        let pd = f64::from(cfg.detection_probability.clamp(0.0, 1.0));
-        let pg = f64::from(cfg.gate_probability.clamp(0.0, 1.0));
+        let pd = f64::from(crate::clamp(cfg.detection_probability, 0.0, 1.0));
+        let pg = f64::from(crate::clamp(cfg.gate_probability, 0.0, 1.0));
         let lambda = f64::from(cfg.clutter_density_per_m3.max(1.0e-9));
         let miss = (1.0 - pd * pg).max(1.0e-9);
         // the chi-square quantile (60 bisection steps) only when the probability changes

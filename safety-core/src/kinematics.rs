@@ -290,11 +290,11 @@ impl Kinematics {
             if !s.is_finite() || s < -0.002 || s > max + 0.002 {
                 return Err(err);
             }
-            let pin = self.retracted_m.get(j).copied().unwrap_or(0.0) + s.clamp(0.0, max);
+            let pin = self.retracted_m.get(j).copied().unwrap_or(0.0) + crate::clamp(s, 0.0, max);
             let a = self.angle(j, pin).ok_or(err)?;
             let lim = self.limits_rad.get(j).copied().unwrap_or([a, a]);
             if let Some(o) = out.get_mut(j) {
-                *o = a.clamp(lim[0], lim[1]);
+                *o = crate::clamp(a, lim[0], lim[1]);
             }
         }
         Ok(JointAngles::from_array(out))
@@ -347,11 +347,15 @@ impl Kinematics {
         let [l1, l2, l3] = self.len_m;
         let x = r_m - l3 * libm::cosf(phi_rad) - self.d_m;
         let y = h_m - l3 * libm::sinf(phi_rad);
-        let c = ((x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
+        let c = crate::clamp(
+            (x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2),
+            -1.0,
+            1.0,
+        );
         let lim = self.limits_rad;
         let clamp = |v: f32, j: usize| {
             let l = lim.get(j).copied().unwrap_or([v, v]);
-            v.clamp(l[0].min(l[1]), l[0].max(l[1]))
+            crate::clamp(v, l[0].min(l[1]), l[0].max(l[1]))
         };
         let a = clamp(-libm::acosf(c), 1);
         let b = clamp(

@@ -60,6 +60,23 @@ use ipc_schema::msg::{
 use kinematics::{JointAngles, Kinematics};
 use tracker::{Tracker, TrackerConfig};
 
+/// `x` limited to `[lo, hi]` without `f32::clamp`'s panic when `lo > hi` or a bound is NaN
+/// (a misconfigured limit must not stop the safety function): `lo` wins when `x < lo`, else
+/// `hi` when `x > hi`; a NaN `x` stays NaN, as with `f32::clamp` (every input is checked
+/// finite before it gets here). Two compare-selects, no NaN ordering. Every clamp in this
+/// library goes through it (clippy's `disallowed-methods` in `safety-core/clippy.toml` refuses
+/// `f32::clamp`).
+#[inline]
+pub fn clamp(x: f32, lo: f32, hi: f32) -> f32 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 /// Track capacity of the core.
 pub const TRACKS: usize = TRACK_CAPACITY;
 /// Detections per frame the core takes.
@@ -360,7 +377,7 @@ impl SafetyCore {
         self.areas = indices::working_areas(&self.kin, &m.angles, m.rates, &cfg.index);
         let t = cfg.predict_ahead_s;
         let w_max = cfg.index.swing_rate_max_rad_s;
-        let w_pred = (m.swing.rate_rad_s + m.swing.accel_rad_s2 * t).clamp(-w_max, w_max);
+        let w_pred = clamp(m.swing.rate_rad_s + m.swing.accel_rad_s2 * t, -w_max, w_max);
         let swing_pred = Swing {
             angle_rad: m.swing.angle_rad + 0.5 * (m.swing.rate_rad_s + w_pred) * t,
             rate_rad_s: w_pred,
@@ -479,12 +496,12 @@ impl SafetyCore {
         s.working_area.actual_reach_m = wa.actual_m;
         s.working_area.predicted_reach_m = wa.predicted_m;
         s.working_area.swing_rad = swing;
-        s.working_area.predicted_swing_rad = self.swing_predicted_rad.clamp(-tau, 2.0 * tau);
+        s.working_area.predicted_swing_rad = clamp(self.swing_predicted_rad, -tau, 2.0 * tau);
         let mut n = 0u32;
         for (slot, r) in s.tracks.iter_mut().zip(self.rated.iter()) {
-            let clamp = |v: f32| {
+            let finite_or_zero = |v: f32| {
                 if v.is_finite() {
-                    v.clamp(-200.0, 200.0)
+                    clamp(v, -200.0, 200.0)
                 } else {
                     0.0
                 }
@@ -495,20 +512,20 @@ impl SafetyCore {
                 level: r.level as u8,
                 rating: r.rating as u8,
                 _reserved: 0,
-                position_m: r.position_m.map(clamp),
+                position_m: r.position_m.map(finite_or_zero),
                 velocity_m_s: r.velocity_m_s.map(|v| {
                     if v.is_finite() {
-                        v.clamp(-100.0, 100.0)
+                        clamp(v, -100.0, 100.0)
                     } else {
                         0.0
                     }
                 }),
-                position_std_m: r.position_std_m.clamp(0.0, 1.0e3),
-                predicted_position_m: r.predicted_m.map(clamp),
+                position_std_m: clamp(r.position_std_m, 0.0, 1.0e3),
+                predicted_position_m: r.predicted_m.map(finite_or_zero),
                 ttc_s: r.now.ttc_s,
                 ttc_predicted_s: r.predicted.ttc_s,
                 warning_index: r.now.warning_index,
-                range_m: r.now.range_m.clamp(0.0, 400.0),
+                range_m: clamp(r.now.range_m, 0.0, 400.0),
             };
             n = n.saturating_add(1);
         }
