@@ -118,24 +118,70 @@ pub fn initiate(z: &Meas, cfg: &EkfConfig) -> (State, Cov) {
 }
 
 /// Prediction, eq. (4-6) and (4-7).
+///
+/// `F = I + T·E`, where `E` moves each velocity into its position (the state interleaves
+/// position and velocity per axis, see [`AXES`]), so `F P Fᵀ` is two passes of row and column
+/// additions (36 multiply-adds) instead of two dense 6×6 products (432); a unit test compares
+/// it with the dense product.
 pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {
-    let f = transition(dt_s);
-    let xp = f * x;
-    let pp = f * p * f.transpose() + process_noise(dt_s, cfg);
+    let mut xp = *x;
+    for [pos, vel] in xp.data.0.iter_mut().flat_map(|c| c.as_chunks_mut::<2>().0) {
+        *pos += dt_s * *vel;
+    }
+    // column-major storage: `a[j][i]` is row i of column j
+    let mut a = p.data.0;
+    // F P: row p += T · row v
+    for [r_p, r_v] in a.iter_mut().flat_map(|c| c.as_chunks_mut::<2>().0) {
+        *r_p += dt_s * *r_v;
+    }
+    // (F P) Fᵀ: column p += T · column v
+    for [c_p, c_v] in a.as_chunks_mut::<2>().0 {
+        for (e_p, e_v) in c_p.iter_mut().zip(c_v.iter()) {
+            *e_p += dt_s * e_v;
+        }
+    }
+    let pp = Cov::from_data(nalgebra::ArrayStorage(a)) + process_noise(dt_s, cfg);
     (xp, symmetrize(&pp))
 }
 
-/// Predicted measurement and innovation covariance `S = H P Hᵀ + V`.
+/// The trace of the predicted position covariance, m² (what [`predict`] would give in its
+/// position block, without the rest): per axis `P_pp + 2T·P_pv + T²·P_vv + q·T³/3`.
+pub fn predicted_position_var_m2(p: &Cov, dt_s: f32, cfg: &EkfConfig) -> f32 {
+    let c = &p.data.0;
+    let [[pxx, pvx, ..], [_, pvv_x, ..], [_, _, pyy, pvy, ..], [_, _, _, pvv_y, ..], [_, _, _, _, pzz, pvz], [_, _, _, _, _, pvv_z]] =
+        c;
+    let axis = |pp: f32, pv: f32, vv: f32, q: f32| {
+        pp + 2.0 * dt_s * pv + dt_s * dt_s * vv + q * dt_s * dt_s * dt_s / 3.0
+    };
+    let [qx, qy, qz] = cfg.accel_psd;
+    axis(*pxx, *pvx, *pvv_x, qx) + axis(*pyy, *pvy, *pvv_y, qy) + axis(*pzz, *pvz, *pvv_z, qz)
+}
+
+/// Rows `H M` of a 6-column matrix: its position rows (0, 2, 4).
+fn position_rows(m: &Cov) -> SMatrix<f32, 3, 6> {
+    SMatrix::from_data(nalgebra::ArrayStorage(
+        m.data.0.map(|[e0, _, e2, _, e4, _]| [e0, e2, e4]),
+    ))
+}
+
+/// Columns `M Hᵀ` of a 6-row matrix: its position columns (0, 2, 4).
+fn position_cols(m: &Cov) -> Gain {
+    let [c0, _, c2, _, c4, _] = m.data.0;
+    Gain::from_data(nalgebra::ArrayStorage([c0, c2, c4]))
+}
+
+/// Predicted measurement and innovation covariance `S = H P Hᵀ + V` (H picks the position
+/// rows and columns).
 pub fn innovation_cov(p: &Cov, cfg: &EkfConfig) -> MeasCov {
-    let h = observation();
-    let s = h * p * h.transpose() + meas_noise(cfg);
+    let [c0, _, c2, _, c4, _] = position_rows(p).data.0;
+    let s = MeasCov::from_data(nalgebra::ArrayStorage([c0, c2, c4])) + meas_noise(cfg);
     (s + s.transpose()) * 0.5
 }
 
 /// Kalman gain, eq. (4-8); `None` if `S` is not invertible (never for a PSD `P` and `V > 0`).
 pub fn gain(p: &Cov, s: &MeasCov) -> Option<Gain> {
     let s_inv = s.try_inverse()?;
-    Some(p * observation().transpose() * s_inv)
+    Some(position_cols(p) * s_inv)
 }
 
 /// Joseph-form update with one measurement, eq. (4-9) and (4-10):
@@ -148,9 +194,14 @@ pub fn update(x: &State, p: &Cov, z: &Meas, cfg: &EkfConfig) -> Option<(State, C
 }
 
 /// The Joseph-form posterior covariance for gain `k`.
+///
+/// With `A = I − K H`: `A P = P − K (H P)` and `(A P) Aᵀ = A P − (A P Hᵀ) Kᵀ`, where `H`
+/// only picks rows or columns (324 multiplications instead of 702 for the dense form; a unit
+/// test compares both).
 pub fn joseph(p: &Cov, k: &Gain, cfg: &EkfConfig) -> Cov {
-    let i_kh = Cov::identity() - k * observation();
-    symmetrize(&(i_kh * p * i_kh.transpose() + k * meas_noise(cfg) * k.transpose()))
+    let ap = p - k * position_rows(p);
+    let apa = ap - position_cols(&ap) * k.transpose();
+    symmetrize(&(apa + k * meas_noise(cfg) * k.transpose()))
 }
 
 /// `(A + Aᵀ)/2`.
@@ -205,6 +256,49 @@ mod tests {
         }
         assert!((x[1] + 1.0).abs() < 0.1, "vx {}", x[1]);
         assert!((x[3] - 0.5).abs() < 0.1, "vy {}", x[3]);
+    }
+
+    /// A full SPD covariance with cross-axis terms (what JPDA's spread term leaves).
+    fn coupled_cov() -> Cov {
+        let a = SMatrix::<f32, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f32 * 0.1 - 0.2);
+        a * a.transpose() + Cov::identity() * 0.05
+    }
+
+    fn close(a: &Cov, b: &Cov) -> bool {
+        (a - b).abs().max() <= 1e-5 * b.abs().max().max(1.0)
+    }
+
+    #[test]
+    fn structured_prediction_is_the_dense_product() {
+        let cfg = EkfConfig::default();
+        let p = coupled_cov();
+        let x = State::new(1.0, 2.0, 3.0, -1.0, 0.5, 0.25);
+        for dt in [0.0, 0.01, 0.1, 0.7] {
+            let f = transition(dt);
+            let dense = symmetrize(&(f * p * f.transpose() + process_noise(dt, &cfg)));
+            let (xp, pp) = predict(&x, &p, dt, &cfg);
+            assert!((xp - f * x).abs().max() < 1e-6);
+            assert!(close(&pp, &dense), "dt {dt}: {pp} vs {dense}");
+            let trace = dense[(0, 0)] + dense[(2, 2)] + dense[(4, 4)];
+            assert!((predicted_position_var_m2(&p, dt, &cfg) - trace).abs() < 1e-5 * trace);
+        }
+    }
+
+    #[test]
+    fn structured_update_is_the_dense_joseph_form() {
+        let cfg = EkfConfig::default();
+        let p = coupled_cov();
+        let h = observation();
+        let s_dense = h * p * h.transpose() + meas_noise(&cfg);
+        let s = innovation_cov(&p, &cfg);
+        assert!((s - s_dense).abs().max() < 1e-6);
+        let k = gain(&p, &s).expect("S invertible");
+        let k_dense = p * h.transpose() * s_dense.try_inverse().expect("inverse");
+        assert!((k - k_dense).abs().max() < 1e-5);
+        let i_kh = Cov::identity() - k * h;
+        let dense =
+            symmetrize(&(i_kh * p * i_kh.transpose() + k * meas_noise(&cfg) * k.transpose()));
+        assert!(close(&joseph(&p, &k, &cfg), &dense));
     }
 
     fn is_spd(p: &Cov) -> bool {

@@ -387,7 +387,7 @@ impl SafetyCore {
         let (mut now_level, mut pred_level) = (SafetyLevel::Safe, SafetyLevel::Safe);
         self.rated.clear();
         for tr in self.tracker.tracks() {
-            let (x, p) = self.tracker.predict_to(tr, now_ns);
+            let (x, position_var_m2) = self.tracker.predict_to(tr, now_ns);
             let pos = ekf::position(&x);
             let vel = ekf::velocity(&x);
             let half = 0.5 * tr.extent_m[0].max(tr.extent_m[1]);
@@ -415,10 +415,6 @@ impl SafetyCore {
             };
             now_level = worst(now_level, l_now);
             pred_level = worst(pred_level, l_pred);
-            let trace: f32 = [(0, 0), (2, 2), (4, 4)]
-                .iter()
-                .filter_map(|ij| p.get(*ij))
-                .sum();
             let _ = self.rated.push(RatedTrack {
                 id: tr.id,
                 state: tr.state,
@@ -431,7 +427,7 @@ impl SafetyCore {
                 },
                 position_m: [pos.x, pos.y, pos.z],
                 velocity_m_s: [vel.x, vel.y, vel.z],
-                position_std_m: libm::sqrtf(trace.max(0.0)),
+                position_std_m: libm::sqrtf(position_var_m2.max(0.0)),
                 predicted_m: ahead,
                 now: i_now,
                 predicted: i_pred,

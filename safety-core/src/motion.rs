@@ -171,9 +171,11 @@ impl AngleFilter {
         if self.cfg.wraps {
             self.x.x = wrap_pi(self.x.x);
         }
-        // Joseph form: (I − KH) P (I − KH)ᵀ + K R Kᵀ
-        let ikh = M3::identity() - k * nalgebra::RowVector3::new(1.0, 0.0, 0.0);
-        self.p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
+        // Joseph form: (I − KH) P (I − KH)ᵀ + K R Kᵀ; H = [1 0 0] picks the first row or
+        // column, so A P = P − K·(row 0 of P) and (A P) Aᵀ = A P − (column 0 of A P)·Kᵀ
+        let ap = self.p - k * nalgebra::RowVector3::new(self.p.m11, self.p.m12, self.p.m13);
+        let apa = ap - V3::new(ap.m11, ap.m21, ap.m31) * k.transpose();
+        self.p = apa + k * k.transpose() * r;
         self.last_ns = Some(t_ns);
         self.estimate()
     }

@@ -102,10 +102,14 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
         &self.tracks
     }
 
-    /// A track's state predicted to `t_ns` (no update).
-    pub fn predict_to(&self, tr: &Track, t_ns: u64) -> (State, Cov) {
+    /// A track's state predicted to `t_ns` (no update) and the trace of its position
+    /// covariance there, m² (the rest of the covariance is not needed to rate a track).
+    pub fn predict_to(&self, tr: &Track, t_ns: u64) -> (State, f32) {
         let dt = (t_ns.saturating_sub(tr.t_ns) as f32 * 1.0e-9).min(self.cfg.max_dt_s);
-        ekf::predict(&tr.x, &tr.p, dt, &self.cfg.ekf)
+        (
+            ekf::transition(dt) * tr.x,
+            ekf::predicted_position_var_m2(&tr.p, dt, &self.cfg.ekf),
+        )
     }
 
     /// Processes one detection frame measured at `t_ns`.
@@ -134,10 +138,11 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
 
         // combined (JPDA) update of every track
         for (t, tr) in self.tracks.iter_mut().enumerate() {
-            let (Some(beta), Some(&beta0), Some(nus)) = (
+            let (Some(beta), Some(&beta0), Some(nus), Some(pred)) = (
                 self.assoc.beta.get(t),
                 self.assoc.beta0.get(t),
                 self.assoc.innovation.get(t),
+                preds.get(t),
             ) else {
                 continue;
             };
@@ -155,8 +160,7 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
             }
             let hit = matches!(best, Some((b, _)) if b >= cfg.weak_beta);
             if best.is_some() {
-                let s = ekf::innovation_cov(&tr.p, &cfg.ekf);
-                if let Some(k) = ekf::gain(&tr.p, &s) {
+                if let Some(k) = ekf::gain(&tr.p, &pred.s) {
                     spread -= nu_bar * nu_bar.transpose();
                     let pc = ekf::joseph(&tr.p, &k, &cfg.ekf);
                     tr.x += k * nu_bar;
