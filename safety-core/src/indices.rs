@@ -73,11 +73,26 @@ pub struct WorkingAreas {
     pub predicted_m: f32,
 }
 
+/// `max` for values known to be finite (one instruction; `f32::max` also orders NaN).
+#[inline]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// Working areas for joint angles `q` moving at `rates` (rad/s).
 ///
 /// Eq. (4-12): `Δθ_i = (θ̇ + 3σ)·i·Δt`; the sign of the `3σ` term is taken both ways for every
 /// joint (8 combinations) and the worst reach kept; angles stay within the joint limits.
 /// Eq. (4-13), (4-14): displacements `J·Δθ_i` from the analytic Jacobian at `q`.
+///
+/// A point's displacement `Σ_j J_rj·Δθ_j` is a sum of one term per joint, so its largest and
+/// smallest value over the 8 sign combinations take each joint's larger (smaller) term: two
+/// sums per point and step instead of eight, the same result (a unit test enumerates the
+/// combinations).
 pub fn working_areas(
     kin: &Kinematics,
     q: &JointAngles,
@@ -85,8 +100,10 @@ pub fn working_areas(
     cfg: &IndexConfig,
 ) -> WorkingAreas {
     let pts = kin.points(q);
-    let actual = pts.iter().map(|p| p[0].abs()).fold(0.0f32, f32::max);
-    let jac = kin.jacobian(q);
+    let reach_now = pts.map(|p| p[0]);
+    let actual = reach_now.iter().fold(0.0f32, |m, r| fmax(m, r.abs()));
+    // rows of the Jacobian as arrays (column-major storage: `cols[j][r]`)
+    let cols = kin.jacobian(q).data.0;
     let lim = kin.limits_rad();
     let qa = q.as_array();
     let steps = cfg.horizon_steps.max(1);
@@ -95,22 +112,26 @@ pub fn working_areas(
     let mut predicted = actual;
     for i in 1..=steps {
         let t = f32::from(i) * dt;
-        for signs in 0u8..8 {
-            let mut dq = nalgebra::SVector::<f32, 3>::zeros();
-            for j in 0..3 {
-                let s = if signs & (1 << j) != 0 { 1.0 } else { -1.0 };
-                let rate = rates.get(j).copied().unwrap_or(0.0);
-                let th = qa.get(j).copied().unwrap_or(0.0);
-                let l = lim.get(j).copied().unwrap_or([th, th]);
-                let target = crate::clamp(th + (rate + s * noise) * t, l[0], l[1]);
-                if let Some(v) = dq.get_mut(j) {
-                    *v = target - th;
-                }
+        // Δθ_j for −3σ and +3σ, within the joint limits
+        let mut dq = [[0.0f32; 2]; 3];
+        for (((d, &th), &rate), [lo, hi]) in dq.iter_mut().zip(qa.iter()).zip(rates.iter()).zip(lim)
+        {
+            for (v, s) in d.iter_mut().zip([-noise, noise]) {
+                *v = crate::clamp(th + (rate + s) * t, lo, hi) - th;
             }
-            let dx = jac * dq;
-            for (p, d) in pts.iter().zip(dx.iter()) {
-                predicted = predicted.max((p[0] + d).abs());
+        }
+        // each point's largest and smallest reach: every joint's larger (smaller) term
+        let (mut hi, mut lo) = (reach_now, reach_now);
+        for (col, [dm, dp]) in cols.iter().zip(dq) {
+            for ((h, l), &jrj) in hi.iter_mut().zip(lo.iter_mut()).zip(col.iter()) {
+                let (a, b) = (jrj * dm, jrj * dp);
+                let (big, small) = if a > b { (a, b) } else { (b, a) };
+                *h += big;
+                *l += small;
             }
+        }
+        for (h, l) in hi.iter().zip(lo.iter()) {
+            predicted = fmax(predicted, fmax(h.abs(), l.abs()));
         }
     }
     WorkingAreas {
@@ -211,7 +232,9 @@ fn ttc_second_order(gap: f32, w: f32, a: f32, w_max: f32) -> f32 {
 pub fn indices(obj: &Object, swing: &Swing, reach_m: f32, cfg: &IndexConfig) -> Indices {
     let [x, y] = obj.pos_m;
     let [vx, vy] = obj.vel_m_s;
-    let r = libm::hypotf(x, y).max(1.0e-3); // (4-15)
+    // detections are validated (|x|, |y| <= 200 m) and predicted 1 s ahead: x² + y² is far
+    // from f32 overflow, so the plain root (hypot scales against it, at a cost)
+    let r = libm::sqrtf(x * x + y * y).max(1.0e-3); // (4-15)
     let theta = wrap_pi(libm::atan2f(y, x) - swing.angle_rad); // (4-16)
     let delta = asin_clamped((cfg.bucket_clearance_m + obj.half_extent_m) / r);
     let gap = (theta.abs() - delta).max(0.0);
@@ -376,5 +399,48 @@ mod tests {
             "{moving:?} vs {still:?}"
         );
         assert!(moving.predicted_m <= moving.max_m + 1e-3);
+    }
+
+    /// The separable bound equals the enumeration of the 8 sign combinations of eq. (4-12).
+    #[test]
+    fn working_area_bound_equals_the_eight_sign_combinations() {
+        let k = kin();
+        let cfg = IndexConfig::default();
+        for (q, rates) in [
+            ((0.5, -1.8, -1.2), [0.0, 0.5, 0.0]),
+            ((0.1, -1.1, -0.4), [-0.3, 0.2, 0.6]),
+            ((1.2, -2.5, -2.6), [0.4, -0.4, -0.5]),
+            ((-0.4, -1.0, -0.2), [-0.6, 0.6, 0.6]),
+        ] {
+            let q = JointAngles {
+                boom_rad: q.0,
+                arm_rad: q.1,
+                bucket_rad: q.2,
+            };
+            let pts = k.points(&q);
+            let jac = k.jacobian(&q);
+            let lim = k.limits_rad();
+            let qa = q.as_array();
+            let noise = 3.0 * cfg.joint_rate_noise_std_rad_s;
+            let mut reference = pts.iter().map(|p| p[0].abs()).fold(0.0f32, f32::max);
+            for i in 1..=cfg.horizon_steps {
+                let t = f32::from(i) * cfg.horizon_s / f32::from(cfg.horizon_steps);
+                for signs in 0u8..8 {
+                    let mut dq = nalgebra::SVector::<f32, 3>::zeros();
+                    for j in 0..3 {
+                        let s = if signs & (1 << j) != 0 { 1.0 } else { -1.0 };
+                        let target =
+                            crate::clamp(qa[j] + (rates[j] + s * noise) * t, lim[j][0], lim[j][1]);
+                        dq[j] = target - qa[j];
+                    }
+                    let dx = jac * dq;
+                    for (p, d) in pts.iter().zip(dx.iter()) {
+                        reference = reference.max((p[0] + d).abs());
+                    }
+                }
+            }
+            let got = working_areas(&k, &q, rates, &cfg).predicted_m;
+            assert!((got - reference).abs() < 1e-5, "{got} vs {reference}");
+        }
     }
 }
