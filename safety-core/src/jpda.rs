@@ -164,21 +164,32 @@ impl<const T: usize, const D: usize> Association<T, D> {
         }
         // 1-2: gate, likelihood ratios, validation matrix
         // Only the used corner is cleared: every reader is bounded by the same `nt`, `nd`.
-        for t in 0..nt {
-            if let Some(b) = self.beta0.get_mut(t) {
-                *b = 1.0;
-            }
-            for d in 0..nd {
-                self.set_td(t, d, false, 0.0);
-            }
+        // (row slices: the compiler turns each into a fill)
+        self.beta0.iter_mut().take(nt).for_each(|b| *b = 1.0);
+        for ((g, r), b) in self
+            .gated
+            .iter_mut()
+            .zip(self.ratio.iter_mut())
+            .zip(self.beta.iter_mut())
+            .take(nt)
+        {
+            g.iter_mut().take(nd).for_each(|v| *v = false);
+            r.iter_mut().take(nd).for_each(|v| *v = 0.0);
+            b.iter_mut().take(nd).for_each(|v| *v = 0.0);
         }
         for (t, pr) in tracks.iter().take(nt).enumerate() {
             let Some(s_inv) = pr.s.try_inverse() else {
                 continue;
             };
             let det_s = f64::from(pr.s.determinant()).max(1.0e-30);
+            // νᵀS⁻¹ν ≥ |ν|²/λ_max(S) ≥ |ν|²/tr(S) for a positive definite S: a detection
+            // farther than this cannot pass the gate (exact, only skips the quadratic form)
+            let reach2 = gate * pr.s.trace();
             for (d, z) in dets.iter().take(nd).enumerate() {
                 let nu = z - pr.z;
+                if nu.norm_squared() > reach2 {
+                    continue;
+                }
                 let d2 = (nu.transpose() * s_inv * nu).x;
                 if d2.is_finite() && d2 <= gate {
                     let n = libm::exp(-0.5 * f64::from(d2)) / (norm * libm::sqrt(det_s));
@@ -198,15 +209,33 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 }
             }
         }
-        // 3-5: clusters
+        // 3-5: clusters. Each node's root once, then each cluster's members by a walk over
+        // the nodes that share its root (O(T + D) per cluster that has a detection).
+        let mut root_of = [0u8; 128];
+        let mut has_det = [false; 128];
+        let nodes = nt.saturating_add(nd).min(128);
+        for i in 0..nodes {
+            let r = find(&mut self.parent, i);
+            if let Some(slot) = root_of.get_mut(i) {
+                *slot = r as u8;
+            }
+            if i >= nt {
+                if let Some(f) = has_det.get_mut(r) {
+                    *f = true;
+                }
+            }
+        }
         let mut done = [false; 128];
         for root_t in 0..nt {
-            let root = find(&mut self.parent, root_t);
+            let root = usize::from(root_of.get(root_t).copied().unwrap_or(0));
             if done.get(root).copied().unwrap_or(true) {
                 continue;
             }
             if let Some(f) = done.get_mut(root) {
                 *f = true;
+            }
+            if !has_det.get(root).copied().unwrap_or(false) {
+                continue; // isolated track: β0 = 1
             }
             let mut c = Cluster::<T, D> {
                 tracks: [0; T],
@@ -214,24 +243,22 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 dets: [0; D],
                 nd: 0,
             };
-            for t in 0..nt {
-                if find(&mut self.parent, t) == root {
+            for (i, &r) in root_of.iter().enumerate().take(nodes) {
+                if usize::from(r) != root {
+                    continue;
+                }
+                if i < nt {
                     if let Some(s) = c.tracks.get_mut(c.nt) {
-                        *s = t as u8;
+                        *s = i as u8;
                         c.nt = c.nt.saturating_add(1);
                     }
-                }
-            }
-            for d in 0..nd {
-                if find(&mut self.parent, nt.saturating_add(d)) == root {
-                    if let Some(s) = c.dets.get_mut(c.nd) {
-                        *s = d as u8;
-                        c.nd = c.nd.saturating_add(1);
-                    }
+                } else if let Some(s) = c.dets.get_mut(c.nd) {
+                    *s = i.saturating_sub(nt) as u8;
+                    c.nd = c.nd.saturating_add(1);
                 }
             }
             if c.nd == 0 {
-                continue; // isolated track: β0 = 1
+                continue;
             }
             let mut bound = 1.0f64;
             for &d in c.dets.iter().take(c.nd) {
