@@ -10,6 +10,11 @@
 //! `on_detections` when due + `step` + `fill_status`), against the targets
 //! (typical ≤ 10 µs p99.9, worst case ≤ 250 µs max).
 //!
+//! The loop runs as the process does: `mlockall` and SCHED_FIFO when permitted (printed), with
+//! a 1 ms pause after every 4 ms of steps (the process steps once per 10 ms; without pauses a
+//! real-time loop is throttled by the kernel). A clock-reads-only loop in the same run shows
+//! what the machine itself adds (timer interrupts, hypervisor).
+//!
 //! `cargo bench -p safety-core --bench step -- callgrind` runs a single worst-case step after
 //! warm-up inside `worst_case_step`, for `safety-core/benches/callgrind.sh`, which counts its
 //! instructions with valgrind (deterministic, unlike wall time on a shared machine).
@@ -86,6 +91,73 @@ fn crowded_boxes(d: &mut DetectionList, i: u64) {
     }
 }
 
+/// Keeps the benchmark's duty cycle at 80 %: after 4 ms of steps it sleeps 1 ms (not
+/// measured). The process runs one step per 10 ms cycle; a SCHED_FIFO loop that never sleeps
+/// is throttled by the kernel (`sched_rt_runtime_us`, 950 ms per second) for ~50 ms, which is
+/// the kernel's guard, not a step time.
+struct Pacer(Instant);
+
+impl Pacer {
+    fn new() -> Self {
+        Self(Instant::now())
+    }
+    fn pause_if_due(&mut self) {
+        if self.0.elapsed() >= std::time::Duration::from_millis(4) {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            self.0 = Instant::now();
+        }
+    }
+}
+
+/// A fixed amount of arithmetic (no memory traffic), `n` dependent multiply-adds.
+#[inline(never)]
+fn spin(n: u32) -> f32 {
+    let mut x = 1.0f32;
+    for _ in 0..n {
+        x = black_box(x * 0.999_9 + 1.0e-4);
+    }
+    x
+}
+
+/// The same loop around a fixed piece of arithmetic as long as a typical step's median: what
+/// this machine adds to any task of that length (timer interrupts, the hypervisor), printed
+/// beside the cases. Its p99.9 is the floor under the typical case's.
+fn noise_floor(steps: u64, like_ns: u64) {
+    let mut n = 64u32;
+    loop {
+        let t0 = Instant::now();
+        black_box(spin(n));
+        if t0.elapsed().as_nanos() as u64 >= like_ns || n >= 1 << 24 {
+            break;
+        }
+        n = n.saturating_mul(2);
+    }
+    // settle n on the median of a few runs
+    let mut probe: Vec<u64> = (0..101)
+        .map(|_| {
+            let t0 = Instant::now();
+            black_box(spin(n));
+            t0.elapsed().as_nanos() as u64
+        })
+        .collect();
+    probe.sort_unstable();
+    let med = probe.get(50).copied().unwrap_or(1).max(1);
+    let n = ((u64::from(n) * like_ns) / med).clamp(1, 1 << 24) as u32;
+    let mut pacer = Pacer::new();
+    let mut times = Vec::with_capacity(steps as usize);
+    for _ in 0..steps {
+        pacer.pause_if_due();
+        let t0 = Instant::now();
+        black_box(spin(n));
+        times.push(t0.elapsed().as_nanos() as u64);
+    }
+    stats(
+        "fixed arithmetic (machine)",
+        times,
+        "none: the floor for a task this long",
+    );
+}
+
 #[inline(never)]
 fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
     let t = i * 10_000_000;
@@ -111,7 +183,8 @@ fn worst_case_step(s: &mut Scene, i: u64) {
     one_step(s, i, true, true);
 }
 
-fn stats(name: &str, mut ns: Vec<u64>, target: &str) {
+/// Prints the figures; returns the median, ns.
+fn stats(name: &str, mut ns: Vec<u64>, target: &str) -> u64 {
     ns.sort_unstable();
     let q = |p: f64| ns[((ns.len() as f64 - 1.0) * p) as usize] as f64 / 1000.0;
     println!(
@@ -122,6 +195,7 @@ fn stats(name: &str, mut ns: Vec<u64>, target: &str) {
         q(0.999),
         *ns.last().unwrap_or(&0) as f64 / 1000.0
     );
+    ns[(ns.len() - 1) / 2]
 }
 
 fn main() {
@@ -138,16 +212,41 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100_000);
+    // CASE=typical|worst runs one case only (for a profiler)
+    let case = std::env::var("CASE").unwrap_or_default();
     println!("safety-core step time, {steps} steps per case (one thread; wall clock, noisy on shared machines)");
+    // as the process runs: memory locked and SCHED_FIFO when permitted
+    let rt = safety_core::shell::realtime::lock_memory_and_raise_priority();
+    println!(
+        "real-time set-up as the process: mlockall {}, SCHED_FIFO {}",
+        if rt.memory_locked {
+            "yes"
+        } else {
+            "not permitted"
+        },
+        if rt.fifo { "yes" } else { "not permitted" }
+    );
+    if case != "worst" {
+        let median_ns = typical(steps);
+        noise_floor(steps, median_ns);
+    }
+    if case != "typical" {
+        let median_ns = worst(steps);
+        noise_floor(steps, median_ns);
+    }
+}
 
+fn typical(steps: u64) -> u64 {
     let mut s = scene();
     for i in 0..1_000 {
         one_step(&mut s, i, i % 10 == 0, false);
     }
     let mut times = Vec::with_capacity(steps as usize);
     let mut with_dets = Vec::with_capacity(steps as usize / 10 + 1);
+    let mut pacer = Pacer::new();
     for i in 1_000..1_000 + steps {
         let due = i % 10 == 0;
+        pacer.pause_if_due();
         let t0 = Instant::now();
         one_step(&mut s, i, due, false);
         let dt = t0.elapsed().as_nanos() as u64;
@@ -156,24 +255,30 @@ fn main() {
             with_dets.push(dt);
         }
     }
-    stats("typical (4 objects)", times, "p99.9 <= 10 µs");
+    let median_ns = stats("typical (4 objects)", times, "p99.9 <= 10 µs");
     stats(
         "  of which detection steps",
         with_dets,
         "(tracker + JPDA + indices)",
     );
     println!("  tracks at the end: {}", s.core.tracker().tracks().len());
+    median_ns
+}
 
+fn worst(steps: u64) -> u64 {
     let mut s = scene();
     for i in 0..100 {
         one_step(&mut s, i, true, true);
     }
     let mut times = Vec::with_capacity(steps as usize);
+    let mut pacer = Pacer::new();
     for i in 100..100 + steps {
+        pacer.pause_if_due();
         let t0 = Instant::now();
         worst_case_step(&mut s, i);
         times.push(t0.elapsed().as_nanos() as u64);
     }
-    stats("worst case (64 x 64 crowd)", times, "max <= 250 µs");
+    let median_ns = stats("worst case (64 x 64 crowd)", times, "max <= 250 µs");
     println!("  tracks at the end: {}", s.core.tracker().tracks().len());
+    median_ns
 }

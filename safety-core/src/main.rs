@@ -110,7 +110,7 @@ fn main() -> Result<()> {
         monotonic_ns,
     )
     .context("starting safety-core")?;
-    realtime::lock_memory_and_raise_priority();
+    safety_core::shell::realtime::lock_memory_and_raise_priority();
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     let result = shell.run(&detections, stop_at, &|| ALLOC.activate());
     ALLOC.deactivate();
@@ -123,28 +123,4 @@ fn main() -> Result<()> {
     );
     result?;
     Ok(())
-}
-
-mod realtime {
-    //! Memory locking and real-time scheduling, when the process is permitted.
-
-    /// `mlockall(CURRENT | FUTURE)` (no page fault in a cycle) and SCHED_FIFO for the main
-    /// thread; each says in the log whether it worked.
-    pub fn lock_memory_and_raise_priority() {
-        use rustix::mm::{mlockall, MlockAllFlags};
-        match mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE) {
-            Ok(()) => log::info!("memory locked (mlockall)"),
-            Err(e) => log::warn!("mlockall not permitted ({e}); running with pageable memory (give CAP_IPC_LOCK or raise RLIMIT_MEMLOCK)"),
-        }
-        let prio = thread_priority::ThreadPriority::Crossplatform(
-            thread_priority::ThreadPriorityValue::try_from(80u8).unwrap_or_default(),
-        );
-        let policy = thread_priority::ThreadSchedulePolicy::Realtime(
-            thread_priority::RealtimeThreadSchedulePolicy::Fifo,
-        );
-        match thread_priority::set_thread_priority_and_policy(thread_priority::thread_native_id(), prio, policy) {
-            Ok(()) => log::info!("scheduling: SCHED_FIFO"),
-            Err(e) => log::warn!("SCHED_FIFO not permitted ({e:?}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)"),
-        }
-    }
 }

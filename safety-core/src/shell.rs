@@ -348,3 +348,60 @@ impl Shell {
         Ok(result)
     }
 }
+
+pub mod realtime {
+    //! Memory locking and real-time scheduling, when the process is permitted (the process
+    //! and the step-time benchmark both use it, so the benchmark measures what runs).
+
+    /// What [`lock_memory_and_raise_priority`] got.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub struct RealtimeStatus {
+        /// `mlockall` succeeded.
+        pub memory_locked: bool,
+        /// The calling thread runs SCHED_FIFO.
+        pub fifo: bool,
+    }
+
+    /// SCHED_FIFO priority of the safety thread.
+    pub const FIFO_PRIORITY: u8 = 80;
+
+    /// `mlockall(CURRENT | FUTURE)` (no page fault in a cycle) and SCHED_FIFO for the calling
+    /// thread; each says in the log whether it worked.
+    pub fn lock_memory_and_raise_priority() -> RealtimeStatus {
+        use rustix::mm::{mlockall, MlockAllFlags};
+        let memory_locked = match mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE) {
+            Ok(()) => {
+                log::info!("memory locked (mlockall)");
+                true
+            }
+            Err(e) => {
+                log::warn!("mlockall not permitted ({e}); running with pageable memory (give CAP_IPC_LOCK or raise RLIMIT_MEMLOCK)");
+                false
+            }
+        };
+        let prio = thread_priority::ThreadPriority::Crossplatform(
+            thread_priority::ThreadPriorityValue::try_from(FIFO_PRIORITY).unwrap_or_default(),
+        );
+        let policy = thread_priority::ThreadSchedulePolicy::Realtime(
+            thread_priority::RealtimeThreadSchedulePolicy::Fifo,
+        );
+        let fifo = match thread_priority::set_thread_priority_and_policy(
+            thread_priority::thread_native_id(),
+            prio,
+            policy,
+        ) {
+            Ok(()) => {
+                log::info!("scheduling: SCHED_FIFO");
+                true
+            }
+            Err(e) => {
+                log::warn!("SCHED_FIFO not permitted ({e:?}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)");
+                false
+            }
+        };
+        RealtimeStatus {
+            memory_locked,
+            fifo,
+        }
+    }
+}
