@@ -97,6 +97,8 @@ pub struct Detector {
     pts: Vec<[f32; 3]>,
     obstacle: Vec<u32>,
     keys: Vec<(u64, u32)>,
+    /// The obstacle points in `keys` order (contiguous for the neighbour scans).
+    sorted: Vec<[f32; 3]>,
     cells: Vec<Voxel>,
     nbrs: Vec<[u32; MAX_NBRS]>,
     cell_of: Vec<u32>,
@@ -410,6 +412,9 @@ impl Detector {
             self.keys.push((key(cell(&self.pts[i as usize])), i));
         }
         self.keys.sort_unstable();
+        self.sorted.clear();
+        self.sorted
+            .extend(self.keys.iter().map(|e| self.pts[e.1 as usize]));
         // voxels: [start, end) ranges into `keys`, a cursor (first unlabelled), neighbours
         self.cells.clear();
         let mut i = 0;
@@ -457,14 +462,14 @@ impl Detector {
                 st.clusters += 1;
                 self.queue.clear();
                 self.queue.push(seed_entry as u32);
-                let mut lo = self.pts[self.keys[seed_entry].1 as usize];
+                let mut lo = self.sorted[seed_entry];
                 let mut hi = lo;
                 let mut count = 0u32;
                 let mut qi = 0;
                 while qi < self.queue.len() {
                     let e = self.queue[qi] as usize;
                     qi += 1;
-                    let p = self.pts[self.keys[e].1 as usize];
+                    let p = self.sorted[e];
                     count += 1;
                     for a in 0..3 {
                         lo[a] = lo[a].min(p[a]);
@@ -515,20 +520,21 @@ impl Detector {
                         if gx * gx + gy * gy > tol2 || gz > tz {
                             continue;
                         }
-                        let mut m = self.cells[nc].cursor as usize;
+                        let first = self.cells[nc].cursor as usize;
                         let end = self.cells[nc].end as usize;
-                        while m < end {
-                            let q = self.pts[self.keys[m].1 as usize];
+                        let mut cur = first;
+                        for m in first..end {
+                            let q = self.sorted[m];
                             let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
                             if d2 <= tol2 && (q[2] - p[2]).abs() <= tz {
                                 // label: swap to the cursor, advance it, enqueue
-                                let cur = self.cells[nc].cursor as usize;
                                 self.keys.swap(m, cur);
-                                self.cells[nc].cursor += 1;
+                                self.sorted.swap(m, cur);
                                 self.queue.push(cur as u32);
+                                cur += 1;
                             }
-                            m += 1;
                         }
+                        self.cells[nc].cursor = cur as u32;
                     }
                 }
                 let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
