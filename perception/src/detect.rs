@@ -100,7 +100,8 @@ pub struct Detector {
     /// The obstacle points in `keys` order (contiguous for the neighbour scans).
     sorted: Vec<[f32; 3]>,
     cells: Vec<Voxel>,
-    nbrs: Vec<[u32; MAX_NBRS]>,
+    /// Neighbour voxels of every visited voxel (`Voxel::nbrs` indexes into it).
+    nbr_list: Vec<u32>,
     cell_of: Vec<u32>,
     queue: Vec<u32>,
     rng: u64,
@@ -116,16 +117,14 @@ fn xorshift(s: &mut u64) -> u64 {
     x
 }
 
-/// Neighbour voxels looked at (3 × 3 × 3).
-const MAX_NBRS: usize = 27;
-
 #[derive(Debug, Clone, Copy, Default)]
 struct Voxel {
     key: u64,
     start: u32,
     end: u32,
     cursor: u32,
-    nbrs_done: bool,
+    /// `[start, end)` of this voxel's neighbours in `Detector::nbr_list`, once visited.
+    nbrs: Option<(u32, u32)>,
 }
 
 impl Detector {
@@ -393,7 +392,11 @@ impl Detector {
             let r = ((p[0] - tx).powi(2) + (p[1] - ty).powi(2)).sqrt();
             tol.max(ring_gap * r)
         };
-        let cell_z = tol.max(ring_gap * c.roi_radius_m);
+        // voxels as tall as the smallest vertical tolerance; a voxel looks as many voxels up and
+        // down as the largest vertical tolerance in it needs (far voxels: more). Tall voxels
+        // (one per column) made every point rescan the column's unlabelled points above and
+        // below it: 145 distance tests per point on the capture.
+        let cell_z = tol;
         let cell = |p: &[f32; 3]| -> (i64, i64, i64) {
             (
                 (p[0] / tol).floor() as i64,
@@ -429,12 +432,11 @@ impl Detector {
                 start: i as u32,
                 end: j as u32,
                 cursor: i as u32,
-                nbrs_done: false,
+                nbrs: None,
             });
             i = j;
         }
-        self.nbrs.clear();
-        self.nbrs.resize(self.cells.len(), [u32::MAX; MAX_NBRS]);
+        self.nbr_list.clear();
         // slot of each key entry's voxel
         self.cell_of.clear();
         self.cell_of.resize(self.keys.len(), 0);
@@ -477,31 +479,38 @@ impl Detector {
                     }
                     let tz = tol_z_of(&p);
                     let ci = self.cell_of[e] as usize;
-                    if !self.cells[ci].nbrs_done {
-                        let (cx, cy, cz) = unpack(self.cells[ci].key);
-                        // voxels are as tall as the largest vertical tolerance: ±1 suffices
-                        let kz = 1i64;
-                        let mut n = 0;
-                        for dx in -1..=1 {
-                            for dy in -1..=1 {
-                                for dz in -kz..=kz {
-                                    let k = key((cx + dx, cy + dy, cz + dz));
-                                    let at = self.cells.partition_point(|v| v.key < k);
-                                    if at < self.cells.len() && self.cells[at].key == k {
-                                        self.nbrs[ci][n] = at as u32;
-                                        n += 1;
+                    let (n0, n1) = match self.cells[ci].nbrs {
+                        Some(r) => r,
+                        None => {
+                            let (cx, cy, cz) = unpack(self.cells[ci].key);
+                            // farthest horizontal distance of this voxel from the sensor
+                            let far = |v: i64, t: f32| {
+                                let lo = v as f32 * tol - t;
+                                lo.abs().max((lo + tol).abs())
+                            };
+                            let r_far = (far(cx, tx).powi(2) + far(cy, ty).powi(2)).sqrt();
+                            let kz = (tol.max(ring_gap * r_far) / cell_z).ceil().max(1.0) as i64;
+                            let n0 = self.nbr_list.len() as u32;
+                            for dx in -1..=1 {
+                                for dy in -1..=1 {
+                                    // one column of voxels is one contiguous key range
+                                    let k_lo = key((cx + dx, cy + dy, cz - kz));
+                                    let k_hi = key((cx + dx, cy + dy, cz + kz));
+                                    let mut at = self.cells.partition_point(|v| v.key < k_lo);
+                                    while at < self.cells.len() && self.cells[at].key <= k_hi {
+                                        self.nbr_list.push(at as u32);
+                                        at += 1;
                                     }
                                 }
                             }
+                            let r = (n0, self.nbr_list.len() as u32);
+                            self.cells[ci].nbrs = Some(r);
+                            r
                         }
-                        self.cells[ci].nbrs_done = true;
-                    }
+                    };
                     let _ = id;
-                    for slot in 0..MAX_NBRS {
-                        let nc = self.nbrs[ci][slot];
-                        if nc == u32::MAX {
-                            break;
-                        }
+                    for slot in n0..n1 {
+                        let nc = self.nbr_list[slot as usize];
                         let nc = nc as usize;
                         if self.cells[nc].cursor >= self.cells[nc].end {
                             continue; // every point of that voxel is labelled
