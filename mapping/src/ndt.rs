@@ -226,7 +226,14 @@ impl Level {
             let mut l = [e.eigenvalues[0], e.eigenvalues[1], e.eigenvalues[2]];
             l.sort_by(f64::total_cmp);
             let planarity = ((l[1] - l[0]) / l[2]).clamp(0.0, 1.0);
-            let normal = register::smallest_axis(&cov) * planarity.sqrt();
+            // the smallest axis from the same decomposition (not a second one)
+            let smallest = e.eigenvalues.imin();
+            let axis = e.eigenvectors.column(smallest);
+            let normal = if axis.norm() > 0.0 {
+                axis.normalize()
+            } else {
+                Vector3::z()
+            } * planarity.sqrt();
             let id = dists.len() as u32;
             dists.push(Dist {
                 mean,
