@@ -140,7 +140,27 @@ fn u16le(b: &[u8], i: usize) -> u16 {
     }
 }
 
-/// Decodes one data packet, calling `out` for every return (no allocation).
+/// Sines and cosines the decoder needs, computed once (by the same expressions a per-point
+/// computation would use, so the points are bit for bit the same): the 16 lasers' elevation and
+/// every azimuth the packet format can carry (0.01° steps), as the ROS velodyne driver's
+/// rotation table. A sine/cosine pair per return was a third of the decode time.
+struct Trig {
+    cos_w: [f32; 16],
+    sin_w: [f32; 16],
+    /// `(sin, cos)` of `i` × 0.01°.
+    azimuth: Vec<(f32, f32)>,
+}
+
+static TRIG: std::sync::LazyLock<Trig> = std::sync::LazyLock::new(|| Trig {
+    cos_w: VERTICAL_DEG.map(|w| w.to_radians().cos()),
+    sin_w: VERTICAL_DEG.map(|w| w.to_radians().sin()),
+    azimuth: (0..36_000u32)
+        .map(|azc| (azc as f32 * 0.01).to_radians().sin_cos())
+        .collect(),
+});
+
+/// Decodes one data packet, calling `out` for every return (no allocation after the first
+/// packet's one-time tables).
 pub fn decode_packet(
     payload: &[u8],
     mut out: impl FnMut(Point),
@@ -188,13 +208,7 @@ pub fn decode_packet(
     }
     let step = if dual { 2 } else { 1 };
     let block_us = 2.0 * SEQUENCE_US;
-    let mut cos_w = [0f32; 16];
-    let mut sin_w = [0f32; 16];
-    for l in 0..16 {
-        let w = VERTICAL_DEG[l].to_radians();
-        cos_w[l] = w.cos();
-        sin_w[l] = w.sin();
-    }
+    let trig = &*TRIG;
     for b in 0..BLOCKS {
         // azimuth advance over one block: to the next block (pair), or the previous gap
         let (a0, a1) = if b + step < BLOCKS {
@@ -215,13 +229,13 @@ pub fn decode_packet(
                 let refl = payload[ch + 2];
                 let t_in_block = seq as f32 * SEQUENCE_US + laser as f32 * FIRING_US;
                 let azc = (f32::from(az[b]) + gap * t_in_block / block_us).round() as u32 % 36_000;
-                let (sin_a, cos_a) = (azc as f32 * 0.01).to_radians().sin_cos();
+                let (sin_a, cos_a) = trig.azimuth[azc as usize];
                 let r = f32::from(raw) * DISTANCE_UNIT_M;
-                let xy = r * cos_w[laser];
+                let xy = r * trig.cos_w[laser];
                 out(Point {
                     x_m: xy * cos_a,
                     y_m: -xy * sin_a,
-                    z_m: r * sin_w[laser],
+                    z_m: r * trig.sin_w[laser],
                     range_m: r,
                     intensity: refl,
                     ring: ring_of(laser as u8),
