@@ -97,6 +97,12 @@ pub struct Detector {
     pts: Vec<[f32; 3]>,
     obstacle: Vec<u32>,
     keys: Vec<(u64, u32)>,
+    /// Zone ground: each point's bin, the bins' starts in `by_bin`, and (height, point) grouped
+    /// by bin (a counting sort: ~500 bins, so no comparison sort of the whole cloud).
+    bin_of_pt: Vec<u32>,
+    bin_start: Vec<u32>,
+    bin_fill: Vec<u32>,
+    by_bin: Vec<(f32, u32)>,
     /// The obstacle points in `keys` order (contiguous for the neighbour scans).
     sorted: Vec<[f32; 3]>,
     cells: Vec<Voxel>,
@@ -292,48 +298,67 @@ impl Detector {
             }
             base
         };
-        self.keys.clear();
-        for (i, p) in self.pts.iter().enumerate() {
-            self.keys.push((
-                u64::from(bin_of(p)) << 32
-                    | (p[2].to_bits() ^ if p[2] < 0.0 { u32::MAX } else { 1 << 31 }) as u64,
-                i as u32,
-            ));
+        // counting sort of the points by bin
+        let nbins = ZONES.iter().map(|(_, r, s)| r * s).sum::<u32>() as usize + 1;
+        self.bin_of_pt.clear();
+        self.bin_of_pt
+            .extend(self.pts.iter().map(|p| bin_of(p).min(nbins as u32 - 1)));
+        self.bin_start.clear();
+        self.bin_start.resize(nbins + 1, 0);
+        for &b in &self.bin_of_pt {
+            self.bin_start[b as usize + 1] += 1;
         }
-        // sorted by bin, then by height (the bit trick orders f32 heights as integers)
-        self.keys.sort_unstable();
+        for b in 0..nbins {
+            self.bin_start[b + 1] += self.bin_start[b];
+        }
+        self.by_bin.clear();
+        self.by_bin.resize(self.pts.len(), (0.0, 0));
+        self.bin_fill.clear();
+        self.bin_fill.extend_from_slice(&self.bin_start[..nbins]);
+        for (i, &b) in self.bin_of_pt.iter().enumerate() {
+            let at = &mut self.bin_fill[b as usize];
+            self.by_bin[*at as usize] = (self.pts[i][2], i as u32);
+            *at += 1;
+        }
         let thr = c.ground_threshold_m;
         let cos_up = 45f32.to_radians().cos();
-        let mut i = 0;
-        while i < self.keys.len() {
-            let bin = self.keys[i].0 >> 32;
-            let mut j = i;
-            while j < self.keys.len() && self.keys[j].0 >> 32 == bin {
-                j += 1;
-            }
+        for bin in 0..nbins {
+            let (i, j) = (
+                self.bin_start[bin] as usize,
+                self.bin_start[bin + 1] as usize,
+            );
             let n = j - i;
+            if n == 0 {
+                continue;
+            }
+            let pts_of_bin = &mut self.by_bin[i..j];
             // seeds (as Patchwork++): points no higher than the mean of the lowest 20 % + 0.35 m
-            // (a 2 m bin on a 10° slope spans 0.35 m)
+            // (a 2 m bin on a 10° slope spans 0.35 m); the lowest 20 % by selection, not a sort
             let lpr_n = (n / 5).max(1).min(n);
-            let lpr: f32 = self.keys[i..i + lpr_n]
-                .iter()
-                .map(|e| self.pts[e.1 as usize][2])
-                .sum::<f32>()
-                / lpr_n as f32;
-            let seeds = self.keys[i..j]
-                .partition_point(|e| self.pts[e.1 as usize][2] <= lpr + 0.35)
-                .max(1);
+            if lpr_n < n {
+                pts_of_bin.select_nth_unstable_by(lpr_n - 1, |a, b| a.0.total_cmp(&b.0));
+            }
+            let lpr: f32 = pts_of_bin[..lpr_n].iter().map(|e| e.0).sum::<f32>() / lpr_n as f32;
+            // the seeds first (in-place partition)
+            let mut seeds = 0;
+            for k in 0..n {
+                if pts_of_bin[k].0 <= lpr + 0.35 {
+                    pts_of_bin.swap(k, seeds);
+                    seeds += 1;
+                }
+            }
+            let seeds = seeds.max(1);
             let mut plane = global;
             if seeds >= 6 {
                 let mut mean = [0.0f32; 3];
-                for e in &self.keys[i..i + seeds] {
+                for e in &self.by_bin[i..i + seeds] {
                     let p = self.pts[e.1 as usize];
                     for a in 0..3 {
                         mean[a] += p[a] / seeds as f32;
                     }
                 }
                 let mut cov = nalgebra::Matrix3::<f32>::zeros();
-                for e in &self.keys[i..i + seeds] {
+                for e in &self.by_bin[i..i + seeds] {
                     let p = self.pts[e.1 as usize];
                     let d = nalgebra::Vector3::new(p[0] - mean[0], p[1] - mean[1], p[2] - mean[2]);
                     cov += d * d.transpose();
@@ -363,7 +388,7 @@ impl Detector {
                     ];
                 }
             }
-            for e in &self.keys[i..j] {
+            for e in &self.by_bin[i..j] {
                 let p = self.pts[e.1 as usize];
                 let d = plane[0] * p[0] + plane[1] * p[1] + plane[2] * p[2] + plane[3];
                 if d > thr {
@@ -372,9 +397,7 @@ impl Detector {
                     st.ground_points += 1;
                 }
             }
-            i = j;
         }
-        self.obstacle.sort_unstable();
     }
 
     /// Stage 3: Euclidean clustering and boxes; returns the number of boxes written.
