@@ -11,7 +11,6 @@
 //! The result is judged by the same verdict as ICP and NDT on the full clouds.
 
 use crate::register::{self, Acceptance, Method, RegisterError, Registration};
-use kiddo::ImmutableKdTree;
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
 /// CPD parameters.
@@ -128,9 +127,7 @@ pub fn register_cpd(
             break;
         }
     }
-    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
-    let stride = src.len().div_ceil(2000).max(1);
-    let sample: Vec<[f64; 3]> = src.iter().step_by(stride).copied().collect();
+    let (tree, sample) = register::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
         format!(
             "σ² did not settle within {} EM iterations",

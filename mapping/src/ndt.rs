@@ -31,7 +31,6 @@
 //! several times more per lookup, and lookups are the inner loop here).
 
 use crate::register::{self, Acceptance, Method, RegisterError, Registration};
-use kiddo::ImmutableKdTree;
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
 use rustc_hash::FxHashMap;
 
@@ -503,7 +502,7 @@ pub fn register_ndt(
         }
         last_level = Some(level);
     }
-    // the verdict, on at most ~2000 source points (statistics, not the fit); the normals from
+    // the verdict, on at most `VERDICT_POINTS` source points; the normals from
     // the finest cubes weighted by their planarity (k-nearest normals of a noisy dense stereo
     // cloud point anywhere; a cube's distribution averages the noise)
     // (the finest level's cubes when they are 0.5 m or larger: no second build)
@@ -511,9 +510,7 @@ pub fn register_ndt(
         Some(l) if l.res >= 0.5 => l,
         _ => Level::build(&tgt, finest.max(0.5), cfg),
     };
-    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&tgt);
-    let stride = src.len().div_ceil(2000).max(1);
-    let sample: Vec<[f64; 3]> = src.iter().step_by(stride).copied().collect();
+    let (tree, sample) = register::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
         format!(
             "the Newton steps did not settle within {} iterations at {} m",

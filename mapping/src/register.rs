@@ -460,6 +460,23 @@ fn icp_core(
     )
 }
 
+/// At most this many source points are judged by [`assess`] (the verdict is statistics, not
+/// the fit).
+pub(crate) const VERDICT_POINTS: usize = 2000;
+
+/// What [`assess`] needs of the clouds for the methods without a k-d tree of their own: the
+/// target's tree and an evenly strided sample of at most [`VERDICT_POINTS`] source points.
+pub(crate) fn verdict_inputs(
+    src: &[[f64; 3]],
+    tgt: &[[f64; 3]],
+) -> (ImmutableKdTree<f64, 3>, Vec<[f64; 3]>) {
+    let stride = src.len().div_ceil(VERDICT_POINTS).max(1);
+    (
+        ImmutableKdTree::new_from_slice(tgt),
+        src.iter().step_by(stride).copied().collect(),
+    )
+}
+
 /// The verdict every method gets at its final pose `rot`, `tr`: fitness (share of the source
 /// with a target partner within `limit`), RMS partner distance, and the conditioning of the
 /// point-to-plane information matrix of the partners (rotations about the cloud's centre
