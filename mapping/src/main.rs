@@ -628,7 +628,7 @@ fn map5d(
         kin,
         machine.cylinders.as_array()[2],
         ground_level,
-        0.1,
+        mapping::map5d::CONTACT_LIFT_M,
         force_window,
     );
     let mut contacts = Vec::new();

@@ -542,6 +542,10 @@ pub fn build(
 /// 100 Hz).
 pub const CONTACT_WINDOW: usize = 10;
 
+/// A dig cycle ends when the tip is back this far above the ground level (the hysteresis that
+/// keeps the tip's noise at the surface from splitting one dig into several), m.
+pub const CONTACT_LIFT_M: f32 = 0.1;
+
 /// The 5D map as the mapping process keeps it between digs: the intensity grid fed by every
 /// LiDAR cloud, the contact of every excavation cycle from the machine states, and the
 /// classifier; [`LiveMap5d::map`] makes the map over the current ground at the end of a dig.
@@ -575,7 +579,7 @@ impl LiveMap5d {
                 kin,
                 machine.cylinders.as_array()[2],
                 ground_level_m,
-                0.1,
+                CONTACT_LIFT_M,
                 CONTACT_WINDOW,
             ),
             contacts: Vec::with_capacity(64),
@@ -805,7 +809,7 @@ mod tests {
         let foot = machine.geometry.boom_foot_height_m;
         let true_head_pa = 4e6_f32;
         let run = |window: usize| {
-            let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1, window);
+            let mut f = ContactFinder::new(kin, bucket, 0.0, CONTACT_LIFT_M, window);
             let mut rng = 0x2545_F491_4F6C_DD1Du64;
             let mut out = None;
             for i in 0..200 {
@@ -848,7 +852,7 @@ mod tests {
         let kin = Kinematics::new(&cfg).expect("kin");
         let foot = cfg.geometry.boom_foot_height_m;
         let bucket = cfg.cylinders.as_array()[2];
-        let mut f = ContactFinder::new(kin, bucket, 0.0, 0.1, 0);
+        let mut f = ContactFinder::new(kin, bucket, 0.0, CONTACT_LIFT_M, 0);
         // down to −0.2 m at 2.0 m and up again; pressure rises with depth
         let heights: Vec<f32> = (0..=40)
             .map(|i| 0.3 - 0.5 * (1.0 - ((i as f32 - 20.0) / 20.0).abs()))
