@@ -38,6 +38,7 @@ pub mod progress;
 pub mod register;
 #[cfg(feature = "onnx")]
 pub mod soil_image;
+pub mod table;
 pub mod volume;
 
 /// Counts of what the process received, per input.

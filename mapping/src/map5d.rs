@@ -155,6 +155,15 @@ pub const FEATURES: [Feature; 4] = [
 /// A cell's features (None: not measured there).
 pub type Features = [Option<f64>; 4];
 
+impl From<crate::table::FieldError> for TrainError {
+    fn from(e: crate::table::FieldError) -> Self {
+        Self::Row {
+            line: e.line,
+            what: e.what,
+        }
+    }
+}
+
 /// Why a classifier cannot be trained or read.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TrainError {
@@ -294,46 +303,26 @@ impl Classifier {
     /// Reads labelled rows: CSV with a `class` column and any of `intensity`, `head_force_n`,
     /// `net_force_n`, `depth_m` (empty field: not measured).
     pub fn read_labelled(text: &str) -> Result<Vec<(String, Features)>, TrainError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines
-            .next()
-            .ok_or_else(|| TrainError::Header(String::new()))?;
-        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-        let find = |n: &str| cols.iter().position(|c| *c == n);
+        let t =
+            crate::table::Table::parse(text).ok_or_else(|| TrainError::Header(String::new()))?;
         let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
-        let idx = names.map(find);
-        let Some(ic) = find("class") else {
-            return Err(TrainError::Header(header.to_string()));
+        let idx = names.map(|n| t.column(n));
+        let Some(ic) = t.column("class") else {
+            return Err(TrainError::Header(t.header.to_string()));
         };
         if idx.iter().all(Option::is_none) {
-            return Err(TrainError::Header(header.to_string()));
+            return Err(TrainError::Header(t.header.to_string()));
         }
         let mut rows = Vec::new();
-        for (i, l) in lines {
-            let f: Vec<&str> = l.split(',').map(str::trim).collect();
-            let class = f.get(ic).copied().unwrap_or("");
+        for r in t.rows() {
+            let class = r.field(ic);
             if class.is_empty() {
-                return Err(TrainError::Row {
-                    line: i + 1,
-                    what: "no class".into(),
-                });
+                return Err(r.error("no class").into());
             }
             let mut x = [None; 4];
-            for (k, slot) in x.iter_mut().enumerate() {
-                let Some(c) = idx[k] else { continue };
-                match f.get(c).copied().unwrap_or("") {
-                    "" => {}
-                    v => {
-                        *slot = Some(v.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(
-                            || TrainError::Row {
-                                line: i + 1,
-                                what: format!("{} `{v}` is not a finite number", names[k]),
-                            },
-                        )?)
-                    }
+            for ((slot, col), name) in x.iter_mut().zip(idx).zip(names) {
+                if let Some(c) = col {
+                    *slot = r.optional_number(c, name)?;
                 }
             }
             rows.push((class.to_string(), x));

@@ -421,6 +421,15 @@ pub enum MachineLogError {
     },
 }
 
+impl From<crate::table::FieldError> for MachineLogError {
+    fn from(e: crate::table::FieldError) -> Self {
+        Self::Row {
+            line: e.line,
+            what: e.what,
+        }
+    }
+}
+
 /// Reads a machine log (CSV, header row): `t_s`, `swing_rad` and the strokes converted
 /// (`boom_stroke_m,arm_stroke_m,bucket_stroke_m`, as safety-core's offline machine file) or raw
 /// (`boom_lvdt_v,arm_lvdt_v,bucket_lvdt_v`, converted with the machine's LVDT calibration);
@@ -430,15 +439,10 @@ pub fn read_machine_log(
     text: &str,
     machine: &ipc_schema::config::MachineConfig,
 ) -> Result<Vec<MachineState>, MachineLogError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| MachineLogError::Header(String::new()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let find = |n: &str| cols.iter().position(|c| *c == n);
+    let table =
+        crate::table::Table::parse(text).ok_or_else(|| MachineLogError::Header(String::new()))?;
+    let header = table.header;
+    let find = |n: &str| table.column(n);
     let (Some(it), Some(isw)) = (find("t_s"), find("swing_rad")) else {
         return Err(MachineLogError::Header(header.to_string()));
     };
@@ -454,27 +458,11 @@ pub fn read_machine_log(
     let head = links.map(|l| find(&format!("{l}_head_pa")));
     let rod = links.map(|l| find(&format!("{l}_rod_pa")));
     let mut out = Vec::new();
-    for (i, l) in lines {
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let num = |k: usize| -> Result<f64, MachineLogError> {
-            let name = cols.get(k).copied().unwrap_or("?");
-            f.get(k)
-                .and_then(|v| v.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| MachineLogError::Row {
-                    line: i + 1,
-                    what: format!(
-                        "{name} `{}` is not a finite number",
-                        f.get(k).unwrap_or(&"")
-                    ),
-                })
-        };
+    for row in table.rows() {
+        let num = |k: usize| -> Result<f64, MachineLogError> { Ok(row.number(k, table.name(k))?) };
         let t = num(it)?;
         if t < 0.0 {
-            return Err(MachineLogError::Row {
-                line: i + 1,
-                what: format!("t_s {t} is negative"),
-            });
+            return Err(row.error(format!("t_s {t} is negative")).into());
         }
         let mut stroke = [0.0f32; 3];
         for (j, s) in stroke.iter_mut().enumerate() {

@@ -213,41 +213,36 @@ pub enum LogError {
     },
 }
 
+impl From<crate::table::FieldError> for LogError {
+    fn from(e: crate::table::FieldError) -> Self {
+        Self::Row {
+            line: e.line,
+            what: e.what,
+        }
+    }
+}
+
 /// Reads a dig log (CSV with a header row).
 pub fn parse_log(text: &str) -> Result<Log, LogError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| LogError::Header(String::new()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let find = |n: &str| cols.iter().position(|c| *c == n);
-    let (gi, bi, accumulated) = match (find("ground_m3"), find("bucket_m3")) {
+    let t = crate::table::Table::parse(text).ok_or_else(|| LogError::Header(String::new()))?;
+    let (gi, bi, accumulated) = match (t.column("ground_m3"), t.column("bucket_m3")) {
         (Some(g), Some(b)) => (g, b, false),
-        _ => match (find("accumulated_ground_m3"), find("accumulated_bucket_m3")) {
+        _ => match (
+            t.column("accumulated_ground_m3"),
+            t.column("accumulated_bucket_m3"),
+        ) {
             (Some(g), Some(b)) => (g, b, true),
-            _ => return Err(LogError::Header(header.to_string())),
+            _ => return Err(LogError::Header(t.header.to_string())),
         },
     };
+    let (gn, bn) = if accumulated {
+        ("accumulated_ground_m3", "accumulated_bucket_m3")
+    } else {
+        ("ground_m3", "bucket_m3")
+    };
     let mut rows = Vec::new();
-    for (i, l) in lines {
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let num = |k: usize, name: &str| -> Result<f64, LogError> {
-            let v = f.get(k).ok_or_else(|| LogError::Row {
-                line: i + 1,
-                what: format!("no {name} column ({} fields)", f.len()),
-            })?;
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| LogError::Row {
-                    line: i + 1,
-                    what: format!("{name} `{v}` is not a finite number"),
-                })
-        };
-        rows.push((num(gi, cols[gi])?, num(bi, cols[bi])?));
+    for r in t.rows() {
+        rows.push((r.number(gi, gn)?, r.number(bi, bn)?));
     }
     Ok(if accumulated {
         Log::Accumulated(rows)
