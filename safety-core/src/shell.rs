@@ -369,36 +369,24 @@ pub mod realtime {
     /// thread; each says in the log whether it worked.
     pub fn lock_memory_and_raise_priority() -> RealtimeStatus {
         use rustix::mm::{mlockall, MlockAllFlags};
-        let memory_locked = match mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE) {
-            Ok(()) => {
-                log::info!("memory locked (mlockall)");
-                true
-            }
-            Err(e) => {
-                log::warn!("mlockall not permitted ({e}); running with pageable memory (give CAP_IPC_LOCK or raise RLIMIT_MEMLOCK)");
-                false
-            }
-        };
+        let memory_locked = mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE)
+            .inspect(|()| log::info!("memory locked (mlockall)"))
+            .inspect_err(|e| log::warn!("mlockall not permitted ({e}); running with pageable memory (give CAP_IPC_LOCK or raise RLIMIT_MEMLOCK)"))
+            .is_ok();
         let prio = thread_priority::ThreadPriority::Crossplatform(
             thread_priority::ThreadPriorityValue::try_from(FIFO_PRIORITY).unwrap_or_default(),
         );
         let policy = thread_priority::ThreadSchedulePolicy::Realtime(
             thread_priority::RealtimeThreadSchedulePolicy::Fifo,
         );
-        let fifo = match thread_priority::set_thread_priority_and_policy(
+        let fifo = thread_priority::set_thread_priority_and_policy(
             thread_priority::thread_native_id(),
             prio,
             policy,
-        ) {
-            Ok(()) => {
-                log::info!("scheduling: SCHED_FIFO");
-                true
-            }
-            Err(e) => {
-                log::warn!("SCHED_FIFO not permitted ({e:?}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)");
-                false
-            }
-        };
+        )
+        .inspect(|()| log::info!("scheduling: SCHED_FIFO"))
+        .inspect_err(|e| log::warn!("SCHED_FIFO not permitted ({e:?}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)"))
+        .is_ok();
         RealtimeStatus {
             memory_locked,
             fifo,
