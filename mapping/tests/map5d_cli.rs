@@ -1,6 +1,8 @@
 //! `mapping map5d`: a sand strip and a soil strip, one dig in the soil, a labelled training
 //! file; the map says which cell is which and where the force index was taken.
 
+mod common;
+
 use ipc_schema::config::MachineConfig;
 use safety_core::kinematics::Kinematics;
 use std::fmt::Write as _;
@@ -121,24 +123,15 @@ fn map5d_cli_classifies_cells_and_names_bad_training_files() {
     }
     assert!(sand >= 200 && soil_dug > 10, "{sand} {soil_dug}");
     // a missing image model is reported and the map is made without it
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_mapping"))
-        .args(["map5d", "--ground"])
-        .arg(&g)
-        .arg("--lidar")
-        .arg(&l)
-        .arg("--machine")
-        .arg(&m)
-        .arg("--train")
-        .arg(&t)
-        .arg("--out")
-        .arg(dir.join("map2.ply"))
-        .arg("--image-model")
-        .arg(dir.join("missing.onnx"))
-        .arg("--image")
-        .arg(dir.join("missing.bin"))
-        .args(["--image-classes", "sand,soil,gravel"])
-        .output()
-        .expect("run");
+    let out2 = dir.join("map2.ply");
+    let files = common::Map5dFiles {
+        ground: &g,
+        lidar: &l,
+        machine: &m,
+        train: &t,
+        out: &out2,
+    };
+    let o = common::map5d_with_image(&files, &dir.join("missing.onnx"), &dir.join("missing.bin"));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     let why = j["image_error"].as_str().expect("image_error");

@@ -4,6 +4,8 @@
 //! `$PYTHON` (scripts/test.sh installs them in target/pyenv).
 #![cfg(feature = "onnx")]
 
+mod common;
+
 use mapping::soil_image::SoilImageClassifier;
 use std::path::PathBuf;
 
@@ -94,24 +96,15 @@ fn map5d_fuses_the_image_class_from_the_model() {
     let per = 3 * 224 * 224 * 4;
     let img = dir.join("image.bin");
     std::fs::write(&img, &raw[3 * per..4 * per]).expect("w");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_mapping"))
-        .args(["map5d", "--ground"])
-        .arg(&g)
-        .arg("--lidar")
-        .arg(&l)
-        .arg("--machine")
-        .arg(&m)
-        .arg("--train")
-        .arg(&t)
-        .arg("--out")
-        .arg(dir.join("map.csv"))
-        .arg("--image-model")
-        .arg(dir.join("soil_tiny.onnx"))
-        .arg("--image")
-        .arg(&img)
-        .args(["--image-classes", "sand,soil,gravel"])
-        .output()
-        .expect("run");
+    let out = dir.join("map.csv");
+    let files = common::Map5dFiles {
+        ground: &g,
+        lidar: &l,
+        machine: &m,
+        train: &t,
+        out: &out,
+    };
+    let o = common::map5d_with_image(&files, &dir.join("soil_tiny.onnx"), &img);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     let want = std::fs::read_to_string(dir.join("ort_probs.txt")).expect("reference");
