@@ -95,6 +95,13 @@ pub struct Association<const T: usize, const D: usize> {
     /// Joint events enumerated in the last run.
     pub events: u32,
     ratio: [[f64; D]; T],
+    /// Per track, the detections it gates (ascending), and how many.
+    gated_dets: [[u8; D]; T],
+    gated_n: [u8; T],
+    /// Per detection, how many tracks gate it.
+    det_gates: [u16; D],
+    /// Per detection, `Σ_t β_td`.
+    det_beta: [f32; D],
     gate_cache: (f32, f32),
     parent: [u16; 128],
     acc: [[f64; D]; T],
@@ -110,6 +117,10 @@ impl<const T: usize, const D: usize> Default for Association<T, D> {
             fallback_clusters: 0,
             events: 0,
             ratio: [[0.0; D]; T],
+            gated_dets: [[0; D]; T],
+            gated_n: [0; T],
+            det_gates: [0; D],
+            det_beta: [0.0; D],
             gate_cache: (f32::NAN, 0.0),
             parent: [0; 128],
             acc: [[0.0; D]; T],
@@ -166,6 +177,9 @@ impl<const T: usize, const D: usize> Association<T, D> {
         // Only the used corner is cleared: every reader is bounded by the same `nt`, `nd`.
         // (row slices: the compiler turns each into a fill)
         self.beta0.iter_mut().take(nt).for_each(|b| *b = 1.0);
+        self.gated_n.iter_mut().take(nt).for_each(|n| *n = 0);
+        self.det_gates.iter_mut().take(nd).for_each(|n| *n = 0);
+        self.det_beta.iter_mut().take(nd).for_each(|b| *b = 0.0);
         for ((g, r), b) in self
             .gated
             .iter_mut()
@@ -194,6 +208,17 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 if d2.is_finite() && d2 <= gate {
                     let n = libm::exp(-0.5 * f64::from(d2)) / (norm * libm::sqrt(det_s));
                     self.set_td(t, d, true, pd * n / (lambda * miss));
+                    if let (Some(list), Some(len)) =
+                        (self.gated_dets.get_mut(t), self.gated_n.get_mut(t))
+                    {
+                        if let Some(slot) = list.get_mut(usize::from(*len)) {
+                            *slot = d as u8;
+                            *len = len.saturating_add(1);
+                        }
+                    }
+                    if let Some(g) = self.det_gates.get_mut(d) {
+                        *g = g.saturating_add(1);
+                    }
                     if let Some(row) = self.innovation.get_mut(t) {
                         if let Some(v) = row.get_mut(d) {
                             *v = nu;
@@ -260,15 +285,11 @@ impl<const T: usize, const D: usize> Association<T, D> {
             if c.nd == 0 {
                 continue;
             }
+            // every track that gates a detection is in the detection's cluster
             let mut bound = 1.0f64;
             for &d in c.dets.iter().take(c.nd) {
-                let g = c
-                    .tracks
-                    .iter()
-                    .take(c.nt)
-                    .filter(|&&t| self.is_gated(usize::from(t), usize::from(d)))
-                    .count();
-                bound *= 1.0 + g as f64;
+                let g = self.det_gates.get(usize::from(d)).copied().unwrap_or(0);
+                bound *= 1.0 + f64::from(g);
             }
             let exact = bound <= f64::from(cfg.max_events)
                 && c.nt <= 64
@@ -278,6 +299,33 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 self.cheap(&c);
             }
         }
+        for t in 0..nt {
+            let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
+            let (Some(list), Some(row)) = (
+                self.gated_dets.get(t).and_then(|l| l.get(..n)),
+                self.beta.get(t),
+            ) else {
+                continue;
+            };
+            for &d in list {
+                let d = usize::from(d);
+                if let (Some(sum), Some(&b)) = (self.det_beta.get_mut(d), row.get(d)) {
+                    *sum += b;
+                }
+            }
+        }
+    }
+
+    /// The detections track `t` gates, ascending (valid after [`Self::associate`]).
+    pub fn gated_of(&self, t: usize) -> Option<&[u8]> {
+        let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
+        self.gated_dets.get(t).and_then(|l| l.get(..n))
+    }
+
+    /// `Σ_t β_td` of detection `d`: how much of it the tracks explain (0 for a detection no
+    /// track gates).
+    pub fn detection_beta(&self, d: usize) -> f32 {
+        self.det_beta.get(d).copied().unwrap_or(0.0)
     }
 
     fn set_td(&mut self, t: usize, d: usize, g: bool, r: f64) {
@@ -435,34 +483,42 @@ impl<const T: usize, const D: usize> Association<T, D> {
         true
     }
 
-    /// Cheap JPDA for one cluster.
+    /// Cheap JPDA for one cluster, over its gated pairs only (every other ratio is 0 and every
+    /// other β was cleared).
     fn cheap(&mut self, c: &Cluster<T, D>) {
+        // column sums R_d and row sums R_t of the ratios
         let mut col = [0.0f64; D];
-        for &d in c.dets.iter().take(c.nd) {
-            let d = usize::from(d);
-            let s: f64 = c
-                .tracks
-                .iter()
-                .take(c.nt)
-                .map(|&t| self.ratio_of(usize::from(t), d))
-                .sum();
-            if let Some(v) = col.get_mut(d) {
-                *v = s;
+        for &t in c.tracks.iter().take(c.nt) {
+            let t = usize::from(t);
+            let (Some(list), Some(ratios)) = (self.gated_of(t), self.ratio.get(t)) else {
+                continue;
+            };
+            for &d in list {
+                let d = usize::from(d);
+                if let (Some(cs), Some(&r)) = (col.get_mut(d), ratios.get(d)) {
+                    *cs += r;
+                }
             }
         }
         for &t in c.tracks.iter().take(c.nt) {
             let t = usize::from(t);
-            let row: f64 = c
-                .dets
+            let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
+            let (Some(list), Some(ratios), Some(betas)) = (
+                self.gated_dets.get(t).and_then(|l| l.get(..n)),
+                self.ratio.get(t),
+                self.beta.get_mut(t),
+            ) else {
+                continue;
+            };
+            let row: f64 = list
                 .iter()
-                .take(c.nd)
-                .map(|&d| self.ratio_of(t, usize::from(d)))
+                .map(|&d| ratios.get(usize::from(d)).copied().unwrap_or(0.0))
                 .sum();
             let mut b = [0.0f64; D];
             let mut sum = 0.0f64;
-            for &d in c.dets.iter().take(c.nd) {
+            for &d in list {
                 let d = usize::from(d);
-                let r = self.ratio_of(t, d);
+                let r = ratios.get(d).copied().unwrap_or(0.0);
                 if r > 0.0 {
                     let cd = col.get(d).copied().unwrap_or(0.0);
                     let v = r / (row + cd - r + 1.0);
@@ -475,10 +531,10 @@ impl<const T: usize, const D: usize> Association<T, D> {
             // Σβ ≤ 1 by construction up to rounding; renormalise so that β0 + Σβ = 1 exactly.
             let scale = if sum > 1.0 { 1.0 / sum } else { 1.0 };
             let mut total = 0.0f32;
-            for &d in c.dets.iter().take(c.nd) {
+            for &d in list {
                 let d = usize::from(d);
                 let v = (b.get(d).copied().unwrap_or(0.0) * scale) as f32;
-                if let Some(slot) = self.beta.get_mut(t).and_then(|r| r.get_mut(d)) {
+                if let Some(slot) = betas.get_mut(d) {
                     *slot = v;
                 }
                 total += v;

@@ -149,7 +149,12 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
             let mut nu_bar = Meas::zeros();
             let mut spread = ekf::MeasCov::zeros();
             let mut best: Option<(f32, usize)> = None;
-            for (d, (&b, nu)) in beta.iter().zip(nus.iter()).enumerate().take(meas.len()) {
+            // only the gated detections can have β > 0 (ascending, as the full row)
+            for &d in self.assoc.gated_of(t).unwrap_or(&[]) {
+                let d = usize::from(d);
+                let (Some(&b), Some(nu)) = (beta.get(d), nus.get(d)) else {
+                    continue;
+                };
                 if b > 0.0 {
                     nu_bar += nu * b;
                     spread += nu * nu.transpose() * b;
@@ -182,17 +187,7 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
 
         // unassigned and weak detections start tentative tracks
         for (d, det) in dets.iter().enumerate().take(meas.len()) {
-            let total: f32 = (0..preds.len())
-                .map(|t| {
-                    self.assoc
-                        .beta
-                        .get(t)
-                        .and_then(|r| r.get(d))
-                        .copied()
-                        .unwrap_or(0.0)
-                })
-                .sum();
-            if total >= cfg.weak_beta {
+            if self.assoc.detection_beta(d) >= cfg.weak_beta {
                 continue;
             }
             let z = Meas::new(det.x_m, det.y_m, det.z_m);
