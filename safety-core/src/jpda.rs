@@ -136,6 +136,17 @@ struct Cluster<const T: usize, const D: usize> {
     nd: usize,
 }
 
+/// Track `t`'s gated detections out of the per-track lists and their lengths (a free function
+/// so that callers can borrow other fields of [`Association`] mutably beside it).
+fn gated_list<'a, const T: usize, const D: usize>(
+    lists: &'a [[u8; D]; T],
+    lens: &[u8; T],
+    t: usize,
+) -> Option<&'a [u8]> {
+    let n = usize::from(lens.get(t).copied().unwrap_or(0));
+    lists.get(t).and_then(|l| l.get(..n))
+}
+
 fn find(parent: &mut [u16; 128], mut i: usize) -> usize {
     // Path halving; at most 128 steps (the forest has 128 nodes).
     for _ in 0..128 {
@@ -300,9 +311,8 @@ impl<const T: usize, const D: usize> Association<T, D> {
             }
         }
         for t in 0..nt {
-            let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
             let (Some(list), Some(row)) = (
-                self.gated_dets.get(t).and_then(|l| l.get(..n)),
+                gated_list(&self.gated_dets, &self.gated_n, t),
                 self.beta.get(t),
             ) else {
                 continue;
@@ -318,8 +328,7 @@ impl<const T: usize, const D: usize> Association<T, D> {
 
     /// The detections track `t` gates, ascending (valid after [`Self::associate`]).
     pub fn gated_of(&self, t: usize) -> Option<&[u8]> {
-        let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
-        self.gated_dets.get(t).and_then(|l| l.get(..n))
+        gated_list(&self.gated_dets, &self.gated_n, t)
     }
 
     /// `Σ_t β_td` of detection `d`: how much of it the tracks explain (0 for a detection no
@@ -502,9 +511,8 @@ impl<const T: usize, const D: usize> Association<T, D> {
         }
         for &t in c.tracks.iter().take(c.nt) {
             let t = usize::from(t);
-            let n = usize::from(self.gated_n.get(t).copied().unwrap_or(0));
             let (Some(list), Some(ratios), Some(betas)) = (
-                self.gated_dets.get(t).and_then(|l| l.get(..n)),
+                gated_list(&self.gated_dets, &self.gated_n, t),
                 self.ratio.get(t),
                 self.beta.get_mut(t),
             ) else {
