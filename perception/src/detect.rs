@@ -112,6 +112,84 @@ pub struct Detector {
     queue: Vec<u32>,
     rng: u64,
     mask: Option<crate::mask::MachineMask>,
+    /// MSAC's scoring subset.
+    subset: Lanes,
+}
+
+/// Points by coordinate in blocks of [`LANES`] (the last block padded with copies of the first
+/// point, counted apart), so that the MSAC score runs in SIMD lanes.
+#[derive(Debug, Default)]
+struct Lanes {
+    x: Vec<[f32; LANES]>,
+    y: Vec<[f32; LANES]>,
+    z: Vec<[f32; LANES]>,
+    /// Padding entries in the last block.
+    pad: usize,
+}
+
+/// Lanes of the MSAC score (eight: two SSE registers, one AVX register).
+const LANES: usize = 8;
+
+impl Lanes {
+    fn load<'a>(&mut self, pts: impl Iterator<Item = &'a [f32; 3]>) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.pad = 0;
+        let mut first = None;
+        let mut k = LANES;
+        for p in pts {
+            if k == LANES {
+                let f = *first.get_or_insert(*p);
+                self.x.push([f[0]; LANES]);
+                self.y.push([f[1]; LANES]);
+                self.z.push([f[2]; LANES]);
+                k = 0;
+            }
+            if let (Some(x), Some(y), Some(z)) =
+                (self.x.last_mut(), self.y.last_mut(), self.z.last_mut())
+            {
+                x[k] = p[0];
+                y[k] = p[1];
+                z[k] = p[2];
+            }
+            k += 1;
+        }
+        if !self.x.is_empty() {
+            self.pad = LANES - k;
+        }
+    }
+}
+
+/// MSAC cost Σ min(e², t²) of the plane `pl` (`n·p + d`, unit `n`) over `pts`; stops as soon
+/// as the sum reaches `bound` (terms are never negative, so such a plane cannot beat the
+/// best so far) and returns the partial sum, which is then ≥ `bound`.
+fn msac_cost(pts: &Lanes, pl: [f32; 4], t2: f32, bound: f32) -> f32 {
+    /// Blocks between two checks against the bound.
+    const CHECK_EVERY: usize = 16;
+    let mut acc = [0.0f32; LANES];
+    // the last block (with the padding) is never checked: its padding would count
+    let last = pts.x.len().saturating_sub(1);
+    let blocks = pts.x.iter().zip(pts.y.iter()).zip(pts.z.iter());
+    for (b, ((x, y), z)) in blocks.enumerate() {
+        for l in 0..LANES {
+            let e = pl[0] * x[l] + pl[1] * y[l] + pl[2] * z[l] + pl[3];
+            let e2 = e * e;
+            acc[l] += if e2 < t2 { e2 } else { t2 };
+        }
+        if (b + 1) % CHECK_EVERY == 0 && b < last && acc.iter().sum::<f32>() >= bound {
+            return acc.iter().sum();
+        }
+    }
+    // the padding repeats the first point: take its term out again
+    let first = match (pts.x.first(), pts.y.first(), pts.z.first()) {
+        (Some(x), Some(y), Some(z)) => {
+            let e = pl[0] * x[0] + pl[1] * y[0] + pl[2] * z[0] + pl[3];
+            (e * e).min(t2)
+        }
+        _ => 0.0,
+    };
+    (acc.iter().sum::<f32>() - pts.pad as f32 * first).max(0.0)
 }
 
 fn xorshift(s: &mut u64) -> u64 {
@@ -206,8 +284,9 @@ impl Detector {
         let mut best = (f32::INFINITY, [0.0f32, 0.0, 1.0, 0.0]);
         let cos_tilt = c.ground_max_tilt_rad.cos();
         if n >= 3 {
-            // score on a bounded, evenly spaced subset for speed
+            // score on a bounded, evenly spaced subset for speed, laid out by coordinate
             let stride = (n / 2_000).max(1);
+            self.subset.load(self.pts.iter().step_by(stride));
             for _ in 0..c.ground_iterations {
                 let i = (xorshift(&mut self.rng) % n as u64) as usize;
                 let j = (xorshift(&mut self.rng) % n as u64) as usize;
@@ -232,11 +311,7 @@ impl Detector {
                     continue; // a wall, not the ground
                 }
                 let d = -(nrm[0] * a[0] + nrm[1] * a[1] + nrm[2] * a[2]);
-                let mut cost = 0.0f32;
-                for p in self.pts.iter().step_by(stride) {
-                    let e = nrm[0] * p[0] + nrm[1] * p[1] + nrm[2] * p[2] + d;
-                    cost += (e * e).min(t2);
-                }
+                let cost = msac_cost(&self.subset, [nrm[0], nrm[1], nrm[2], d], t2, best.0);
                 if cost < best.0 {
                     best = (cost, [nrm[0], nrm[1], nrm[2], d]);
                 }
@@ -595,5 +670,57 @@ impl Detector {
         }
         st.boxes = nboxes as u32;
         nboxes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(n: usize) -> Vec<[f32; 3]> {
+        let mut s = 7u64;
+        (0..n)
+            .map(|_| {
+                let mut u = || (xorshift(&mut s) % 10_000) as f32 / 10_000.0;
+                [20.0 * u() - 10.0, 20.0 * u() - 10.0, 0.5 * u() - 0.25]
+            })
+            .collect()
+    }
+
+    fn direct(pts: &[[f32; 3]], pl: [f32; 4], t2: f32) -> f32 {
+        pts.iter()
+            .map(|p| {
+                let e = pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] + pl[3];
+                (e * e).min(t2)
+            })
+            .sum()
+    }
+
+    /// The lane-wise score equals the plain sum, whatever the padding of the last block; a
+    /// score stopped at the bound is still at least the bound.
+    #[test]
+    fn msac_cost_equals_the_plain_sum_and_stops_only_above_the_bound() {
+        let t2 = 0.15f32 * 0.15;
+        let pl = [0.0, 0.0, 1.0, 0.05];
+        for n in [1, 7, 8, 9, 127, 128, 129, 2_000, 2_003] {
+            let pts = cloud(n);
+            let mut lanes = Lanes::default();
+            lanes.load(pts.iter());
+            let want = direct(&pts, pl, t2);
+            let got = msac_cost(&lanes, pl, t2, f32::INFINITY);
+            assert!(
+                (got - want).abs() <= 1e-4 * want.max(1.0),
+                "{n}: {got} vs {want}"
+            );
+            // a bound below the true cost: the result is still not below the bound
+            let bound = 0.5 * want;
+            assert!(msac_cost(&lanes, pl, t2, bound) >= bound, "{n}");
+            // a bound above it: the full cost
+            let full = msac_cost(&lanes, pl, t2, 2.0 * want + 1.0);
+            assert!((full - want).abs() <= 1e-4 * want.max(1.0), "{n}");
+        }
+        let mut empty = Lanes::default();
+        empty.load([].iter());
+        assert_eq!(msac_cost(&empty, pl, t2, 1.0), 0.0);
     }
 }
