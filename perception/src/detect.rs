@@ -127,6 +127,68 @@ struct Lanes {
     pad: usize,
 }
 
+/// (outer radius, rings, sectors) per zone of the zone ground, after Patchwork++'s concentric
+/// zone model.
+const ZONES: [(f32, u32, u32); 4] = [
+    (4.0, 2, 16),
+    (12.0, 4, 32),
+    (22.0, 4, 54),
+    (f32::INFINITY, 4, 32),
+];
+
+/// Per zone, the unit vectors of its sector boundaries (at 2πk/n from +x, counter-clockwise).
+static ZONE_SECTOR_DIRS: std::sync::LazyLock<[Vec<[f32; 2]>; 4]> = std::sync::LazyLock::new(|| {
+    ZONES.map(|(_, _, n)| {
+        (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / f64::from(n);
+                [a.cos() as f32, a.sin() as f32]
+            })
+            .collect()
+    })
+});
+
+/// The sector `⌊θ·n/τ⌋` of the direction (dx, dy), θ = atan2(dy, dx) in [0, τ), among the
+/// `n` sectors whose boundaries are `dirs`: a first guess from a cheap arctangent (within
+/// 0.004 rad, far inside the narrowest sector of 0.116 rad), then corrected by the sign of the
+/// cross product with the boundaries on either side. The bin is that of the exact angle
+/// without a libm `atan2f` per point (which took a third of the zone ground's time).
+fn sector_of(dx: f32, dy: f32, dirs: &[[f32; 2]]) -> u32 {
+    use core::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+    let n = dirs.len();
+    if n == 0 {
+        return 0;
+    }
+    let (ax, ay) = (dx.abs(), dy.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi.is_nan() || hi <= 0.0 {
+        return 0; // no direction: the first sector, as atan2(0, 0) = 0
+    }
+    let t = lo / hi;
+    // atan(t) on [0, 1], error below 0.004 rad
+    let mut a = t * (FRAC_PI_4 + 0.273 * (1.0 - t));
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if dx < 0.0 {
+        a = PI - a;
+    }
+    if dy < 0.0 {
+        a = TAU - a;
+    }
+    let guess = ((a * (n as f32 / TAU)) as usize).min(n - 1);
+    // the direction is counter-clockwise of (or on) boundary k
+    let past = |k: usize| dirs.get(k % n).is_none_or(|b| b[0] * dy - b[1] * dx >= 0.0);
+    let k = if !past(guess) {
+        (guess + n - 1) % n
+    } else if past(guess + 1) {
+        (guess + 1) % n
+    } else {
+        guess
+    };
+    k as u32
+}
+
 /// Lanes of the MSAC score (eight: two SSE registers, one AVX register).
 const LANES: usize = 8;
 
@@ -342,20 +404,13 @@ impl Detector {
     fn zone_ground(&mut self, global: [f32; 4], st: &mut DetectStats) {
         let c = self.cfg;
         let [tx, ty, _] = c.mount.position_m;
-        // (outer radius, rings, sectors) per zone, after Patchwork++'s concentric zone model
-        const ZONES: [(f32, u32, u32); 4] = [
-            (4.0, 2, 16),
-            (12.0, 4, 32),
-            (22.0, 4, 54),
-            (f32::INFINITY, 4, 32),
-        ];
+        let dirs = &*ZONE_SECTOR_DIRS;
         let bin_of = |p: &[f32; 3]| -> u32 {
             let (dx, dy) = (p[0] - tx, p[1] - ty);
             let r = (dx * dx + dy * dy).sqrt();
-            let a = dy.atan2(dx).rem_euclid(core::f32::consts::TAU);
             let mut base = 0u32;
             let mut inner = c.min_range_m;
-            for (outer, rings, sectors) in ZONES {
+            for ((outer, rings, sectors), zone_dirs) in ZONES.into_iter().zip(dirs.iter()) {
                 if r < outer || outer.is_infinite() {
                     let outer = if outer.is_infinite() {
                         c.roi_radius_m.max(inner + 1.0)
@@ -364,8 +419,7 @@ impl Detector {
                     };
                     let ring = (((r - inner) / (outer - inner)) * rings as f32)
                         .clamp(0.0, rings as f32 - 1.0) as u32;
-                    let sector = ((a / core::f32::consts::TAU) * sectors as f32)
-                        .min(sectors as f32 - 1.0) as u32;
+                    let sector = sector_of(dx, dy, zone_dirs).min(sectors - 1);
                     return base + ring * sectors + sector;
                 }
                 base += rings * sectors;
@@ -694,6 +748,46 @@ mod tests {
                 (e * e).min(t2)
             })
             .sum()
+    }
+
+    /// The sector from the boundaries' cross products is that of `atan2` wherever the
+    /// direction is not within rounding of a boundary.
+    #[test]
+    fn sector_of_matches_atan2_binning() {
+        use core::f32::consts::TAU;
+        let mut s = 11u64;
+        for (zi, dirs) in ZONE_SECTOR_DIRS.iter().enumerate() {
+            let n = dirs.len() as u32;
+            assert_eq!(n, ZONES[zi].2);
+            let mut checked = 0;
+            for i in 0..20_000u32 {
+                // every boundary exactly, then random directions and lengths
+                let (dx, dy) = if i < n {
+                    let a = f64::from(i) * std::f64::consts::TAU / f64::from(n) + 1e-4;
+                    (a.cos() as f32 * 7.0, a.sin() as f32 * 7.0)
+                } else {
+                    let u = (xorshift(&mut s) % 1_000_000) as f32 / 1_000_000.0;
+                    let r = 0.5 + (xorshift(&mut s) % 30_000) as f32 / 1_000.0;
+                    ((u * TAU).cos() * r, (u * TAU).sin() * r)
+                };
+                let a = dy.atan2(dx).rem_euclid(TAU);
+                let f = a / TAU * n as f32;
+                if (f - f.round()).abs() < 1e-4 {
+                    continue; // on a boundary within rounding: either side is right
+                }
+                let want = (f as u32).min(n - 1);
+                assert_eq!(sector_of(dx, dy, dirs), want, "zone {zi} ({dx}, {dy})");
+                checked += 1;
+            }
+            assert!(checked > 19_000, "{checked}");
+        }
+        // the axes and the origin
+        let d = &ZONE_SECTOR_DIRS[0];
+        assert_eq!(sector_of(1.0, 0.0, d), 0);
+        assert_eq!(sector_of(0.0, 1.0, d), 4);
+        assert_eq!(sector_of(-1.0, 0.0, d), 8);
+        assert_eq!(sector_of(0.0, -1.0, d), 12);
+        assert_eq!(sector_of(0.0, 0.0, d), 0);
     }
 
     /// The lane-wise score equals the plain sum, whatever the padding of the last block; a
