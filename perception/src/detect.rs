@@ -105,11 +105,13 @@ pub struct Detector {
     by_bin: Vec<(f32, u32)>,
     /// The obstacle points in `keys` order (contiguous for the neighbour scans).
     sorted: Vec<[f32; 3]>,
+    /// Vertical clustering tolerance of each point of `sorted`.
+    tol_z: Vec<f32>,
     cells: Vec<Voxel>,
-    /// Neighbour voxels of every visited voxel (`Voxel::nbrs` indexes into it).
-    nbr_list: Vec<u32>,
-    cell_of: Vec<u32>,
-    queue: Vec<u32>,
+    /// Union-find parent of each voxel.
+    parent: Vec<u32>,
+    /// Per component root: points, box.
+    comp: Vec<(u32, [f32; 3], [f32; 3])>,
     rng: u64,
     mask: Option<crate::mask::MachineMask>,
     /// MSAC's scoring subset.
@@ -268,9 +270,11 @@ struct Voxel {
     key: u64,
     start: u32,
     end: u32,
-    cursor: u32,
-    /// `[start, end)` of this voxel's neighbours in `Detector::nbr_list`, once visited.
-    nbrs: Option<(u32, u32)>,
+    /// Box of its points.
+    lo: [f32; 3],
+    hi: [f32; 3],
+    /// Largest vertical tolerance of its points, m.
+    tol_z: f32,
 }
 
 impl Detector {
@@ -531,72 +535,29 @@ impl Detector {
 
     /// Stage 3: Euclidean clustering and boxes; returns the number of boxes written.
     ///
-    /// Points are sorted by voxel (tol × tol × tol_z,max); each voxel keeps a cursor that
-    /// separates its labelled points from the unlabelled ones, so that a point is examined by
-    /// a neighbour search only while it is still unlabelled, and each voxel's 27 neighbours are
-    /// looked up once. Exact Euclidean clustering, near-linear on dense scans.
+    /// Two points are neighbours when they are within the tolerance horizontally and within
+    /// the larger of their two vertical tolerances; a cluster is a connected set of
+    /// neighbours (exact Euclidean clustering, independent of the order of the points).
+    ///
+    /// Points are sorted into voxels small enough that any two points of one voxel are
+    /// neighbours (horizontal side tol/√2, height tol): a voxel is one node. Two nearby voxels
+    /// are joined (union-find) at the first neighbouring pair of points found between them, so
+    /// a point pair is tested only until its voxels are known to be connected — not once per
+    /// point of a dense voxel, as a point-by-point flood fill does.
     pub fn cluster(&mut self, out: &mut [Detection], st: &mut DetectStats) -> usize {
         let c = self.cfg;
         let [tx, ty, _] = c.mount.position_m;
         let tol = c.cluster_tolerance_m.max(0.01);
         let ring_gap = 2f32.to_radians().tan() * 1.2;
-        let tol_z_of = |p: &[f32; 3]| -> f32 {
-            let r = ((p[0] - tx).powi(2) + (p[1] - ty).powi(2)).sqrt();
-            tol.max(ring_gap * r)
-        };
-        // voxels as tall as the smallest vertical tolerance; a voxel looks as many voxels up and
-        // down as the largest vertical tolerance in it needs (far voxels: more). Tall voxels
-        // (one per column) made every point rescan the column's unlabelled points above and
-        // below it: 145 distance tests per point on the capture.
-        let cell_z = tol;
-        let cell = |p: &[f32; 3]| -> (i64, i64, i64) {
-            (
-                (p[0] / tol).floor() as i64,
-                (p[1] / tol).floor() as i64,
-                (p[2] / cell_z).floor() as i64,
-            )
-        };
+        let range_of = |x: f32, y: f32| ((x - tx).powi(2) + (y - ty).powi(2)).sqrt();
+        // a hair under tol/√2 and tol: rounding can never put two non-neighbours in one voxel
+        let side = tol * core::f32::consts::FRAC_1_SQRT_2 * 0.999;
+        let cell_z = tol * 0.999;
         let key = |(a, b, cc): (i64, i64, i64)| -> u64 {
             (((a + (1 << 20)) as u64) << 42)
                 | (((b + (1 << 20)) as u64) << 21)
                 | ((cc + (1 << 20)) as u64)
         };
-        // points sorted by voxel key
-        self.keys.clear();
-        for &i in &self.obstacle {
-            self.keys.push((key(cell(&self.pts[i as usize])), i));
-        }
-        self.keys.sort_unstable();
-        self.sorted.clear();
-        self.sorted
-            .extend(self.keys.iter().map(|e| self.pts[e.1 as usize]));
-        // voxels: [start, end) ranges into `keys`, a cursor (first unlabelled), neighbours
-        self.cells.clear();
-        let mut i = 0;
-        while i < self.keys.len() {
-            let k = self.keys[i].0;
-            let mut j = i;
-            while j < self.keys.len() && self.keys[j].0 == k {
-                j += 1;
-            }
-            self.cells.push(Voxel {
-                key: k,
-                start: i as u32,
-                end: j as u32,
-                cursor: i as u32,
-                nbrs: None,
-            });
-            i = j;
-        }
-        self.nbr_list.clear();
-        // slot of each key entry's voxel
-        self.cell_of.clear();
-        self.cell_of.resize(self.keys.len(), 0);
-        for (ci, v) in self.cells.iter().enumerate() {
-            for e in v.start..v.end {
-                self.cell_of[e as usize] = ci as u32;
-            }
-        }
         let unpack = |k: u64| -> (i64, i64, i64) {
             (
                 ((k >> 42) & 0x1F_FFFF) as i64 - (1 << 20),
@@ -604,122 +565,162 @@ impl Detector {
                 (k & 0x1F_FFFF) as i64 - (1 << 20),
             )
         };
-        let mut nboxes = 0usize;
+        // points sorted by voxel key, each with its vertical tolerance
+        self.keys.clear();
+        for &i in &self.obstacle {
+            let p = self.pts[i as usize];
+            let k = key((
+                (p[0] / side).floor() as i64,
+                (p[1] / side).floor() as i64,
+                (p[2] / cell_z).floor() as i64,
+            ));
+            self.keys.push((k, i));
+        }
+        self.keys.sort_unstable();
+        self.sorted.clear();
+        self.sorted
+            .extend(self.keys.iter().map(|e| self.pts[e.1 as usize]));
+        self.tol_z.clear();
+        self.tol_z.extend(
+            self.sorted
+                .iter()
+                .map(|p| tol.max(ring_gap * range_of(p[0], p[1]))),
+        );
+        // voxels: [start, end) into `sorted`, the box of their points, their largest tol_z
+        self.cells.clear();
+        let mut i = 0;
+        while i < self.keys.len() {
+            let k = self.keys[i].0;
+            let mut v = Voxel {
+                key: k,
+                start: i as u32,
+                end: i as u32,
+                lo: self.sorted[i],
+                hi: self.sorted[i],
+                tol_z: 0.0,
+            };
+            while i < self.keys.len() && self.keys[i].0 == k {
+                let p = self.sorted[i];
+                for ((lo, hi), x) in v.lo.iter_mut().zip(v.hi.iter_mut()).zip(p) {
+                    *lo = lo.min(x);
+                    *hi = hi.max(x);
+                }
+                v.tol_z = v.tol_z.max(self.tol_z[i]);
+                i += 1;
+            }
+            v.end = i as u32;
+            self.cells.push(v);
+        }
+        // union-find over voxels; a root is its component's first voxel in key order
+        self.parent.clear();
+        self.parent.extend(0..self.cells.len() as u32);
+        fn find(parent: &mut [u32], mut v: u32) -> u32 {
+            while parent[v as usize] != v {
+                let up = parent[parent[v as usize] as usize];
+                parent[v as usize] = up; // path halving
+                v = up;
+            }
+            v
+        }
         let tol2 = tol * tol;
-        for seed_cell in 0..self.cells.len() {
-            while self.cells[seed_cell].cursor < self.cells[seed_cell].end {
-                // take the first unlabelled point of this voxel as a new cluster's seed
-                let v = self.cells[seed_cell];
-                let seed_entry = v.cursor as usize;
-                self.cells[seed_cell].cursor += 1;
-                let id = st.clusters;
-                st.clusters += 1;
-                self.queue.clear();
-                self.queue.push(seed_entry as u32);
-                let mut lo = self.sorted[seed_entry];
-                let mut hi = lo;
-                let mut count = 0u32;
-                let mut qi = 0;
-                while qi < self.queue.len() {
-                    let e = self.queue[qi] as usize;
-                    qi += 1;
-                    let p = self.sorted[e];
-                    count += 1;
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(p[a]);
-                        hi[a] = hi[a].max(p[a]);
+        // horizontal reach in voxels (neighbours can be two columns away), and the range a
+        // voxel two columns out can add to the vertical tolerance
+        let reach = (tol / side).ceil() as i64;
+        let ring_slack = ring_gap * (reach + 1) as f32 * side * core::f32::consts::SQRT_2;
+        for a in 0..self.cells.len() {
+            let va = self.cells[a];
+            let (cx, cy, cz) = unpack(va.key);
+            // only voxels after this one in key order: each pair is looked at once, so the
+            // vertical reach covers the larger tolerance of both
+            let kz = ((va.tol_z + ring_slack) / cell_z).ceil() as i64;
+            for dx in 0..=reach {
+                let k_lo = key((cx + dx, cy - reach, cz - kz)).max(va.key + 1);
+                let k_hi = key((cx + dx, cy + reach, cz + kz));
+                let mut b = self.cells.partition_point(|v| v.key < k_lo);
+                while b < self.cells.len() && self.cells[b].key <= k_hi {
+                    let (bi, vb) = (b, self.cells[b]);
+                    b += 1;
+                    let (_, _, bz) = unpack(vb.key);
+                    if (bz - cz).abs() > kz {
+                        continue;
                     }
-                    let tz = tol_z_of(&p);
-                    let ci = self.cell_of[e] as usize;
-                    let (n0, n1) = match self.cells[ci].nbrs {
-                        Some(r) => r,
-                        None => {
-                            let (cx, cy, cz) = unpack(self.cells[ci].key);
-                            // farthest horizontal distance of this voxel from the sensor
-                            let far = |v: i64, t: f32| {
-                                let lo = v as f32 * tol - t;
-                                lo.abs().max((lo + tol).abs())
-                            };
-                            let r_far = (far(cx, tx).powi(2) + far(cy, ty).powi(2)).sqrt();
-                            let kz = (tol.max(ring_gap * r_far) / cell_z).ceil().max(1.0) as i64;
-                            let n0 = self.nbr_list.len() as u32;
-                            for dx in -1..=1 {
-                                for dy in -1..=1 {
-                                    // one column of voxels is one contiguous key range
-                                    let k_lo = key((cx + dx, cy + dy, cz - kz));
-                                    let k_hi = key((cx + dx, cy + dy, cz + kz));
-                                    let mut at = self.cells.partition_point(|v| v.key < k_lo);
-                                    while at < self.cells.len() && self.cells[at].key <= k_hi {
-                                        self.nbr_list.push(at as u32);
-                                        at += 1;
-                                    }
-                                }
-                            }
-                            let r = (n0, self.nbr_list.len() as u32);
-                            self.cells[ci].nbrs = Some(r);
-                            r
-                        }
-                    };
-                    let _ = id;
-                    for slot in n0..n1 {
-                        let nc = self.nbr_list[slot as usize];
-                        let nc = nc as usize;
-                        if self.cells[nc].cursor >= self.cells[nc].end {
-                            continue; // every point of that voxel is labelled
-                        }
-                        // skip a voxel whose box is farther than the tolerance from `p`
-                        let (vx, vy, vz) = unpack(self.cells[nc].key);
-                        let gap = |v: i64, size: f32, x: f32| -> f32 {
-                            let lo = v as f32 * size;
-                            (lo - x).max(x - (lo + size)).max(0.0)
-                        };
-                        let (gx, gy, gz) = (
-                            gap(vx, tol, p[0]),
-                            gap(vy, tol, p[1]),
-                            gap(vz, cell_z, p[2]),
-                        );
-                        if gx * gx + gy * gy > tol2 || gz > tz {
-                            continue;
-                        }
-                        let first = self.cells[nc].cursor as usize;
-                        let end = self.cells[nc].end as usize;
-                        let mut cur = first;
-                        for m in first..end {
-                            let q = self.sorted[m];
+                    // the boxes of the points: too far apart for any pair
+                    let gap = |i: usize| (va.lo[i] - vb.hi[i]).max(vb.lo[i] - va.hi[i]).max(0.0);
+                    let (gx, gy, gz) = (gap(0), gap(1), gap(2));
+                    if gx * gx + gy * gy > tol2 || gz > va.tol_z.max(vb.tol_z) {
+                        continue;
+                    }
+                    let (ra, rb) = (
+                        find(&mut self.parent, a as u32),
+                        find(&mut self.parent, bi as u32),
+                    );
+                    if ra == rb {
+                        continue;
+                    }
+                    let mut joined = false;
+                    'pairs: for pa in va.start as usize..va.end as usize {
+                        let p = self.sorted[pa];
+                        let tza = self.tol_z[pa];
+                        for pb in vb.start as usize..vb.end as usize {
+                            let q = self.sorted[pb];
                             let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-                            if d2 <= tol2 && (q[2] - p[2]).abs() <= tz {
-                                // label: swap to the cursor, advance it, enqueue
-                                self.keys.swap(m, cur);
-                                self.sorted.swap(m, cur);
-                                self.queue.push(cur as u32);
-                                cur += 1;
+                            if d2 <= tol2 && (q[2] - p[2]).abs() <= tza.max(self.tol_z[pb]) {
+                                joined = true;
+                                break 'pairs;
                             }
                         }
-                        self.cells[nc].cursor = cur as u32;
+                    }
+                    if joined {
+                        let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                        self.parent[hi as usize] = lo;
                     }
                 }
-                let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
-                let ok = count >= c.min_points
-                    && (0..3).all(|a| size[a] >= c.min_size_m[a] && size[a] <= c.max_size_m[a]);
-                if !ok {
-                    continue;
+            }
+        }
+        // components: point count and box, gathered at the root
+        self.comp.clear();
+        self.comp.resize(self.cells.len(), (0, [0.0; 3], [0.0; 3]));
+        for v in 0..self.cells.len() {
+            let r = find(&mut self.parent, v as u32) as usize;
+            let cell = self.cells[v];
+            let e = &mut self.comp[r];
+            if e.0 == 0 {
+                (e.1, e.2) = (cell.lo, cell.hi);
+            }
+            e.0 += cell.end - cell.start;
+            for a in 0..3 {
+                e.1[a] = e.1[a].min(cell.lo[a]);
+                e.2[a] = e.2[a].max(cell.hi[a]);
+            }
+        }
+        let mut nboxes = 0usize;
+        for r in 0..self.cells.len() {
+            if self.parent[r] as usize != r {
+                continue;
+            }
+            let (count, lo, hi) = self.comp[r];
+            st.clusters += 1;
+            let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+            let ok = count >= c.min_points
+                && (0..3).all(|a| size[a] >= c.min_size_m[a] && size[a] <= c.max_size_m[a]);
+            if !ok {
+                continue;
+            }
+            match out.get_mut(nboxes) {
+                Some(slot) => {
+                    *slot = Detection {
+                        x_m: 0.5 * (lo[0] + hi[0]),
+                        y_m: 0.5 * (lo[1] + hi[1]),
+                        z_m: 0.5 * (lo[2] + hi[2]),
+                        l_m: size[0],
+                        w_m: size[1],
+                        h_m: size[2],
+                        point_count: count,
+                        yaw_rad: 0.0,
+                    };
+                    nboxes += 1;
                 }
-                match out.get_mut(nboxes) {
-                    Some(slot) => {
-                        *slot = Detection {
-                            x_m: 0.5 * (lo[0] + hi[0]),
-                            y_m: 0.5 * (lo[1] + hi[1]),
-                            z_m: 0.5 * (lo[2] + hi[2]),
-                            l_m: size[0],
-                            w_m: size[1],
-                            h_m: size[2],
-                            point_count: count,
-                            yaw_rad: 0.0,
-                        };
-                        nboxes += 1;
-                    }
-                    None => st.dropped_boxes += 1,
-                }
+                None => st.dropped_boxes += 1,
             }
         }
         st.boxes = nboxes as u32;
@@ -788,6 +789,130 @@ mod tests {
         assert_eq!(sector_of(-1.0, 0.0, d), 8);
         assert_eq!(sector_of(0.0, -1.0, d), 12);
         assert_eq!(sector_of(0.0, 0.0, d), 0);
+    }
+
+    /// The clusters of the definition: every pair of points tested, neighbours joined
+    /// (union-find), components' boxes; sorted for comparison.
+    fn brute_force_boxes(det: &Detector, pts: &[[f32; 3]]) -> Vec<[i64; 7]> {
+        let c = det.cfg;
+        let [tx, ty, _] = c.mount.position_m;
+        let tol = c.cluster_tolerance_m;
+        let tz = |p: &[f32; 3]| {
+            let r = ((p[0] - tx).powi(2) + (p[1] - ty).powi(2)).sqrt();
+            tol.max(2f32.to_radians().tan() * 1.2 * r)
+        };
+        let mut parent: Vec<usize> = (0..pts.len()).collect();
+        fn root(p: &mut [usize], mut v: usize) -> usize {
+            while p[v] != v {
+                v = p[v];
+            }
+            v
+        }
+        for i in 0..pts.len() {
+            for j in i + 1..pts.len() {
+                let (p, q) = (pts[i], pts[j]);
+                let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2);
+                if d2 <= tol * tol && (p[2] - q[2]).abs() <= tz(&p).max(tz(&q)) {
+                    let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+        let mut comps: std::collections::BTreeMap<usize, (u32, [f32; 3], [f32; 3])> =
+            Default::default();
+        for (i, p) in pts.iter().enumerate() {
+            let r = root(&mut parent, i);
+            let e = comps.entry(r).or_insert((0, *p, *p));
+            e.0 += 1;
+            for ((lo, hi), x) in e.1.iter_mut().zip(e.2.iter_mut()).zip(p) {
+                *lo = lo.min(*x);
+                *hi = hi.max(*x);
+            }
+        }
+        let mut v: Vec<[i64; 7]> = comps
+            .values()
+            .filter(|(n, lo, hi)| {
+                *n >= c.min_points
+                    && (0..3).all(|a| {
+                        let s = hi[a] - lo[a];
+                        s >= c.min_size_m[a] && s <= c.max_size_m[a]
+                    })
+            })
+            .map(|(n, lo, hi)| {
+                let mm = |v: f32| (v * 1000.0).round() as i64;
+                [
+                    mm(lo[0]),
+                    mm(lo[1]),
+                    mm(lo[2]),
+                    mm(hi[0]),
+                    mm(hi[1]),
+                    mm(hi[2]),
+                    i64::from(*n),
+                ]
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// The voxel union-find clustering finds exactly the clusters of the definition, on
+    /// random scenes of blobs, thin poles and far sparse points (where the vertical tolerance
+    /// grows with range).
+    #[test]
+    fn clustering_equals_the_pairwise_definition() {
+        let mut s = 99u64;
+        let mut u = move || (xorshift(&mut s) % 1_000_000) as f32 / 1_000_000.0;
+        for scene in 0..12 {
+            let mut pts = Vec::new();
+            for _ in 0..(5 + scene) {
+                let (cx, cy) = (60.0 * u() - 30.0, 60.0 * u() - 30.0);
+                let (sx, sy, sz) = (2.0 * u(), 2.0 * u(), 2.5 * u());
+                let n = 5 + (u() * 120.0) as usize;
+                for _ in 0..n {
+                    pts.push([cx + sx * u(), cy + sy * u(), sz * u() - 0.5]);
+                }
+            }
+            // sparse points: some connect, most not
+            for _ in 0..300 {
+                pts.push([60.0 * u() - 30.0, 60.0 * u() - 30.0, 3.0 * u()]);
+            }
+            let mut det = Detector::new(DetectConfig {
+                min_points: 1,
+                min_size_m: [0.0; 3],
+                ..DetectConfig::default()
+            });
+            det.pts = pts.clone();
+            det.obstacle = (0..pts.len() as u32).collect();
+            let mut out = vec![Detection::default(); 4096];
+            let mut st = DetectStats::default();
+            let n = det.cluster(&mut out, &mut st);
+            let mut got: Vec<[i64; 7]> = out[..n]
+                .iter()
+                .map(|d| {
+                    let mm = |v: f32| (v * 1000.0).round() as i64;
+                    [
+                        mm(d.x_m - 0.5 * d.l_m),
+                        mm(d.y_m - 0.5 * d.w_m),
+                        mm(d.z_m - 0.5 * d.h_m),
+                        mm(d.x_m + 0.5 * d.l_m),
+                        mm(d.y_m + 0.5 * d.w_m),
+                        mm(d.z_m + 0.5 * d.h_m),
+                        i64::from(d.point_count),
+                    ]
+                })
+                .collect();
+            got.sort_unstable();
+            let want = brute_force_boxes(&det, &pts);
+            assert!(want.len() > 20, "scene {scene}: {}", want.len());
+            assert_eq!(got.len(), want.len(), "scene {scene}");
+            for (g, w) in got.iter().zip(&want) {
+                // centre ± half size round trips to within a millimetre
+                assert!(
+                    g[6] == w[6] && g.iter().zip(w).take(6).all(|(a, b)| (a - b).abs() <= 1),
+                    "scene {scene}: {g:?} vs {w:?}"
+                );
+            }
+        }
     }
 
     /// The lane-wise score equals the plain sum, whatever the padding of the last block; a
