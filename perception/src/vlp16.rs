@@ -228,7 +228,7 @@ pub fn decode_packet(
                 }
                 let refl = payload[ch + 2];
                 let t_in_block = seq as f32 * SEQUENCE_US + laser as f32 * FIRING_US;
-                let azc = (f32::from(az[b]) + gap * t_in_block / block_us).round() as u32 % 36_000;
+                let azc = round_u32(f32::from(az[b]) + gap * t_in_block / block_us) % 36_000;
                 let (sin_a, cos_a) = trig.azimuth[azc as usize];
                 let r = f32::from(raw) * DISTANCE_UNIT_M;
                 let xy = r * trig.cos_w[laser];
@@ -241,7 +241,7 @@ pub fn decode_packet(
                     ring: ring_of(laser as u8),
                     laser: laser as u8,
                     azimuth_cdeg: azc as u16,
-                    time_offset_ns: ((t_block + t_in_block) * 1000.0).round() as u32,
+                    time_offset_ns: round_u32((t_block + t_in_block) * 1000.0),
                 });
             }
         }
@@ -249,9 +249,49 @@ pub fn decode_packet(
     Ok(info)
 }
 
+/// `x.round() as u32` without the libm `roundf` call (baseline x86-64 has no rounding
+/// instruction; two per point here): truncation, then up when the fraction, which is exact,
+/// is at least a half. The same value for every x, negative and NaN included (0).
+fn round_u32(x: f32) -> u32 {
+    let t = x as u32;
+    if x - t as f32 >= 0.5 {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn round_u32_is_round() {
+        for x in [
+            0.0f32,
+            -0.0,
+            0.5,
+            0.499_999_97,
+            1.5,
+            2.5,
+            -0.4,
+            -0.6,
+            -3.0,
+            35_999.5,
+            8_388_607.5,
+            16_777_216.0,
+            5e9,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            assert_eq!(round_u32(x), x.round() as u32, "{x}");
+        }
+        for i in 0..200_000u32 {
+            let x = i as f32 * 0.183 + 0.001 * (i % 7) as f32;
+            assert_eq!(round_u32(x), x.round() as u32, "{x}");
+        }
+    }
 
     /// A synthetic packet: every block at azimuth `az0 + 20·b`, laser 0 of sequence 0 at 10 m.
     fn packet(az0: u16, mode: u8, product: u8) -> Vec<u8> {
