@@ -180,15 +180,32 @@ fn sector_of(dx: f32, dy: f32, dirs: &[[f32; 2]]) -> u32 {
     }
     let guess = ((a * (n as f32 / TAU)) as usize).min(n - 1);
     // the direction is counter-clockwise of (or on) boundary k
-    let past = |k: usize| dirs.get(k % n).is_none_or(|b| b[0] * dy - b[1] * dx >= 0.0);
+    // (k ≤ n here: boundary n is boundary 0; no integer division in this per-point path)
+    let wrap = |k: usize| if k >= n { k - n } else { k };
+    let past = |k: usize| {
+        dirs.get(wrap(k))
+            .is_none_or(|b| b[0] * dy - b[1] * dx >= 0.0)
+    };
     let k = if !past(guess) {
-        (guess + n - 1) % n
+        wrap(guess + n - 1)
     } else if past(guess + 1) {
-        (guess + 1) % n
+        wrap(guess + 1)
     } else {
         guess
     };
     k as u32
+}
+
+/// `⌊v⌋` by truncation and a correction: `f32::floor` is a libm call on baseline x86-64 (no
+/// SSE4.1 `roundss`), three per point in the clustering's voxel keys. The same value for every
+/// finite `v` within the i64 range (beyond 2²³ an f32 is already an integer).
+fn floor_i64(v: f32) -> i64 {
+    let t = v as i64;
+    if (t as f32) > v {
+        t - 1
+    } else {
+        t
+    }
 }
 
 /// Lanes of the MSAC score (eight: two SSE registers, one AVX register).
@@ -570,9 +587,9 @@ impl Detector {
         for &i in &self.obstacle {
             let p = self.pts[i as usize];
             let k = key((
-                (p[0] / side).floor() as i64,
-                (p[1] / side).floor() as i64,
-                (p[2] / cell_z).floor() as i64,
+                floor_i64(p[0] / side),
+                floor_i64(p[1] / side),
+                floor_i64(p[2] / cell_z),
             ));
             self.keys.push((k, i));
         }
@@ -912,6 +929,34 @@ mod tests {
                     "scene {scene}: {g:?} vs {w:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn floor_i64_is_floor() {
+        for v in [
+            0.0f32,
+            -0.0,
+            0.4,
+            -0.4,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            -0.999_999,
+            1e-30,
+            -1e-30,
+            8_388_607.5,
+            -8_388_607.5,
+            3e9,
+            -3e9,
+        ] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
+        let mut s = 3u64;
+        for _ in 0..100_000 {
+            let v = ((xorshift(&mut s) % 2_000_000) as f32 - 1_000_000.0) / 997.0;
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
         }
     }
 
