@@ -593,7 +593,8 @@ impl Detector {
             ));
             self.keys.push((k, i));
         }
-        self.keys.sort_unstable();
+        // by key only: the order within a voxel changes nothing (components are exact)
+        self.keys.sort_unstable_by_key(|e| e.0);
         self.sorted.clear();
         self.sorted
             .extend(self.keys.iter().map(|e| self.pts[e.1 as usize]));
