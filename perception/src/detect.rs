@@ -152,8 +152,9 @@ static ZONE_SECTOR_DIRS: std::sync::LazyLock<[Vec<[f32; 2]>; 4]> = std::sync::La
 
 /// The sector `⌊θ·n/τ⌋` of the direction (dx, dy), θ = atan2(dy, dx) in [0, τ), among the
 /// `n` sectors whose boundaries are `dirs`: a first guess from a cheap arctangent (within
-/// 0.004 rad, far inside the narrowest sector of 0.116 rad), then corrected by the sign of the
-/// cross product with the boundaries on either side. The bin is that of the exact angle
+/// 0.004 rad, far inside the narrowest sector of 0.116 rad), taken as it is when it lies
+/// farther than that from both boundaries, else corrected by the sign of the cross product
+/// with the boundaries on either side. The bin is that of the exact angle
 /// without a libm `atan2f` per point (which took a third of the zone ground's time).
 fn sector_of(dx: f32, dy: f32, dirs: &[[f32; 2]]) -> u32 {
     use core::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
@@ -178,7 +179,20 @@ fn sector_of(dx: f32, dy: f32, dirs: &[[f32; 2]]) -> u32 {
     if dy < 0.0 {
         a = TAU - a;
     }
-    let guess = ((a * (n as f32 / TAU)) as usize).min(n - 1);
+    // i32, not usize: f32 <-> u64 conversions are instruction sequences on x86-64, i32 ones
+    // single instructions (n is at most a few hundred)
+    let n_i = n.min(1 << 16) as i32;
+    let per_rad = n_i as f32 / TAU;
+    let f = a * per_rad;
+    let guess_i = (f as i32).clamp(0, n_i - 1);
+    // farther from both boundaries than the guess can be off (0.0038 rad; 0.005 with the
+    // rounding): the guess is the sector, no table lookups (most points)
+    let margin = 0.005 * per_rad;
+    let frac = f - guess_i as f32;
+    if frac > margin && frac < 1.0 - margin {
+        return guess_i as u32;
+    }
+    let guess = guess_i as usize;
     // the direction is counter-clockwise of (or on) boundary k
     // (k ≤ n here: boundary n is boundary 0; no integer division in this per-point path)
     let wrap = |k: usize| if k >= n { k - n } else { k };
