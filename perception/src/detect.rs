@@ -118,15 +118,15 @@ pub struct Detector {
     subset: Lanes,
 }
 
-/// Points by coordinate in blocks of [`LANES`] (the last block padded with copies of the first
-/// point, counted apart), so that the MSAC score runs in SIMD lanes.
+/// Points by coordinate in blocks of [`LANES`], the last < [`LANES`] points apart, so that
+/// the MSAC score runs in SIMD lanes.
 #[derive(Debug, Default)]
 struct Lanes {
     x: Vec<[f32; LANES]>,
     y: Vec<[f32; LANES]>,
     z: Vec<[f32; LANES]>,
-    /// Padding entries in the last block.
-    pad: usize,
+    /// The points after the last full block.
+    rest: Vec<[f32; 3]>,
 }
 
 /// (outer radius, rings, sectors) per zone of the zone ground, after Patchwork++'s concentric
@@ -230,28 +230,19 @@ impl Lanes {
         self.x.clear();
         self.y.clear();
         self.z.clear();
-        self.pad = 0;
-        let mut first = None;
-        let mut k = LANES;
+        self.rest.clear();
         for p in pts {
-            if k == LANES {
-                let f = *first.get_or_insert(*p);
-                self.x.push([f[0]; LANES]);
-                self.y.push([f[1]; LANES]);
-                self.z.push([f[2]; LANES]);
-                k = 0;
+            self.rest.push(*p);
+            if self.rest.len() == LANES {
+                let (mut x, mut y, mut z) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+                for (l, q) in self.rest.iter().enumerate() {
+                    (x[l], y[l], z[l]) = (q[0], q[1], q[2]);
+                }
+                self.x.push(x);
+                self.y.push(y);
+                self.z.push(z);
+                self.rest.clear();
             }
-            if let (Some(x), Some(y), Some(z)) =
-                (self.x.last_mut(), self.y.last_mut(), self.z.last_mut())
-            {
-                x[k] = p[0];
-                y[k] = p[1];
-                z[k] = p[2];
-            }
-            k += 1;
-        }
-        if !self.x.is_empty() {
-            self.pad = LANES - k;
         }
     }
 }
@@ -262,29 +253,26 @@ impl Lanes {
 fn msac_cost(pts: &Lanes, pl: [f32; 4], t2: f32, bound: f32) -> f32 {
     /// Blocks between two checks against the bound.
     const CHECK_EVERY: usize = 16;
+    let term = |x: f32, y: f32, z: f32| {
+        let e = pl[0] * x + pl[1] * y + pl[2] * z + pl[3];
+        let e2 = e * e;
+        if e2 < t2 {
+            e2
+        } else {
+            t2
+        }
+    };
     let mut acc = [0.0f32; LANES];
-    // the last block (with the padding) is never checked: its padding would count
-    let last = pts.x.len().saturating_sub(1);
     let blocks = pts.x.iter().zip(pts.y.iter()).zip(pts.z.iter());
     for (b, ((x, y), z)) in blocks.enumerate() {
         for l in 0..LANES {
-            let e = pl[0] * x[l] + pl[1] * y[l] + pl[2] * z[l] + pl[3];
-            let e2 = e * e;
-            acc[l] += if e2 < t2 { e2 } else { t2 };
+            acc[l] += term(x[l], y[l], z[l]);
         }
-        if (b + 1) % CHECK_EVERY == 0 && b < last && acc.iter().sum::<f32>() >= bound {
+        if (b + 1) % CHECK_EVERY == 0 && acc.iter().sum::<f32>() >= bound {
             return acc.iter().sum();
         }
     }
-    // the padding repeats the first point: take its term out again
-    let first = match (pts.x.first(), pts.y.first(), pts.z.first()) {
-        (Some(x), Some(y), Some(z)) => {
-            let e = pl[0] * x[0] + pl[1] * y[0] + pl[2] * z[0] + pl[3];
-            (e * e).min(t2)
-        }
-        _ => 0.0,
-    };
-    (acc.iter().sum::<f32>() - pts.pad as f32 * first).max(0.0)
+    acc.iter().sum::<f32>() + pts.rest.iter().map(|p| term(p[0], p[1], p[2])).sum::<f32>()
 }
 
 fn xorshift(s: &mut u64) -> u64 {
@@ -975,8 +963,8 @@ mod tests {
         }
     }
 
-    /// The lane-wise score equals the plain sum, whatever the padding of the last block; a
-    /// score stopped at the bound is still at least the bound.
+    /// The lane-wise score equals the plain sum, whatever is left after the last full block;
+    /// a score stopped at the bound is still at least the bound.
     #[test]
     fn msac_cost_equals_the_plain_sum_and_stops_only_above_the_bound() {
         let t2 = 0.15f32 * 0.15;
