@@ -89,21 +89,23 @@ fn fmax(a: f32, b: f32) -> f32 {
 /// joint (8 combinations) and the worst reach kept; angles stay within the joint limits.
 /// Eq. (4-13), (4-14): displacements `J·Δθ_i` from the analytic Jacobian at `q`.
 ///
-/// A point's displacement `Σ_j J_rj·Δθ_j` is a sum of one term per joint, so its largest and
-/// smallest value over the 8 sign combinations take each joint's larger (smaller) term: two
-/// sums per point and step instead of eight, the same result (a unit test enumerates the
-/// combinations).
+/// A point's displacement `d = Σ_j J_rj·Δθ_j` is a sum of one term per joint, and joint `j`'s
+/// two choices are `m_j ± h_j` (their mean and half-difference), so over the 8 sign
+/// combinations `d` spans `Σ_j J_rj·m_j ± Σ_j |J_rj|·h_j` and the largest reach `|x + d|` is
+/// `|x + Σ_j J_rj·m_j| + Σ_j |J_rj|·h_j`: one expression per point and step instead of eight,
+/// the same result (a unit test enumerates the combinations).
 pub fn working_areas(
     kin: &Kinematics,
     q: &JointAngles,
     rates: [f32; 3],
     cfg: &IndexConfig,
 ) -> WorkingAreas {
-    let pts = kin.points(q);
+    let (pts, jac) = kin.points_and_jacobian(q);
     let reach_now = pts.map(|p| p[0]);
     let actual = reach_now.iter().fold(0.0f32, |m, r| fmax(m, r.abs()));
-    // rows of the Jacobian as arrays (column-major storage: `cols[j][r]`)
-    let cols = kin.jacobian(q).data.0;
+    // columns of the Jacobian (column-major storage: `cols[j][r]`) and their magnitudes
+    let cols = jac.data.0;
+    let abs_cols = cols.map(|c| c.map(f32::abs));
     let lim = kin.limits_rad();
     let qa = q.as_array();
     let steps = cfg.horizon_steps.max(1);
@@ -112,26 +114,36 @@ pub fn working_areas(
     let mut predicted = actual;
     for i in 1..=steps {
         let t = f32::from(i) * dt;
-        // Δθ_j for −3σ and +3σ, within the joint limits
-        let mut dq = [[0.0f32; 2]; 3];
-        for (((d, &th), &rate), [lo, hi]) in dq.iter_mut().zip(qa.iter()).zip(rates.iter()).zip(lim)
+        // Δθ_j for −3σ and +3σ within the joint limits, as mean and half-difference
+        let mut mean = [0.0f32; 3];
+        let mut half = [0.0f32; 3];
+        for ((((m, h), &th), &rate), [lo, hi]) in mean
+            .iter_mut()
+            .zip(half.iter_mut())
+            .zip(qa.iter())
+            .zip(rates.iter())
+            .zip(lim)
         {
-            for (v, s) in d.iter_mut().zip([-noise, noise]) {
-                *v = crate::clamp(th + (rate + s) * t, lo, hi) - th;
+            let minus = crate::clamp(th + (rate - noise) * t, lo, hi) - th;
+            let plus = crate::clamp(th + (rate + noise) * t, lo, hi) - th;
+            *m = 0.5 * (minus + plus);
+            *h = 0.5 * (plus - minus).abs();
+        }
+        let mut centre = reach_now;
+        let mut spread = [0.0f32; 4];
+        for (((col, abs_col), m), h) in cols.iter().zip(abs_cols.iter()).zip(mean).zip(half) {
+            for (((c, s), &jrj), &abs_jrj) in centre
+                .iter_mut()
+                .zip(spread.iter_mut())
+                .zip(col.iter())
+                .zip(abs_col.iter())
+            {
+                *c += jrj * m;
+                *s += abs_jrj * h;
             }
         }
-        // each point's largest and smallest reach: every joint's larger (smaller) term
-        let (mut hi, mut lo) = (reach_now, reach_now);
-        for (col, [dm, dp]) in cols.iter().zip(dq) {
-            for ((h, l), &jrj) in hi.iter_mut().zip(lo.iter_mut()).zip(col.iter()) {
-                let (a, b) = (jrj * dm, jrj * dp);
-                let (big, small) = if a > b { (a, b) } else { (b, a) };
-                *h += big;
-                *l += small;
-            }
-        }
-        for (h, l) in hi.iter().zip(lo.iter()) {
-            predicted = fmax(predicted, fmax(h.abs(), l.abs()));
+        for (c, s) in centre.iter().zip(spread.iter()) {
+            predicted = fmax(predicted, c.abs() + s);
         }
     }
     WorkingAreas {
@@ -411,6 +423,8 @@ mod tests {
             ((0.1, -1.1, -0.4), [-0.3, 0.2, 0.6]),
             ((1.2, -2.5, -2.6), [0.4, -0.4, -0.5]),
             ((-0.4, -1.0, -0.2), [-0.6, 0.6, 0.6]),
+            // boom high and lowering, links above the horizontal: the Jacobian is negative
+            ((1.3, -1.1, -0.2), [-0.3, 0.2, 0.3]),
         ] {
             let q = JointAngles {
                 boom_rad: q.0,

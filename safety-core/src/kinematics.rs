@@ -311,20 +311,35 @@ impl Kinematics {
         s
     }
 
-    /// Main points, eq. (5-13), (5-14) with the boom-foot offset `d` of fig. 4.8.
-    pub fn points(&self, q: &JointAngles) -> MainPoints {
-        let [lb, la, lk] = self.len_m;
+    /// Sines and cosines of the absolute link angles θ_b, θ_b + θ_a, θ_b + θ_a + θ_k (one
+    /// `sincosf` each, shared by the points and the Jacobian).
+    fn link_sin_cos(q: &JointAngles) -> [(f32, f32); 3] {
         let c1 = q.boom_rad;
         let c2 = c1 + q.arm_rad;
         let c3 = c2 + q.bucket_rad;
-        let p1 = [self.d_m + lb * libm::cosf(c1), lb * libm::sinf(c1)];
-        let p2 = [p1[0] + la * libm::cosf(c2), p1[1] + la * libm::sinf(c2)];
-        let tip = [p2[0] + lk * libm::cosf(c3), p2[1] + lk * libm::sinf(c3)];
-        let mid = [
-            p2[0] + 0.5 * lk * libm::cosf(c3),
-            p2[1] + 0.5 * lk * libm::sinf(c3),
-        ];
+        [libm::sincosf(c1), libm::sincosf(c2), libm::sincosf(c3)]
+    }
+
+    fn points_from(&self, sc: &[(f32, f32); 3]) -> MainPoints {
+        let [lb, la, lk] = self.len_m;
+        let [(s1, c1), (s2, c2), (s3, c3)] = *sc;
+        let p1 = [self.d_m + lb * c1, lb * s1];
+        let p2 = [p1[0] + la * c2, p1[1] + la * s2];
+        let tip = [p2[0] + lk * c3, p2[1] + lk * s3];
+        let mid = [p2[0] + 0.5 * lk * c3, p2[1] + 0.5 * lk * s3];
         [p1, p2, tip, mid]
+    }
+
+    /// Main points, eq. (5-13), (5-14) with the boom-foot offset `d` of fig. 4.8.
+    pub fn points(&self, q: &JointAngles) -> MainPoints {
+        self.points_from(&Self::link_sin_cos(q))
+    }
+
+    /// [`Self::points`] and [`Self::jacobian`] at `q` from one set of link sines and cosines
+    /// (the working area needs both every cycle).
+    pub fn points_and_jacobian(&self, q: &JointAngles) -> (MainPoints, SMatrix<f32, 4, 3>) {
+        let sc = Self::link_sin_cos(q);
+        (self.points_from(&sc), self.jacobian_from(&sc))
     }
 
     /// The boom foot and the main points P1, P2, P3-1 (tip) in the machine frame (x forward
@@ -373,15 +388,13 @@ impl Kinematics {
     /// Jacobian of the main points' horizontal distances with respect to (θ_b, θ_a, θ_k),
     /// eq. (4-13), analytic. Rows: P1, P2, P3-1, P3-2.
     pub fn jacobian(&self, q: &JointAngles) -> SMatrix<f32, 4, 3> {
+        self.jacobian_from(&Self::link_sin_cos(q))
+    }
+
+    fn jacobian_from(&self, sc: &[(f32, f32); 3]) -> SMatrix<f32, 4, 3> {
         let [lb, la, lk] = self.len_m;
-        let c1 = q.boom_rad;
-        let c2 = c1 + q.arm_rad;
-        let c3 = c2 + q.bucket_rad;
-        let (s1, s2, s3) = (
-            lb * libm::sinf(c1),
-            la * libm::sinf(c2),
-            lk * libm::sinf(c3),
-        );
+        let [(s1, _), (s2, _), (s3, _)] = *sc;
+        let (s1, s2, s3) = (lb * s1, la * s2, lk * s3);
         SMatrix::<f32, 4, 3>::new(
             -s1,
             0.0,
