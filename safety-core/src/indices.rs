@@ -16,7 +16,8 @@
 //!   warning index `x = (c − c_sm)/c_br` (4-22), infinite when not closing.
 //!
 //! Objects radially outside the predicted working area (`r − e/2 > reach + B_c`) cannot be hit
-//! by the swing: they are reported as `OutsideWorkingArea` with infinite TTC and index.
+//! by the swing: they are reported as `OutsideWorkingArea` with infinite TTC, index, angle to
+//! collision and clearance; the radial test comes first, so their angles are never evaluated.
 
 use crate::kinematics::{JointAngles, Kinematics};
 
@@ -182,9 +183,9 @@ pub struct Indices {
     pub outside: bool,
     /// Range from the swing axis, m.
     pub range_m: f32,
-    /// θ_ATC, rad.
+    /// θ_ATC, rad; +inf when `outside` (no angle brings the swing to it; not evaluated).
     pub angle_to_collision_rad: f32,
-    /// Arc clearance c, m.
+    /// Arc clearance c, m; +inf when `outside`.
     pub clearance_m: f32,
     /// Safety margin c_sm, m.
     pub margin_m: f32,
@@ -247,24 +248,25 @@ pub fn indices(obj: &Object, swing: &Swing, reach_m: f32, cfg: &IndexConfig) -> 
     // detections are validated (|x|, |y| <= 200 m) and predicted 1 s ahead: x² + y² is far
     // from f32 overflow, so the plain root (hypot scales against it, at a cost)
     let r = libm::sqrtf(x * x + y * y).max(1.0e-3); // (4-15)
-    let theta = wrap_pi(libm::atan2f(y, x) - swing.angle_rad); // (4-16)
-    let delta = asin_clamped((cfg.bucket_clearance_m + obj.half_extent_m) / r);
-    let gap = (theta.abs() - delta).max(0.0);
-    let c = r * gap; // (4-17)
-    let c_sm = r * asin_clamped((cfg.u_sensor_m + cfg.u_control_m + cfg.d_min_m) / r); // (4-21)
+                                                    // (4-21); then the radial test: an object the swing cannot reach needs no angle
+    let c_sm = r * asin_clamped((cfg.u_sensor_m + cfg.u_control_m + cfg.d_min_m) / r);
     let outside = r - obj.half_extent_m > reach_m + cfg.bucket_clearance_m;
     if outside {
         return Indices {
             outside,
             range_m: r,
-            angle_to_collision_rad: theta,
-            clearance_m: c,
+            angle_to_collision_rad: f32::INFINITY,
+            clearance_m: f32::INFINITY,
             margin_m: c_sm,
             ttc_s: f32::INFINITY,
             ttc_first_s: f32::INFINITY,
             warning_index: f32::INFINITY,
         };
     }
+    let theta = wrap_pi(libm::atan2f(y, x) - swing.angle_rad); // (4-16)
+    let delta = asin_clamped((cfg.bucket_clearance_m + obj.half_extent_m) / r);
+    let gap = (theta.abs() - delta).max(0.0);
+    let c = r * gap; // (4-17)
     let dir = if theta >= 0.0 { 1.0 } else { -1.0 };
     let w_obj = (x * vy - y * vx) / (r * r);
     let w_c = (swing.rate_rad_s - w_obj) * dir;
@@ -390,6 +392,16 @@ mod tests {
         let i = indices(&obj, &sw, 3.2, &cfg);
         assert!(i.outside);
         assert_eq!(i.ttc_s, f32::INFINITY);
+        assert_eq!(i.warning_index, f32::INFINITY);
+        assert_eq!(i.clearance_m, f32::INFINITY);
+        assert!((i.range_m - 8.0156).abs() < 1e-3);
+        // just inside the same reach (r − e/2 = 3.45 < 3.2 + 0.3 + 0.01) it is rated
+        let near = Object {
+            pos_m: [3.7, 0.0],
+            ..obj
+        };
+        let j = indices(&near, &sw, 3.21, &cfg);
+        assert!(!j.outside && j.clearance_m.is_finite() && j.ttc_s.is_finite());
     }
 
     #[test]
