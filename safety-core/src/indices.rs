@@ -112,8 +112,21 @@ pub fn working_areas(
     let steps = cfg.horizon_steps.max(1);
     let dt = cfg.horizon_s / f32::from(steps);
     let noise = 3.0 * cfg.joint_rate_noise_std_rad_s;
+    // Without a joint limit in reach over the horizon, every point's reach is
+    // `|x + t·a| + t·b` (a, b fixed): convex in t, so its largest value over the steps is at
+    // t = 0 (`actual`) or at the horizon, and only the last step needs evaluating.
+    let horizon = f32::from(steps) * dt;
+    let free = qa
+        .iter()
+        .zip(rates.iter())
+        .zip(lim)
+        .all(|((&th, &rate), [lo, hi])| {
+            let (a, b) = (th + (rate - noise) * horizon, th + (rate + noise) * horizon);
+            lo <= th.min(a).min(b) && th.max(a).max(b) <= hi
+        });
+    let first = if free { steps } else { 1 };
     let mut predicted = actual;
-    for i in 1..=steps {
+    for i in first..=steps {
         let t = f32::from(i) * dt;
         // Δθ_j for −3σ and +3σ within the joint limits, as mean and half-difference
         let mut mean = [0.0f32; 3];
