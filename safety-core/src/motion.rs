@@ -88,6 +88,26 @@ impl Estimate {
     }
 }
 
+/// `F P Fᵀ` for the constant-acceleration transition `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]`:
+/// `F` adds later rows into earlier ones, so the product is a row pass and a column pass
+/// (6 multiply-adds each) instead of two dense 3×3 products (54 multiplications); a unit test
+/// compares it with the dense product.
+fn transition_congruence(p: &M3, dt_s: f32) -> M3 {
+    let h = 0.5 * dt_s * dt_s;
+    // column-major storage: `a[j][i]` is row i of column j
+    let mut a = p.data.0;
+    for [r0, r1, r2] in a.iter_mut() {
+        *r0 += dt_s * *r1 + h * *r2;
+        *r1 += dt_s * *r2;
+    }
+    let [c0, c1, c2] = &mut a;
+    for ((e0, e1), e2) in c0.iter_mut().zip(c1.iter_mut()).zip(c2.iter()) {
+        *e0 += dt_s * *e1 + h * e2;
+        *e1 += dt_s * e2;
+    }
+    M3::from_data(nalgebra::ArrayStorage(a))
+}
+
 /// One channel's filter.
 #[derive(Debug, Clone, Copy)]
 pub struct AngleFilter {
@@ -140,21 +160,19 @@ impl AngleFilter {
             return self.estimate();
         }
         let (dt2, dt3) = (dt * dt, dt * dt * dt);
-        let f = M3::new(1.0, dt, 0.5 * dt2, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
         let q = self.cfg.jerk_psd_rad2_s5;
-        let qm = M3::new(
-            dt3 * dt2 / 20.0,
-            dt2 * dt2 / 8.0,
-            dt3 / 6.0,
-            dt2 * dt2 / 8.0,
-            dt3 / 3.0,
-            dt2 / 2.0,
-            dt3 / 6.0,
-            dt2 / 2.0,
-            dt,
-        ) * q;
-        self.x = f * self.x;
-        self.p = f * self.p * f.transpose() + qm;
+        // white-jerk noise `q·[[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
+        // (constant reciprocals: no division on the cycle's path)
+        let (q5, q4, q3, q2) = (
+            q * dt3 * dt2 * (1.0 / 20.0),
+            q * dt2 * dt2 * (1.0 / 8.0),
+            q * dt3 * (1.0 / 6.0),
+            q * dt2 * 0.5,
+        );
+        let qm = M3::new(q5, q4, q3, q4, q * dt3 * (1.0 / 3.0), q2, q3, q2, q * dt);
+        let [[th, w, a]] = self.x.data.0;
+        self.x = V3::new(th + dt * w + 0.5 * dt2 * a, w + dt * a, a);
+        self.p = transition_congruence(&self.p, dt) + qm;
         // update with H = [1 0 0]
         let r = self.cfg.angle_std_rad * self.cfg.angle_std_rad;
         let s = self.p.m11 + r;
@@ -162,7 +180,7 @@ impl AngleFilter {
             self.restart(z, t_ns);
             return self.estimate();
         }
-        let k = V3::new(self.p.m11, self.p.m21, self.p.m31) / s;
+        let k = V3::new(self.p.m11, self.p.m21, self.p.m31) * (1.0 / s);
         let mut y = z - self.x.x;
         if self.cfg.wraps {
             y = wrap_pi(y);
@@ -275,6 +293,19 @@ mod tests {
                     "{e:?} at {t}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn transition_congruence_equals_the_dense_product() {
+        let mut rng = Lcg(3);
+        for dt in [0.0f32, 0.01, 0.013, 0.2] {
+            let a = M3::from_fn(|_, _| rng.unit());
+            let p = a * a.transpose();
+            let f = M3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
+            let dense = f * p * f.transpose();
+            let fast = transition_congruence(&p, dt);
+            assert!((dense - fast).amax() < 1e-5, "{dense} vs {fast}");
         }
     }
 
