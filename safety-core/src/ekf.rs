@@ -117,6 +117,15 @@ pub fn initiate(z: &Meas, cfg: &EkfConfig) -> (State, Cov) {
     (x, p)
 }
 
+/// The state part of the prediction, `F(T) x` (eq. 4-6): each position moves by its velocity.
+pub fn predict_state(x: &State, dt_s: f32) -> State {
+    let mut xp = *x;
+    for [pos, vel] in xp.data.0.iter_mut().flat_map(|c| c.as_chunks_mut::<2>().0) {
+        *pos += dt_s * *vel;
+    }
+    xp
+}
+
 /// Prediction, eq. (4-6) and (4-7).
 ///
 /// `F = I + T·E`, where `E` moves each velocity into its position (the state interleaves
@@ -124,10 +133,7 @@ pub fn initiate(z: &Meas, cfg: &EkfConfig) -> (State, Cov) {
 /// additions (36 multiply-adds) instead of two dense 6×6 products (432); a unit test compares
 /// it with the dense product.
 pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {
-    let mut xp = *x;
-    for [pos, vel] in xp.data.0.iter_mut().flat_map(|c| c.as_chunks_mut::<2>().0) {
-        *pos += dt_s * *vel;
-    }
+    let xp = predict_state(x, dt_s);
     // column-major storage: `a[j][i]` is row i of column j
     let mut a = p.data.0;
     // F P: row p += T · row v
@@ -199,9 +205,27 @@ pub fn update(x: &State, p: &Cov, z: &Meas, cfg: &EkfConfig) -> Option<(State, C
 /// only picks rows or columns (324 multiplications instead of 702 for the dense form; a unit
 /// test compares both).
 pub fn joseph(p: &Cov, k: &Gain, cfg: &EkfConfig) -> Cov {
+    symmetrize(&(congruence_i_kh(p, k) + k * meas_noise(cfg) * k.transpose()))
+}
+
+/// `(I − K H) P (I − K H)ᵀ`, the first term of the Joseph form (see [`joseph`]).
+fn congruence_i_kh(p: &Cov, k: &Gain) -> Cov {
     let ap = p - k * position_rows(p);
-    let apa = ap - position_cols(&ap) * k.transpose();
-    symmetrize(&(apa + k * meas_noise(cfg) * k.transpose()))
+    ap - position_cols(&ap) * k.transpose()
+}
+
+/// The JPDA posterior covariance (thesis 4.3.2, combined innovation):
+/// `β₀·P + (1 − β₀)·P_c + K P̃ Kᵀ`, with `P_c` the Joseph-form posterior of one measurement and
+/// `P̃ = Σ_j β_j ν_j ν_jᵀ − ν̄ ν̄ᵀ` the spread of the innovations (`spread`, positive
+/// semi-definite because `Σ_j β_j ≤ 1`).
+///
+/// `P_c`'s `K V Kᵀ` term and the spread share the gain on both sides, so they are taken as
+/// one product `K ((1 − β₀) V + P̃) Kᵀ`; every term stays a non-negative multiple or a
+/// congruence of a positive semi-definite matrix, as in the Joseph form (a unit test compares
+/// it with the two products, a property test keeps tracks positive definite).
+pub fn jpda_posterior_cov(p: &Cov, k: &Gain, beta0: f32, spread: &MeasCov, cfg: &EkfConfig) -> Cov {
+    let inner = meas_noise(cfg) * (1.0 - beta0) + spread;
+    symmetrize(&(p * beta0 + congruence_i_kh(p, k) * (1.0 - beta0) + k * inner * k.transpose()))
 }
 
 /// `(A + Aᵀ)/2`.
@@ -299,6 +323,28 @@ mod tests {
         let dense =
             symmetrize(&(i_kh * p * i_kh.transpose() + k * meas_noise(&cfg) * k.transpose()));
         assert!(close(&joseph(&p, &k, &cfg), &dense));
+    }
+
+    #[test]
+    fn jpda_covariance_is_the_mixture_of_its_terms() {
+        let cfg = EkfConfig::default();
+        let p = coupled_cov();
+        let k = gain(&p, &innovation_cov(&p, &cfg)).expect("S invertible");
+        let nu = [Meas::new(0.3, -0.1, 0.05), Meas::new(-0.2, 0.25, 0.0)];
+        let beta = [0.5f32, 0.3];
+        let beta0 = 1.0 - beta.iter().sum::<f32>();
+        let nu_bar = nu[0] * beta[0] + nu[1] * beta[1];
+        let spread = nu[0] * nu[0].transpose() * beta[0] + nu[1] * nu[1].transpose() * beta[1]
+            - nu_bar * nu_bar.transpose();
+        for b0 in [beta0, 0.0, 1.0] {
+            let reference = symmetrize(
+                &(p * b0 + joseph(&p, &k, &cfg) * (1.0 - b0) + k * spread * k.transpose()),
+            );
+            assert!(close(
+                &jpda_posterior_cov(&p, &k, b0, &spread, &cfg),
+                &reference
+            ));
+        }
     }
 
     fn is_spd(p: &Cov) -> bool {

@@ -107,7 +107,7 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
     pub fn predict_to(&self, tr: &Track, t_ns: u64) -> (State, f32) {
         let dt = (t_ns.saturating_sub(tr.t_ns) as f32 * 1.0e-9).min(self.cfg.max_dt_s);
         (
-            ekf::transition(dt) * tr.x,
+            ekf::predict_state(&tr.x, dt),
             ekf::predicted_position_var_m2(&tr.p, dt, &self.cfg.ekf),
         )
     }
@@ -167,11 +167,8 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
             if best.is_some() {
                 if let Some(k) = ekf::gain(&tr.p, &pred.s) {
                     spread -= nu_bar * nu_bar.transpose();
-                    let pc = ekf::joseph(&tr.p, &k, &cfg.ekf);
                     tr.x += k * nu_bar;
-                    tr.p = ekf::symmetrize(
-                        &(tr.p * beta0 + pc * (1.0 - beta0) + k * spread * k.transpose()),
-                    );
+                    tr.p = ekf::jpda_posterior_cov(&tr.p, &k, beta0, &spread, &cfg.ekf);
                 }
             }
             if let Some((_, d)) = best {
@@ -332,6 +329,40 @@ mod tests {
             b.x
         );
         assert_eq!(t.tracks().len(), 2);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 128, rng_seed: proptest::test_runner::RngSeed::Fixed(0x7AC5), ..proptest::prelude::ProptestConfig::default() })]
+        /// Walkers seen through clutter: every frame gives each of up to four walkers zero to
+        /// three detections within ±0.5 m (so tracks share detections and the JPDA spread
+        /// term is active), at 50-200 ms; every track's covariance stays symmetric positive
+        /// definite.
+        #[test]
+        fn jpda_updates_keep_covariances_positive_definite(
+            frames in proptest::collection::vec(
+                (50u64..200, proptest::collection::vec((0usize..4, -0.5f32..0.5, -0.5f32..0.5), 0..10)),
+                1..60,
+            )
+        ) {
+            let mut t = Tracker::<16, 16>::new(TrackerConfig::default());
+            let mut now = 0u64;
+            for (k, (dt_ms, hits)) in frames.iter().enumerate() {
+                now += dt_ms * 1_000_000;
+                let s = k as f32 * 0.1;
+                let walkers = [(2.0 + s, 0.5), (2.0 - s, -0.5), (-3.0, 1.0 + s), (0.5 * s, 4.0)];
+                let mut dets: heapless::Vec<Detection, 16> = heapless::Vec::new();
+                for &(w, dx, dy) in hits {
+                    let (x, y) = walkers[w];
+                    dets.push(det(x + dx, y + dy)).expect("at most 10 per frame");
+                }
+                t.update(now, &dets);
+                for tr in t.tracks() {
+                    let sym = (tr.p - tr.p.transpose()).abs().max() <= 1e-4 * tr.p.abs().max().max(1.0);
+                    proptest::prop_assert!(sym, "not symmetric: {}", tr.p);
+                    proptest::prop_assert!(nalgebra::Cholesky::new(tr.p).is_some(), "not positive definite: {}", tr.p);
+                }
+            }
+        }
     }
 
     #[test]
