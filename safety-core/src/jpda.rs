@@ -45,6 +45,9 @@ impl Default for JpdaConfig {
     }
 }
 
+/// `(2π)^(3/2)`, the normalisation of a 3-D Gaussian density (a test checks it).
+const GAUSS_NORM_3D: f64 = 15.749_609_945_722_419;
+
 /// Predicted measurement and innovation covariance of one track.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Prediction {
@@ -178,7 +181,6 @@ impl<const T: usize, const D: usize> Association<T, D> {
             self.gate_cache = (cfg.gate_probability, chi2_3_quantile(cfg.gate_probability));
         }
         let gate = self.gate_cache.1;
-        let norm = libm::pow(2.0 * core::f64::consts::PI, 1.5);
         self.fallback_clusters = 0;
         self.events = 0;
         for (i, p) in self.parent.iter_mut().enumerate() {
@@ -207,6 +209,9 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 continue;
             };
             let det_s = f64::from(pr.s.determinant()).max(1.0e-30);
+            // likelihood ratio `P_D·N(ν; 0, S) / (λ·(1 − P_D·P_G))`: all but the exponential
+            // per track
+            let scale = pd / (lambda * miss * GAUSS_NORM_3D * libm::sqrt(det_s));
             // νᵀS⁻¹ν ≥ |ν|²/λ_max(S) ≥ |ν|²/tr(S) for a positive definite S: a detection
             // farther than this cannot pass the gate (exact, only skips the quadratic form)
             let reach2 = gate * pr.s.trace();
@@ -217,8 +222,9 @@ impl<const T: usize, const D: usize> Association<T, D> {
                 }
                 let d2 = (nu.transpose() * s_inv * nu).x;
                 if d2.is_finite() && d2 <= gate {
-                    let n = libm::exp(-0.5 * f64::from(d2)) / (norm * libm::sqrt(det_s));
-                    self.set_td(t, d, true, pd * n / (lambda * miss));
+                    // d2 ≤ gate: the exponential is far inside f32's range
+                    let e = f64::from(libm::expf(-0.5 * d2));
+                    self.set_td(t, d, true, scale * e);
                     if let (Some(list), Some(len)) =
                         (self.gated_dets.get_mut(t), self.gated_n.get_mut(t))
                     {
@@ -368,9 +374,14 @@ impl<const T: usize, const D: usize> Association<T, D> {
     /// Exact enumeration by depth-first search over the cluster's detections; false if the
     /// leaf budget ran out (the caller then falls back).
     fn enumerate(&mut self, c: &Cluster<T, D>, budget: u32) -> bool {
+        // only the cluster's own (track, detection) entries are read below
         for &t in c.tracks.iter().take(c.nt) {
             if let Some(row) = self.acc.get_mut(usize::from(t)) {
-                row.iter_mut().for_each(|v| *v = 0.0);
+                for &d in c.dets.iter().take(c.nd) {
+                    if let Some(v) = row.get_mut(usize::from(d)) {
+                        *v = 0.0;
+                    }
+                }
             }
         }
         let mut assign = [u8::MAX; D];
@@ -631,6 +642,12 @@ mod tests {
             let s: f32 = a.beta[t].iter().sum::<f32>() + a.beta0[t];
             assert!((s - 1.0).abs() < 1e-4, "track {t}: {s}");
         }
+    }
+
+    #[test]
+    fn gaussian_normalisation_is_two_pi_to_the_three_halves() {
+        let exact = libm::pow(2.0 * core::f64::consts::PI, 1.5);
+        assert!((GAUSS_NORM_3D - exact).abs() < 1e-12 * exact);
     }
 
     proptest! {
