@@ -223,9 +223,27 @@ fn congruence_i_kh(p: &Cov, k: &Gain) -> Cov {
 /// one product `K ((1 − β₀) V + P̃) Kᵀ`; every term stays a non-negative multiple or a
 /// congruence of a positive semi-definite matrix, as in the Joseph form (a unit test compares
 /// it with the two products, a property test keeps tracks positive definite).
+///
+/// The result is symmetric, so only its lower triangle is computed, as rank-one updates
+/// (`syger`: `(A P) Aᵀ = A P − Σ_m (A P Hᵀ)_m K_mᵀ`, `K N Kᵀ = Σ_m (K N)_m K_mᵀ` over the
+/// three measurement columns) and mirrored: about half the multiplications of the full
+/// products, and no symmetrising pass.
 pub fn jpda_posterior_cov(p: &Cov, k: &Gain, beta0: f32, spread: &MeasCov, cfg: &EkfConfig) -> Cov {
-    let inner = meas_noise(cfg) * (1.0 - beta0) + spread;
-    symmetrize(&(p * beta0 + congruence_i_kh(p, k) * (1.0 - beta0) + k * inner * k.transpose()))
+    let w = 1.0 - beta0;
+    let ap = p - k * position_rows(p);
+    let ap_h = position_cols(&ap);
+    let kn = k * (meas_noise(cfg) * w + spread);
+    let mut out = p * beta0 + ap * w;
+    for ((a, n), kc) in ap_h
+        .column_iter()
+        .zip(kn.column_iter())
+        .zip(k.column_iter())
+    {
+        out.syger(-w, &a, &kc, 1.0);
+        out.syger(1.0, &n, &kc, 1.0);
+    }
+    out.fill_upper_triangle_with_lower_triangle();
+    out
 }
 
 /// `(A + Aᵀ)/2`.
