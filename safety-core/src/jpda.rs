@@ -302,6 +302,10 @@ impl<const T: usize, const D: usize> Association<T, D> {
             if c.nd == 0 {
                 continue;
             }
+            if c.nt == 1 || c.nd == 1 {
+                self.single_sided(&c);
+                continue;
+            }
             // every track that gates a detection is in the detection's cluster
             let mut bound = 1.0f64;
             for &d in c.dets.iter().take(c.nd) {
@@ -369,6 +373,48 @@ impl<const T: usize, const D: usize> Association<T, D> {
             .and_then(|r| r.get(d))
             .copied()
             .unwrap_or(0.0)
+    }
+
+    /// Exact JPDA of a cluster with one track or one detection, in closed form. Its feasible
+    /// events are "nothing assigned" (weight 1) and one per gated pair (weight `r_td`: with one
+    /// track it can take at most one detection, with one detection at most one track takes
+    /// it), so `β_td = r_td / (1 + Σ r)` and `β_0t = 1 − Σ_d β_td`: what the enumeration gives
+    /// (a test compares both), without its search.
+    fn single_sided(&mut self, c: &Cluster<T, D>) {
+        let mut total = 1.0f64;
+        for &t in c.tracks.iter().take(c.nt) {
+            let t = usize::from(t);
+            let (Some(list), Some(ratios)) = (self.gated_of(t), self.ratio.get(t)) else {
+                continue;
+            };
+            for &d in list {
+                total += ratios.get(usize::from(d)).copied().unwrap_or(0.0);
+            }
+            self.events = self.events.saturating_add(list.len() as u32);
+        }
+        self.events = self.events.saturating_add(1);
+        for &t in c.tracks.iter().take(c.nt) {
+            let t = usize::from(t);
+            let (Some(list), Some(ratios), Some(betas)) = (
+                gated_list(&self.gated_dets, &self.gated_n, t),
+                self.ratio.get(t),
+                self.beta.get_mut(t),
+            ) else {
+                continue;
+            };
+            let mut sum = 0.0f32;
+            for &d in list {
+                let d = usize::from(d);
+                let b = (ratios.get(d).copied().unwrap_or(0.0) / total) as f32;
+                if let Some(slot) = betas.get_mut(d) {
+                    *slot = b;
+                }
+                sum += b;
+            }
+            if let Some(b0) = self.beta0.get_mut(t) {
+                *b0 = (1.0 - sum).max(0.0);
+            }
+        }
     }
 
     /// Exact enumeration by depth-first search over the cluster's detections; false if the
@@ -650,8 +696,65 @@ mod tests {
         assert!((GAUSS_NORM_3D - exact).abs() < 1e-12 * exact);
     }
 
+    /// The association's β for the one cluster of `tracks` and `dets`, and the same cluster
+    /// enumerated event by event.
+    fn closed_form_and_enumeration(
+        tracks: &[Prediction],
+        dets: &[Meas],
+    ) -> ([[f32; 9]; 9], [[f32; 9]; 9], u32) {
+        let mut a = Association::<9, 9>::default();
+        a.associate(tracks, dets, &JpdaConfig::default());
+        let closed = a.beta;
+        let events = a.events;
+        let mut c = Cluster::<9, 9> {
+            tracks: [0; 9],
+            nt: 0,
+            dets: [0; 9],
+            nd: 0,
+        };
+        for t in 0..tracks.len() {
+            if a.gated_n[t] > 0 {
+                c.tracks[c.nt] = t as u8;
+                c.nt += 1;
+            }
+        }
+        for d in 0..dets.len() {
+            if a.det_gates[d] > 0 {
+                c.dets[c.nd] = d as u8;
+                c.nd += 1;
+            }
+        }
+        a.events = 0;
+        assert!(a.enumerate(&c, 1 << 20));
+        assert_eq!(a.events, events, "the closed form counts the same events");
+        (closed, a.beta, events)
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig { cases: 200, rng_seed: proptest::test_runner::RngSeed::Fixed(0x1DA), ..ProptestConfig::default() })]
+        /// One track among up to 8 detections, or one detection among up to 8 tracks (all
+        /// within each other's gate): the closed form equals the enumeration.
+        #[test]
+        fn single_sided_clusters_equal_the_enumeration(
+            offsets in proptest::collection::vec((-0.3f32..0.3, -0.3f32..0.3), 1..9),
+            one_track in any::<bool>(),
+        ) {
+            let near: heapless::Vec<(f32, f32), 8> = offsets.iter().copied().collect();
+            let (closed, enumerated, events) = if one_track {
+                let dets: heapless::Vec<Meas, 8> = near.iter().map(|&(x, y)| Meas::new(x, y, 0.0)).collect();
+                closed_form_and_enumeration(&[pred(0.0, 0.0, 0.1)], &dets)
+            } else {
+                let tracks: heapless::Vec<Prediction, 8> = near.iter().map(|&(x, y)| pred(x, y, 0.1)).collect();
+                closed_form_and_enumeration(&tracks, &[Meas::zeros()])
+            };
+            prop_assert_eq!(events as usize, near.len() + 1);
+            for (rc, re) in closed.iter().zip(enumerated.iter()) {
+                for (bc, be) in rc.iter().zip(re.iter()) {
+                    prop_assert!((bc - be).abs() < 1e-6, "{} vs {}", bc, be);
+                }
+            }
+        }
+
         /// For any scene, every track's β over its detections plus β0 is 1, every β is a
         /// probability, and no detection is shared beyond certainty.
         #[test]
