@@ -7,7 +7,8 @@
 //!   event budget is exceeded and the cheap-JPDA fallback runs).
 //!
 //! Each over ≥ 100,000 steps: median, p99, p99.9 and max of one step (`on_machine_state` +
-//! `on_detections` when due + `step` + `fill_status`), against the targets
+//! `on_detections` when due + `step` + `fill_status`; the inputs are written before the clock
+//! starts), against the targets
 //! (typical ≤ 10 µs p99.9, worst case ≤ 250 µs max).
 //!
 //! The loop runs as the process does: `mlockall` and SCHED_FIFO when permitted (printed), with
@@ -158,12 +159,13 @@ fn noise_floor(steps: u64, like_ns: u64) {
     );
 }
 
-#[inline(never)]
-fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
+/// The inputs of step `i` (machine state every step, detections when due), written into the
+/// scene before the clock starts: generating them (the swing's `fmodf`, the crowd's
+/// `sin`/`cos`) is the simulator's work, not the core's.
+fn inputs(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) -> u64 {
     let t = i * 10_000_000;
     s.machine.header.time_of_validity_ns = t;
     s.machine.swing_rad = (0.3 * t as f32 * 1e-9) % std::f32::consts::TAU;
-    let _ = s.core.on_machine_state(&s.machine);
     if detections_due {
         s.dets.header.time_of_validity_ns = t;
         if crowded {
@@ -171,6 +173,15 @@ fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
         } else {
             typical_boxes(&mut s.dets, t as f32 * 1e-9);
         }
+    }
+    t
+}
+
+/// One timed step at `t`: what the process does per cycle with the inputs of [`inputs`].
+#[inline(never)]
+fn core_step(s: &mut Scene, t: u64, detections_due: bool) {
+    let _ = s.core.on_machine_state(&s.machine);
+    if detections_due {
         let _ = s.core.on_detections(&s.dets);
     }
     let d = s.core.step(t);
@@ -178,9 +189,14 @@ fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
     black_box(&s.status);
 }
 
+fn one_step(s: &mut Scene, i: u64, detections_due: bool, crowded: bool) {
+    let t = inputs(s, i, detections_due, crowded);
+    core_step(s, t, detections_due);
+}
+
 #[inline(never)]
-fn worst_case_step(s: &mut Scene, i: u64) {
-    one_step(s, i, true, true);
+fn worst_case_step(s: &mut Scene, t: u64) {
+    core_step(s, t, true);
 }
 
 /// Prints the figures; returns the median, ns.
@@ -202,10 +218,10 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.iter().any(|a| a == "callgrind") {
         let mut s = scene();
-        for i in 0..50 {
-            worst_case_step(&mut s, i);
+        for i in 0..=50 {
+            let t = inputs(&mut s, i, true, true);
+            worst_case_step(&mut s, t);
         }
-        worst_case_step(&mut s, 50);
         return;
     }
     let steps: u64 = std::env::var("STEPS")
@@ -247,8 +263,9 @@ fn typical(steps: u64) -> u64 {
     for i in 1_000..1_000 + steps {
         let due = i % 10 == 0;
         pacer.pause_if_due();
+        let t = inputs(&mut s, i, due, false);
         let t0 = Instant::now();
-        one_step(&mut s, i, due, false);
+        core_step(&mut s, t, due);
         let dt = t0.elapsed().as_nanos() as u64;
         times.push(dt);
         if due {
@@ -274,8 +291,9 @@ fn worst(steps: u64) -> u64 {
     let mut pacer = Pacer::new();
     for i in 100..100 + steps {
         pacer.pause_if_due();
+        let t = inputs(&mut s, i, true, true);
         let t0 = Instant::now();
-        worst_case_step(&mut s, i);
+        worst_case_step(&mut s, t);
         times.push(t0.elapsed().as_nanos() as u64);
     }
     let median_ns = stats("worst case (64 x 64 crowd)", times, "max <= 250 µs");
