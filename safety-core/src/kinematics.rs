@@ -226,7 +226,8 @@ impl Kinematics {
             acos_checked((k1 * k1 + self.dq * self.dq - self.pq * self.pq) / (2.0 * self.dq * k1))?; // (5-10)
         let mu = alpha + beta; // (5-11)
         let th = 3.0 * PI - mu - self.a_k; // (5-12)
-                                           // to [−3π/2, π/2): contains the joint range and keeps the angle monotonic in S
+
+        // to [−3π/2, π/2): contains the joint range and keeps the angle monotonic in S
         let wrapped = th - 2.0 * PI * libm::floorf((th + 1.5 * PI) / (2.0 * PI));
         Some(wrapped)
     }
