@@ -260,7 +260,7 @@ pub struct SafetyCore {
     tracker: Tracker<TRACKS, DETECTIONS>,
     machine: Option<MachineSample>,
     swing_filter: motion::AngleFilter,
-    joint_filters: [motion::AngleFilter; 3],
+    joint_filters: motion::AngleFilters<3>,
     hysteresis: Hysteresis,
     capacity_fault_ns: Option<u64>,
     rated: heapless::Vec<RatedTrack, TRACKS>,
@@ -282,7 +282,7 @@ impl SafetyCore {
             tracker: Tracker::new(cfg.tracker),
             machine: None,
             swing_filter: motion::AngleFilter::new(cfg.motion.swing),
-            joint_filters: [motion::AngleFilter::new(cfg.motion.joints); 3],
+            joint_filters: motion::AngleFilters::new(cfg.motion.joints),
             hysteresis: Hysteresis::default(),
             capacity_fault_ns: None,
             rated: heapless::Vec::new(),
@@ -348,15 +348,11 @@ impl SafetyCore {
             }
         };
         // rates from the filters (a finite difference of two noisy samples is noise)
-        let mut rates = [0.0f32; 3];
-        for ((r, f), a) in rates
-            .iter_mut()
-            .zip(self.joint_filters.iter_mut())
-            .zip(angles.as_array())
-        {
-            *r = f.update(tov, a).rate_rad_s;
-        }
-        let sw = self.swing_filter.update(tov, m.swing_rad);
+        let rates = self
+            .joint_filters
+            .update(tov, angles.as_array())
+            .map(|e| e.rate_rad_s);
+        let [sw] = self.swing_filter.update(tov, [m.swing_rad]);
         self.machine = Some(MachineSample {
             tov_ns: tov,
             angles,

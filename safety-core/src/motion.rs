@@ -108,42 +108,52 @@ fn transition_congruence(p: &M3, dt_s: f32) -> M3 {
     M3::from_data(nalgebra::ArrayStorage(a))
 }
 
-/// One channel's filter.
+/// Filters of `N` channels sampled together with one configuration: the swing (`N = 1`) and
+/// the three joints, whose angles come from the same machine-state frame (`N = 3`).
+///
+/// A Kalman filter's covariance and gain depend only on the sample times and the noise
+/// parameters, never on the measured values, so channels that share both share them: the
+/// covariance is propagated and updated once per sample, and only the states are per
+/// channel (the same estimates as `N` separate filters; a unit test compares them).
 #[derive(Debug, Clone, Copy)]
-pub struct AngleFilter {
+pub struct AngleFilters<const N: usize> {
     cfg: ChannelConfig,
-    x: V3,
+    x: [V3; N],
     p: M3,
     last_ns: Option<u64>,
 }
 
-impl AngleFilter {
-    /// A filter that has seen nothing yet.
+/// One channel's filter.
+pub type AngleFilter = AngleFilters<1>;
+
+impl<const N: usize> AngleFilters<N> {
+    /// Filters that have seen nothing yet.
     pub fn new(cfg: ChannelConfig) -> Self {
         Self {
             cfg,
-            x: V3::zeros(),
+            x: [V3::zeros(); N],
             p: M3::identity(),
             last_ns: None,
         }
     }
 
-    fn restart(&mut self, z: f32, t_ns: u64) {
+    fn restart(&mut self, z: &[f32; N], t_ns: u64) {
         let r = self.cfg.angle_std_rad * self.cfg.angle_std_rad;
-        self.x = V3::new(z, 0.0, 0.0);
+        self.x = z.map(|z| V3::new(z, 0.0, 0.0));
         // rate and acceleration unknown: up to ~1 rad/s and ~2 rad/s² (1 σ)
         self.p = M3::from_diagonal(&V3::new(r, 1.0, 4.0));
         self.last_ns = Some(t_ns);
     }
 
-    /// Feeds the angle `z_rad` measured at `t_ns`; returns the filtered estimate. A sample not
-    /// newer than the last one, or a non-finite one, leaves the filter unchanged.
-    pub fn update(&mut self, t_ns: u64, z_rad: f32) -> Estimate {
-        if !z_rad.is_finite() {
+    /// Feeds the angles `z_rad` measured at `t_ns`; returns the filtered estimates. A sample
+    /// not newer than the last one, or one with a non-finite angle, leaves every channel
+    /// unchanged (they share one time line).
+    pub fn update(&mut self, t_ns: u64, z_rad: [f32; N]) -> [Estimate; N] {
+        if !z_rad.iter().all(|z| z.is_finite()) {
             return self.estimate();
         }
         let z = if self.cfg.wraps {
-            wrap_pi(z_rad)
+            z_rad.map(wrap_pi)
         } else {
             z_rad
         };
@@ -151,12 +161,12 @@ impl AngleFilter {
             Some(t0) if t_ns > t0 => t_ns.saturating_sub(t0) as f32 * 1.0e-9,
             Some(_) => return self.estimate(),
             None => {
-                self.restart(z, t_ns);
+                self.restart(&z, t_ns);
                 return self.estimate();
             }
         };
         if dt > self.cfg.max_gap_s || !self.p.iter().all(|v| v.is_finite()) {
-            self.restart(z, t_ns);
+            self.restart(&z, t_ns);
             return self.estimate();
         }
         let (dt2, dt3) = (dt * dt, dt * dt * dt);
@@ -170,24 +180,26 @@ impl AngleFilter {
             q * dt2 * 0.5,
         );
         let qm = M3::new(q5, q4, q3, q4, q * dt3 * (1.0 / 3.0), q2, q3, q2, q * dt);
-        let [[th, w, a]] = self.x.data.0;
-        self.x = V3::new(th + dt * w + 0.5 * dt2 * a, w + dt * a, a);
         self.p = transition_congruence(&self.p, dt) + qm;
         // update with H = [1 0 0]
         let r = self.cfg.angle_std_rad * self.cfg.angle_std_rad;
         let s = self.p.m11 + r;
         if s <= 0.0 || !s.is_finite() {
-            self.restart(z, t_ns);
+            self.restart(&z, t_ns);
             return self.estimate();
         }
         let k = V3::new(self.p.m11, self.p.m21, self.p.m31) * (1.0 / s);
-        let mut y = z - self.x.x;
-        if self.cfg.wraps {
-            y = wrap_pi(y);
-        }
-        self.x += k * y;
-        if self.cfg.wraps {
-            self.x.x = wrap_pi(self.x.x);
+        for (x, &z) in self.x.iter_mut().zip(z.iter()) {
+            let [[th, w, a]] = x.data.0;
+            *x = V3::new(th + dt * w + 0.5 * dt2 * a, w + dt * a, a);
+            let mut y = z - x.x;
+            if self.cfg.wraps {
+                y = wrap_pi(y);
+            }
+            *x += k * y;
+            if self.cfg.wraps {
+                x.x = wrap_pi(x.x);
+            }
         }
         // Joseph form: (I − KH) P (I − KH)ᵀ + K R Kᵀ; H = [1 0 0] picks the first row or
         // column, so A P = P − K·(row 0 of P) and (A P) Aᵀ = A P − (column 0 of A P)·Kᵀ
@@ -198,13 +210,13 @@ impl AngleFilter {
         self.estimate()
     }
 
-    /// The current estimate.
-    pub fn estimate(&self) -> Estimate {
-        Estimate {
-            angle_rad: self.x.x,
-            rate_rad_s: self.x.y,
-            accel_rad_s2: self.x.z,
-        }
+    /// The current estimates.
+    pub fn estimate(&self) -> [Estimate; N] {
+        self.x.map(|x| Estimate {
+            angle_rad: x.x,
+            rate_rad_s: x.y,
+            accel_rad_s2: x.z,
+        })
     }
 }
 
@@ -256,7 +268,7 @@ mod tests {
         for i in 0..700u64 {
             let t = i as f32 * 0.01;
             let (th, w) = truth(t);
-            let e = f.update(i * 10_000_000, th + 0.0016 * rng.unit());
+            let [e] = f.update(i * 10_000_000, [th + 0.0016 * rng.unit()]);
             if (0.3..1.0).contains(&t) {
                 max_rest_rate = max_rest_rate.max(e.rate_rad_s.abs());
                 max_rest_accel = max_rest_accel.max(e.accel_rad_s2.abs());
@@ -279,7 +291,7 @@ mod tests {
         let mut rng = Lcg(9);
         for i in 0..300u64 {
             let t = i as f32 * 0.01;
-            let e = f.update(i * 10_000_000, truth(t).0 + 0.0016 * rng.unit());
+            let [e] = f.update(i * 10_000_000, [truth(t).0 + 0.0016 * rng.unit()]);
             if (0.5..1.0).contains(&t) {
                 assert_eq!(
                     e.significant_accel_rad_s2(cfg.accel_deadband_rad_s2),
@@ -309,6 +321,35 @@ mod tests {
         }
     }
 
+    /// Three channels with one covariance give each channel's estimate of a filter of its
+    /// own, through restarts (first sample, a gap) and a stale sample.
+    #[test]
+    fn shared_covariance_equals_separate_filters() {
+        let cfg = MotionConfig::default().joints;
+        let mut shared = AngleFilters::<3>::new(cfg);
+        let mut single = [AngleFilter::new(cfg); 3];
+        let mut rng = Lcg(11);
+        let mut t_ns = 0u64;
+        for i in 0..400u64 {
+            t_ns += match i {
+                150 => 500_000_000, // beyond max_gap_s: restart
+                200 => 0,           // not newer: ignored
+                _ => 10_000_000 + (i % 3) * 1_000_000,
+            };
+            let t = t_ns as f32 * 1e-9;
+            let z = [
+                0.3 + 0.2 * libm::sinf(t) + 0.002 * rng.unit(),
+                -1.6 + 0.1 * t + 0.002 * rng.unit(),
+                -1.2 - 0.3 * libm::cosf(2.0 * t) + 0.002 * rng.unit(),
+            ];
+            let got = shared.update(t_ns, z);
+            for ((f, &zj), g) in single.iter_mut().zip(z.iter()).zip(got.iter()) {
+                let [want] = f.update(t_ns, [zj]);
+                assert_eq!(*g, want, "step {i}");
+            }
+        }
+    }
+
     #[test]
     fn wraps_across_pi_and_restarts_after_a_gap() {
         let mut f = AngleFilter::new(MotionConfig::default().swing);
@@ -316,15 +357,15 @@ mod tests {
         let mut e = Estimate::default();
         for i in 0..300u64 {
             let a = 3.0 + w * i as f32 * 0.01; // through π
-            e = f.update(i * 10_000_000, wrap_pi(a));
+            [e] = f.update(i * 10_000_000, [wrap_pi(a)]);
         }
         assert!((e.rate_rad_s - w).abs() < 0.02, "{e:?}");
         // a gap above max_gap_s: restart at the new angle with zero rate
-        let e = f.update(300 * 10_000_000 + 500_000_000, 1.0);
+        let [e] = f.update(300 * 10_000_000 + 500_000_000, [1.0]);
         assert_eq!(e.rate_rad_s, 0.0);
         assert_eq!(e.angle_rad, 1.0);
         // NaN and old samples change nothing
-        assert_eq!(f.update(400 * 10_000_000, f32::NAN), e);
-        assert_eq!(f.update(1, 2.0), e);
+        assert_eq!(f.update(400 * 10_000_000, [f32::NAN]), [e]);
+        assert_eq!(f.update(1, [2.0]), [e]);
     }
 }
