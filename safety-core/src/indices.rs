@@ -261,7 +261,8 @@ pub fn indices(obj: &Object, swing: &Swing, reach_m: f32, cfg: &IndexConfig) -> 
     // detections are validated (|x|, |y| <= 200 m) and predicted 1 s ahead: x² + y² is far
     // from f32 overflow, so the plain root (hypot scales against it, at a cost)
     let r = libm::sqrtf(x * x + y * y).max(1.0e-3); // (4-15)
-                                                    // (4-21); then the radial test: an object the swing cannot reach needs no angle
+
+    // (4-21); then the radial test: an object the swing cannot reach needs no angle
     let c_sm = r * asin_clamped((cfg.u_sensor_m + cfg.u_control_m + cfg.d_min_m) / r);
     let outside = r - obj.half_extent_m > reach_m + cfg.bucket_clearance_m;
     if outside {
