@@ -20,9 +20,11 @@
 //!
 //! Coarse to fine: each resolution starts from the previous result (2 m, 1 m, 0.5 m by
 //! default, so a guess a metre off is pulled in and the last level is exact); the levels use
-//! an even subsample of the source (2,000 points at the coarse ones, 4,000 at the finest; on
-//! the shared capture's ~10,000-point revolutions that halves the time and keeps the error on
-//! the known-transform pairs within 2.6 mm / 0.02° (all points: 2.4 mm / 0.04°; 3,000 lost a 4° pair),
+//! an even subsample of the source (1,000 points at the coarsest, 2,000 at the middle one, 4,000
+//! at the finest; on the shared capture's ~10,000-point revolutions that more than halves the
+//! time and keeps the error on the known-transform pairs within 2.6 mm / 0.02° (all points:
+//! 2.4 mm / 0.04°; 3,000 at the finest lost a 4° pair; 1,000 at both coarse levels moved the
+//! synthetic dig site's volume beyond 2 %),
 //! and a step settles below 1 mm / 0.01°. Averaging the source into
 //! voxels was tried and dropped: on VLP-16 rings it biased the pose by 2° (shared capture). The result is judged by the same rules as
 //! ICP (the register module's verdict): settled, fitness, RMS, six-DOF conditioning.
@@ -51,8 +53,13 @@ pub struct NdtConfig {
     pub step_translation_m: f64,
     /// … and turns less than this, rad.
     pub step_rotation_rad: f64,
-    /// Source points used at the coarser resolutions (an even stride): they only have to bring
-    /// the pose into the fine level's basin.
+    /// Source points used at the coarsest resolution (an even stride), when there are three
+    /// or more: it only has to bring the pose within the next level's basin and costs the
+    /// most per point (a 2 m cube's point is scored against up to seven distributions, and its
+    /// Newton steps are the ones most often shortened).
+    pub coarsest_points: usize,
+    /// Source points used at the other coarser resolutions (an even stride): they only have to
+    /// bring the pose into the fine level's basin.
     pub coarse_points: usize,
     /// Source points used at the finest resolution (an even stride; 0 = all).
     pub fine_points: usize,
@@ -82,6 +89,7 @@ impl Default for NdtConfig {
             coarse_iterations: 10,
             step_translation_m: 1e-3,
             step_rotation_rad: 1.7e-4,
+            coarsest_points: 1000,
             coarse_points: 2000,
             fine_points: 4000,
             source_leaf_ratio: 0.0,
@@ -420,7 +428,9 @@ pub fn register_ndt(
     for (li, &res) in resolutions.iter().enumerate() {
         let level = Level::build(&tgt, res, cfg);
         let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
-        let cap = if li + 1 < levels {
+        let cap = if li == 0 && levels > 2 {
+            cfg.coarsest_points
+        } else if li + 1 < levels {
             cfg.coarse_points
         } else {
             cfg.fine_points
