@@ -336,6 +336,15 @@ impl<const T: usize, const D: usize> Association<T, D> {
         }
     }
 
+    /// Track `t`'s gated detections, its likelihood ratios and its β row.
+    fn track_rows(&mut self, t: usize) -> Option<(&[u8], &[f64; D], &mut [f32; D])> {
+        Some((
+            gated_list(&self.gated_dets, &self.gated_n, t)?,
+            self.ratio.get(t)?,
+            self.beta.get_mut(t)?,
+        ))
+    }
+
     /// The detections track `t` gates, ascending (valid after [`Self::associate`]).
     pub fn gated_of(&self, t: usize) -> Option<&[u8]> {
         gated_list(&self.gated_dets, &self.gated_n, t)
@@ -395,11 +404,7 @@ impl<const T: usize, const D: usize> Association<T, D> {
         self.events = self.events.saturating_add(1);
         for &t in c.tracks.iter().take(c.nt) {
             let t = usize::from(t);
-            let (Some(list), Some(ratios), Some(betas)) = (
-                gated_list(&self.gated_dets, &self.gated_n, t),
-                self.ratio.get(t),
-                self.beta.get_mut(t),
-            ) else {
+            let Some((list, ratios, betas)) = self.track_rows(t) else {
                 continue;
             };
             let mut sum = 0.0f32;
@@ -568,11 +573,7 @@ impl<const T: usize, const D: usize> Association<T, D> {
         }
         for &t in c.tracks.iter().take(c.nt) {
             let t = usize::from(t);
-            let (Some(list), Some(ratios), Some(betas)) = (
-                gated_list(&self.gated_dets, &self.gated_n, t),
-                self.ratio.get(t),
-                self.beta.get_mut(t),
-            ) else {
+            let Some((list, ratios, betas)) = self.track_rows(t) else {
                 continue;
             };
             let row: f64 = list
