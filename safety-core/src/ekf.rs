@@ -129,7 +129,7 @@ pub fn predict_state(x: &State, dt_s: f32) -> State {
 /// Prediction, eq. (4-6) and (4-7).
 ///
 /// `F = I + T·E`, where `E` moves each velocity into its position (the state interleaves
-/// position and velocity per axis, see [`AXES`]), so `F P Fᵀ` is two passes of row and column
+/// position and velocity per axis, see `AXES`), so `F P Fᵀ` is two passes of row and column
 /// additions (36 multiply-adds) instead of two dense 6×6 products (432); a unit test compares
 /// it with the dense product.
 pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {

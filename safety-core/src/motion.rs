@@ -1,5 +1,6 @@
 //! Joint and swing rates from noisy angle samples: a constant-acceleration Kalman filter per
-//! channel (state angle, rate, acceleration; white-jerk process noise), Joseph-form update.
+//! channel (state angle, rate, acceleration; white-jerk process noise), Joseph-form update;
+//! the three joints, sampled together, share one covariance ([`AngleFilters`]).
 //!
 //! Why: the swing encoder and the LVDTs arrive at 100 Hz with a few millivolts of noise. A
 //! finite difference of two samples turns 1.6 mrad of angle noise into ±0.2 rad/s of rate and
