@@ -205,13 +205,9 @@ pub fn update(x: &State, p: &Cov, z: &Meas, cfg: &EkfConfig) -> Option<(State, C
 /// only picks rows or columns (324 multiplications instead of 702 for the dense form; a unit
 /// test compares both).
 pub fn joseph(p: &Cov, k: &Gain, cfg: &EkfConfig) -> Cov {
-    symmetrize(&(congruence_i_kh(p, k) + k * meas_noise(cfg) * k.transpose()))
-}
-
-/// `(I − K H) P (I − K H)ᵀ`, the first term of the Joseph form (see [`joseph`]).
-fn congruence_i_kh(p: &Cov, k: &Gain) -> Cov {
     let ap = p - k * position_rows(p);
-    ap - position_cols(&ap) * k.transpose()
+    let apa = ap - position_cols(&ap) * k.transpose();
+    symmetrize(&(apa + k * meas_noise(cfg) * k.transpose()))
 }
 
 /// The JPDA posterior covariance (thesis 4.3.2, combined innovation):
