@@ -23,7 +23,9 @@
 //! Magnusson's structure without Euler-angle singularities.
 //!
 //! Coarse to fine: each resolution starts from the previous result (2 m, 1 m, 0.5 m by
-//! default, so a guess a metre off is pulled in and the last level is exact); the levels use
+//! default, so a guess a metre off is pulled in and the last level is exact; the target is
+//! summed into the finest cubes once, and a coarser cube's sums are those of the finest cubes
+//! it holds: 5-7 % of the time on the shared capture); the levels use
 //! an even subsample of the source (1,000 points at the coarsest, 2,000 at the middle one, 4,000
 //! at the finest; on the shared capture's ~10,000-point revolutions that more than halves the
 //! time and keeps the error on the known-transform pairs within 2.6 mm / 0.02° (all points:
@@ -190,22 +192,51 @@ const NEIGHBOURS: [[i32; 3]; 7] = [
     [0, 0, -1],
 ];
 
-impl Level {
-    fn build(pts: &[[f64; 3]], res: f64, cfg: &NdtConfig) -> Self {
-        // n, Σx, Σxxᵀ per cube
-        let mut acc: FxHashMap<[i32; 3], (usize, Vector3<f64>, Matrix3<f64>)> =
-            FxHashMap::default();
-        for p in pts {
-            let v = register::v3(p);
-            if let Some(k) = key(&v, res) {
-                let e = acc
-                    .entry(k)
-                    .or_insert((0, Vector3::zeros(), Matrix3::zeros()));
-                e.0 += 1;
-                e.1 += v;
-                e.2 += v * v.transpose();
-            }
+/// n, Σx, Σxxᵀ of the points of each cube.
+type CubeSums = FxHashMap<[i32; 3], (usize, Vector3<f64>, Matrix3<f64>)>;
+
+/// The sums of the points in each cube of size `res`.
+fn cube_sums(pts: &[[f64; 3]], res: f64) -> CubeSums {
+    let mut acc = CubeSums::default();
+    for p in pts {
+        let v = register::v3(p);
+        if let Some(k) = key(&v, res) {
+            let e = acc
+                .entry(k)
+                .or_insert((0, Vector3::zeros(), Matrix3::zeros()));
+            e.0 += 1;
+            e.1 += v;
+            e.2 += v * v.transpose();
         }
+    }
+    acc
+}
+
+/// The sums of cubes `m` times as large, from those of the small cubes (they nest: a point's
+/// large cube is its small cube's index divided by `m`, rounded down), without a pass over the
+/// points.
+fn nested_sums(small: &CubeSums, m: i32) -> CubeSums {
+    let mut acc = CubeSums::default();
+    for (k, (n, s, ss)) in small {
+        let e = acc.entry(k.map(|c| c.div_euclid(m))).or_insert((
+            0,
+            Vector3::zeros(),
+            Matrix3::zeros(),
+        ));
+        e.0 += n;
+        e.1 += s;
+        e.2 += ss;
+    }
+    acc
+}
+
+impl Level {
+    #[cfg(test)]
+    fn build(pts: &[[f64; 3]], res: f64, cfg: &NdtConfig) -> Self {
+        Self::from_sums(cube_sums(pts, res), res, cfg)
+    }
+
+    fn from_sums(acc: CubeSums, res: f64, cfg: &NdtConfig) -> Self {
         // FxHash has no random seed: the map's order, and so every sum below, is the same
         // from run to run without sorting the cubes
         let keys: Vec<_> = acc.into_iter().collect();
@@ -429,8 +460,21 @@ pub fn register_ndt(
     let levels = resolutions.len();
     let finest = resolutions.last().copied().unwrap_or(1.0);
     let mut last_level = None;
+    // the finest cubes' sums once; a coarser level whose cube is a whole multiple of the finest
+    // one sums them (the default 2 m and 1 m levels), any other sums the points
+    let finest_sums = cube_sums(&tgt, finest);
+    let sums_at = |res: f64| {
+        let m = res / finest;
+        let whole = m.round();
+        if (m - whole).abs() < 1e-9 && (1.0..=1024.0).contains(&whole) {
+            // a whole number from 1 to 1024: the cast is exact
+            nested_sums(&finest_sums, whole as i32)
+        } else {
+            cube_sums(&tgt, res)
+        }
+    };
     for (li, &res) in resolutions.iter().enumerate() {
-        let level = Level::build(&tgt, res, cfg);
+        let level = Level::from_sums(sums_at(res), res, cfg);
         let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
         let cap = if li == 0 && levels > 2 {
             cfg.coarsest_points
@@ -537,7 +581,7 @@ pub fn register_ndt(
     // (the finest level's cubes when they are 0.5 m or larger: no second build)
     let finest_level = match last_level {
         Some(l) if l.res >= 0.5 => l,
-        _ => Level::build(&tgt, finest.max(0.5), cfg),
+        _ => Level::from_sums(sums_at(finest.max(0.5)), finest.max(0.5), cfg),
     };
     let (tree, sample) = register::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
@@ -643,6 +687,35 @@ mod tests {
                     "hessian {i},{j}: {num} vs {}",
                     h[(i, j)]
                 );
+            }
+        }
+    }
+
+    /// The 2 m and 1 m cubes summed from the 0.5 m cubes are the cubes summed from the points:
+    /// the same cubes, counts and sums (to rounding), negative coordinates included.
+    #[test]
+    fn nested_cube_sums_equal_the_sums_of_the_points() {
+        let pts: Vec<[f64; 3]> = scene()
+            .iter()
+            .map(|p| {
+                [
+                    f64::from(p[0]) - 0.3,
+                    f64::from(p[1]) + 0.17,
+                    f64::from(p[2]) - 1.1,
+                ]
+            })
+            .collect();
+        let small = cube_sums(&pts, 0.5);
+        for (m, res) in [(2, 1.0), (4, 2.0)] {
+            let nested = nested_sums(&small, m);
+            let direct = cube_sums(&pts, res);
+            assert_eq!(nested.len(), direct.len(), "{res} m");
+            assert!(direct.len() > 20, "{}", direct.len());
+            for (k, (n, s, ss)) in &direct {
+                let (nn, ns, nss) = nested.get(k).expect("the same cube");
+                assert_eq!(n, nn, "{k:?}");
+                assert!((s - ns).norm() <= 1e-9 * (1.0 + s.norm()), "{k:?}");
+                assert!((ss - nss).norm() <= 1e-9 * (1.0 + ss.norm()), "{k:?}");
             }
         }
     }
