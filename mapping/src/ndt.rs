@@ -8,7 +8,8 @@
 //! by the pose scores −d₁·exp(−d₂/2 · x′ᵀΣ⁻¹x′), x′ = T(x) − q, summed over the distributions
 //! of its cube and the six face neighbours (DIRECT7, the default: the score stays smooth where
 //! points cross cube faces; [`Neighbourhood::Direct1`], Magnusson's basic form, takes about half
-//! the time but stalls on the synthetic dig site of the tests), d₁, d₂ from the outlier ratio
+//! the time but stalls on the synthetic dig site of the tests and loses two of the shared
+//! capture's 36 cm / 4° pairs), d₁, d₂ from the outlier ratio
 //! and the resolution (Magnusson eq. 6.8). The pose is improved by Newton steps with the
 //! analytic gradient and Hessian of that score (Magnusson eq. 6.12, 6.13), the Hessian made
 //! positive definite (eigenvalues mirrored and floored) and the step shortened until the score
