@@ -42,6 +42,7 @@
 use crate::register::{self, Acceptance, Method, RegisterError, Registration};
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
 use rustc_hash::FxHashMap;
+use std::borrow::Cow;
 
 /// NDT parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -234,13 +235,13 @@ fn nested_sums(small: &CubeSums, m: i32) -> CubeSums {
 impl Level {
     #[cfg(test)]
     fn build(pts: &[[f64; 3]], res: f64, cfg: &NdtConfig) -> Self {
-        Self::from_sums(cube_sums(pts, res), res, cfg)
+        Self::from_sums(&cube_sums(pts, res), res, cfg)
     }
 
-    fn from_sums(acc: CubeSums, res: f64, cfg: &NdtConfig) -> Self {
+    fn from_sums(acc: &CubeSums, res: f64, cfg: &NdtConfig) -> Self {
         // FxHash has no random seed: the map's order, and so every sum below, is the same
         // from run to run without sorting the cubes
-        let keys: Vec<_> = acc.into_iter().collect();
+        let keys: Vec<_> = acc.iter().map(|(k, v)| (*k, *v)).collect();
         // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
         // approximated by a Gaussian with these factors
         let c = cfg.outlier_ratio.clamp(1e-6, 1.0 - 1e-6);
@@ -461,21 +462,24 @@ pub fn register_ndt(
     let levels = resolutions.len();
     let finest = resolutions.last().copied().unwrap_or(1.0);
     let mut last_level = None;
-    // the finest cubes' sums once; a coarser level whose cube is a whole multiple of the finest
-    // one sums them (the default 2 m and 1 m levels), any other sums the points
+    // the finest cubes' sums once (the finest level takes them as they are); a coarser level
+    // whose cube is a whole multiple of the finest one sums them (the default 2 m and 1 m
+    // levels), any other sums the points
     let finest_sums = cube_sums(&tgt, finest);
     let sums_at = |res: f64| {
         let m = res / finest;
         let whole = m.round();
-        if (m - whole).abs() < 1e-9 && (1.0..=1024.0).contains(&whole) {
-            // a whole number from 1 to 1024: the cast is exact
-            nested_sums(&finest_sums, whole as i32)
+        if (m - whole).abs() < 1e-9 && whole == 1.0 {
+            Cow::Borrowed(&finest_sums)
+        } else if (m - whole).abs() < 1e-9 && (2.0..=1024.0).contains(&whole) {
+            // a whole number from 2 to 1024: the cast is exact
+            Cow::Owned(nested_sums(&finest_sums, whole as i32))
         } else {
-            cube_sums(&tgt, res)
+            Cow::Owned(cube_sums(&tgt, res))
         }
     };
     for (li, &res) in resolutions.iter().enumerate() {
-        let level = Level::from_sums(sums_at(res), res, cfg);
+        let level = Level::from_sums(&sums_at(res), res, cfg);
         let mut pts = downsampled(&src, res * cfg.source_leaf_ratio);
         let cap = if li == 0 && levels > 2 {
             cfg.coarsest_points
@@ -582,7 +586,7 @@ pub fn register_ndt(
     // (the finest level's cubes when they are 0.5 m or larger: no second build)
     let finest_level = match last_level {
         Some(l) if l.res >= 0.5 => l,
-        _ => Level::from_sums(sums_at(finest.max(0.5)), finest.max(0.5), cfg),
+        _ => Level::from_sums(&sums_at(finest.max(0.5)), finest.max(0.5), cfg),
     };
     let (tree, sample) = register::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
