@@ -4,14 +4,25 @@ use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector};
 use perception::source::{self, Assembler};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
-static ON: AtomicBool = AtomicBool::new(false);
 static N: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    /// Set on the thread that runs the hot path, and only there: the test harness's main
+    /// thread allocates its channel wait context whenever it first blocks, which under load
+    /// can fall inside the watched pass (the same counter in safety-core's `zero_alloc` test
+    /// failed 28 of 40 runs beside three busy loops). Decode, assembly and detection run on
+    /// the calling thread.
+    static ON: Cell<bool> = const { Cell::new(false) };
+}
+fn on() -> bool {
+    ON.try_with(Cell::get).unwrap_or(false)
+}
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.load(Ordering::Relaxed) {
+        if on() {
             N.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(l) }
@@ -20,7 +31,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.load(Ordering::Relaxed) {
+        if on() {
             N.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(p, l, n) }
@@ -48,7 +59,7 @@ fn second_pass_over_the_capture_allocates_nothing() {
     let mut out = [Detection::default(); 64];
     let mut revolutions = 0;
     for pass in 0..2 {
-        ON.store(pass == 1, Ordering::SeqCst);
+        ON.with(|o| o.set(pass == 1));
         for p in &packets {
             let _ = asm.push(p, 0, |r| {
                 det.detect(
@@ -58,7 +69,7 @@ fn second_pass_over_the_capture_allocates_nothing() {
                 revolutions += 1;
             });
         }
-        ON.store(false, Ordering::SeqCst);
+        ON.with(|o| o.set(false));
     }
     assert!(revolutions >= 20);
     assert_eq!(

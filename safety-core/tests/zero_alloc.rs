@@ -6,15 +6,28 @@ use ipc_schema::msg::{Detection, DetectionList, MachineState, DETECTION_CAPACITY
 use safety_core::kinematics::{JointAngles, Kinematics};
 use safety_core::{CoreConfig, SafetyCore};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    /// Set on the thread that drives the core, and only there: the test harness's main
+    /// thread waits for the test on a channel and allocates its wait context whenever it
+    /// first blocks, which under load can fall inside the watched cycles (it did: 28 of 40
+    /// runs beside three busy loops counted that one allocation). The core is a `no_std`
+    /// library: it cannot start a thread, so its allocations are all on this one.
+    static WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn watched() -> bool {
+    WATCHED.try_with(Cell::get).unwrap_or(false)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if watched() {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(l) }
@@ -23,7 +36,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if watched() {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(p, l, n) }
@@ -51,7 +64,7 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         swing_rate_rad_s: 0.3,
         ..Default::default()
     };
-    COUNTING.store(true, Ordering::SeqCst);
+    WATCHED.with(|w| w.set(true));
     let mut braked = 0u32;
     for i in 0..10_000u64 {
         let t = i * 10_000_000;
@@ -81,7 +94,7 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         core.fill_status(&d, &mut status);
         braked += u32::from(d.brake);
     }
-    COUNTING.store(false, Ordering::SeqCst);
+    WATCHED.with(|w| w.set(false));
     assert_eq!(
         ALLOCS.load(Ordering::SeqCst),
         0,
