@@ -4,7 +4,11 @@
 //! - typical: 4 objects (two far static, two moving near the swing), machine state every
 //!   10 ms step, detections every 10th step;
 //! - worst case: 64 tracks × 64 detections in one crowded cluster on *every* step (the JPDA
-//!   event budget is exceeded and the cheap-JPDA fallback runs).
+//!   event budget is exceeded and the cheap-JPDA fallback runs);
+//! - the worst case once more with cold caches: before each of 1 in 100 steps the loop writes
+//!   to every cache line of a 64 MiB buffer (eight times this machine's last-level cache), so
+//!   the step finds none of its data cached, as after perception and mapping ran on the
+//!   machine between two cycles.
 //!
 //! Each over ≥ 100,000 steps: median, p99, p99.9 and max of one step (`on_machine_state` +
 //! `on_detections` when due + `step` + `fill_status`; the inputs are written before the clock
@@ -13,8 +17,9 @@
 //!
 //! The loop runs as the process does: `mlockall` and SCHED_FIFO when permitted (printed), with
 //! a 1 ms pause after every 4 ms of steps (the process steps once per 10 ms; without pauses a
-//! real-time loop is throttled by the kernel). A clock-reads-only loop in the same run shows
-//! what the machine itself adds (timer interrupts, hypervisor).
+//! real-time loop is throttled by the kernel). A fixed piece of arithmetic as long as each
+//! case's median, timed the same way in the same run, shows what the machine itself adds to
+//! any task of that length (timer interrupts, the hypervisor).
 //!
 //! `cargo bench -p safety-core --bench step -- callgrind` runs a single worst-case step after
 //! warm-up inside `worst_case_step`, for `safety-core/benches/callgrind.sh`, which counts its
@@ -199,6 +204,34 @@ fn worst_case_step(s: &mut Scene, t: u64) {
     core_step(s, t, true);
 }
 
+/// The worst-case step with cold caches: before each timed step, one write to every cache line
+/// of a 64 MiB buffer evicts the core's data (and its TLB entries) from every cache level.
+fn worst_cold(steps: u64) {
+    let mut s = scene();
+    for i in 0..100 {
+        one_step(&mut s, i, true, true);
+    }
+    let mut junk = vec![0u8; 64 << 20];
+    let mut times = Vec::with_capacity(steps as usize);
+    for i in 100..100 + steps {
+        let t = inputs(&mut s, i, true, true);
+        for line in junk.chunks_mut(64) {
+            if let Some(b) = line.first_mut() {
+                *b = b.wrapping_add(1);
+            }
+        }
+        black_box(&junk);
+        let t0 = Instant::now();
+        worst_case_step(&mut s, t);
+        times.push(t0.elapsed().as_nanos() as u64);
+    }
+    stats(
+        "worst case, caches cold",
+        times,
+        "none: after other work evicted it",
+    );
+}
+
 /// Prints the figures; returns the median, ns.
 fn stats(name: &str, mut ns: Vec<u64>, target: &str) -> u64 {
     ns.sort_unstable();
@@ -249,6 +282,7 @@ fn main() {
     if case != "typical" {
         let median_ns = worst(steps);
         noise_floor(steps, median_ns);
+        worst_cold((steps / 100).max(1));
     }
 }
 
