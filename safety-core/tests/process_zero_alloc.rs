@@ -9,6 +9,12 @@
 //! pool block per iceoryx2 loan (nothing of the stack's own code allocates), and a small,
 //! constant peak of blocks in use. The library step alone is proven allocation-free (no pool at
 //! all) in `zero_alloc.rs`.
+//!
+//! It runs without the test harness (`harness = false` in Cargo.toml): the harness's main
+//! thread allocates its channel wait context when it first blocks, and with one global pool
+//! that allocation could land inside a measured cycle under load. Here the process has the one
+//! thread the shell runs on, as the real process does; a failed check panics and the exit code
+//! tells cargo.
 use ipc_schema::bus::shm::ShmCanBus;
 use ipc_schema::bus::{BusChoice, CanBus};
 use ipc_schema::config::MachineConfig;
@@ -35,7 +41,11 @@ fn sim_clock() -> u64 {
     SIM_NS.load(Ordering::SeqCst)
 }
 
-#[test]
+fn main() {
+    ten_thousand_process_cycles_never_touch_the_system_heap();
+    println!("process_zero_alloc: 10,000 full-load cycles, no system-heap allocation: ok");
+}
+
 fn ten_thousand_process_cycles_never_touch_the_system_heap() {
     let _ = env_logger::builder().is_test(true).try_init();
     let ns = format!("za{}", std::process::id());
