@@ -15,9 +15,10 @@ static ALLOCS: AtomicU64 = AtomicU64::new(0);
 thread_local! {
     /// Set on the thread that drives the core, and only there: the test harness's main
     /// thread waits for the test on a channel and allocates its wait context whenever it
-    /// first blocks, which under load can fall inside the watched cycles (it did: 28 of 40
-    /// runs beside three busy loops counted that one allocation). The core is a `no_std`
-    /// library: it cannot start a thread, so its allocations are all on this one.
+    /// first blocks, which under load can fall inside the watched cycles (it did: beside
+    /// three busy loops 28 of 40 runs counted 4 allocations that were not the core's). The
+    /// core is a `no_std` library: it cannot start a thread, so its allocations are all on
+    /// this one.
     static WATCHED: Cell<bool> = const { Cell::new(false) };
 }
 
