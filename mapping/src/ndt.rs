@@ -29,10 +29,14 @@
 //! it holds: 5-7 % of the time on the shared capture); the levels use
 //! an even subsample of the source (1,000 points at the coarsest, 2,000 at the middle one, 4,000
 //! at the finest; on the shared capture's ~10,000-point revolutions that more than halves the
-//! time and keeps the error on the known-transform pairs within 2.6 mm / 0.02° (all points:
+//! time and keeps the error on the known-transform pairs within 2.7 mm / 0.03° (all points:
 //! 2.4 mm / 0.04°; 3,000 at the finest lost a 4° pair; 1,000 at both coarse levels moved the
 //! synthetic dig site's volume beyond 2 %),
-//! and a step settles below 1 mm / 0.01°. Averaging the source into
+//! and the finest level settles when a step is below 2 mm / 0.02° (a tenth of the accuracy asked
+//! of registration, 2 cm / 0.2°, and a fifth of the 1 cm `trans_epsilon` Autoware's
+//! `ndt_scan_matcher` stops at; on the shared capture 1 mm / 0.01° took 11-13 % more time on the
+//! consecutive revolutions for an error on the known pairs of 2.5 mm / 0.017° instead of
+//! 2.7 mm / 0.027°, and the dig site's volume is the same). Averaging the source into
 //! voxels was tried and dropped: on VLP-16 rings it biased the pose by 2° (shared capture). The result is judged by the same rules as
 //! ICP (the register module's verdict): settled, fitness, RMS, six-DOF conditioning.
 //!
@@ -95,8 +99,9 @@ impl Default for NdtConfig {
             outlier_ratio: 0.55,
             max_iterations: 30,
             coarse_iterations: 10,
-            step_translation_m: 1e-3,
-            step_rotation_rad: 1.7e-4,
+            // 2 mm / 0.02° (module docs)
+            step_translation_m: 2e-3,
+            step_rotation_rad: 3.4e-4,
             coarsest_points: 1000,
             coarse_points: 2000,
             fine_points: 4000,
