@@ -5,10 +5,10 @@
 //!   10 ms step, detections every 10th step;
 //! - worst case: 64 tracks × 64 detections in one crowded cluster on *every* step (the JPDA
 //!   event budget is exceeded and the cheap-JPDA fallback runs);
-//! - the worst case once more with cold caches: before each of 1 in 100 steps the loop writes
-//!   to every cache line of a 64 MiB buffer (eight times this machine's last-level cache), so
-//!   the step finds none of its data cached, as after perception and mapping ran on the
-//!   machine between two cycles.
+//! - the worst case once more with cold caches, a hundredth as many steps (1,000 by default):
+//!   before each one the loop writes to every cache line of a 64 MiB buffer (eight times this
+//!   machine's last-level cache), so the step finds none of its data cached, as after
+//!   perception and mapping ran on the machine between two cycles.
 //!
 //! Each over ≥ 100,000 steps: median, p99, p99.9 and max of one step (`on_machine_state` +
 //! `on_detections` when due + `step` + `fill_status`; the inputs are written before the clock
