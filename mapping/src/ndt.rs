@@ -244,9 +244,6 @@ impl Level {
     }
 
     fn from_sums(acc: &CubeSums, res: f64, cfg: &NdtConfig) -> Self {
-        // FxHash has no random seed: the map's order, and so every sum below, is the same
-        // from run to run without sorting the cubes
-        let keys: Vec<_> = acc.iter().map(|(k, v)| (*k, *v)).collect();
         // Magnusson eq. 6.8: a mixture of a normal and a uniform (outlier) distribution,
         // approximated by a Gaussian with these factors
         let c = cfg.outlier_ratio.clamp(1e-6, 1.0 - 1e-6);
@@ -257,7 +254,9 @@ impl Level {
         let d2 = -2.0 * ((-(c1 * (-0.5f64).exp() + c2).ln() - d3) / d1).ln();
         let mut index = FxHashMap::default();
         let mut dists = Vec::new();
-        for (k, (n, s, ss)) in keys {
+        // FxHash has no random seed: the map's order, and so every sum below, is the same
+        // from run to run without sorting the cubes
+        for (k, &(n, s, ss)) in acc {
             if n < cfg.min_points.max(3) {
                 continue;
             }
@@ -474,9 +473,10 @@ pub fn register_ndt(
     let sums_at = |res: f64| {
         let m = res / finest;
         let whole = m.round();
-        if (m - whole).abs() < 1e-9 && whole == 1.0 {
+        let exact = (m - whole).abs() < 1e-9;
+        if exact && whole == 1.0 {
             Cow::Borrowed(&finest_sums)
-        } else if (m - whole).abs() < 1e-9 && (2.0..=1024.0).contains(&whole) {
+        } else if exact && (2.0..=1024.0).contains(&whole) {
             // a whole number from 2 to 1024: the cast is exact
             Cow::Owned(nested_sums(&finest_sums, whole as i32))
         } else {
