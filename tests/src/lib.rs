@@ -23,6 +23,15 @@ pub fn unique_namespace(tag: &str) -> String {
 
 /// Path of a workspace binary (`safety-core`, `perception`, `mapping`, `hil`), built once on
 /// first use with the cargo that runs the tests (so `cargo test --workspace` alone suffices).
+///
+/// The build asks for the workspace's tests as well as its binaries (`--bins --tests`): that
+/// resolves features as `cargo test --workspace` does (dev-dependencies unified), so under it
+/// the binaries it built are reused as they are. `--bins` alone resolves without
+/// dev-dependencies, which switches features of a few shared crates (bytemuck, rustix) and
+/// rebuilds and relinks every binary a second time (1.3 GB more in `target/`, 1.5 min on two
+/// cores). Under `cargo test -p tests` it builds the other crates' tests once as well.
+/// If the build fails, the error carries the end of cargo's output (the linker's or compiler's
+/// own words), since a test's output is all a CI log may keep.
 pub fn workspace_bin(name: &str) -> PathBuf {
     static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     let dir = BUILT.get_or_init(|| {
@@ -44,16 +53,20 @@ pub fn workspace_bin(name: &str) -> PathBuf {
             .to_string();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = std::process::Command::new(cargo);
-        cmd.args(["build", "--workspace", "--bins"]);
+        cmd.args(["build", "--workspace", "--bins", "--tests"]);
         if profile == "release" {
             cmd.arg("--release");
         }
         cmd.current_dir(env!("CARGO_MANIFEST_DIR"));
         let out = cmd
-            .status()
+            .output()
             .map_err(|e| format!("cannot run cargo build: {e}"))?;
-        if !out.success() {
-            return Err("cargo build --workspace --bins failed".into());
+        if !out.status.success() {
+            return Err(format!(
+                "`cargo build --workspace --bins --tests` failed ({}); the end of its output:\n{}",
+                out.status,
+                output_tail(&out.stderr, 40)
+            ));
         }
         Ok(dir)
     });
@@ -61,6 +74,25 @@ pub fn workspace_bin(name: &str) -> PathBuf {
         Ok(d) => d.join(name),
         Err(e) => panic!("workspace binaries unavailable: {e}"),
     }
+}
+
+/// The last `lines` lines of a command's output, as text; a line longer than 400 characters
+/// (a linker's command line runs to tens of thousands) is cut to its first 200, so that the
+/// diagnosis after it survives in a log that keeps only part of the output.
+fn output_tail(bytes: &[u8], lines: usize) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..]
+        .iter()
+        .map(|l| match l.char_indices().nth(400) {
+            None => l.to_string(),
+            Some(_) => {
+                let cut: String = l.chars().take(200).collect();
+                format!("{cut} [… {} characters left out]", l.chars().count() - 200)
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 /// True inside the vcan VM (hil/vm/run-in-vm.sh sets `EXC_VM_GUEST`).
@@ -212,4 +244,26 @@ pub fn same_body<M: ipc_schema::Message>(
     let g = bytemuck::bytes_of(got);
     let w = bytemuck::bytes_of(want.as_ref());
     n == want.used_len() && g.get(32..n) == w.get(32..n)
+}
+
+#[cfg(test)]
+mod output_tail_tests {
+    use super::output_tail;
+
+    #[test]
+    fn keeps_the_last_lines_and_cuts_a_linker_command_line() {
+        let long = "x".repeat(5_000);
+        let text = format!("one\n{long}\nthree\nfour");
+        let tail = output_tail(text.as_bytes(), 3);
+        let lines: Vec<&str> = tail.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[0].starts_with(&"x".repeat(200)));
+        assert!(
+            lines[0].ends_with("[… 4800 characters left out]"),
+            "{}",
+            lines[0]
+        );
+        assert_eq!(&lines[1..], ["three", "four"]);
+        assert_eq!(output_tail(b"a\nb", 10), "a\nb");
+    }
 }
