@@ -45,7 +45,7 @@ else
 fi
 
 step "cargo test --workspace (cross-process, launcher, cantools and vcan-VM tests included)"
-# Free space where target/ lives, before the test build (it needs about 4 GB more): a full
+# Free space where target/ lives, before the test build (it adds about 2 GB to target/): a full
 # disk shows up later as a linker error, so the log says it here first.
 df -h . | sed -n 2p | awk '{print "disk: " $4 " free of " $2 " on " $6}'
 cargo test --workspace
