@@ -204,13 +204,20 @@ fn worst_case_step(s: &mut Scene, t: u64) {
     core_step(s, t, true);
 }
 
-/// The worst-case step with cold caches: before each timed step, one write to every cache line
-/// of a 64 MiB buffer evicts the core's data (and its TLB entries) from every cache level.
-fn worst_cold(steps: u64) {
+/// The worst-case scene after 100 crowded steps (tracks confirmed): both worst-case runs
+/// start here and time steps 100 onwards.
+fn crowded_scene_warmed_up() -> Scene {
     let mut s = scene();
     for i in 0..100 {
         one_step(&mut s, i, true, true);
     }
+    s
+}
+
+/// The worst-case step with cold caches: before each timed step, one write to every cache line
+/// of a 64 MiB buffer evicts the core's data (and its TLB entries) from every cache level.
+fn worst_cold(steps: u64) {
+    let mut s = crowded_scene_warmed_up();
     let mut junk = vec![0u8; 64 << 20];
     let mut times = Vec::with_capacity(steps as usize);
     for i in 100..100 + steps {
@@ -317,10 +324,7 @@ fn typical(steps: u64) -> u64 {
 }
 
 fn worst(steps: u64) -> u64 {
-    let mut s = scene();
-    for i in 0..100 {
-        one_step(&mut s, i, true, true);
-    }
+    let mut s = crowded_scene_warmed_up();
     let mut times = Vec::with_capacity(steps as usize);
     let mut pacer = Pacer::new();
     for i in 100..100 + steps {
