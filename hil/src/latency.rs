@@ -103,12 +103,12 @@ fn stats(name: &str, h: &Histogram<u64>) -> StageStats {
 }
 
 /// Builds the chains and their statistics. `tx_ns` sorted; `brake_rx` in reception order
-/// (rx ns, cycle low 16 bits). `window_ns` is the sector (or revolution) duration.
+/// (rx ns, cycle low 8 bits, as the brake frame carries it). `window_ns` is the sector (or revolution) duration.
 pub fn analyse(
     tx_ns: &[u64],
     dets: &[DetRecord],
     statuses: &[StatusRecord],
-    brake_rx: &[(u64, u16)],
+    brake_rx: &[(u64, u8)],
     window_ns: u64,
     packet_period_ns: u64,
     target_ms: f64,
@@ -138,14 +138,14 @@ pub fn analyse(
             continue;
         };
         let w = s.brake_written_ns;
-        let c16 = (s.cycle & 0xFFFF) as u16;
+        let c8 = (s.cycle & 0xFF) as u8;
         let j = brake_rx.partition_point(|(t, _)| *t < w);
         let ecu = brake_rx
             .get(j..)
             .unwrap_or(&[])
             .iter()
             .take(16)
-            .find(|(t, c)| *c == c16 && *t >= w && *t - w < 100_000_000)
+            .find(|(t, c)| *c == c8 && *t >= w && *t - w < 100_000_000)
             .map(|(t, _)| *t);
         let Some(ecu) = ecu.filter(|_| w != 0) else {
             unmatched += 1;
@@ -243,8 +243,8 @@ mod tests {
             },
         ];
         let rx = [
-            (last + 1000, (70_000u64 & 0xFFFF) as u16),
-            (last + 7 * MS + 90_000, (70_001u64 & 0xFFFF) as u16),
+            (last + 1000, (70_000u64 & 0xFF) as u8),
+            (last + 7 * MS + 90_000, (70_001u64 & 0xFF) as u8),
         ];
         let r = analyse(&tx, &dets, &st, &rx, 10 * MS, 1_327_000, 16.0);
         assert_eq!((r.chains, r.unmatched), (1, 0));

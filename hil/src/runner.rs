@@ -531,14 +531,14 @@ fn latency_of(
         let mut it = line.split(',');
         let (Some(t), Some(c)) = (it.next(), it.next()) else {
             anyhow::bail!(
-                "brake_rx.csv line {}: {line:?} is not rx_ns,cycle16,level",
+                "brake_rx.csv line {}: {line:?} is not rx_ns,cycle8,level",
                 k + 1
             );
         };
         rx.push((
             t.parse::<u64>()
                 .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
-            c.parse::<u16>()
+            c.parse::<u8>()
                 .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
         ));
     }

@@ -268,10 +268,10 @@ pub struct BrakeCommand {
     pub brake: bool,
     /// Commanded swing deceleration, mrad/s² (0..=65534).
     pub decel_mrad_s2: u16,
-    /// `msg::fault` bits (low 8), why the brake is requested without a hazard.
-    pub fault_reasons: u8,
-    /// Safety cycle counter (low 16 bits).
-    pub cycle: u16,
+    /// `msg::fault` bits (low 16), why the brake is requested without a hazard.
+    pub fault_reasons: u16,
+    /// Safety cycle counter (low 8 bits).
+    pub cycle: u8,
 }
 
 /// `SafetyHeartbeat` (0x081).
@@ -322,8 +322,8 @@ impl BusFrame {
                 d[1] = (b.counter & 0x0F) | ((b.level & 0x0F) << 4);
                 d[2] = u8::from(b.brake);
                 put_u16(&mut d, 3, b.decel_mrad_s2);
-                d[5] = b.fault_reasons;
-                put_u16(&mut d, 6, b.cycle);
+                put_u16(&mut d, 5, b.fault_reasons);
+                d[7] = b.cycle;
                 seal(id::BRAKE_COMMAND, d)
             }
             Self::Heartbeat(h) => {
@@ -389,8 +389,8 @@ impl BusFrame {
                     level: level as u8,
                     brake: brake == 1,
                     decel_mrad_s2: ranged(frame.id, "SwingDecel", u16_at(&d, 3), 0, 0xFFFE)?,
-                    fault_reasons: d[5],
-                    cycle: u16_at(&d, 6),
+                    fault_reasons: u16_at(&d, 5),
+                    cycle: d[7],
                 }))
             }
             id::SAFETY_HEARTBEAT => {
@@ -514,8 +514,8 @@ mod tests {
                 level: 2,
                 brake: true,
                 decel_mrad_s2: 1500,
-                fault_reasons: 0x21,
-                cycle: 4242,
+                fault_reasons: 0x121,
+                cycle: 242,
             }),
             BusFrame::Heartbeat(SafetyHeartbeat {
                 counter: 12,

@@ -16,6 +16,34 @@ pub enum ConfigError {
         /// What is expected.
         why: &'static str,
     },
+    /// A value outside the range that keeps its meaning (for a safety tunable: the range that
+    /// keeps the fail-safe meaningful).
+    #[error("machine config: {field} = {} is outside its allowed range [{}, {}] {unit}: {why}; set it within the range", Short(*value), Short(*min), Short(*max))]
+    OutOfRange {
+        /// Dotted path of the field.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+        /// Smallest value allowed (may follow from other values of the file).
+        min: f64,
+        /// Largest value allowed (may follow from other values of the file).
+        max: f64,
+        /// Unit of the three numbers.
+        unit: &'static str,
+        /// Why the range is what it is.
+        why: &'static str,
+    },
+    /// A value of a file was refused: where it is (file, line) and the refusal.
+    #[cfg(feature = "std")]
+    #[error("{path}{}: {error}", line.map(|l| std::format!(" line {l}")).unwrap_or_default())]
+    InFile {
+        /// The file (or the origin of the text).
+        path: std::string::String,
+        /// 1-based line of the key, when it is in the file (absent: a default was used).
+        line: Option<usize>,
+        /// The refusal.
+        error: std::boxed::Box<ConfigError>,
+    },
     /// The file could not be read.
     #[cfg(feature = "std")]
     #[error("cannot read machine config {path}: {source}; pass --config with an existing file")]
@@ -34,6 +62,17 @@ pub enum ConfigError {
         /// The parser's message (line and column included).
         message: std::string::String,
     },
+}
+
+/// A number as the machine file would write it: the shortest text that reads back as the same
+/// `f32` (`1e30`, `0.25`), not the `f64` expansion of an `f32`.
+#[derive(Debug, Clone, Copy)]
+struct Short(f64);
+
+impl core::fmt::Display for Short {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{:?}", self.0 as f32)
+    }
 }
 
 /// Linear voltage calibration of an LVDT (eq. 3-1).
@@ -242,6 +281,9 @@ pub struct SafetyParams {
     pub machine_state_max_age_s: f32,
     pub fault_hold_s: f32,
     pub accel_psd_m2_s3: [f32; 3],
+    pub quiet_accel_psd_m2_s3: [f32; 3],
+    pub quiet_mean_s: f32,
+    pub manoeuvre_mean_s: f32,
     pub meas_std_m: [f32; 3],
     pub init_vel_std_m_s: f32,
     pub gate_probability: f32,
@@ -249,8 +291,8 @@ pub struct SafetyParams {
     pub clutter_density_per_m3: f32,
     pub max_joint_events: u32,
     pub confirm_hits: u8,
-    pub confirm_window: u8,
-    pub delete_after_misses: u8,
+    pub confirm_window_s: f32,
+    pub delete_after_s: f32,
     pub weak_beta: f32,
     pub horizon_s: f32,
     pub horizon_steps: u8,
@@ -258,6 +300,7 @@ pub struct SafetyParams {
     pub bucket_clearance_m: f32,
     pub swing_decel_max_rad_s2: f32,
     pub swing_rate_max_rad_s: f32,
+    pub swing_accel_max_rad_s2: f32,
     pub u_sensor_m: f32,
     pub u_control_m: f32,
     pub d_min_m: f32,
@@ -274,111 +317,199 @@ pub struct SafetyParams {
     pub swing_accel_deadband_rad_s2: f32,
 }
 
+/// A safety tunable's allowed range, and why: the bounds keep the fail-safe meaningful (a
+/// freshness limit so long that a dead input is never noticed, a brake claimed stronger than
+/// any swing brake, thresholds so low that the brake comes too late are refused at load).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Range {
+    /// Key path in the machine file.
+    pub field: &'static str,
+    /// Smallest value allowed.
+    pub min: f64,
+    /// Largest value allowed.
+    pub max: f64,
+    /// Unit.
+    pub unit: &'static str,
+    /// Why the range is what it is.
+    pub why: &'static str,
+}
+
+impl Range {
+    /// `v` if it is finite and within the range, else the refusal naming key, value and range.
+    pub fn check(&self, v: f64) -> Result<(), ConfigError> {
+        if v.is_finite() && v >= self.min && v <= self.max {
+            Ok(())
+        } else {
+            Err(ConfigError::OutOfRange {
+                field: self.field,
+                value: v,
+                min: self.min,
+                max: self.max,
+                unit: self.unit,
+                why: self.why,
+            })
+        }
+    }
+}
+
+const fn range(
+    field: &'static str,
+    min: f64,
+    max: f64,
+    unit: &'static str,
+    why: &'static str,
+) -> Range {
+    Range {
+        field,
+        min,
+        max,
+        unit,
+        why,
+    }
+}
+
 impl SafetyParams {
-    fn check(&self) -> Result<(), ConfigError> {
-        let min3 = |a: [f32; 3]| a[0].min(a[1]).min(a[2]);
-        let pos: [(&'static str, f32); 27] = [
-            ("safety.detections_max_age_s", self.detections_max_age_s),
-            (
-                "safety.machine_state_max_age_s",
-                self.machine_state_max_age_s,
-            ),
-            ("safety.fault_hold_s", self.fault_hold_s),
-            ("safety.accel_psd_m2_s3", min3(self.accel_psd_m2_s3)),
-            ("safety.meas_std_m", min3(self.meas_std_m)),
-            ("safety.init_vel_std_m_s", self.init_vel_std_m_s),
-            ("safety.clutter_density_per_m3", self.clutter_density_per_m3),
-            ("safety.weak_beta", self.weak_beta),
-            ("safety.horizon_s", self.horizon_s),
-            (
-                "safety.joint_rate_noise_std_rad_s",
-                self.joint_rate_noise_std_rad_s,
-            ),
-            ("safety.bucket_clearance_m", self.bucket_clearance_m),
-            ("safety.swing_decel_max_rad_s2", self.swing_decel_max_rad_s2),
-            ("safety.swing_rate_max_rad_s", self.swing_rate_max_rad_s),
-            ("safety.u_sensor_m", self.u_sensor_m),
-            ("safety.u_control_m", self.u_control_m),
-            ("safety.d_min_m", self.d_min_m),
-            ("safety.warning_ttc_s", self.warning_ttc_s),
-            ("safety.emergency_ttc_s", self.emergency_ttc_s),
-            ("safety.warning_index", self.warning_index),
-            ("safety.emergency_index", self.emergency_index),
-            ("safety.release_hold_s", self.release_hold_s),
-            ("safety.predict_ahead_s", self.predict_ahead_s),
-            ("safety.swing_angle_std_rad", self.swing_angle_std_rad),
-            ("safety.swing_jerk_psd_rad2_s5", self.swing_jerk_psd_rad2_s5),
-            ("safety.joint_angle_std_rad", self.joint_angle_std_rad),
-            ("safety.joint_jerk_psd_rad2_s5", self.joint_jerk_psd_rad2_s5),
-            (
-                "safety.swing_accel_deadband_rad_s2",
-                self.swing_accel_deadband_rad_s2,
-            ),
-        ];
-        for (field, v) in pos {
-            positive(field, v)?;
-        }
-        for (field, v) in [
-            ("safety.gate_probability", self.gate_probability),
-            ("safety.detection_probability", self.detection_probability),
-        ] {
-            if !(v > 0.0 && v < 1.0) {
-                return Err(ConfigError::Invalid {
-                    field,
-                    value: f64::from(v),
-                    why: "must be a probability strictly between 0 and 1",
-                });
-            }
-        }
-        if self.warning_ttc_s < self.emergency_ttc_s || self.warning_index < self.emergency_index {
-            return Err(ConfigError::Invalid {
-                field: "safety.warning_*",
-                value: f64::from(self.warning_ttc_s),
-                why: "warning thresholds must not be stricter than the emergency ones",
-            });
-        }
-        let ints = [
-            (
-                "safety.max_joint_events",
-                self.max_joint_events,
-                1,
-                1_000_000,
-            ),
-            ("safety.confirm_hits", u32::from(self.confirm_hits), 1, 8),
-            (
-                "safety.confirm_window",
-                u32::from(self.confirm_window),
-                1,
-                8,
-            ),
-            (
-                "safety.delete_after_misses",
-                u32::from(self.delete_after_misses),
-                1,
-                255,
-            ),
-            (
-                "safety.horizon_steps",
-                u32::from(self.horizon_steps),
-                1,
-                100,
-            ),
-        ];
-        for (field, v, lo, hi) in ints {
-            if v < lo || v > hi {
-                return Err(ConfigError::Invalid {
-                    field,
-                    value: f64::from(v),
-                    why: "out of its allowed range",
-                });
-            }
-        }
-        if self.confirm_hits > self.confirm_window {
-            return Err(ConfigError::Invalid {
-                field: "safety.confirm_hits",
-                value: f64::from(self.confirm_hits),
-                why: "M of M-of-N cannot exceed N (confirm_window)",
-            });
+    /// Every key's allowed range. `lidar_period_s` (from `[lidar] rotation_hz`) and the
+    /// geometry give the bounds that depend on the machine; a few bounds depend on other keys of
+    /// this section (the warning thresholds on the emergency ones, the emergency TTC on the
+    /// swing's stopping time).
+    pub fn ranges(&self, lidar_period_s: f64, bucket_width_m: f64) -> [(Range, f64); 41] {
+        let f = f64::from;
+        let min3 = |a: [f32; 3]| f(a[0].min(a[1]).min(a[2]));
+        let max3 = |a: [f32; 3]| f(a[0].max(a[1]).max(a[2]));
+        // time for the swing to stop from its largest rate at the largest deceleration
+        let stop_s = f(self.swing_rate_max_rad_s) / f(self.swing_decel_max_rad_s2).max(1e-9);
+        [
+            (range("safety.detections_max_age_s", 0.02, 2.5 * lidar_period_s, "s",
+                "at most 2.5 LiDAR periods ([lidar] rotation_hz), or a dead perception goes unnoticed for longer; at least two safety cycles"),
+                f(self.detections_max_age_s)),
+            (range("safety.machine_state_max_age_s", 0.015, 0.1, "s",
+                "the ECU sends every 10 ms: at least 1.5 ECU periods, at most 0.1 s, or the swing is rated from where it was"),
+                f(self.machine_state_max_age_s)),
+            (range("safety.fault_hold_s", 0.02, 5.0, "s",
+                "a refused input must brake for at least two safety cycles, and not hold the brake for minutes"),
+                f(self.fault_hold_s)),
+            (range("safety.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
+                "the manoeuvring model: workers and vehicles start, stop and turn within a second (white-acceleration density of each axis)"),
+                min3(self.accel_psd_m2_s3)),
+            (range("safety.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
+                "the manoeuvring model: workers and vehicles start, stop and turn within a second (white-acceleration density of each axis)"),
+                max3(self.accel_psd_m2_s3)),
+            (range("safety.quiet_accel_psd_m2_s3", 0.001, min3(self.accel_psd_m2_s3), "m2/s3",
+                "the quiet model's density is below the manoeuvring model's (accel_psd_m2_s3) on every axis"),
+                f(self.quiet_accel_psd_m2_s3[0].max(self.quiet_accel_psd_m2_s3[1]).max(self.quiet_accel_psd_m2_s3[2]))),
+            (range("safety.quiet_accel_psd_m2_s3", 0.001, 100.0, "m2/s3",
+                "the quiet model's white-acceleration density of each axis"),
+                min3(self.quiet_accel_psd_m2_s3)),
+            (range("safety.quiet_mean_s", 0.1, 60.0, "s",
+                "mean time between manoeuvres"),
+                f(self.quiet_mean_s)),
+            (range("safety.manoeuvre_mean_s", 0.1, 10.0, "s",
+                "mean duration of a manoeuvre"),
+                f(self.manoeuvre_mean_s)),
+            (range("safety.meas_std_m", 0.01, 1.0, "m",
+                "a box centre is good to centimetres, not better than the VLP-16's ±3 cm, not worse than a metre"),
+                min3(self.meas_std_m)),
+            (range("safety.meas_std_m", 0.01, 1.0, "m",
+                "a box centre is good to centimetres, not better than the VLP-16's ±3 cm, not worse than a metre"),
+                max3(self.meas_std_m)),
+            (range("safety.init_vel_std_m_s", 0.1, 10.0, "m/s",
+                "a new track's speed is unknown within walking and driving speeds"),
+                f(self.init_vel_std_m_s)),
+            (range("safety.gate_probability", 0.9, 0.99999, "",
+                "below 0.9 the gate refuses a tenth of a tracked object's own boxes"),
+                f(self.gate_probability)),
+            (range("safety.detection_probability", 0.5, 0.999, "",
+                "a probability; below 0.5 a miss would be the expected outcome"),
+                f(self.detection_probability)),
+            (range("safety.clutter_density_per_m3", 1e-6, 1.0, "1/m3",
+                "false clusters per cubic metre: from practically none to one per cubic metre"),
+                f(self.clutter_density_per_m3)),
+            (range("safety.max_joint_events", 1.0, 1.0e6, "",
+                "the JPDA event budget per cluster (bounded time)"),
+                f64::from(self.max_joint_events)),
+            (range("safety.confirm_hits", 1.0, 5.0, "",
+                "more than 5 hits keeps an object unrated for half a second or more"),
+                f(f32::from(self.confirm_hits))),
+            (range("safety.confirm_window_s",
+                (f(f32::from(self.confirm_hits)) - 0.5).max(0.5) * lidar_period_s, 2.0, "s",
+                "confirm_hits passes of the sweep are (confirm_hits - 1) LiDAR periods apart: the window holds them with half a period to spare; at most 2 s"),
+                f(self.confirm_window_s)),
+            (range("safety.delete_after_s", 2.0 * lidar_period_s, 5.0, "s",
+                "a track must outlive one missed pass (two LiDAR periods) and is not kept for longer than 5 s unseen"),
+                f(self.delete_after_s)),
+            (range("safety.weak_beta", 0.01, 0.9, "",
+                "a box explained by the tracks less than this starts a track of its own"),
+                f(self.weak_beta)),
+            (range("safety.horizon_s", 0.1, 5.0, "s",
+                "the working area is predicted over a horizon of the swing's stopping time"),
+                f(self.horizon_s)),
+            (range("safety.horizon_steps", 1.0, 100.0, "",
+                "steps of the working-area prediction (eq. 4-12)"),
+                f(f32::from(self.horizon_steps))),
+            (range("safety.joint_rate_noise_std_rad_s", 0.001, 1.0, "rad/s",
+                "σ of the joint rates from the LVDTs (eq. 4-12)"),
+                f(self.joint_rate_noise_std_rad_s)),
+            (range("safety.bucket_clearance_m", 0.5 * bucket_width_m, 3.0, "m",
+                "at least half the bucket width (geometry.bucket_width_m): the bucket's own half-width is not a clearance"),
+                f(self.bucket_clearance_m)),
+            (range("safety.swing_decel_max_rad_s2", 0.1, 5.0, "rad/s2",
+                "a swing brake stronger than 5 rad/s2 is not an excavator's: an overstated brake shortens the braking distance (eq. 4-20) and brakes too late"),
+                f(self.swing_decel_max_rad_s2)),
+            (range("safety.swing_rate_max_rad_s", 0.3, 3.0, "rad/s",
+                "an understated top swing rate makes the second-order TTC optimistic"),
+                f(self.swing_rate_max_rad_s)),
+            (range("safety.swing_accel_max_rad_s2", 0.3, 10.0, "rad/s2",
+                "the swing's largest acceleration from rest: an understated one makes a restart look safe"),
+                f(self.swing_accel_max_rad_s2)),
+            (range("safety.u_sensor_m", 0.03, 1.0, "m",
+                "the sensor uncertainty is at least the VLP-16's ±3 cm"),
+                f(self.u_sensor_m)),
+            (range("safety.u_control_m", 0.0, 1.0, "m",
+                "control uncertainty of the swing (eq. 4-21)"),
+                f(self.u_control_m)),
+            (range("safety.d_min_m", 0.3, 5.0, "m",
+                "the minimum clearance to a person: at least 0.3 m"),
+                f(self.d_min_m)),
+            (range("safety.emergency_ttc_s", stop_s.max(0.5), 10.0, "s",
+                "at least the swing's stopping time from its top rate (swing_rate_max_rad_s / swing_decel_max_rad_s2) and 0.5 s"),
+                f(self.emergency_ttc_s)),
+            (range("safety.warning_ttc_s", f(self.emergency_ttc_s), 20.0, "s",
+                "not below the emergency TTC"),
+                f(self.warning_ttc_s)),
+            (range("safety.emergency_index", 1.0, 10.0, "",
+                "below 1 the braking distance plus the margins already exceeds the clearance (eq. 4-22)"),
+                f(self.emergency_index)),
+            (range("safety.warning_index", f(self.emergency_index), 100.0, "",
+                "not below the emergency index"),
+                f(self.warning_index)),
+            (range("safety.release_hold_s", 0.2, 10.0, "s",
+                "a lower level must hold for at least 0.2 s before the level drops"),
+                f(self.release_hold_s)),
+            (range("safety.predict_ahead_s", 0.5, 5.0, "s",
+                "the predicted state looks at least half a second ahead (fig. 6.4: 1 s)"),
+                f(self.predict_ahead_s)),
+            (range("safety.swing_angle_std_rad", 1e-4, 0.1, "rad",
+                "the swing encoder's noise"),
+                f(self.swing_angle_std_rad)),
+            (range("safety.swing_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
+                "how fast the swing's acceleration may change"),
+                f(self.swing_jerk_psd_rad2_s5)),
+            (range("safety.joint_angle_std_rad", 1e-4, 0.1, "rad",
+                "the joint angles' noise from the LVDTs"),
+                f(self.joint_angle_std_rad)),
+            (range("safety.joint_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
+                "how fast a joint's acceleration may change"),
+                f(self.joint_jerk_psd_rad2_s5)),
+            (range("safety.swing_accel_deadband_rad_s2", 0.0, 0.5, "rad/s2",
+                "a wider dead band hides a real swing acceleration from the second-order TTC"),
+                f(self.swing_accel_deadband_rad_s2)),
+        ]
+    }
+
+    fn check(&self, lidar_period_s: f64, bucket_width_m: f64) -> Result<(), ConfigError> {
+        for (r, v) in self.ranges(lidar_period_s, bucket_width_m) {
+            r.check(v)?;
         }
         Ok(())
     }
@@ -426,6 +557,16 @@ pub struct LidarMount {
     pub pitch_deg: f32,
     /// Rotation about z, deg (positive: counter-clockwise seen from above).
     pub yaw_deg: f32,
+    /// Rotation rate of the sensor head, Hz (VLP-16: 5-20 Hz, set in the sensor's web
+    /// interface; the thesis ran it at 10 Hz). The LiDAR period bounds the detection freshness
+    /// limit and times the tracker's hit counting.
+    #[cfg_attr(feature = "serde", serde(default = "default_rotation_hz"))]
+    pub rotation_hz: f32,
+}
+
+#[cfg(feature = "serde")]
+fn default_rotation_hz() -> f32 {
+    10.0
 }
 
 impl Default for LidarMount {
@@ -435,6 +576,7 @@ impl Default for LidarMount {
             roll_deg: 0.0,
             pitch_deg: 0.0,
             yaw_deg: 0.0,
+            rotation_hz: 10.0,
         }
     }
 }
@@ -451,6 +593,11 @@ impl LidarMount {
             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
             [-sp, cp * sr, cp * cr],
         ]
+    }
+
+    /// One revolution of the sensor head, s.
+    pub fn period_s(&self) -> f32 {
+        1.0 / self.rotation_hz
     }
 
     /// A sensor-frame point in the machine frame.
@@ -487,7 +634,14 @@ impl LidarMount {
                 });
             }
         }
-        Ok(())
+        range(
+            "lidar.rotation_hz",
+            5.0,
+            20.0,
+            "Hz",
+            "the VLP-16 turns at 5 to 20 Hz",
+        )
+        .check(f64::from(self.rotation_hz))
     }
 }
 
@@ -596,8 +750,11 @@ impl MachineConfig {
         positive("sensors.pressure.p_max_bar", s.pressure.p_max_bar)?;
         ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
-        self.safety.check()?;
         self.lidar.check()?;
+        self.safety.check(
+            f64::from(self.lidar.period_s()),
+            f64::from(g.bucket_width_m),
+        )?;
         if !s.swing.offset_deg.is_finite() {
             return Err(ConfigError::Invalid {
                 field: "sensors.swing.offset_deg",
@@ -615,7 +772,14 @@ impl MachineConfig {
             path: origin.into(),
             message: e.to_string(),
         })?;
-        c.validated()
+        c.validated().map_err(|e| {
+            let line = e.field().and_then(|f| key_line(text, f));
+            ConfigError::InFile {
+                path: origin.into(),
+                line,
+                error: std::boxed::Box::new(e),
+            }
+        })
     }
 
     /// Reads, parses and validates a machine file.
@@ -634,6 +798,42 @@ impl MachineConfig {
     pub fn thesis_default() -> Result<Self, ConfigError> {
         Self::from_toml(DEFAULT_MACHINE_TOML, "config/machine.toml (built in)")
     }
+}
+
+impl ConfigError {
+    /// The dotted key path the error is about, if it is about one value.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            Self::Invalid { field, .. } | Self::OutOfRange { field, .. } => Some(field),
+            #[cfg(feature = "std")]
+            Self::InFile { error, .. } => error.field(),
+            #[cfg(feature = "std")]
+            Self::Read { .. } | Self::Parse { .. } => None,
+        }
+    }
+}
+
+/// The 1-based line of `section.key` in TOML text (the key's line after its `[section]`
+/// header, before the next header), for error messages. Nested sections (`a.b.key`) are found
+/// under `[a.b]`.
+#[cfg(feature = "std")]
+fn key_line(text: &str, path: &str) -> Option<usize> {
+    let (section, key) = path.rsplit_once('.')?;
+    let mut inside = false;
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if let Some(h) = t.strip_prefix('[') {
+            inside = h.trim_end_matches(']').trim() == section;
+            continue;
+        }
+        if inside {
+            let name = t.split('=').next().unwrap_or("").trim();
+            if name == key {
+                return Some(i + 1);
+            }
+        }
+    }
+    None
 }
 
 /// `config/machine.toml` as compiled in.
@@ -660,6 +860,7 @@ mod tests {
             roll_deg: 0.0,
             pitch_deg: 30.0,
             yaw_deg: 180.0,
+            rotation_hz: 10.0,
         };
         let p = m.to_machine([1.0, 0.0, 0.0]);
         let want = [5.0 - 30f32.to_radians().cos(), 0.0, 2.0 - 0.5];
@@ -696,6 +897,75 @@ mod tests {
             .replace("position_m = [0.0, 0.0, 1.8]", "position_m = [0, 0, 1e9]");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(e.to_string().contains("lidar.position_m"), "{e}");
+    }
+
+    /// Limits that would switch the fail-safe off are refused at load, naming the file, the
+    /// line, the key, the value and the allowed range (the ranges are the machine file's
+    /// physics: 2.5 LiDAR periods at 10 Hz is 0.25 s; the swing stops from 1 rad/s at
+    /// 1.5 rad/s² in 0.667 s).
+    #[test]
+    fn limits_that_switch_the_fail_safe_off_are_refused() {
+        let cases = [
+            (
+                "detections_max_age_s = 0.25",
+                "detections_max_age_s = 1e30",
+                "safety.detections_max_age_s = 1e30 is outside its allowed range [0.02, 0.25] s",
+            ),
+            (
+                "machine_state_max_age_s = 0.03",
+                "machine_state_max_age_s = 0.5",
+                "safety.machine_state_max_age_s = 0.5 is outside its allowed range [0.015, 0.1] s",
+            ),
+            (
+                "swing_decel_max_rad_s2 = 1.5",
+                "swing_decel_max_rad_s2 = 1e-30",
+                "safety.swing_decel_max_rad_s2 = 1e-30 is outside its allowed range [0.1, 5.0] rad/s2",
+            ),
+            (
+                "emergency_ttc_s = 1.5",
+                "emergency_ttc_s = 0.001",
+                "safety.emergency_ttc_s = 0.001 is outside its allowed range [0.6666667, 10.0] s",
+            ),
+            (
+                "emergency_index = 1.0",
+                "emergency_index = 0.0001",
+                "safety.emergency_index = 0.0001 is outside its allowed range [1.0, 10.0]",
+            ),
+            (
+                "rotation_hz = 10.0",
+                "rotation_hz = 0.001",
+                "lidar.rotation_hz = 0.001 is outside its allowed range [5.0, 20.0] Hz",
+            ),
+        ];
+        for (from, to, want) in cases {
+            assert!(DEFAULT_MACHINE_TOML.contains(from), "{from}");
+            let text = DEFAULT_MACHINE_TOML.replace(from, to);
+            let line = text
+                .lines()
+                .position(|l| l.trim_start().starts_with(to))
+                .expect("the changed line")
+                + 1;
+            let e = MachineConfig::from_toml(&text, "m.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.starts_with(&format!("m.toml line {line}: machine config: {want}")),
+                "{e}"
+            );
+            assert!(e.ends_with("; set it within the range"), "{e}");
+        }
+        // at 20 Hz the freshness limit is 2.5 × 50 ms
+        let fast = DEFAULT_MACHINE_TOML.replace("rotation_hz = 10.0", "rotation_hz = 20.0");
+        let e = MachineConfig::from_toml(&fast, "m.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("[0.02, 0.125] s"), "{e}");
+        // every value of the shipped file is within its range, and no range is empty
+        let c = MachineConfig::thesis_default().unwrap();
+        for (r, v) in c.safety.ranges(0.1, 0.381) {
+            assert!(r.min <= r.max, "{r:?}");
+            assert!(r.check(v).is_ok(), "{r:?}: {v}");
+        }
     }
 
     #[test]

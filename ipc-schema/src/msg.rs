@@ -71,7 +71,7 @@ macro_rules! code_enum {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::LidarPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::LidarPoint"))]
 pub struct LidarPoint {
     /// Position in the frame given by [`LidarFrame::frame`], m.
     pub x_m: f32,
@@ -102,7 +102,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::LidarFrame"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::LidarFrame"))]
 pub struct LidarFrame {
     /// E2E header; time of validity = first firing of the frame.
     pub header: Header,
@@ -127,7 +127,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v2::LidarFrame");
+message!(LidarFrame, "exc::v3::LidarFrame");
 
 impl LidarFrame {
     fn used_bytes(&self) -> usize {
@@ -171,11 +171,12 @@ impl LidarFrame {
 // ---------------------------------------------------------------------------------------------
 // Detections
 
-/// One axis-aligned (or yaw-oriented) box `[x y z l w h]` (thesis 4.2.3), 32 bytes.
+/// One axis-aligned (or yaw-oriented) box `[x y z l w h]` (thesis 4.2.3) with its own time of
+/// validity, 40 bytes.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::Detection"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::Detection"))]
 pub struct Detection {
     /// Box centre in the machine frame, m.
     pub x_m: f32,
@@ -193,24 +194,41 @@ pub struct Detection {
     pub point_count: u32,
     /// Box yaw about z, rad (0 for axis-aligned boxes).
     pub yaw_rad: f32,
+    /// When the object was where the box says (CLOCK_MONOTONIC, ns): the middle of the firing
+    /// times of the cluster's first and last points (the box is the extent of its points, so its
+    /// centre is where the sweep was half-way across it). Never later than the list's time of
+    /// validity.
+    pub time_of_validity_ns: u64,
 }
 
-/// The boxes of one LiDAR frame (2,088 bytes).
+/// Oldest a box may be relative to its list's time of validity, ns (a cluster spans at most one
+/// revolution; 1 s allows 5 Hz sensors and more).
+pub const MAX_BOX_AGE_NS: u64 = 1_000_000_000;
+
+/// Boxes of the part of the sweep that the list covers (2,608 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::DetectionList"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::DetectionList"))]
 pub struct DetectionList {
-    /// E2E header; time of validity = the LiDAR frame's.
+    /// E2E header; time of validity = the firing time of the newest return examined: every
+    /// object the sweep had passed by then is in this list or an earlier one (the list says
+    /// "the scene was looked at up to here", also when it holds no box).
     pub header: Header,
-    /// Revolution (or sector counter) the boxes come from.
+    /// Emission counter of the producer (per packet step, sector or revolution).
     pub frame_index: u32,
     /// Valid entries in `boxes`.
     pub count: u32,
-    /// Boxes; only `..count` are valid.
+    /// Boxes that closed in this emission but did not fit: the nearest to the machine are
+    /// kept, this many farther ones were dropped. Non-zero means some objects go unreported;
+    /// safety-core brakes on it (`fault::DETECTIONS_OVERFLOW`).
+    pub overflow_count: u32,
+    /// Reserved, 0.
+    pub _reserved: u32,
+    /// Boxes; only `..count` are valid, nearest to the machine first when the list is full.
     pub boxes: [Detection; DETECTION_CAPACITY],
 }
-message!(DetectionList, "exc::v2::DetectionList");
+message!(DetectionList, "exc::v3::DetectionList");
 
 /// Largest box side accepted, m (larger than any site vehicle).
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
@@ -222,7 +240,29 @@ impl DetectionList {
     }
     fn check(&self) -> Result<(), ValidationError> {
         let n = validate::count("count", self.count, DETECTION_CAPACITY)?;
+        if self.overflow_count > 0 && n < DETECTION_CAPACITY {
+            // boxes dropped while there was room: the producer's ranking is broken
+            return Err(ValidationError::OutOfRange {
+                field: "overflow_count",
+                index: 0,
+                value: f64::from(self.overflow_count),
+                min: 0.0,
+                max: 0.0,
+            });
+        }
+        let tov = self.header.time_of_validity_ns;
         for (i, b) in self.boxes.iter().take(n).enumerate() {
+            if b.time_of_validity_ns > tov
+                || tov.saturating_sub(b.time_of_validity_ns) > MAX_BOX_AGE_NS
+            {
+                return Err(ValidationError::OutOfRange {
+                    field: "boxes.time_of_validity_ns",
+                    index: i as u32,
+                    value: b.time_of_validity_ns as f64,
+                    min: tov.saturating_sub(MAX_BOX_AGE_NS) as f64,
+                    max: tov as f64,
+                });
+            }
             validate::in_range("boxes.x_m", i, b.x_m, -MAX_COORD_M, MAX_COORD_M)?;
             validate::in_range("boxes.y_m", i, b.y_m, -MAX_COORD_M, MAX_COORD_M)?;
             validate::in_range("boxes.z_m", i, b.z_m, -MAX_COORD_M, MAX_COORD_M)?;
@@ -263,7 +303,7 @@ pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::MachineState"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::MachineState"))]
 pub struct MachineState {
     /// E2E header; time of validity = reception of the cycle's first CAN frame.
     pub header: Header,
@@ -284,7 +324,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v2::MachineState");
+message!(MachineState, "exc::v3::MachineState");
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -364,15 +404,17 @@ pub mod fault {
     pub const CAN_TX: u32 = 1 << 6;
     /// More objects than the track capacity: some cannot be rated.
     pub const TRACK_CAPACITY: u32 = 1 << 7;
+    /// Perception dropped boxes that did not fit a detection list: objects went unreported.
+    pub const DETECTIONS_OVERFLOW: u32 = 1 << 8;
     /// Every defined bit.
-    pub const ALL: u32 = (1 << 8) - 1;
+    pub const ALL: u32 = (1 << 9) - 1;
 }
 
 /// One track as rated by safety-core (64 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::TrackStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::TrackStatus"))]
 pub struct TrackStatus {
     /// Stable id (T1, T2, … as in thesis fig. 6.2).
     pub id: u32,
@@ -406,7 +448,7 @@ pub struct TrackStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::WorkingArea"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::WorkingArea"))]
 pub struct WorkingArea {
     /// Radius with every link fully extended, m.
     pub max_reach_m: f32,
@@ -424,7 +466,7 @@ pub struct WorkingArea {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::SafetyStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::SafetyStatus"))]
 pub struct SafetyStatus {
     /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
@@ -460,7 +502,7 @@ pub struct SafetyStatus {
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
-message!(SafetyStatus, "exc::v2::SafetyStatus");
+message!(SafetyStatus, "exc::v3::SafetyStatus");
 
 impl SafetyStatus {
     fn used_bytes(&self) -> usize {
@@ -548,7 +590,7 @@ impl SafetyStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::StereoPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::StereoPoint"))]
 pub struct StereoPoint {
     /// Machine frame, m.
     pub x_m: f32,
@@ -564,7 +606,7 @@ pub struct StereoPoint {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::StereoCloud"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::StereoCloud"))]
 pub struct StereoCloud {
     /// E2E header; time of validity = image exposure.
     pub header: Header,
@@ -575,7 +617,7 @@ pub struct StereoCloud {
     /// Points; only `..point_count` are valid.
     pub points: [StereoPoint; STEREO_CAPACITY],
 }
-message!(StereoCloud, "exc::v2::StereoCloud");
+message!(StereoCloud, "exc::v3::StereoCloud");
 
 impl StereoCloud {
     fn used_bytes(&self) -> usize {
@@ -600,7 +642,7 @@ impl StereoCloud {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::MapReport"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::MapReport"))]
 pub struct MapReport {
     /// E2E header; time of validity = newest cloud merged.
     pub header: Header,
@@ -631,7 +673,7 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v2::MapReport");
+message!(MapReport, "exc::v3::MapReport");
 
 impl MapReport {
     fn used_bytes(&self) -> usize {
@@ -682,7 +724,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v2::Heartbeat"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v3::Heartbeat"))]
 pub struct Heartbeat {
     /// E2E header; time of validity = when the heartbeat was produced.
     pub header: Header,
@@ -701,7 +743,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v2::Heartbeat");
+message!(Heartbeat, "exc::v3::Heartbeat");
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {
@@ -729,9 +771,10 @@ mod tests {
         assert_eq!(size_of::<LidarPoint>(), 20);
         assert_eq!(size_of::<LidarFrame>(), 655_416);
         assert_eq!(offset_of!(LidarFrame, points), 56);
-        assert_eq!(size_of::<Detection>(), 32);
-        assert_eq!(size_of::<DetectionList>(), 2_088);
-        assert_eq!(offset_of!(DetectionList, boxes), 40);
+        assert_eq!(size_of::<Detection>(), 40);
+        assert_eq!(offset_of!(Detection, time_of_validity_ns), 32);
+        assert_eq!(size_of::<DetectionList>(), 2_608);
+        assert_eq!(offset_of!(DetectionList, boxes), 48);
         assert_eq!(size_of::<MachineState>(), 96);
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
@@ -767,6 +810,44 @@ mod tests {
         d.count = u32::MAX;
         assert_eq!(d.used_len(), size_of::<DetectionList>());
         let _ = d.compute_crc();
+    }
+
+    /// A box newer than its list, or older than a second, is refused; so is an overflow count
+    /// on a list that still had room.
+    #[test]
+    fn box_times_and_overflow_are_checked() {
+        let mut d: DetectionList = Zeroable::zeroed();
+        d.header.time_of_validity_ns = 5_000_000_000;
+        d.count = 2;
+        d.boxes[0].time_of_validity_ns = 4_990_000_000;
+        d.boxes[1].time_of_validity_ns = 5_000_000_000;
+        assert_eq!(d.validate(), Ok(()));
+        d.boxes[1].time_of_validity_ns = 5_000_000_001;
+        assert!(matches!(
+            d.validate(),
+            Err(ValidationError::OutOfRange {
+                field: "boxes.time_of_validity_ns",
+                index: 1,
+                ..
+            })
+        ));
+        d.boxes[1].time_of_validity_ns = 3_999_999_999;
+        assert!(d.validate().is_err());
+        d.boxes[1].time_of_validity_ns = 4_000_000_000;
+        assert_eq!(d.validate(), Ok(()));
+        d.overflow_count = 3;
+        assert!(matches!(
+            d.validate(),
+            Err(ValidationError::OutOfRange {
+                field: "overflow_count",
+                ..
+            })
+        ));
+        d.count = DETECTION_CAPACITY as u32;
+        for b in d.boxes.iter_mut() {
+            b.time_of_validity_ns = 4_990_000_000;
+        }
+        assert_eq!(d.validate(), Ok(()), "a full list may report dropped boxes");
     }
 
     #[test]

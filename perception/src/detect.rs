@@ -116,6 +116,8 @@ pub struct Detector {
     mask: Option<crate::mask::MachineMask>,
     /// MSAC's scoring subset.
     subset: Lanes,
+    /// Boxes before the output's capacity is applied.
+    candidates: Vec<Detection>,
 }
 
 /// Points by coordinate in blocks of [`LANES`], the last < [`LANES`] points apart, so that
@@ -220,6 +222,26 @@ fn floor_i64(v: f32) -> i64 {
     } else {
         t
     }
+}
+
+/// Horizontal distance from the swing axis (the machine frame's z axis) to the nearest point of
+/// a box's footprint, m: how close the object is to the machine.
+pub fn distance_to_machine_m(b: &Detection) -> f32 {
+    let gap = |c: f32, half: f32| (c.abs() - 0.5 * half).max(0.0);
+    let (gx, gy) = (gap(b.x_m, b.l_m), gap(b.y_m, b.w_m));
+    (gx * gx + gy * gy).sqrt()
+}
+
+/// Writes as many of `boxes` as fit into `out`, the nearest to the machine first when they do
+/// not all fit (a full list must lose the far side of the scene, not whatever comes last in
+/// the clustering's order); returns (written, dropped). Ties keep their order.
+pub fn keep_nearest(boxes: &mut [Detection], out: &mut [Detection]) -> (usize, u32) {
+    if boxes.len() > out.len() {
+        boxes.sort_by(|a, b| distance_to_machine_m(a).total_cmp(&distance_to_machine_m(b)));
+    }
+    let n = boxes.len().min(out.len());
+    out[..n].copy_from_slice(&boxes[..n]);
+    (n, (boxes.len() - n) as u32)
 }
 
 /// Lanes of the MSAC score (eight: two SSE registers, one AVX register).
@@ -713,7 +735,7 @@ impl Detector {
                 e.2[a] = e.2[a].max(cell.hi[a]);
             }
         }
-        let mut nboxes = 0usize;
+        self.candidates.clear();
         for r in 0..self.cells.len() {
             if self.parent[r] as usize != r {
                 continue;
@@ -726,23 +748,20 @@ impl Detector {
             if !ok {
                 continue;
             }
-            match out.get_mut(nboxes) {
-                Some(slot) => {
-                    *slot = Detection {
-                        x_m: 0.5 * (lo[0] + hi[0]),
-                        y_m: 0.5 * (lo[1] + hi[1]),
-                        z_m: 0.5 * (lo[2] + hi[2]),
-                        l_m: size[0],
-                        w_m: size[1],
-                        h_m: size[2],
-                        point_count: count,
-                        yaw_rad: 0.0,
-                    };
-                    nboxes += 1;
-                }
-                None => st.dropped_boxes += 1,
-            }
+            self.candidates.push(Detection {
+                x_m: 0.5 * (lo[0] + hi[0]),
+                y_m: 0.5 * (lo[1] + hi[1]),
+                z_m: 0.5 * (lo[2] + hi[2]),
+                l_m: size[0],
+                w_m: size[1],
+                h_m: size[2],
+                point_count: count,
+                yaw_rad: 0.0,
+                time_of_validity_ns: 0,
+            });
         }
+        let (nboxes, dropped) = keep_nearest(&mut self.candidates, out);
+        st.dropped_boxes += dropped;
         st.boxes = nboxes as u32;
         nboxes
     }

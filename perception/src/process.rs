@@ -52,10 +52,12 @@ impl core::fmt::Debug for Perception {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn publish_detections(
     detections: &mut TopicPublisher<DetectionList>,
     boxes: &[Detection; DETECTION_CAPACITY],
     n: usize,
+    dropped: u32,
     frame_index: u32,
     tov: u64,
     now: u64,
@@ -64,7 +66,11 @@ fn publish_detections(
     let r = detections.publish(tov, now, |m| {
         m.frame_index = frame_index;
         m.count = n as u32;
+        m.overflow_count = dropped;
         m.boxes[..n].copy_from_slice(&boxes[..n]);
+        for b in m.boxes[..n].iter_mut() {
+            b.time_of_validity_ns = tov;
+        }
     });
     match r {
         Ok(_) => c.detection_lists += 1,
@@ -135,6 +141,7 @@ impl Perception {
                     detections,
                     boxes,
                     n,
+                    st.dropped_boxes,
                     sec.index,
                     sec.rx_ns,
                     clock(),
@@ -158,6 +165,7 @@ impl Perception {
                     detections,
                     boxes,
                     n,
+                    st.dropped_boxes,
                     rev.index,
                     // like a sector's: valid when the window's last packet arrived
                     rev.end_rx_ns,

@@ -58,6 +58,7 @@ fn scene() -> Scene {
 }
 
 fn typical_boxes(d: &mut DetectionList, t_s: f32) {
+    let tov = d.header.time_of_validity_ns;
     let objs = [
         (6.0, -5.0),
         (-7.0, 4.0),
@@ -75,11 +76,13 @@ fn typical_boxes(d: &mut DetectionList, t_s: f32) {
             h_m: 1.8,
             point_count: 50,
             yaw_rad: 0.0,
+            time_of_validity_ns: tov,
         };
     }
 }
 
 fn crowded_boxes(d: &mut DetectionList, i: u64) {
+    let tov = d.header.time_of_validity_ns;
     d.count = DETECTION_CAPACITY as u32;
     let jitter = (i % 7) as f32 * 0.01;
     for (j, b) in d.boxes.iter_mut().enumerate() {
@@ -93,6 +96,7 @@ fn crowded_boxes(d: &mut DetectionList, i: u64) {
             h_m: 1.8,
             point_count: 30,
             yaw_rad: 0.0,
+            time_of_validity_ns: tov,
         };
     }
 }

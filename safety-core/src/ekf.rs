@@ -33,12 +33,13 @@ pub struct EkfConfig {
 }
 
 impl Default for EkfConfig {
-    /// Workers walk at ≤ 2 m/s and change pace within a second: q = 1 m²/s³ horizontally,
-    /// 0.1 vertically; box centres from 0.4 m clustering are good to ~0.1 m (VLP-16 ±3 cm plus
-    /// cluster shape); a new track's velocity is unknown within ~2 m/s.
+    /// The manoeuvring model of the tracker's IMM: a worker starting, stopping or turning at
+    /// walking speeds, q = 4 m²/s³ horizontally, 0.4 vertically (the quiet model is in
+    /// `imm::ImmConfig`); box centres from 0.4 m clustering are good to ~0.1 m (VLP-16 ±3 cm
+    /// plus cluster shape); a new track's velocity is unknown within ~2 m/s.
     fn default() -> Self {
         Self {
-            accel_psd: [1.0, 1.0, 0.1],
+            accel_psd: [4.0, 4.0, 0.4],
             meas_std_m: [0.1, 0.1, 0.1],
             init_vel_std_m_s: 2.0,
         }

@@ -36,6 +36,8 @@ pub struct IndexConfig {
     pub swing_decel_max_rad_s2: f32,
     /// Largest swing rate, rad/s.
     pub swing_rate_max_rad_s: f32,
+    /// Largest swing acceleration from rest, rad/s² (the restart test before a release).
+    pub swing_accel_max_rad_s2: f32,
     /// Sensor uncertainty `u_sensor`, m.
     pub u_sensor_m: f32,
     /// Control uncertainty `u_control`, m.
@@ -46,7 +48,8 @@ pub struct IndexConfig {
 
 impl Default for IndexConfig {
     /// 1 s horizon in 10 steps (fig. 6.4 predicts 1 s); σ 0.02 rad/s (LVDT-derived rates);
-    /// B_c 0.3 m (half a bucket width); mini-excavator swing: 1.0 rad/s max, 1.5 rad/s² braking;
+    /// B_c 0.3 m (half a bucket width); mini-excavator swing: 1.0 rad/s max, 1.5 rad/s² braking
+    /// and as the largest acceleration from rest;
     /// u_sensor 0.05 m (VLP-16 ±3 cm + box), u_control 0.1 m, d_min 0.5 m.
     fn default() -> Self {
         Self {
@@ -56,6 +59,7 @@ impl Default for IndexConfig {
             bucket_clearance_m: 0.3,
             swing_decel_max_rad_s2: 1.5,
             swing_rate_max_rad_s: 1.0,
+            swing_accel_max_rad_s2: 1.5,
             u_sensor_m: 0.05,
             u_control_m: 0.1,
             d_min_m: 0.5,
@@ -208,6 +212,24 @@ pub struct Indices {
     pub ttc_first_s: f32,
     /// Warning index x; +inf when not closing.
     pub warning_index: f32,
+}
+
+impl Indices {
+    /// Indices that were not computed (no machine state to rate against): infinite TTC, index
+    /// and clearance, so that nothing reads them as a hazard figure; the level comes from the
+    /// missing input instead.
+    pub fn not_evaluated(range_m: f32) -> Self {
+        Self {
+            outside: false,
+            range_m,
+            angle_to_collision_rad: f32::INFINITY,
+            clearance_m: f32::INFINITY,
+            margin_m: 0.0,
+            ttc_s: f32::INFINITY,
+            ttc_first_s: f32::INFINITY,
+            warning_index: f32::INFINITY,
+        }
+    }
 }
 
 /// `a` wrapped to (−π, π] (the one angle wrap of the stack; mapping and hil use it too).

@@ -2,7 +2,11 @@
 //!
 //! 1. Gate: detection `d` validates track `t` when the squared Mahalanobis distance of its
 //!    innovation, `νᵀ S⁻¹ ν`, is below the chi-square quantile (3 degrees of freedom) of the
-//!    configured gate probability `P_G`.
+//!    configured gate probability `P_G`. Time-true: each detection carries its own time of
+//!    validity, and its innovation is taken against the track moved to that time,
+//!    `ν = z_d − (ẑ_t + v_t·(t_d − t_t))` (the track's prediction is at `t_t`; the few
+//!    milliseconds between the boxes of one list change `S` by `(t_d − t_t)²·P_vv`, under
+//!    10⁻⁴ m², which is left out).
 //! 2. Validation matrix `Ω` (eq. 4-11): `gated[t][d]`, with the implicit clutter column.
 //! 3. Clusters: connected components of tracks and detections through `Ω` (union-find).
 //! 4. Per cluster, feasible joint events (each detection to clutter or to one gated track, each
@@ -46,15 +50,29 @@ impl Default for JpdaConfig {
 }
 
 /// `(2π)^(3/2)`, the normalisation of a 3-D Gaussian density (a test checks it).
-const GAUSS_NORM_3D: f64 = 15.749_609_945_722_419;
+pub(crate) const GAUSS_NORM_3D: f64 = 15.749_609_945_722_419;
 
-/// Predicted measurement and innovation covariance of one track.
+/// Predicted measurement and innovation covariance of one track, at its time `t_ns`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Prediction {
     /// `H x⁻`.
     pub z: Meas,
     /// `S = H P⁻ Hᵀ + V`.
     pub s: MeasCov,
+    /// The predicted velocity, m/s (moves `z` to each detection's own time).
+    pub velocity: Meas,
+    /// Time of the prediction, ns.
+    pub t_ns: u64,
+}
+
+/// `a − b` in seconds, signed (CLOCK_MONOTONIC ns values are far below `i64::MAX`).
+pub fn signed_dt_s(a_ns: u64, b_ns: u64) -> f32 {
+    let d = if a_ns >= b_ns {
+        a_ns.saturating_sub(b_ns) as f64
+    } else {
+        -(b_ns.saturating_sub(a_ns) as f64)
+    };
+    (d * 1.0e-9) as f32
 }
 
 /// CDF of the chi-square distribution with 3 degrees of freedom:
@@ -167,9 +185,16 @@ fn find(parent: &mut [u16; 128], mut i: usize) -> usize {
 }
 
 impl<const T: usize, const D: usize> Association<T, D> {
-    /// Associates `dets` (≤ D) with `tracks` (≤ T); extra entries are ignored (the caller's
-    /// capacities are the same constants). `T + D` must not exceed 128.
-    pub fn associate(&mut self, tracks: &[Prediction], dets: &[Meas], cfg: &JpdaConfig) {
+    /// Associates `dets` (≤ D), measured at `det_t_ns` (a detection without a time is taken at
+    /// each track's prediction time), with `tracks` (≤ T); extra entries are ignored (the
+    /// caller's capacities are the same constants). `T + D` must not exceed 128.
+    pub fn associate(
+        &mut self,
+        tracks: &[Prediction],
+        dets: &[Meas],
+        det_t_ns: &[u64],
+        cfg: &JpdaConfig,
+    ) {
         let nt = tracks.len().min(T);
         let nd = dets.len().min(D).min(128usize.saturating_sub(nt));
         let pd = f64::from(crate::clamp(cfg.detection_probability, 0.0, 1.0));
@@ -216,7 +241,8 @@ impl<const T: usize, const D: usize> Association<T, D> {
             // farther than this cannot pass the gate (exact, only skips the quadratic form)
             let reach2 = gate * pr.s.trace();
             for (d, z) in dets.iter().take(nd).enumerate() {
-                let nu = z - pr.z;
+                let dt = det_t_ns.get(d).map_or(0.0, |&td| signed_dt_s(td, pr.t_ns));
+                let nu = z - (pr.z + pr.velocity * dt);
                 if nu.norm_squared() > reach2 {
                     continue;
                 }
@@ -621,7 +647,28 @@ mod tests {
         Prediction {
             z: Meas::new(x, y, 0.0),
             s: MeasCov::identity() * var,
+            velocity: Meas::zeros(),
+            t_ns: 0,
         }
+    }
+
+    /// A detection measured 50 ms after the track's prediction gates against the track moved
+    /// by its velocity for those 50 ms: at 2 m/s the unmoved prediction is 10 cm off, the moved
+    /// one exact.
+    #[test]
+    fn innovations_are_taken_at_each_detection_time() {
+        let cfg = JpdaConfig::default();
+        let p = Prediction {
+            velocity: Meas::new(2.0, 0.0, 0.0),
+            t_ns: 1_000_000_000,
+            ..pred(0.0, 0.0, 0.01)
+        };
+        let mut a = Association::<2, 2>::default();
+        a.associate(&[p], &[Meas::new(0.1, 0.0, 0.0)], &[1_050_000_000], &cfg);
+        assert!(a.innovation[0][0].norm() < 1e-5, "{}", a.innovation[0][0]);
+        a.associate(&[p], &[Meas::new(0.1, 0.0, 0.0)], &[], &cfg);
+        assert!((a.innovation[0][0].x - 0.1).abs() < 1e-6);
+        assert!((signed_dt_s(1, 2) + 1e-9).abs() < 1e-15);
     }
 
     #[test]
@@ -642,7 +689,7 @@ mod tests {
             Meas::new(2.6, 0.0, 0.0),
         ];
         let mut a = Association::<4, 4>::default();
-        a.associate(&tracks, &dets, &JpdaConfig::default());
+        a.associate(&tracks, &dets, &[], &JpdaConfig::default());
         assert_eq!(a.gated[0][..3], [true, true, false]);
         assert_eq!(a.gated[1][..3], [false, true, true]);
         assert_eq!(a.fallback_clusters, 0);
@@ -663,7 +710,12 @@ mod tests {
         // r = P_D·N(0)/(λ(1−P_D P_G)); events: clutter (w = 1), assigned (w = r) → β = r/(1+r).
         let cfg = JpdaConfig::default();
         let mut a = Association::<2, 2>::default();
-        a.associate(&[pred(0.0, 0.0, 1.0)], &[Meas::new(0.0, 0.0, 0.0)], &cfg);
+        a.associate(
+            &[pred(0.0, 0.0, 1.0)],
+            &[Meas::new(0.0, 0.0, 0.0)],
+            &[],
+            &cfg,
+        );
         let n = 1.0 / (2.0 * core::f64::consts::PI).powf(1.5);
         let r = 0.9 * n / (1e-3 * (1.0 - 0.9 * 0.99));
         let want = (r / (1.0 + r)) as f32;
@@ -683,7 +735,7 @@ mod tests {
             dets[i] = Meas::new(i as f32 * 0.3 + 0.05, 0.0, 0.0);
         }
         let mut a = Association::<64, 64>::default();
-        a.associate(&tracks, &dets, &JpdaConfig::default());
+        a.associate(&tracks, &dets, &[], &JpdaConfig::default());
         assert_eq!(a.fallback_clusters, 1);
         for t in 0..64 {
             let s: f32 = a.beta[t].iter().sum::<f32>() + a.beta0[t];
@@ -704,7 +756,7 @@ mod tests {
         dets: &[Meas],
     ) -> ([[f32; 9]; 9], [[f32; 9]; 9], u32) {
         let mut a = Association::<9, 9>::default();
-        a.associate(tracks, dets, &JpdaConfig::default());
+        a.associate(tracks, dets, &[], &JpdaConfig::default());
         let closed = a.beta;
         let events = a.events;
         let mut c = Cluster::<9, 9> {
@@ -768,7 +820,7 @@ mod tests {
             let dets: heapless::Vec<Meas, 16> = de.iter().map(|&(x, y)| Meas::new(x, y, 0.0)).collect();
             let cfg = JpdaConfig { max_events: budget, ..JpdaConfig::default() };
             let mut a = Association::<16, 16>::default();
-            a.associate(&tracks, &dets, &cfg);
+            a.associate(&tracks, &dets, &[], &cfg);
             for t in 0..tracks.len() {
                 let s: f32 = a.beta[t].iter().sum::<f32>() + a.beta0[t];
                 prop_assert!((s - 1.0).abs() < 1e-4, "track {}: {}", t, s);

@@ -35,6 +35,7 @@
 
 pub mod decision;
 pub mod ekf;
+pub mod imm;
 pub mod indices;
 pub mod jpda;
 pub mod kinematics;
@@ -117,8 +118,10 @@ impl Default for CoreConfig {
 }
 
 impl CoreConfig {
-    /// From the machine file's `[safety]` section (already validated by `MachineConfig`).
-    pub fn from_params(p: &ipc_schema::config::SafetyParams) -> Self {
+    /// From the machine file (already validated by `MachineConfig`): its `[safety]` section
+    /// and the LiDAR's period.
+    pub fn from_machine(m: &ipc_schema::config::MachineConfig) -> Self {
+        let p = &m.safety;
         let s_to_ns = |s: f32| (s.max(0.0) * 1.0e9) as u64;
         let index = IndexConfig {
             horizon_s: p.horizon_s,
@@ -127,6 +130,7 @@ impl CoreConfig {
             bucket_clearance_m: p.bucket_clearance_m,
             swing_decel_max_rad_s2: p.swing_decel_max_rad_s2,
             swing_rate_max_rad_s: p.swing_rate_max_rad_s,
+            swing_accel_max_rad_s2: p.swing_accel_max_rad_s2,
             u_sensor_m: p.u_sensor_m,
             u_control_m: p.u_control_m,
             d_min_m: p.d_min_m,
@@ -143,6 +147,11 @@ impl CoreConfig {
                     meas_std_m: p.meas_std_m,
                     init_vel_std_m_s: p.init_vel_std_m_s,
                 },
+                imm: imm::ImmConfig {
+                    quiet_accel_psd: p.quiet_accel_psd_m2_s3,
+                    quiet_mean_s: p.quiet_mean_s,
+                    manoeuvre_mean_s: p.manoeuvre_mean_s,
+                },
                 jpda: jpda::JpdaConfig {
                     gate_probability: p.gate_probability,
                     detection_probability: p.detection_probability,
@@ -150,8 +159,9 @@ impl CoreConfig {
                     max_events: p.max_joint_events,
                 },
                 confirm_hits: p.confirm_hits,
-                confirm_window: p.confirm_window,
-                delete_after_misses: p.delete_after_misses,
+                confirm_window_s: p.confirm_window_s,
+                delete_after_s: p.delete_after_s,
+                lidar_period_s: m.lidar.period_s(),
                 weak_beta: p.weak_beta,
                 max_dt_s: TrackerConfig::default().max_dt_s,
             },
@@ -215,6 +225,24 @@ pub enum InputError {
     /// The payload failed validation.
     #[error("input refused: {0}")]
     Invalid(#[from] ipc_schema::ValidationError),
+    /// A detection list older than one already tracked (replayed or reordered): its boxes were
+    /// measured before what the tracks already hold, and a measurement is applied once.
+    #[error("detection list refused: its time of validity {tov_ns} ns is before the last tracked list's {last_ns} ns (replayed or reordered input)")]
+    OutOfOrder {
+        /// The list's time.
+        tov_ns: u64,
+        /// The last tracked list's time.
+        last_ns: u64,
+    },
+}
+
+/// What a tracked detection list said.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ListOutcome {
+    /// Boxes perception dropped from this list for capacity (non-zero: a fault, braked on).
+    pub overflow_count: u32,
+    /// The tracker's figures.
+    pub stats: tracker::UpdateStats,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -263,6 +291,8 @@ pub struct SafetyCore {
     joint_filters: motion::AngleFilters<3>,
     hysteresis: Hysteresis,
     capacity_fault_ns: Option<u64>,
+    overflow_fault_ns: Option<u64>,
+    last_list_ns: Option<u64>,
     rated: heapless::Vec<RatedTrack, TRACKS>,
     areas: WorkingAreas,
     swing_predicted_rad: f32,
@@ -285,6 +315,8 @@ impl SafetyCore {
             joint_filters: motion::AngleFilters::new(cfg.motion.joints),
             hysteresis: Hysteresis::default(),
             capacity_fault_ns: None,
+            overflow_fault_ns: None,
+            last_list_ns: None,
             rated: heapless::Vec::new(),
             areas: WorkingAreas::default(),
             swing_predicted_rad: 0.0,
@@ -314,21 +346,37 @@ impl SafetyCore {
         &self.rated
     }
 
-    /// A detection frame that passed its E2E check: validated again, then tracked.
-    pub fn on_detections(&mut self, d: &DetectionList) -> Result<(), InputError> {
+    /// A detection list that passed its E2E check: validated again, then tracked. Boxes that
+    /// perception could not fit (`overflow_count`) are a fault: the objects they were go
+    /// unrated, so the core brakes (`fault::DETECTIONS_OVERFLOW`) for the fault hold time.
+    pub fn on_detections(&mut self, d: &DetectionList) -> Result<ListOutcome, InputError> {
         use ipc_schema::Message;
         let tov = d.header.time_of_validity_ns;
         if let Err(e) = d.validate() {
             self.monitor.input_invalid(tov);
             return Err(e.into());
         }
+        if let Some(last) = self.last_list_ns.filter(|&l| tov < l) {
+            self.monitor.input_invalid(last);
+            return Err(InputError::OutOfOrder {
+                tov_ns: tov,
+                last_ns: last,
+            });
+        }
+        self.last_list_ns = Some(tov);
         let n = (d.count as usize).min(DETECTIONS);
         let stats = self.tracker.update(tov, d.boxes.get(..n).unwrap_or(&[]));
         if stats.dropped_for_capacity > 0 {
             self.capacity_fault_ns = Some(tov);
         }
+        if d.overflow_count > 0 {
+            self.overflow_fault_ns = Some(tov);
+        }
         self.monitor.detections_ok(tov);
-        Ok(())
+        Ok(ListOutcome {
+            overflow_count: d.overflow_count,
+            stats,
+        })
     }
 
     /// A machine state that passed its CAN checks: strokes → angles, rates from the previous
@@ -433,6 +481,30 @@ impl SafetyCore {
         (now_level, pred_level)
     }
 
+    /// Without a machine state nothing can be rated: every track is listed (so that it is
+    /// reported and recorded), not rated; the level is EMERGENCY by the missing input.
+    fn list_unrated(&mut self, now_ns: u64) {
+        self.rated.clear();
+        for tr in self.tracker.tracks() {
+            let (x, position_var_m2) = self.tracker.predict_to(tr, now_ns);
+            let (pos, vel) = (ekf::position(&x), ekf::velocity(&x));
+            let t = self.cfg.predict_ahead_s;
+            let range_m = libm::sqrtf(pos.x * pos.x + pos.y * pos.y);
+            let _ = self.rated.push(RatedTrack {
+                id: tr.id,
+                state: tr.state,
+                rating: Rating::NotRated,
+                position_m: [pos.x, pos.y, pos.z],
+                velocity_m_s: [vel.x, vel.y, vel.z],
+                position_std_m: libm::sqrtf(position_var_m2.max(0.0)),
+                predicted_m: [pos.x + vel.x * t, pos.y + vel.y * t, pos.z + vel.z * t],
+                now: Indices::not_evaluated(range_m),
+                predicted: Indices::not_evaluated(range_m),
+                level: SafetyLevel::Emergency,
+            });
+        }
+    }
+
     /// One cycle at `now_ns`: evaluates the inputs and returns the decision with its frames.
     pub fn step(&mut self, now_ns: u64) -> Decision {
         let mut reasons = self.monitor.faults(now_ns);
@@ -440,10 +512,13 @@ impl SafetyCore {
         if matches!(self.capacity_fault_ns, Some(t) if now_ns.saturating_sub(t) <= hold) {
             reasons |= fault::TRACK_CAPACITY;
         }
+        if matches!(self.overflow_fault_ns, Some(t) if now_ns.saturating_sub(t) <= hold) {
+            reasons |= fault::DETECTIONS_OVERFLOW;
+        }
         let (level_now, level_predicted) = match self.machine {
             Some(m) => self.rate_tracks(now_ns, &m),
             None => {
-                self.rated.clear();
+                self.list_unrated(now_ns);
                 (SafetyLevel::Emergency, SafetyLevel::Emergency)
             }
         };

@@ -61,6 +61,10 @@ enum Cmd {
         /// Machine configuration (TOML); the built-in thesis machine when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Report a refused row on stderr, count it and go on (default: the first refused row
+        /// ends the run with its file, line and reason).
+        #[arg(long)]
+        keep_going: bool,
     },
 }
 
@@ -78,6 +82,7 @@ fn main() -> Result<()> {
             machine,
             out,
             config,
+            keep_going,
         } => {
             let cfg = match &config {
                 Some(p) => MachineConfig::load(p)?,
@@ -87,13 +92,31 @@ fn main() -> Result<()> {
             let read = |p: &PathBuf| {
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
             };
-            let text = safety_core::offline::track(
-                &read(&detections)?,
-                &read(&machine)?,
+            let (dn, mn) = (
+                detections.display().to_string(),
+                machine.display().to_string(),
+            );
+            let run = safety_core::offline::track(
+                safety_core::offline::Inputs {
+                    detections_csv: &read(&detections)?,
+                    detections_name: &dn,
+                    machine_csv: &read(&machine)?,
+                    machine_name: &mn,
+                },
                 kin,
-                CoreConfig::from_params(&cfg.safety),
+                CoreConfig::from_machine(&cfg),
+                keep_going,
             )?;
-            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            for r in &run.refused {
+                eprintln!("{r}");
+            }
+            if !run.refused.is_empty() {
+                eprintln!(
+                    "{} rows refused and skipped (--keep-going)",
+                    run.refused.len()
+                );
+            }
+            std::fs::write(&out, run.csv).with_context(|| format!("writing {}", out.display()))?;
             return Ok(());
         }
     };
@@ -106,7 +129,7 @@ fn main() -> Result<()> {
         &ipc,
         &BusChoice::parse(&can),
         machine,
-        CoreConfig::from_params(&machine.safety),
+        CoreConfig::from_machine(&machine),
         monotonic_ns,
     )
     .context("starting safety-core")?;

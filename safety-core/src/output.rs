@@ -50,8 +50,8 @@ impl CanOutputs {
             level: level as u8,
             brake,
             decel_mrad_s2,
-            fault_reasons: (fault_reasons & 0xFF) as u8,
-            cycle: (cycle & 0xFFFF) as u16,
+            fault_reasons: (fault_reasons & 0xFFFF) as u16,
+            cycle: (cycle & 0xFF) as u8,
         })
         .encode();
         let h = BusFrame::Heartbeat(SafetyHeartbeat {

@@ -108,7 +108,15 @@ impl Shell {
             match detections.receive(now) {
                 Ok(Some(d)) => match d.accepted() {
                     Ok(m) => match self.core.on_detections(m) {
-                        Ok(()) => self.last_detections = (m.header.time_of_validity_ns, now),
+                        Ok(o) => {
+                            self.last_detections = (m.header.time_of_validity_ns, now);
+                            if o.overflow_count > 0 {
+                                log::warn!(
+                                    "perception dropped {} boxes beyond the list's capacity (the farthest from the machine): braking (DETECTIONS_OVERFLOW)",
+                                    o.overflow_count
+                                );
+                            }
+                        }
                         Err(e) => log::warn!("detections rejected: {e}"),
                     },
                     Err(Rejection::E2e(s)) => {
@@ -232,7 +240,14 @@ impl Shell {
         core_cfg: CoreConfig,
         clock: fn() -> u64,
     ) -> Result<(Self, TopicSubscriber<DetectionList>), ShellError> {
-        let detections = transport::detections(ipc)?.subscriber()?;
+        // the E2E checker's max age is the machine file's freshness limit, not the topic's
+        // default (one number for the monitor and the checker)
+        use ipc_schema::transport::Topic as _;
+        let detections =
+            transport::detections(ipc)?.subscriber_with(ipc_schema::E2eChecker::new(
+                DetectionList::QOS.max_lost,
+                core_cfg.monitor.detections_max_age_ns,
+            ))?;
         let status = transport::safety_status(ipc)?.publisher(SourceId::SafetyCore)?;
         let heartbeat = ProcessHeartbeat::open(ipc, ProcessKind::SafetyCore, SourceId::SafetyCore)?;
         let mut bus = bus::open(can, ipc.namespace())?;

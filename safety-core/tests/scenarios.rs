@@ -43,6 +43,7 @@ fn detections(t_ns: u64, seq: u64, objs: &[(f32, f32)]) -> DetectionList {
             h_m: 1.8,
             point_count: 60,
             yaw_rad: 0.0,
+            time_of_validity_ns: t_ns,
         };
     }
     d
@@ -230,5 +231,44 @@ fn nan_inputs_are_refused_and_brake() {
 #[test]
 fn shipped_safety_params_equal_the_documented_defaults() {
     let cfg = MachineConfig::thesis_default().expect("cfg");
-    assert_eq!(CoreConfig::from_params(&cfg.safety), CoreConfig::default());
+    assert_eq!(CoreConfig::from_machine(&cfg), CoreConfig::default());
+}
+
+/// A full detection list that says perception dropped boxes (`overflow_count`) is tracked,
+/// and the core brakes with `DETECTIONS_OVERFLOW` for the fault hold: the dropped objects are
+/// not rated. A list older than one already tracked is refused (a measurement is applied once).
+#[test]
+fn overflow_brakes_and_an_old_list_is_refused() {
+    let k = kin();
+    let mut core = SafetyCore::new(CoreConfig::default(), k);
+    for i in 0..200u64 {
+        let t = i * 10 * MS;
+        core.on_machine_state(&machine(&k, t, i, 0.0, 0.0))
+            .expect("machine");
+        if i % 10 == 0 {
+            core.on_detections(&detections(t, i / 10, &[]))
+                .expect("dets");
+        }
+        core.step(t);
+    }
+    let t = 200 * 10 * MS;
+    core.on_machine_state(&machine(&k, t, 200, 0.0, 0.0))
+        .expect("machine");
+    assert!(!core.step(t).brake, "settled to SAFE");
+    let far: Vec<(f32, f32)> = (0..64).map(|i| (20.0 + 0.6 * i as f32, 15.0)).collect();
+    let mut full = detections(t, 20, &far);
+    full.overflow_count = 7;
+    let o = core.on_detections(&full).expect("tracked");
+    assert_eq!(o.overflow_count, 7);
+    let d = core.step(t + MS);
+    assert!(d.brake);
+    assert_eq!(d.fault_reasons, ipc_schema::msg::fault::DETECTIONS_OVERFLOW);
+    // an older list is refused, naming both times
+    let e = core
+        .on_detections(&detections(t - 50 * MS, 21, &[]))
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("before the last tracked list's"),
+        "{e}"
+    );
 }

@@ -1,5 +1,6 @@
-//! `safety-core track`: the same recorded inputs give byte-identical output files, and a
-//! malformed file is refused with its line and column.
+//! `safety-core track`: the same recorded inputs give byte-identical output files, a malformed
+//! file is refused with its line and column, and a row the core refuses ends the run loudly
+//! (or, with `--keep-going`, is reported and counted).
 use std::fmt::Write as _;
 use std::process::Command;
 
@@ -22,7 +23,12 @@ fn write_inputs(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBu
     (dp, mp)
 }
 
-fn run(d: &std::path::Path, m: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+fn run_with(
+    d: &std::path::Path,
+    m: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_safety-core"))
         .args(["track", "--detections"])
         .arg(d)
@@ -30,8 +36,13 @@ fn run(d: &std::path::Path, m: &std::path::Path, out: &std::path::Path) -> std::
         .arg(m)
         .arg("--out")
         .arg(out)
+        .args(extra)
         .output()
         .expect("run safety-core track")
+}
+
+fn run(d: &std::path::Path, m: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    run_with(d, m, out, &[])
 }
 
 #[test]
@@ -45,8 +56,11 @@ fn same_inputs_give_byte_identical_output() {
     let (ta, tb) = (std::fs::read(&a).expect("a"), std::fs::read(&b).expect("b"));
     assert_eq!(ta, tb, "two runs differ");
     let text = String::from_utf8(ta).expect("utf8");
-    assert!(text.starts_with("t_s,id,state,x,y,z,vx,vy,vz,px,py,pz,ttc_s,warning_index,level\n"));
-    assert!(text.lines().any(|l| l.contains(",confirmed,")), "{text}");
+    assert!(text.starts_with("t_s,id,state,rated,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,px_m,py_m,pz_m,ttc_s,warning_index,level\n"));
+    assert!(
+        text.lines().any(|l| l.contains(",confirmed,yes,")),
+        "{text}"
+    );
     // malformed input: refused, nothing written, the reason on stderr
     std::fs::write(
         &d,
@@ -58,9 +72,52 @@ fn same_inputs_give_byte_identical_output() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("detections line 2: column 3 (y_m) = `oops`"),
+        err.contains(&format!("{} line 2: column 3 (y_m) = `oops`", d.display())),
         "{err}"
     );
     assert!(!bad.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A stroke outside the linkage on every row: before, the run wrote only the header and exited
+/// 0 ("no tracks", no reason). Now it fails naming the file, the line and the reason; with
+/// `--keep-going` it writes every track (not rated), reports each refused row and their count.
+#[test]
+fn refused_rows_fail_loudly_or_are_counted() {
+    let dir = std::env::temp_dir().join(format!("exc-track-refused-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (d, m) = write_inputs(&dir);
+    let text = std::fs::read_to_string(&m).expect("read");
+    std::fs::write(&m, text.replace(",0.15,0.1,0.12,", ",0.25,0.25,0.25,")).expect("write");
+    let out = dir.join("out.csv");
+    let o = run(&d, &m, &out);
+    assert!(!o.status.success(), "a refused row must fail the run");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!(
+            "{} line 2: refused: machine state refused:",
+            m.display()
+        )),
+        "{err}"
+    );
+    assert!(err.contains("--keep-going"), "{err}");
+    assert!(!out.exists());
+    let o = run_with(&d, &m, &out, &["--keep-going"]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("800 rows refused and skipped (--keep-going)"),
+        "{err}"
+    );
+    assert_eq!(
+        err.lines().filter(|l| l.contains(": refused: ")).count(),
+        800
+    );
+    let csv = std::fs::read_to_string(&out).expect("output");
+    assert!(csv.lines().count() > 100, "{csv}");
+    assert!(csv
+        .lines()
+        .skip(1)
+        .all(|l| l.split(',').nth(3) == Some("no")));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -67,6 +67,7 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
     };
     WATCHED.with(|w| w.set(true));
     let mut braked = 0u32;
+    let mut most_tracks = 0usize;
     for i in 0..10_000u64 {
         let t = i * 10_000_000;
         machine.header.time_of_validity_ns = t;
@@ -87,6 +88,7 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
                     h_m: 1.8,
                     point_count: 30,
                     yaw_rad: 0.0,
+                    time_of_validity_ns: t,
                 };
             }
             let _ = core.on_detections(&dets);
@@ -94,6 +96,7 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         let d = core.step(t);
         core.fill_status(&d, &mut status);
         braked += u32::from(d.brake);
+        most_tracks = most_tracks.max(core.tracker().tracks().len());
     }
     WATCHED.with(|w| w.set(false));
     assert_eq!(
@@ -101,10 +104,11 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         0,
         "heap allocations after start-up"
     );
+    // boxes 0.3 m apart are more than JPDA resolves: tracks confirm, blur and are replaced;
+    // the cycles ran with up to this many
     assert!(
-        core.tracker().tracks().len() >= 32,
-        "crowded scene reached: {} tracks",
-        core.tracker().tracks().len()
+        most_tracks >= 32,
+        "crowded scene reached: at most {most_tracks} tracks"
     );
     assert!(braked > 0, "a crowded swing path brakes");
 }

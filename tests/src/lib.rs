@@ -122,7 +122,9 @@ pub fn fill_lidar(m: &mut LidarFrame, seq: u64) {
     }
 }
 
-/// Deterministic content of detection list number `seq`.
+/// Deterministic content of detection list number `seq`. The boxes' own times are the
+/// sender's (they must not be later than the list's, which is stamped at sending): they are
+/// left 0 here, set by [`stamp_box_times`] and left out of [`same_body`]'s comparison.
 pub fn fill_detections(m: &mut DetectionList, seq: u64) {
     let n = (seq as usize % DETECTION_CAPACITY) + 1;
     m.frame_index = seq as u32;
@@ -138,7 +140,28 @@ pub fn fill_detections(m: &mut DetectionList, seq: u64) {
             h_m: 1.8,
             point_count: 40 + i as u32,
             yaw_rad: 0.1,
+            time_of_validity_ns: 0,
         };
+    }
+}
+
+/// The message as a detection list, if it is one.
+fn as_detection_list_mut<M: ipc_schema::Message>(m: &mut M) -> Option<&mut DetectionList> {
+    use ipc_schema::Message as _;
+    if M::TYPE_NAME == DetectionList::TYPE_NAME {
+        bytemuck::try_from_bytes_mut(bytemuck::bytes_of_mut(m)).ok()
+    } else {
+        None
+    }
+}
+
+/// Sets every box's time of validity of a detection list to `tov_ns` (the list's own time, as
+/// a sender of test content stamps it); other messages are left as they are.
+pub fn stamp_box_times<M: ipc_schema::Message>(m: &mut M, tov_ns: u64) {
+    if let Some(d) = as_detection_list_mut(m) {
+        for b in d.boxes.iter_mut() {
+            b.time_of_validity_ns = tov_ns;
+        }
     }
 }
 
@@ -240,6 +263,10 @@ pub fn same_body<M: ipc_schema::Message>(
 ) -> bool {
     let mut want: Box<M> = bytemuck::allocation::zeroed_box();
     fill(&mut want, seq);
+    // the boxes' times are the sender's (see `fill_detections`)
+    let mut got: Box<M> = Box::new(*got);
+    stamp_box_times(got.as_mut(), 0);
+    let got = got.as_ref();
     let n = got.used_len();
     let g = bytemuck::bytes_of(got);
     let w = bytemuck::bytes_of(want.as_ref());

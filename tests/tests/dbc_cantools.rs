@@ -99,8 +99,8 @@ fn samples() -> Vec<BusFrame> {
         level: 2,
         brake: true,
         decel_mrad_s2: 65_534,
-        fault_reasons: 0xFF,
-        cycle: 65_535,
+        fault_reasons: 0xFFFF,
+        cycle: 255,
     }));
     v.push(BusFrame::Brake(BrakeCommand {
         counter: 4,

@@ -185,6 +185,7 @@ mod tests {
             roll_deg: 0.0,
             pitch_deg: 35.0,
             yaw_deg: 180.0,
+            rotation_hz: 10.0,
         };
         let mut sim = Vlp16Sim::new(&mount, 10.0, 5);
         let mut pkt = [0u8; DATA_PACKET_LEN];

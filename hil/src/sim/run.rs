@@ -26,7 +26,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Send times of the VLP-16 packets (monotonic ns, little-endian u64 each).
 pub const LIDAR_TX_FILE: &str = "lidar_tx_ns.bin";
-/// Brake commands as the ECU received them (`rx_ns,cycle16,level`).
+/// Brake commands as the ECU received them (`rx_ns,cycle8,level`: the cycle's low 8 bits).
 pub const BRAKE_RX_FILE: &str = "brake_rx.csv";
 
 /// ECU cycle, ms.
@@ -374,8 +374,8 @@ pub fn run(
     let mut cycle = 0u64;
     let mut last_t = 0.0f64;
     let mut result = Ok(());
-    // brake commands as the ECU received them: (rx ns, cycle low 16 bits, level)
-    let mut brake_rx: Vec<(u64, u16, u8)> = Vec::with_capacity(1 << 14);
+    // brake commands as the ECU received them: (rx ns, cycle low 8 bits, level)
+    let mut brake_rx: Vec<(u64, u8, u8)> = Vec::with_capacity(1 << 14);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         // trips seen in this cycle, on a frame's arrival or at the tick
@@ -552,7 +552,7 @@ pub fn run(
     let mut f = std::io::BufWriter::new(
         std::fs::File::create(opts.out.join(BRAKE_RX_FILE)).context("creating brake_rx.csv")?,
     );
-    writeln!(f, "rx_ns,cycle16,level")?;
+    writeln!(f, "rx_ns,cycle8,level")?;
     for (t, c, l) in &brake_rx {
         writeln!(f, "{t},{c},{l}")?;
     }

@@ -16,7 +16,10 @@ use std::time::Duration;
 fn publish<M: Topic>(p: &mut TopicPublisher<M>, fill: fn(&mut M, u64)) -> Result<()> {
     let seq = p.next_sequence();
     let now = monotonic_ns();
-    p.publish(now, now, |m| fill(m, seq))?;
+    p.publish(now, now, |m| {
+        fill(m, seq);
+        tests::stamp_box_times(m, now);
+    })?;
     Ok(())
 }
 
@@ -66,6 +69,7 @@ fn main() -> Result<()> {
             let base = || {
                 let mut m = DetectionList::zeroed();
                 tests::fill_detections(&mut m, 3);
+                tests::stamp_box_times(&mut m, now);
                 m.header.source = SourceId::Test as u16;
                 m.header.time_of_validity_ns = now;
                 m.header.publish_time_ns = now;
