@@ -5,9 +5,10 @@
 //!
 //! Per point: azimuth interpolated between blocks by the laser's firing time (2.304 µs per
 //! laser, 55.296 µs per sequence); time offset from the packet's first firing; vertical angle
-//! from the laser id. Coordinates in the sensor frame as the ROS velodyne driver: azimuth 0
-//! along +x, x forward, y left, z up (`x = R cos ω cos α`, `y = −R cos ω sin α`,
-//! `z = R sin ω`). A distance of 0 is "no return" and gives no point. In dual-return mode the
+//! and vertical offset from the laser id. Coordinates in the sensor frame as the ROS velodyne
+//! driver: azimuth 0 along +x, x forward, y left, z up (`x = R cos ω cos α`,
+//! `y = −R cos ω sin α`, `z = R sin ω + offset`: each laser's beam leaves the head at its own
+//! height, the manual's "vertical correction"). A distance of 0 is "no return" and gives no point. In dual-return mode the
 //! two blocks of a pair share azimuth and firing time.
 
 /// UDP payload length of a data packet.
@@ -25,6 +26,15 @@ pub const RETURN_DUAL: u8 = 0x39;
 /// Vertical angle of each laser id, degrees.
 pub const VERTICAL_DEG: [f32; 16] = [
     -15.0, 1.0, -13.0, 3.0, -11.0, 5.0, -9.0, 7.0, -7.0, 9.0, -5.0, 11.0, -3.0, 13.0, -1.0, 15.0,
+];
+/// Vertical offset of each laser id's optical origin from the sensor's origin, m: the
+/// "vertical correction" column of the VLP-16 User Manual's laser table (Velodyne 63-9243,
+/// ch. 9 "Sensor Data", the table of laser ids with vertical angle and vertical correction in
+/// mm: +11.2 mm for the −15° laser down to −11.2 mm for the +15° one), added to z as in the
+/// manual's XYZ formula. Without it a ring's points are off by up to 11.2 mm vertically.
+pub const VERTICAL_OFFSET_M: [f32; 16] = [
+    0.0112, -0.0007, 0.0097, -0.0022, 0.0081, -0.0037, 0.0066, -0.0051, 0.0051, -0.0066, 0.0037,
+    -0.0081, 0.0022, -0.0097, 0.0007, -0.0112,
 ];
 /// Time between two lasers' firings, µs.
 pub const FIRING_US: f32 = 2.304;
@@ -220,7 +230,7 @@ pub fn decode_packet(
         let t_block = (b / step) as f32 * block_us;
         let base = b * BLOCK_LEN + 4;
         for seq in 0..2 {
-            for laser in 0..16usize {
+            for (laser, &offset_m) in VERTICAL_OFFSET_M.iter().enumerate() {
                 let ch = base + (seq * 16 + laser) * 3;
                 let raw = u16le(payload, ch);
                 if raw == 0 {
@@ -235,7 +245,7 @@ pub fn decode_packet(
                 out(Point {
                     x_m: xy * cos_a,
                     y_m: -xy * sin_a,
-                    z_m: r * trig.sin_w[laser],
+                    z_m: r * trig.sin_w[laser] + offset_m,
                     range_m: r,
                     intensity: refl,
                     ring: ring_of(laser as u8),
@@ -314,7 +324,7 @@ mod tests {
     #[test]
     fn hand_worked_point() {
         // block 0, laser 0 (−15°), azimuth 90.00°: x = 10·cos15°·cos90° ≈ 0, y = −10·cos15° = −9.6593,
-        // z = 10·sin(−15°) = −2.5882
+        // z = 10·sin(−15°) + 0.0112 (the laser's vertical offset) = −2.5770
         let p = packet(9_000, RETURN_STRONGEST, PRODUCT_VLP16);
         let mut pts = Vec::new();
         let info = decode_packet(&p, |pt| pts.push(pt)).expect("decode");
@@ -324,7 +334,7 @@ mod tests {
         assert!(
             a.x_m.abs() < 1e-4
                 && (a.y_m + 9.659_26).abs() < 1e-4
-                && (a.z_m + 2.588_19).abs() < 1e-4,
+                && (a.z_m + 2.576_99).abs() < 1e-4,
             "{a:?}"
         );
         assert_eq!(
@@ -383,6 +393,32 @@ mod tests {
         decode_packet(&p, |pt| pts.push(pt)).expect("decode");
         assert_eq!(pts[0].time_offset_ns, pts[1].time_offset_ns);
         assert_eq!(pts[2].time_offset_ns, 110_592);
+    }
+
+    /// The manual's table: the offsets mirror each other about the horizontal (laser 0 at −15°
+    /// is +11.2 mm, laser 15 at +15° is −11.2 mm) and shrink towards the middle; every laser's
+    /// point of one packet carries its own (laser 1 at +1°, 10 m: z = 10·sin 1° − 0.7 mm).
+    #[test]
+    fn vertical_offsets_per_laser() {
+        let mut by_angle: Vec<(f32, f32)> = VERTICAL_DEG
+            .iter()
+            .copied()
+            .zip(VERTICAL_OFFSET_M)
+            .collect();
+        by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (lo, hi) in by_angle.iter().zip(by_angle.iter().rev()) {
+            assert_eq!(lo.1, -hi.1, "{lo:?} {hi:?}");
+        }
+        assert!(by_angle.windows(2).all(|w| w[0].1 > w[1].1));
+        let mut p = packet(0, RETURN_STRONGEST, PRODUCT_VLP16);
+        p[4 + 3..4 + 5].copy_from_slice(&5000u16.to_le_bytes()); // laser 1 at 10 m
+        let mut pts = Vec::new();
+        decode_packet(&p, |pt| pts.push(pt)).expect("decode");
+        let l1 = pts.iter().find(|q| q.laser == 1).expect("laser 1");
+        assert!(
+            (l1.z_m - (10.0 * 1f32.to_radians().sin() - 0.0007)).abs() < 1e-5,
+            "{l1:?}"
+        );
     }
 
     #[test]

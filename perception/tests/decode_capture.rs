@@ -106,13 +106,21 @@ fn points_match_a_hand_computation_from_the_raw_bytes() {
     let gap = (f64::from(az1) - f64::from(az0)).rem_euclid(36_000.0);
     let az = (f64::from(az0) + gap * (laser as f64 * 2.304) / 110.592).round() * 0.01;
     let a = az.to_radians();
-    let (x, y, z) = (r * w.cos() * a.cos(), -r * w.cos() * a.sin(), r * w.sin());
+    // the VLP-16 manual's vertical correction of each laser id, mm (its laser table)
+    let correction_mm = [
+        11.2, -0.7, 9.7, -2.2, 8.1, -3.7, 6.6, -5.1, 5.1, -6.6, 3.7, -8.1, 2.2, -9.7, 0.7, -11.2,
+    ];
+    let (x, y, z) = (
+        r * w.cos() * a.cos(),
+        -r * w.cos() * a.sin(),
+        r * w.sin() + correction_mm[laser] * 1e-3,
+    );
     let p = pts[0];
     assert_eq!(p.laser as usize, laser);
     assert!(
         (f64::from(p.x_m) - x).abs() < 1e-3
             && (f64::from(p.y_m) - y).abs() < 1e-3
-            && (f64::from(p.z_m) - z).abs() < 1e-3,
+            && (f64::from(p.z_m) - z).abs() < 1e-4,
         "{p:?} vs ({x}, {y}, {z})"
     );
     assert_eq!(p.intensity, payload[4 + 3 * laser + 2]);

@@ -3,13 +3,15 @@
 //! sequences per packet, 600 rpm → 754 packets/s), adds range noise (σ 1.5 cm, clipped at the
 //! datasheet's ±3 cm), quantises to 2 mm and writes real-format 1206-byte data packets
 //! (strongest return, product id 0x22), which perception decodes exactly as the sensor's.
-//! Angles and timing are perception's constants, so that the two cannot disagree.
+//! Each laser's ray leaves from its own height (the manual's vertical offsets, ±11.2 mm), as
+//! the real head's do. Angles, offsets and timing are perception's constants, so that the two
+//! cannot disagree.
 
 use super::scene::Scene;
 use ipc_schema::config::LidarMount;
 use perception::vlp16::{
     DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
-    VERTICAL_DEG,
+    VERTICAL_DEG, VERTICAL_OFFSET_M,
 };
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -89,7 +91,7 @@ impl Vlp16Sim {
             let az_cdeg = ((az_block.rem_euclid(360.0)) * 100.0).round() as u32 % 36_000;
             out[base + 2..base + 4].copy_from_slice(&(az_cdeg as u16).to_le_bytes());
             for seq in 0..2 {
-                for laser in 0..16 {
+                for (laser, &off) in VERTICAL_OFFSET_M.iter().enumerate() {
                     let dt = f64::from(seq as u32) * f64::from(SEQUENCE_US)
                         + f64::from(laser as u32) * f64::from(FIRING_US);
                     // the decoder interpolates from the block's (rounded) azimuth: fire there
@@ -101,7 +103,9 @@ impl Vlp16Sim {
                     let r = &self.rotation;
                     let d = [0, 1, 2].map(|i| r[i][0] * ds[0] + r[i][1] * ds[1] + r[i][2] * ds[2]);
                     let ch = base + 4 + (seq * 16 + laser) * 3;
-                    let (raw, refl) = match scene.cast(self.position_m, d, MAX_RANGE_M) {
+                    // the laser's optical origin: its vertical offset along the head's axis
+                    let origin = [0, 1, 2].map(|i| self.position_m[i] + r[i][2] * off);
+                    let (raw, refl) = match scene.cast(origin, d, MAX_RANGE_M) {
                         Some(h) if h.range_m >= MIN_RANGE_M => {
                             let n = self
                                 .noise
@@ -171,6 +175,41 @@ mod tests {
         assert!(n > 12_000 && n < 13_500, "{n}");
         // 75 packets: the azimuth advanced by just under 360° (75.4 packets per turn)
         assert!((sim.azimuth_deg - 358.3).abs() < 0.5, "{}", sim.azimuth_deg);
+    }
+
+    /// Every ring's decoded points lie on the flat ground on average (each laser casts from its
+    /// own height, the decoder adds the same offset back): the mean vertical residual per ring
+    /// is under 2 mm, where the ±11.2 mm of the outer lasers would show without the offsets.
+    #[test]
+    fn each_ring_lands_on_the_ground_with_its_vertical_offset() {
+        let s = Scenario::parse("name='t'\ndescription='t'\nduration_s=1\n", "t").expect("s");
+        let scene = Scene::new(&s);
+        let mount = LidarMount::default();
+        let mut sim = Vlp16Sim::new(&mount, 10.0, 9);
+        let mut pkt = [0u8; DATA_PACKET_LEN];
+        let mut sum = [(0.0f64, 0u32); 16];
+        for _ in 0..300 {
+            sim.next_packet(&scene, 0, &mut pkt);
+            decode_packet(&pkt, |p| {
+                let m = mount.to_machine([p.x_m, p.y_m, p.z_m]);
+                // the residual along the ray's vertical: range noise scaled by sin(elevation)
+                let e = &mut sum[usize::from(p.laser)];
+                e.0 += f64::from(m[2] - scene.height([m[0], m[1]]));
+                e.1 += 1;
+            })
+            .expect("a valid packet");
+        }
+        for (laser, (s, n)) in sum.iter().enumerate() {
+            if *n == 0 {
+                continue; // an upward laser: no ground
+            }
+            let mean = s / f64::from(*n);
+            assert!(
+                mean.abs() < 0.002,
+                "laser {laser}: mean residual {mean} m over {n}"
+            );
+        }
+        assert!(sum[0].1 > 1000, "the −15° laser sees the ground");
     }
 
     /// A tripod behind the dig area, facing the machine and tilted down: the mount's transform
