@@ -17,7 +17,9 @@
 //! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
 pub mod cloud_io;
+pub mod cluster;
 pub mod detect;
+pub mod ground;
 pub mod mask;
 pub mod process;
 pub mod source;
