@@ -337,7 +337,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.clone()]);
             if !opts.per_sector {
-                p.args.extend(["--sector-deg".to_string(), "0".to_string()]);
+                p.args
+                    .extend(["--emit".to_string(), "revolution".to_string()]);
             }
         }
     }

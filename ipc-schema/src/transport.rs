@@ -86,9 +86,9 @@ topic!(
 topic!(
     msg::DetectionList,
     "detections",
-    Qos { history: 0, subscriber_buffer: 4, max_publishers: 1, max_subscribers: 4, max_lost: 2, max_age_ns: 250 * MS },
+    Qos { history: 0, subscriber_buffer: 32, max_publishers: 1, max_subscribers: 4, max_lost: 2, max_age_ns: 250 * MS },
     detections,
-    "Detections, perception → safety-core. Max age 2.5 LiDAR periods; a gap above 2 frames is a fault."
+    "Detections, perception → safety-core, streamed (a list per packet in which objects closed, at least every 10 ms). Buffer 32 (tens of ms of lists); max age 2.5 LiDAR periods (the subscriber takes the machine file's); a gap above 2 lists is a fault: every list's objects are measured once."
 );
 topic!(
     msg::MachineState,

@@ -1,4 +1,6 @@
-//! Per-revolution cost of the perception pipeline on the shipped capture, one thread, against
+//! Per-revolution cost of the perception pipeline on the shipped capture (the batch detector on
+//! whole revolutions, and the streaming detector fed packet by packet as the process runs it),
+//! one thread, against
 //! Patchwork++ ground segmentation alone on the same revolutions (its Python package
 //! `pypatchworkpp`, run by `patchwork_bench.py` in the same bench run), with the ratio.
 //! Figures are printed, not asserted. `cargo bench -p perception --bench pipeline`
@@ -112,8 +114,12 @@ fn main() {
         }
     }
 
-    // per-sector streaming: detection over the sliding 360° window at every 36° boundary
+    // the live path: the streaming detector, per packet; what it costs per revolution in
+    // each emission mode, and the longest single packet (the latency it adds)
+    let mut stream_per_rev = 0.0;
     {
+        use perception::source::PacketPoints;
+        use perception::stream::{Emit, StreamDetector};
         let cfg = DetectConfig {
             mount: ipc_schema::config::LidarMount {
                 position_m: [0.0, 0.0, 0.0],
@@ -122,24 +128,44 @@ fn main() {
             min_range_m: 0.3,
             ..DetectConfig::default()
         };
-        let mut det = Detector::new(cfg);
-        let mut out = [Detection::default(); 64];
-        let mut t_sector = vec![];
-        for _ in 0..repeats.div_ceil(5) {
-            let mut w = perception::source::SectorWindow::new(36.0);
-            for p in &packets {
-                let _ = w.push(p, 0, |sec| {
-                    let t0 = Instant::now();
-                    std::hint::black_box(det.detect(
-                        sec.points.iter().map(|q| [q.p.x_m, q.p.y_m, q.p.z_m]),
-                        &mut out,
-                    ));
-                    t_sector.push(t0.elapsed().as_secs_f64() * 1e3);
-                });
+        let decoded: Vec<_> = packets
+            .iter()
+            .map(|p| PacketPoints::decode(p).expect("decode"))
+            .collect();
+        for (name, emit) in [
+            ("per packet", Emit::Packet),
+            ("per 36°", Emit::EveryDeg(36.0)),
+            ("per revolution", Emit::Revolution),
+        ] {
+            let mut det = StreamDetector::new(cfg, emit);
+            let (mut t_packet, mut per_rev) = (vec![], vec![]);
+            let mut rx = 1_000_000_000u64;
+            for pass in 0..repeats {
+                let t0 = Instant::now();
+                for (pts, info) in &decoded {
+                    rx += 1_327_104;
+                    let t = Instant::now();
+                    std::hint::black_box(det.push(pts, *info, rx).map(|e| e.boxes.len()));
+                    if pass > 0 {
+                        t_packet.push(t.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
+                if pass > 0 {
+                    // the capture turns 11.4 revolutions
+                    per_rev.push(t0.elapsed().as_secs_f64() * 1e3 / (decoded.len() as f64 / 75.4));
+                }
+            }
+            println!("-- streaming, emission {name}");
+            let med = line("  detect per revolution", &mut per_rev);
+            line("  detect per packet", &mut t_packet);
+            if emit == Emit::Packet {
+                stream_per_rev = med;
             }
         }
-        let med = line("detect per 36° sector", &mut t_sector);
-        println!("per-sector latency bound: sector period 10 ms + detect {med:.3} ms (median) = {:.3} ms; target <= sector period + 2 ms", 10.0 + med);
+        println!(
+            "streaming pipeline (median decode + median per-packet detection per revolution): {:.3} ms per revolution",
+            dec + stream_per_rev
+        );
     }
 
     // Patchwork++ on the same revolutions
@@ -175,6 +201,10 @@ fn main() {
                 println!(
                     "ratio: our whole pipeline (zones) / Patchwork++ ground alone = {:.2} (target <= 1)",
                     total / med
+                );
+                println!(
+                    "ratio: the streaming pipeline per packet / Patchwork++ ground alone = {:.2} (target <= 1)",
+                    (dec + stream_per_rev) / med
                 );
             }
         }

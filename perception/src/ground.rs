@@ -131,9 +131,25 @@ impl ZoneBins {
         let dirs = &*ZONE_SECTOR_DIRS;
         let (dx, dy) = (p[0] - self.sensor_xy[0], p[1] - self.sensor_xy[1]);
         let r = (dx * dx + dy * dy).sqrt();
+        self.bin_with(r, |sectors, zone| {
+            sector_of(dx, dy, dirs.get(zone).map_or(&[][..], |d| d.as_slice())).min(sectors - 1)
+        })
+    }
+
+    /// The bin of a point at horizontal range `range_m` from the sensor whose beam left at
+    /// sensor azimuth `azimuth_cdeg` (0.01°): the sectors are wedges of the beam's azimuth, as
+    /// the sweep meets them (the streaming detector's binning; for a level sensor the same
+    /// wedges as [`Self::bin_of`]'s, turned by the mount's yaw). Integer arithmetic, no angle
+    /// from coordinates.
+    pub fn bin_of_beam(&self, range_m: f32, azimuth_cdeg: u16) -> u32 {
+        let az = u32::from(azimuth_cdeg).min(35_999);
+        self.bin_with(range_m, |sectors, _| az * sectors / 36_000)
+    }
+
+    fn bin_with(&self, r: f32, sector: impl Fn(u32, usize) -> u32) -> u32 {
         let mut base = 0u32;
         let mut inner = self.min_range_m;
-        for ((outer, rings, sectors), zone_dirs) in ZONES.into_iter().zip(dirs.iter()) {
+        for (zone, (outer, rings, sectors)) in ZONES.into_iter().enumerate() {
             if r < outer || outer.is_infinite() {
                 let outer = if outer.is_infinite() {
                     self.roi_radius_m.max(inner + 1.0)
@@ -142,8 +158,8 @@ impl ZoneBins {
                 };
                 let ring = (((r - inner) / (outer - inner)) * rings as f32)
                     .clamp(0.0, rings as f32 - 1.0) as u32;
-                let sector = sector_of(dx, dy, zone_dirs).min(sectors - 1);
-                return (base + ring * sectors + sector).min(Self::count() as u32 - 1);
+                return (base + ring * sectors + sector(sectors, zone))
+                    .min(Self::count() as u32 - 1);
             }
             base += rings * sectors;
             inner = outer;

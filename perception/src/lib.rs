@@ -23,6 +23,7 @@ pub mod ground;
 pub mod mask;
 pub mod process;
 pub mod source;
+pub mod stream;
 pub mod vlp16;
 
 /// Writes the `perception decode` CSV of a PCAP image: `revolution,x,y,z,intensity,ring,

@@ -44,9 +44,11 @@ enum Cmd {
         /// Machine configuration (TOML); the built-in thesis machine when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Publish detections every this many degrees over a sliding 360° window (0: once per revolution).
-        #[arg(long, default_value_t = 36.0)]
-        sector_deg: f32,
+        /// When to emit the objects the sweep has passed: `packet` (every 1.33 ms, the least
+        /// latency), `revolution` (once per turn), or a number of degrees (e.g. `36`: every 10 ms
+        /// at 10 Hz). Each object is reported once per revolution whatever is chosen.
+        #[arg(long, default_value = "packet", value_parser = perception::stream::Emit::parse)]
+        emit: perception::stream::Emit,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -233,7 +235,7 @@ fn main() -> Result<()> {
             udp,
             can,
             config,
-            sector_deg,
+            emit,
             duration_s,
         } => {
             let ipc = Ipc::open("perception", &namespace)?;
@@ -245,7 +247,7 @@ fn main() -> Result<()> {
                     mount: machine.lidar,
                     ..DetectConfig::default()
                 },
-                (sector_deg > 0.0).then_some(sector_deg),
+                emit,
                 monotonic_ns,
             )?;
             let mut hb =

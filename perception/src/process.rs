@@ -1,9 +1,10 @@
-//! The perception process's work, callable from tests: packets in, a revolution (or a sector
-//! window) assembled, detections and the cloud published through iceoryx2 with the data's time
-//! of validity.
+//! The perception process's work, callable from tests: packets in; objects streamed out as
+//! detection lists ([`crate::stream`]: each object once per revolution, as soon as the sweep
+//! has passed it, with its own time) and the cloud published per revolution, through iceoryx2.
 
-use crate::detect::{DetectConfig, DetectStats, Detector};
-use crate::source::{Assembler, PacketPoints, Revolution, SectorWindow};
+use crate::detect::{keep_nearest, DetectConfig};
+use crate::source::{Assembler, PacketPoints, Revolution};
+use crate::stream::{Emit, StreamDetector, StreamStats};
 use crate::vlp16::{self, PacketError};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{
@@ -11,6 +12,10 @@ use ipc_schema::msg::{
     LIDAR_FRAME_CAPACITY,
 };
 use ipc_schema::transport::{self, Ipc, OpenError, PublishError, TopicPublisher};
+
+/// A list is published at least this often while detection runs, boxes or not (ns): it tells
+/// safety-core how far the sweep has looked (its freshness).
+pub const KEEPALIVE_NS: u64 = 10_000_000;
 
 /// Counters of the process.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -21,6 +26,10 @@ pub struct Counters {
     pub partial_revolutions: u64,
     /// Detection lists published.
     pub detection_lists: u64,
+    /// Boxes published.
+    pub boxes: u64,
+    /// Boxes dropped because a list was full (reported in the lists' overflow counts).
+    pub overflow_boxes: u64,
     /// Clouds published.
     pub clouds: u64,
     /// Packets the decoder refused.
@@ -29,18 +38,20 @@ pub struct Counters {
     pub publish_errors: u64,
     /// Points beyond the cloud capacity (not published).
     pub points_over_capacity: u64,
-    /// Last detection run's pipeline statistics.
-    pub last: DetectStats,
+    /// The streaming detector's counters.
+    pub stream: StreamStats,
 }
 
-/// Perception's publishers, assembler, sector window and detector.
+/// Perception's publishers, assembler and streaming detector.
 pub struct Perception {
     asm: Assembler,
-    sectors: Option<SectorWindow>,
-    det: Detector,
+    det: StreamDetector,
+    emit: Emit,
     detections: TopicPublisher<DetectionList>,
     cloud: TopicPublisher<LidarFrame>,
-    boxes: [Detection; DETECTION_CAPACITY],
+    boxes: Vec<Detection>,
+    out: [Detection; DETECTION_CAPACITY],
+    last_list_ns: Option<u64>,
     clock: fn() -> u64,
     /// Counters.
     pub counters: Counters,
@@ -52,51 +63,23 @@ impl core::fmt::Debug for Perception {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn publish_detections(
-    detections: &mut TopicPublisher<DetectionList>,
-    boxes: &[Detection; DETECTION_CAPACITY],
-    n: usize,
-    dropped: u32,
-    frame_index: u32,
-    tov: u64,
-    now: u64,
-    c: &mut Counters,
-) {
-    let r = detections.publish(tov, now, |m| {
-        m.frame_index = frame_index;
-        m.count = n as u32;
-        m.overflow_count = dropped;
-        m.boxes[..n].copy_from_slice(&boxes[..n]);
-        for b in m.boxes[..n].iter_mut() {
-            b.time_of_validity_ns = tov;
-        }
-    });
-    match r {
-        Ok(_) => c.detection_lists += 1,
-        Err(e) => {
-            c.publish_errors += 1;
-            log::error!("{e}");
-        }
-    }
-}
-
 impl Perception {
-    /// Opens the publishers. With `sector_deg`, detections are published every sector over a
-    /// sliding 360° window (clouds stay per revolution); without, once per revolution.
+    /// Opens the publishers; detections are emitted as `emit` says (clouds per revolution).
     pub fn open(
         ipc: &Ipc,
         cfg: DetectConfig,
-        sector_deg: Option<f32>,
+        emit: Emit,
         clock: fn() -> u64,
     ) -> Result<Self, OpenError> {
         Ok(Self {
             asm: Assembler::new(),
-            sectors: sector_deg.map(SectorWindow::new),
-            det: Detector::new(cfg),
+            det: StreamDetector::new(cfg, emit),
+            emit,
             detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
             cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
-            boxes: [Detection::default(); DETECTION_CAPACITY],
+            boxes: Vec::with_capacity(4 * DETECTION_CAPACITY),
+            out: [Detection::default(); DETECTION_CAPACITY],
+            last_list_ns: None,
             clock,
             counters: Counters::default(),
         })
@@ -111,74 +94,72 @@ impl Perception {
 
     /// One UDP payload received at `rx_ns`.
     pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
-        let Self {
-            asm,
-            sectors,
-            det,
-            detections,
-            cloud,
-            boxes,
-            clock,
-            counters,
-        } = self;
-        // decode once; the sector window and the revolution assembler share the packet
+        // decode once; the detector and the revolution assembler share the packet
         let (pts, info) = match PacketPoints::decode(payload) {
             Ok(v) => v,
             Err(e) => {
-                counters.refused_packets += 1;
+                self.counters.refused_packets += 1;
                 return Err(e);
             }
         };
-        let per_sector = sectors.is_some();
-        if let Some(w) = sectors.as_mut() {
-            w.push_decoded(&pts, info, rx_ns, |sec| {
-                let (n, st) = det.detect(
-                    sec.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
-                    boxes,
-                );
-                counters.last = st;
-                publish_detections(
-                    detections,
-                    boxes,
-                    n,
-                    st.dropped_boxes,
-                    sec.index,
-                    sec.rx_ns,
-                    clock(),
-                    counters,
-                );
-            });
+        if let Some(em) = self.det.push(&pts, info, rx_ns) {
+            let (index, tov) = (em.index, em.tov_ns);
+            self.boxes.extend_from_slice(em.boxes);
+            let due = !self.boxes.is_empty()
+                || self.emit == Emit::Revolution
+                || self
+                    .last_list_ns
+                    .is_none_or(|t| tov.saturating_sub(t) >= KEEPALIVE_NS);
+            if due {
+                self.publish_detections(index, tov);
+            }
         }
+        self.counters.stream = self.det.stats;
+        let Self {
+            asm,
+            cloud,
+            clock,
+            counters,
+            ..
+        } = self;
         asm.push_decoded(&pts, info, rx_ns, |rev| {
             if !rev.complete {
                 counters.partial_revolutions += 1;
                 return;
             }
             counters.revolutions += 1;
-            if !per_sector {
-                let (n, st) = det.detect(
-                    rev.points.iter().map(|p| [p.p.x_m, p.p.y_m, p.p.z_m]),
-                    boxes,
-                );
-                counters.last = st;
-                publish_detections(
-                    detections,
-                    boxes,
-                    n,
-                    st.dropped_boxes,
-                    rev.index,
-                    // like a sector's: valid when the window's last packet arrived
-                    rev.end_rx_ns,
-                    clock(),
-                    counters,
-                );
-            }
             if let Err(e) = publish_cloud(rev, cloud, *clock, counters) {
                 counters.publish_errors += 1;
                 log::error!("{e}");
             }
         });
         Ok(())
+    }
+
+    /// Publishes the boxes closed since the last list (the nearest to the machine when they do
+    /// not all fit, the rest counted as overflow).
+    fn publish_detections(&mut self, index: u32, tov: u64) {
+        let (n, dropped) = keep_nearest(&mut self.boxes, &mut self.out);
+        self.boxes.clear();
+        let out = &self.out;
+        let r = self.detections.publish(tov, (self.clock)(), |m| {
+            m.frame_index = index;
+            m.count = n as u32;
+            m.overflow_count = dropped;
+            m.boxes[..n].copy_from_slice(&out[..n]);
+        });
+        match r {
+            Ok(_) => {
+                self.counters.detection_lists += 1;
+                self.counters.boxes += n as u64;
+                self.counters.overflow_boxes += u64::from(dropped);
+                self.last_list_ns = Some(tov);
+            }
+            Err(e) => {
+                self.counters.publish_errors += 1;
+                log::error!("{e}");
+            }
+        }
     }
 }
 

@@ -169,14 +169,14 @@ impl PacketPoints {
 
 /// The sensor's "µs past the hour" timestamps made monotonic across the top of the hour.
 #[derive(Debug, Default, Clone, Copy)]
-struct SensorClock {
+pub struct SensorClock {
     hour_base_us: u64,
     last_ts_us: Option<u32>,
 }
 
 impl SensorClock {
     /// Sensor time of a packet's first firing, µs.
-    fn packet_us(&mut self, ts_us: u32) -> u64 {
+    pub fn packet_us(&mut self, ts_us: u32) -> u64 {
         if let Some(prev) = self.last_ts_us {
             if ts_us < prev && prev - ts_us > 1_800_000_000 {
                 self.hour_base_us += 3_600_000_000;
@@ -308,107 +308,6 @@ impl Assembler {
     pub fn finish(&mut self, mut done: impl FnMut(&Revolution<'_>)) {
         if !self.points.is_empty() {
             self.flush(&mut done, true);
-        }
-    }
-}
-
-/// Per-sector streaming: a sliding window of the last 360° of returns, handed out every time
-/// the azimuth crosses a sector boundary (default 36° = 10 ms at 10 Hz), so that objects on
-/// sector borders stay whole and a detection never waits for the end of a revolution.
-#[derive(Debug)]
-pub struct SectorWindow {
-    sector_cdeg: u16,
-    window: Vec<WindowPoint>,
-    /// Sector index of the last point (named for the boundary it started after).
-    next_boundary: Option<u16>,
-    last_az: u16,
-    sectors: u32,
-    newest_rx_ns: u64,
-    clock: SensorClock,
-}
-
-/// A return with its absolute sensor time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WindowPoint {
-    /// The return.
-    pub p: Point,
-    /// Sensor time of the firing, ns (monotonic across hour wraps).
-    pub t_ns: u64,
-}
-
-/// One sector's view of the last revolution.
-#[derive(Debug)]
-pub struct Sector<'a> {
-    /// Sector counter from 0.
-    pub index: u32,
-    /// Receive time of the newest packet, ns (caller's clock).
-    pub rx_ns: u64,
-    /// The last 360° of returns, oldest first.
-    pub points: &'a [WindowPoint],
-}
-
-/// One revolution of firings at 10 Hz, ns (the window keeps this much).
-const WINDOW_NS: u64 = 100_000_000;
-
-impl SectorWindow {
-    /// A window emitting every `sector_deg` degrees (1..=360).
-    pub fn new(sector_deg: f32) -> Self {
-        Self {
-            sector_cdeg: (sector_deg.clamp(1.0, 360.0) * 100.0) as u16,
-            window: Vec::with_capacity(2 * 32_768),
-            next_boundary: None,
-            last_az: 0,
-            sectors: 0,
-            newest_rx_ns: 0,
-            clock: SensorClock::default(),
-        }
-    }
-
-    /// Feeds one data packet received at `rx_ns`; calls `done` for each sector boundary crossed.
-    pub fn push(
-        &mut self,
-        payload: &[u8],
-        rx_ns: u64,
-        mut done: impl FnMut(&Sector<'_>),
-    ) -> Result<PacketInfo, vlp16::PacketError> {
-        let (pts, info) = PacketPoints::decode(payload)?;
-        self.push_decoded(&pts, info, rx_ns, &mut done);
-        Ok(info)
-    }
-
-    /// Feeds one already decoded packet.
-    pub fn push_decoded(
-        &mut self,
-        pts: &PacketPoints,
-        info: PacketInfo,
-        rx_ns: u64,
-        mut done: impl FnMut(&Sector<'_>),
-    ) {
-        let packet_ns = self.clock.packet_us(info.timestamp_us) * 1000;
-        self.newest_rx_ns = rx_ns;
-        let mut crossed = false;
-        let mut newest_t = 0u64;
-        for p in pts.iter() {
-            let az = p.azimuth_cdeg;
-            let t_ns = packet_ns + u64::from(p.time_offset_ns);
-            newest_t = newest_t.max(t_ns);
-            // a boundary is crossed whenever the sector index of the azimuth changes
-            let sector = az / self.sector_cdeg;
-            crossed |= matches!(self.next_boundary, Some(prev) if prev != sector);
-            self.next_boundary = Some(sector);
-            self.last_az = az;
-            self.window.push(WindowPoint { p: *p, t_ns });
-        }
-        // at most one window per packet, after the whole packet is in
-        if crossed {
-            let oldest = newest_t.saturating_sub(WINDOW_NS);
-            self.window.retain(|w| w.t_ns >= oldest);
-            done(&Sector {
-                index: self.sectors,
-                rx_ns: self.newest_rx_ns,
-                points: &self.window,
-            });
-            self.sectors += 1;
         }
     }
 }

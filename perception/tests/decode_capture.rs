@@ -246,36 +246,62 @@ fn detections_on_the_capture_are_reported_and_deterministic() {
     );
 }
 
-/// Per-sector streaming over the capture: ten windows per revolution, each holding about one
-/// revolution of returns once the first revolution has passed.
+/// Streaming over the capture: detection starts after the first full revolution; every
+/// emission step's boxes are no later than their list and no older than a revolution; the
+/// streamed boxes per revolution are about the batch detector's (the stream keeps an object
+/// across the azimuth wrap whole, and classifies each revolution against the previous one's
+/// ground, so the counts may differ by a box or two).
 #[test]
-fn sector_windows_every_36_degrees() {
+fn streaming_over_the_capture() {
+    use perception::stream::{Emit, StreamDetector};
     let mut packets = Vec::new();
     source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
     let (_, revs, _) = revolutions(CAPTURE);
-    let mut w = source::SectorWindow::new(36.0);
-    let mut sizes = Vec::new();
-    for p in &packets {
-        w.push(p, 0, |s| sizes.push(s.points.len()))
-            .expect("decode");
+    let cfg = perception::detect::DetectConfig {
+        mount: ipc_schema::config::LidarMount {
+            position_m: [0.0, 0.0, 0.0],
+            ..Default::default()
+        },
+        min_range_m: 0.3,
+        ..Default::default()
+    };
+    let mut det = StreamDetector::new(cfg, Emit::Packet);
+    let (mut boxes, mut lists) = (0usize, 0usize);
+    for (k, p) in packets.iter().enumerate() {
+        let rx = 1_000_000_000 + k as u64 * 1_327_104;
+        let (pts, info) = source::PacketPoints::decode(p).expect("decode");
+        if let Some(e) = det.push(&pts, info, rx) {
+            lists += 1;
+            for b in e.boxes {
+                assert!(b.time_of_validity_ns <= e.tov_ns);
+                assert!(e.tov_ns - b.time_of_validity_ns < 120_000_000, "{b:?}");
+            }
+            boxes += e.boxes.len();
+        }
     }
-    let full = revs.len() - 2;
-    // about ten per revolution: the capture turns 3,960° (110 boundaries); a boundary in a
-    // stretch without any return merges with the next
-    assert!(
-        (85..=125).contains(&sizes.len()),
-        "{} sectors for {full} revolutions",
-        sizes.len()
-    );
-    let per_rev = revs[1..revs.len() - 1]
+    assert!(det.running());
+    assert!(lists > 500, "{lists} emission steps");
+    // the batch detector on the same full revolutions
+    let mut batch = perception::detect::Detector::new(cfg);
+    let mut out = [ipc_schema::msg::Detection::default(); 64];
+    let batch_boxes: usize = revs[2..revs.len() - 1]
         .iter()
-        .map(|r| r.points.len())
-        .sum::<usize>()
-        / full;
-    for s in &sizes[12..] {
-        assert!(
-            (*s as f64) > 0.8 * per_rev as f64 && (*s as f64) < 1.25 * per_rev as f64,
-            "window of {s} points, a revolution has ~{per_rev}"
-        );
-    }
+        .map(|r| {
+            batch
+                .detect(
+                    r.points.iter().map(|q| [q.p.x_m, q.p.y_m, q.p.z_m]),
+                    &mut out,
+                )
+                .0
+        })
+        .sum();
+    let streamed_revs = revs.len() - 3;
+    println!("streamed {boxes} boxes in {lists} steps; batch {batch_boxes} over {streamed_revs} revolutions; {:?}", det.stats);
+    let per_rev = |n: usize| n as f64 / streamed_revs as f64;
+    assert!(
+        (per_rev(boxes) - per_rev(batch_boxes)).abs() <= 2.0,
+        "streamed {} per revolution, batch {}",
+        per_rev(boxes),
+        per_rev(batch_boxes)
+    );
 }

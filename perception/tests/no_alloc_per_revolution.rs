@@ -1,8 +1,10 @@
-//! After warm-up the hot path (decode, assemble, detect) allocates nothing per revolution:
-//! all buffers are reused. A counting allocator watches the second pass over the capture.
+//! After warm-up the hot path (decode, assemble, detect; the streaming detector per packet)
+//! allocates nothing per revolution: all buffers are reused. A counting allocator watches the
+//! last pass over the capture.
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector};
-use perception::source::{self, Assembler};
+use perception::source::{self, Assembler, PacketPoints};
+use perception::stream::{Emit, StreamDetector};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -55,11 +57,12 @@ fn second_pass_over_the_capture_allocates_nothing() {
         ..DetectConfig::default()
     };
     let mut det = Detector::new(cfg);
+    let mut stream = StreamDetector::new(cfg, Emit::Packet);
     let mut asm = Assembler::new();
     let mut out = [Detection::default(); 64];
-    let mut revolutions = 0;
-    for pass in 0..2 {
-        ON.with(|o| o.set(pass == 1));
+    let (mut revolutions, mut boxes, mut rx) = (0, 0, 1_000_000_000u64);
+    for pass in 0..3 {
+        ON.with(|o| o.set(pass == 2));
         for p in &packets {
             let _ = asm.push(p, 0, |r| {
                 det.detect(
@@ -68,10 +71,17 @@ fn second_pass_over_the_capture_allocates_nothing() {
                 );
                 revolutions += 1;
             });
+            rx += 1_327_104;
+            if let Ok((pts, info)) = PacketPoints::decode(p) {
+                if let Some(e) = stream.push(&pts, info, rx) {
+                    boxes += e.boxes.len();
+                }
+            }
         }
         ON.with(|o| o.set(false));
     }
-    assert!(revolutions >= 20);
+    assert!(revolutions >= 30);
+    assert!(boxes > 30, "{boxes} streamed boxes");
     assert_eq!(
         N.load(Ordering::SeqCst),
         0,

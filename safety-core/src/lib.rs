@@ -212,8 +212,9 @@ pub struct Decision {
     pub fault_reasons: u32,
     /// Brake command frame to send now.
     pub brake_frame: RawFrame,
-    /// Heartbeat frame to send now.
-    pub heartbeat_frame: RawFrame,
+    /// Heartbeat frame to send now (every [`output::HEARTBEAT_PERIOD_NS`] at most: the brake
+    /// command goes out every cycle, the heartbeat at its own 10 ms cadence).
+    pub heartbeat_frame: Option<RawFrame>,
 }
 
 /// Why an input was refused by the core.
@@ -293,6 +294,7 @@ pub struct SafetyCore {
     capacity_fault_ns: Option<u64>,
     overflow_fault_ns: Option<u64>,
     last_list_ns: Option<u64>,
+    last_heartbeat_ns: Option<u64>,
     rated: heapless::Vec<RatedTrack, TRACKS>,
     areas: WorkingAreas,
     swing_predicted_rad: f32,
@@ -317,6 +319,7 @@ impl SafetyCore {
             capacity_fault_ns: None,
             overflow_fault_ns: None,
             last_list_ns: None,
+            last_heartbeat_ns: None,
             rated: heapless::Vec::new(),
             areas: WorkingAreas::default(),
             swing_predicted_rad: 0.0,
@@ -533,9 +536,20 @@ impl SafetyCore {
         let brake = level == SafetyLevel::Emergency;
         let cycle = self.cycle;
         self.cycle = self.cycle.wrapping_add(1);
-        let (brake_frame, heartbeat_frame) =
-            self.outputs
-                .frames(cycle, level, brake, self.cfg.brake_decel_rad_s2, reasons);
+        let heartbeat = self
+            .last_heartbeat_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) >= output::HEARTBEAT_PERIOD_NS);
+        if heartbeat {
+            self.last_heartbeat_ns = Some(now_ns);
+        }
+        let (brake_frame, heartbeat_frame) = self.outputs.frames(
+            cycle,
+            level,
+            brake,
+            self.cfg.brake_decel_rad_s2,
+            reasons,
+            heartbeat,
+        );
         Decision {
             cycle,
             level,

@@ -4,6 +4,11 @@
 use ipc_schema::can::{BrakeCommand, BusFrame, RawFrame, SafetyHeartbeat};
 use ipc_schema::msg::SafetyLevel;
 
+/// The heartbeat's period, ns: a cycle sends it when this long has passed since the last (9 ms,
+/// so that the 10 ms cycle floor sends it every cycle it is not sent earlier; the ECU's watchdog
+/// allows 50 ms).
+pub const HEARTBEAT_PERIOD_NS: u64 = 9_000_000;
+
 /// Alive counters of the two output frames.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CanOutputs {
@@ -28,7 +33,9 @@ impl CanOutputs {
         }
     }
 
-    /// The brake command and heartbeat of cycle `cycle`; advances both counters.
+    /// The brake command of cycle `cycle` and, when `heartbeat` says so, the heartbeat;
+    /// advances the counter of each frame made (a frame's counter counts that frame, so the
+    /// heartbeat can come every 10 ms while the brake command comes every cycle).
     pub fn frames(
         &mut self,
         cycle: u64,
@@ -36,7 +43,8 @@ impl CanOutputs {
         brake: bool,
         decel_rad_s2: f32,
         fault_reasons: u32,
-    ) -> (RawFrame, RawFrame) {
+        heartbeat: bool,
+    ) -> (RawFrame, Option<RawFrame>) {
         let decel = decel_rad_s2 * 1000.0;
         let decel_mrad_s2 = if decel.is_nan() || decel <= 0.0 {
             0
@@ -54,18 +62,21 @@ impl CanOutputs {
             cycle: (cycle & 0xFF) as u8,
         })
         .encode();
-        let h = BusFrame::Heartbeat(SafetyHeartbeat {
-            counter: self.heartbeat_counter,
-            state: if fault_reasons == 0 {
-                state::RUNNING
-            } else {
-                state::DEGRADED
-            },
-            cycle: (cycle & 0xFFFF_FFFF) as u32,
-        })
-        .encode();
         self.brake_counter = self.brake_counter.wrapping_add(1) & 0x0F;
-        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1) & 0x0F;
+        let h = heartbeat.then(|| {
+            let h = BusFrame::Heartbeat(SafetyHeartbeat {
+                counter: self.heartbeat_counter,
+                state: if fault_reasons == 0 {
+                    state::RUNNING
+                } else {
+                    state::DEGRADED
+                },
+                cycle: (cycle & 0xFFFF_FFFF) as u32,
+            })
+            .encode();
+            self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1) & 0x0F;
+            h
+        });
         (b, h)
     }
 }
@@ -80,7 +91,8 @@ mod tests {
         let mut o = CanOutputs::new();
         let mut check = AliveCounter::new(0);
         for cycle in 0..40 {
-            let (_, h) = o.frames(cycle, SafetyLevel::Safe, false, 1.0, 0);
+            let (_, h) = o.frames(cycle, SafetyLevel::Safe, false, 1.0, 0, true);
+            let h = h.expect("a heartbeat when asked");
             let Ok(BusFrame::Heartbeat(hb)) = BusFrame::decode(&h) else {
                 panic!("heartbeat does not decode");
             };

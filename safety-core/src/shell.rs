@@ -54,8 +54,9 @@ pub enum ShellError {
 
 /// Frames handled per cycle at most (4 machine frames per 10 ms; the rest waits a cycle).
 const MAX_FRAMES_PER_CYCLE: usize = 64;
-/// Detection messages handled per cycle at most (the topic queue holds 4).
-const MAX_DETECTIONS_PER_CYCLE: usize = 8;
+/// Detection lists handled per cycle at most (the topic queue holds 32; perception streams a
+/// list per packet when objects close, every 10 ms when none do).
+const MAX_DETECTIONS_PER_CYCLE: usize = 32;
 /// The safety cycle's floor: a cycle runs at least this often.
 pub const CYCLE: Duration = Duration::from_millis(10);
 const HEARTBEAT_EVERY_CYCLES: u64 = 10;
@@ -178,7 +179,10 @@ impl Shell {
         let mut loans = 0u32;
         let mut tx_ok = true;
         let mut brake_written_ns = 0u64;
-        for (k, f) in [&d.brake_frame, &d.heartbeat_frame].into_iter().enumerate() {
+        for (k, f) in core::iter::once(&d.brake_frame)
+            .chain(d.heartbeat_frame.as_ref())
+            .enumerate()
+        {
             loans = loans.saturating_add(u32::from(self.shm_bus));
             match self.bus.send(f) {
                 Ok(()) if k == 0 => brake_written_ns = (self.clock)(),
