@@ -385,6 +385,22 @@ code_enum!(
     }
 );
 
+code_enum!(
+    /// Why the brake is held (the release rule of safety-core's `decision` module).
+    BrakeHold {
+        /// Not held: the level is below EMERGENCY.
+        None = 0,
+        /// An input fault (the fault bits say which).
+        Fault = 1,
+        /// The detection input has not been good for the confirmation window yet.
+        InputsSettling = 2,
+        /// A hazard was EMERGENCY less than the release hold ago.
+        HazardHold = 3,
+        /// A restart of the swing towards a confirmed track would be EMERGENCY.
+        RestartUnsafe = 4,
+    }
+);
+
 /// Why safety-core requests BRAKE although no track demands it (bits of
 /// [`SafetyStatus::fault_reasons`]); 0 when every input is good.
 pub mod fault {
@@ -424,8 +440,8 @@ pub struct TrackStatus {
     pub level: u8,
     /// [`Rating`] code.
     pub rating: u8,
-    /// Reserved, 0.
-    pub _reserved: u8,
+    /// [`SafetyLevel`] code of a restart of the swing towards this track (the restart test).
+    pub restart_level: u8,
     /// Estimated position (machine frame), m.
     pub position_m: [f32; 3],
     /// Estimated velocity, m/s.
@@ -485,8 +501,9 @@ pub struct SafetyStatus {
     pub fault_reasons: u32,
     /// Valid entries in `tracks`.
     pub track_count: u32,
-    /// Reserved, 0.
-    pub _reserved2: u32,
+    /// The first track a restart of the swing would be EMERGENCY towards (the restart test
+    /// that holds the brake); 0 for none.
+    pub restart_blocked_by: u32,
     /// Latency chain: time of validity of the detection list the tracks were last updated
     /// with (perception's reception of the list's last packet), monotonic ns; 0 before any.
     pub detections_tov_ns: u64,
@@ -497,8 +514,8 @@ pub struct SafetyStatus {
     pub brake_written_ns: u64,
     /// Working areas.
     pub working_area: WorkingArea,
-    /// Reserved, 0.
-    pub _reserved3: u32,
+    /// [`BrakeHold`] code: why the level is EMERGENCY (or 0).
+    pub brake_hold: u32,
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
@@ -519,6 +536,13 @@ impl SafetyStatus {
                 value: u32::from(self.brake_request),
             });
         }
+        if self.brake_hold > u32::from(u8::MAX) {
+            return Err(ValidationError::InvalidCode {
+                field: "brake_hold",
+                value: self.brake_hold,
+            });
+        }
+        validate::code::<BrakeHold>("brake_hold", self.brake_hold as u8)?;
         if self.fault_reasons & !fault::ALL != 0 {
             return Err(ValidationError::InvalidCode {
                 field: "fault_reasons",
@@ -555,6 +579,7 @@ impl SafetyStatus {
             validate::code::<TrackState>("tracks.state", t.state)?;
             validate::code::<SafetyLevel>("tracks.level", t.level)?;
             validate::code::<Rating>("tracks.rating", t.rating)?;
+            validate::code::<SafetyLevel>("tracks.restart_level", t.restart_level)?;
             for v in t.position_m.iter().chain(&t.predicted_position_m) {
                 validate::in_range("tracks.position_m", i, *v, -MAX_COORD_M, MAX_COORD_M)?;
             }

@@ -18,6 +18,15 @@
 //! Objects radially outside the predicted working area (`r − e/2 > reach + B_c`) cannot be hit
 //! by the swing: they are reported as `OutsideWorkingArea` with infinite TTC, index, angle to
 //! collision and clearance; the radial test comes first, so their angles are never evaluated.
+//!
+//! ## The restart test (before the brake is released)
+//! [`restart_indices`] rates an object as if the swing restarted now, from rest, towards it, at
+//! the machine's largest acceleration `α_max` (worst-case intent: the operator's next command
+//! is not known): the same indices with `ω_sw = 0` and `α = α_max` towards the object, so the
+//! second-order TTC is `√(2g/α_max)` until the top rate, then linear. With the defaults
+//! (`α_max` 1.5 rad/s², top rate 1 rad/s, EMERGENCY at TTC ≤ 1.5 s) a restart is unsafe
+//! towards a track in the predicted working area within 1.17 rad (67°) of the boom on either
+//! side. `crate::decision::BrakeRelease` keeps the brake while any confirmed track fails it.
 
 use crate::kinematics::{JointAngles, Kinematics};
 
@@ -333,10 +342,56 @@ pub fn indices(obj: &Object, swing: &Swing, reach_m: f32, cfg: &IndexConfig) -> 
     }
 }
 
+/// The indices of `obj` if the swing restarted now from rest at `swing_angle_rad`, towards the
+/// object, at the largest acceleration (module docs: the restart test).
+pub fn restart_indices(
+    obj: &Object,
+    swing_angle_rad: f32,
+    reach_m: f32,
+    cfg: &IndexConfig,
+) -> Indices {
+    let [x, y] = obj.pos_m;
+    let theta = wrap_pi(libm::atan2f(y, x) - swing_angle_rad);
+    let towards = if theta >= 0.0 { 1.0 } else { -1.0 };
+    let restart = Swing {
+        angle_rad: swing_angle_rad,
+        rate_rad_s: 0.0,
+        accel_rad_s2: towards * cfg.swing_accel_max_rad_s2,
+    };
+    indices(obj, &restart, reach_m, cfg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use ipc_schema::config::MachineConfig;
+
+    /// Hand-worked restart test: a static worker 2 m out at 30° from the boom, the swing at rest.
+    /// δ = asin((0.3 + 0.25)/2) = 0.27862 rad, gap = 0.52360 − 0.27862 = 0.24498 rad; from rest
+    /// at 1.5 rad/s² the top rate (1 rad/s) comes after 0.667 s and 0.333 rad, beyond the gap:
+    /// TTC = √(2·0.24498/1.5) = 0.5715 s. At 120° the gap is 1.815 rad: 0.667 s + (1.815 −
+    /// 0.333)/1 = 2.149 s.
+    #[test]
+    fn restart_ttc_hand_worked() {
+        let cfg = IndexConfig::default();
+        for (deg, want) in [(30.0f32, 0.5715f32), (-30.0, 0.5715), (120.0, 2.1486)] {
+            let a = deg.to_radians();
+            let obj = Object {
+                pos_m: [2.0 * a.cos(), 2.0 * a.sin()],
+                vel_m_s: [0.0, 0.0],
+                half_extent_m: 0.25,
+            };
+            let i = restart_indices(&obj, 0.0, 3.0, &cfg);
+            assert!(
+                (i.ttc_s - want).abs() < 2e-3,
+                "{deg}°: {} vs {want}",
+                i.ttc_s
+            );
+            // the swing standing still: not closing at all
+            let still = indices(&obj, &Swing::default(), 3.0, &cfg);
+            assert!(still.ttc_s.is_infinite());
+        }
+    }
 
     fn kin() -> Kinematics {
         Kinematics::new(&MachineConfig::thesis_default().expect("cfg")).expect("kin")

@@ -51,7 +51,7 @@ pub mod tracker;
 pub use monitor::{InputMonitor, MonitorConfig};
 pub use output::CanOutputs;
 
-use decision::{Hysteresis, Thresholds};
+use decision::{BrakeHold, BrakeRelease, Thresholds};
 use indices::{IndexConfig, Indices, Object, Swing, WorkingAreas};
 use ipc_schema::can::RawFrame;
 use ipc_schema::msg::{
@@ -277,6 +277,9 @@ pub struct RatedTrack {
     pub predicted: Indices,
     /// Level of this track (worst of now and predicted).
     pub level: SafetyLevel,
+    /// Level of this track if the swing restarted towards it from rest (the restart test;
+    /// SAFE for a track that is not rated).
+    pub restart_level: SafetyLevel,
 }
 
 /// The safety function's state (all of it; fixed size, no heap).
@@ -290,7 +293,9 @@ pub struct SafetyCore {
     machine: Option<MachineSample>,
     swing_filter: motion::AngleFilter,
     joint_filters: motion::AngleFilters<3>,
-    hysteresis: Hysteresis,
+    release: BrakeRelease,
+    /// The restart test of the last cycle: the first track that fails it.
+    restart_blocked_by: Option<u32>,
     capacity_fault_ns: Option<u64>,
     overflow_fault_ns: Option<u64>,
     last_list_ns: Option<u64>,
@@ -315,7 +320,8 @@ impl SafetyCore {
             machine: None,
             swing_filter: motion::AngleFilter::new(cfg.motion.swing),
             joint_filters: motion::AngleFilters::new(cfg.motion.joints),
-            hysteresis: Hysteresis::default(),
+            release: BrakeRelease::default(),
+            restart_blocked_by: None,
             capacity_fault_ns: None,
             overflow_fault_ns: None,
             last_list_ns: None,
@@ -347,6 +353,12 @@ impl SafetyCore {
     /// Tracks rated in the last cycle.
     pub fn rated(&self) -> &[RatedTrack] {
         &self.rated
+    }
+
+    /// Why the brake is held (the last cycle), and the first track a restart would be unsafe
+    /// towards.
+    pub fn brake_hold(&self) -> (BrakeHold, Option<u32>) {
+        (self.release.hold(), self.restart_blocked_by)
     }
 
     /// A detection list that passed its E2E check: validated again, then tracked. Boxes that
@@ -433,6 +445,7 @@ impl SafetyCore {
         self.swing_predicted_rad = swing_pred.angle_rad;
         let (mut now_level, mut pred_level) = (SafetyLevel::Safe, SafetyLevel::Safe);
         self.rated.clear();
+        self.restart_blocked_by = None;
         for tr in self.tracker.tracks() {
             let (x, position_var_m2) = self.tracker.predict_to(tr, now_ns);
             let pos = ekf::position(&x);
@@ -460,6 +473,22 @@ impl SafetyCore {
             } else {
                 (SafetyLevel::Safe, SafetyLevel::Safe)
             };
+            // the restart test, now and at the predicted position
+            let l_restart = if rated {
+                let reach = self.areas.predicted_m;
+                let r_now = indices::restart_indices(&obj, m.swing.angle_rad, reach, &cfg.index);
+                let r_pred =
+                    indices::restart_indices(&obj_pred, m.swing.angle_rad, reach, &cfg.index);
+                worst(
+                    decision::level_of(&r_now, &cfg.thresholds),
+                    decision::level_of(&r_pred, &cfg.thresholds),
+                )
+            } else {
+                SafetyLevel::Safe
+            };
+            if l_restart == SafetyLevel::Emergency && self.restart_blocked_by.is_none() {
+                self.restart_blocked_by = Some(tr.id);
+            }
             now_level = worst(now_level, l_now);
             pred_level = worst(pred_level, l_pred);
             let _ = self.rated.push(RatedTrack {
@@ -479,6 +508,7 @@ impl SafetyCore {
                 now: i_now,
                 predicted: i_pred,
                 level: worst(l_now, l_pred),
+                restart_level: l_restart,
             });
         }
         (now_level, pred_level)
@@ -504,6 +534,7 @@ impl SafetyCore {
                 now: Indices::not_evaluated(range_m),
                 predicted: Indices::not_evaluated(range_m),
                 level: SafetyLevel::Emergency,
+                restart_level: SafetyLevel::Emergency,
             });
         }
     }
@@ -525,14 +556,16 @@ impl SafetyCore {
                 (SafetyLevel::Emergency, SafetyLevel::Emergency)
             }
         };
-        let candidate = if reasons != 0 {
-            SafetyLevel::Emergency
-        } else {
-            worst(level_now, level_predicted)
-        };
-        let level = self
-            .hysteresis
-            .apply(candidate, now_ns, self.cfg.thresholds.release_hold_s);
+        // without a machine state nothing is rated: the fault brakes, and no restart is safe
+        let restart_safe = self.machine.is_some() && self.restart_blocked_by.is_none();
+        let level = self.release.apply(
+            worst(level_now, level_predicted),
+            reasons,
+            restart_safe,
+            now_ns,
+            self.cfg.thresholds.release_hold_s,
+            self.cfg.tracker.confirm_window_s,
+        );
         let brake = level == SafetyLevel::Emergency;
         let cycle = self.cycle;
         self.cycle = self.cycle.wrapping_add(1);
@@ -570,6 +603,9 @@ impl SafetyCore {
         s.current_level = d.level_now as u8;
         s.brake_request = u8::from(d.brake);
         s.fault_reasons = d.fault_reasons;
+        let (hold, blocked_by) = self.brake_hold();
+        s.brake_hold = u32::from(hold as u8);
+        s.restart_blocked_by = blocked_by.unwrap_or(0);
         let wa = &self.areas;
         let swing = self.machine.map_or(0.0, |m| m.swing.angle_rad);
         let tau = 2.0 * core::f32::consts::PI;
@@ -592,7 +628,7 @@ impl SafetyCore {
                 state: r.state as u8,
                 level: r.level as u8,
                 rating: r.rating as u8,
-                _reserved: 0,
+                restart_level: r.restart_level as u8,
                 position_m: r.position_m.map(finite_or_zero),
                 velocity_m_s: r.velocity_m_s.map(|v| {
                     if v.is_finite() {

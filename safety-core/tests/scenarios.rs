@@ -272,3 +272,72 @@ fn overflow_brakes_and_an_old_list_is_refused() {
         "{e}"
     );
 }
+
+/// The brake chatter of `multi-object`, with a machine that obeys the brake: the swing turns
+/// towards a worker standing in its path, brakes, and stands while the worker is there (one
+/// EMERGENCY episode, not one every second or two); the worker walks away, and the brake is
+/// released within a second of a restart becoming safe. The machine here is the test's own:
+/// 0.4 rad/s commanded, braking at 1.5 rad/s², accelerating at 1.5 rad/s² back to the command.
+#[test]
+fn a_worker_in_the_swing_path_holds_the_brake_until_the_path_is_clear() {
+    let k = kin();
+    let mut core = SafetyCore::new(CoreConfig::default(), k);
+    let (mut swing, mut rate) = (0.0f32, 0.0f32);
+    let mut episodes = 0;
+    let mut was_emergency = false;
+    let (mut released_at, mut clear_at) = (None, None);
+    let dt = 0.01f32;
+    for i in 0..2_400u64 {
+        let t = i * 10 * MS;
+        let ts = t as f32 * 1e-9;
+        core.on_machine_state(&machine(&k, t, i, swing, rate))
+            .expect("machine");
+        // the worker stands 2.2 m out at 1.2 rad until 12 s, then walks away at 1 m/s
+        let walk = (ts - 12.0).max(0.0);
+        let (x, y) = (2.2 * 1.2f32.cos() - walk, 2.2 * 1.2f32.sin() + walk);
+        if i % 10 == 0 {
+            core.on_detections(&detections(t, i / 10, &[(x, y)]))
+                .expect("dets");
+        }
+        let d = core.step(t);
+        // the machine: braked, it decelerates; released, it accelerates to the command
+        let command = if ts >= 2.0 { 0.4 } else { 0.0 };
+        rate = if d.brake {
+            (rate - 1.5 * dt).max(0.0)
+        } else {
+            (rate + 1.5 * dt).min(command)
+        };
+        swing += rate * dt;
+        if i < 150 {
+            continue; // start-up
+        }
+        let emergency = d.level == SafetyLevel::Emergency;
+        if emergency && !was_emergency {
+            episodes += 1;
+        }
+        was_emergency = emergency;
+        // a restart is safe once the worker is more than 67° from the boom or out of reach
+        let bearing = y.atan2(x);
+        let r = x.hypot(y);
+        if clear_at.is_none() && episodes > 0 && ((bearing - swing).abs() > 1.3 || r > 3.6) {
+            clear_at = Some(ts);
+        }
+        if episodes > 0 && !d.brake && released_at.is_none() {
+            released_at = Some(ts);
+        }
+    }
+    assert_eq!(
+        episodes, 1,
+        "one EMERGENCY episode for the worker in the path"
+    );
+    let (c, r) = (
+        clear_at.expect("path clear"),
+        released_at.expect("released"),
+    );
+    assert!(c > 12.0, "the path clears when the worker walks: {c}");
+    assert!(
+        r >= c - 0.3 && r <= c + 1.0,
+        "released at {r} s, path clear at {c} s"
+    );
+    assert!(rate > 0.0, "the swing resumed");
+}
