@@ -16,12 +16,123 @@ use serde::Serialize;
 use std::collections::HashMap;
 
 /// A detection list as recorded.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DetRecord {
     /// Time of validity, ns.
     pub tov_ns: u64,
     /// Publish time, ns.
     pub publish_ns: u64,
+    /// Its boxes: centre x, y (m) and time of validity (ns).
+    pub boxes: Vec<(f32, f32, u64)>,
+}
+
+/// The sweep's pass over one actor, from the simulator: the send times of the first and the
+/// last packet with a return from it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pass {
+    /// Actor index (the scenario's order).
+    pub actor: usize,
+    /// First packet with a return from it, sent at, ns.
+    pub first_tx_ns: u64,
+    /// Last packet with a return from it, sent at, ns.
+    pub last_tx_ns: u64,
+}
+
+/// "Last return of an object → brake frame written": per pass of the sweep over an actor, from
+/// the send time of the packet with the actor's last return to the brake command written in
+/// the first safety cycle that had the list holding the actor's box.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ObjectLatency {
+    /// The stage's figures over the matched passes, µs.
+    pub stats: StageStats,
+    /// Passes matched to a box.
+    pub matched: u64,
+    /// Passes after detection started with no box of the actor (occluded, out of range, not
+    /// clustered): not in the figures.
+    pub unmatched: u64,
+    /// Targets: p99.9 and max, ms.
+    pub target_p999_ms: f64,
+    /// Max target, ms.
+    pub target_max_ms: f64,
+    /// Both targets met.
+    pub target_met: bool,
+    /// The passes' figures, ms (for the plot).
+    #[serde(skip)]
+    pub samples_ms: Vec<f64>,
+}
+
+/// p99.9 target of the last-return-to-brake stage, ms.
+pub const OBJECT_P999_TARGET_MS: f64 = 5.0;
+/// Max target of the last-return-to-brake stage, ms.
+pub const OBJECT_MAX_TARGET_MS: f64 = 8.0;
+
+/// The last-return-to-brake stage: each pass is matched to the first list (in time order, not
+/// before its last return) holding a box within `radius_m(actor)` of the actor's true position
+/// at the box's time (`truth(actor, tov_ns)`) and timed from within the pass; the list's brake
+/// is that of the first status whose last list is this one or a later one.
+pub fn object_latency(
+    passes: &[Pass],
+    dets: &[DetRecord],
+    statuses: &[StatusRecord],
+    truth: impl Fn(usize, u64) -> [f32; 2],
+    radius_m: impl Fn(usize) -> f32,
+) -> ObjectLatency {
+    let new_h = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("valid bounds");
+    let mut h = new_h();
+    // lists by time; statuses by the list they had last
+    let mut lists: Vec<&DetRecord> = dets.iter().collect();
+    lists.sort_by_key(|d| d.tov_ns);
+    let mut by_list: Vec<(u64, u64)> = statuses
+        .iter()
+        .filter(|s| s.det_tov_ns != 0 && s.brake_written_ns != 0)
+        .map(|s| (s.det_tov_ns, s.brake_written_ns))
+        .collect();
+    by_list.sort_unstable();
+    let first_list = lists.first().map_or(u64::MAX, |d| d.tov_ns);
+    let (mut matched, mut unmatched) = (0u64, 0u64);
+    let mut samples = Vec::new();
+    for p in passes.iter().filter(|p| p.first_tx_ns > first_list) {
+        let from = lists.partition_point(|d| d.tov_ns + 2_000_000 < p.last_tx_ns);
+        let hit = lists
+            .get(from..)
+            .unwrap_or(&[])
+            .iter()
+            .take_while(|d| d.tov_ns < p.last_tx_ns + 500_000_000)
+            .find(|d| {
+                d.boxes.iter().any(|&(x, y, tov)| {
+                    tov + 3_000_000 >= p.first_tx_ns && tov <= p.last_tx_ns + 1_000_000 && {
+                        let q = truth(p.actor, tov);
+                        (x - q[0]).hypot(y - q[1]) <= radius_m(p.actor)
+                    }
+                })
+            });
+        let Some(list) = hit else {
+            unmatched += 1;
+            continue;
+        };
+        let k = by_list.partition_point(|s| s.0 < list.tov_ns);
+        let Some(&(_, written)) = by_list.get(k) else {
+            unmatched += 1;
+            continue;
+        };
+        let v = written.saturating_sub(p.last_tx_ns);
+        let _ = h.record((v / 1000).max(1));
+        samples.push(v as f64 / 1e6);
+        matched += 1;
+    }
+    let stats = stats("last return of an object → brake frame written", &h);
+    let target_met = matched > 0
+        && stats.p999_us <= OBJECT_P999_TARGET_MS * 1000.0
+        && stats.max_us <= OBJECT_MAX_TARGET_MS * 1000.0;
+    ObjectLatency {
+        stats,
+        matched,
+        unmatched,
+        target_p999_ms: OBJECT_P999_TARGET_MS,
+        target_max_ms: OBJECT_MAX_TARGET_MS,
+        target_met,
+        samples_ms: samples,
+    }
 }
 
 /// A safety status as recorded.
@@ -85,6 +196,8 @@ pub struct LatencyReport {
     pub target_met: bool,
     /// The worst chain's stages, µs (same order as `stages`).
     pub worst_chain_us: Vec<f64>,
+    /// Last return of an object → brake frame written.
+    pub object: Option<ObjectLatency>,
     /// Every chain's scan-to-brake, ms (for the histogram plot).
     #[serde(skip)]
     pub scan_to_brake_ms: Vec<f64>,
@@ -182,6 +295,7 @@ pub fn analyse(
         scan_to_brake,
         target_ms,
         worst_chain_us: worst.1,
+        object: None,
         scan_to_brake_ms: samples_ms,
     }
 }
@@ -210,6 +324,15 @@ impl LatencyReport {
             self.target_ms,
             if self.target_met { "met" } else { "NOT met" }
         ));
+        if let Some(o) = &self.object {
+            let s = &o.stats;
+            t.push_str(&format!(
+                "  {:<48} {:>8} {:>9.0} {:>9.0} {:>9.0} {:>9.0} {:>9.0}\n  last return → brake: p99.9 {:.2} ms (target {:.1}), max {:.2} ms (target {:.1}): {}; {} passes matched, {} without a box\n",
+                s.stage, s.count, s.min_us, s.p50_us, s.p99_us, s.p999_us, s.max_us,
+                s.p999_us / 1000.0, o.target_p999_ms, s.max_us / 1000.0, o.target_max_ms,
+                if o.target_met { "met" } else { "NOT met" }, o.matched, o.unmatched
+            ));
+        }
         t
     }
 }
@@ -227,6 +350,7 @@ mod tests {
         let dets = [DetRecord {
             tov_ns: last + 50_000,
             publish_ns: last + 6 * MS,
+            boxes: vec![],
         }];
         let st = [
             StatusRecord {
@@ -266,6 +390,7 @@ mod tests {
             &[DetRecord {
                 tov_ns: 5,
                 publish_ns: 6,
+                boxes: vec![],
             }],
             &st,
             &rx,
@@ -275,5 +400,76 @@ mod tests {
         );
         assert_eq!((r.chains, r.unmatched), (0, 1));
         assert!(!r.target_met);
+    }
+
+    /// A pass is timed from its last packet to the brake of the first status that had the list
+    /// with the actor's box; a pass with no box of the actor is counted, not timed.
+    #[test]
+    fn object_latency_is_timed_from_the_last_return() {
+        const MS: u64 = 1_000_000;
+        let passes = [
+            Pass {
+                actor: 0,
+                first_tx_ns: 100 * MS,
+                last_tx_ns: 103 * MS,
+            },
+            Pass {
+                actor: 0,
+                first_tx_ns: 200 * MS,
+                last_tx_ns: 203 * MS,
+            },
+            Pass {
+                actor: 1,
+                first_tx_ns: 150 * MS,
+                last_tx_ns: 151 * MS,
+            },
+        ];
+        let dets = [
+            DetRecord {
+                tov_ns: 50 * MS,
+                publish_ns: 0,
+                boxes: vec![],
+            },
+            // the box of pass 1 (its time the middle of its returns), in the list at 105 ms
+            DetRecord {
+                tov_ns: 105 * MS,
+                publish_ns: 0,
+                boxes: vec![(4.0, 1.0, 101 * MS)],
+            },
+            // a box elsewhere: pass 3 (actor 1 at 10, 10) has none
+            DetRecord {
+                tov_ns: 153 * MS,
+                publish_ns: 0,
+                boxes: vec![(0.0, -5.0, 150 * MS)],
+            },
+            DetRecord {
+                tov_ns: 206 * MS,
+                publish_ns: 0,
+                boxes: vec![(4.1, 1.0, 201 * MS)],
+            },
+        ];
+        let st = |det_ns: u64, written_ns: u64| StatusRecord {
+            cycle: 0,
+            det_tov_ns: det_ns,
+            det_rx_ns: 0,
+            brake_written_ns: written_ns,
+        };
+        // the status with the 105 ms list writes its brake at 106.5 ms; the 206 ms list comes
+        // with a later one in the same cycle, written at 209 ms (statuses in any order)
+        let statuses = [
+            st(105 * MS, 106_500_000),
+            st(50 * MS, 60 * MS),
+            st(153 * MS, 154 * MS),
+            st(207 * MS, 209 * MS),
+        ];
+        let truth = |a: usize, _t: u64| if a == 0 { [4.0, 1.0] } else { [10.0, 10.0] };
+        let o = object_latency(&passes, &dets, &statuses, truth, |_| 0.85);
+        assert_eq!((o.matched, o.unmatched), (2, 1));
+        let mut s = o.samples_ms.clone();
+        s.sort_by(f64::total_cmp);
+        assert!(
+            (s[0] - 3.5).abs() < 1e-9 && (s[1] - 6.0).abs() < 1e-9,
+            "{s:?}"
+        );
     }
 }

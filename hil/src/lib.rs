@@ -20,6 +20,7 @@
 //! This crate must never: be linked into a process of the machine (it is test and bench
 //! tooling), or leave a child process running after it returns.
 
+pub mod evidence;
 pub mod latency;
 pub mod launcher;
 pub mod materials;

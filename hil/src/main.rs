@@ -52,7 +52,7 @@ enum Cmd {
         /// Output folder (default: a new folder under runs/).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Publish detections once per revolution instead of every 36° sector.
+        /// Perception emits the objects once per revolution instead of after every packet.
         #[arg(long)]
         per_revolution: bool,
         /// Fault injection: SIGKILL the safety-core process this many seconds after the start.
@@ -71,7 +71,7 @@ enum Cmd {
         /// Scenario (default: crowded).
         #[arg(long, default_value = "crowded")]
         scenario: String,
-        /// Perception once per revolution instead of per 36° sector.
+        /// Perception emits once per revolution instead of after every packet.
         #[arg(long)]
         per_revolution: bool,
         /// Keep the other core busy with a spinning thread meanwhile.
@@ -198,7 +198,7 @@ fn main() -> Result<()> {
                 scenario: sc,
                 can: can_arg(&can),
                 out: out.unwrap_or_else(hil::runner::default_out),
-                per_sector: !per_revolution,
+                per_revolution,
                 kill_safety_at_s: kill_safety_at,
                 bin_dir: bin_dir(),
             };
@@ -222,9 +222,10 @@ fn main() -> Result<()> {
             out,
         } => {
             let mut sc = hil::sim::scenario::Scenario::load(&scenario)?;
-            // safety-core runs ≈ 200 cycles/s per sector (10 ms floor + every detection list),
-            // ≈ 110 per revolution (measured)
-            let per_s = if per_revolution { 110.0 } else { 200.0 };
+            // safety-core runs a cycle per detection list and at least every 10 ms: streamed, a
+            // list after every packet in which objects closed (the crowded scene: ≈ 300 cycles/s),
+            // ≈ 110 per revolution
+            let per_s = if per_revolution { 110.0 } else { 300.0 };
             let duration_s = (cycles as f64 / per_s * 1.05).max(10.0);
             sc.duration_s = duration_s;
             let opts = hil::runner::RunOptions {
@@ -232,14 +233,14 @@ fn main() -> Result<()> {
                 scenario: sc,
                 can: can_arg(&can),
                 out: out.unwrap_or_else(hil::runner::default_out),
-                per_sector: !per_revolution,
+                per_revolution,
                 kill_safety_at_s: None,
                 bin_dir: bin_dir(),
             };
             println!(
                 "hil bench-latency: {} for {duration_s:.0} s (≈ {cycles} safety cycles), perception {}, {}",
                 opts.scenario.name,
-                if per_revolution { "per revolution" } else { "per 36° sector" },
+                if per_revolution { "per revolution" } else { "streamed after every packet" },
                 if stress { "the other core kept busy" } else { "no extra load" }
             );
             let spin_done = Arc::new(AtomicBool::new(false));

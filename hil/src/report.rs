@@ -15,6 +15,8 @@ use std::path::Path;
 pub struct TrackSample {
     /// Time since the run's start, s.
     pub t_s: f64,
+    /// The status's time of validity (the track's estimate is for it), monotonic ns.
+    pub tov_ns: u64,
     /// Track id.
     pub id: u32,
     /// Track state code.
@@ -27,6 +29,12 @@ pub struct TrackSample {
     pub x_m: f32,
     /// m.
     pub y_m: f32,
+    /// Velocity, m/s.
+    pub vx_m_s: f32,
+    /// m/s.
+    pub vy_m_s: f32,
+    /// Level of a restart of the swing towards it (the restart test).
+    pub restart_level: u8,
     /// TTC now, s.
     pub ttc_s: f32,
     /// TTC on the predicted state, s.
@@ -83,6 +91,30 @@ pub struct StatusSummary {
     /// Level and predicted level over time `(t, now, predicted)`.
     #[serde(skip)]
     pub levels: Vec<(f64, u8, u8)>,
+    /// Every status: time of validity, level, brake, why held, the track blocking a restart,
+    /// fault bits.
+    #[serde(skip)]
+    pub samples: Vec<StatusSample>,
+}
+
+/// Tracks are sampled from a status at most this often, ns.
+const TRACK_SAMPLE_NS: u64 = 10_000_000;
+
+/// One status, for the evidence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StatusSample {
+    /// Time of validity, monotonic ns.
+    pub tov_ns: u64,
+    /// Level code.
+    pub level: u8,
+    /// Brake requested.
+    pub brake: bool,
+    /// `BrakeHold` code.
+    pub brake_hold: u32,
+    /// Track a restart would be unsafe towards (0: none).
+    pub restart_blocked_by: u32,
+    /// Fault bits.
+    pub fault_reasons: u32,
 }
 
 impl StatusSummary {
@@ -90,6 +122,41 @@ impl StatusSummary {
     pub fn push(&mut self, s: &SafetyStatus, t_s: f64, released: bool) {
         self.statuses += 1;
         self.levels.push((t_s, s.level, s.predicted_level));
+        self.samples.push(StatusSample {
+            tov_ns: s.header.time_of_validity_ns,
+            level: s.level,
+            brake: s.brake_request != 0,
+            brake_hold: s.brake_hold,
+            restart_blocked_by: s.restart_blocked_by,
+            fault_reasons: s.fault_reasons,
+        });
+        let n = (s.track_count as usize).min(s.tracks.len());
+        // the tracks of a status every 10 ms at most (statuses come at the list rate, several
+        // hundred a second), start-up included (the tracking evidence needs when each object
+        // was first confirmed)
+        let tov = s.header.time_of_validity_ns;
+        let due = self
+            .tracks
+            .last()
+            .is_none_or(|t| tov.saturating_sub(t.tov_ns) >= TRACK_SAMPLE_NS);
+        for tr in s.tracks[..n].iter().filter(|_| due) {
+            self.tracks.push(TrackSample {
+                t_s,
+                tov_ns: s.header.time_of_validity_ns,
+                id: tr.id,
+                state: tr.state,
+                level: tr.level,
+                rating: tr.rating,
+                x_m: tr.position_m[0],
+                y_m: tr.position_m[1],
+                vx_m_s: tr.velocity_m_s[0],
+                vy_m_s: tr.velocity_m_s[1],
+                restart_level: tr.restart_level,
+                ttc_s: tr.ttc_s,
+                ttc_predicted_s: tr.ttc_predicted_s,
+                warning_index: tr.warning_index,
+            });
+        }
         if !released {
             return;
         }
@@ -101,7 +168,6 @@ impl StatusSummary {
         if s.predicted_level >= 1 {
             self.first_predicted_warning_s.get_or_insert(t_s);
         }
-        let n = (s.track_count as usize).min(s.tracks.len());
         self.max_tracks = self.max_tracks.max(n as u32);
         let w = &s.working_area;
         self.areas.push([
@@ -130,18 +196,6 @@ impl StatusSummary {
                     p.min_ttc_s = Some(p.min_ttc_s.map_or(tr.ttc_s, |m| m.min(tr.ttc_s)));
                 }
             }
-            self.tracks.push(TrackSample {
-                t_s,
-                id: tr.id,
-                state: tr.state,
-                level: tr.level,
-                rating: tr.rating,
-                x_m: tr.position_m[0],
-                y_m: tr.position_m[1],
-                ttc_s: tr.ttc_s,
-                ttc_predicted_s: tr.ttc_predicted_s,
-                warning_index: tr.warning_index,
-            });
         }
     }
 

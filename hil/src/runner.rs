@@ -27,8 +27,8 @@ pub struct RunOptions {
     pub can: String,
     /// Output folder.
     pub out: PathBuf,
-    /// Perception per sector (true) or per revolution.
-    pub per_sector: bool,
+    /// Perception emits once per revolution (true) or after every packet (the default).
+    pub per_revolution: bool,
     /// Fault injection: SIGKILL safety-core at this time, s.
     pub kill_safety_at_s: Option<f64>,
     /// Where the process binaries are.
@@ -65,6 +65,9 @@ pub struct RunReport {
     pub launch_end: String,
     /// Verdicts.
     pub verdicts: Vec<Verdict>,
+    /// The tracking evidence from the ground truth (per actor, false tracks, ISO 17757
+    /// categories, the brake's holds).
+    pub tracking: crate::evidence::Evidence,
     /// The latency chain, stage by stage.
     pub latency: LatencyReport,
     /// PNG plots written.
@@ -161,6 +164,24 @@ impl RunReport {
             self.safety.statuses,
             self.safety.track_ids,
         );
+        t.push_str("tracking (ground truth): actor, first confirmed s, position / velocity error RMS, ids, ISO 17757\n");
+        for a in &self.tracking.actors {
+            t.push_str(&format!(
+                "  {:<28} {:>6} s  {:>6} m  {:>6} m/s  {:?}  {}\n",
+                a.name,
+                a.first_confirmed_s
+                    .map_or("-".into(), |v| format!("{v:.2}")),
+                a.position_rmse_m.map_or("-".into(), |v| format!("{v:.3}")),
+                a.velocity_rmse_m_s
+                    .map_or("-".into(), |v| format!("{v:.3}")),
+                a.track_ids,
+                a.category
+            ));
+        }
+        t.push_str(&format!(
+            "  false tracks: {}\n",
+            self.tracking.false_tracks.len()
+        ));
         for v in &self.verdicts {
             let o = match v.outcome {
                 Outcome::Pass => "PASS",
@@ -248,9 +269,14 @@ fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<
         }
         while let Ok(Some(d)) = det_sub.receive(ipc_schema::clock::monotonic_ns()) {
             if let Ok(m) = d.accepted() {
+                let n = (m.count as usize).min(m.boxes.len());
                 dets.push(DetRecord {
                     tov_ns: m.header.time_of_validity_ns,
                     publish_ns: m.header.publish_time_ns,
+                    boxes: m.boxes[..n]
+                        .iter()
+                        .map(|b| (b.x_m, b.y_m, b.time_of_validity_ns))
+                        .collect(),
                 });
             }
         }
@@ -336,7 +362,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.clone()]);
-            if !opts.per_sector {
+            if opts.per_revolution {
                 p.args
                     .extend(["--emit".to_string(), "revolution".to_string()]);
             }
@@ -416,6 +442,41 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
     });
+    // the tracking evidence from the ground truth
+    let tracking = {
+        use crate::evidence::{self, Bounds, RestartPhysics};
+        let p = &machine.safety;
+        let mut ev = evidence::tracking(
+            &opts.scenario,
+            &status,
+            sim.start_monotonic_ns,
+            Bounds {
+                late_after_s: f64::from(p.confirm_window_s) + 0.3,
+            },
+        );
+        let timeline = evidence::read_timeline(
+            &std::fs::read_to_string(out.join("timeline.csv")).context("reading timeline.csv")?,
+        )
+        .map_err(|e| anyhow::anyhow!(e))?;
+        ev.holds = evidence::holds(
+            &opts.scenario,
+            &timeline,
+            sim.released_s.unwrap_or(0.0),
+            &RestartPhysics {
+                accel_max_rad_s2: p.swing_accel_max_rad_s2,
+                rate_max_rad_s: p.swing_rate_max_rad_s,
+                emergency_ttc_s: p.emergency_ttc_s,
+                bucket_clearance_m: p.bucket_clearance_m,
+                predict_ahead_s: p.predict_ahead_s,
+            },
+        );
+        verdicts.extend(evidence::verdicts(
+            &opts.scenario,
+            &ev,
+            sim.emergency_episodes,
+        ));
+        ev
+    };
     let materials = if opts.scenario.material.is_empty() {
         None
     } else {
@@ -447,7 +508,14 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         },
     );
     status.write_tracks_csv(&out.join("tracks.csv"))?;
-    let latency = latency_of(&out, &recorded.dets, &recorded.statuses, opts.per_sector)?;
+    let latency = latency_of(
+        &out,
+        &recorded.dets,
+        &recorded.statuses,
+        opts.per_revolution,
+        &opts.scenario,
+        sim.start_monotonic_ns,
+    )?;
     let mut plots = Vec::new();
     let mut plot = |name: &str, r: Result<(), Box<dyn std::error::Error>>| match r {
         Ok(()) => plots.push(name.to_string()),
@@ -479,10 +547,10 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
         out: out.display().to_string(),
-        perception: if opts.per_sector {
-            "per sector (36°)"
-        } else {
+        perception: if opts.per_revolution {
             "per revolution"
+        } else {
+            "streamed, after every packet"
         },
         sim,
         safety: status,
@@ -493,6 +561,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             .collect(),
         launch_end: format!("{:?}", launched.end),
         verdicts,
+        tracking,
         latency,
         plots,
         materials,
@@ -511,12 +580,17 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     Ok(rep)
 }
 
-/// Reads the simulator's packet and brake stamps and builds the latency report.
+/// Reads the simulator's packet and brake stamps and its passes over the actors, and builds
+/// the latency report: the chain per detection list, scan-to-brake for the worst placement in
+/// the emission window (a packet, or a revolution), and the last return of each object to the
+/// brake frame.
 fn latency_of(
     out: &std::path::Path,
     dets: &[DetRecord],
     statuses: &[StatusRecord],
-    per_sector: bool,
+    per_revolution: bool,
+    sc: &Scenario,
+    start_ns: u64,
 ) -> Result<LatencyReport> {
     let raw = std::fs::read(out.join(crate::sim::run::LIDAR_TX_FILE))
         .context("reading the packet send times")?;
@@ -544,15 +618,45 @@ fn latency_of(
         ));
     }
     let rev_ns = 100_000_000u64;
-    let (window, target_ms) = if per_sector {
-        (rev_ns / 10, 15.0)
-    } else {
-        (rev_ns, 105.0)
-    };
     let packet_ns = (24.0 * f64::from(perception::vlp16::SEQUENCE_US) * 1000.0) as u64;
-    Ok(crate::latency::analyse(
-        &tx, dets, statuses, &rx, window, packet_ns, target_ms,
-    ))
+    let (window, target_ms) = if per_revolution {
+        (rev_ns, 105.0)
+    } else {
+        (packet_ns, 15.0)
+    };
+    let mut rep = crate::latency::analyse(&tx, dets, statuses, &rx, window, packet_ns, target_ms);
+    let passes_path = out.join(crate::sim::run::LIDAR_PASSES_FILE);
+    let text = std::fs::read_to_string(&passes_path)
+        .with_context(|| format!("reading {}", passes_path.display()))?;
+    let mut passes = Vec::new();
+    for (k, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| -> Result<u64> {
+            f.get(i)
+                .and_then(|v| v.parse::<u64>().ok())
+                .with_context(|| format!("{} line {}: {line:?}", passes_path.display(), k + 1))
+        };
+        passes.push(crate::latency::Pass {
+            actor: num(0)? as usize,
+            first_tx_ns: num(1)?,
+            last_tx_ns: num(2)?,
+        });
+    }
+    rep.object = Some(crate::latency::object_latency(
+        &passes,
+        dets,
+        statuses,
+        |a, tov| {
+            let t = (tov as f64 - start_ns as f64) * 1e-9;
+            sc.actor.get(a).map_or([f32::NAN; 2], |x| x.at(t as f32).0)
+        },
+        |a| {
+            sc.actor
+                .get(a)
+                .map_or(0.0, |x| 0.5 + 0.5 * x.size()[0].hypot(x.size()[1]))
+        },
+    ));
+    Ok(rep)
 }
 
 /// The scenario as TOML, so that the simulator process reads exactly what was chosen.

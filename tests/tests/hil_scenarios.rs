@@ -96,7 +96,10 @@ fn check_candump(path: &Path) -> usize {
 
 /// Fig. 6.2-6.6, the default scenario: the worker walking into the swing is braked for before
 /// contact with clearance to spare, the prediction says EMERGENCY while the current state is
-/// still SAFE, and the objects beyond the maximum working area are never rated.
+/// still SAFE, and the objects beyond the maximum working area are never rated. Against the
+/// ground truth: one track id per actor, no false track, the slow walker D within 10 cm RMS,
+/// one EMERGENCY episode while C stands in the path, and the release within a second of C
+/// leaving (never before).
 #[test]
 fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
     let (v, _, out) = hil_run("multi", &["--scenario", "multi-object"]);
@@ -111,6 +114,33 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
     assert_eq!(verdict(&v, "A vehicle")["outcome"], "pass");
     assert_eq!(verdict(&v, "B worker")["outcome"], "pass");
     assert_eq!(verdict(&v, "current SAFE")["outcome"], "pass");
+    for name in [
+        "no more false confirmed tracks",
+        "one confirmed track id per actor",
+        "D worker (behind): position error RMS",
+        "EMERGENCY episodes after start-up",
+        "released within 1 s of a restart becoming safe",
+    ] {
+        assert_eq!(
+            verdict(&v, name)["outcome"],
+            "pass",
+            "{}",
+            verdict(&v, name)
+        );
+    }
+    assert_eq!(v["sim"]["emergency_episodes"], 1, "{}", v["sim"]);
+    let tr = &v["tracking"];
+    for a in tr["actors"].as_array().expect("actors") {
+        assert_eq!(a["track_ids"].as_array().map(Vec::len), Some(1), "{a}");
+        assert_eq!(a["category"], "detected", "{a}");
+    }
+    let holds = tr["holds"].as_array().expect("holds");
+    assert_eq!(holds.len(), 1, "{holds:?}");
+    let (safe, released) = (
+        holds[0]["restart_safe_s"].as_f64().expect("restart safe"),
+        holds[0]["released_s"].as_f64().expect("released"),
+    );
+    assert!(released - safe <= 1.0 && released > 10.0, "{holds:?}");
     // all four objects were tracked
     assert!(
         v["safety"]["max_tracks"].as_u64().expect("tracks") >= 4,
@@ -152,10 +182,14 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
         );
         assert!(min <= p50 && p50 <= max, "{s}");
     }
-    // scan-to-brake includes the 10 ms sector wait
+    // the objects' passes timed from their last return to the brake (the figures are the
+    // bench's; here: every pass of every actor within range has its box)
+    let obj = &lat["object"];
+    assert!(obj["matched"].as_u64().expect("matched") > 500, "{obj}");
     assert!(
-        lat["scan_to_brake"]["min_us"].as_f64().expect("s2b") > 8_000.0,
-        "{lat}"
+        obj["unmatched"].as_u64().expect("unmatched")
+            < obj["matched"].as_u64().expect("matched") / 20,
+        "{obj}"
     );
 }
 

@@ -72,14 +72,22 @@ impl Vlp16Sim {
         self.t_us
     }
 
+    /// Time from a packet's first firing to its last, µs (the sensor sends the packet then).
+    pub fn packet_span_us(&self) -> f64 {
+        23.0 * f64::from(SEQUENCE_US) + 15.0 * f64::from(FIRING_US)
+    }
+
     /// Writes the next data packet into `out`, ray-casting `scene`; `stamp_us` is the trailer's
-    /// timestamp (µs past the top of the hour). Returns the packet's first-firing time, µs.
+    /// timestamp (µs past the top of the hour, the first firing's). Returns the packet's
+    /// first-firing time, µs, and the actors it hit (bit k: actor k; actors beyond 64 are not
+    /// reported).
     pub fn next_packet(
         &mut self,
         scene: &Scene,
         stamp_us: u32,
         out: &mut [u8; DATA_PACKET_LEN],
-    ) -> f64 {
+    ) -> (f64, u64) {
+        let mut hit_actors = 0u64;
         let deg_per_us = f64::from(self.rate_hz) * 360.0 * 1e-6;
         let t0 = self.t_us;
         for b in 0..12 {
@@ -107,6 +115,9 @@ impl Vlp16Sim {
                     let origin = [0, 1, 2].map(|i| self.position_m[i] + r[i][2] * off);
                     let (raw, refl) = match scene.cast(origin, d, MAX_RANGE_M) {
                         Some(h) if h.range_m >= MIN_RANGE_M => {
+                            if let Some(a) = h.actor.filter(|&a| a < 64) {
+                                hit_actors |= 1 << a;
+                            }
                             let n = self
                                 .noise
                                 .sample(&mut self.rng)
@@ -131,7 +142,7 @@ impl Vlp16Sim {
         let period = self.packet_period_us();
         self.azimuth_deg += period * deg_per_us;
         self.t_us += period;
-        t0
+        (t0, hit_actors)
     }
 }
 

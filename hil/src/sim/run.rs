@@ -26,6 +26,23 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Send times of the VLP-16 packets (monotonic ns, little-endian u64 each).
 pub const LIDAR_TX_FILE: &str = "lidar_tx_ns.bin";
+/// The sweep's passes over each actor: `actor,first_tx_ns,last_tx_ns`, the send times of the
+/// first and the last packet holding a return from the actor (ground truth for the latency
+/// from an object's last return).
+pub const LIDAR_PASSES_FILE: &str = "lidar_passes.csv";
+/// Packets without a return from an actor for this long end its pass (one revolution is 100 ms
+/// at 10 Hz), ns.
+const PASS_GAP_NS: u64 = 20_000_000;
+
+/// What the VLP-16 thread did.
+#[derive(Debug, Default)]
+struct LidarRun {
+    sent: u64,
+    late: u64,
+    tx_ns: Vec<u64>,
+    /// (actor, first, last) send times of each pass.
+    passes: Vec<(usize, u64, u64)>,
+}
 /// Brake commands as the ECU received them (`rx_ns,cycle8,level`: the cycle's low 8 bits).
 pub const BRAKE_RX_FILE: &str = "brake_rx.csv";
 
@@ -115,6 +132,9 @@ pub struct SimReport {
     pub lidar_late_packets: u64,
     /// Stereo clouds published.
     pub stereo_clouds: u64,
+    /// The simulation's t = 0 on the monotonic clock every message is stamped with, ns: a
+    /// message's time of validity `tov` is scenario time `(tov − start) / 1e9`.
+    pub start_monotonic_ns: u64,
 }
 
 /// A line of candump `-L` format: `(sec.usec) IFACE ID#DATA`.
@@ -214,7 +234,7 @@ pub fn run(
     let names: Vec<String> = opts.scenario.actor.iter().map(|a| a.name.clone()).collect();
     write!(
         timeline,
-        "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m"
+        "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m"
     )?;
     for n in &names {
         let n = n.replace(',', " ");
@@ -229,6 +249,7 @@ pub fn run(
     let shared_scene = Arc::new(Mutex::new(scene.clone()));
     let done = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
+    let start_monotonic_ns = ipc_schema::clock::monotonic_ns();
     let duration = Duration::from_secs_f64(opts.duration_s);
 
     // VLP-16 thread
@@ -237,30 +258,37 @@ pub fn run(
         let done = Arc::clone(&done);
         let target = opts.udp_target.clone();
         let (mount, seed) = (opts.machine.lidar, opts.scenario.seed);
+        let rotation_hz = opts.machine.lidar.rotation_hz;
         std::thread::Builder::new()
             .name("vlp16-sim".into())
-            .spawn(move || -> Result<(u64, u64, Vec<u64>)> {
+            .spawn(move || -> Result<LidarRun> {
                 let sock = std::net::UdpSocket::bind("127.0.0.1:0")
                     .context("binding the simulator's UDP socket")?;
                 sock.connect(&target)
                     .with_context(|| format!("UDP target {target}"))?;
-                let mut sim = Vlp16Sim::new(&mount, 10.0, seed ^ 0x11DA);
+                let mut sim = Vlp16Sim::new(&mount, rotation_hz, seed ^ 0x11DA);
+                let span = Duration::from_secs_f64(sim.packet_span_us() * 1e-6);
                 let mut local = shared
                     .lock()
                     .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
                     .clone();
                 let mut pkt = [0u8; perception::vlp16::DATA_PACKET_LEN];
-                let (mut sent, mut late) = (0u64, 0u64);
-                // send times, for the latency chain (perception stamps its reception)
-                let mut tx_ns: Vec<u64> = Vec::with_capacity(1 << 16);
+                let mut run = LidarRun {
+                    tx_ns: Vec::with_capacity(1 << 16),
+                    ..Default::default()
+                };
+                // per actor, the pass the sweep is in: (first, last) send time of its packets
+                let mut open_pass: Vec<Option<(u64, u64)>> = vec![None; 64];
                 let mut refreshed = Instant::now();
                 while !done.load(Ordering::Relaxed) {
-                    let due = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
+                    // the sensor fires from `first`; the packet leaves after its last firing
+                    let first = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
+                    let due = first + span;
                     let now = Instant::now();
                     if due > now {
                         std::thread::sleep(due - now);
                     } else if now - due > Duration::from_millis(1) {
-                        late += 1;
+                        run.late += 1;
                     }
                     if refreshed.elapsed() > Duration::from_millis(50) {
                         if let Ok(s) = shared.lock() {
@@ -268,20 +296,45 @@ pub fn run(
                         }
                         refreshed = Instant::now();
                     }
-                    local.set_time(start.elapsed().as_secs_f32());
-                    let stamp = (unix_us() % 3_600_000_000) as u32;
-                    sim.next_packet(&local, stamp, &mut pkt);
+                    // the scene when the packet's firings began; the trailer's time is theirs
+                    local.set_time((first - start).as_secs_f32());
+                    let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
+                    let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
                     match sock.send(&pkt) {
                         Ok(_) => {
-                            sent += 1;
-                            tx_ns.push(ipc_schema::clock::monotonic_ns());
+                            run.sent += 1;
+                            let t = ipc_schema::clock::monotonic_ns();
+                            run.tx_ns.push(t);
+                            for (a, pass) in open_pass.iter_mut().enumerate() {
+                                let hit = hits & (1u64 << a) != 0;
+                                match (*pass, hit) {
+                                    (Some((f, l)), true) if t - l <= PASS_GAP_NS => {
+                                        *pass = Some((f, t))
+                                    }
+                                    (Some((f, l)), true) => {
+                                        run.passes.push((a, f, l));
+                                        *pass = Some((t, t));
+                                    }
+                                    (None, true) => *pass = Some((t, t)),
+                                    (Some((f, l)), false) if t - l > PASS_GAP_NS => {
+                                        run.passes.push((a, f, l));
+                                        *pass = None;
+                                    }
+                                    _ => {}
+                                }
+                            }
                         }
                         // nobody listening yet (perception starting): the sensor sends anyway
                         Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e).context("sending a VLP-16 packet"),
                     }
                 }
-                Ok((sent, late, tx_ns))
+                for (a, pass) in open_pass.iter().enumerate() {
+                    if let Some((f, l)) = pass {
+                        run.passes.push((a, *f, *l));
+                    }
+                }
+                Ok(run)
             })
             .context("starting the VLP-16 thread")?
     };
@@ -348,6 +401,7 @@ pub fn run(
     });
 
     let mut rep = SimReport {
+        start_monotonic_ns,
         scenario: opts.scenario.name.clone(),
         can: bus.describe(),
         actors: names
@@ -492,14 +546,19 @@ pub fn run(
             }
             let _ = write!(
                 timeline,
-                "{t_s:.3},{:.4},{:.4},{},{},{last_level},{:.3},{:.3},{:.3}",
+                "{t_s:.3},{:.4},{:.4},{},{},{last_level},{:.3},{:.3},{:.3},{:.3}",
                 now.swing_rad,
                 now.swing_rate_rad_s,
                 u8::from(brake.is_some()),
                 u8::from(ecu.tripped()),
                 now.tip_m[0],
                 now.tip_m[1],
-                now.tip_m[2]
+                now.tip_m[2],
+                // the arm's horizontal reach: its farthest link point from the swing axis
+                now.links_m
+                    .iter()
+                    .map(|p| p[0].hypot(p[1]))
+                    .fold(0.0f32, f32::max)
             );
             for (b, c) in scene.boxes().iter().zip(&clear) {
                 let _ = write!(
@@ -530,12 +589,20 @@ pub fn run(
             .push((end - dig_cut_at_start[i]).max(0.0));
     }
     match lidar.join() {
-        Ok(Ok((sent, late, tx_ns))) => {
-            rep.lidar_packets = sent;
-            rep.lidar_late_packets = late;
-            let bytes: Vec<u8> = tx_ns.iter().flat_map(|t| t.to_le_bytes()).collect();
+        Ok(Ok(run)) => {
+            rep.lidar_packets = run.sent;
+            rep.lidar_late_packets = run.late;
+            let bytes: Vec<u8> = run.tx_ns.iter().flat_map(|t| t.to_le_bytes()).collect();
             std::fs::write(opts.out.join(LIDAR_TX_FILE), bytes)
                 .context("writing the packet send times")?;
+            let mut csv = String::from("actor,first_tx_ns,last_tx_ns\n");
+            let mut passes = run.passes;
+            passes.sort_by_key(|p| (p.1, p.0));
+            for (a, f, l) in passes {
+                csv.push_str(&format!("{a},{f},{l}\n"));
+            }
+            std::fs::write(opts.out.join(LIDAR_PASSES_FILE), csv)
+                .context("writing the sweep's passes")?;
         }
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),
         Err(_) => anyhow::bail!("VLP-16 simulator thread panicked"),

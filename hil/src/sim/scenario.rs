@@ -361,6 +361,32 @@ pub struct Expect {
     /// Actors whose approach must be braked for (by name); empty: any.
     #[serde(default)]
     pub hazard_actors: Vec<String>,
+    /// At most this many confirmed tracks that match no actor.
+    #[serde(default)]
+    pub false_tracks_max: Option<u32>,
+    /// Every actor is one confirmed track id (no switches, no splits).
+    #[serde(default)]
+    pub one_track_id_per_actor: bool,
+    /// At most this many EMERGENCY episodes after start-up.
+    #[serde(default)]
+    pub emergency_episodes_max: Option<u32>,
+    /// After a hold, the machine is released and moves again within this long of a restart
+    /// becoming safe in truth, s.
+    #[serde(default)]
+    pub resume_within_s: Option<f64>,
+    /// Position error bounds of single actors while tracked.
+    #[serde(default)]
+    pub position_rmse: Vec<RmseBound>,
+}
+
+/// An actor's position error bound.
+#[derive(Debug, Clone, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RmseBound {
+    /// Actor name.
+    pub actor: String,
+    /// Largest position error RMS while tracked, m.
+    pub max_m: f64,
 }
 
 impl Material {
@@ -516,6 +542,23 @@ impl Scenario {
                     "must be in (0, 0.5] m",
                 );
             }
+        }
+        for b in &self.expect.position_rmse {
+            let bound_ok = b.max_m > 0.0;
+            if !self.actor.iter().any(|a| a.name == b.actor) || !bound_ok {
+                return bad(
+                    "expect.position_rmse".into(),
+                    format!("{b:?}"),
+                    "names no actor of this scenario, or its bound is not > 0",
+                );
+            }
+        }
+        if self.actor.len() > 64 {
+            return bad(
+                "actor".into(),
+                self.actor.len().to_string(),
+                "at most 64 actors (the simulator reports which ones each packet hit in 64 bits)",
+            );
         }
         for name in &self.expect.hazard_actors {
             if !self.actor.iter().any(|a| &a.name == name) {
