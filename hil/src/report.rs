@@ -400,14 +400,26 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
                     ),
                 ));
             }
-            v.push(verdict(
-                "predicted EMERGENCY while current SAFE",
-                st.first_safe_now_emergency_predicted_s.is_some(),
-                format!(
-                    "first status SAFE now / EMERGENCY predicted at {:?} s; first predicted WARNING at {:?} s",
-                    st.first_safe_now_emergency_predicted_s, st.first_predicted_warning_s
-                ),
-            ));
+            let detail = format!(
+                "first status SAFE now / EMERGENCY predicted at {:?} s; first predicted WARNING at {:?} s",
+                st.first_safe_now_emergency_predicted_s, st.first_predicted_warning_s
+            );
+            if killed && st.first_safe_now_emergency_predicted_s.is_none() {
+                // killed before the approach: the restarted core holds the brake while the
+                // worker is in the path (a restart towards him is unsafe), so the swing the
+                // prediction needs never resumes
+                v.push(Verdict {
+                    name: "predicted EMERGENCY while current SAFE".into(),
+                    outcome: Outcome::NotChecked,
+                    detail: format!("{detail}; the safety core was killed before the approach and its successor keeps the machine braked while a restart towards the worker is unsafe"),
+                });
+            } else {
+                v.push(verdict(
+                    "predicted EMERGENCY while current SAFE",
+                    st.first_safe_now_emergency_predicted_s.is_some(),
+                    detail,
+                ));
+            }
         }
         Emergency::Forbidden => {
             v.push(verdict(

@@ -221,7 +221,8 @@ fn no_hazard_digging_raises_no_false_emergency() {
 
 /// Kill the safety core mid-swing: the ECU's watchdog brakes within 50 ms of silence (plus
 /// at most one 10 ms ECU frame period until the bus shows it), measured on the bus log; the
-/// launcher restarts the safety core and the machine is released again.
+/// launcher restarts the safety core, which keeps the machine braked while a restart of the
+/// swing towards the approaching worker is unsafe.
 #[test]
 fn killing_safety_core_mid_swing_trips_the_ecu_watchdog() {
     let (v, text, _) = hil_run(
