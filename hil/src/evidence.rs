@@ -431,7 +431,8 @@ pub fn holds(
 }
 
 /// The verdicts a scenario asks of the evidence (`expect`): false tracks, one id per actor,
-/// position error bounds, the number of EMERGENCY episodes, and the release after a hold.
+/// position error bounds, the number of EMERGENCY episodes for a hazard
+/// (`emergency_episodes`), and the release after a hold.
 pub fn verdicts(
     sc: &Scenario,
     ev: &Evidence,
@@ -494,9 +495,9 @@ pub fn verdicts(
     }
     if let Some(max) = x.emergency_episodes_max {
         v.push(verdict(
-            "EMERGENCY episodes after start-up",
+            "EMERGENCY episodes for a hazard after start-up",
             emergency_episodes <= u64::from(max),
-            format!("{emergency_episodes} (at most {max})"),
+            format!("{emergency_episodes} (at most {max}; fault reactions are judged apart)"),
         ));
     }
     if let Some(within) = x.resume_within_s {

@@ -2,7 +2,7 @@
 //! over time, from the safety core's iceoryx2 status topic), the bus-log analysis (watchdog
 //! latency measured on the candump log) and the scenario verdicts.
 
-use crate::sim::run::{parse_candump_line, SimReport};
+use crate::sim::run::{parse_candump_line, EmergencyEpisode, SimReport};
 use crate::sim::scenario::{Emergency, Scenario};
 use ipc_schema::can::{ecu_status, BusFrame};
 use ipc_schema::msg::SafetyStatus;
@@ -422,19 +422,43 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
             }
         }
         Emergency::Forbidden => {
+            let hazard: u64 = sim.emergency.iter().map(|e| e.hazard_frames).sum();
             v.push(verdict(
-                "no EMERGENCY (false alarms)",
-                sim.emergency_frames == 0,
+                "no EMERGENCY for a hazard (false alarms)",
+                hazard == 0,
                 format!(
-                    "{} EMERGENCY frames in {} episodes; {} WARNING episodes ({} frames)",
+                    "{hazard} EMERGENCY frames for a hazard; {} EMERGENCY frames in {} episodes in all ({} fault reactions); {} WARNING episodes ({} frames)",
                     sim.emergency_frames,
                     sim.emergency_episodes,
+                    sim.emergency.iter().filter(|e| e.fault_only()).count(),
                     sim.warning_episodes,
                     sim.warning_frames
                 ),
             ));
         }
         Emergency::Any => {}
+    }
+    // a fail-safe EMERGENCY (every frame with a fault reason, none for a hazard) is right only
+    // when the input really failed: here, when the simulated machine's ECU stalled (a paused
+    // VM stalls every process; the ECU's frames then come late and the safety core must brake
+    // for stale machine state)
+    let reactions: Vec<&EmergencyEpisode> =
+        sim.emergency.iter().filter(|e| e.fault_only()).collect();
+    if !reactions.is_empty() {
+        let unexplained = unexplained_fault_reactions(&sim.emergency, &sim.ecu_stalls);
+        v.push(verdict(
+            "every fail-safe EMERGENCY follows an input fault the simulator saw",
+            unexplained.is_empty(),
+            format!(
+                "{} fault reactions (start s, frames, fault bits): {:?}; the simulated ECU's stalls over 20 ms (t s, ms late): {:?}",
+                reactions.len(),
+                reactions
+                    .iter()
+                    .map(|e| (e.start_s, e.frames, e.fault_reasons))
+                    .collect::<Vec<_>>(),
+                sim.ecu_stalls
+            ),
+        ));
     }
     // objects that stay beyond the maximum working area are never rated (fig. 6.2-6.6)
     let reach = max_reach_m + 0.3;
@@ -544,6 +568,29 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
     v
 }
 
+/// The fault reactions (EMERGENCY episodes with a fault reason on every frame) that no input
+/// fault explains: a fault other than stale input, or stale input without a stall of the
+/// simulated ECU from half a second before the episode to 0.1 s after it (the safety core
+/// reports stale machine state up to its age limit after the stall began).
+pub fn unexplained_fault_reactions<'a>(
+    episodes: &'a [EmergencyEpisode],
+    ecu_stalls: &[(f64, f64)],
+) -> Vec<&'a EmergencyEpisode> {
+    let stale =
+        ipc_schema::msg::fault::MACHINE_STATE_STALE | ipc_schema::msg::fault::DETECTIONS_STALE;
+    episodes
+        .iter()
+        .filter(|e| e.fault_only())
+        .filter(|e| {
+            let only_stale = u32::from(e.fault_reasons) & !stale == 0;
+            let stalled = ecu_stalls
+                .iter()
+                .any(|&(t, _)| t >= e.start_s - 0.5 && t <= e.end_s + 0.1);
+            !(only_stale && stalled)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -575,6 +622,30 @@ mod tests {
             })
             .encode(),
         )
+    }
+
+    #[test]
+    fn a_fault_reaction_is_explained_only_by_a_stall_of_stale_input() {
+        use ipc_schema::msg::fault;
+        let ep = |start_s: f64, hazard_frames: u64, bits: u32| EmergencyEpisode {
+            start_s,
+            end_s: start_s + 0.02,
+            frames: 2,
+            hazard_frames,
+            fault_reasons: bits as u16,
+        };
+        let stale = ep(5.0, 0, fault::MACHINE_STATE_STALE);
+        let invalid = ep(8.0, 0, fault::INPUT_INVALID);
+        let hazard = ep(12.0, 2, 0);
+        let late_stale = ep(15.0, 0, fault::DETECTIONS_STALE);
+        // the ECU stalled 40 ms at 4.97 s (before the first frame) and at 8.0 s
+        let stalls = [(4.97, 40.0), (8.0, 35.0)];
+        let episodes = [stale.clone(), invalid.clone(), hazard, late_stale.clone()];
+        let unexplained = unexplained_fault_reactions(&episodes, &stalls);
+        // a hazard episode is not a fault reaction; an invalid input is never a stall's doing;
+        // stale input with no stall near it is unexplained
+        assert_eq!(unexplained, vec![&invalid, &late_stale]);
+        assert!(unexplained_fault_reactions(&[stale], &[(3.0, 50.0)]).len() == 1);
     }
 
     #[test]

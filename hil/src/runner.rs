@@ -470,11 +470,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
                 predict_ahead_s: p.predict_ahead_s,
             },
         );
-        verdicts.extend(evidence::verdicts(
-            &opts.scenario,
-            &ev,
-            sim.emergency_episodes,
-        ));
+        let hazard_episodes = sim.emergency.iter().filter(|e| !e.fault_only()).count() as u64;
+        verdicts.extend(evidence::verdicts(&opts.scenario, &ev, hazard_episodes));
         ev
     };
     let materials = if opts.scenario.material.is_empty() {

@@ -94,6 +94,16 @@ fn check_candump(path: &Path) -> usize {
     n
 }
 
+/// EMERGENCY episodes with at least one frame for a hazard (not a fault reaction).
+fn hazard_episodes(v: &Value) -> usize {
+    v["sim"]["emergency"]
+        .as_array()
+        .expect("emergency episodes")
+        .iter()
+        .filter(|e| e["hazard_frames"].as_u64().expect("hazard frames") > 0)
+        .count()
+}
+
 /// Fig. 6.2-6.6, the default scenario: the worker walking into the swing is braked for before
 /// contact with clearance to spare, the prediction says EMERGENCY while the current state is
 /// still SAFE, and the objects beyond the maximum working area are never rated. Against the
@@ -118,7 +128,7 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
         "no more false confirmed tracks",
         "one confirmed track id per actor",
         "D worker (behind): position error RMS",
-        "EMERGENCY episodes after start-up",
+        "EMERGENCY episodes for a hazard after start-up",
         "released within 1 s of a restart becoming safe",
     ] {
         assert_eq!(
@@ -128,7 +138,9 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
             verdict(&v, name)
         );
     }
-    assert_eq!(v["sim"]["emergency_episodes"], 1, "{}", v["sim"]);
+    // one EMERGENCY episode for the hazard; any other is a fault reaction to a stall the
+    // simulator saw itself (its verdict above)
+    assert_eq!(hazard_episodes(&v), 1, "{}", v["sim"]);
     let tr = &v["tracking"];
     for a in tr["actors"].as_array().expect("actors") {
         assert_eq!(a["track_ids"].as_array().map(Vec::len), Some(1), "{a}");
@@ -199,7 +211,7 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
 fn no_hazard_digging_raises_no_false_emergency() {
     let (v, _, _) = hil_run("nohazard", &["--scenario", "no-hazard"]);
     verdicts_pass(&v);
-    assert_eq!(v["sim"]["emergency_frames"], 0);
+    assert_eq!(hazard_episodes(&v), 0, "{}", v["sim"]);
     let cuts = v["sim"]["cut_per_dig_m3"].as_array().expect("cuts");
     assert_eq!(cuts.len(), 2);
     for c in cuts {

@@ -112,6 +112,12 @@ pub struct SimReport {
     pub warning_episodes: u64,
     /// Episodes (transitions into) EMERGENCY.
     pub emergency_episodes: u64,
+    /// Every EMERGENCY episode after start-up: when, and whether it was a fault reaction.
+    pub emergency: Vec<EmergencyEpisode>,
+    /// The simulator's own stalls: its ECU sent a cycle's frames this much later than its
+    /// 10 ms tick (only those over 20 ms), `(t_s, late_ms)`. A stalled ECU is an input fault the
+    /// safety core must brake for.
+    pub ecu_stalls: Vec<(f64, f64)>,
     /// First EMERGENCY brake frame after start-up (s) — the one that matters for a hazard.
     pub first_emergency_s: Option<f64>,
     /// Start-up: time until the first valid "no brake" command, s.
@@ -135,6 +141,28 @@ pub struct SimReport {
     /// The simulation's t = 0 on the monotonic clock every message is stamped with, ns: a
     /// message's time of validity `tov` is scenario time `(tov − start) / 1e9`.
     pub start_monotonic_ns: u64,
+}
+
+/// One EMERGENCY episode as the ECU saw it.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default, PartialEq)]
+pub struct EmergencyEpisode {
+    /// First EMERGENCY frame, s.
+    pub start_s: f64,
+    /// Last EMERGENCY frame, s.
+    pub end_s: f64,
+    /// EMERGENCY frames.
+    pub frames: u64,
+    /// Of those, frames without a fault reason: the safety core saw a hazard.
+    pub hazard_frames: u64,
+    /// The fault bits of its frames, or-ed (`ipc_schema::msg::fault`).
+    pub fault_reasons: u16,
+}
+
+impl EmergencyEpisode {
+    /// A fault reaction: every frame says an input fault, none a hazard.
+    pub fn fault_only(&self) -> bool {
+        self.hazard_frames == 0 && self.fault_reasons != 0
+    }
 }
 
 /// A line of candump `-L` format: `(sec.usec) IFACE ID#DATA`.
@@ -461,6 +489,18 @@ pub fn run(
                                 if b.level >= 2 && last_level < 2 {
                                     rep.emergency_episodes += 1;
                                     rep.first_emergency_s.get_or_insert(t_s);
+                                    rep.emergency.push(EmergencyEpisode {
+                                        start_s: t_s,
+                                        ..Default::default()
+                                    });
+                                }
+                                if b.level >= 2 {
+                                    if let Some(e) = rep.emergency.last_mut() {
+                                        e.end_s = t_s;
+                                        e.frames += 1;
+                                        e.hazard_frames += u64::from(b.fault_reasons == 0);
+                                        e.fault_reasons |= b.fault_reasons;
+                                    }
                                 }
                                 match b.level {
                                     2 => rep.emergency_frames += 1,
@@ -502,6 +542,10 @@ pub fn run(
         let brake = ecu.brake(now_ns);
         if ecu.watchdog_trips > trips_before && rep.released_s.is_some() {
             rep.watchdog_trips_s.push(t_s);
+        }
+        let late_ms = tick.elapsed().as_secs_f64() * 1e3;
+        if late_ms > 20.0 {
+            rep.ecu_stalls.push((t_s, late_ms));
         }
         scene.set_time(t_s as f32);
         let now = *machine.step(dt, brake.map(|b| b.1), &mut scene);

@@ -367,7 +367,8 @@ pub struct Expect {
     /// Every actor is one confirmed track id (no switches, no splits).
     #[serde(default)]
     pub one_track_id_per_actor: bool,
-    /// At most this many EMERGENCY episodes after start-up.
+    /// At most this many EMERGENCY episodes for a hazard after start-up (fault reactions, every
+    /// frame with a fault reason, are judged by their own verdict).
     #[serde(default)]
     pub emergency_episodes_max: Option<u32>,
     /// After a hold, the machine is released and moves again within this long of a restart
