@@ -637,21 +637,51 @@ fn latency_of(
             actor: num(0)? as usize,
             first_tx_ns: num(1)?,
             last_tx_ns: num(2)?,
+            members: 1,
         });
     }
+    let sim_s = |t_ns: u64| ((t_ns as f64 - start_ns as f64) * 1e-9) as f32;
+    let truth = |a: usize, tov: u64| {
+        sc.actor
+            .get(a)
+            .map_or([f32::NAN; 2], |x| x.at(sim_s(tov)).0)
+    };
+    let radius = |a: usize| {
+        sc.actor
+            .get(a)
+            .map_or(0.0, |x| 0.5 + 0.5 * x.size()[0].hypot(x.size()[1]))
+    };
+    // actors closer than perception's clustering tolerance (plus the simulated range noise on
+    // both surfaces) are one object to it
+    let tolerance_m = perception::detect::DetectConfig::default().cluster_tolerance_m
+        + 2.0 * crate::sim::lidar::RANGE_NOISE_MAX_M;
+    let mut scene = crate::sim::scene::Scene::new(sc);
+    let objects = crate::latency::object_passes(
+        &passes,
+        |a, b, t_ns| {
+            scene.set_time(sim_s(t_ns));
+            match (scene.boxes().get(a), scene.boxes().get(b)) {
+                (Some(x), Some(y)) => x.gap_m(y),
+                _ => f32::INFINITY,
+            }
+        },
+        tolerance_m,
+    );
     rep.object = Some(crate::latency::object_latency(
+        "last return of an object → brake frame written",
+        &objects,
+        dets,
+        statuses,
+        truth,
+        radius,
+    ));
+    rep.per_actor = Some(crate::latency::object_latency(
+        "  the same from each actor's own last return",
         &passes,
         dets,
         statuses,
-        |a, tov| {
-            let t = (tov as f64 - start_ns as f64) * 1e-9;
-            sc.actor.get(a).map_or([f32::NAN; 2], |x| x.at(t as f32).0)
-        },
-        |a| {
-            sc.actor
-                .get(a)
-                .map_or(0.0, |x| 0.5 + 0.5 * x.size()[0].hypot(x.size()[1]))
-        },
+        truth,
+        radius,
     ));
     Ok(rep)
 }

@@ -184,7 +184,14 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
         "{lat}"
     );
     let stages = lat["stages"].as_array().expect("stages");
-    assert_eq!(stages.len(), 6);
+    // packet sent → published → safety received → brake written → ECU received, and end to end
+    assert_eq!(stages.len(), 5, "{lat}");
+    assert!(
+        stages[0]["stage"]
+            .as_str()
+            .is_some_and(|n| n.starts_with("packet sent")),
+        "{lat}"
+    );
     for s in stages {
         assert_eq!(s["count"].as_u64(), Some(chains), "{s}");
         let (min, p50, max) = (

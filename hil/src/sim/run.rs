@@ -328,10 +328,13 @@ pub fn run(
                     local.set_time((first - start).as_secs_f32());
                     let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
                     let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
+                    // stamped before the send: the receiver's wake-up may preempt this thread
+                    // inside `send`, so a stamp read after it can be later than perception's
+                    // processing of the packet (seen on 2 cores: up to 0.13 ms)
+                    let t = ipc_schema::clock::monotonic_ns();
                     match sock.send(&pkt) {
                         Ok(_) => {
                             run.sent += 1;
-                            let t = ipc_schema::clock::monotonic_ns();
                             run.tx_ns.push(t);
                             for (a, pass) in open_pass.iter_mut().enumerate() {
                                 let hit = hits & (1u64 << a) != 0;

@@ -64,6 +64,35 @@ impl BoxNow {
         let ey = (ly.abs() - self.half_m[1]).max(0.0);
         (ex * ex + ey * ey).sqrt()
     }
+
+    /// Horizontal gap between two footprints (0 when they overlap), m: two actors closer than
+    /// the clustering tolerance are one object to perception.
+    pub fn gap_m(&self, other: &BoxNow) -> f32 {
+        // separating axes of two rectangles: their edges' normals
+        let axes = [self.heading_rad, other.heading_rad].map(|h| {
+            let (s, c) = h.sin_cos();
+            [[c, s], [-s, c]]
+        });
+        let (a, b) = (self.corners(), other.corners());
+        let span = |k: &[[f32; 2]; 4], n: [f32; 2]| {
+            k.iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                    let d = p[0] * n[0] + p[1] * n[1];
+                    (lo.min(d), hi.max(d))
+                })
+        };
+        let separated = axes.iter().flatten().any(|&n| {
+            let (sa, sb) = (span(&a, n), span(&b, n));
+            sa.1 < sb.0 || sb.1 < sa.0
+        });
+        if !separated {
+            return 0.0;
+        }
+        // apart: the nearest pair is a corner of one and the other's outline
+        let ab = a.iter().map(|p| other.distance_xy(*p));
+        let ba = b.iter().map(|p| self.distance_xy(*p));
+        ab.chain(ba).fold(f32::INFINITY, f32::min)
+    }
 }
 
 /// The site at one instant, plus the ground the bucket has cut so far.
@@ -394,6 +423,38 @@ mod tests {
     fn down(elev_deg: f32, az_deg: f32) -> [f32; 3] {
         let (e, a) = (elev_deg.to_radians(), az_deg.to_radians());
         [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()]
+    }
+
+    /// Hand-worked gaps: side by side, corner to corner at 45°, overlapping, crossed.
+    #[test]
+    fn the_gap_between_footprints() {
+        let b = |x: f32, y: f32, heading_deg: f32, hl: f32, hw: f32| BoxNow {
+            center_m: [x, y],
+            z0_m: 0.0,
+            heading_rad: heading_deg.to_radians(),
+            half_m: [hl, hw, 1.8],
+            vel_m_s: [0.0; 2],
+        };
+        let w = b(0.0, 0.0, 0.0, 0.25, 0.25);
+        // side by side, centres 1 m apart: 0.5 m between the faces
+        assert!((w.gap_m(&b(1.0, 0.0, 0.0, 0.25, 0.25)) - 0.5).abs() < 1e-6);
+        // the other turned 45° 1 m ahead: its corner (0.25·√2 = 0.354 m from its centre along
+        // x) points at w's face at x = 0.25: 1 − 0.354 − 0.25 = 0.396 m
+        let d = b(1.0, 0.0, 45.0, 0.25, 0.25);
+        let want = 1.0 - 0.25 * 2f32.sqrt() - 0.25;
+        assert!((w.gap_m(&d) - want).abs() < 1e-5, "{}", w.gap_m(&d));
+        // on the diagonal at (1, 1): its near edge lies on x + y = 2 − 0.354, w's corner
+        // (0.25, 0.25) is (2 − 0.354 − 0.5)/√2 = 0.811 m from it
+        let d = b(1.0, 1.0, 45.0, 0.25, 0.25);
+        let want = (2.0 - 0.25 * 2f32.sqrt() - 0.5) / 2f32.sqrt();
+        assert!((w.gap_m(&d) - want).abs() < 1e-5, "{}", w.gap_m(&d));
+        assert_eq!(w.gap_m(&d), d.gap_m(&w));
+        // overlapping, and a cross (no corner inside the other)
+        assert_eq!(w.gap_m(&b(0.3, 0.0, 0.0, 0.25, 0.25)), 0.0);
+        assert_eq!(
+            b(0.0, 0.0, 0.0, 1.0, 0.1).gap_m(&b(0.0, 0.0, 90.0, 1.0, 0.1)),
+            0.0
+        );
     }
 
     #[test]
