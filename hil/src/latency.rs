@@ -124,6 +124,10 @@ pub struct ObjectLatency {
     pub target_met: bool,
     /// The slowest passes, slowest first, each broken down: where the time went.
     pub slowest: Vec<SlowPass>,
+    /// Matched passes that a pause of the machine (`sim::witness`) overlapped.
+    pub paused_passes: u64,
+    /// The figures of the passes no witnessed pause overlapped (the targets are judged on all).
+    pub unpaused: StageStats,
     /// The passes' figures, ms (for the plot).
     #[serde(skip)]
     pub samples_ms: Vec<f64>,
@@ -152,6 +156,8 @@ pub struct SlowPass {
     pub to_written_us: f64,
     /// In all, µs.
     pub total_us: f64,
+    /// Of that, the time the machine was seen paused (`sim::witness`), µs.
+    pub paused_us: f64,
 }
 
 /// p99.9 target of the last-return-to-brake stage, ms.
@@ -162,7 +168,8 @@ pub const OBJECT_MAX_TARGET_MS: f64 = 8.0;
 /// The last-return-to-brake stage: each pass is matched to the first list (in time order, not
 /// before its last return) holding a box within `radius_m(actor)` of the actor's true position
 /// at the box's time (`truth(actor, tov_ns)`) and timed from within the pass; the list's brake
-/// is that of the first status whose last list is this one or a later one.
+/// is that of the first status whose last list is this one or a later one. `pauses` (sorted,
+/// `sim::witness`) are the machine's own pauses: each pass says how much of its time they took.
 pub fn object_latency(
     stage: &str,
     passes: &[Pass],
@@ -170,9 +177,12 @@ pub fn object_latency(
     statuses: &[StatusRecord],
     truth: impl Fn(usize, u64) -> [f32; 2],
     radius_m: impl Fn(usize) -> f32,
+    pauses: &[(u64, u64)],
 ) -> ObjectLatency {
     let new_h = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("valid bounds");
     let mut h = new_h();
+    let mut h_unpaused = new_h();
+    let mut paused_passes = 0u64;
     // lists by time; statuses by the list they had last
     let mut lists: Vec<&DetRecord> = dets.iter().collect();
     lists.sort_by_key(|d| d.tov_ns);
@@ -212,6 +222,12 @@ pub fn object_latency(
         };
         let v = written.saturating_sub(p.last_tx_ns);
         let _ = h.record((v / 1000).max(1));
+        let paused_ns = crate::sim::witness::overlap_ns(pauses, p.last_tx_ns, written);
+        if paused_ns > 0 {
+            paused_passes += 1;
+        } else {
+            let _ = h_unpaused.record((v / 1000).max(1));
+        }
         samples.push(v as f64 / 1e6);
         matched += 1;
         merged += u64::from(p.members > 1);
@@ -228,6 +244,7 @@ pub fn object_latency(
             to_received_us: us(list.publish_ns, received),
             to_written_us: us(received, written),
             total_us: us(p.last_tx_ns, written),
+            paused_us: paused_ns as f64 / 1e3,
         };
         let at = slowest.partition_point(|s: &SlowPass| s.total_us >= pass.total_us);
         if at < SLOWEST_PASSES {
@@ -235,6 +252,7 @@ pub fn object_latency(
             slowest.truncate(SLOWEST_PASSES);
         }
     }
+    let unpaused = stats(stage, &h_unpaused);
     let stats = stats(stage, &h);
     let target_met = matched > 0
         && stats.p999_us <= OBJECT_P999_TARGET_MS * 1000.0
@@ -248,6 +266,8 @@ pub fn object_latency(
         target_max_ms: OBJECT_MAX_TARGET_MS,
         target_met,
         slowest,
+        paused_passes,
+        unpaused,
         samples_ms: samples,
     }
 }
@@ -474,17 +494,24 @@ impl LatencyReport {
                 o.stats.p999_us / 1000.0, o.target_p999_ms, o.stats.max_us / 1000.0, o.target_max_ms,
                 if o.target_met { "met" } else { "NOT met" }, o.matched, o.merged, o.unmatched
             ));
-            t.push_str("  slowest (actor, actors in its object, distance m, ms: to published + to safety + to brake = total):\n");
+            t.push_str(&format!(
+                "  of those, {} overlapped a witnessed pause of the machine; the others: p99.9 {:.2} ms, max {:.2} ms\n",
+                o.paused_passes,
+                o.unpaused.p999_us / 1000.0,
+                o.unpaused.max_us / 1000.0
+            ));
+            t.push_str("  slowest (actor, actors in its object, distance m, ms: to published + to safety + to brake = total; of it paused):\n");
             for p in &o.slowest {
                 t.push_str(&format!(
-                    "    {:>3} {:>2} {:>5.1}  {:>6.2} + {:>6.2} + {:>6.2} = {:>6.2}\n",
+                    "    {:>3} {:>2} {:>5.1}  {:>6.2} + {:>6.2} + {:>6.2} = {:>6.2}; {:>6.2}\n",
                     p.actor,
                     p.members,
                     p.distance_m,
                     p.to_published_us / 1e3,
                     p.to_received_us / 1e3,
                     p.to_written_us / 1e3,
-                    p.total_us / 1e3
+                    p.total_us / 1e3,
+                    p.paused_us / 1e3
                 ));
             }
         }
@@ -682,8 +709,20 @@ mod tests {
             st(207 * MS, 207_500_000, 209 * MS),
         ];
         let truth = |a: usize, _t: u64| if a == 0 { [4.0, 1.0] } else { [10.0, 10.0] };
-        let o = object_latency("t", &passes, &dets, &statuses, truth, |_| 0.85);
+        // the machine was seen paused from 204 to 205.5 ms (inside the second pass's 203-209
+        // ms) and at 300 ms (after both)
+        let pauses = [(204 * MS, 205_500_000), (300 * MS, 302 * MS)];
+        let o = object_latency("t", &passes, &dets, &statuses, truth, |_| 0.85, &pauses);
         assert_eq!((o.matched, o.unmatched), (2, 1));
+        // the first pass alone is unpaused: its 3.5 ms is all the unpaused figures hold
+        assert_eq!(o.paused_passes, 1);
+        assert_eq!(o.unpaused.count, 1);
+        // (the histogram's 3 significant digits)
+        assert!(
+            (o.unpaused.max_us - 3500.0).abs() <= 3.5,
+            "{:?}",
+            o.unpaused
+        );
         let mut s = o.samples_ms.clone();
         s.sort_by(f64::total_cmp);
         assert!(
@@ -715,5 +754,9 @@ mod tests {
             }
         }
         assert_eq!(o.slowest[0].last_tx_ns, 203 * MS);
+        assert_eq!(
+            (o.slowest[0].paused_us, o.slowest[1].paused_us),
+            (1500.0, 0.0)
+        );
     }
 }

@@ -321,6 +321,10 @@ fn main() -> Result<()> {
                 "simulated {:.1} s: {} ECU cycles, {} VLP-16 packets ({} late), {} stereo clouds, {} EMERGENCY episodes",
                 r.duration_s, r.ecu_cycles, r.lidar_packets, r.lidar_late_packets, r.stereo_clouds, r.emergency_episodes
             );
+            log::info!(
+                "pause witnesses (one per CPU, pinned {:?}, SCHED_FIFO {}): {} wake-ups over 1 ms late, the longest {:.1} ms",
+                r.witness_cpus, r.witness_fifo, r.witness_pauses, r.witness_longest_ms
+            );
             Ok(())
         }
     }

@@ -655,6 +655,12 @@ fn latency_of(
     // both surfaces) are one object to it
     let tolerance_m = perception::detect::DetectConfig::default().cluster_tolerance_m
         + 2.0 * crate::sim::lidar::RANGE_NOISE_MAX_M;
+    let pauses_path = out.join(crate::sim::witness::PAUSES_FILE);
+    let pauses = crate::sim::witness::from_csv(
+        &std::fs::read_to_string(&pauses_path)
+            .with_context(|| format!("reading {}", pauses_path.display()))?,
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", pauses_path.display()))?;
     let mut scene = crate::sim::scene::Scene::new(sc);
     let objects = crate::latency::object_passes(
         &passes,
@@ -674,6 +680,7 @@ fn latency_of(
         statuses,
         truth,
         radius,
+        &pauses,
     ));
     rep.per_actor = Some(crate::latency::object_latency(
         "  the same from each actor's own last return",
@@ -682,6 +689,7 @@ fn latency_of(
         statuses,
         truth,
         radius,
+        &pauses,
     ));
     Ok(rep)
 }

@@ -138,6 +138,16 @@ pub struct SimReport {
     pub lidar_late_packets: u64,
     /// Stereo clouds published.
     pub stereo_clouds: u64,
+    /// Every pause witness ran SCHED_FIFO (`witness`).
+    pub witness_fifo: bool,
+    /// The CPU each witness was pinned to (null: not pinned).
+    pub witness_cpus: Vec<Option<usize>>,
+    /// Pauses the witnesses saw in all (their union is in `pauses.csv`).
+    pub witness_pauses: u64,
+    /// Pauses over the witness's capacity, not in `pauses.csv`.
+    pub witness_over_capacity: u64,
+    /// The longest pause one witness saw, ms.
+    pub witness_longest_ms: f64,
     /// The simulation's t = 0 on the monotonic clock every message is stamped with, ns: a
     /// message's time of validity `tov` is scenario time `(tov − start) / 1e9`.
     pub start_monotonic_ns: u64,
@@ -280,6 +290,7 @@ pub fn run(
     let start_monotonic_ns = ipc_schema::clock::monotonic_ns();
     let duration = Duration::from_secs_f64(opts.duration_s);
 
+    let witnesses = super::witness::spawn_per_cpu(&done).context("starting the pause witnesses")?;
     // VLP-16 thread
     let lidar = {
         let shared = Arc::clone(&shared_scene);
@@ -654,6 +665,25 @@ pub fn run(
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),
         Err(_) => anyhow::bail!("VLP-16 simulator thread panicked"),
     }
+    let mut pauses = Vec::new();
+    rep.witness_fifo = true;
+    for h in witnesses {
+        let w = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("pause witness thread panicked"))?;
+        rep.witness_fifo &= w.fifo;
+        rep.witness_cpus.push(w.cpu);
+        rep.witness_pauses += w.pauses.len() as u64 + w.over_capacity;
+        rep.witness_over_capacity += w.over_capacity;
+        let longest = w.pauses.iter().map(|p| p.1 - p.0).max().unwrap_or(0) as f64 / 1e6;
+        rep.witness_longest_ms = rep.witness_longest_ms.max(longest);
+        pauses.extend(w.pauses);
+    }
+    std::fs::write(
+        opts.out.join(super::witness::PAUSES_FILE),
+        super::witness::to_csv(&super::witness::merge(pauses)),
+    )
+    .context("writing the witnessed pauses")?;
     if let Some(h) = stereo {
         match h.join() {
             Ok(Ok(n)) => rep.stereo_clouds = n,
