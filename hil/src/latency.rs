@@ -122,6 +122,9 @@ pub struct ObjectLatency {
     pub target_max_ms: f64,
     /// Both targets met.
     pub target_met: bool,
+    /// The targets apply (they are the streamed mode's; per revolution an object waits up to a
+    /// revolution by design, and `target_met` is false).
+    pub judged: bool,
     /// The slowest passes, slowest first, each broken down: where the time went.
     pub slowest: Vec<SlowPass>,
     /// Matched passes that a pause of the machine (`sim::witness`) overlapped.
@@ -265,6 +268,7 @@ pub fn object_latency(
         target_p999_ms: OBJECT_P999_TARGET_MS,
         target_max_ms: OBJECT_MAX_TARGET_MS,
         target_met,
+        judged: true,
         slowest,
         paused_passes,
         unpaused,
@@ -492,7 +496,12 @@ impl LatencyReport {
             t.push_str(&format!(
                 "  last return of an object → brake: p99.9 {:.2} ms (target {:.1}), max {:.2} ms (target {:.1}): {}; {} passes matched ({} of an object of several actors), {} without a box\n",
                 o.stats.p999_us / 1000.0, o.target_p999_ms, o.stats.max_us / 1000.0, o.target_max_ms,
-                if o.target_met { "met" } else { "NOT met" }, o.matched, o.merged, o.unmatched
+                match (o.judged, o.target_met) {
+                    (false, _) => "not judged (the targets are the streamed mode's)",
+                    (true, true) => "met",
+                    (true, false) => "NOT met",
+                },
+                o.matched, o.merged, o.unmatched
             ));
             t.push_str(&format!(
                 "  of those, {} overlapped a witnessed pause of the machine; the others: p99.9 {:.2} ms, max {:.2} ms\n",
