@@ -349,6 +349,8 @@ pub struct Evidence<'a> {
     pub d_min_m: f32,
     /// Its maximum working radius, m.
     pub max_reach_m: f32,
+    /// The machine's own pauses the simulator's witnesses saw (`sim::witness`), sorted, ns.
+    pub pauses_ns: &'a [(u64, u64)],
 }
 
 /// The scenario's verdicts from the simulator's ground truth, the status record, the mapping
@@ -363,6 +365,7 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
         killed,
         d_min_m,
         max_reach_m,
+        pauses_ns,
     } = *e;
     let mut v = Vec::new();
     v.push(verdict(
@@ -519,12 +522,23 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
             ),
         ));
     } else {
+        let timeout_ns = crate::sim::ecu::WATCHDOG_MS * 1_000_000;
+        let unexplained =
+            unexplained_watchdog_trips(&sim.watchdog_silences_ns, pauses_ns, timeout_ns);
+        let paused_ms: Vec<f64> = sim
+            .watchdog_silences_ns
+            .iter()
+            .map(|&[f, t]| crate::sim::witness::overlap_ns(pauses_ns, f, t) as f64 / 1e6)
+            .collect();
         v.push(verdict(
-            "no watchdog trip without an injected fault",
-            sim.watchdog_trips_s.is_empty(),
+            "no watchdog trip without an injected fault (or a witnessed pause of the machine that explains it)",
+            unexplained.is_empty() && sim.watchdog_silences_ns.len() == sim.watchdog_trips_s.len(),
             format!(
-                "trips at {:?} s; longest heartbeat gap {:.1} ms",
-                sim.watchdog_trips_s, sim.max_heartbeat_gap_ms
+                "trips at {:?} s, the machine seen paused for {paused_ms:.1?} ms of the silence before each; {} not explained by a pause (a silence less its paused time over the {} ms watchdog); longest heartbeat gap {:.1} ms",
+                sim.watchdog_trips_s,
+                unexplained.len(),
+                crate::sim::ecu::WATCHDOG_MS,
+                sim.max_heartbeat_gap_ms
             ),
         ));
         v.push(verdict(
@@ -587,6 +601,25 @@ pub fn unexplained_fault_reactions<'a>(
                 .iter()
                 .any(|&(t, _)| t >= e.start_s - 0.5 && t <= e.end_s + 0.1);
             !(only_stale && stalled)
+        })
+        .collect()
+}
+
+/// The watchdog trips (`[silent since, tripped]`, ns) that the machine's witnessed pauses do
+/// not explain: a trip is explained when its silence, less the time the machine was seen paused
+/// within it, is shorter than the watchdog's timeout (had the machine run, the heartbeat would
+/// have come in time). A trip with no pause in its silence is never explained.
+pub fn unexplained_watchdog_trips(
+    silences_ns: &[[u64; 2]],
+    pauses_ns: &[(u64, u64)],
+    timeout_ns: u64,
+) -> Vec<[u64; 2]> {
+    silences_ns
+        .iter()
+        .copied()
+        .filter(|&[from, to]| {
+            let paused = crate::sim::witness::overlap_ns(pauses_ns, from, to);
+            paused == 0 || to.saturating_sub(from).saturating_sub(paused) >= timeout_ns
         })
         .collect()
 }
@@ -696,5 +729,31 @@ mod tests {
         let ev = watchdog_events(&l3.join("\n"), 50.0);
         assert_eq!(ev.len(), 1, "{ev:?}");
         assert!((ev[0].1.expect("braked").latency_ms - 57.0).abs() < 0.01);
+    }
+
+    /// The CI run that tripped: 72.1 ms of silence before the trip, 69.1 ms of it a witnessed
+    /// pause: 3 ms of running time, far under the 50 ms watchdog: explained. The same silence
+    /// with a 10 ms pause leaves 62 ms: not explained; with no pause: never.
+    #[test]
+    fn a_watchdog_trip_is_excused_only_by_a_pause_that_explains_its_silence() {
+        const MS: u64 = 1_000_000;
+        let trip = [[1_000 * MS, 1_000 * MS + 72_060_000]];
+        let long = [(1_001 * MS, 1_001 * MS + 69_110_000)];
+        assert!(unexplained_watchdog_trips(&trip, &long, 50 * MS).is_empty());
+        let short = [(1_001 * MS, 1_011 * MS)];
+        assert_eq!(
+            unexplained_watchdog_trips(&trip, &short, 50 * MS),
+            trip.to_vec()
+        );
+        assert_eq!(
+            unexplained_watchdog_trips(&trip, &[], 50 * MS),
+            trip.to_vec()
+        );
+        // a pause outside the silence explains nothing
+        let before = [(900 * MS, 990 * MS)];
+        assert_eq!(
+            unexplained_watchdog_trips(&trip, &before, 50 * MS),
+            trip.to_vec()
+        );
     }
 }

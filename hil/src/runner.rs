@@ -430,6 +430,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         })?)
         .context("reading sim.json")?;
     let can_log = std::fs::read_to_string(out.join("can.log")).context("reading can.log")?;
+    let pauses = read_pauses(&out)?;
     let mut verdicts = report::verdicts(&report::Evidence {
         scenario: &opts.scenario,
         sim: &sim,
@@ -441,6 +442,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         max_reach_m: safety_core::kinematics::Kinematics::new(&machine)
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
+        pauses_ns: &pauses,
     });
     // the tracking evidence from the ground truth
     let tracking = {
@@ -655,12 +657,7 @@ fn latency_of(
     // both surfaces) are one object to it
     let tolerance_m = perception::detect::DetectConfig::default().cluster_tolerance_m
         + 2.0 * crate::sim::lidar::RANGE_NOISE_MAX_M;
-    let pauses_path = out.join(crate::sim::witness::PAUSES_FILE);
-    let pauses = crate::sim::witness::from_csv(
-        &std::fs::read_to_string(&pauses_path)
-            .with_context(|| format!("reading {}", pauses_path.display()))?,
-    )
-    .map_err(|e| anyhow::anyhow!("{}: {e}", pauses_path.display()))?;
+    let pauses = read_pauses(out)?;
     let mut scene = crate::sim::scene::Scene::new(sc);
     let objects = crate::latency::object_passes(
         &passes,
@@ -673,7 +670,7 @@ fn latency_of(
         },
         tolerance_m,
     );
-    rep.object = Some(crate::latency::object_latency(
+    let mut object = crate::latency::object_latency(
         "last return of an object → brake frame written",
         &objects,
         dets,
@@ -681,7 +678,12 @@ fn latency_of(
         truth,
         radius,
         &pauses,
-    ));
+    );
+    if per_revolution {
+        object.judged = false;
+        object.target_met = false;
+    }
+    rep.object = Some(object);
     rep.per_actor = Some(crate::latency::object_latency(
         "  the same from each actor's own last return",
         &passes,
@@ -692,6 +694,15 @@ fn latency_of(
         &pauses,
     ));
     Ok(rep)
+}
+
+/// The simulator's witnessed pauses (`pauses.csv`), sorted.
+fn read_pauses(out: &std::path::Path) -> Result<Vec<(u64, u64)>> {
+    let path = out.join(crate::sim::witness::PAUSES_FILE);
+    crate::sim::witness::from_csv(
+        &std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// The scenario as TOML, so that the simulator process reads exactly what was chosen.

@@ -60,8 +60,9 @@ pub struct Ecu {
     tripped: bool,
     /// Times the watchdog tripped.
     pub watchdog_trips: u64,
-    /// First trip time after a valid heartbeat (ns), for the kill test.
-    pub trips_ns: Vec<u64>,
+    /// Each trip: since when the bus was silent (the older of the last valid heartbeat and the
+    /// last valid brake command) and when it tripped, ns.
+    pub trips_ns: Vec<(u64, u64)>,
     rng: rand::rngs::StdRng,
     noise: [Normal<f32>; 3],
 }
@@ -153,7 +154,11 @@ impl Ecu {
             if !self.tripped {
                 self.tripped = true;
                 self.watchdog_trips += 1;
-                self.trips_ns.push(now_ns);
+                let since = self
+                    .last_hb_ns
+                    .unwrap_or(0)
+                    .min(self.last_brake_ns.unwrap_or(0));
+                self.trips_ns.push((since, now_ns));
             }
             self.good_heartbeats = 0;
         } else if self.tripped && self.good_heartbeats >= RELEASE_AFTER_HEARTBEATS {

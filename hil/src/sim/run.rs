@@ -124,6 +124,9 @@ pub struct SimReport {
     pub released_s: Option<f64>,
     /// Watchdog trips after start-up (s from start).
     pub watchdog_trips_s: Vec<f64>,
+    /// Each of those trips as the ECU saw it: `[silent since, tripped]`, monotonic ns (the
+    /// clock `pauses.csv` is on).
+    pub watchdog_silences_ns: Vec<[u64; 2]>,
     /// Longest gap between valid heartbeats after start-up, ms.
     pub max_heartbeat_gap_ms: f64,
     /// Per actor.
@@ -556,6 +559,9 @@ pub fn run(
         let brake = ecu.brake(now_ns);
         if ecu.watchdog_trips > trips_before && rep.released_s.is_some() {
             rep.watchdog_trips_s.push(t_s);
+            if let Some(&(since, at)) = ecu.trips_ns.last() {
+                rep.watchdog_silences_ns.push([since, at]);
+            }
         }
         let late_ms = tick.elapsed().as_secs_f64() * 1e3;
         if late_ms > 20.0 {
