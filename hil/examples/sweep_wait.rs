@@ -6,7 +6,7 @@
 //! matched, as `hil bench-latency` does, to the first emission holding a box near the actor.
 //!
 //! `cargo run --release -p hil --example sweep_wait [scenario] [revolutions]`
-use hil::sim::lidar::Vlp16Sim;
+use hil::sim::lidar::{SweepPasses, Vlp16Sim};
 use hil::sim::scenario::Scenario;
 use hil::sim::scene::Scene;
 use perception::detect::DetectConfig;
@@ -35,9 +35,8 @@ fn main() -> anyhow::Result<()> {
         (revolutions as f64 * 1e3 / f64::from(machine.lidar.rotation_hz) / period_ms) as usize;
     let gap = (20.0 / period_ms) as usize;
     let mut pkt = [0u8; perception::vlp16::DATA_PACKET_LEN];
-    // per actor: the open pass (first, last packet) and the passes closed
-    let mut open: Vec<Option<(usize, usize)>> = vec![None; sc.actor.len()];
-    let mut passes: Vec<(usize, usize, usize)> = Vec::new();
+    // the sweep's passes over each actor, by packet index
+    let mut sweep = SweepPasses::new(sc.actor.len(), gap as u64);
     // emissions: packet index, boxes (x, y, tov ns)
     let mut emitted: Vec<(usize, Vec<BoxSeen>)> = Vec::new();
     let mut push_us: Vec<(f64, u64)> = Vec::with_capacity(packets);
@@ -45,22 +44,7 @@ fn main() -> anyhow::Result<()> {
         let t_us = sim.next_time_us();
         scene.set_time((t_us * 1e-6) as f32);
         let (_, hits) = sim.next_packet(&scene, (t_us as u64 % 3_600_000_000) as u32, &mut pkt);
-        for (a, pass) in open.iter_mut().enumerate() {
-            let hit = hits & (1 << a) != 0;
-            match (*pass, hit) {
-                (Some((f, l)), true) if k - l <= gap => *pass = Some((f, k)),
-                (Some((f, l)), true) => {
-                    passes.push((a, f, l));
-                    *pass = Some((k, k));
-                }
-                (None, true) => *pass = Some((k, k)),
-                (Some((f, l)), false) if k - l > gap => {
-                    passes.push((a, f, l));
-                    *pass = None;
-                }
-                _ => {}
-            }
-        }
+        sweep.record(hits, k as u64);
         let (pts, info) = PacketPoints::decode(&pkt)?;
         let rx_ns = ((t_us + sim.packet_span_us()) * 1e3) as u64;
         let t0 = std::time::Instant::now();
@@ -100,6 +84,11 @@ fn main() -> anyhow::Result<()> {
             q(1.0)
         );
     }
+    let passes: Vec<(usize, usize, usize)> = sweep
+        .finish()
+        .into_iter()
+        .map(|(a, f, l)| (a, f as usize, l as usize))
+        .collect();
     // the first emission after the pass's last packet with a box near the actor at its time
     let mut waits: Vec<(f64, usize, f32, f32)> = Vec::new();
     let mut unmatched = 0;

@@ -24,6 +24,9 @@ pub const RANGE_NOISE_MAX_M: f32 = 0.03;
 pub const MAX_RANGE_M: f32 = 100.0;
 /// Smallest range reported, m.
 pub const MIN_RANGE_M: f32 = 0.3;
+/// Time from one data packet to the next, µs (12 blocks × 2 firing sequences per packet; the
+/// same at any rotation rate).
+pub const PACKET_PERIOD_US: f64 = 24.0 * SEQUENCE_US as f64;
 
 /// The simulated sensor.
 #[derive(Debug)]
@@ -62,9 +65,9 @@ impl Vlp16Sim {
         }
     }
 
-    /// Packets per second at this rotation rate (12 blocks × 2 sequences per packet).
+    /// Time from one packet to the next, µs ([`PACKET_PERIOD_US`]).
     pub fn packet_period_us(&self) -> f64 {
-        24.0 * f64::from(SEQUENCE_US)
+        PACKET_PERIOD_US
     }
 
     /// Sensor time of the next packet's first firing, µs since start.
@@ -143,6 +146,60 @@ impl Vlp16Sim {
         self.azimuth_deg += period * deg_per_us;
         self.t_us += period;
         (t0, hit_actors)
+    }
+}
+
+/// The sweep's passes over each actor, from the actors each packet hit ([`Vlp16Sim::next_packet`]):
+/// a pass is the run of packets hitting the actor with gaps of at most `gap` between them (in
+/// whatever unit the packet times are: ns live, packet indices offline). A pass is
+/// `(actor, first, last)`.
+#[derive(Debug, Clone)]
+pub struct SweepPasses {
+    gap: u64,
+    open: Vec<Option<(u64, u64)>>,
+    /// The passes ended so far.
+    pub closed: Vec<(usize, u64, u64)>,
+}
+
+impl SweepPasses {
+    /// Passes of up to `actors` actors (at most 64: the hit mask's bits).
+    pub fn new(actors: usize, gap: u64) -> Self {
+        Self {
+            gap,
+            open: vec![None; actors.min(64)],
+            closed: Vec::new(),
+        }
+    }
+
+    /// A packet at `t` that hit the actors of mask `hits`.
+    pub fn record(&mut self, hits: u64, t: u64) {
+        for (a, pass) in self.open.iter_mut().enumerate() {
+            let hit = hits & (1u64 << a) != 0;
+            match (*pass, hit) {
+                (Some((f, l)), true) if t.saturating_sub(l) <= self.gap => *pass = Some((f, t)),
+                (Some((f, l)), true) => {
+                    self.closed.push((a, f, l));
+                    *pass = Some((t, t));
+                }
+                (None, true) => *pass = Some((t, t)),
+                (Some((f, l)), false) if t.saturating_sub(l) > self.gap => {
+                    self.closed.push((a, f, l));
+                    *pass = None;
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Every pass, the open ones ended, sorted by first packet (then actor).
+    pub fn finish(mut self) -> Vec<(usize, u64, u64)> {
+        for (a, pass) in self.open.iter().enumerate() {
+            if let Some((f, l)) = pass {
+                self.closed.push((a, *f, *l));
+            }
+        }
+        self.closed.sort_by_key(|p| (p.1, p.0));
+        self.closed
     }
 }
 
@@ -259,5 +316,25 @@ mod tests {
             near > 1_000,
             "{near} returns within 2.5 m of the swing axis"
         );
+    }
+
+    /// Actor 0 hit at 0, 1, 2, then 10 (a gap of 8 > 3: a new pass); actor 1 at 1 and 2, then
+    /// unseen; actor 2 never. Both first passes end at t = 7, the first packet more than 3
+    /// after their last hit (at t = 3 the gap is 1).
+    #[test]
+    fn passes_are_runs_of_hits_split_by_the_gap() {
+        let mut p = SweepPasses::new(3, 3);
+        for (t, hits) in [
+            (0, 0b001),
+            (1, 0b011),
+            (2, 0b011),
+            (3, 0),
+            (7, 0),
+            (10, 0b001),
+        ] {
+            p.record(hits, t);
+        }
+        assert_eq!(p.closed, vec![(0, 0, 2), (1, 1, 2)]);
+        assert_eq!(p.finish(), vec![(0, 0, 2), (1, 1, 2), (0, 10, 10)]);
     }
 }

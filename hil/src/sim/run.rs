@@ -40,7 +40,7 @@ struct LidarRun {
     sent: u64,
     late: u64,
     tx_ns: Vec<u64>,
-    /// (actor, first, last) send times of each pass.
+    /// (actor, first, last) send times of each pass, by first.
     passes: Vec<(usize, u64, u64)>,
 }
 /// Brake commands as the ECU received them (`rx_ns,cycle8,level`: the cycle's low 8 bits).
@@ -301,6 +301,7 @@ pub fn run(
         let target = opts.udp_target.clone();
         let (mount, seed) = (opts.machine.lidar, opts.scenario.seed);
         let rotation_hz = opts.machine.lidar.rotation_hz;
+        let actors = opts.scenario.actor.len();
         std::thread::Builder::new()
             .name("vlp16-sim".into())
             .spawn(move || -> Result<LidarRun> {
@@ -319,8 +320,8 @@ pub fn run(
                     tx_ns: Vec::with_capacity(1 << 16),
                     ..Default::default()
                 };
-                // per actor, the pass the sweep is in: (first, last) send time of its packets
-                let mut open_pass: Vec<Option<(u64, u64)>> = vec![None; 64];
+                // the sweep's passes over each actor, by send time
+                let mut passes = super::lidar::SweepPasses::new(actors, PASS_GAP_NS);
                 let mut refreshed = Instant::now();
                 while !done.load(Ordering::Relaxed) {
                     // the sensor fires from `first`; the packet leaves after its last firing
@@ -350,35 +351,14 @@ pub fn run(
                         Ok(_) => {
                             run.sent += 1;
                             run.tx_ns.push(t);
-                            for (a, pass) in open_pass.iter_mut().enumerate() {
-                                let hit = hits & (1u64 << a) != 0;
-                                match (*pass, hit) {
-                                    (Some((f, l)), true) if t - l <= PASS_GAP_NS => {
-                                        *pass = Some((f, t))
-                                    }
-                                    (Some((f, l)), true) => {
-                                        run.passes.push((a, f, l));
-                                        *pass = Some((t, t));
-                                    }
-                                    (None, true) => *pass = Some((t, t)),
-                                    (Some((f, l)), false) if t - l > PASS_GAP_NS => {
-                                        run.passes.push((a, f, l));
-                                        *pass = None;
-                                    }
-                                    _ => {}
-                                }
-                            }
+                            passes.record(hits, t);
                         }
                         // nobody listening yet (perception starting): the sensor sends anyway
                         Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
                         Err(e) => return Err(e).context("sending a VLP-16 packet"),
                     }
                 }
-                for (a, pass) in open_pass.iter().enumerate() {
-                    if let Some((f, l)) = pass {
-                        run.passes.push((a, *f, *l));
-                    }
-                }
+                run.passes = passes.finish();
                 Ok(run)
             })
             .context("starting the VLP-16 thread")?
@@ -660,9 +640,7 @@ pub fn run(
             std::fs::write(opts.out.join(LIDAR_TX_FILE), bytes)
                 .context("writing the packet send times")?;
             let mut csv = String::from("actor,first_tx_ns,last_tx_ns\n");
-            let mut passes = run.passes;
-            passes.sort_by_key(|p| (p.1, p.0));
-            for (a, f, l) in passes {
+            for (a, f, l) in run.passes {
                 csv.push_str(&format!("{a},{f},{l}\n"));
             }
             std::fs::write(opts.out.join(LIDAR_PASSES_FILE), csv)
