@@ -617,7 +617,7 @@ fn latency_of(
         ));
     }
     let rev_ns = 100_000_000u64;
-    let packet_ns = (24.0 * f64::from(perception::vlp16::SEQUENCE_US) * 1000.0) as u64;
+    let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
     let (window, target_ms) = if per_revolution {
         (rev_ns, 105.0)
     } else {
