@@ -549,6 +549,17 @@ mod tests {
         assert_eq!(time_from_rest_s(-0.1, 1.5, 1.0), 0.0);
     }
 
+    /// The thesis machine's restart physics (1.5 rad/s², 1 rad/s, EMERGENCY at 1.5 s).
+    fn physics() -> RestartPhysics {
+        RestartPhysics {
+            accel_max_rad_s2: 1.5,
+            rate_max_rad_s: 1.0,
+            emergency_ttc_s: 1.5,
+            bucket_clearance_m: 0.3,
+            predict_ahead_s: 1.0,
+        }
+    }
+
     fn scenario(path: &str) -> Scenario {
         Scenario::parse(
             &format!("name='t'\ndescription='t'\nduration_s=10\n[[actor]]\nname='w'\nkind='worker'\npath={path}\n"),
@@ -559,13 +570,7 @@ mod tests {
 
     #[test]
     fn restart_truth_follows_the_worker() {
-        let ph = RestartPhysics {
-            accel_max_rad_s2: 1.5,
-            rate_max_rad_s: 1.0,
-            emergency_ttc_s: 1.5,
-            bucket_clearance_m: 0.3,
-            predict_ahead_s: 1.0,
-        };
+        let ph = physics();
         // 2 m out at 30° from the boom: unsafe; at 120°: safe; 6 m out: out of reach
         for (deg, safe) in [(30.0f32, false), (120.0, true)] {
             let a = deg.to_radians();
@@ -600,13 +605,7 @@ mod tests {
     /// hazard.
     #[test]
     fn holds_against_the_truth() {
-        let ph = RestartPhysics {
-            accel_max_rad_s2: 1.5,
-            rate_max_rad_s: 1.0,
-            emergency_ttc_s: 1.5,
-            bucket_clearance_m: 0.3,
-            predict_ahead_s: 1.0,
-        };
+        let ph = physics();
         let a = 30f32.to_radians();
         let (x, y) = (2.0 * a.cos(), 2.0 * a.sin());
         let sc = scenario(&format!(
