@@ -94,7 +94,7 @@ fn main() -> anyhow::Result<()> {
     let mut unmatched = 0;
     for &(a, first, last) in passes.iter().filter(|p| p.1 > 2 * packets / revolutions) {
         let actor = &sc.actor[a];
-        let radius = 0.5 + 0.5 * actor.size()[0].hypot(actor.size()[1]);
+        let radius = hil::evidence::match_radius_m(actor.size());
         let from = emitted.partition_point(|e| e.0 + 2 < last);
         let hit = emitted[from..]
             .iter()

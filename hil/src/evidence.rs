@@ -107,10 +107,10 @@ pub struct Bounds {
     pub late_after_s: f64,
 }
 
-/// A track is an actor's within this distance of the actor's true centre, m.
-fn match_radius_m(kind: ActorKind, size: [f32; 3]) -> f32 {
-    let _ = kind;
-    0.5 + 0.5 * size[0].hypot(size[1])
+/// A track (or a box) is an actor's within this distance of the actor's true centre (its
+/// footprint's half-diagonal + 0.5 m), m.
+pub fn match_radius_m(size_m: [f32; 3]) -> f32 {
+    0.5 + 0.5 * size_m[0].hypot(size_m[1])
 }
 
 /// Position error RMS above which an actor is "wrong location": a worker's box is within
@@ -173,7 +173,7 @@ pub fn tracking(sc: &Scenario, st: &StatusSummary, start_ns: u64, b: Bounds) -> 
         for (k, tr) in group.iter().enumerate() {
             for (a, ((p, _), actor)) in truth.iter().zip(&sc.actor).enumerate() {
                 let d = (tr.x_m - p[0]).hypot(tr.y_m - p[1]);
-                if d <= match_radius_m(actor.kind, actor.size()) {
+                if d <= match_radius_m(actor.size()) {
                     pairs.push((d, k, a));
                 }
             }

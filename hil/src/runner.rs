@@ -514,6 +514,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         opts.per_revolution,
         &opts.scenario,
         sim.start_monotonic_ns,
+        &pauses,
     )?;
     let mut plots = Vec::new();
     let mut plot = |name: &str, r: Result<(), Box<dyn std::error::Error>>| match r {
@@ -590,6 +591,7 @@ fn latency_of(
     per_revolution: bool,
     sc: &Scenario,
     start_ns: u64,
+    pauses: &[(u64, u64)],
 ) -> Result<LatencyReport> {
     let raw = std::fs::read(out.join(crate::sim::run::LIDAR_TX_FILE))
         .context("reading the packet send times")?;
@@ -651,13 +653,12 @@ fn latency_of(
     let radius = |a: usize| {
         sc.actor
             .get(a)
-            .map_or(0.0, |x| 0.5 + 0.5 * x.size()[0].hypot(x.size()[1]))
+            .map_or(0.0, |x| crate::evidence::match_radius_m(x.size()))
     };
     // actors closer than perception's clustering tolerance (plus the simulated range noise on
     // both surfaces) are one object to it
     let tolerance_m = perception::detect::DetectConfig::default().cluster_tolerance_m
         + 2.0 * crate::sim::lidar::RANGE_NOISE_MAX_M;
-    let pauses = read_pauses(out)?;
     let mut scene = crate::sim::scene::Scene::new(sc);
     let objects = crate::latency::object_passes(
         &passes,
@@ -677,7 +678,7 @@ fn latency_of(
         statuses,
         truth,
         radius,
-        &pauses,
+        pauses,
     );
     if per_revolution {
         object.judged = false;
@@ -691,7 +692,7 @@ fn latency_of(
         statuses,
         truth,
         radius,
-        &pauses,
+        pauses,
     ));
     Ok(rep)
 }
