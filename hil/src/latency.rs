@@ -131,9 +131,6 @@ pub struct ObjectLatency {
     pub paused_passes: u64,
     /// The figures of the passes no witnessed pause overlapped (the targets are judged on all).
     pub unpaused: StageStats,
-    /// The passes' figures, ms (for the plot).
-    #[serde(skip)]
-    pub samples_ms: Vec<f64>,
 }
 
 /// How many of the slowest passes the report breaks down.
@@ -197,7 +194,6 @@ pub fn object_latency(
     by_list.sort_unstable();
     let first_list = lists.first().map_or(u64::MAX, |d| d.tov_ns);
     let (mut matched, mut unmatched, mut merged) = (0u64, 0u64, 0u64);
-    let mut samples = Vec::new();
     let mut slowest: Vec<SlowPass> = Vec::with_capacity(SLOWEST_PASSES + 1);
     for p in passes.iter().filter(|p| p.first_tx_ns > first_list) {
         let from = lists.partition_point(|d| d.tov_ns + 2_000_000 < p.last_tx_ns);
@@ -231,7 +227,6 @@ pub fn object_latency(
         } else {
             let _ = h_unpaused.record((v / 1000).max(1));
         }
-        samples.push(v as f64 / 1e6);
         matched += 1;
         merged += u64::from(p.members > 1);
         let us = |a: u64, b: u64| b.saturating_sub(a) as f64 / 1e3;
@@ -272,7 +267,6 @@ pub fn object_latency(
         slowest,
         paused_passes,
         unpaused,
-        samples_ms: samples,
     }
 }
 
@@ -732,7 +726,8 @@ mod tests {
             "{:?}",
             o.unpaused
         );
-        let mut s = o.samples_ms.clone();
+        // every matched pass's time, ms (two passes: both among the slowest eight)
+        let mut s: Vec<f64> = o.slowest.iter().map(|p| p.total_us / 1e3).collect();
         s.sort_by(f64::total_cmp);
         assert!(
             (s[0] - 3.5).abs() < 1e-9 && (s[1] - 6.0).abs() < 1e-9,
