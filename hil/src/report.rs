@@ -139,7 +139,8 @@ impl StatusSummary {
             .tracks
             .last()
             .is_none_or(|t| tov.saturating_sub(t.tov_ns) >= TRACK_SAMPLE_NS);
-        for tr in s.tracks[..n].iter().filter(|_| due) {
+        let sampled = if due { &s.tracks[..n] } else { &[] };
+        for tr in sampled {
             self.tracks.push(TrackSample {
                 t_s,
                 tov_ns: s.header.time_of_validity_ns,
