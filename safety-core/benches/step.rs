@@ -21,6 +21,9 @@
 //! case's median, timed the same way in the same run, shows what the machine itself adds to
 //! any task of that length (timer interrupts, the hypervisor).
 //!
+//! `FTZ=1` sets the processor's flush-to-zero mode first (the control run for subnormal
+//! floats, see `ekf::NEGLIGIBLE`).
+//!
 //! `cargo bench -p safety-core --bench step -- callgrind` runs a single worst-case step after
 //! warm-up inside `worst_case_step`, for `safety-core/benches/callgrind.sh`, which counts its
 //! instructions with valgrind (deterministic, unlike wall time on a shared machine).
@@ -274,6 +277,9 @@ fn main() {
         .unwrap_or(100_000);
     // CASE=typical|worst runs one case only (for a profiler)
     let case = std::env::var("CASE").unwrap_or_default();
+    if std::env::var("FTZ").is_ok() {
+        flush_to_zero_mode();
+    }
     println!("safety-core step time, {steps} steps per case (one thread; wall clock, noisy on shared machines)");
     // as the process runs: memory locked and SCHED_FIFO when permitted
     let rt = safety_core::shell::realtime::lock_memory_and_raise_priority();
@@ -295,6 +301,25 @@ fn main() {
         noise_floor(steps, median_ns);
         worst_cold((steps / 100).max(1));
     }
+}
+
+/// `FTZ=1`: sets the processor's flush-to-zero and denormals-are-zero modes (x86-64 MXCSR
+/// bits 15 and 6) for this thread, the control run for `ekf::NEGLIGIBLE`: equal figures with
+/// and without it show that the step makes no subnormal floats (with them the typical
+/// detection step took 20 µs instead of 3.4).
+fn flush_to_zero_mode() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: writes two mode bits of this thread's floating-point control register
+        // (what `-ffast-math` start-up code does); no memory is touched.
+        #[allow(deprecated)]
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(std::arch::x86_64::_mm_getcsr() | 0x8040)
+        };
+        println!("flush-to-zero mode set (FTZ=1)");
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    println!("FTZ=1 is for x86-64 only: ignored");
 }
 
 fn typical(steps: u64) -> u64 {

@@ -243,6 +243,31 @@ pub fn jpda_posterior_cov(p: &Cov, k: &Gain, beta0: f32, spread: &MeasCov, cfg: 
     out
 }
 
+/// Magnitude below which a state or covariance entry is set to zero (SI units: m, m/s, m²,
+/// m²/s, m²/s²): a micrometre's variance is 10⁻¹² m², against a measurement noise of
+/// (0.1 m)², so nothing physical is lost.
+///
+/// Why at all: a still object measured at the same place every pass (the same points give the
+/// same box centre) has velocities and cross-axis covariances that decay geometrically towards
+/// zero and would pass through IEEE subnormal floats, which x86 processors handle in microcode
+/// about a hundred times slower. The safety step's time must not depend on how long an object
+/// stood still (the step benchmark's typical case: detection steps of 20 µs median with
+/// subnormals, 3.4 µs with the processor's flush-to-zero mode set). The processor's mode needs
+/// `unsafe` and differs per architecture, so the filter flushes its own values; products of two
+/// entries at or above this, and of three, stay normal (10⁻³⁶ > 1.2·10⁻³⁸). A threshold of
+/// 10⁻¹⁵ left the benchmark's detection steps at 6.9 µs: triple products (a gain's cross-axis
+/// term times a difference times `1 − β₀`) still went subnormal.
+pub const NEGLIGIBLE: f32 = 1.0e-12;
+
+/// Sets every entry of `m` smaller in magnitude than [`NEGLIGIBLE`] to zero (NaN stays NaN).
+pub fn flush_negligible<const R: usize, const C: usize>(m: &mut SMatrix<f32, R, C>) {
+    for v in m.iter_mut() {
+        if v.abs() < NEGLIGIBLE {
+            *v = 0.0;
+        }
+    }
+}
+
 /// `(A + Aᵀ)/2`.
 pub fn symmetrize(a: &Cov) -> Cov {
     (a + a.transpose()) * 0.5

@@ -117,7 +117,8 @@ pub fn combine(x: &[State; MODES], p: &[Cov; MODES], w: &[f32; MODES]) -> (State
     }
     let mut pm = Cov::zeros();
     for ((xi, pi), &wi) in x.iter().zip(p.iter()).zip(w.iter()) {
-        let d = xi - xm;
+        let mut d = xi - xm;
+        crate::ekf::flush_negligible(&mut d);
         pm += (pi + d * d.transpose()) * wi;
     }
     (xm, crate::ekf::symmetrize(&pm))

@@ -364,7 +364,8 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
                         let (Some(z), Some(&td)) = (meas.get(d), meas_t.get(d)) else {
                             continue;
                         };
-                        let nu = z - (zj + vj * signed_dt_s(td, pr.t_ns));
+                        let mut nu = z - (zj + vj * signed_dt_s(td, pr.t_ns));
+                        ekf::flush_negligible(&mut nu);
                         let m2 = (nu.transpose() * s_inv * nu).x;
                         if m2.is_finite() {
                             l += pd / lambda * norm * f64::from(libm::expf(-0.5 * m2.min(80.0)));
@@ -390,7 +391,16 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
             } else {
                 pr.c
             };
-            let (xc, pc) = imm::combine(&xs, &ps, &mu);
+            // no subnormal float is stored (see `ekf::NEGLIGIBLE`)
+            for m in xs.iter_mut() {
+                ekf::flush_negligible(m);
+            }
+            for m in ps.iter_mut() {
+                ekf::flush_negligible(m);
+            }
+            let (mut xc, mut pc) = imm::combine(&xs, &ps, &mu);
+            ekf::flush_negligible(&mut xc);
+            ekf::flush_negligible(&mut pc);
             tr.modes_x = xs;
             tr.modes_p = ps;
             tr.mode_probability = mu;
@@ -771,5 +781,57 @@ mod tests {
         );
         assert_eq!(s.started, 2);
         assert_eq!(s.dropped_for_capacity, 1);
+    }
+}
+
+#[cfg(test)]
+mod subnormal_tests {
+    use super::*;
+
+    fn subnormals(tr: &Track) -> usize {
+        let mut all: heapless::Vec<f32, 128> = heapless::Vec::new();
+        for v in tr.x.iter().chain(tr.p.iter()) {
+            let _ = all.push(*v);
+        }
+        for j in 0..MODES {
+            for v in tr.modes_x[j].iter().chain(tr.modes_p[j].iter()) {
+                let _ = all.push(*v);
+            }
+        }
+        all.iter().filter(|v| v.is_subnormal()).count()
+    }
+
+    /// A parked vehicle measured at exactly the same place every pass (as the same points
+    /// give the same box centre): its velocity and cross-axis covariances decay towards zero
+    /// geometrically and would pass through IEEE subnormal floats, which x86 handles in
+    /// microcode (about a hundred times slower), so a step's time would depend on how long
+    /// an object stood still. The IEEE classification (`f32::is_subnormal`) is the truth.
+    #[test]
+    fn a_still_object_leaves_no_subnormal_float_in_its_track() {
+        let mut t = Tracker::<4, 4>::new(TrackerConfig::default());
+        let mut worst = 0;
+        for k in 0..3_000u64 {
+            let now = k * 100_000_000;
+            let mk = |x: f32, y: f32| Detection {
+                x_m: x,
+                y_m: y,
+                z_m: 0.9,
+                l_m: 0.5,
+                w_m: 0.5,
+                h_m: 1.8,
+                point_count: 50,
+                yaw_rad: 0.0,
+                time_of_validity_ns: now,
+            };
+            t.update(now, &[mk(6.0, -5.0), mk(-7.0, 4.0)]);
+            for tr in t.tracks() {
+                worst = worst.max(subnormals(tr));
+            }
+        }
+        assert_eq!(t.tracks().len(), 2);
+        assert_eq!(
+            worst, 0,
+            "subnormal floats in a track's state or covariances"
+        );
     }
 }
