@@ -187,8 +187,14 @@ pub fn innovation_cov(p: &Cov, cfg: &EkfConfig) -> MeasCov {
 
 /// Kalman gain, eq. (4-8); `None` if `S` is not invertible (never for a PSD `P` and `V > 0`).
 pub fn gain(p: &Cov, s: &MeasCov) -> Option<Gain> {
+    gain_and_inverse(p, s).map(|(k, _)| k)
+}
+
+/// The Kalman gain of eq. (4-8) and the `S⁻¹` it was made with (the likelihoods need it too:
+/// one inversion, not two).
+pub fn gain_and_inverse(p: &Cov, s: &MeasCov) -> Option<(Gain, MeasCov)> {
     let s_inv = s.try_inverse()?;
-    Some(position_cols(p) * s_inv)
+    Some((position_cols(p) * s_inv, s_inv))
 }
 
 /// Joseph-form update with one measurement, eq. (4-9) and (4-10):

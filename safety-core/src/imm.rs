@@ -110,6 +110,10 @@ pub fn mix(
 
 /// The moment-matched combination `x = Σ w_j x_j`, `P = Σ w_j (P_j + (x_j − x)(x_j − x)ᵀ)`
 /// (weights summing to 1).
+///
+/// One pass of multiply-adds over the stored columns per model (no temporaries, no
+/// symmetrising pass): with symmetric `P_j` every entry equals its mirror bit for bit, and the
+/// lower triangle is mirrored at the end so that the result is symmetric whatever comes in.
 pub fn combine(x: &[State; MODES], p: &[Cov; MODES], w: &[f32; MODES]) -> (State, Cov) {
     let mut xm = State::zeros();
     for (xi, &wi) in x.iter().zip(w.iter()) {
@@ -119,9 +123,15 @@ pub fn combine(x: &[State; MODES], p: &[Cov; MODES], w: &[f32; MODES]) -> (State
     for ((xi, pi), &wi) in x.iter().zip(p.iter()).zip(w.iter()) {
         let mut d = xi - xm;
         crate::ekf::flush_negligible(&mut d);
-        pm += (pi + d * d.transpose()) * wi;
+        let [d] = d.data.0;
+        for ((out_col, p_col), &d_c) in pm.data.0.iter_mut().zip(pi.data.0.iter()).zip(d.iter()) {
+            for ((out, &p_rc), &d_r) in out_col.iter_mut().zip(p_col.iter()).zip(d.iter()) {
+                *out += wi * (p_rc + d_r * d_c);
+            }
+        }
     }
-    (xm, crate::ekf::symmetrize(&pm))
+    pm.fill_upper_triangle_with_lower_triangle();
+    (xm, pm)
 }
 
 /// `μ_j ∝ Λ_j c_j`. When no model explains the data (every likelihood 0 or not finite) the

@@ -349,7 +349,7 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
                     let zj = ekf::position(xj);
                     let vj = ekf::velocity(xj);
                     let s = ekf::innovation_cov(pj, &mcfg);
-                    let (Some(k_gain), Some(s_inv)) = (ekf::gain(pj, &s), s.try_inverse()) else {
+                    let Some((k_gain, s_inv)) = ekf::gain_and_inverse(pj, &s) else {
                         continue;
                     };
                     let det_s = f64::from(s.determinant()).max(1.0e-30);
