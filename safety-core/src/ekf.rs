@@ -131,8 +131,8 @@ pub fn predict_state(x: &State, dt_s: f32) -> State {
 ///
 /// `F = I + T·E`, where `E` moves each velocity into its position (the state interleaves
 /// position and velocity per axis, see `AXES`), so `F P Fᵀ` is two passes of row and column
-/// additions (36 multiply-adds) instead of two dense 6×6 products (432); a unit test compares
-/// it with the dense product.
+/// additions (36 multiply-adds) instead of two dense 6×6 products (432), and `Q` is added
+/// into its twelve entries in place; a unit test compares it with the dense product.
 pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {
     let xp = predict_state(x, dt_s);
     // column-major storage: `a[j][i]` is row i of column j
@@ -147,8 +147,30 @@ pub fn predict(x: &State, p: &Cov, dt_s: f32, cfg: &EkfConfig) -> (State, Cov) {
             *e_p += dt_s * e_v;
         }
     }
-    let pp = Cov::from_data(nalgebra::ArrayStorage(a)) + process_noise(dt_s, cfg);
-    (xp, symmetrize(&pp))
+    // + Q (eq. 4-7, as `process_noise`), written into each axis's (position, velocity) block
+    let (t, t2, t3) = (dt_s, dt_s * dt_s, dt_s * dt_s * dt_s);
+    for (axis, ([col_p, col_v], psd)) in a
+        .as_chunks_mut::<2>()
+        .0
+        .iter_mut()
+        .zip(cfg.accel_psd)
+        .enumerate()
+    {
+        let (q_pp, q_pv, q_vv) = (psd * t3 / 3.0, psd * t2 / 2.0, psd * t);
+        if let Some([pp, vp]) = col_p.as_chunks_mut::<2>().0.get_mut(axis) {
+            *pp += q_pp;
+            *vp += q_pv;
+        }
+        if let Some([pv, vv]) = col_v.as_chunks_mut::<2>().0.get_mut(axis) {
+            *pv += q_pv;
+            *vv += q_vv;
+        }
+    }
+    // the two passes add in different orders above and below the diagonal: the lower
+    // triangle is mirrored so that the result is symmetric bit for bit
+    let mut pp = Cov::from_data(nalgebra::ArrayStorage(a));
+    pp.fill_upper_triangle_with_lower_triangle();
+    (xp, pp)
 }
 
 /// The trace of the predicted position covariance, m² (what [`predict`] would give in its
@@ -268,9 +290,8 @@ pub const NEGLIGIBLE: f32 = 1.0e-12;
 /// Sets every entry of `m` smaller in magnitude than [`NEGLIGIBLE`] to zero (NaN stays NaN).
 pub fn flush_negligible<const R: usize, const C: usize>(m: &mut SMatrix<f32, R, C>) {
     for v in m.iter_mut() {
-        if v.abs() < NEGLIGIBLE {
-            *v = 0.0;
-        }
+        // a select, not a branch: the same instructions whatever the values
+        *v = if v.abs() < NEGLIGIBLE { 0.0 } else { *v };
     }
 }
 

@@ -65,14 +65,18 @@ pub struct Prediction {
     pub t_ns: u64,
 }
 
-/// `a − b` in seconds, signed (CLOCK_MONOTONIC ns values are far below `i64::MAX`).
+/// `a − b` in seconds, signed (CLOCK_MONOTONIC ns values are far below `i64::MAX`; a
+/// difference beyond ±292 years saturates).
+///
+/// It runs for every track × detection pair (twice in a 64 × 64 crowd: 8,192 times a step), so
+/// it is one integer subtraction and one conversion, not a detour through `f64`.
 pub fn signed_dt_s(a_ns: u64, b_ns: u64) -> f32 {
-    let d = if a_ns >= b_ns {
-        a_ns.saturating_sub(b_ns) as f64
+    let d_ns = if a_ns >= b_ns {
+        i64::try_from(a_ns.wrapping_sub(b_ns)).unwrap_or(i64::MAX)
     } else {
-        -(b_ns.saturating_sub(a_ns) as f64)
+        i64::try_from(b_ns.wrapping_sub(a_ns)).map_or(i64::MIN, |d| d.wrapping_neg())
     };
-    (d * 1.0e-9) as f32
+    d_ns as f32 * 1.0e-9
 }
 
 /// CDF of the chi-square distribution with 3 degrees of freedom:
@@ -669,6 +673,11 @@ mod tests {
         a.associate(&[p], &[Meas::new(0.1, 0.0, 0.0)], &[], &cfg);
         assert!((a.innovation[0][0].x - 0.1).abs() < 1e-6);
         assert!((signed_dt_s(1, 2) + 1e-9).abs() < 1e-15);
+        assert_eq!(signed_dt_s(3_500_000_000, 1_000_000_000), 2.5);
+        assert_eq!(signed_dt_s(1_000_000_000, 3_500_000_000), -2.5);
+        // beyond i64: saturates with the right sign (2^63 ns = 9.22e9 s)
+        assert!((signed_dt_s(u64::MAX, 0) - 9.223_372e9).abs() < 1e3);
+        assert!((signed_dt_s(0, u64::MAX) + 9.223_372e9).abs() < 1e3);
     }
 
     #[test]
