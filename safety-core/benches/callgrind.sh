@@ -4,8 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 command -v valgrind >/dev/null || { echo "valgrind not found: apt-get install valgrind" >&2; exit 2; }
-cargo bench -p safety-core --bench step --no-run 2>/dev/null
-bin=$(ls -t target/release/deps/step-* | grep -v '\.d$' | head -n 1)
+# the binary cargo names (older builds of the bench with other features leave more step-* files)
+bin=$(cargo bench -p safety-core --bench step --no-run 2>&1 | grep -o 'target/release/deps/step-[0-9a-f]*' | head -n 1)
+[ -x "$bin" ] || { echo "could not find the step bench binary in cargo's output" >&2; exit 2; }
 out=$(mktemp -d)
 valgrind --tool=callgrind --callgrind-out-file="$out/cg.out" --collect-atstart=no \
     --toggle-collect='step::worst_case_step' "$bin" callgrind >/dev/null 2>"$out/log"
