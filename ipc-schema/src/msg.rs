@@ -1,9 +1,9 @@
 //! Topic payloads. Every type is `#[repr(C)]`, `Pod` (the derive proves at compile time that
 //! there is no padding), self-contained (fixed-capacity arrays, no pointers) and starts with the
-//! E2E [`Header`]. Sizes and field offsets are pinned by `tests::layout`; the README's message
-//! table states them too. Frames: sensor frame is the VLP-16's (x forward, y left, z up,
-//! azimuth 0 along +x); machine frame has its origin on the swing axis at ground level, x along
-//! the undercarriage forward, z up.
+//! E2E [`Header`]. Sizes and field offsets are pinned by `tests::layout`; the message table of
+//! `docs/ipc-schema.md` states them too. Frames: sensor frame is the VLP-16's (x forward, y
+//! left, z up, azimuth 0 along +x); machine frame has its origin on the swing axis at ground
+//! level, x along the undercarriage forward, z up.
 
 use crate::e2e::{Header, Message};
 use crate::validate::{self, ValidationError};
@@ -785,7 +785,7 @@ impl Heartbeat {
 mod tests {
     use super::*;
 
-    /// Sizes and offsets the README's message table promises.
+    /// Sizes and offsets the message table of `docs/ipc-schema.md` promises.
     #[test]
     fn layout() {
         assert_eq!(size_of::<Header>(), 32);
