@@ -75,63 +75,44 @@ pub struct ContactRow {
     pub depth_m: f32,
 }
 
-/// Reads `map5d.csv` (header-addressed columns).
+/// Reads `map5d.csv` (header-addressed columns, `cloud_io::table`).
 pub fn read_map(text: &str, path: &str) -> Result<Vec<MapRow>, MaterialsError> {
     let bad = |line: usize, what: String| MaterialsError::Parse {
         path: path.into(),
         line,
         what,
     };
-    let mut lines = text.lines().enumerate();
-    let (_, header) = lines
-        .next()
+    let t = cloud_io::table::Table::parse(text)
         .ok_or_else(|| bad(1, "empty file, no header".into()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     let col = |n: &str| {
-        cols.iter()
-            .position(|c| *c == n)
-            .ok_or_else(|| bad(1, format!("no `{n}` column in `{header}`")))
+        t.column(n)
+            .ok_or_else(|| bad(1, format!("no `{n}` column in `{}`", t.header)))
     };
     let ix = [col("x_m")?, col("y_m")?];
+    let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
     let fx = [
-        col("intensity")?,
-        col("head_force_n")?,
-        col("net_force_n")?,
-        col("depth_m")?,
+        col(names[0])?,
+        col(names[1])?,
+        col(names[2])?,
+        col(names[3])?,
     ];
     let (cc, cp) = (col("class")?, col("class_prob")?);
     let mut rows = Vec::new();
-    for (i, l) in lines {
-        if l.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let num = |k: usize, name: &str| -> Result<Option<f64>, MaterialsError> {
-            match f.get(k).copied().unwrap_or("") {
-                "" => Ok(None),
-                v => v
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| v.is_finite())
-                    .map(Some)
-                    .ok_or_else(|| bad(i + 1, format!("{name} `{v}` is not a finite number"))),
-            }
+    for row in t.rows() {
+        let num = |k: usize, name: &str| {
+            row.optional_number(k, name)
+                .map_err(|e| bad(e.line, e.what))
         };
-        let x = num(ix[0], "x_m")?.ok_or_else(|| bad(i + 1, "no x_m".into()))?;
-        let y = num(ix[1], "y_m")?.ok_or_else(|| bad(i + 1, "no y_m".into()))?;
+        let x = num(ix[0], "x_m")?.ok_or_else(|| bad(row.line, "no x_m".into()))?;
+        let y = num(ix[1], "y_m")?.ok_or_else(|| bad(row.line, "no y_m".into()))?;
         let mut features = [None; 4];
-        for (slot, (k, n)) in features.iter_mut().zip(fx.iter().zip([
-            "intensity",
-            "head_force_n",
-            "net_force_n",
-            "depth_m",
-        ])) {
+        for (slot, (k, n)) in features.iter_mut().zip(fx.iter().zip(names)) {
             *slot = num(*k, n)?;
         }
-        let class = match (f.get(cc).copied().unwrap_or(""), num(cp, "class_prob")?) {
+        let class = match (row.field(cc), num(cp, "class_prob")?) {
             ("", _) => None,
             (c, Some(p)) => Some((c.to_string(), p)),
-            (c, None) => return Err(bad(i + 1, format!("class `{c}` without class_prob"))),
+            (c, None) => return Err(bad(row.line, format!("class `{c}` without class_prob"))),
         };
         rows.push(MapRow {
             xy_m: [x as f32, y as f32],

@@ -8,7 +8,7 @@
 //! inner skin of a CAD solid, the sheet of the parametric model); the soil volume is
 //! ∫ max(0, z_soil − z_b) dA over the opening, heaped soil included.
 //!
-//! Crates: `stl_io` reads and writes STL (ASCII and binary; maintained, small), `spade` does
+//! Crates: `cloud-io` reads and writes STL (ASCII and binary, its count checked), `spade` does
 //! the Delaunay triangulation that fills the soil surface where the scan has holes (robust
 //! predicates; no reason to write one).
 
@@ -128,9 +128,9 @@ pub struct Mesh {
 /// Why a model could not be read or used.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    /// Not an STL file.
-    #[error("not a readable STL file (ASCII or binary): {0}")]
-    Stl(#[from] std::io::Error),
+    /// Not an STL file, or a binary one whose count does not fit its length.
+    #[error(transparent)]
+    Stl(#[from] cloud_io::stl::StlError),
     /// No usable triangles.
     #[error("the model has no triangles with area")]
     Empty,
@@ -145,20 +145,12 @@ pub enum ModelError {
 impl Mesh {
     /// Reads an STL (ASCII or binary), in metres.
     pub fn read_stl(bytes: &[u8]) -> Result<Self, ModelError> {
-        let mut c = std::io::Cursor::new(bytes);
-        let m = stl_io::read_stl(&mut c)?;
-        let v = |i: usize| -> Result<Vector3<f64>, ModelError> {
-            let p = m.vertices.get(i).ok_or(ModelError::NotFinite)?;
-            let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            if q.iter().all(|x| x.is_finite()) {
-                Ok(q)
-            } else {
-                Err(ModelError::NotFinite)
+        let mut triangles = Vec::new();
+        for t in cloud_io::stl::read(bytes)? {
+            let t = t.map(|p| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
+            if t.iter().any(|q| q.iter().any(|x| !x.is_finite())) {
+                return Err(ModelError::NotFinite);
             }
-        };
-        let mut triangles = Vec::with_capacity(m.faces.len());
-        for f in &m.faces {
-            let t = [v(f.vertices[0])?, v(f.vertices[1])?, v(f.vertices[2])?];
             if (t[1] - t[0]).cross(&(t[2] - t[0])).norm() > 1e-12 {
                 triangles.push(t);
             }
@@ -171,19 +163,16 @@ impl Mesh {
 
     /// Writes a binary STL.
     pub fn write_stl(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
-        let f = |v: &Vector3<f64>| stl_io::Vector::new([v.x as f32, v.y as f32, v.z as f32]);
-        let tris: Vec<stl_io::Triangle> = self
+        let f = |v: &Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        let faces: Vec<([f32; 3], cloud_io::stl::Triangle)> = self
             .triangles
             .iter()
             .map(|t| {
                 let n = (t[1] - t[0]).cross(&(t[2] - t[0])).normalize();
-                stl_io::Triangle {
-                    normal: f(&n),
-                    vertices: [f(&t[0]), f(&t[1]), f(&t[2])],
-                }
+                (f(&n), [f(&t[0]), f(&t[1]), f(&t[2])])
             })
             .collect();
-        stl_io::write_stl(w, tris.iter())
+        cloud_io::stl::write(w, &faces)
     }
 
     /// About `n` points on the surface, spread by area (5.1.3: the thesis samples its CAD

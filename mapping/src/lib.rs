@@ -20,9 +20,9 @@
 //! (`soil_image`, feature `onnx`, 5.3.3).
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
-//! the library is `no_std` and shares nothing at run time), perception's PCD/PLY reader (one
-//! implementation of the file formats), `serde_json` for the CLI's JSON, `kiddo` for nearest
-//! neighbours, `rustc-hash` for NDT's cube index, `stl_io` and `spade` for the bucket model
+//! the library is `no_std` and shares nothing at run time), `cloud-io` for every file format
+//! (PCD, PLY, STL, the header CSV tables), `serde_json` for the CLI's JSON, `kiddo` for nearest
+//! neighbours, `rustc-hash` for NDT's cube index, `spade` for the bucket model
 //! (see [`bucket`]), `tract-onnx` for the image classifier (pure Rust: no runtime to
 //! download), `nalgebra` for the small dense algebra (SVD, Cholesky, eigenvalues).
 
@@ -38,7 +38,6 @@ pub mod progress;
 pub mod register;
 #[cfg(feature = "onnx")]
 pub mod soil_image;
-pub mod table;
 pub mod volume;
 
 /// Counts of what the process received, per input.

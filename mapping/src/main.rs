@@ -292,12 +292,6 @@ fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
     })
 }
 
-/// Is `path` a PLY file (by extension; anything else is read as PCD)?
-fn is_ply(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("ply"))
-}
-
 fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
     Ok(read_cloud_i(path)?
         .into_iter()
@@ -305,16 +299,9 @@ fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
         .collect())
 }
 
-/// A PCD or PLY cloud with intensity.
+/// A PCD or PLY cloud with intensity (the format from the extension).
 fn read_cloud_i(path: &Path) -> Result<Vec<[f32; 4]>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let pts = if is_ply(path) {
-        perception::cloud_io::read_ply(&bytes)
-            .with_context(|| format!("{} is not a usable PLY file", path.display()))?
-    } else {
-        perception::cloud_io::read_pcd(&bytes)
-            .with_context(|| format!("{} is not a usable PCD file", path.display()))?
-    };
+    let pts = cloud_io::read_cloud(path)?;
     if pts.is_empty() {
         anyhow::bail!("{} holds no points: nothing to measure", path.display());
     }
@@ -780,7 +767,18 @@ fn occlusion(
         .enumerate()
         .filter(|(_, c)| c.height_m.is_finite())
         .collect();
-    write!(f, "ply\nformat ascii 1.0\ncomment source: 1 exteroceptive, 2 proprioceptive, 3 both; visibility: 0 observed, 1 occluded, 2 unseen\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar source\nproperty uchar visibility\nend_header\n", known.len())?;
+    cloud_io::ply::write_header(
+        &mut f,
+        &["source: 1 exteroceptive, 2 proprioceptive, 3 both; visibility: 0 observed, 1 occluded, 2 unseen"],
+        known.len(),
+        &[
+            ("float", "x"),
+            ("float", "y"),
+            ("float", "z"),
+            ("uchar", "source"),
+            ("uchar", "visibility"),
+        ],
+    )?;
     for (k, c) in known {
         let x = spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m;
         let y = spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m;
@@ -886,24 +884,7 @@ fn main() -> Result<()> {
             } else {
                 pts.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect()
             };
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(&out)
-                    .with_context(|| format!("creating {}", out.display()))?,
-            );
-            let ext = out
-                .extension()
-                .map(|e| e.to_string_lossy().to_lowercase())
-                .unwrap_or_default();
-            match ext.as_str() {
-                "ply" => perception::cloud_io::write_ply(&mut f, &fp),
-                "csv" => perception::cloud_io::write_csv(&mut f, &fp),
-                "pcd" => perception::cloud_io::write_pcd(&mut f, &fp),
-                other => anyhow::bail!(
-                    "{}: unknown output format `{other}` (pcd, ply or csv)",
-                    out.display()
-                ),
-            }
-            .with_context(|| format!("writing {}", out.display()))?;
+            cloud_io::write_cloud(&out, &fp)?;
             println!(
                 "{}",
                 serde_json::json!({

@@ -155,8 +155,8 @@ pub const FEATURES: [Feature; 4] = [
 /// A cell's features (None: not measured there).
 pub type Features = [Option<f64>; 4];
 
-impl From<crate::table::FieldError> for TrainError {
-    fn from(e: crate::table::FieldError) -> Self {
+impl From<cloud_io::table::FieldError> for TrainError {
+    fn from(e: cloud_io::table::FieldError) -> Self {
         Self::Row {
             line: e.line,
             what: e.what,
@@ -304,7 +304,7 @@ impl Classifier {
     /// `net_force_n`, `depth_m` (empty field: not measured).
     pub fn read_labelled(text: &str) -> Result<Vec<(String, Features)>, TrainError> {
         let t =
-            crate::table::Table::parse(text).ok_or_else(|| TrainError::Header(String::new()))?;
+            cloud_io::table::Table::parse(text).ok_or_else(|| TrainError::Header(String::new()))?;
         let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
         let idx = names.map(|n| t.column(n));
         let Some(ic) = t.column("class") else {
@@ -640,11 +640,28 @@ pub fn write_ply(
     classes: &[String],
 ) -> std::io::Result<()> {
     let known: Vec<&Cell5> = cells.iter().filter(|c| c.height_m.is_finite()).collect();
-    write!(out, "ply\nformat ascii 1.0\n")?;
-    for (i, c) in classes.iter().enumerate() {
-        writeln!(out, "comment class {i} {c}")?;
-    }
-    write!(out, "element vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float intensity\nproperty float head_force_n\nproperty float net_force_n\nproperty float depth_m\nproperty int class\nproperty float class_prob\nend_header\n", known.len())?;
+    let comments: Vec<String> = classes
+        .iter()
+        .enumerate()
+        .map(|(i, c)| format!("class {i} {c}"))
+        .collect();
+    let comments: Vec<&str> = comments.iter().map(String::as_str).collect();
+    cloud_io::ply::write_header(
+        out,
+        &comments,
+        known.len(),
+        &[
+            ("float", "x"),
+            ("float", "y"),
+            ("float", "z"),
+            ("float", "intensity"),
+            ("float", "head_force_n"),
+            ("float", "net_force_n"),
+            ("float", "depth_m"),
+            ("int", "class"),
+            ("float", "class_prob"),
+        ],
+    )?;
     let v = |o: Option<f64>| o.map_or(f64::NAN, |x| x);
     for c in known {
         let (ci, cp) = c.class.map_or((-1i64, f64::NAN), |(i, p)| (i as i64, p));
@@ -901,7 +918,7 @@ mod tests {
         assert_eq!(cl.classes[ci], "sand");
         let mut ply = Vec::new();
         write_ply(&mut ply, &map, &cl.classes).expect("ply");
-        let back = perception::cloud_io::read_ply(&ply).expect("readable PLY");
+        let back = cloud_io::ply::read_ply(&ply).expect("readable PLY");
         assert_eq!(back.len(), 400);
         assert_eq!(
             back[0][3], 70.0,

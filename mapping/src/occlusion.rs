@@ -421,8 +421,8 @@ pub enum MachineLogError {
     },
 }
 
-impl From<crate::table::FieldError> for MachineLogError {
-    fn from(e: crate::table::FieldError) -> Self {
+impl From<cloud_io::table::FieldError> for MachineLogError {
+    fn from(e: cloud_io::table::FieldError) -> Self {
         Self::Row {
             line: e.line,
             what: e.what,
@@ -439,8 +439,8 @@ pub fn read_machine_log(
     text: &str,
     machine: &ipc_schema::config::MachineConfig,
 ) -> Result<Vec<MachineState>, MachineLogError> {
-    let table =
-        crate::table::Table::parse(text).ok_or_else(|| MachineLogError::Header(String::new()))?;
+    let table = cloud_io::table::Table::parse(text)
+        .ok_or_else(|| MachineLogError::Header(String::new()))?;
     let header = table.header;
     let find = |n: &str| table.column(n);
     let (Some(it), Some(isw)) = (find("t_s"), find("swing_rad")) else {

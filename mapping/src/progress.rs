@@ -213,8 +213,8 @@ pub enum LogError {
     },
 }
 
-impl From<crate::table::FieldError> for LogError {
-    fn from(e: crate::table::FieldError) -> Self {
+impl From<cloud_io::table::FieldError> for LogError {
+    fn from(e: cloud_io::table::FieldError) -> Self {
         Self::Row {
             line: e.line,
             what: e.what,
@@ -224,7 +224,7 @@ impl From<crate::table::FieldError> for LogError {
 
 /// Reads a dig log (CSV with a header row).
 pub fn parse_log(text: &str) -> Result<Log, LogError> {
-    let t = crate::table::Table::parse(text).ok_or_else(|| LogError::Header(String::new()))?;
+    let t = cloud_io::table::Table::parse(text).ok_or_else(|| LogError::Header(String::new()))?;
     let (gi, bi, accumulated) = match (t.column("ground_m3"), t.column("bucket_m3")) {
         (Some(g), Some(b)) => (g, b, false),
         _ => match (

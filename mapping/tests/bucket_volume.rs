@@ -176,7 +176,7 @@ fn bucket_cli_writes_the_model_measures_a_scan_and_names_bad_models() {
         .map(|p| [p[0], p[1], p[2], 0.0])
         .collect();
     let mut f = std::fs::File::create(&scan_path).expect("create");
-    perception::cloud_io::write_pcd(&mut f, &pts).expect("write");
+    cloud_io::pcd::write_pcd(&mut f, &pts).expect("write");
     let run = |model: &std::path::Path| {
         std::process::Command::new(bin)
             .args(["bucket-volume", "--scan"])

@@ -14,7 +14,7 @@ fn map5d_cli_classifies_cells_and_names_bad_training_files() {
     let write = |name: &str, pts: &[[f32; 4]]| {
         let p = dir.join(name);
         let mut f = std::fs::File::create(&p).expect("create");
-        perception::cloud_io::write_pcd(&mut f, pts).expect("write");
+        cloud_io::pcd::write_pcd(&mut f, pts).expect("write");
         p
     };
     let (mut ground, mut lidar) = (Vec::new(), Vec::new());

@@ -216,7 +216,7 @@ fn occlusion_cli_writes_the_merged_map_and_names_bad_logs() {
         let p = dir.join(name);
         let fp: Vec<[f32; 4]> = pts.iter().map(|q| [q[0], q[1], q[2], 0.0]).collect();
         let mut f = std::fs::File::create(&p).expect("create");
-        perception::cloud_io::write_pcd(&mut f, &fp).expect("write");
+        cloud_io::pcd::write_pcd(&mut f, &fp).expect("write");
         p
     };
     let cut = Cut::of(&tips);
@@ -255,7 +255,7 @@ fn occlusion_cli_writes_the_merged_map_and_names_bad_logs() {
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     assert!(j["filled_cells"].as_u64().expect("filled") > 100, "{j}");
     let ply = std::fs::read(&out).expect("ply");
-    let pts = perception::cloud_io::read_ply(&ply).expect("a readable PLY");
+    let pts = cloud_io::ply::read_ply(&ply).expect("a readable PLY");
     assert!(pts.len() > 1_000, "{}", pts.len());
     let bad = dir.join("bad.csv");
     std::fs::write(

@@ -74,7 +74,7 @@ fn map5d_fuses_the_image_class_from_the_model() {
             .map(|k| [1.0 + 0.05 * (k % 20) as f32, 0.05 * (k / 20) as f32, 0.0, i])
             .collect();
         let mut f = std::fs::File::create(&p).expect("create");
-        perception::cloud_io::write_pcd(&mut f, &pts).expect("write");
+        cloud_io::pcd::write_pcd(&mut f, &pts).expect("write");
         p
     };
     let (g, l) = (pcd("ground.pcd", 0.0), pcd("lidar.pcd", 40.0));

@@ -22,7 +22,7 @@ fn preprocess_levels_a_tilted_scan_removes_strays_and_thins() {
     pts.push([-4.0, 1.0, 0.0, 0.0]);
     let input = dir.join("tilted.ply");
     let mut f = std::fs::File::create(&input).expect("create");
-    perception::cloud_io::write_ply(&mut f, &pts).expect("write");
+    cloud_io::ply::write_ply(&mut f, &pts).expect("write");
     drop(f);
     let bin = env!("CARGO_BIN_EXE_mapping");
     let out = dir.join("level.csv");

@@ -291,7 +291,7 @@ fn register_cli_prints_the_transform_as_json() {
         let p = dir.join(name);
         let fp: Vec<[f32; 4]> = pts.iter().map(|q| [q[0], q[1], q[2], 0.0]).collect();
         let mut f = std::fs::File::create(&p).expect("create");
-        perception::cloud_io::write_pcd(&mut f, &fp).expect("write");
+        cloud_io::pcd::write_pcd(&mut f, &fp).expect("write");
         p
     };
     let src = write(

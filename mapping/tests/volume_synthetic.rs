@@ -128,7 +128,7 @@ fn lidar_noise_pair_gives_the_pit_volume_within_2_percent() {
 fn write_pcd(path: &std::path::Path, pts: &[[f32; 3]]) {
     let fp: Vec<[f32; 4]> = pts.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
     let mut f = std::fs::File::create(path).expect("create pcd");
-    perception::cloud_io::write_pcd(&mut f, &fp).expect("write pcd");
+    cloud_io::pcd::write_pcd(&mut f, &fp).expect("write pcd");
 }
 
 fn mapping_bin() -> std::path::PathBuf {

@@ -8,15 +8,14 @@
 //! after warm-up, or drop malformed input silently (it is counted and reported with its byte
 //! offset).
 //!
-//! State: VLP-16 decoding ([`vlp16`]), PCAP replay and revolution assembly ([`source`]) and
-//! the `perception decode` command are in; the detection pipeline and the process's
-//! publishing come next. Until then the process publishes no detections, which safety-core
-//! treats as stale input (BRAKE).
+//! Modules: VLP-16 decoding ([`vlp16`]), PCAP replay and revolution assembly ([`source`]),
+//! the batch detector on whole clouds ([`detect`]: [`ground`], [`cluster`]), the streaming
+//! detector of the live process ([`stream`]), the machine's own points ([`mask`]) and the
+//! process's loop ([`process`]). Cloud files are `cloud-io`'s.
 //!
 //! Dependencies: `pcap-file` (classic PCAP, both byte orders, µs and ns) and `etherparse`
 //! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
-pub mod cloud_io;
 pub mod cluster;
 pub mod detect;
 pub mod ground;

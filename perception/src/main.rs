@@ -173,7 +173,7 @@ fn main() -> Result<()> {
                 (None, Some(p)) => {
                     let data =
                         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-                    let pts = perception::cloud_io::read_pcd(&data)
+                    let pts = cloud_io::pcd::read_pcd(&data)
                         .with_context(|| format!("{}", p.display()))?;
                     perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
                 }
@@ -197,9 +197,9 @@ fn main() -> Result<()> {
                         .with_context(|| format!("creating {}", out.display()))?,
                 );
                 if ext == "pcd" {
-                    perception::cloud_io::write_pcd(&mut f, &pts)?;
+                    cloud_io::pcd::write_pcd(&mut f, &pts)?;
                 } else {
-                    perception::cloud_io::write_ply(&mut f, &pts)?;
+                    cloud_io::ply::write_ply(&mut f, &pts)?;
                 }
                 println!(
                     "{}: {} points written to {} ({} malformed)",

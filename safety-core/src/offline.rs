@@ -171,11 +171,8 @@ fn rows(
     last_optional: bool,
     allow_short: usize,
 ) -> Result<(Vec<Row>, usize), OfflineError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let found = lines.next().map(|(_, l)| l.trim()).unwrap_or("");
+    let table = cloud_io::table::Table::parse(text);
+    let found = table.as_ref().map_or("", |t| t.header.trim());
     let full = cols.join(",");
     let short = cols
         .get(..cols.len().saturating_sub(1))
@@ -198,19 +195,18 @@ fn rows(
     };
     let mut out = Vec::new();
     let mut last_t = f64::NEG_INFINITY;
-    for (i, l) in lines {
-        let line = i.saturating_add(1);
-        let fields: Vec<&str> = l.split(',').map(str::trim).collect();
-        if fields.len() != width && fields.len() != allow_short {
+    for row in table.iter().flat_map(|t| t.rows()) {
+        let line = row.line;
+        if row.len() != width && row.len() != allow_short {
             return Err(OfflineError::Width {
                 file: file.into(),
                 line,
-                found: fields.len(),
+                found: row.len(),
                 expected: width,
             });
         }
-        let mut v = Vec::with_capacity(fields.len());
-        for (c, (f, name)) in fields.iter().zip(cols).enumerate() {
+        let mut v = Vec::with_capacity(row.len());
+        for (c, (f, name)) in row.fields().iter().zip(cols).enumerate() {
             match f.parse::<f64>() {
                 Ok(x) if x.is_finite() => v.push(x),
                 _ => {

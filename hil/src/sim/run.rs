@@ -178,19 +178,9 @@ impl EmergencyEpisode {
     }
 }
 
-/// A line of candump `-L` format: `(sec.usec) IFACE ID#DATA`.
+/// A frame's line in candump `-L` format (`cloud_io::candump`).
 pub fn candump_line(unix_us: u128, iface: &str, f: &RawFrame) -> String {
-    let mut s = format!(
-        "({}.{:06}) {} {:03X}#",
-        unix_us / 1_000_000,
-        unix_us % 1_000_000,
-        iface,
-        f.id
-    );
-    for b in f.bytes() {
-        s.push_str(&format!("{b:02X}"));
-    }
-    s
+    cloud_io::candump::format_line(unix_us, iface, u32::from(f.id), f.bytes())
 }
 
 fn unix_us() -> u128 {
@@ -691,26 +681,13 @@ pub fn run(
     Ok(rep)
 }
 
-/// Decodes a candump `-L` line back into a frame (for tests and the report).
+/// Decodes a candump `-L` line back into a frame of the stack's bus (an 11-bit id, 8 data
+/// bytes: the only frames on it), for tests and the report; `None` for any other line.
 pub fn parse_candump_line(line: &str) -> Option<(f64, String, RawFrame)> {
-    let mut it = line.split_whitespace();
-    let ts = it
-        .next()?
-        .trim_start_matches('(')
-        .trim_end_matches(')')
-        .parse()
-        .ok()?;
-    let iface = it.next()?.to_string();
-    let (id, data) = it.next()?.split_once('#')?;
-    let id = u16::from_str_radix(id, 16).ok()?;
-    if data.len() != 16 {
-        return None;
-    }
-    let mut d = [0u8; 8];
-    for (k, b) in d.iter_mut().enumerate() {
-        *b = u8::from_str_radix(data.get(2 * k..2 * k + 2)?, 16).ok()?;
-    }
-    Some((ts, iface, RawFrame::new(id, d)))
+    let l = cloud_io::candump::parse_line(line).ok()?;
+    let id = u16::try_from(l.id).ok().filter(|&id| id <= 0x7FF)?;
+    let data: [u8; 8] = l.data.try_into().ok()?;
+    Some((l.t_s, l.iface, RawFrame::new(id, data)))
 }
 
 /// The level of a brake-command frame, if it is one and valid.

@@ -1,8 +1,8 @@
-//! Header-addressed CSV as this crate's logs and labelled maps are written: a header row,
+//! Header-addressed CSV as the stack's logs and labelled maps are written: a header row,
 //! comma-separated fields without quoting, blank lines skipped, fields trimmed. One reader for
-//! the dig log ([`crate::progress`]), the machine log ([`crate::occlusion`]) and the labelled
-//! 5D rows ([`crate::map5d`]); each keeps its own error enum and takes a [`FieldError`] into it
-//! (`From`), so a bad field is always reported with its 1-based line and column name.
+//! mapping's dig log, machine log and labelled 5D rows, the offline safety tracker's inputs and
+//! the HIL's read-back of the 5D map; each keeps its own error enum and takes a [`FieldError`]
+//! into it (`From`), so a bad field is always reported with its 1-based line and column name.
 //!
 //! Hand-written rather than the `csv` crate: these files never quote or escape, the readers
 //! need the header's column positions and the line of each row, and the whole reader is the
@@ -69,6 +69,22 @@ pub struct Row<'a> {
 }
 
 impl<'a> Row<'a> {
+    /// The number of fields in the row.
+    pub fn len(&self) -> usize {
+        self.fields.len()
+    }
+
+    /// Whether the row has no fields (never, for a row of [`Table::rows`]: a blank line is
+    /// skipped, and any other has at least one).
+    pub fn is_empty(&self) -> bool {
+        self.fields.is_empty()
+    }
+
+    /// The fields, in column order.
+    pub fn fields(&self) -> &[&'a str] {
+        &self.fields
+    }
+
     /// The field in column `col` (empty when the row is shorter).
     pub fn field(&self, col: usize) -> &'a str {
         self.fields.get(col).copied().unwrap_or("")
