@@ -174,7 +174,7 @@ fn main() -> Result<()> {
                     let data =
                         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
                     let pts = cloud_io::pcd::read_pcd(&data)
-                        .with_context(|| format!("{}", p.display()))?;
+                        .with_context(|| format!("{} is not a usable PCD file", p.display()))?;
                     perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
                 }
                 _ => anyhow::bail!("give --pcap or --pcd"),

@@ -64,6 +64,9 @@ fn detect_on_pcap_and_pcd_and_a_corrupt_pcd() {
     ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("PCD header at byte 25"), "{err}");
+    assert!(
+        err.contains("bad.pcd is not a usable PCD file") && err.contains("header at byte 25"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
