@@ -10,8 +10,8 @@ use hil::sim::lidar::{SweepPasses, Vlp16Sim};
 use hil::sim::scenario::Scenario;
 use hil::sim::scene::Scene;
 use perception::detect::DetectConfig;
-use perception::source::PacketPoints;
 use perception::stream::{Emit, StreamDetector};
+use vlp16::source::PacketPoints;
 
 /// A box as the diagnostic keeps it: x, y (m) and time of validity (ns).
 type BoxSeen = (f32, f32, u64);
@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
     let packets =
         (revolutions as f64 * 1e3 / f64::from(machine.lidar.rotation_hz) / period_ms) as usize;
     let gap = (20.0 / period_ms) as usize;
-    let mut pkt = [0u8; perception::vlp16::DATA_PACKET_LEN];
+    let mut pkt = [0u8; vlp16::packet::DATA_PACKET_LEN];
     // the sweep's passes over each actor, by packet index
     let mut sweep = SweepPasses::new(sc.actor.len(), gap as u64);
     // emissions: packet index, boxes (x, y, tov ns)

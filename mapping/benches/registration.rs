@@ -13,8 +13,8 @@ use mapping::grid::{ElevationGrid, GridSpec};
 use mapping::ndt::Neighbourhood;
 use mapping::register::{pose, pose_error, register, transformed, Method, RegisterConfig};
 use nalgebra::Matrix4;
-use perception::source::{self, Assembler};
 use std::time::Instant;
+use vlp16::source::{self, Assembler};
 
 const CAPTURE: &[u8] = include_bytes!("../../perception/tests/data/VLP_16_Single.pcap");
 

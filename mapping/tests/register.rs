@@ -3,7 +3,7 @@
 //! plus the cases that must come back "not converged" with a reason.
 
 use mapping::register::{pose, pose_error, register, transformed, Method, RegisterConfig};
-use perception::source::{self, Assembler};
+use vlp16::source::{self, Assembler};
 
 const CAPTURE: &[u8] = include_bytes!("../../perception/tests/data/VLP_16_Single.pcap");
 

@@ -7,8 +7,8 @@
 //! (`REPEATS=N` repeats the 11 revolutions; default 50).
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, DetectStats, Detector, GroundModel};
-use perception::source::{self, Assembler};
 use std::time::Instant;
+use vlp16::source::{self, Assembler};
 
 const CAPTURE: &[u8] = include_bytes!("../tests/data/VLP_16_Single.pcap");
 
@@ -118,8 +118,8 @@ fn main() {
     // each emission mode, and the longest single packet (the latency it adds)
     let mut stream_per_rev = 0.0;
     {
-        use perception::source::PacketPoints;
         use perception::stream::{Emit, StreamDetector};
+        use vlp16::source::PacketPoints;
         let cfg = DetectConfig {
             mount: ipc_schema::config::LidarMount {
                 position_m: [0.0, 0.0, 0.0],

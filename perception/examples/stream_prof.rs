@@ -3,8 +3,8 @@
 //! `valgrind --tool=callgrind` (instruction counts, repeatable on this VM).
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector};
-use perception::source::{self, Assembler, PacketPoints};
 use perception::stream::{Emit, StreamDetector};
+use vlp16::source::{self, Assembler, PacketPoints};
 const CAPTURE: &[u8] = include_bytes!("../tests/data/VLP_16_Single.pcap");
 fn main() {
     let mode = std::env::args().nth(1).unwrap_or_else(|| "packet".into());

@@ -8,22 +8,18 @@
 //! after warm-up, or drop malformed input silently (it is counted and reported with its byte
 //! offset).
 //!
-//! Modules: VLP-16 decoding ([`vlp16`]), PCAP replay and revolution assembly ([`source`]),
-//! the batch detector on whole clouds ([`detect`]: [`ground`], [`cluster`]), the streaming
+//! Modules: the batch detector on whole clouds ([`detect`]: [`ground`], [`cluster`]), the streaming
 //! detector of the live process ([`stream`]), the machine's own points ([`mask`]) and the
-//! process's loop ([`process`]). Cloud files are `cloud-io`'s.
+//! process's loop ([`process`]). The VLP-16's packet format, PCAP replay and revolution
+//! assembly are the `vlp16` crate's, cloud files `cloud-io`'s.
 //!
-//! Dependencies: `pcap-file` (classic PCAP, both byte orders, µs and ns) and `etherparse`
-//! (Ethernet/VLAN/IPv4/UDP slicing), both maintained and fuzzed, instead of hand-rolled offsets.
 
 pub mod cluster;
 pub mod detect;
 pub mod ground;
 pub mod mask;
 pub mod process;
-pub mod source;
 pub mod stream;
-pub mod vlp16;
 
 /// Writes the `perception decode` CSV of a PCAP image: `revolution,x,y,z,intensity,ring,
 /// azimuth_deg,time_offset_us`, sensor frame. Returns the replay statistics (malformed
@@ -31,17 +27,17 @@ pub mod vlp16;
 pub fn decode_pcap_csv(
     data: &[u8],
     out: &mut impl std::io::Write,
-) -> Result<(source::ReplayStats, u32), DecodeError> {
+) -> Result<(vlp16::source::ReplayStats, u32), DecodeError> {
     use std::io::Write as _;
     let mut w = std::io::BufWriter::new(out);
     writeln!(
         w,
         "revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us"
     )?;
-    let mut asm = source::Assembler::new();
+    let mut asm = vlp16::source::Assembler::new();
     let mut io_err: Option<std::io::Error> = None;
     let mut revs = 0u32;
-    let mut write_rev = |r: &source::Revolution<'_>, w: &mut std::io::BufWriter<&mut _>| {
+    let mut write_rev = |r: &vlp16::source::Revolution<'_>, w: &mut std::io::BufWriter<&mut _>| {
         revs += 1;
         for p in r.points {
             if let Err(e) = writeln!(
@@ -61,9 +57,9 @@ pub fn decode_pcap_csv(
         }
     };
     let mut refused = Vec::new();
-    let mut stats = source::replay(data, source::DATA_PORT, |pkt| {
+    let mut stats = vlp16::source::replay(data, vlp16::source::DATA_PORT, |pkt| {
         if let Err(e) = asm.push(pkt.payload, pkt.capture_ns, |r| write_rev(r, &mut w)) {
-            refused.push(source::Malformed {
+            refused.push(vlp16::source::Malformed {
                 offset: pkt.offset,
                 reason: e.to_string(),
             });
@@ -88,7 +84,7 @@ pub fn decode_pcap_csv(
 pub enum DecodeError {
     /// The input is not a PCAP.
     #[error(transparent)]
-    Pcap(#[from] source::PcapHeaderError),
+    Pcap(#[from] vlp16::source::PcapHeaderError),
     /// Writing failed.
     #[error("writing the output: {0}")]
     Io(#[from] std::io::Error),
@@ -97,10 +93,10 @@ pub enum DecodeError {
 /// Collects the points (x, y, z, intensity) of every revolution of a PCAP image.
 pub fn pcap_points(
     data: &[u8],
-) -> Result<(source::ReplayStats, Vec<cloud_io::FilePoint>), DecodeError> {
-    let mut asm = source::Assembler::new();
+) -> Result<(vlp16::source::ReplayStats, Vec<cloud_io::FilePoint>), DecodeError> {
+    let mut asm = vlp16::source::Assembler::new();
     let mut pts = Vec::new();
-    let mut push = |r: &source::Revolution<'_>| {
+    let mut push = |r: &vlp16::source::Revolution<'_>| {
         pts.extend(
             r.points
                 .iter()
@@ -108,7 +104,7 @@ pub fn pcap_points(
         )
     };
     let mut refused = 0u64;
-    let mut st = source::replay(data, source::DATA_PORT, |pkt| {
+    let mut st = vlp16::source::replay(data, vlp16::source::DATA_PORT, |pkt| {
         if asm.push(pkt.payload, pkt.capture_ns, &mut push).is_err() {
             refused += 1;
         }

@@ -151,8 +151,8 @@ fn main() -> Result<()> {
                     let data =
                         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
                     let mut revs: Vec<Vec<[f32; 4]>> = Vec::new();
-                    let mut asm = perception::source::Assembler::new();
-                    perception::source::replay(&data, perception::source::DATA_PORT, |pkt| {
+                    let mut asm = vlp16::source::Assembler::new();
+                    vlp16::source::replay(&data, vlp16::source::DATA_PORT, |pkt| {
                         let _ = asm.push(pkt.payload, pkt.capture_ns, |r| {
                             revs.push(
                                 r.points
@@ -269,7 +269,7 @@ fn main() -> Result<()> {
                 let data =
                     std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
                 let mut packets = Vec::new();
-                let st = perception::source::replay(&data, perception::source::DATA_PORT, |pkt| {
+                let st = vlp16::source::replay(&data, vlp16::source::DATA_PORT, |pkt| {
                     packets.push(pkt)
                 })?;
                 log::info!(

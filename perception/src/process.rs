@@ -3,15 +3,15 @@
 //! has passed it, with its own time) and the cloud published per revolution, through iceoryx2.
 
 use crate::detect::{keep_nearest, DetectConfig};
-use crate::source::{Assembler, PacketPoints, Revolution};
 use crate::stream::{Emit, StreamDetector, StreamStats};
-use crate::vlp16::{self, PacketError};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{
     CoordFrame, Detection, DetectionList, FrameKind, LidarFrame, LidarPoint, DETECTION_CAPACITY,
     LIDAR_FRAME_CAPACITY,
 };
 use ipc_schema::transport::{self, Ipc, OpenError, PublishError, TopicPublisher};
+use vlp16::packet::{self, PacketError};
+use vlp16::source::{Assembler, PacketPoints, Revolution};
 
 /// A list is published at least this often while detection runs, boxes or not (ns): it tells
 /// safety-core how far the sweep has looked (its freshness).
@@ -177,8 +177,8 @@ fn publish_cloud(
         m.revolution = rev.index;
         m.kind = FrameKind::Revolution as u8;
         m.frame = CoordFrame::Sensor as u8;
-        m.return_mode = vlp16::RETURN_STRONGEST;
-        m.product_id = vlp16::PRODUCT_VLP16;
+        m.return_mode = packet::RETURN_STRONGEST;
+        m.product_id = packet::PRODUCT_VLP16;
         m.start_azimuth_rad = (f32::from(first_az) * 0.01)
             .to_radians()
             .min(core::f32::consts::TAU);

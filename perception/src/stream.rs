@@ -50,9 +50,9 @@
 use crate::cluster::{vertical_tolerance_m, Clusterer, Grid, KeyedPoint};
 use crate::detect::{box_of, is_object, to_machine_in_roi, DetectConfig, GroundModel};
 use crate::ground::{GroundFit, ZoneBins};
-use crate::source::{PacketPoints, SensorClock};
-use crate::vlp16::PacketInfo;
 use ipc_schema::msg::Detection;
+use vlp16::packet::PacketInfo;
+use vlp16::source::{PacketPoints, SensorClock};
 
 /// When the detector emits what closed.
 #[derive(Debug, Clone, Copy, PartialEq)]

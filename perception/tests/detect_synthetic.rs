@@ -4,7 +4,7 @@
 //! the beam spacing of the true top, and the ground yields no box.
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector, GroundModel};
-use perception::vlp16::VERTICAL_DEG;
+use vlp16::packet::VERTICAL_DEG;
 
 #[derive(Clone, Copy, Debug)]
 struct Obj {

@@ -3,11 +3,11 @@
 //! last pass over the capture.
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector};
-use perception::source::{self, Assembler, PacketPoints};
 use perception::stream::{Emit, StreamDetector};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
+use vlp16::source::{self, Assembler, PacketPoints};
 
 struct Counting;
 static N: AtomicU64 = AtomicU64::new(0);

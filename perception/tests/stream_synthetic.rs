@@ -6,12 +6,12 @@
 use ipc_schema::config::LidarMount;
 use ipc_schema::msg::Detection;
 use perception::detect::DetectConfig;
-use perception::source::PacketPoints;
 use perception::stream::{Emit, StreamDetector};
-use perception::vlp16::{
+use vlp16::packet::{
     DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
     VERTICAL_DEG, VERTICAL_OFFSET_M,
 };
+use vlp16::source::PacketPoints;
 
 const SENSOR_Z: f32 = 1.8;
 /// Host clock = sensor clock + this, and a packet arrives this long after its last firing.

@@ -9,12 +9,12 @@
 
 use super::scene::Scene;
 use ipc_schema::config::LidarMount;
-use perception::vlp16::{
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use vlp16::packet::{
     DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
     VERTICAL_DEG, VERTICAL_OFFSET_M,
 };
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 
 /// Range noise σ, m.
 pub const RANGE_NOISE_STD_M: f32 = 0.015;
@@ -207,7 +207,7 @@ impl SweepPasses {
 mod tests {
     use super::*;
     use crate::sim::scenario::Scenario;
-    use perception::vlp16::decode_packet;
+    use vlp16::packet::decode_packet;
 
     #[test]
     fn packets_decode_to_points_on_the_scene() {

@@ -305,7 +305,7 @@ pub fn run(
                     .lock()
                     .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
                     .clone();
-                let mut pkt = [0u8; perception::vlp16::DATA_PACKET_LEN];
+                let mut pkt = [0u8; vlp16::packet::DATA_PACKET_LEN];
                 let mut run = LidarRun {
                     tx_ns: Vec::with_capacity(1 << 16),
                     ..Default::default()

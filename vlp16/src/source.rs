@@ -3,7 +3,7 @@
 //! assembly of revolutions on azimuth wrap. Malformed input is counted and reported with its
 //! byte offset; processing goes on with the next packet.
 
-use crate::vlp16::{self, PacketInfo, Point, DATA_PACKET_LEN, POSITION_PACKET_LEN};
+use crate::packet::{self, PacketInfo, Point, DATA_PACKET_LEN, POSITION_PACKET_LEN};
 use pcap_file::pcap::PcapParser;
 
 /// Default UDP port of VLP-16 data packets.
@@ -147,12 +147,12 @@ pub struct PacketPoints {
 
 impl PacketPoints {
     /// Decodes a data packet.
-    pub fn decode(payload: &[u8]) -> Result<(Self, PacketInfo), vlp16::PacketError> {
+    pub fn decode(payload: &[u8]) -> Result<(Self, PacketInfo), packet::PacketError> {
         let mut pp = Self {
             buf: [None; 384],
             n: 0,
         };
-        let info = vlp16::decode_packet(payload, |p| {
+        let info = packet::decode_packet(payload, |p| {
             if let Some(slot) = pp.buf.get_mut(pp.n) {
                 *slot = Some(p);
                 pp.n += 1;
@@ -246,7 +246,7 @@ impl Assembler {
         payload: &[u8],
         rx_ns: u64,
         mut done: impl FnMut(&Revolution<'_>),
-    ) -> Result<PacketInfo, vlp16::PacketError> {
+    ) -> Result<PacketInfo, packet::PacketError> {
         let (pts, info) = match PacketPoints::decode(payload) {
             Ok(v) => v,
             Err(e) => {
