@@ -81,6 +81,9 @@ pub struct Hold {
     pub released_s: Option<f64>,
     /// The swing moving again after the release, s.
     pub resumed_s: Option<f64>,
+    /// Whether the operator's script asked for swing motion at the release (when it did not,
+    /// e.g. after "stop swinging", the swing is not expected to move again).
+    pub swing_demanded: bool,
     /// Whether a restart was safe in truth when the brake was released.
     pub released_safe: bool,
 }
@@ -424,6 +427,7 @@ pub fn holds(
             restart_safe_s: safe_from,
             released_s: released,
             resumed_s: resumed,
+            swing_demanded: released.is_some_and(|t| sc.machine.swing_demanded_at(t as f32)),
             released_safe: timeline.get(end).is_none_or(safe),
         });
     }
@@ -506,7 +510,8 @@ pub fn verdicts(
             .iter()
             .filter(|h| match (h.restart_safe_s, h.released_s) {
                 (Some(s), Some(r)) => {
-                    r - s > within || h.resumed_s.is_none_or(|m| m - s > within + 0.2)
+                    r - s > within
+                        || (h.swing_demanded && h.resumed_s.is_none_or(|m| m - s > within + 0.2))
                 }
                 _ => false,
             })
@@ -633,5 +638,46 @@ mod tests {
         let early = holds(&sc, &tl(3.5), 1.0, &ph);
         assert!(!early[0].released_safe, "{early:?}");
         assert!(early[0].restart_safe_s.is_none());
+    }
+
+    /// The fresh-clone CI run that went red on 2026-12-16: a witnessed 79.5 ms pause of the
+    /// VM at 15.66 s made the safety core brake for stale machine state; the brake was
+    /// released 45 ms later, but the operator had stopped swinging at 15 s, so the swing never
+    /// moved again. That is no late release; the same hold while the operator still asks for
+    /// the swing is one.
+    #[test]
+    fn a_release_after_the_operator_stopped_swinging_needs_no_motion() {
+        let toml = |stop: f32| {
+            format!("name='t'\ndescription='t'\nduration_s=20\n[[machine.command]]\nt_s=6.0\nswing_rate_deg_s=23.0\n[[machine.command]]\nt_s={stop}\nswing_rate_deg_s=0.0\n[expect]\nresume_within_s=1.0\n")
+        };
+        for (stop, pass) in [(15.0f32, true), (19.0, false)] {
+            let sc = Scenario::parse(&toml(stop), "t").expect("scenario");
+            let hold = |braked: f64, safe: f64, released: f64, resumed: Option<f64>| Hold {
+                braked_s: braked,
+                restart_safe_s: Some(safe),
+                released_s: Some(released),
+                resumed_s: resumed,
+                swing_demanded: sc.machine.swing_demanded_at(released as f32),
+                released_safe: true,
+            };
+            let ev = Evidence {
+                holds: vec![
+                    hold(5.502, 10.704, 10.704, Some(10.804)),
+                    hold(15.658, 15.658, 15.703, None),
+                ],
+                ..Evidence::default()
+            };
+            let v = verdicts(&sc, &ev, 1);
+            let release = v
+                .iter()
+                .find(|v| v.name.starts_with("released within"))
+                .expect("the release verdict");
+            let want = if pass {
+                crate::report::Outcome::Pass
+            } else {
+                crate::report::Outcome::Fail
+            };
+            assert_eq!(release.outcome, want, "stop at {stop} s: {release:?}");
+        }
     }
 }

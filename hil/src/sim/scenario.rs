@@ -338,6 +338,32 @@ pub struct MachineScript {
     pub repeat_s: Option<f32>,
 }
 
+impl MachineScript {
+    /// Whether the operator asks for swing motion at `t_s`: the latest command at or before it
+    /// that drives the swing demands a rate other than zero or a target (a target may be
+    /// reached already: counted as asking), or the script digs (its cycles swing). A released
+    /// brake is followed by motion only when this holds.
+    pub fn swing_demanded_at(&self, t_s: f32) -> bool {
+        if !self.dig.is_empty() {
+            return true;
+        }
+        let t = match self.repeat_s {
+            Some(p) if p > 0.0 => t_s.rem_euclid(p),
+            _ => t_s,
+        };
+        self.command
+            .iter()
+            .filter(|c| c.t_s <= t)
+            .filter_map(|c| match (c.swing_rate_deg_s, c.swing_to_deg) {
+                (_, Some(_)) => Some(true),
+                (Some(r), None) => Some(r != 0.0),
+                (None, None) => None,
+            })
+            .last()
+            .unwrap_or(false)
+    }
+}
+
 /// Whether a run must, must not, or may show EMERGENCY.
 #[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -670,5 +696,33 @@ mod tests {
         assert_eq!(p, [2.0, 0.0]);
         assert!((h - 90f32.to_radians()).abs() < 1e-6);
         assert_eq!(v, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn swing_demand_follows_the_operator_script() {
+        let parse = |machine: &str| {
+            Scenario::parse(
+                &format!("name='t'\ndescription='t'\nduration_s=20\n{machine}"),
+                "t",
+            )
+            .expect("scenario")
+            .machine
+        };
+        let m = parse("[[machine.command]]\nt_s=6.0\nswing_rate_deg_s=23.0\n[[machine.command]]\nt_s=15.0\nswing_rate_deg_s=0.0\n[[machine.command]]\nt_s=16.0\nboom_deg=10.0\n");
+        for (t, want) in [
+            (5.0, false),
+            (6.0, true),
+            (10.0, true),
+            (15.7, false),
+            (17.0, false),
+        ] {
+            assert_eq!(m.swing_demanded_at(t), want, "t = {t}");
+        }
+        let to = parse("[[machine.command]]\nt_s=1.0\nswing_to_deg=90.0\n");
+        assert!(!to.swing_demanded_at(0.5) && to.swing_demanded_at(2.0));
+        let dig = parse("[[machine.dig]]\nt_s=1.0\nswing_deg=0.0\ndepth_m=0.1\n");
+        assert!(dig.swing_demanded_at(0.0));
+        let rep = parse("[machine]\nrepeat_s=10.0\n[[machine.command]]\nt_s=0.0\nswing_rate_deg_s=20.0\n[[machine.command]]\nt_s=5.0\nswing_rate_deg_s=0.0\n");
+        assert!(rep.swing_demanded_at(12.0) && !rep.swing_demanded_at(17.0));
     }
 }
