@@ -353,13 +353,13 @@ impl MachineScript {
         };
         self.command
             .iter()
+            .rev()
             .filter(|c| c.t_s <= t)
-            .filter_map(|c| match (c.swing_rate_deg_s, c.swing_to_deg) {
+            .find_map(|c| match (c.swing_rate_deg_s, c.swing_to_deg) {
                 (_, Some(_)) => Some(true),
                 (Some(r), None) => Some(r != 0.0),
                 (None, None) => None,
             })
-            .last()
             .unwrap_or(false)
     }
 }
