@@ -10,8 +10,8 @@
 //! Pairs: every full revolution moved by a known transform (10 cm / 1°, and 36 cm / 4°), and
 //! consecutive revolutions (no ground truth: the methods' answers are compared).
 use mapping::grid::{ElevationGrid, GridSpec};
-use mapping::ndt::Neighbourhood;
-use mapping::register::{pose, pose_error, register, transformed, Method, RegisterConfig};
+use mapping::registration::ndt::Neighbourhood;
+use mapping::registration::{pose, pose_error, register, transformed, Method, RegisterConfig};
 use nalgebra::Matrix4;
 use std::time::Instant;
 use vlp16::source::{self, Assembler};
@@ -175,7 +175,7 @@ fn main() {
                 let r = last.expect("ran");
                 t.times.push(quantile(&mut times, 0.5));
                 t.n += 1;
-                t.converged += usize::from(r.converged);
+                t.converged += usize::from(r.verdict.is_converged());
                 let m = Matrix4::from_fn(|i, j| r.transform[i][j]);
                 match p.truth {
                     Some(truth) => {

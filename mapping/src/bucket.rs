@@ -12,7 +12,7 @@
 //! the Delaunay triangulation that fills the soil surface where the scan has holes (robust
 //! predicates; no reason to write one).
 
-use crate::register::{self, Acceptance, RegisterConfig, RegisterError, Registration};
+use crate::registration::{self, Acceptance, RegisterConfig, RegisterError, Registration};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix4, Vector3};
 use spade::{DelaunayTriangulation, FloatTriangulation, HasPosition, Point2, Triangulation};
@@ -435,7 +435,7 @@ pub enum BucketError {
     #[error(transparent)]
     Register(#[from] RegisterError),
     /// Registration ran but is not trusted.
-    #[error("the scan did not register onto the bucket model ({}); give a better --init (the bucket pose from the kinematics)", .0.reason.as_deref().unwrap_or("no reason"))]
+    #[error("the scan did not register onto the bucket model ({}); give a better --init (the bucket pose from the kinematics)", .0.verdict.reason().unwrap_or("no reason"))]
     NotConverged(Box<Registration>),
 }
 
@@ -504,20 +504,24 @@ pub fn measure(
 ) -> Result<BucketMeasurement, BucketError> {
     let field = HeightField::of(mesh, opts.cell_m)?;
     let (model, normals) = mesh.sample_with_normals(opts.samples, 1);
-    let reg = register::register_onto_surface(
+    let surface = registration::OneSidedSurface {
+        points: &model,
+        normals: &normals,
+        inside_m: f64::from(opts.on_model_m),
+        max_normal_angle_rad: opts.max_normal_angle_rad,
+    };
+    let reg = registration::register_onto_surface(
         scan,
-        &model,
-        &normals,
+        &surface,
         init,
-        &opts.register,
-        f64::from(opts.on_model_m),
-        opts.max_normal_angle_rad,
+        &opts.register.icp,
+        &opts.register.accept,
     )?;
-    if !reg.converged {
+    if !reg.verdict.is_converged() {
         return Err(BucketError::NotConverged(Box::new(reg)));
     }
     let t = Matrix4::from_fn(|i, j| reg.transform[i][j]);
-    let moved = register::transformed(scan, &t);
+    let moved = registration::transformed(scan, &t);
     let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&model);
     let tol2 = opts.on_model_m * opts.on_model_m;
     let on_model = |p: &[f32; 3]| tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;

@@ -4,7 +4,7 @@
 //!
 //! Appendix A writes points as row vectors, p′ = p · M with the translation in the last row;
 //! this module builds those matrices as printed and [`to_column`] turns one into the usual
-//! column form (p′ = Mᵀ p) that [`crate::register::transformed`] applies.
+//! column form (p′ = Mᵀ p) that [`crate::registration::transformed`] applies.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Matrix4;

@@ -9,12 +9,12 @@
 //!
 //! In this build: the elevation grid ([`grid`]), two-scan excavation volume with cut, fill,
 //! coverage and uncertainty ([`volume`], eq. 6-1), and dig cycles from the bucket trajectory with
-//! a volume per dig ([`dig`]); point-to-point and point-to-plane ICP ([`register`]) and
-//! multi-resolution point-to-distribution NDT ([`ndt`]), all judged by one honest convergence
-//! verdict; the process merges the stereo clouds and publishes a map report after each dig.
-//! Bucket volume against an STL model ([`bucket`]) and progress rates from a dig log
-//! ([`progress`], tables 6.1-6.2); rigid CPD ([`cpd`]) so that table 1.2's comparison can
-//! be re-run; the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
+//! a volume per dig ([`dig`]); registration ([`registration`]: point-to-point and
+//! point-to-plane ICP, multi-resolution point-to-distribution NDT and rigid CPD, so that table
+//! 1.2's comparison can be re-run, all judged by one honest convergence verdict); the process
+//! merges the stereo clouds and publishes a map report after each dig. Bucket volume against
+//! an STL model ([`bucket`]) and progress rates from a dig log ([`progress`], tables
+//! 6.1-6.2); the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
 //! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5); the 5D map
 //! with a naive Bayes material classifier ([`map5d`], 5.3, 6.6) and the ONNX soil-image class
 //! (`soil_image`, feature `onnx`, 5.3.3).
@@ -28,14 +28,12 @@
 
 pub mod bucket;
 pub mod cloud;
-pub mod cpd;
 pub mod dig;
 pub mod grid;
 pub mod map5d;
-pub mod ndt;
 pub mod occlusion;
 pub mod progress;
-pub mod register;
+pub mod registration;
 #[cfg(feature = "onnx")]
 pub mod soil_image;
 pub mod volume;

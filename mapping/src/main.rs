@@ -283,7 +283,7 @@ fn load_machine(config: Option<PathBuf>) -> Result<MachineConfig> {
 /// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
 fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
     Ok(match v {
-        Some([x, y, z, r, p, w]) => mapping::register::pose(*x, *y, *z, *r, *p, *w),
+        Some([x, y, z, r, p, w]) => mapping::registration::pose(*x, *y, *z, *r, *p, *w),
         Some(v) => anyhow::bail!(
             "--init needs six numbers x,y,z,roll,pitch,yaw, got {}",
             v.len()
@@ -818,16 +818,16 @@ fn main() -> Result<()> {
         } => {
             let (s, t) = (read_cloud(&source)?, read_cloud(&target)?);
             let init = parse_init(init.as_deref())?;
-            let mut cfg = mapping::register::RegisterConfig::default();
+            let mut cfg = mapping::registration::RegisterConfig::default();
             cfg.icp.max_correspondence_m = max_correspondence;
             let m = match method {
-                RegMethod::Icp => mapping::register::Method::Icp,
-                RegMethod::P2plane => mapping::register::Method::PointToPlane,
-                RegMethod::Ndt => mapping::register::Method::Ndt,
-                RegMethod::Cpd => mapping::register::Method::Cpd,
+                RegMethod::Icp => mapping::registration::Method::Icp,
+                RegMethod::P2plane => mapping::registration::Method::PointToPlane,
+                RegMethod::Ndt => mapping::registration::Method::Ndt,
+                RegMethod::Cpd => mapping::registration::Method::Cpd,
             };
             let t0 = std::time::Instant::now();
-            let mut r = mapping::register::register(&s, &t, m, init, &cfg)
+            let mut r = mapping::registration::register(&s, &t, m, init, &cfg)
                 .with_context(|| format!("{} onto {}", source.display(), target.display()))?;
             r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             println!("{}", serde_json::to_string_pretty(&r)?);
@@ -849,7 +849,7 @@ fn main() -> Result<()> {
                     anyhow::bail!("--tilt-deg needs three angles ax,ay,az, got {}", t.len());
                 };
                 let m = cloud::tilt_removal(ax.to_radians(), ay.to_radians(), az.to_radians());
-                pts = mapping::register::transformed(&pts, &cloud::to_column(&m));
+                pts = mapping::registration::transformed(&pts, &cloud::to_column(&m));
             }
             let mut removed = 0;
             if let Some(o) = outliers.as_deref() {
@@ -1034,36 +1034,41 @@ fn main() -> Result<()> {
             let mut registration = None;
             let method = match register {
                 VolReg::None => None,
-                VolReg::Ndt => Some(mapping::register::Method::Ndt),
-                VolReg::Icp => Some(mapping::register::Method::Icp),
-                VolReg::P2plane => Some(mapping::register::Method::PointToPlane),
+                VolReg::Ndt => Some(mapping::registration::Method::Ndt),
+                VolReg::Icp => Some(mapping::registration::Method::Icp),
+                VolReg::P2plane => Some(mapping::registration::Method::PointToPlane),
             };
             if let Some(m) = method {
-                let mut cfg = mapping::register::RegisterConfig::default();
+                let mut cfg = mapping::registration::RegisterConfig::default();
                 cfg.ndt.resolutions_m = ndt_resolution;
                 // dense stereo clouds: an even subsample carries the shape at a fraction of
                 // the time
                 let (sa, sb) = (
-                    mapping::register::subsampled(&a, 20_000),
-                    mapping::register::subsampled(&b, 20_000),
+                    mapping::registration::subsampled(&a, 20_000),
+                    mapping::registration::subsampled(&b, 20_000),
                 );
                 let t0 = std::time::Instant::now();
-                let mut r =
-                    mapping::register::register(&sa, &sb, m, nalgebra::Matrix4::identity(), &cfg)
-                        .with_context(|| {
-                        format!("registering {} onto {}", after.display(), before.display())
-                    })?;
+                let mut r = mapping::registration::register(
+                    &sa,
+                    &sb,
+                    m,
+                    nalgebra::Matrix4::identity(),
+                    &cfg,
+                )
+                .with_context(|| {
+                    format!("registering {} onto {}", after.display(), before.display())
+                })?;
                 r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-                if !r.converged {
+                if !r.verdict.is_converged() {
                     anyhow::bail!(
                         "registering {} onto {} did not converge ({}); no volume computed. Use --register none if both scans are in one frame, or another --register method",
                         after.display(),
                         before.display(),
-                        r.reason.as_deref().unwrap_or("no reason given")
+                        r.verdict.reason().unwrap_or("no reason given")
                     );
                 }
                 transform = nalgebra::Matrix4::from_fn(|i, j| r.transform[i][j]);
-                a = mapping::register::transformed(&a, &transform);
+                a = mapping::registration::transformed(&a, &transform);
                 registration = Some(r);
             }
             let spec = GridSpec::around([b.as_slice(), a.as_slice()], cell)?;

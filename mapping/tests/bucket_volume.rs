@@ -2,7 +2,7 @@
 //! surface, scanned from above (±2 mm, a hole, thinned), 1.5 cm / 2° off the model's frame.
 
 use mapping::bucket::{measure, BucketOptions, BucketParams};
-use mapping::register::{pose, pose_error, transformed};
+use mapping::registration::{pose, pose_error, transformed};
 
 /// Soil surface: a level fill with a heap in the middle, m.
 fn soil(x: f64, y: f64) -> f64 {

@@ -2,7 +2,7 @@
 //! perception/tests/data/NOTICE) and a synthetic dig site, moved by a known rigid transform;
 //! plus the cases that must come back "not converged" with a reason.
 
-use mapping::register::{pose, pose_error, register, transformed, Method, RegisterConfig};
+use mapping::registration::{pose, pose_error, register, transformed, Method, RegisterConfig};
 use vlp16::source::{self, Assembler};
 
 const CAPTURE: &[u8] = include_bytes!("../../perception/tests/data/VLP_16_Single.pcap");
@@ -116,7 +116,7 @@ fn check_recovers(
     let r =
         register(&source, target, method, init, &RegisterConfig::default()).expect("registration");
     let (dt, dr) = pose_error(&r.transform, &t);
-    assert!(r.converged, "{method:?}: {r:?}");
+    assert!(r.verdict.is_converged(), "{method:?}: {r:?}");
     assert!(
         dt <= 0.02 && dr <= 0.2f64.to_radians(),
         "{method:?}: error {dt:.4} m {:.3}°; {r:?}",
@@ -177,7 +177,7 @@ fn a_large_offset_on_real_rings_is_not_converged_until_odometry_helps() {
         .expect("registration");
         let (dt, dr) = pose_error(&r.transform, &t);
         assert!(
-            !r.converged || (dt <= 0.02 && dr <= 0.2f64.to_radians()),
+            !r.verdict.is_converged() || (dt <= 0.02 && dr <= 0.2f64.to_radians()),
             "{m:?} claims convergence {dt:.3} m {:.2}° off: {r:?}",
             dr.to_degrees()
         );
@@ -247,8 +247,8 @@ fn flat_ground_is_reported_as_featureless_not_as_a_pose() {
             &RegisterConfig::default(),
         )
         .expect("registration");
-        assert!(!r.converged, "{m:?}: {r:?}");
-        let why = r.reason.expect("a reason");
+        assert!(!r.verdict.is_converged(), "{m:?}: {r:?}");
+        let why = r.verdict.reason().expect("a reason");
         assert!(why.contains("six degrees of freedom"), "{why}");
     }
 }
@@ -265,10 +265,10 @@ fn a_bad_initial_guess_is_reported_as_not_converged() {
         let (dt, dr) = pose_error(&r.transform, &t);
         // not converged, or (CPD weighs every pair and may find its way back) right
         assert!(
-            !r.converged || (dt <= 0.02 && dr <= 0.2f64.to_radians()),
+            !r.verdict.is_converged() || (dt <= 0.02 && dr <= 0.2f64.to_radians()),
             "{m:?}: {r:?}"
         );
-        assert!(r.converged || r.reason.is_some());
+        assert!(r.verdict.is_converged() || r.verdict.reason().is_some());
     }
     // too few points is an error, not a result
     assert!(register(

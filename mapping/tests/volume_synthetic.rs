@@ -3,7 +3,7 @@
 //! LiDAR-like sensor (±3 cm range noise), through the library and through `mapping volume`.
 
 use mapping::grid::{ElevationGrid, GridSpec};
-use mapping::register::{pose, pose_error, transformed};
+use mapping::registration::{pose, pose_error, transformed};
 use mapping::volume::{volume, VolumeOptions};
 use std::process::Command;
 

@@ -43,7 +43,8 @@
 //! `rustc-hash` gives the cube index its fast, deterministic hasher (the standard SipHash costs
 //! several times more per lookup, and lookups are the inner loop here).
 
-use crate::register::{self, Acceptance, Method, RegisterError, Registration};
+use super::geometry;
+use super::verdict::{self, Acceptance, Method, RegisterError, Registration};
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, Vector3, Vector6};
 use rustc_hash::FxHashMap;
 use std::borrow::Cow;
@@ -206,7 +207,7 @@ type CubeSums = FxHashMap<[i32; 3], (usize, Vector3<f64>, Matrix3<f64>)>;
 fn cube_sums(pts: &[[f64; 3]], res: f64) -> CubeSums {
     let mut acc = CubeSums::default();
     for p in pts {
-        let v = register::v3(p);
+        let v = geometry::v3(p);
         if let Some(k) = key(&v, res) {
             let e = acc
                 .entry(k)
@@ -415,11 +416,11 @@ impl Level {
 /// Voxel centroids of `pts` at `leaf` (all points when `leaf` is 0), in a deterministic order.
 fn downsampled(pts: &[[f64; 3]], leaf: f64) -> Vec<Vector3<f64>> {
     if leaf <= 0.0 {
-        return pts.iter().map(register::v3).collect();
+        return pts.iter().map(geometry::v3).collect();
     }
     let mut acc: FxHashMap<[i32; 3], (usize, Vector3<f64>)> = FxHashMap::default();
     for p in pts {
-        let v = register::v3(p);
+        let v = geometry::v3(p);
         if let Some(k) = key(&v, leaf) {
             let e = acc.entry(k).or_insert((0, Vector3::zeros()));
             e.0 += 1;
@@ -449,7 +450,7 @@ pub fn register_ndt(
     cfg: &NdtConfig,
     accept: &Acceptance,
 ) -> Result<Registration, RegisterError> {
-    let (src, tgt) = register::checked(source, target)?;
+    let (src, tgt) = verdict::checked(source, target)?;
     let mut rot = init.fixed_view::<3, 3>(0, 0).into_owned();
     let mut tr = init.fixed_view::<3, 1>(0, 3).into_owned();
     let mut iterations = 0;
@@ -593,14 +594,14 @@ pub fn register_ndt(
         Some(l) if l.res >= 0.5 => l,
         _ => Level::from_sums(&sums_at(finest.max(0.5)), finest.max(0.5), cfg),
     };
-    let (tree, sample) = register::verdict_inputs(&src, &tgt);
+    let (tree, sample) = verdict::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
         format!(
             "the Newton steps did not settle within {} iterations at {} m",
             cfg.max_iterations, finest
         )
     });
-    Ok(register::assess(
+    Ok(verdict::assess(
         &sample,
         &tree,
         |_, q| finest_level.normal_at(q),
@@ -652,7 +653,7 @@ mod tests {
         let pts: Vec<Vector3<f64>> = tgt
             .iter()
             .step_by(7)
-            .map(|p| register::v3(p) + Vector3::new(0.07, -0.04, 0.03))
+            .map(|p| geometry::v3(p) + Vector3::new(0.07, -0.04, 0.03))
             .collect();
         let rot = Rotation3::from_euler_angles(0.01, -0.02, 0.03).into_inner();
         let tr = Vector3::new(0.02, 0.01, -0.01);

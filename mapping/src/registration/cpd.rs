@@ -10,7 +10,8 @@
 //! O(N·M) per iteration, so both clouds are thinned to `max_points` by an even stride first.
 //! The result is judged by the same verdict as ICP and NDT on the full clouds.
 
-use crate::register::{self, Acceptance, Method, RegisterError, Registration};
+use super::geometry;
+use super::verdict::{self, Acceptance, Method, RegisterError, Registration};
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
 /// CPD parameters.
@@ -39,7 +40,7 @@ impl Default for CpdConfig {
 
 fn thin(pts: &[[f64; 3]], max: usize) -> Vec<Vector3<f64>> {
     let stride = pts.len().div_ceil(max.max(1)).max(1);
-    pts.iter().step_by(stride).map(register::v3).collect()
+    pts.iter().step_by(stride).map(geometry::v3).collect()
 }
 
 /// Registers `source` onto `target` with rigid CPD from `init` (source → target).
@@ -50,7 +51,7 @@ pub fn register_cpd(
     cfg: &CpdConfig,
     accept: &Acceptance,
 ) -> Result<Registration, RegisterError> {
-    let (src, tgt) = register::checked(source, target)?;
+    let (src, tgt) = verdict::checked(source, target)?;
     let x = thin(&tgt, cfg.max_points);
     let y0 = thin(&src, cfg.max_points);
     let (n, m) = (x.len() as f64, y0.len() as f64);
@@ -127,17 +128,17 @@ pub fn register_cpd(
             break;
         }
     }
-    let (tree, sample) = register::verdict_inputs(&src, &tgt);
+    let (tree, sample) = verdict::verdict_inputs(&src, &tgt);
     let unsettled = (!settled).then(|| {
         format!(
             "σ² did not settle within {} EM iterations",
             cfg.max_iterations
         )
     });
-    Ok(register::assess(
+    Ok(verdict::assess(
         &sample,
         &tree,
-        |j, _| register::normal_at(&tgt, &tree, tgt.get(j).unwrap_or(&[0.0; 3]), 10),
+        |j, _| geometry::normal_at(&tgt, &tree, tgt.get(j).unwrap_or(&[0.0; 3]), 10),
         |_| true,
         &rot,
         &tr,
