@@ -1,0 +1,54 @@
+//! The `mapping` command line, binary side: one module per subcommand, each an argument
+//! struct (clap) and a `run` that reads the files, calls the library and prints or writes the
+//! result (errors as `anyhow`, with the file they concern); the work is the library's.
+
+pub mod bucket;
+pub mod map5d;
+pub mod occlusion;
+pub mod preprocess;
+pub mod process;
+pub mod progress;
+pub mod register;
+pub mod volume;
+
+use anyhow::{Context, Result};
+use ipc_schema::config::MachineConfig;
+use std::path::{Path, PathBuf};
+
+/// The machine file given with `--config`, or the built-in thesis machine.
+pub(crate) fn load_machine(config: Option<PathBuf>) -> Result<MachineConfig> {
+    Ok(match config {
+        Some(p) => {
+            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
+        }
+        None => MachineConfig::thesis_default()?,
+    })
+}
+
+/// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
+pub(crate) fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
+    Ok(match v {
+        Some([x, y, z, r, p, w]) => mapping::registration::pose(*x, *y, *z, *r, *p, *w),
+        Some(v) => anyhow::bail!(
+            "--init needs six numbers x,y,z,roll,pitch,yaw, got {}",
+            v.len()
+        ),
+        None => nalgebra::Matrix4::identity(),
+    })
+}
+
+pub(crate) fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
+    Ok(read_cloud_i(path)?
+        .into_iter()
+        .map(|p| [p[0], p[1], p[2]])
+        .collect())
+}
+
+/// A PCD or PLY cloud with intensity (the format from the extension).
+pub(crate) fn read_cloud_i(path: &Path) -> Result<Vec<[f32; 4]>> {
+    let pts = cloud_io::read_cloud(path)?;
+    if pts.is_empty() {
+        anyhow::bail!("{} holds no points: nothing to measure", path.display());
+    }
+    Ok(pts)
+}

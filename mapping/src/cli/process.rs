@@ -1,0 +1,269 @@
+//! `mapping run`: the mapping process. Wires iceoryx2, the CAN bus, the clock and the machine
+//! file to the library's dig tracker and live 5D map; publishes a map report after each dig.
+
+use super::load_machine;
+use super::map5d::read_classifier;
+use anyhow::{Context, Result};
+use core::time::Duration;
+use ipc_schema::clock::monotonic_ns;
+use ipc_schema::e2e::SourceId;
+use ipc_schema::msg::{MapReport, ProcessKind, MAP_GRID_SIDE};
+use ipc_schema::transport::{self, Ipc, ProcessHeartbeat, Topic, TopicSubscriber};
+use mapping::dig::{DigConfig, DigReport, DigTracker};
+use mapping::grid::{ElevationGrid, GridSpec};
+use mapping::InputCounts;
+use std::path::{Path, PathBuf};
+
+/// `mapping run`.
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// iceoryx2 namespace.
+    #[arg(long, default_value = "exc")]
+    pub namespace: String,
+    /// CAN bus with the machine state (dig cycles from the bucket trajectory): auto[:IFACE], shm[:IFACE] or an interface.
+    #[arg(long, default_value = "auto:vcan0")]
+    pub can: String,
+    /// Machine configuration (TOML); the built-in thesis machine when omitted.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Elevation grid cell, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub cell: f32,
+    /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Folder for the 5D map (`map5d.ply`, `map5d.csv`, rewritten after each dig) and
+    /// `digs.jsonl` (one line per dig: volume and digging contact). None: not written.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Labelled training rows for the 5D map's material classes (see `map5d --train`).
+    #[arg(long)]
+    pub train: Option<PathBuf>,
+    /// Ground level for the digging depth, m (machine frame).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub ground_level: f32,
+}
+
+fn drain<M: Topic>(
+    sub: &TopicSubscriber<M>,
+    now: u64,
+    ok: &mut u64,
+    rejected: &mut u64,
+    mut f: impl FnMut(&M),
+) {
+    // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
+    for _ in 0..64 {
+        match sub.receive(now) {
+            Ok(Some(d)) => match d.accepted() {
+                Ok(m) => {
+                    *ok += 1;
+                    f(m);
+                }
+                Err(e) => {
+                    *rejected += 1;
+                    log::warn!("{}: {e}", M::NAME);
+                }
+            },
+            Ok(None) => break,
+            Err(e) => {
+                log::error!("{e}");
+                break;
+            }
+        }
+    }
+}
+
+/// The dig area's grid in the machine frame: 0.5..4.5 m ahead, ±2.5 m across (fits the
+/// 128 × 128 cells of a map report at 5 cm... and up to 4 cm).
+fn dig_area(cell: f32) -> Result<GridSpec> {
+    Ok(GridSpec::covering(0.5, -2.5, 4.5, 2.5, cell)?)
+}
+
+fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &ElevationGrid) {
+    r.dig_index = d.index;
+    r.excavated_volume_m3 = d.volume.volume_m3 as f32;
+    r.cumulative_volume_m3 = cumulative as f32;
+    let s = grid.spec();
+    r.grid_origin_x_m = s.origin_m[0];
+    r.grid_origin_y_m = s.origin_m[1];
+    r.cell_size_m = s.cell_m;
+    let (cols, rows) = (s.cols.min(MAP_GRID_SIDE), s.rows.min(MAP_GRID_SIDE));
+    r.cols = cols as u16;
+    r.rows = rows as u16;
+    for row in 0..rows {
+        for col in 0..cols {
+            if let Some(c) = grid.cell(col, row).filter(|c| c.observed()) {
+                let k = row * MAP_GRID_SIDE + col;
+                r.elevation_m[k] = c.mean_m;
+                r.known[k / 32] |= 1 << (k % 32);
+            }
+        }
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so that a reader never
+/// sees half a map.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
+}
+
+/// After a dig: the 5D map over the current ground as PLY and CSV, and the dig's line in
+/// `digs.jsonl`.
+fn export_dig(
+    dir: &Path,
+    live: &mapping::map5d::LiveMap5d,
+    grid: &ElevationGrid,
+    d: &DigReport,
+    cumulative_m3: f64,
+) -> Result<()> {
+    let map = live.map(grid, None);
+    let classes = live.classes();
+    let mut ply = Vec::new();
+    mapping::map5d::write_ply(&mut ply, &map, classes)?;
+    write_atomic(&dir.join("map5d.ply"), &ply)?;
+    let mut csv = Vec::new();
+    mapping::map5d::write_csv(&mut csv, &map, classes)?;
+    write_atomic(&dir.join("map5d.csv"), &csv)?;
+    // the contact of this dig: the last one that ended by the dig's end
+    let contact = live
+        .contacts
+        .iter()
+        .rev()
+        .find(|c| c.t_ns >= d.start_ns && c.t_ns <= d.end_ns);
+    let line = serde_json::json!({
+        "dig": d.index,
+        "start_ns": d.start_ns,
+        "end_ns": d.end_ns,
+        "volume_m3": d.volume.volume_m3,
+        "cut_m3": d.volume.cut_m3,
+        "fill_m3": d.volume.fill_m3,
+        "coverage": d.volume.coverage,
+        "cumulative_m3": cumulative_m3,
+        "lowest_tip_m": d.lowest_tip_m,
+        "contact": contact,
+        "intensity_cells": live.intensity.observed(),
+        "map_cells": map.iter().filter(|c| c.height_m.is_finite()).count(),
+    });
+    use std::io::Write;
+    let path = dir.join("digs.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+pub fn run(a: RunArgs) -> Result<()> {
+    let RunArgs {
+        namespace,
+        can,
+        config,
+        cell,
+        duration_s,
+        out_dir,
+        train,
+        ground_level,
+    } = a;
+    let machine = load_machine(config)?;
+    let classifier = train.as_deref().map(read_classifier).transpose()?;
+    if let Some(d) = &out_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let ipc = Ipc::open("mapping", &namespace)?;
+    let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
+    let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
+    let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
+    let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
+    let mut machine_in = ipc_schema::bus::MachineStateInput::open(&can, &namespace, machine)?;
+    let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
+    let mut live =
+        mapping::map5d::LiveMap5d::new(&machine, dig_area(cell)?, ground_level, classifier)?;
+    log::info!(
+        "mapping: elevation grid {:?}, machine state from {}",
+        tracker.current().spec(),
+        machine_in.describe()
+    );
+    let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+    let mut counts = InputCounts::default();
+    let mut cloud: Vec<[f32; 3]> = Vec::with_capacity(ipc_schema::msg::STEREO_CAPACITY);
+    let mut reports: Vec<DigReport> = Vec::new();
+    let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(20), stop_at, |now| {
+        // machine state first: the dig phase decides whether a cloud is merged
+        machine_in.poll(now, 256, |m| {
+            if let Err(e) = tracker.on_machine_state(m) {
+                log::warn!("machine state not usable for the bucket trajectory: {e}");
+            }
+            match live.on_machine_state(m) {
+                Ok(Some(c)) => log::info!(
+                    "digging contact at ({:.2}, {:.2}, {:.2}) m: head force {:.0} N, net force {:.0} N, depth {:.3} m",
+                    c.position_m[0], c.position_m[1], c.position_m[2], c.head_force_n, c.net_force_n, c.depth_m
+                ),
+                Ok(None) => {}
+                Err(e) => log::warn!("machine state not usable for the force index: {e}"),
+            }
+        });
+        drain(
+            &lidar,
+            now,
+            &mut counts.lidar_ok,
+            &mut counts.rejected,
+            |m| {
+                let n = (m.point_count as usize).min(m.points.len());
+                let pts = m.points[..n]
+                    .iter()
+                    .map(|p| [p.x_m, p.y_m, p.z_m, f32::from(p.intensity)]);
+                let sensor_frame = m.frame != ipc_schema::msg::CoordFrame::Machine as u8;
+                live.on_lidar(pts, sensor_frame, tracker.current());
+            },
+        );
+        let mut done: Vec<DigReport> = Vec::new();
+        drain(
+            &stereo,
+            now,
+            &mut counts.stereo_ok,
+            &mut counts.rejected,
+            |m| {
+                cloud.clear();
+                let n = (m.point_count as usize).min(m.points.len());
+                cloud.extend(m.points[..n].iter().map(|p| [p.x_m, p.y_m, p.z_m]));
+                match tracker.on_cloud(&cloud) {
+                    Some(Ok(d)) => done.push(d),
+                    Some(Err(e)) => log::warn!("dig volume not computed: {e}"),
+                    None => {}
+                }
+            },
+        );
+        for d in done {
+            log::info!(
+                "dig {}: excavated {:.4} m³ (cut {:.4}, fill {:.4}, coverage {:.2}, ±{:.4}), cumulative {:.4} m³",
+                d.index, d.volume.volume_m3, d.volume.cut_m3, d.volume.fill_m3, d.volume.coverage,
+                d.volume.uncertainty_m3, tracker.cumulative_m3
+            );
+            let cumulative = tracker.cumulative_m3;
+            let grid = tracker.current();
+            if let Err(e) = report.publish(now, monotonic_ns(), |r| {
+                fill_report(r, &d, cumulative, grid)
+            }) {
+                log::error!("map report not published: {e}");
+            }
+            if let Some(dir) = &out_dir {
+                match export_dig(dir, &live, grid, &d, cumulative) {
+                    Ok(()) => {
+                        log::info!("5D map after dig {} written to {}", d.index, dir.display())
+                    }
+                    Err(e) => log::error!("5D map after dig {} not written: {e:#}", d.index),
+                }
+            }
+            reports.push(d);
+        }
+    });
+    log::info!(
+        "stopping ({end:?}); received {counts:?}; {} digs",
+        reports.len()
+    );
+    Ok(())
+}
