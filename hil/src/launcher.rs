@@ -51,7 +51,7 @@ pub struct ProcessSpec {
     pub name: String,
     /// Executable: a path, or a name looked up beside the launcher and then on PATH.
     pub command: String,
-    /// Arguments; `{namespace}` and `{can}` are substituted.
+    /// Arguments; `{namespace}`, `{can}` and `{config}` are substituted.
     #[serde(default)]
     pub args: Vec<String>,
     /// Extra environment.
@@ -175,6 +175,9 @@ pub struct LaunchOptions {
     pub namespace: String,
     /// Substituted for `{can}`.
     pub can: String,
+    /// The machine file, substituted for `{config}` (every process of the stack runs with the
+    /// same one, named explicitly: none falls back to the built-in thesis machine unseen).
+    pub config: PathBuf,
     /// Stop after this long (None: until stopped).
     pub duration: Option<Duration>,
     /// Where commands without a slash are looked up first.
@@ -268,6 +271,7 @@ fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError>
         .map(|a| {
             a.replace("{namespace}", &opts.namespace)
                 .replace("{can}", &opts.can)
+                .replace("{config}", &opts.config.display().to_string())
         })
         .collect();
     let mut child = Command::new(&cmd)
@@ -490,6 +494,7 @@ mod tests {
         LaunchOptions {
             namespace: "ns".into(),
             can: "shm".into(),
+            config: PathBuf::from("machine.toml"),
             duration: Some(Duration::from_secs_f64(duration_s)),
             bin_dir: None,
             stop: Arc::new(AtomicBool::new(false)),
@@ -502,6 +507,17 @@ mod tests {
         let f = LaunchFile::builtin_default().expect("default launch file");
         let names: Vec<_> = f.process.iter().map(|p| p.name.as_str()).collect();
         assert_eq!(names, ["safety-core", "perception", "mapping"]);
+        // every process is given the machine file explicitly
+        for p in &f.process {
+            let at = p.args.iter().position(|a| a == "--config");
+            assert_eq!(
+                at.and_then(|i| p.args.get(i + 1)).map(String::as_str),
+                Some("{config}"),
+                "{}: {:?}",
+                p.name,
+                p.args
+            );
+        }
     }
 
     #[test]

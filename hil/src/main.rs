@@ -32,6 +32,10 @@ enum Cmd {
         /// CAN bus for every process: auto[:IFACE], shm[:IFACE] or an interface.
         #[arg(long, default_value = "auto:vcan0")]
         can: String,
+        /// The machine file every process runs with (e.g. config/machine.toml): required, so
+        /// that a launched stack never runs with the built-in thesis geometry unnoticed.
+        #[arg(long)]
+        config: PathBuf,
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
@@ -152,15 +156,19 @@ fn main() -> Result<()> {
             file,
             namespace,
             can,
+            config,
             duration,
         } => {
             let f = match file {
                 Some(p) => LaunchFile::load(&p)?,
                 None => LaunchFile::builtin_default()?,
             };
+            // refused here, once, rather than by three processes at their start
+            ipc_schema::config::MachineConfig::load(&config)?;
             let opts = LaunchOptions {
                 namespace,
                 can,
+                config,
                 duration: duration.map(Duration::from_secs_f64),
                 bin_dir: bin_dir(),
                 stop: stop_flag()?,
@@ -300,10 +308,10 @@ fn main() -> Result<()> {
             config,
         } => {
             let sc = hil::sim::scenario::Scenario::load(&scenario)?;
-            let machine = sc.machine(match config {
-                Some(p) => ipc_schema::config::MachineConfig::load(&p)?,
-                None => ipc_schema::config::MachineConfig::thesis_default()?,
-            });
+            let machine = sc.machine(ipc_schema::config::MachineConfig::load_for_process(
+                config.as_deref(),
+                "hil sim",
+            )?);
             let opts = hil::sim::run::SimOptions {
                 duration_s: duration.unwrap_or(sc.duration_s),
                 scenario: sc,

@@ -327,7 +327,6 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         toml::to_string(&machine).context("writing the machine file into the run folder")?,
     )
     .with_context(|| format!("writing {}", machine_file.display()))?;
-    let config_args = ["--config".to_string(), machine_file.display().to_string()];
     // the mapping process writes its 5D map and digs here; with a survey, it classifies
     let mapping_dir = out.join("mapping");
     let mut mapping_args = vec!["--out-dir".to_string(), mapping_dir.display().to_string()];
@@ -351,7 +350,6 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let udp = format!("127.0.0.1:{}", free_udp_port()?);
     let mut file = LaunchFile::builtin_default()?;
     for p in file.process.iter_mut() {
-        p.args.extend(config_args.iter().cloned());
         // a restart within the 50 ms watchdog would hide the watchdog from the fault test:
         // hold the restarted safety core back long enough for the ECU to act alone
         if p.name == "safety-core" && opts.kill_safety_at_s.is_some() {
@@ -385,8 +383,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             opts.duration_s.to_string(),
             "--out".into(),
             out.display().to_string(),
-            config_args[0].clone(),
-            config_args[1].clone(),
+            "--config".into(),
+            "{config}".into(),
         ],
         env: Default::default(),
         restart: RestartPolicy::Never,
@@ -398,6 +396,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let lo = LaunchOptions {
         namespace: namespace.clone(),
         can: opts.can.clone(),
+        config: machine_file.clone(),
         duration: Some(Duration::from_secs_f64(opts.duration_s + 10.0)),
         bin_dir: opts.bin_dir.clone(),
         stop,

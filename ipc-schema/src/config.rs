@@ -798,6 +798,32 @@ impl MachineConfig {
     pub fn thesis_default() -> Result<Self, ConfigError> {
         Self::from_toml(DEFAULT_MACHINE_TOML, "config/machine.toml (built in)")
     }
+
+    /// The machine file a process was given (`--config`), or, without one, the built-in
+    /// thesis machine; either way the log says which (`process` names the one asking). Without
+    /// a file the log line is a warning that names the consequence: a stack on a real
+    /// controller must never run with the thesis geometry and limits unnoticed. The one
+    /// loader every binary uses.
+    #[cfg(feature = "std")]
+    pub fn load_for_process(
+        path: Option<&std::path::Path>,
+        process: &str,
+    ) -> Result<Self, ConfigError> {
+        match path {
+            Some(p) => {
+                let c = Self::load(p)?;
+                log::info!("{process}: machine configuration from {}", p.display());
+                Ok(c)
+            }
+            None => {
+                let c = Self::thesis_default()?;
+                log::warn!(
+                    "{process}: no --config given: running with the BUILT-IN THESIS MACHINE (its geometry, cylinder ranges and safety limits); pass --config FILE for any real machine"
+                );
+                Ok(c)
+            }
+        }
+    }
 }
 
 impl ConfigError {
@@ -983,4 +1009,20 @@ mod tests {
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(e.to_string().contains("bogus"), "{e}");
     }
+
+    /// A file that cannot be read is an error, never the built-in machine instead; no file is
+    /// the built-in machine (said in the log).
+    #[test]
+    fn a_process_gets_its_file_or_the_builtin_machine_never_a_silent_swap() {
+        let missing = std::path::Path::new("/nonexistent/machine.toml");
+        let e = MachineConfig::load_for_process(Some(missing), "test").expect_err("missing file");
+        assert!(matches!(e, ConfigError::Read { .. }), "{e}");
+        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/machine.toml");
+        assert_eq!(
+            MachineConfig::load_for_process(Some(std::path::Path::new(shipped)), "test")
+                .expect("the shipped file"),
+            MachineConfig::load_for_process(None, "test").expect("built in")
+        );
+    }
 }
+

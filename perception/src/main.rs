@@ -81,10 +81,10 @@ enum Cmd {
 }
 
 fn load_machine(config: Option<&Path>) -> Result<ipc_schema::config::MachineConfig> {
-    Ok(match config {
-        Some(p) => ipc_schema::config::MachineConfig::load(p)?,
-        None => ipc_schema::config::MachineConfig::thesis_default()?,
-    })
+    Ok(ipc_schema::config::MachineConfig::load_for_process(
+        config,
+        "perception",
+    )?)
 }
 
 const HEARTBEAT_NS: u64 = 100_000_000;

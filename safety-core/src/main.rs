@@ -84,10 +84,7 @@ fn main() -> Result<()> {
             config,
             keep_going,
         } => {
-            let cfg = match &config {
-                Some(p) => MachineConfig::load(p)?,
-                None => MachineConfig::thesis_default()?,
-            };
+            let cfg = MachineConfig::load_for_process(config.as_deref(), "safety-core track")?;
             let kin = Kinematics::new(&cfg).context("machine geometry")?;
             let read = |p: &PathBuf| {
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
@@ -120,10 +117,7 @@ fn main() -> Result<()> {
             return Ok(());
         }
     };
-    let machine = match &config {
-        Some(p) => MachineConfig::load(p)?,
-        None => MachineConfig::thesis_default()?,
-    };
+    let machine = MachineConfig::load_for_process(config.as_deref(), "safety-core")?;
     let ipc = Ipc::open("safety-core", &namespace)?;
     let (mut shell, detections) = Shell::open(
         &ipc,

@@ -36,6 +36,8 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
             &ns,
             "--can",
             "shm:vcan0",
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../config/machine.toml"),
             "--duration",
             "30",
         ])

@@ -11,18 +11,16 @@ pub mod progress;
 pub mod register;
 pub mod volume;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use ipc_schema::config::MachineConfig;
 use std::path::{Path, PathBuf};
 
 /// The machine file given with `--config`, or the built-in thesis machine.
 pub(crate) fn load_machine(config: Option<PathBuf>) -> Result<MachineConfig> {
-    Ok(match config {
-        Some(p) => {
-            MachineConfig::load(&p).with_context(|| format!("machine config {}", p.display()))?
-        }
-        None => MachineConfig::thesis_default()?,
-    })
+    Ok(MachineConfig::load_for_process(
+        config.as_deref(),
+        "mapping",
+    )?)
 }
 
 /// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
