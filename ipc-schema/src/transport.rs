@@ -604,13 +604,6 @@ impl<M: Topic> TopicSubscriber<M> {
     pub fn wait(&self, timeout: Duration) -> bool {
         matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
     }
-
-    /// Forgets the E2E sequence history (e.g. after a publisher restart was reported).
-    pub fn reset_checker(&self) {
-        let mut c = self.checkers.get();
-        c.iter_mut().for_each(E2eChecker::reset);
-        self.checkers.set(c);
-    }
 }
 
 /// A process's heartbeat publisher with its cycle statistics.

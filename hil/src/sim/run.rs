@@ -11,7 +11,7 @@ use super::scenario::Scenario;
 use super::scene::{BoxNow, Scene};
 use anyhow::{Context, Result};
 use ipc_schema::bus::CanBus;
-use ipc_schema::can::{BusFrame, RawFrame};
+use ipc_schema::can::RawFrame;
 use ipc_schema::config::MachineConfig;
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::StereoPoint;
@@ -688,14 +688,6 @@ pub fn parse_candump_line(line: &str) -> Option<(f64, String, RawFrame)> {
     let id = u16::try_from(l.id).ok().filter(|&id| id <= 0x7FF)?;
     let data: [u8; 8] = l.data.try_into().ok()?;
     Some((l.t_s, l.iface, RawFrame::new(id, data)))
-}
-
-/// The level of a brake-command frame, if it is one and valid.
-pub fn brake_level(f: &RawFrame) -> Option<u8> {
-    match BusFrame::decode(f) {
-        Ok(BusFrame::Brake(b)) => Some(b.level),
-        _ => None,
-    }
 }
 
 #[cfg(test)]

@@ -149,11 +149,6 @@ impl Scene {
         &self.boxes
     }
 
-    /// Names of the actors, in box order.
-    pub fn actor_names(&self) -> impl Iterator<Item = &str> {
-        self.actors.iter().map(|a| a.name.as_str())
-    }
-
     fn base_height(&self, p: [f32; 2]) -> f32 {
         self.ground.height_m + self.ground.slope[0] * p[0] + self.ground.slope[1] * p[1]
     }
