@@ -4,43 +4,11 @@
 use ipc_schema::msg::Detection;
 use perception::detect::{DetectConfig, Detector};
 use perception::stream::{Emit, StreamDetector};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use vlp16::source::{self, Assembler, PacketPoints};
 
-struct Counting;
-static N: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    /// Set on the thread that runs the hot path, and only there: the test harness's main
-    /// thread allocates its channel wait context whenever it first blocks, which under load
-    /// can fall inside the watched pass (the same counter in safety-core's `zero_alloc` test
-    /// failed 28 of 40 runs beside three busy loops). Decode, assembly and detection run on
-    /// the calling thread.
-    static ON: Cell<bool> = const { Cell::new(false) };
-}
-fn on() -> bool {
-    ON.try_with(Cell::get).unwrap_or(false)
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if on() {
-            N.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if on() {
-            N.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+// counted on the thread that runs the hot path only (see alloc_count)
 #[global_allocator]
-static A: Counting = Counting;
+static A: alloc_count::Counting = alloc_count::Counting;
 
 const CAPTURE: &[u8] = include_bytes!("data/VLP_16_Single.pcap");
 
@@ -62,7 +30,7 @@ fn second_pass_over_the_capture_allocates_nothing() {
     let mut out = [Detection::default(); 64];
     let (mut revolutions, mut boxes, mut rx) = (0, 0, 1_000_000_000u64);
     for pass in 0..3 {
-        ON.with(|o| o.set(pass == 2));
+        alloc_count::watch_this_thread(pass == 2);
         for p in &packets {
             let _ = asm.push(p, 0, |r| {
                 det.detect(
@@ -78,12 +46,12 @@ fn second_pass_over_the_capture_allocates_nothing() {
                 }
             }
         }
-        ON.with(|o| o.set(false));
+        alloc_count::watch_this_thread(false);
     }
     assert!(revolutions >= 30);
     assert!(boxes > 30, "{boxes} streamed boxes");
     assert_eq!(
-        N.load(Ordering::SeqCst),
+        alloc_count::allocations(),
         0,
         "allocations in the second pass"
     );

@@ -5,47 +5,9 @@ use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::{Detection, DetectionList, MachineState, DETECTION_CAPACITY};
 use safety_core::kinematics::{JointAngles, Kinematics};
 use safety_core::{CoreConfig, SafetyCore};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    /// Set on the thread that drives the core, and only there: the test harness's main
-    /// thread waits for the test on a channel and allocates its wait context whenever it
-    /// first blocks, which under load can fall inside the watched cycles (it did: beside
-    /// three busy loops 28 of 40 runs counted 4 allocations that were not the core's). The
-    /// core is a `no_std` library: it cannot start a thread, so its allocations are all on
-    /// this one.
-    static WATCHED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn watched() -> bool {
-    WATCHED.try_with(Cell::get).unwrap_or(false)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if watched() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if watched() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
 
 #[test]
 fn ten_thousand_full_load_cycles_allocate_nothing() {
@@ -65,7 +27,9 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         swing_rate_rad_s: 0.3,
         ..Default::default()
     };
-    WATCHED.with(|w| w.set(true));
+    // the thread that drives the core, and only it (see alloc_count)
+    alloc_count::watch_this_thread(true);
+    let before = alloc_count::allocations();
     let mut braked = 0u32;
     let mut most_tracks = 0usize;
     for i in 0..10_000u64 {
@@ -98,9 +62,9 @@ fn ten_thousand_full_load_cycles_allocate_nothing() {
         braked += u32::from(d.brake);
         most_tracks = most_tracks.max(core.tracker().tracks().len());
     }
-    WATCHED.with(|w| w.set(false));
+    alloc_count::watch_this_thread(false);
     assert_eq!(
-        ALLOCS.load(Ordering::SeqCst),
+        alloc_count::allocations() - before,
         0,
         "heap allocations after start-up"
     );
