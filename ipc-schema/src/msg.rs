@@ -91,11 +91,21 @@ pub struct LidarPoint {
 
 code_enum!(
     /// Which part of a revolution a [`LidarFrame`] holds.
-    FrameKind { Revolution = 0, Sector = 1 }
+    FrameKind {
+        /// A whole revolution of the sweep.
+        Revolution = 0,
+        /// A sector of it.
+        Sector = 1,
+    }
 );
 code_enum!(
     /// Coordinate frame of points.
-    CoordFrame { Sensor = 0, Machine = 1 }
+    CoordFrame {
+        /// The VLP-16's frame (x forward, y left, z up, azimuth 0 along +x).
+        Sensor = 0,
+        /// The machine frame (origin on the swing axis at ground level, x forward).
+        Machine = 1,
+    }
 );
 
 /// A LiDAR point cloud: one revolution or one sector (655,416 bytes).
@@ -367,11 +377,25 @@ impl MachineState {
 
 code_enum!(
     /// Safety level (thesis 4.5), ordered so that `max` gives the worst.
-    SafetyLevel { Safe = 0, Warning = 1, Emergency = 2 }
+    SafetyLevel {
+        /// No hazard: the swing may move.
+        Safe = 0,
+        /// A hazard is near: warn the operator.
+        Warning = 1,
+        /// Collision imminent, or an input fault: brake.
+        Emergency = 2,
+    }
 );
 code_enum!(
     /// Life cycle of a track (thesis 4.3.2: confirm after M of N, delete after K misses).
-    TrackState { Tentative = 0, Confirmed = 1, Coasting = 2 }
+    TrackState {
+        /// Seen, not yet confirmed (never rated).
+        Tentative = 0,
+        /// Confirmed by hits in enough passes of the sweep.
+        Confirmed = 1,
+        /// Confirmed, but unseen for more than 1.5 LiDAR periods (predicted until deleted).
+        Coasting = 2,
+    }
 );
 code_enum!(
     /// Whether the safety indices of a track mean anything.
@@ -738,11 +762,31 @@ impl MapReport {
 
 code_enum!(
     /// Which process a [`Heartbeat`] is from.
-    ProcessKind { Perception = 1, SafetyCore = 2, Mapping = 3, Recorder = 4, Simulator = 5 }
+    ProcessKind {
+        /// The perception process.
+        Perception = 1,
+        /// The safety-core process.
+        SafetyCore = 2,
+        /// The mapping process.
+        Mapping = 3,
+        /// The recorder.
+        Recorder = 4,
+        /// The HIL simulator.
+        Simulator = 5,
+    }
 );
 code_enum!(
     /// Life-cycle state in a [`Heartbeat`].
-    ProcessState { Starting = 0, Running = 1, Degraded = 2, Stopping = 3 }
+    ProcessState {
+        /// Starting up (not yet serving).
+        Starting = 0,
+        /// Serving normally.
+        Running = 1,
+        /// Running with an input fault (stale, corrupt or refused input; safety-core brakes).
+        Degraded = 2,
+        /// Shutting down.
+        Stopping = 3,
+    }
 );
 
 /// Liveness and cycle-time figures of a process (64 bytes).
