@@ -782,23 +782,13 @@ mod tests {
         assert_eq!(s.started, 2);
         assert_eq!(s.dropped_for_capacity, 1);
     }
-}
-
-#[cfg(test)]
-mod subnormal_tests {
-    use super::*;
 
     fn subnormals(tr: &Track) -> usize {
-        let mut all: heapless::Vec<f32, 128> = heapless::Vec::new();
-        for v in tr.x.iter().chain(tr.p.iter()) {
-            let _ = all.push(*v);
-        }
-        for j in 0..MODES {
-            for v in tr.modes_x[j].iter().chain(tr.modes_p[j].iter()) {
-                let _ = all.push(*v);
-            }
-        }
-        all.iter().filter(|v| v.is_subnormal()).count()
+        let models = (tr.modes_x.iter().flat_map(|x| x.iter()))
+            .chain(tr.modes_p.iter().flat_map(|p| p.iter()));
+        (tr.x.iter().chain(tr.p.iter()).chain(models))
+            .filter(|v| v.is_subnormal())
+            .count()
     }
 
     /// A parked vehicle measured at exactly the same place every pass (as the same points
@@ -811,19 +801,8 @@ mod subnormal_tests {
         let mut t = Tracker::<4, 4>::new(TrackerConfig::default());
         let mut worst = 0;
         for k in 0..3_000u64 {
-            let now = k * 100_000_000;
-            let mk = |x: f32, y: f32| Detection {
-                x_m: x,
-                y_m: y,
-                z_m: 0.9,
-                l_m: 0.5,
-                w_m: 0.5,
-                h_m: 1.8,
-                point_count: 50,
-                yaw_rad: 0.0,
-                time_of_validity_ns: now,
-            };
-            t.update(now, &[mk(6.0, -5.0), mk(-7.0, 4.0)]);
+            let now = k * DT;
+            t.update(now, &[det_at(6.0, -5.0, now), det_at(-7.0, 4.0, now)]);
             for tr in t.tracks() {
                 worst = worst.max(subnormals(tr));
             }
