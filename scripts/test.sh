@@ -35,10 +35,11 @@ cargo fmt --all -- --check
 step "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
 
-step "safety-core library: no_std, no alloc"
+step "safety-core and machine-model libraries: no_std, no alloc"
 if rustup target add thumbv7em-none-eabihf >/dev/null 2>&1; then
     cargo build -p safety-core --lib --no-default-features --target thumbv7em-none-eabihf
     cargo build -p ipc-schema --lib --no-default-features --target thumbv7em-none-eabihf
+    cargo build -p machine-model --lib --no-default-features --target thumbv7em-none-eabihf
 else
     echo "rustup could not add thumbv7em-none-eabihf here; checking the no_std build on the host instead"
     cargo build -p safety-core --lib --no-default-features

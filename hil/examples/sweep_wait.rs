@@ -20,7 +20,7 @@ fn main() -> anyhow::Result<()> {
     let name = std::env::args().nth(1).unwrap_or_else(|| "crowded".into());
     let revolutions: usize = std::env::args().nth(2).map_or(Ok(300), |a| a.parse())?;
     let sc = Scenario::load(&name)?;
-    let machine = sc.machine(ipc_schema::config::MachineConfig::thesis_default()?);
+    let machine = sc.machine(machine_model::config::MachineConfig::thesis_default()?);
     let mut scene = Scene::new(&sc);
     let mut sim = Vlp16Sim::new(&machine.lidar, machine.lidar.rotation_hz, 7);
     let mut det = StreamDetector::new(

@@ -164,7 +164,7 @@ fn main() -> Result<()> {
                 None => LaunchFile::builtin_default()?,
             };
             // refused here, once, rather than by three processes at their start
-            ipc_schema::config::MachineConfig::load(&config)?;
+            machine_model::config::MachineConfig::load(&config)?;
             let opts = LaunchOptions {
                 namespace,
                 can,
@@ -308,7 +308,7 @@ fn main() -> Result<()> {
             config,
         } => {
             let sc = hil::sim::scenario::Scenario::load(&scenario)?;
-            let machine = sc.machine(ipc_schema::config::MachineConfig::load_for_process(
+            let machine = sc.machine(machine_model::config::MachineConfig::load_for_process(
                 config.as_deref(),
                 "hil sim",
             )?);

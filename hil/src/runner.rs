@@ -320,7 +320,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     // into the run folder: the run can be repeated from its folder alone
     let machine = opts
         .scenario
-        .machine(ipc_schema::config::MachineConfig::thesis_default()?);
+        .machine(machine_model::config::MachineConfig::thesis_default()?);
     let machine_file = out.join("machine.toml");
     std::fs::write(
         &machine_file,
@@ -437,8 +437,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         mapping_digs: &recorded.digs,
         can_log: &can_log,
         killed: opts.kill_safety_at_s.is_some(),
-        d_min_m: machine.safety.d_min_m,
-        max_reach_m: safety_core::kinematics::Kinematics::new(&machine)
+        d_min_m: machine.safety.working_area.d_min_m,
+        max_reach_m: machine_model::kinematics::Kinematics::new(&machine)
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
         pauses_ns: &pauses,
@@ -452,7 +452,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             &status,
             sim.start_monotonic_ns,
             Bounds {
-                late_after_s: f64::from(p.confirm_window_s) + 0.3,
+                late_after_s: f64::from(p.tracking.confirm_window_s) + 0.3,
             },
         );
         let timeline = evidence::read_timeline(
@@ -464,11 +464,11 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             &timeline,
             sim.released_s.unwrap_or(0.0),
             &RestartPhysics {
-                accel_max_rad_s2: p.swing_accel_max_rad_s2,
-                rate_max_rad_s: p.swing_rate_max_rad_s,
-                emergency_ttc_s: p.emergency_ttc_s,
-                bucket_clearance_m: p.bucket_clearance_m,
-                predict_ahead_s: p.predict_ahead_s,
+                accel_max_rad_s2: p.working_area.swing_accel_max_rad_s2,
+                rate_max_rad_s: p.working_area.swing_rate_max_rad_s,
+                emergency_ttc_s: p.levels.emergency_ttc_s,
+                bucket_clearance_m: p.working_area.bucket_clearance_m,
+                predict_ahead_s: p.levels.predict_ahead_s,
             },
         );
         let hazard_episodes = sim.emergency.iter().filter(|e| !e.fault_only()).count() as u64;

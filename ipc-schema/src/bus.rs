@@ -171,7 +171,7 @@ impl MachineStateInput {
     pub fn open(
         can: &str,
         namespace: &str,
-        machine: crate::config::MachineConfig,
+        machine: machine_model::config::MachineConfig,
     ) -> Result<Self, CanBusError> {
         Ok(Self {
             bus: open(&BusChoice::parse(can), namespace)?,

@@ -4,11 +4,11 @@
 //! (`#[repr(C)]`, fixed capacity, no pointers, each with its end-to-end [`Header`]), the
 //! receiver-side E2E checker, the CAN frames of the machine bus with their codec (which agrees
 //! bit for bit with `can/excavator.dbc`), and the conversion of raw transducer readings to
-//! strokes, pressures, forces and angles (thesis eq. 3-1, 3-2).
+//! strokes, pressures, forces and angles with machine-model's calibration (thesis eq. 3-1, 3-2).
 //!
 //! The core of this crate is `#![no_std]` without `alloc`, so that safety-core's deterministic
 //! library uses exactly the same types. The std-only parts sit behind features:
-//! `zero-copy` (iceoryx2's `ZeroCopySend` derive), `std` (TOML machine configuration),
+//! `zero-copy` (iceoryx2's `ZeroCopySend` derive), `std` (the bus, logging, machine-model's loader),
 //! `transport` (iceoryx2 topics, process clock, shared-memory CAN stand-in) and `socketcan`.
 //!
 //! ## Dependencies, and why
@@ -21,7 +21,8 @@
 //! - `thiserror`: one error enum per operation, `no_std` capable.
 //! - `iceoryx2` (feature `transport`): zero-copy shared-memory pub/sub, events, WaitSets.
 //! - `socketcan` (feature `socketcan`): raw CAN sockets with filters and timeouts, no own `unsafe`.
-//! - `rustix`: safe `clock_gettime(CLOCK_MONOTONIC)`; `serde` + `toml`: the machine file.
+//! - `rustix`: safe `clock_gettime(CLOCK_MONOTONIC)`.
+//! - `machine-model`: the machine configuration and the calibration that [`convert`] applies.
 //!
 //! This crate must never: hold state that belongs to a process, read a clock in its no_std
 //! core, allocate in its no_std core, or let a message leave a publisher without a valid CRC
@@ -35,7 +36,6 @@
 )]
 
 pub mod can;
-pub mod config;
 pub mod convert;
 pub mod e2e;
 pub mod msg;

@@ -15,10 +15,10 @@
 
 use crate::grid::{ElevationGrid, GridSpec};
 use crate::volume::{volume, EmptyCells, VolumeError, VolumeOptions, VolumeResult};
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::MachineState;
-use safety_core::indices::wrap_pi;
-use safety_core::kinematics::{Kinematics, KinematicsError};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{Kinematics, KinematicsError};
+use machine_model::math::wrap_pi;
 
 /// Tunables.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -257,7 +257,7 @@ impl DigTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use safety_core::kinematics::JointAngles;
+    use machine_model::kinematics::JointAngles;
 
     fn state(kin: &Kinematics, t_ms: u64, q_deg: [f32; 3], swing_deg: f32) -> MachineState {
         let q = JointAngles::from_array(q_deg.map(f32::to_radians));

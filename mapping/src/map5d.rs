@@ -11,9 +11,9 @@
 //! guessing it. It is not a hard-coded threshold table.
 
 use crate::grid::{ElevationGrid, GridSpec};
-use ipc_schema::config::CylinderCal;
 use ipc_schema::msg::MachineState;
-use safety_core::kinematics::{Kinematics, KinematicsError};
+use machine_model::config::CylinderCal;
+use machine_model::kinematics::{Kinematics, KinematicsError};
 
 /// The digging contact of one excavation cycle.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -82,7 +82,7 @@ impl ContactFinder {
         let tip = self.kin.machine_points(&q, m.swing_rad)[3];
         let depth = tip[2] - self.ground_m;
         let head = m.head_pressure_pa[2] * self.bucket.head_area_m2;
-        let net = ipc_schema::convert::cylinder_force_n(
+        let net = machine_model::calibration::cylinder_force_n(
             &self.bucket,
             m.head_pressure_pa[2],
             m.rod_pressure_pa[2],
@@ -548,7 +548,7 @@ pub struct LiveMap5d {
     pub contacts: Vec<Contact>,
     classifier: Option<Classifier>,
     bucket_width_m: f32,
-    mount: ipc_schema::config::LidarMount,
+    mount: machine_model::config::LidarMount,
     scratch: Vec<[f32; 4]>,
 }
 
@@ -556,7 +556,7 @@ impl LiveMap5d {
     /// Over `spec` for `machine` (kinematics, bucket cylinder and width, LiDAR mount), with
     /// the digging depth measured from `ground_level_m`.
     pub fn new(
-        machine: &ipc_schema::config::MachineConfig,
+        machine: &machine_model::config::MachineConfig,
         spec: GridSpec,
         ground_level_m: f32,
         classifier: Option<Classifier>,
@@ -809,7 +809,7 @@ mod tests {
     /// than the single sample at the lowest point, and still the lowest point's position.
     #[test]
     fn the_force_index_is_averaged_around_the_contact() {
-        let machine = ipc_schema::config::MachineConfig::thesis_default().expect("machine");
+        let machine = machine_model::config::MachineConfig::thesis_default().expect("machine");
         let kin = Kinematics::new(&machine).expect("kinematics");
         let bucket = machine.cylinders.as_array()[2];
         let foot = machine.geometry.boom_foot_height_m;
@@ -854,7 +854,7 @@ mod tests {
     #[test]
     fn the_contact_is_the_lowest_tip_of_a_cycle_and_its_force_lands_on_the_map() {
         use crate::grid::GridSpec;
-        let cfg = ipc_schema::config::MachineConfig::thesis_default().expect("machine");
+        let cfg = machine_model::config::MachineConfig::thesis_default().expect("machine");
         let kin = Kinematics::new(&cfg).expect("kin");
         let foot = cfg.geometry.boom_foot_height_m;
         let bucket = cfg.cylinders.as_array()[2];

@@ -16,7 +16,7 @@
 
 use crate::grid::{ElevationGrid, GridSpec};
 use ipc_schema::msg::MachineState;
-use safety_core::kinematics::{Kinematics, KinematicsError};
+use machine_model::kinematics::{Kinematics, KinematicsError};
 
 /// Visibility of a cell from the sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -437,7 +437,7 @@ impl From<cloud_io::table::FieldError> for MachineLogError {
 /// other columns are ignored. A row that is not numbers is refused with its line.
 pub fn read_machine_log(
     text: &str,
-    machine: &ipc_schema::config::MachineConfig,
+    machine: &machine_model::config::MachineConfig,
 ) -> Result<Vec<MachineState>, MachineLogError> {
     let table = cloud_io::table::Table::parse(text)
         .ok_or_else(|| MachineLogError::Header(String::new()))?;
@@ -469,7 +469,7 @@ pub fn read_machine_log(
             let v = num(idx[j])? as f32;
             *s = if is_raw {
                 cal.get(j)
-                    .map_or(v, |c| ipc_schema::convert::lvdt_stroke_m(c, v))
+                    .map_or(v, |c| machine_model::calibration::lvdt_stroke_m(c, v))
             } else {
                 v
             };
@@ -528,7 +528,7 @@ mod tests {
 
     #[test]
     fn machine_logs_are_read_converted_or_raw_and_bad_rows_named() {
-        let m = ipc_schema::config::MachineConfig::thesis_default().expect("machine");
+        let m = machine_model::config::MachineConfig::thesis_default().expect("machine");
         let v = read_machine_log(
             "t_s,boom_stroke_m,arm_stroke_m,bucket_stroke_m,swing_rad,swing_rate_rad_s\n0.01,0.1,0.2,0.15,0.5,0\n",
             &m,

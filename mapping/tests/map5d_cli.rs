@@ -3,8 +3,8 @@
 
 mod common;
 
-use ipc_schema::config::MachineConfig;
-use safety_core::kinematics::Kinematics;
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::Kinematics;
 use std::fmt::Write as _;
 
 #[test]

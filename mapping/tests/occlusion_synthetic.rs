@@ -2,11 +2,11 @@
 //! behind it. The sensor's scan (ray-cast) misses the pit; the bucket trajectory (strokes from
 //! safety-core's inverse kinematics at 100 Hz, as the ECU would report them) fills it.
 
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::MachineState;
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::Kinematics;
 use mapping::grid::{ElevationGrid, GridSpec};
 use mapping::occlusion::{merge, visibility, BucketSweep, Source, Visibility};
-use safety_core::kinematics::Kinematics;
 
 /// A LiDAR on a tripod (6.3.1), low enough that the mound hides the dig behind it.
 const SENSOR: [f32; 3] = [0.3, 0.0, 0.7];

@@ -75,7 +75,7 @@ fn main() {
     for model in [GroundModel::Zones, GroundModel::Plane] {
         println!("-- ground model {model:?}");
         let cfg = DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [0.0, 0.0, 0.0],
                 ..Default::default()
             },
@@ -121,7 +121,7 @@ fn main() {
         use perception::stream::{Emit, StreamDetector};
         use vlp16::source::PacketPoints;
         let cfg = DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [0.0, 0.0, 0.0],
                 ..Default::default()
             },

@@ -19,7 +19,7 @@ fn main() {
         .map(|p| PacketPoints::decode(p).expect("decode"))
         .collect();
     let cfg = DetectConfig {
-        mount: ipc_schema::config::LidarMount {
+        mount: machine_model::config::LidarMount {
             position_m: [0.0, 0.0, 0.0],
             ..Default::default()
         },

@@ -10,8 +10,8 @@
 
 use crate::cluster::Clusterer;
 use crate::ground::{GroundFit, ZoneBins};
-use ipc_schema::config::LidarMount;
 use ipc_schema::msg::Detection;
+use machine_model::config::LidarMount;
 
 /// How the ground is modelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

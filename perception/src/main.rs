@@ -80,8 +80,8 @@ enum Cmd {
     },
 }
 
-fn load_machine(config: Option<&Path>) -> Result<ipc_schema::config::MachineConfig> {
-    Ok(ipc_schema::config::MachineConfig::load_for_process(
+fn load_machine(config: Option<&Path>) -> Result<machine_model::config::MachineConfig> {
+    Ok(machine_model::config::MachineConfig::load_for_process(
         config,
         "perception",
     )?)
@@ -102,7 +102,7 @@ impl MachineInput {
     fn open(
         can: &str,
         namespace: &str,
-        machine: ipc_schema::config::MachineConfig,
+        machine: machine_model::config::MachineConfig,
     ) -> Result<Self> {
         Ok(Self {
             input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,

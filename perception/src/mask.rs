@@ -3,9 +3,9 @@
 //! the swing axis) are removed before clustering, so that the machine does not detect itself.
 //! Kinematics are safety-core's (the same code, from the same machine file).
 
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::MachineState;
-use safety_core::kinematics::{Kinematics, KinematicsError};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{Kinematics, KinematicsError};
 
 /// The machine's envelope at one instant, machine frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -40,7 +40,7 @@ fn detections_on_the_capture_are_reported_and_deterministic() {
     let (_, revs, _) = revolutions(CAPTURE);
     // The capture's mount is unknown: sensor frame as machine frame, a short-range scene.
     let cfg = DetectConfig {
-        mount: ipc_schema::config::LidarMount {
+        mount: machine_model::config::LidarMount {
             position_m: [0.0, 0.0, 0.0],
             ..Default::default()
         },
@@ -85,7 +85,7 @@ fn streaming_over_the_capture() {
     source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
     let (_, revs, _) = revolutions(CAPTURE);
     let cfg = perception::detect::DetectConfig {
-        mount: ipc_schema::config::LidarMount {
+        mount: machine_model::config::LidarMount {
             position_m: [0.0, 0.0, 0.0],
             ..Default::default()
         },

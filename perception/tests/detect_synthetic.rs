@@ -120,7 +120,7 @@ fn check(objs: &[Obj], slope: f32) {
 
 fn check_with(objs: &[Obj], slope: f32, ground: GroundModel) {
     let cfg = DetectConfig {
-        mount: ipc_schema::config::LidarMount {
+        mount: machine_model::config::LidarMount {
             position_m: [0.0, 0.0, SENSOR_Z],
             ..Default::default()
         },
@@ -220,7 +220,7 @@ fn workers_and_a_vehicle_on_a_10_degree_slope() {
 fn empty_ground_gives_no_box() {
     for slope in [0.0, 10f32.to_radians()] {
         let mut det = Detector::new(DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [0.0, 0.0, SENSOR_Z],
                 ..Default::default()
             },
@@ -242,7 +242,7 @@ fn same_scan_same_boxes() {
     let pts = scan(&scene(), 0.0);
     let run = || {
         let mut det = Detector::new(DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [0.0, 0.0, SENSOR_Z],
                 ..Default::default()
             },
@@ -264,7 +264,7 @@ fn dug_ground_needs_the_zone_model() {
     check_with(&objs, f32::NAN, GroundModel::Zones);
     let ground_of = |model| {
         let cfg = DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [0.0, 0.0, SENSOR_Z],
                 ..Default::default()
             },
@@ -295,10 +295,10 @@ fn dug_ground_needs_the_zone_model() {
 /// still found.
 #[test]
 fn the_machines_own_arm_is_masked() {
-    use ipc_schema::config::MachineConfig;
     use ipc_schema::msg::MachineState;
+    use machine_model::config::MachineConfig;
+    use machine_model::kinematics::{JointAngles, Kinematics};
     use perception::mask::MaskBuilder;
-    use safety_core::kinematics::{JointAngles, Kinematics};
     let cfg = MachineConfig::thesis_default().expect("cfg");
     let kin = Kinematics::new(&cfg).expect("kin");
     let q = JointAngles {
@@ -338,7 +338,7 @@ fn the_machines_own_arm_is_masked() {
     let pts = scan(&objs, 0.0);
     let run = |m| {
         let cfg = DetectConfig {
-            mount: ipc_schema::config::LidarMount {
+            mount: machine_model::config::LidarMount {
                 position_m: [off[0], off[1], SENSOR_Z],
                 ..Default::default()
             },

@@ -17,7 +17,7 @@ fn second_pass_over_the_capture_allocates_nothing() {
     let mut packets = Vec::new();
     source::replay(CAPTURE, source::DATA_PORT, |p| packets.push(p.payload)).expect("capture");
     let cfg = DetectConfig {
-        mount: ipc_schema::config::LidarMount {
+        mount: machine_model::config::LidarMount {
             position_m: [0.0, 0.0, 0.0],
             ..Default::default()
         },

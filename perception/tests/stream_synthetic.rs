@@ -3,8 +3,8 @@
 //! once per revolution, with the time of its own points, whatever the emission step; an object
 //! across the azimuth wrap stays one object; a person's box centre is the body's, not its front
 //! surface's.
-use ipc_schema::config::LidarMount;
 use ipc_schema::msg::Detection;
+use machine_model::config::LidarMount;
 use perception::detect::DetectConfig;
 use perception::stream::{Emit, StreamDetector};
 use vlp16::packet::{

@@ -27,9 +27,9 @@
 //! `cargo bench -p safety-core --bench step -- callgrind` runs a single worst-case step after
 //! warm-up inside `worst_case_step`, for `safety-core/benches/callgrind.sh`, which counts its
 //! instructions with valgrind (deterministic, unlike wall time on a shared machine).
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::{Detection, DetectionList, MachineState, SafetyStatus, DETECTION_CAPACITY};
-use safety_core::kinematics::{JointAngles, Kinematics};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{JointAngles, Kinematics};
 use safety_core::{CoreConfig, SafetyCore};
 use std::hint::black_box;
 use std::time::Instant;

@@ -28,7 +28,8 @@
 //! towards a track in the predicted working area within 1.17 rad (67°) of the boom on either
 //! side. `crate::decision::BrakeRelease` keeps the brake while any confirmed track fails it.
 
-use crate::kinematics::{JointAngles, Kinematics};
+use machine_model::kinematics::{JointAngles, Kinematics};
+use machine_model::math::wrap_pi;
 
 /// Parameters of the safety indices (from config; the thesis gives no numbers, see each).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -241,17 +242,6 @@ impl Indices {
     }
 }
 
-/// `a` wrapped to (−π, π] (the one angle wrap of the stack; mapping and hil use it too).
-pub fn wrap_pi(a: f32) -> f32 {
-    let tau = 2.0 * core::f32::consts::PI;
-    let w = a - tau * libm::floorf((a + core::f32::consts::PI) / tau);
-    if w <= -core::f32::consts::PI {
-        w + tau
-    } else {
-        w
-    }
-}
-
 fn asin_clamped(v: f32) -> f32 {
     libm::asinf(crate::clamp(v, 0.0, 1.0))
 }
@@ -364,7 +354,7 @@ pub fn restart_indices(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_schema::config::MachineConfig;
+    use machine_model::config::MachineConfig;
 
     /// Hand-worked restart test: a static worker 2 m out at 30° from the boom, the swing at rest.
     /// δ = asin((0.3 + 0.25)/2) = 0.27862 rad, gap = 0.52360 − 0.27862 = 0.24498 rad; from rest

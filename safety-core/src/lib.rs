@@ -11,7 +11,7 @@
 //! anything doubtful resolves to BRAKE, with the reason reported.
 //!
 //! Pipeline of one cycle: [`monitor`] (freshness and E2E verdicts of both inputs) →
-//! [`tracker`] ([`ekf`] + [`jpda`], on each new detection frame) → [`kinematics`] (strokes →
+//! [`tracker`] ([`ekf`] + [`jpda`], on each new detection frame) → `machine_model::kinematics` (strokes →
 //! joint angles, on each machine state) → [`motion`] (filtered joint and swing rates) → [`indices`] (working areas, TTC, warning
 //! index per confirmed track, now and 1 s ahead) → [`decision`] (level with hysteresis) →
 //! [`output`] (brake command + heartbeat frames). Capacities: `TRACKS` tracks, `DETECTIONS`
@@ -38,7 +38,6 @@ pub mod ekf;
 pub mod imm;
 pub mod indices;
 pub mod jpda;
-pub mod kinematics;
 pub mod monitor;
 pub mod motion;
 #[cfg(feature = "process")]
@@ -58,25 +57,12 @@ use ipc_schema::msg::{
     fault, DetectionList, MachineState, Rating, SafetyLevel, SafetyStatus, TrackState, TrackStatus,
     DETECTION_CAPACITY, TRACK_CAPACITY,
 };
-use kinematics::{JointAngles, Kinematics};
+use machine_model::kinematics::{self, JointAngles, Kinematics};
 use tracker::{Tracker, TrackerConfig};
 
-/// `x` limited to `[lo, hi]` without `f32::clamp`'s panic when `lo > hi` or a bound is NaN
-/// (a misconfigured limit must not stop the safety function): `lo` wins when `x < lo`, else
-/// `hi` when `x > hi`; a NaN `x` stays NaN, as with `f32::clamp` (every input is checked
-/// finite before it gets here). Two compare-selects, no NaN ordering. Every clamp in this
-/// library goes through it (clippy's `disallowed-methods` in `safety-core/clippy.toml` refuses
-/// `f32::clamp`).
-#[inline]
-pub fn clamp(x: f32, lo: f32, hi: f32) -> f32 {
-    if x < lo {
-        lo
-    } else if x > hi {
-        hi
-    } else {
-        x
-    }
-}
+/// The one clamp of the safety function (and of the machine model): see
+/// [`machine_model::math::clamp`].
+pub use machine_model::math::clamp;
 
 /// Track capacity of the core.
 pub const TRACKS: usize = TRACK_CAPACITY;
@@ -118,75 +104,75 @@ impl Default for CoreConfig {
 }
 
 impl CoreConfig {
-    /// From the machine file (already validated by `MachineConfig`): its `[safety]` section
+    /// From the machine file (already validated by `MachineConfig`): its `[safety.*]` sections
     /// and the LiDAR's period.
-    pub fn from_machine(m: &ipc_schema::config::MachineConfig) -> Self {
+    pub fn from_machine(m: &machine_model::config::MachineConfig) -> Self {
         let p = &m.safety;
         let s_to_ns = |s: f32| (s.max(0.0) * 1.0e9) as u64;
         let index = IndexConfig {
-            horizon_s: p.horizon_s,
-            horizon_steps: p.horizon_steps,
-            joint_rate_noise_std_rad_s: p.joint_rate_noise_std_rad_s,
-            bucket_clearance_m: p.bucket_clearance_m,
-            swing_decel_max_rad_s2: p.swing_decel_max_rad_s2,
-            swing_rate_max_rad_s: p.swing_rate_max_rad_s,
-            swing_accel_max_rad_s2: p.swing_accel_max_rad_s2,
-            u_sensor_m: p.u_sensor_m,
-            u_control_m: p.u_control_m,
-            d_min_m: p.d_min_m,
+            horizon_s: p.working_area.horizon_s,
+            horizon_steps: p.working_area.horizon_steps,
+            joint_rate_noise_std_rad_s: p.working_area.joint_rate_noise_std_rad_s,
+            bucket_clearance_m: p.working_area.bucket_clearance_m,
+            swing_decel_max_rad_s2: p.working_area.swing_decel_max_rad_s2,
+            swing_rate_max_rad_s: p.working_area.swing_rate_max_rad_s,
+            swing_accel_max_rad_s2: p.working_area.swing_accel_max_rad_s2,
+            u_sensor_m: p.working_area.u_sensor_m,
+            u_control_m: p.working_area.u_control_m,
+            d_min_m: p.working_area.d_min_m,
         };
         Self {
             monitor: MonitorConfig {
-                detections_max_age_ns: s_to_ns(p.detections_max_age_s),
-                machine_state_max_age_ns: s_to_ns(p.machine_state_max_age_s),
-                fault_hold_ns: s_to_ns(p.fault_hold_s),
+                detections_max_age_ns: s_to_ns(p.freshness.detections_max_age_s),
+                machine_state_max_age_ns: s_to_ns(p.freshness.machine_state_max_age_s),
+                fault_hold_ns: s_to_ns(p.freshness.fault_hold_s),
             },
             tracker: TrackerConfig {
                 ekf: ekf::EkfConfig {
-                    accel_psd: p.accel_psd_m2_s3,
-                    meas_std_m: p.meas_std_m,
-                    init_vel_std_m_s: p.init_vel_std_m_s,
+                    accel_psd: p.tracking.accel_psd_m2_s3,
+                    meas_std_m: p.tracking.meas_std_m,
+                    init_vel_std_m_s: p.tracking.init_vel_std_m_s,
                 },
                 imm: imm::ImmConfig {
-                    quiet_accel_psd: p.quiet_accel_psd_m2_s3,
-                    quiet_mean_s: p.quiet_mean_s,
-                    manoeuvre_mean_s: p.manoeuvre_mean_s,
+                    quiet_accel_psd: p.tracking.quiet_accel_psd_m2_s3,
+                    quiet_mean_s: p.tracking.quiet_mean_s,
+                    manoeuvre_mean_s: p.tracking.manoeuvre_mean_s,
                 },
                 jpda: jpda::JpdaConfig {
-                    gate_probability: p.gate_probability,
-                    detection_probability: p.detection_probability,
-                    clutter_density_per_m3: p.clutter_density_per_m3,
-                    max_events: p.max_joint_events,
+                    gate_probability: p.association.gate_probability,
+                    detection_probability: p.association.detection_probability,
+                    clutter_density_per_m3: p.association.clutter_density_per_m3,
+                    max_events: p.association.max_joint_events,
                 },
-                confirm_hits: p.confirm_hits,
-                confirm_window_s: p.confirm_window_s,
-                delete_after_s: p.delete_after_s,
+                confirm_hits: p.tracking.confirm_hits,
+                confirm_window_s: p.tracking.confirm_window_s,
+                delete_after_s: p.tracking.delete_after_s,
                 lidar_period_s: m.lidar.period_s(),
-                weak_beta: p.weak_beta,
+                weak_beta: p.tracking.weak_beta,
                 max_dt_s: TrackerConfig::default().max_dt_s,
             },
             index,
             thresholds: Thresholds {
-                warning_ttc_s: p.warning_ttc_s,
-                emergency_ttc_s: p.emergency_ttc_s,
-                warning_index: p.warning_index,
-                emergency_index: p.emergency_index,
-                release_hold_s: p.release_hold_s,
+                warning_ttc_s: p.levels.warning_ttc_s,
+                emergency_ttc_s: p.levels.emergency_ttc_s,
+                warning_index: p.levels.warning_index,
+                emergency_index: p.levels.emergency_index,
+                release_hold_s: p.levels.release_hold_s,
             },
-            predict_ahead_s: p.predict_ahead_s,
-            brake_decel_rad_s2: p.swing_decel_max_rad_s2,
+            predict_ahead_s: p.levels.predict_ahead_s,
+            brake_decel_rad_s2: p.working_area.swing_decel_max_rad_s2,
             motion: {
                 let d = motion::MotionConfig::default();
                 motion::MotionConfig {
                     swing: motion::ChannelConfig {
-                        angle_std_rad: p.swing_angle_std_rad,
-                        jerk_psd_rad2_s5: p.swing_jerk_psd_rad2_s5,
-                        accel_deadband_rad_s2: p.swing_accel_deadband_rad_s2,
+                        angle_std_rad: p.rate_filters.swing_angle_std_rad,
+                        jerk_psd_rad2_s5: p.rate_filters.swing_jerk_psd_rad2_s5,
+                        accel_deadband_rad_s2: p.rate_filters.swing_accel_deadband_rad_s2,
                         ..d.swing
                     },
                     joints: motion::ChannelConfig {
-                        angle_std_rad: p.joint_angle_std_rad,
-                        jerk_psd_rad2_s5: p.joint_jerk_psd_rad2_s5,
+                        angle_std_rad: p.rate_filters.joint_angle_std_rad,
+                        jerk_psd_rad2_s5: p.rate_filters.joint_jerk_psd_rad2_s5,
                         ..d.joints
                     },
                 }

@@ -10,7 +10,7 @@
 //! follow a 1 rad/s² swing start within ≈ 0.15 s while keeping the rate noise at rest below 0.04 rad/s and the acceleration
 //! noise below 0.3 rad/s² (test below, with the simulator's noise).
 
-use crate::indices::wrap_pi;
+use machine_model::math::wrap_pi;
 use nalgebra::{SMatrix, SVector};
 
 type M3 = SMatrix<f32, 3, 3>;

@@ -20,11 +20,11 @@
 //! (Compiled only with the `process` feature: it needs `std` for text.)
 
 extern crate std;
-use crate::kinematics::Kinematics;
 use crate::{CoreConfig, InputError, SafetyCore};
 use ipc_schema::msg::{
     Detection, DetectionList, MachineState, Rating, SafetyLevel, TrackState, DETECTION_CAPACITY,
 };
+use machine_model::kinematics::Kinematics;
 use std::fmt::Write as _;
 use std::string::{String, ToString};
 use std::vec::Vec;
@@ -429,7 +429,7 @@ pub fn track(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_schema::config::MachineConfig;
+    use machine_model::config::MachineConfig;
 
     const DET_HEADER: &str = "t_s,x_m,y_m,z_m,l_m,w_m,h_m";
     const MACH_HEADER: &str =

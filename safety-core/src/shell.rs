@@ -5,7 +5,6 @@
 //! a cycle allocates (a test counts), every loop is bounded, and the clock is the one given.
 
 extern crate std;
-use crate::kinematics::{Kinematics, KinematicsError};
 use crate::{CoreConfig, Decision, SafetyCore};
 use core::time::Duration;
 use iceoryx2::prelude::*;
@@ -14,13 +13,14 @@ use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
 use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use ipc_schema::bus::{self, BusChoice, CanBus, CanBusError, IdFilter};
 use ipc_schema::can;
-use ipc_schema::config::MachineConfig;
 use ipc_schema::convert::{MachineFrameError, MachineStateDecoder};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{DetectionList, ProcessKind, ProcessState, SafetyStatus};
 use ipc_schema::transport::{
     self, Ipc, OpenError, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
 };
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{Kinematics, KinematicsError};
 use std::boxed::Box;
 
 /// The CAN socket's fd, borrowed (not closed on drop), for the WaitSet.

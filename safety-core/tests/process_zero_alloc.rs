@@ -17,12 +17,12 @@
 //! tells cargo.
 use ipc_schema::bus::shm::ShmCanBus;
 use ipc_schema::bus::{BusChoice, CanBus};
-use ipc_schema::config::MachineConfig;
 use ipc_schema::convert::{encode_machine_cycle, MachineCycle};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{Detection, DETECTION_CAPACITY};
 use ipc_schema::transport::{self, Ipc};
-use safety_core::kinematics::{JointAngles, Kinematics};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{JointAngles, Kinematics};
 use safety_core::shell::Shell;
 use safety_core::CoreConfig;
 use std::sync::atomic::{AtomicU64, Ordering};

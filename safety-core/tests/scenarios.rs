@@ -1,8 +1,8 @@
 //! Scenario tests after thesis ch. 6, driving the library's step function with synthetic
 //! machine states (100 Hz) and detections (10 Hz).
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::{Detection, DetectionList, MachineState, Rating, SafetyLevel};
-use safety_core::kinematics::{JointAngles, Kinematics};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{JointAngles, Kinematics};
 use safety_core::{CoreConfig, SafetyCore};
 
 const MS: u64 = 1_000_000;

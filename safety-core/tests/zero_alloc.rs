@@ -1,9 +1,9 @@
 //! After start-up the core never touches the heap: a counting global allocator watches
 //! 10,000 cycles at full load (64 detections per frame in one crowded cluster, so the JPDA
 //! budget and its fallback run, 64 tracks, machine state every cycle) and must count zero.
-use ipc_schema::config::MachineConfig;
 use ipc_schema::msg::{Detection, DetectionList, MachineState, DETECTION_CAPACITY};
-use safety_core::kinematics::{JointAngles, Kinematics};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{JointAngles, Kinematics};
 use safety_core::{CoreConfig, SafetyCore};
 
 #[global_allocator]

@@ -5,10 +5,10 @@ use ipc_schema::bus::shm::ShmCanBus;
 use ipc_schema::bus::CanBus;
 use ipc_schema::can::{self, BusFrame};
 use ipc_schema::clock::monotonic_ns;
-use ipc_schema::config::MachineConfig;
 use ipc_schema::convert::{encode_machine_cycle, MachineCycle};
 use ipc_schema::msg::{fault, ProcessKind, SafetyStatus};
 use ipc_schema::transport::{self, Ipc, TopicSubscriber};
+use machine_model::config::MachineConfig;
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -37,7 +37,10 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
             "--can",
             "shm:vcan0",
             "--config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/../config/machine.toml"),
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../machine-model/config/machine.toml"
+            ),
             "--duration",
             "30",
         ])

@@ -145,10 +145,10 @@ fn cansend_to_socketcan_with_filters() -> Result<(), String> {
 
 fn safety_core_process_on_vcan0() -> Result<(), String> {
     use ipc_schema::clock::monotonic_ns;
-    use ipc_schema::config::MachineConfig;
     use ipc_schema::convert::{encode_machine_cycle, MachineCycle};
     use ipc_schema::msg::fault;
     use ipc_schema::transport::{self, Ipc};
+    use machine_model::config::MachineConfig;
     let ns = tests::unique_namespace("vm");
     let ipc = Ipc::open("vm-test", &ns).map_err(|e| e.to_string())?;
     let status = transport::safety_status(&ipc)

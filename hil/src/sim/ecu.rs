@@ -11,8 +11,9 @@ use super::machine::MachineNow;
 use ipc_schema::can::{
     ecu_status, AliveCounter, BrakeCommand, BusFrame, CounterStatus, RawFrame, SwingFrame, Triple,
 };
-use ipc_schema::config::MachineConfig;
-use ipc_schema::convert::{lvdt_volts, pressure_volts, swing_volts, volts_to_mv};
+use ipc_schema::convert::volts_to_mv;
+use machine_model::calibration::{lvdt_volts, pressure_volts, swing_volts};
+use machine_model::config::MachineConfig;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -132,7 +133,7 @@ impl Ecu {
     /// at what deceleration (rad/s²).
     pub fn brake(&mut self, now_ns: u64) -> Option<(BrakeReason, f32)> {
         self.watchdog(now_ns);
-        let max = self.cfg.safety.swing_decel_max_rad_s2;
+        let max = self.cfg.safety.working_area.swing_decel_max_rad_s2;
         if self.tripped {
             return Some((BrakeReason::Watchdog, max));
         }
@@ -294,7 +295,7 @@ mod tests {
     }
 
     fn wrap(a: f32) -> f32 {
-        crate::sim::machine::wrap_pi(a)
+        machine_model::math::wrap_pi(a)
     }
 
     fn hb(counter: u8) -> RawFrame {

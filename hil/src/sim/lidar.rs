@@ -8,7 +8,7 @@
 //! cannot disagree.
 
 use super::scene::Scene;
-use ipc_schema::config::LidarMount;
+use machine_model::config::LidarMount;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use vlp16::packet::{

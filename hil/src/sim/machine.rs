@@ -1,14 +1,14 @@
 //! The simulated excavator: boom, arm and bucket driven towards scripted targets at limited
 //! joint rates, the swing with a maximum rate and acceleration, the swing brake at the commanded
 //! deceleration (capped by the machine's maximum), and a digging-load model that turns the
-//! bucket's cut into cylinder pressures. Geometry and kinematics are safety-core's (the same
+//! bucket's cut into cylinder pressures. Geometry and kinematics are machine-model's (the same
 //! code and machine file as the processes under test).
 
 use super::scenario::{Command, Dig, MachineScript};
 use super::scene::Scene;
-use ipc_schema::config::MachineConfig;
-pub use safety_core::indices::wrap_pi;
-use safety_core::kinematics::{JointAngles, Kinematics, KinematicsError};
+use machine_model::config::MachineConfig;
+use machine_model::kinematics::{JointAngles, Kinematics, KinematicsError};
+use machine_model::math::wrap_pi;
 
 /// Largest joint rate of boom, arm and bucket, rad/s (a 0.5 t mini excavator's cylinders;
 /// ASSUMPTION, the thesis gives none).
@@ -183,14 +183,14 @@ impl MachineSim {
         let s = &self.cfg.safety;
         let braking = brake_decel.is_some();
         if let Some(decel) = brake_decel {
-            let a = decel.clamp(0.0, s.swing_decel_max_rad_s2) * dt_s;
+            let a = decel.clamp(0.0, s.working_area.swing_decel_max_rad_s2) * dt_s;
             self.swing_rate = if self.swing_rate.abs() <= a {
                 0.0
             } else {
                 self.swing_rate - a * self.swing_rate.signum()
             };
         } else {
-            let rate_max = s.swing_rate_max_rad_s;
+            let rate_max = s.working_area.swing_rate_max_rad_s;
             let want = match self.drive {
                 SwingDrive::Rate(r) => r.clamp(-rate_max, rate_max),
                 SwingDrive::To(a) => {
@@ -382,13 +382,25 @@ mod tests {
             m.step(0.01, None, &mut scene);
         }
         let w0 = m.now().swing_rate_rad_s;
-        assert!((w0 - c.safety.swing_rate_max_rad_s.min(40f32.to_radians())).abs() < 1e-3);
+        assert!(
+            (w0 - c
+                .safety
+                .working_area
+                .swing_rate_max_rad_s
+                .min(40f32.to_radians()))
+            .abs()
+                < 1e-3
+        );
         let mut steps = 0;
         while m.now().swing_rate_rad_s > 0.0 {
-            m.step(0.01, Some(c.safety.swing_decel_max_rad_s2), &mut scene);
+            m.step(
+                0.01,
+                Some(c.safety.working_area.swing_decel_max_rad_s2),
+                &mut scene,
+            );
             steps += 1;
         }
-        let expect = w0 / c.safety.swing_decel_max_rad_s2 / 0.01;
+        let expect = w0 / c.safety.working_area.swing_decel_max_rad_s2 / 0.01;
         assert!((steps as f32 - expect).abs() <= 1.5, "{steps} vs {expect}");
         // a deceleration above the machine's maximum is capped
         let mut m2 = MachineSim::new(&c, &s.machine).expect("machine");

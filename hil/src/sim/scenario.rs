@@ -107,7 +107,7 @@ pub struct Scenario {
     /// when absent). `hil run` writes the resulting machine file into the run folder and gives
     /// it to every process, so sensor, perception and mapping agree.
     #[serde(default)]
-    pub lidar: Option<ipc_schema::config::LidarMount>,
+    pub lidar: Option<machine_model::config::LidarMount>,
     /// Labelled survey rows for the mapping process's material classifier: a shipped name
     /// (`materials-train`) or a CSV path (`class,intensity,head_force_n,net_force_n,depth_m`;
     /// `hil labels` makes one from a run). None: the 5D map has no classes.
@@ -450,9 +450,9 @@ impl Scenario {
     /// The machine this scenario runs: `base` with the scenario's LiDAR mount, if it has one.
     pub fn machine(
         &self,
-        base: ipc_schema::config::MachineConfig,
-    ) -> ipc_schema::config::MachineConfig {
-        ipc_schema::config::MachineConfig {
+        base: machine_model::config::MachineConfig,
+    ) -> machine_model::config::MachineConfig {
+        machine_model::config::MachineConfig {
             lidar: self.lidar.unwrap_or(base.lidar),
             ..base
         }

@@ -162,7 +162,7 @@ fn map5d(
         .with_context(|| format!("reading {}", machine_csv.display()))?;
     let states = mapping::occlusion::read_machine_log(&text, &machine)
         .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
-    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
+    let kin = machine_model::kinematics::Kinematics::new(&machine)?;
     let mut finder = ContactFinder::new(
         kin,
         machine.cylinders.as_array()[2],

@@ -12,7 +12,7 @@ pub mod register;
 pub mod volume;
 
 use anyhow::Result;
-use ipc_schema::config::MachineConfig;
+use machine_model::config::MachineConfig;
 use std::path::{Path, PathBuf};
 
 /// The machine file given with `--config`, or the built-in thesis machine.

@@ -85,7 +85,7 @@ fn occlusion(
         .with_context(|| format!("reading {}", machine_csv.display()))?;
     let states = read_machine_log(&text, &machine)
         .with_context(|| format!("{} is not a usable machine log", machine_csv.display()))?;
-    let kin = safety_core::kinematics::Kinematics::new(&machine)?;
+    let kin = machine_model::kinematics::Kinematics::new(&machine)?;
     // the map where the bucket worked and up to the sensor (1 m around both): only there can
     // the trajectory fill anything or something stand in the way, and a LiDAR cloud's whole
     // extent at 5 cm would be millions of cells to ray-cast

@@ -203,7 +203,7 @@ fn thesis_bucket_width_m() -> f32 {
     0.381
 }
 
-/// Machine geometry; the four-bar dimensions of table 5.1 are used by the kinematics.
+/// Machine geometry; the linkage dimensions of table 5.1 are used by the kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
@@ -224,97 +224,288 @@ pub struct Geometry {
     /// Width of the bucket's cutting edge, m (thesis 6.5.1: 15 in = 0.381 m).
     #[cfg_attr(feature = "serde", serde(default = "thesis_bucket_width_m"))]
     pub bucket_width_m: f32,
-    /// Table 5.1 lengths, m: FB, FG, HC, CK, LN, NM, PQ, DQ, ND.
-    pub table_5_1_m: Table51Lengths,
-    /// Table 5.1 angles, degrees.
-    pub table_5_1_deg: Table51Angles,
+    /// The boom cylinder's triangle (table 5.1: FB, FG, α_b, β_b).
+    pub boom_cylinder: BoomCylinderMount,
+    /// The arm cylinder's triangle (table 5.1: HC, CK, α_a, β_a).
+    pub arm_cylinder: ArmCylinderMount,
+    /// The bucket's four-bar (table 5.1: LN, NM, PQ, DQ, ND, α_k, β_k).
+    pub bucket_linkage: BucketLinkage,
 }
 
-/// Lengths of table 5.1, m.
+/// The boom cylinder's triangle at the boom foot (thesis table 5.1: FB, FG, α_b, β_b; used by
+/// eq. 5-2, 5-3). The cylinder's pin-to-pin length `S_b` closes the triangle F-B-G:
+///
+/// ```text
+///              G  rod pin, on the boom
+///             /|
+///        FG  / |  S_b (cylinder, pin to pin)
+///           /  |
+///  boom    F---B  base pin, on the upper structure
+///  foot       FB
+/// ```
+///
+/// Around F the angles add up to a half turn: `θ_b = π − β_b − α_b − Φ_b` (eq. 5-3), with
+/// `Φ_b` the triangle's angle at F. Only the sum `α_b + β_b` enters the kinematics.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
     derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
-#[allow(missing_docs)]
-pub struct Table51Lengths {
-    pub fb: f32,
-    pub fg: f32,
-    pub hc: f32,
-    pub ck: f32,
-    pub ln: f32,
-    pub nm: f32,
-    pub pq: f32,
-    pub dq: f32,
-    pub nd: f32,
+pub struct BoomCylinderMount {
+    /// FB: boom foot pivot F to the cylinder's base pin B, m.
+    pub foot_to_base_pin_m: f32,
+    /// FG: boom foot pivot F to the cylinder's rod pin G on the boom, m.
+    pub foot_to_rod_pin_m: f32,
+    /// α_b: at F, the angle of the base pin's line F-B from the horizontal, degrees.
+    pub base_pin_angle_deg: f32,
+    /// β_b: at F, the angle between the rod pin's line F-G and the boom's centre line, degrees.
+    pub rod_pin_angle_deg: f32,
 }
 
-/// Angles of table 5.1, degrees.
+/// The arm cylinder's triangle at the arm joint C (thesis table 5.1: HC, CK, α_a, β_a; used by
+/// eq. 5-4, 5-5). The cylinder runs from its base pin H on the boom to its rod pin K on the
+/// arm's tail behind C:
+///
+/// ```text
+///   H  base pin, on the boom
+///    \
+///  HC \      S_a (cylinder H-K)
+///      C---K  rod pin, on the arm's tail
+///  arm    CK
+///  joint
+/// ```
+///
+/// Around C the angles add up to a full turn: the arm angle's magnitude is
+/// `2π − β_a − α_a − Φ_a` (eq. 5-5), `Φ_a` the triangle's angle at C.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
     derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
-#[allow(missing_docs)]
-pub struct Table51Angles {
-    pub alpha_b: f32,
-    pub beta_b: f32,
-    pub alpha_a: f32,
-    pub beta_a: f32,
-    pub alpha_k: f32,
-    pub beta_k: f32,
+pub struct ArmCylinderMount {
+    /// HC: arm joint C to the cylinder's base pin H on the boom, m.
+    pub joint_to_base_pin_m: f32,
+    /// CK: arm joint C to the cylinder's rod pin K on the arm, m.
+    pub joint_to_rod_pin_m: f32,
+    /// α_a: at C, the angle between the boom's centre line and the base pin's line C-H, degrees.
+    pub base_pin_angle_deg: f32,
+    /// β_a: at C, the angle between the rod pin's line C-K and the arm's centre line, degrees.
+    pub rod_pin_angle_deg: f32,
 }
 
-/// Tunables of the safety function (safety-core's `CoreConfig` is built from these; the
-/// meaning and the reason for each default are documented there and in the machine file).
+/// The bucket's four-bar N-M-Q-D driven by the bucket cylinder L-M (thesis table 5.1: LN, NM,
+/// PQ, DQ, ND, α_k, β_k; used by eq. 5-6..5-12; fig. 5.10):
+///
+/// ```text
+///   L  cylinder base pin, on the arm
+///    \
+///  LN \   S_k (cylinder L-M)
+///      N------M  rocker pin (P of eq. 5-8, 5-9: the coupler hangs here)
+///  ND  | NM    \
+///      |        \ PQ  coupler
+///      D--------Q
+///  bucket  DQ   bucket link pin, on the bucket
+///  joint
+/// ```
+///
+/// N is the rocker's pivot on the arm, ND the four-bar's ground link along the arm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
     derive(serde::Deserialize, serde::Serialize),
     serde(deny_unknown_fields)
 )]
-#[allow(missing_docs)]
+pub struct BucketLinkage {
+    /// LN: rocker pivot N to the bucket cylinder's base pin L on the arm, m.
+    pub pivot_to_cylinder_base_m: f32,
+    /// NM: the rocker, pivot N to its pin M (cylinder rod and coupler), m.
+    pub rocker_m: f32,
+    /// PQ: the coupler, rocker pin to the bucket's link pin Q, m.
+    pub coupler_m: f32,
+    /// DQ: bucket joint D to the bucket's link pin Q, m.
+    pub bucket_link_m: f32,
+    /// ND: rocker pivot N to the bucket joint D (the four-bar's ground link), m.
+    pub pivot_to_bucket_joint_m: f32,
+    /// β_k (β_4 of eq. 5-7): at N, the fixed angle that with the cylinder triangle's angle
+    /// closes the rocker angle: `MND = π − β_k − Φ_k`, degrees.
+    pub pivot_angle_deg: f32,
+    /// α_k: at D, the fixed angle between the bucket link D-Q and the bucket's centre line
+    /// (`θ_k = 3π − μ − α_k`, eq. 5-12), degrees.
+    pub bucket_link_angle_deg: f32,
+}
+
+/// Tunables of the safety function, the machine file's `[safety.*]` sections. The groups
+/// mirror safety-core's `CoreConfig` (`freshness` → its input monitor, `tracking` and
+/// `association` → its tracker, `working_area` → its safety indices, `levels` → its level
+/// decision, `rate_filters` → its joint and swing rate filters). The thesis gives no numbers:
+/// each default below is the shipped file's, with the reason there; every value is checked at
+/// load against the range in [`SafetyParams::ranges`], which says why it is what it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
 pub struct SafetyParams {
+    /// `[safety.freshness]`: how old an input may be before the core brakes.
+    pub freshness: FreshnessParams,
+    /// `[safety.tracking]`: the tracks' Kalman filters and their management.
+    pub tracking: TrackingParams,
+    /// `[safety.association]`: the JPDA between boxes and tracks.
+    pub association: AssociationParams,
+    /// `[safety.working_area]`: the working-area prediction, swing and clearances
+    /// (eq. 4-12..4-22).
+    pub working_area: WorkingAreaParams,
+    /// `[safety.levels]`: the safe / warning / emergency thresholds (thesis 4.5).
+    pub levels: LevelParams,
+    /// `[safety.rate_filters]`: the joint and swing rate filters.
+    pub rate_filters: RateFilterParams,
+}
+
+/// Input freshness (safety-core's input monitor).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct FreshnessParams {
+    /// Oldest detection frame the core still uses, s (default 0.25: 2.5 LiDAR periods at
+    /// 10 Hz).
     pub detections_max_age_s: f32,
+    /// Oldest machine state the core still uses, s (default 0.03: three ECU cycles at 100 Hz).
     pub machine_state_max_age_s: f32,
+    /// How long a refused input keeps its fault (and the brake) after the last refusal, s
+    /// (default 0.1).
     pub fault_hold_s: f32,
+}
+
+/// The tracks' filters (an IMM of two constant-velocity Kalman models) and track management.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct TrackingParams {
+    /// The manoeuvring model's white-acceleration power spectral density per axis (x, y, z),
+    /// m²/s³ (default [4, 4, 0.4]).
     pub accel_psd_m2_s3: [f32; 3],
+    /// The quiet model's white-acceleration density per axis, m²/s³ (default
+    /// [0.1, 0.1, 0.01]; below the manoeuvring model's on every axis).
     pub quiet_accel_psd_m2_s3: [f32; 3],
+    /// Mean time between manoeuvres, s (default 3).
     pub quiet_mean_s: f32,
+    /// Mean duration of a manoeuvre, s (default 1).
     pub manoeuvre_mean_s: f32,
+    /// Standard deviation of a box centre per axis, m (default [0.1, 0.1, 0.1]).
     pub meas_std_m: [f32; 3],
+    /// Standard deviation of a new track's velocity, m/s (default 2).
     pub init_vel_std_m_s: f32,
-    pub gate_probability: f32,
-    pub detection_probability: f32,
-    pub clutter_density_per_m3: f32,
-    pub max_joint_events: u32,
+    /// Hits that confirm a track (default 3), within `confirm_window_s`.
     pub confirm_hits: u8,
+    /// Window in which `confirm_hits` hits confirm a track, s (default 0.5).
     pub confirm_window_s: f32,
+    /// A track unseen this long is deleted, s (default 0.5).
     pub delete_after_s: f32,
+    /// A box explained by the tracks with less than this association weight starts a track of
+    /// its own (default 0.1).
     pub weak_beta: f32,
+}
+
+/// The joint probabilistic data association between boxes and tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct AssociationParams {
+    /// Probability that a track's own box falls inside its gate, P_G (default 0.99).
+    pub gate_probability: f32,
+    /// Probability that a tracked object gives a box in a pass, P_D (default 0.9).
+    pub detection_probability: f32,
+    /// False boxes per cubic metre (default 0.001), 1/m³.
+    pub clutter_density_per_m3: f32,
+    /// Joint events enumerated per cluster at most (default 4096: bounded time).
+    pub max_joint_events: u32,
+}
+
+/// Working-area prediction (eq. 4-12), the swing and the clearances (eq. 4-17, 4-20, 4-21).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct WorkingAreaParams {
+    /// Horizon of the working-area prediction, s (default 1).
     pub horizon_s: f32,
+    /// Steps of the prediction over the horizon (default 10).
     pub horizon_steps: u8,
+    /// Standard deviation of the joint rates from the LVDTs, rad/s (default 0.02).
     pub joint_rate_noise_std_rad_s: f32,
+    /// Clearance kept around the bucket, m (default 0.3; at least half the bucket width).
     pub bucket_clearance_m: f32,
+    /// The swing brake's deceleration, rad/s² (default 1.5; also the deceleration the brake
+    /// command asks for).
     pub swing_decel_max_rad_s2: f32,
+    /// The swing's top rate, rad/s (default 1).
     pub swing_rate_max_rad_s: f32,
+    /// The swing's largest acceleration from rest, rad/s² (default 1.5): a restart towards a
+    /// track is rated with it before the brake is released.
     pub swing_accel_max_rad_s2: f32,
+    /// Sensor uncertainty u_s of eq. 4-21, m (default 0.05).
     pub u_sensor_m: f32,
+    /// Control uncertainty u_c of eq. 4-21, m (default 0.1).
     pub u_control_m: f32,
+    /// Minimum clearance to a person d_min of eq. 4-21, m (default 0.5).
     pub d_min_m: f32,
+}
+
+/// Level thresholds (thesis 4.5) and the prediction look-ahead (fig. 6.4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct LevelParams {
+    /// Time to collision below which the level is warning, s (default 3).
     pub warning_ttc_s: f32,
+    /// Time to collision below which the level is emergency (brake), s (default 1.5).
     pub emergency_ttc_s: f32,
+    /// Warning index (eq. 4-22) below which the level is warning (default 2).
     pub warning_index: f32,
+    /// Warning index below which the level is emergency (default 1).
     pub emergency_index: f32,
+    /// A lower level must hold this long before the level drops, s (default 1).
     pub release_hold_s: f32,
+    /// How far ahead the predicted state is rated, s (default 1, fig. 6.4).
     pub predict_ahead_s: f32,
+}
+
+/// Rate filters (one constant-acceleration Kalman filter per channel).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct RateFilterParams {
+    /// The swing encoder's angle noise, rad (default 0.003).
     pub swing_angle_std_rad: f32,
+    /// The swing's jerk power spectral density, rad²/s⁵ (default 1).
     pub swing_jerk_psd_rad2_s5: f32,
-    pub joint_angle_std_rad: f32,
-    pub joint_jerk_psd_rad2_s5: f32,
+    /// Swing accelerations below this are taken as zero, rad/s² (default 0.3), so that a
+    /// machine at rest is not predicted to start swinging by itself.
     pub swing_accel_deadband_rad_s2: f32,
+    /// The joint angles' noise from the LVDTs, rad (default 0.002).
+    pub joint_angle_std_rad: f32,
+    /// A joint's jerk power spectral density, rad²/s⁵ (default 1).
+    pub joint_jerk_psd_rad2_s5: f32,
 }
 
 /// A safety tunable's allowed range, and why: the bounds keep the fail-safe meaningful (a
@@ -378,132 +569,133 @@ impl SafetyParams {
         let min3 = |a: [f32; 3]| f(a[0].min(a[1]).min(a[2]));
         let max3 = |a: [f32; 3]| f(a[0].max(a[1]).max(a[2]));
         // time for the swing to stop from its largest rate at the largest deceleration
-        let stop_s = f(self.swing_rate_max_rad_s) / f(self.swing_decel_max_rad_s2).max(1e-9);
+        let stop_s = f(self.working_area.swing_rate_max_rad_s)
+            / f(self.working_area.swing_decel_max_rad_s2).max(1e-9);
         [
-            (range("safety.detections_max_age_s", 0.02, 2.5 * lidar_period_s, "s",
+            (range("safety.freshness.detections_max_age_s", 0.02, 2.5 * lidar_period_s, "s",
                 "at most 2.5 LiDAR periods ([lidar] rotation_hz), or a dead perception goes unnoticed for longer; at least two safety cycles"),
-                f(self.detections_max_age_s)),
-            (range("safety.machine_state_max_age_s", 0.015, 0.1, "s",
+                f(self.freshness.detections_max_age_s)),
+            (range("safety.freshness.machine_state_max_age_s", 0.015, 0.1, "s",
                 "the ECU sends every 10 ms: at least 1.5 ECU periods, at most 0.1 s, or the swing is rated from where it was"),
-                f(self.machine_state_max_age_s)),
-            (range("safety.fault_hold_s", 0.02, 5.0, "s",
+                f(self.freshness.machine_state_max_age_s)),
+            (range("safety.freshness.fault_hold_s", 0.02, 5.0, "s",
                 "a refused input must brake for at least two safety cycles, and not hold the brake for minutes"),
-                f(self.fault_hold_s)),
-            (range("safety.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
+                f(self.freshness.fault_hold_s)),
+            (range("safety.tracking.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
                 "the manoeuvring model: workers and vehicles start, stop and turn within a second (white-acceleration density of each axis)"),
-                min3(self.accel_psd_m2_s3)),
-            (range("safety.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
+                min3(self.tracking.accel_psd_m2_s3)),
+            (range("safety.tracking.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
                 "the manoeuvring model: workers and vehicles start, stop and turn within a second (white-acceleration density of each axis)"),
-                max3(self.accel_psd_m2_s3)),
-            (range("safety.quiet_accel_psd_m2_s3", 0.001, min3(self.accel_psd_m2_s3), "m2/s3",
+                max3(self.tracking.accel_psd_m2_s3)),
+            (range("safety.tracking.quiet_accel_psd_m2_s3", 0.001, min3(self.tracking.accel_psd_m2_s3), "m2/s3",
                 "the quiet model's density is below the manoeuvring model's (accel_psd_m2_s3) on every axis"),
-                f(self.quiet_accel_psd_m2_s3[0].max(self.quiet_accel_psd_m2_s3[1]).max(self.quiet_accel_psd_m2_s3[2]))),
-            (range("safety.quiet_accel_psd_m2_s3", 0.001, 100.0, "m2/s3",
+                f(self.tracking.quiet_accel_psd_m2_s3[0].max(self.tracking.quiet_accel_psd_m2_s3[1]).max(self.tracking.quiet_accel_psd_m2_s3[2]))),
+            (range("safety.tracking.quiet_accel_psd_m2_s3", 0.001, 100.0, "m2/s3",
                 "the quiet model's white-acceleration density of each axis"),
-                min3(self.quiet_accel_psd_m2_s3)),
-            (range("safety.quiet_mean_s", 0.1, 60.0, "s",
+                min3(self.tracking.quiet_accel_psd_m2_s3)),
+            (range("safety.tracking.quiet_mean_s", 0.1, 60.0, "s",
                 "mean time between manoeuvres"),
-                f(self.quiet_mean_s)),
-            (range("safety.manoeuvre_mean_s", 0.1, 10.0, "s",
+                f(self.tracking.quiet_mean_s)),
+            (range("safety.tracking.manoeuvre_mean_s", 0.1, 10.0, "s",
                 "mean duration of a manoeuvre"),
-                f(self.manoeuvre_mean_s)),
-            (range("safety.meas_std_m", 0.01, 1.0, "m",
+                f(self.tracking.manoeuvre_mean_s)),
+            (range("safety.tracking.meas_std_m", 0.01, 1.0, "m",
                 "a box centre is good to centimetres, not better than the VLP-16's ±3 cm, not worse than a metre"),
-                min3(self.meas_std_m)),
-            (range("safety.meas_std_m", 0.01, 1.0, "m",
+                min3(self.tracking.meas_std_m)),
+            (range("safety.tracking.meas_std_m", 0.01, 1.0, "m",
                 "a box centre is good to centimetres, not better than the VLP-16's ±3 cm, not worse than a metre"),
-                max3(self.meas_std_m)),
-            (range("safety.init_vel_std_m_s", 0.1, 10.0, "m/s",
+                max3(self.tracking.meas_std_m)),
+            (range("safety.tracking.init_vel_std_m_s", 0.1, 10.0, "m/s",
                 "a new track's speed is unknown within walking and driving speeds"),
-                f(self.init_vel_std_m_s)),
-            (range("safety.gate_probability", 0.9, 0.99999, "",
+                f(self.tracking.init_vel_std_m_s)),
+            (range("safety.association.gate_probability", 0.9, 0.99999, "",
                 "below 0.9 the gate refuses a tenth of a tracked object's own boxes"),
-                f(self.gate_probability)),
-            (range("safety.detection_probability", 0.5, 0.999, "",
+                f(self.association.gate_probability)),
+            (range("safety.association.detection_probability", 0.5, 0.999, "",
                 "a probability; below 0.5 a miss would be the expected outcome"),
-                f(self.detection_probability)),
-            (range("safety.clutter_density_per_m3", 1e-6, 1.0, "1/m3",
+                f(self.association.detection_probability)),
+            (range("safety.association.clutter_density_per_m3", 1e-6, 1.0, "1/m3",
                 "false clusters per cubic metre: from practically none to one per cubic metre"),
-                f(self.clutter_density_per_m3)),
-            (range("safety.max_joint_events", 1.0, 1.0e6, "",
+                f(self.association.clutter_density_per_m3)),
+            (range("safety.association.max_joint_events", 1.0, 1.0e6, "",
                 "the JPDA event budget per cluster (bounded time)"),
-                f64::from(self.max_joint_events)),
-            (range("safety.confirm_hits", 1.0, 5.0, "",
+                f64::from(self.association.max_joint_events)),
+            (range("safety.tracking.confirm_hits", 1.0, 5.0, "",
                 "more than 5 hits keeps an object unrated for half a second or more"),
-                f(f32::from(self.confirm_hits))),
-            (range("safety.confirm_window_s",
-                (f(f32::from(self.confirm_hits)) - 0.5).max(0.5) * lidar_period_s, 2.0, "s",
+                f(f32::from(self.tracking.confirm_hits))),
+            (range("safety.tracking.confirm_window_s",
+                (f(f32::from(self.tracking.confirm_hits)) - 0.5).max(0.5) * lidar_period_s, 2.0, "s",
                 "confirm_hits passes of the sweep are (confirm_hits - 1) LiDAR periods apart: the window holds them with half a period to spare; at most 2 s"),
-                f(self.confirm_window_s)),
-            (range("safety.delete_after_s", 2.0 * lidar_period_s, 5.0, "s",
+                f(self.tracking.confirm_window_s)),
+            (range("safety.tracking.delete_after_s", 2.0 * lidar_period_s, 5.0, "s",
                 "a track must outlive one missed pass (two LiDAR periods) and is not kept for longer than 5 s unseen"),
-                f(self.delete_after_s)),
-            (range("safety.weak_beta", 0.01, 0.9, "",
+                f(self.tracking.delete_after_s)),
+            (range("safety.tracking.weak_beta", 0.01, 0.9, "",
                 "a box explained by the tracks less than this starts a track of its own"),
-                f(self.weak_beta)),
-            (range("safety.horizon_s", 0.1, 5.0, "s",
+                f(self.tracking.weak_beta)),
+            (range("safety.working_area.horizon_s", 0.1, 5.0, "s",
                 "the working area is predicted over a horizon of the swing's stopping time"),
-                f(self.horizon_s)),
-            (range("safety.horizon_steps", 1.0, 100.0, "",
+                f(self.working_area.horizon_s)),
+            (range("safety.working_area.horizon_steps", 1.0, 100.0, "",
                 "steps of the working-area prediction (eq. 4-12)"),
-                f(f32::from(self.horizon_steps))),
-            (range("safety.joint_rate_noise_std_rad_s", 0.001, 1.0, "rad/s",
+                f(f32::from(self.working_area.horizon_steps))),
+            (range("safety.working_area.joint_rate_noise_std_rad_s", 0.001, 1.0, "rad/s",
                 "σ of the joint rates from the LVDTs (eq. 4-12)"),
-                f(self.joint_rate_noise_std_rad_s)),
-            (range("safety.bucket_clearance_m", 0.5 * bucket_width_m, 3.0, "m",
+                f(self.working_area.joint_rate_noise_std_rad_s)),
+            (range("safety.working_area.bucket_clearance_m", 0.5 * bucket_width_m, 3.0, "m",
                 "at least half the bucket width (geometry.bucket_width_m): the bucket's own half-width is not a clearance"),
-                f(self.bucket_clearance_m)),
-            (range("safety.swing_decel_max_rad_s2", 0.1, 5.0, "rad/s2",
+                f(self.working_area.bucket_clearance_m)),
+            (range("safety.working_area.swing_decel_max_rad_s2", 0.1, 5.0, "rad/s2",
                 "a swing brake stronger than 5 rad/s2 is not an excavator's: an overstated brake shortens the braking distance (eq. 4-20) and brakes too late"),
-                f(self.swing_decel_max_rad_s2)),
-            (range("safety.swing_rate_max_rad_s", 0.3, 3.0, "rad/s",
+                f(self.working_area.swing_decel_max_rad_s2)),
+            (range("safety.working_area.swing_rate_max_rad_s", 0.3, 3.0, "rad/s",
                 "an understated top swing rate makes the second-order TTC optimistic"),
-                f(self.swing_rate_max_rad_s)),
-            (range("safety.swing_accel_max_rad_s2", 0.3, 10.0, "rad/s2",
+                f(self.working_area.swing_rate_max_rad_s)),
+            (range("safety.working_area.swing_accel_max_rad_s2", 0.3, 10.0, "rad/s2",
                 "the swing's largest acceleration from rest: an understated one makes a restart look safe"),
-                f(self.swing_accel_max_rad_s2)),
-            (range("safety.u_sensor_m", 0.03, 1.0, "m",
+                f(self.working_area.swing_accel_max_rad_s2)),
+            (range("safety.working_area.u_sensor_m", 0.03, 1.0, "m",
                 "the sensor uncertainty is at least the VLP-16's ±3 cm"),
-                f(self.u_sensor_m)),
-            (range("safety.u_control_m", 0.0, 1.0, "m",
+                f(self.working_area.u_sensor_m)),
+            (range("safety.working_area.u_control_m", 0.0, 1.0, "m",
                 "control uncertainty of the swing (eq. 4-21)"),
-                f(self.u_control_m)),
-            (range("safety.d_min_m", 0.3, 5.0, "m",
+                f(self.working_area.u_control_m)),
+            (range("safety.working_area.d_min_m", 0.3, 5.0, "m",
                 "the minimum clearance to a person: at least 0.3 m"),
-                f(self.d_min_m)),
-            (range("safety.emergency_ttc_s", stop_s.max(0.5), 10.0, "s",
+                f(self.working_area.d_min_m)),
+            (range("safety.levels.emergency_ttc_s", stop_s.max(0.5), 10.0, "s",
                 "at least the swing's stopping time from its top rate (swing_rate_max_rad_s / swing_decel_max_rad_s2) and 0.5 s"),
-                f(self.emergency_ttc_s)),
-            (range("safety.warning_ttc_s", f(self.emergency_ttc_s), 20.0, "s",
+                f(self.levels.emergency_ttc_s)),
+            (range("safety.levels.warning_ttc_s", f(self.levels.emergency_ttc_s), 20.0, "s",
                 "not below the emergency TTC"),
-                f(self.warning_ttc_s)),
-            (range("safety.emergency_index", 1.0, 10.0, "",
+                f(self.levels.warning_ttc_s)),
+            (range("safety.levels.emergency_index", 1.0, 10.0, "",
                 "below 1 the braking distance plus the margins already exceeds the clearance (eq. 4-22)"),
-                f(self.emergency_index)),
-            (range("safety.warning_index", f(self.emergency_index), 100.0, "",
+                f(self.levels.emergency_index)),
+            (range("safety.levels.warning_index", f(self.levels.emergency_index), 100.0, "",
                 "not below the emergency index"),
-                f(self.warning_index)),
-            (range("safety.release_hold_s", 0.2, 10.0, "s",
+                f(self.levels.warning_index)),
+            (range("safety.levels.release_hold_s", 0.2, 10.0, "s",
                 "a lower level must hold for at least 0.2 s before the level drops"),
-                f(self.release_hold_s)),
-            (range("safety.predict_ahead_s", 0.5, 5.0, "s",
+                f(self.levels.release_hold_s)),
+            (range("safety.levels.predict_ahead_s", 0.5, 5.0, "s",
                 "the predicted state looks at least half a second ahead (fig. 6.4: 1 s)"),
-                f(self.predict_ahead_s)),
-            (range("safety.swing_angle_std_rad", 1e-4, 0.1, "rad",
+                f(self.levels.predict_ahead_s)),
+            (range("safety.rate_filters.swing_angle_std_rad", 1e-4, 0.1, "rad",
                 "the swing encoder's noise"),
-                f(self.swing_angle_std_rad)),
-            (range("safety.swing_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
+                f(self.rate_filters.swing_angle_std_rad)),
+            (range("safety.rate_filters.swing_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
                 "how fast the swing's acceleration may change"),
-                f(self.swing_jerk_psd_rad2_s5)),
-            (range("safety.joint_angle_std_rad", 1e-4, 0.1, "rad",
+                f(self.rate_filters.swing_jerk_psd_rad2_s5)),
+            (range("safety.rate_filters.joint_angle_std_rad", 1e-4, 0.1, "rad",
                 "the joint angles' noise from the LVDTs"),
-                f(self.joint_angle_std_rad)),
-            (range("safety.joint_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
+                f(self.rate_filters.joint_angle_std_rad)),
+            (range("safety.rate_filters.joint_jerk_psd_rad2_s5", 0.01, 100.0, "rad2/s5",
                 "how fast a joint's acceleration may change"),
-                f(self.joint_jerk_psd_rad2_s5)),
-            (range("safety.swing_accel_deadband_rad_s2", 0.0, 0.5, "rad/s2",
+                f(self.rate_filters.joint_jerk_psd_rad2_s5)),
+            (range("safety.rate_filters.swing_accel_deadband_rad_s2", 0.0, 0.5, "rad/s2",
                 "a wider dead band hides a real swing acceleration from the second-order TTC"),
-                f(self.swing_accel_deadband_rad_s2)),
+                f(self.rate_filters.swing_accel_deadband_rad_s2)),
         ]
     }
 
@@ -692,43 +884,91 @@ impl MachineConfig {
                 why: "must be finite and >= 0",
             });
         }
-        let t = &g.table_5_1_m;
-        for (name, v) in [
-            ("fb", t.fb),
-            ("fg", t.fg),
-            ("hc", t.hc),
-            ("ck", t.ck),
-            ("ln", t.ln),
-            ("nm", t.nm),
-            ("pq", t.pq),
-            ("dq", t.dq),
-            ("nd", t.nd),
+        let (b, a, k) = (&g.boom_cylinder, &g.arm_cylinder, &g.bucket_linkage);
+        for (field, v) in [
+            (
+                "geometry.boom_cylinder.foot_to_base_pin_m",
+                b.foot_to_base_pin_m,
+            ),
+            (
+                "geometry.boom_cylinder.foot_to_rod_pin_m",
+                b.foot_to_rod_pin_m,
+            ),
+            (
+                "geometry.arm_cylinder.joint_to_base_pin_m",
+                a.joint_to_base_pin_m,
+            ),
+            (
+                "geometry.arm_cylinder.joint_to_rod_pin_m",
+                a.joint_to_rod_pin_m,
+            ),
+            (
+                "geometry.bucket_linkage.pivot_to_cylinder_base_m",
+                k.pivot_to_cylinder_base_m,
+            ),
+            ("geometry.bucket_linkage.rocker_m", k.rocker_m),
+            ("geometry.bucket_linkage.coupler_m", k.coupler_m),
+            ("geometry.bucket_linkage.bucket_link_m", k.bucket_link_m),
+            (
+                "geometry.bucket_linkage.pivot_to_bucket_joint_m",
+                k.pivot_to_bucket_joint_m,
+            ),
         ] {
-            let _ = name;
-            positive("geometry.table_5_1_m", v)?;
+            positive(field, v)?;
         }
-        let a = &g.table_5_1_deg;
-        for v in [
-            a.alpha_b, a.beta_b, a.alpha_a, a.beta_a, a.alpha_k, a.beta_k,
+        for (field, v) in [
+            (
+                "geometry.boom_cylinder.base_pin_angle_deg",
+                b.base_pin_angle_deg,
+            ),
+            (
+                "geometry.boom_cylinder.rod_pin_angle_deg",
+                b.rod_pin_angle_deg,
+            ),
+            (
+                "geometry.arm_cylinder.base_pin_angle_deg",
+                a.base_pin_angle_deg,
+            ),
+            (
+                "geometry.arm_cylinder.rod_pin_angle_deg",
+                a.rod_pin_angle_deg,
+            ),
+            ("geometry.bucket_linkage.pivot_angle_deg", k.pivot_angle_deg),
+            (
+                "geometry.bucket_linkage.bucket_link_angle_deg",
+                k.bucket_link_angle_deg,
+            ),
         ] {
             if !(v.is_finite() && (0.0..=360.0).contains(&v)) {
                 return Err(ConfigError::Invalid {
-                    field: "geometry.table_5_1_deg",
+                    field,
                     value: f64::from(v),
                     why: "must be an angle in 0..=360 degrees",
                 });
             }
         }
-        for c in [
-            &mut self.cylinders.boom,
-            &mut self.cylinders.arm,
-            &mut self.cylinders.bucket,
+        for (c, bore, rod) in [
+            (
+                &mut self.cylinders.boom,
+                "cylinders.boom.bore_m",
+                "cylinders.boom.rod_m",
+            ),
+            (
+                &mut self.cylinders.arm,
+                "cylinders.arm.bore_m",
+                "cylinders.arm.rod_m",
+            ),
+            (
+                &mut self.cylinders.bucket,
+                "cylinders.bucket.bore_m",
+                "cylinders.bucket.rod_m",
+            ),
         ] {
-            positive("cylinders.bore_m", c.bore_m)?;
-            positive("cylinders.rod_m", c.rod_m)?;
+            positive(bore, c.bore_m)?;
+            positive(rod, c.rod_m)?;
             if c.rod_m >= c.bore_m {
                 return Err(ConfigError::Invalid {
-                    field: "cylinders.rod_m",
+                    field: rod,
                     value: f64::from(c.rod_m),
                     why: "the rod must be thinner than the bore",
                 });
@@ -737,18 +977,30 @@ impl MachineConfig {
             c.head_area_m2 = quarter_pi * c.bore_m * c.bore_m;
             c.rod_area_m2 = quarter_pi * (c.bore_m * c.bore_m - c.rod_m * c.rod_m);
         }
-        let s = &self.sensors;
-        for l in s.lvdt.as_array() {
-            ordered("sensors.lvdt.v_min/v_max", l.v_min, l.v_max)?;
-            positive("sensors.lvdt.stroke_max_m", l.stroke_max_m)?;
+        for (l, v, stroke) in [
+            (
+                &self.sensors.lvdt.boom,
+                "sensors.lvdt.boom.v_max",
+                "sensors.lvdt.boom.stroke_max_m",
+            ),
+            (
+                &self.sensors.lvdt.arm,
+                "sensors.lvdt.arm.v_max",
+                "sensors.lvdt.arm.stroke_max_m",
+            ),
+            (
+                &self.sensors.lvdt.bucket,
+                "sensors.lvdt.bucket.v_max",
+                "sensors.lvdt.bucket.stroke_max_m",
+            ),
+        ] {
+            ordered(v, l.v_min, l.v_max)?;
+            positive(stroke, l.stroke_max_m)?;
         }
-        ordered(
-            "sensors.pressure.v_min/v_max",
-            s.pressure.v_min,
-            s.pressure.v_max,
-        )?;
+        let s = &self.sensors;
+        ordered("sensors.pressure.v_max", s.pressure.v_min, s.pressure.v_max)?;
         positive("sensors.pressure.p_max_bar", s.pressure.p_max_bar)?;
-        ordered("sensors.swing.v_min/v_max", s.swing.v_min, s.swing.v_max)?;
+        ordered("sensors.swing.v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
         self.lidar.check()?;
         self.safety.check(
@@ -855,7 +1107,7 @@ fn key_line(text: &str, path: &str) -> Option<usize> {
         if inside {
             let name = t.split('=').next().unwrap_or("").trim();
             if name == key {
-                return Some(i + 1);
+                return i.checked_add(1);
             }
         }
     }
@@ -863,7 +1115,7 @@ fn key_line(text: &str, path: &str) -> Option<usize> {
 }
 
 /// `config/machine.toml` as compiled in.
-pub const DEFAULT_MACHINE_TOML: &str = include_str!("../../config/machine.toml");
+pub const DEFAULT_MACHINE_TOML: &str = include_str!("../config/machine.toml");
 
 #[cfg(all(test, feature = "std"))]
 mod tests {
@@ -935,27 +1187,27 @@ mod tests {
             (
                 "detections_max_age_s = 0.25",
                 "detections_max_age_s = 1e30",
-                "safety.detections_max_age_s = 1e30 is outside its allowed range [0.02, 0.25] s",
+                "safety.freshness.detections_max_age_s = 1e30 is outside its allowed range [0.02, 0.25] s",
             ),
             (
                 "machine_state_max_age_s = 0.03",
                 "machine_state_max_age_s = 0.5",
-                "safety.machine_state_max_age_s = 0.5 is outside its allowed range [0.015, 0.1] s",
+                "safety.freshness.machine_state_max_age_s = 0.5 is outside its allowed range [0.015, 0.1] s",
             ),
             (
                 "swing_decel_max_rad_s2 = 1.5",
                 "swing_decel_max_rad_s2 = 1e-30",
-                "safety.swing_decel_max_rad_s2 = 1e-30 is outside its allowed range [0.1, 5.0] rad/s2",
+                "safety.working_area.swing_decel_max_rad_s2 = 1e-30 is outside its allowed range [0.1, 5.0] rad/s2",
             ),
             (
                 "emergency_ttc_s = 1.5",
                 "emergency_ttc_s = 0.001",
-                "safety.emergency_ttc_s = 0.001 is outside its allowed range [0.6666667, 10.0] s",
+                "safety.levels.emergency_ttc_s = 0.001 is outside its allowed range [0.6666667, 10.0] s",
             ),
             (
                 "emergency_index = 1.0",
                 "emergency_index = 0.0001",
-                "safety.emergency_index = 0.0001 is outside its allowed range [1.0, 10.0]",
+                "safety.levels.emergency_index = 0.0001 is outside its allowed range [1.0, 10.0]",
             ),
             (
                 "rotation_hz = 10.0",
@@ -998,13 +1250,36 @@ mod tests {
     fn bad_values_are_named() {
         let bad = DEFAULT_MACHINE_TOML.replace("stroke_max_m = 0.5", "stroke_max_m = -1.0");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
-        assert!(e.to_string().contains("sensors.lvdt.stroke_max_m"), "{e}");
+        assert!(
+            e.to_string().contains("sensors.lvdt.boom.stroke_max_m"),
+            "{e}"
+        );
         let bad = DEFAULT_MACHINE_TOML.replace("confirm_hits = 3", "confirm_hits = 6");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
-        assert!(e.to_string().contains("safety.confirm_hits"), "{e}");
+        assert!(
+            e.to_string().contains("safety.tracking.confirm_hits"),
+            "{e}"
+        );
         let bad = DEFAULT_MACHINE_TOML.replace("gate_probability = 0.99", "gate_probability = 1.5");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
-        assert!(e.to_string().contains("safety.gate_probability"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("safety.association.gate_probability"),
+            "{e}"
+        );
+        let bad = DEFAULT_MACHINE_TOML.replace("rocker_m = 0.298", "rocker_m = -0.298");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err().to_string();
+        let line = bad
+            .lines()
+            .position(|l| l.starts_with("rocker_m = -0.298"))
+            .unwrap()
+            + 1;
+        assert!(
+            e.starts_with(&format!(
+                "t line {line}: machine config: geometry.bucket_linkage.rocker_m = -0.298"
+            )),
+            "{e}"
+        );
         let bad = DEFAULT_MACHINE_TOML.replace("[sensors.swing]", "[sensors.swing]\nbogus = 1");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(e.to_string().contains("bogus"), "{e}");
@@ -1017,7 +1292,7 @@ mod tests {
         let missing = std::path::Path::new("/nonexistent/machine.toml");
         let e = MachineConfig::load_for_process(Some(missing), "test").expect_err("missing file");
         assert!(matches!(e, ConfigError::Read { .. }), "{e}");
-        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/machine.toml");
+        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/config/machine.toml");
         assert_eq!(
             MachineConfig::load_for_process(Some(std::path::Path::new(shipped)), "test")
                 .expect("the shipped file"),

@@ -23,7 +23,7 @@
 //!   fig. 4.8), `h` height relative to the boom foot. P1 arm joint, P2 bucket joint, P3-1
 //!   bucket tip, P3-2 bucket midpoint (ASSUMPTION: half the bucket link along it).
 
-use ipc_schema::config::MachineConfig;
+use crate::config::MachineConfig;
 use nalgebra::SMatrix;
 
 /// Joint angles, rad.
@@ -93,7 +93,9 @@ fn acos_checked(c: f32) -> Option<f32> {
 
 const PI: f32 = core::f32::consts::PI;
 
-/// The kinematics of one machine (all constants from its config, derived once).
+/// The kinematics of one machine (all constants from its config, derived once). The private
+/// fields carry table 5.1's letters so that each formula reads as its equation; the config's
+/// named fields they come from are in [`Kinematics::new`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Kinematics {
     len_m: [f32; 3],
@@ -128,29 +130,28 @@ impl Kinematics {
     /// Derives the kinematics from a validated machine config.
     pub fn new(cfg: &MachineConfig) -> Result<Self, KinematicsError> {
         let g = &cfg.geometry;
-        let t = &g.table_5_1_m;
-        let a = &g.table_5_1_deg;
+        let (b, a, bk) = (&g.boom_cylinder, &g.arm_cylinder, &g.bucket_linkage);
         let l = g.links.as_array();
         let mut k = Self {
             len_m: [l[0].length_m, l[1].length_m, l[2].length_m],
             limits_rad: l.map(|x| [x.limits_deg[0].to_radians(), x.limits_deg[1].to_radians()]),
             d_m: g.boom_foot_offset_m,
             foot_h_m: g.boom_foot_height_m,
-            fb: t.fb,
-            fg: t.fg,
-            hc: t.hc,
-            ck: t.ck,
-            ln: t.ln,
-            nm: t.nm,
-            pq: t.pq,
-            dq: t.dq,
-            nd: t.nd,
-            a_b: a.alpha_b.to_radians(),
-            b_b: a.beta_b.to_radians(),
-            a_a: a.alpha_a.to_radians(),
-            b_a: a.beta_a.to_radians(),
-            a_k: a.alpha_k.to_radians(),
-            b_k: a.beta_k.to_radians(),
+            fb: b.foot_to_base_pin_m,
+            fg: b.foot_to_rod_pin_m,
+            hc: a.joint_to_base_pin_m,
+            ck: a.joint_to_rod_pin_m,
+            ln: bk.pivot_to_cylinder_base_m,
+            nm: bk.rocker_m,
+            pq: bk.coupler_m,
+            dq: bk.bucket_link_m,
+            nd: bk.pivot_to_bucket_joint_m,
+            a_b: b.base_pin_angle_deg.to_radians(),
+            b_b: b.rod_pin_angle_deg.to_radians(),
+            a_a: a.base_pin_angle_deg.to_radians(),
+            b_a: a.rod_pin_angle_deg.to_radians(),
+            a_k: bk.bucket_link_angle_deg.to_radians(),
+            b_k: bk.pivot_angle_deg.to_radians(),
             retracted_m: [0.0; 3],
             stroke_max_m: [0.0; 3],
         };
@@ -291,11 +292,12 @@ impl Kinematics {
             if !s.is_finite() || s < -0.002 || s > max + 0.002 {
                 return Err(err);
             }
-            let pin = self.retracted_m.get(j).copied().unwrap_or(0.0) + crate::clamp(s, 0.0, max);
+            let pin =
+                self.retracted_m.get(j).copied().unwrap_or(0.0) + crate::math::clamp(s, 0.0, max);
             let a = self.angle(j, pin).ok_or(err)?;
             let lim = self.limits_rad.get(j).copied().unwrap_or([a, a]);
             if let Some(o) = out.get_mut(j) {
-                *o = crate::clamp(a, lim[0], lim[1]);
+                *o = crate::math::clamp(a, lim[0], lim[1]);
             }
         }
         Ok(JointAngles::from_array(out))
@@ -363,7 +365,7 @@ impl Kinematics {
         let [l1, l2, l3] = self.len_m;
         let x = r_m - l3 * libm::cosf(phi_rad) - self.d_m;
         let y = h_m - l3 * libm::sinf(phi_rad);
-        let c = crate::clamp(
+        let c = crate::math::clamp(
             (x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2),
             -1.0,
             1.0,
@@ -371,7 +373,7 @@ impl Kinematics {
         let lim = self.limits_rad;
         let clamp = |v: f32, j: usize| {
             let l = lim.get(j).copied().unwrap_or([v, v]);
-            crate::clamp(v, l[0].min(l[1]), l[0].max(l[1]))
+            crate::math::clamp(v, l[0].min(l[1]), l[0].max(l[1]))
         };
         let a = clamp(-libm::acosf(c), 1);
         let b = clamp(
@@ -418,7 +420,7 @@ impl Kinematics {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
 
