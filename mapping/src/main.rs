@@ -50,8 +50,12 @@ enum Cmd {
 }
 
 fn main() -> Result<()> {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    match Cli::parse().cmd {
+    let cli = Cli::parse();
+    match &cli.cmd {
+        Cmd::Run(a) => a.process.init_logging(),
+        _ => process_args::init_logging(None),
+    }
+    match cli.cmd {
         Cmd::Register(a) => cli::register::run(a),
         Cmd::Progress(a) => cli::progress::run(a),
         Cmd::BucketVolume(a) => cli::bucket::volume(a),

@@ -9,14 +9,16 @@
 //! offset).
 //!
 //! Modules: the batch detector on whole clouds ([`detect`]: [`ground`], [`cluster`]), the streaming
-//! detector of the live process ([`stream`]), the machine's own points ([`mask`]) and the
-//! process's loop ([`process`]). The VLP-16's packet format, PCAP replay and revolution
+//! detector of the live process ([`stream`]), the machine's own points ([`mask`]), the
+//! process's work per packet ([`process`]) and its inputs and loop ([`input`]: UDP, PCAP replay,
+//! machine state, heartbeat). The VLP-16's packet format, PCAP replay and revolution
 //! assembly are the `vlp16` crate's, cloud files `cloud-io`'s.
 //!
 
 pub mod cluster;
 pub mod detect;
 pub mod ground;
+pub mod input;
 pub mod mask;
 pub mod process;
 pub mod stream;
@@ -112,6 +114,31 @@ pub fn pcap_points(
     asm.finish(&mut push);
     st.malformed_count += refused;
     Ok((st, pts))
+}
+
+/// The points (x, y, z, intensity) of each revolution of a PCAP image, sensor frame, with the
+/// replay statistics (malformed records and refused packets counted, never fatal).
+pub fn pcap_revolutions(
+    data: &[u8],
+) -> Result<(vlp16::source::ReplayStats, Vec<Vec<cloud_io::FilePoint>>), DecodeError> {
+    let mut revs: Vec<Vec<cloud_io::FilePoint>> = Vec::new();
+    let mut asm = vlp16::source::Assembler::new();
+    let mut push = |r: &vlp16::source::Revolution<'_>| {
+        revs.push(
+            r.points
+                .iter()
+                .map(|q| [q.p.x_m, q.p.y_m, q.p.z_m, f32::from(q.p.intensity)])
+                .collect(),
+        )
+    };
+    let mut refused = 0u64;
+    let mut st = vlp16::source::replay(data, vlp16::source::DATA_PORT, |pkt| {
+        if asm.push(pkt.payload, pkt.capture_ns, &mut push).is_err() {
+            refused += 1;
+        }
+    })?;
+    st.malformed_count += refused;
+    Ok((st, revs))
 }
 
 /// Writes `perception detect` rows (`revolution,id,x,y,z,l,w,h,points`, machine frame) for each

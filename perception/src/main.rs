@@ -1,15 +1,18 @@
-//! perception process: VLP-16 packets from a live UDP socket or a PCAP replay, through the
-//! library's assembler and detector, published on iceoryx2; and the `decode` tool.
+//! perception binary: command line → library. `run` wires the iceoryx2 node, the CAN bus, the
+//! clock and the machine file to `perception::input::run`; `decode` and `detect` are file tools.
+
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use core::time::Duration;
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::{ProcessKind, ProcessState};
+use ipc_schema::msg::ProcessKind;
 use ipc_schema::transport::{Ipc, ProcessHeartbeat};
 use perception::detect::DetectConfig;
+use perception::input::{MachineInput, PacketSource, Replay, UdpInput};
 use perception::process::Perception;
-use std::path::{Path, PathBuf};
+use process_args::{MachineArgs, ProcessArgs};
+use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -26,9 +29,8 @@ struct Cli {
 enum Cmd {
     /// Run the perception process.
     Run {
-        /// iceoryx2 namespace.
-        #[arg(long, default_value = "exc")]
-        namespace: String,
+        #[command(flatten)]
+        process: ProcessArgs,
         /// Replay this PCAP instead of listening on UDP.
         #[arg(long)]
         pcap: Option<PathBuf>,
@@ -38,12 +40,6 @@ enum Cmd {
         /// UDP address to listen on for data packets (live sensor).
         #[arg(long, default_value = "0.0.0.0:2368")]
         udp: String,
-        /// CAN bus with the machine state (to mask the machine's own points): auto[:IFACE], shm[:IFACE] or an interface.
-        #[arg(long, default_value = "auto:vcan0")]
-        can: String,
-        /// Machine configuration (TOML); the built-in thesis machine when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// When to emit the objects the sweep has passed: `packet` (every 1.33 ms, the least
         /// latency), `revolution` (once per turn), or a number of degrees (e.g. `36`: every 10 ms
         /// at 10 Hz). Each object is reported once per revolution whatever is chosen.
@@ -73,134 +69,78 @@ enum Cmd {
         /// Output CSV.
         #[arg(long)]
         out: PathBuf,
-        /// Machine configuration (TOML; its `[lidar]` mount places the sensor); the built-in
-        /// thesis machine when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        /// The machine file (its `[lidar]` mount places the sensor).
+        #[command(flatten)]
+        machine: MachineArgs,
     },
 }
 
-fn load_machine(config: Option<&Path>) -> Result<machine_model::config::MachineConfig> {
-    Ok(machine_model::config::MachineConfig::load_for_process(
-        config,
-        "perception",
-    )?)
-}
-
-const HEARTBEAT_NS: u64 = 100_000_000;
-/// A machine state older than this no longer masks (the machine then shows up as an object).
-const MASK_MAX_AGE_NS: u64 = 100_000_000;
-
-/// Machine state from the CAN bus, turned into the mask of the machine's own points.
-struct MachineInput {
-    input: ipc_schema::bus::MachineStateInput,
-    masks: perception::mask::MaskBuilder,
-    last_ns: Option<u64>,
-}
-
-impl MachineInput {
-    fn open(
-        can: &str,
-        namespace: &str,
-        machine: machine_model::config::MachineConfig,
-    ) -> Result<Self> {
-        Ok(Self {
-            input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,
-            masks: perception::mask::MaskBuilder::new(&machine, 0.35)?,
-            last_ns: None,
-        })
-    }
-
-    /// Drains up to 64 frames; updates the mask; drops it when the machine state is stale.
-    fn poll(&mut self, p: &mut Perception, now: u64) {
-        let masks = &self.masks;
-        let last = &mut self.last_ns;
-        self.input.poll(now, 64, |m| match masks.mask(m) {
-            Ok(mask) => {
-                p.set_machine_mask(Some(mask));
-                *last = Some(now);
-            }
-            Err(e) => log::warn!("machine state not usable for the mask: {e}"),
-        });
-        if matches!(self.last_ns, Some(t) if now.saturating_sub(t) > MASK_MAX_AGE_NS) {
-            p.set_machine_mask(None);
-            self.last_ns = None;
-        }
-    }
+fn read(path: &std::path::Path) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("reading {}", path.display()))
 }
 
 fn main() -> Result<()> {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    match Cli::parse().cmd {
-        Cmd::Detect {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run {
+            process,
             pcap,
-            pcd,
-            out,
-            config,
+            fast,
+            udp,
+            emit,
+            duration_s,
         } => {
-            let cfg = DetectConfig {
-                mount: load_machine(config.as_deref())?.lidar,
+            process.init_logging();
+            let ipc = Ipc::open("perception", &process.namespace)?;
+            let machine = process.load_machine("perception")?;
+            let mut machine_in = MachineInput::open(&process.can, &process.namespace, machine)?;
+            let detect = DetectConfig {
+                mount: machine.lidar,
                 ..DetectConfig::default()
             };
-            let mut f = std::io::BufWriter::new(
-                std::fs::File::create(&out)
-                    .with_context(|| format!("creating {}", out.display()))?,
-            );
-            let n = match (pcap, pcd) {
-                (Some(p), None) => {
-                    let data =
-                        std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-                    let mut revs: Vec<Vec<[f32; 4]>> = Vec::new();
-                    let mut asm = vlp16::source::Assembler::new();
-                    vlp16::source::replay(&data, vlp16::source::DATA_PORT, |pkt| {
-                        let _ = asm.push(pkt.payload, pkt.capture_ns, |r| {
-                            revs.push(
-                                r.points
-                                    .iter()
-                                    .map(|q| [q.p.x_m, q.p.y_m, q.p.z_m, f32::from(q.p.intensity)])
-                                    .collect(),
-                            )
-                        });
-                    })?;
-                    perception::detect_csv(
-                        revs.iter()
-                            .enumerate()
-                            .map(|(k, r)| (k as u32, r.as_slice())),
-                        cfg,
-                        &mut f,
-                    )?
+            let mut p = Perception::open(&ipc, detect, emit, monotonic_ns)?;
+            let mut hb =
+                ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
+            let mut source = match pcap {
+                Some(path) => {
+                    let r = Replay::open(&path, !fast)?;
+                    log::info!(
+                        "replaying {} ({} data packets, {} malformed records){}",
+                        path.display(),
+                        r.stats.data_packets,
+                        r.stats.malformed_count,
+                        if fast { ", as fast as possible" } else { "" }
+                    );
+                    PacketSource::Replay(r)
                 }
-                (None, Some(p)) => {
-                    let data =
-                        std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-                    let pts = cloud_io::pcd::read_pcd(&data)
-                        .with_context(|| format!("{} is not a usable PCD file", p.display()))?;
-                    perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
+                None => {
+                    let u = UdpInput::bind(&udp, Duration::from_millis(50))?;
+                    log::info!("listening for VLP-16 data on UDP {udp}");
+                    PacketSource::Udp(u)
                 }
-                _ => anyhow::bail!("give --pcap or --pcd"),
             };
-            println!("{n} boxes written to {}", out.display());
+            let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+            let end = perception::input::run(
+                &mut source,
+                &mut p,
+                &mut machine_in,
+                &mut hb,
+                monotonic_ns,
+                |now| {
+                    ipc.node().wait(Duration::ZERO).is_err()
+                        || matches!(stop_at, Some(t) if now >= t)
+                },
+            );
+            log::info!("stopping ({end:?}): {:?}", p.counters);
             Ok(())
         }
         Cmd::Decode { pcap, out } => {
-            let data =
-                std::fs::read(&pcap).with_context(|| format!("reading {}", pcap.display()))?;
-            let ext = out
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("csv")
-                .to_ascii_lowercase();
-            if ext == "pcd" || ext == "ply" {
+            process_args::init_logging(None);
+            let data = read(&pcap)?;
+            let format = cloud_io::Format::from_path(&out)?;
+            if format != cloud_io::Format::Csv {
                 let (st, pts) = perception::pcap_points(&data)?;
-                let mut f = std::io::BufWriter::new(
-                    std::fs::File::create(&out)
-                        .with_context(|| format!("creating {}", out.display()))?,
-                );
-                if ext == "pcd" {
-                    cloud_io::pcd::write_pcd(&mut f, &pts)?;
-                } else {
-                    cloud_io::ply::write_ply(&mut f, &pts)?;
-                }
+                cloud_io::write_cloud(&out, &pts)?;
                 println!(
                     "{}: {} points written to {} ({} malformed)",
                     pcap.display(),
@@ -228,107 +168,39 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Run {
-            namespace,
+        Cmd::Detect {
             pcap,
-            fast,
-            udp,
-            can,
-            config,
-            emit,
-            duration_s,
+            pcd,
+            out,
+            machine,
         } => {
-            let ipc = Ipc::open("perception", &namespace)?;
-            let machine = load_machine(config.as_deref())?;
-            let mut machine_in = MachineInput::open(&can, &namespace, machine)?;
-            let mut p = Perception::open(
-                &ipc,
-                DetectConfig {
-                    mount: machine.lidar,
-                    ..DetectConfig::default()
-                },
-                emit,
-                monotonic_ns,
-            )?;
-            let mut hb =
-                ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
-            let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
-            let mut last_hb = 0u64;
-            let mut beat = |hb: &mut ProcessHeartbeat, now: u64| {
-                if now.saturating_sub(last_hb) >= HEARTBEAT_NS {
-                    last_hb = now;
-                    if let Err(e) = hb.beat(now, ProcessState::Running) {
-                        log::error!("{e}");
-                    }
-                }
+            process_args::init_logging(None);
+            let cfg = DetectConfig {
+                mount: machine.load("perception")?.lidar,
+                ..DetectConfig::default()
             };
-            let stop = |ipc: &Ipc, now: u64| {
-                ipc.node().wait(Duration::ZERO).is_err() || matches!(stop_at, Some(t) if now >= t)
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(&out)
+                    .with_context(|| format!("creating {}", out.display()))?,
+            );
+            let n = match (pcap, pcd) {
+                (Some(p), None) => {
+                    let (_, revs) = perception::pcap_revolutions(&read(&p)?)?;
+                    let clouds = revs.iter().enumerate();
+                    perception::detect_csv(
+                        clouds.map(|(k, r)| (k as u32, r.as_slice())),
+                        cfg,
+                        &mut f,
+                    )?
+                }
+                (None, Some(p)) => {
+                    let pts = cloud_io::pcd::read_pcd(&read(&p)?)
+                        .with_context(|| format!("{} is not a usable PCD file", p.display()))?;
+                    perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
+                }
+                _ => anyhow::bail!("give --pcap or --pcd"),
             };
-            if let Some(path) = pcap {
-                let data =
-                    std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-                let mut packets = Vec::new();
-                let st = vlp16::source::replay(&data, vlp16::source::DATA_PORT, |pkt| {
-                    packets.push(pkt)
-                })?;
-                log::info!(
-                    "replaying {} ({} data packets, {} malformed records){}",
-                    path.display(),
-                    st.data_packets,
-                    st.malformed_count,
-                    if fast { ", as fast as possible" } else { "" }
-                );
-                let t0 = monotonic_ns();
-                let c0 = packets.first().map_or(0, |p| p.capture_ns);
-                for pkt in &packets {
-                    if !fast {
-                        let due = t0 + pkt.capture_ns.saturating_sub(c0);
-                        let now = monotonic_ns();
-                        if due > now {
-                            std::thread::sleep(Duration::from_nanos(due - now));
-                        }
-                    }
-                    let now = monotonic_ns();
-                    machine_in.poll(&mut p, now);
-                    if let Err(e) = p.on_packet(pkt.payload, now) {
-                        log::warn!("packet at byte {} refused: {e}", pkt.offset);
-                    }
-                    beat(&mut hb, now);
-                    if stop(&ipc, now) {
-                        break;
-                    }
-                }
-            } else {
-                let sock = std::net::UdpSocket::bind(&udp)
-                    .with_context(|| format!("binding UDP {udp}"))?;
-                sock.set_read_timeout(Some(Duration::from_millis(50)))?;
-                log::info!("listening for VLP-16 data on UDP {udp}");
-                let mut buf = [0u8; 2048];
-                loop {
-                    let now = monotonic_ns();
-                    machine_in.poll(&mut p, now);
-                    match sock.recv_from(&mut buf) {
-                        Ok((n, from)) => {
-                            if let Err(e) = p.on_packet(&buf[..n], monotonic_ns()) {
-                                log::warn!("packet from {from} refused: {e}");
-                            }
-                        }
-                        Err(e)
-                            if matches!(
-                                e.kind(),
-                                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                            ) => {}
-                        Err(e) => log::error!("UDP receive: {e}"),
-                    }
-                    beat(&mut hb, now);
-                    if stop(&ipc, now) {
-                        break;
-                    }
-                }
-            }
-            let _ = hb.beat(monotonic_ns(), ProcessState::Stopping);
-            log::info!("stopping: {:?}", p.counters);
+            println!("{n} boxes written to {}", out.display());
             Ok(())
         }
     }

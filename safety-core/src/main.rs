@@ -6,8 +6,8 @@ use clap::{Parser, Subcommand};
 use ipc_schema::bus::BusChoice;
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::transport::Ipc;
-use machine_model::config::MachineConfig;
 use machine_model::kinematics::Kinematics;
+use process_args::{MachineArgs, ProcessArgs};
 use safety_core::shell::Shell;
 use safety_core::CoreConfig;
 use std::path::PathBuf;
@@ -34,15 +34,9 @@ struct Cli {
 enum Cmd {
     /// Run the safety process.
     Run {
-        /// iceoryx2 namespace (services are `<namespace>/<topic>`).
-        #[arg(long, default_value = "exc")]
-        namespace: String,
-        /// CAN bus: `auto[:IFACE]`, `shm[:IFACE]` or a SocketCAN interface.
-        #[arg(long, default_value = "auto:vcan0")]
-        can: String,
-        /// Machine configuration (TOML); the built-in thesis machine when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        /// Namespace, CAN bus, machine file, log filter.
+        #[command(flatten)]
+        process: ProcessArgs,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -58,9 +52,9 @@ enum Cmd {
         /// Output CSV.
         #[arg(long)]
         out: PathBuf,
-        /// Machine configuration (TOML); the built-in thesis machine when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        /// The machine file: `--config`.
+        #[command(flatten)]
+        config: MachineArgs,
         /// Report a refused row on stderr, count it and go on (default: the first refused row
         /// ends the run with its file, line and reason).
         #[arg(long)]
@@ -69,14 +63,11 @@ enum Cmd {
 }
 
 fn main() -> Result<()> {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
-    let (namespace, can, config, duration_s) = match Cli::parse().cmd {
+    let (process, duration_s) = match Cli::parse().cmd {
         Cmd::Run {
-            namespace,
-            can,
-            config,
+            process,
             duration_s,
-        } => (namespace, can, config, duration_s),
+        } => (process, duration_s),
         Cmd::Track {
             detections,
             machine,
@@ -84,7 +75,8 @@ fn main() -> Result<()> {
             config,
             keep_going,
         } => {
-            let cfg = MachineConfig::load_for_process(config.as_deref(), "safety-core track")?;
+            process_args::init_logging(None);
+            let cfg = config.load("safety-core track")?;
             let kin = Kinematics::new(&cfg).context("machine geometry")?;
             let read = |p: &PathBuf| {
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
@@ -117,11 +109,12 @@ fn main() -> Result<()> {
             return Ok(());
         }
     };
-    let machine = MachineConfig::load_for_process(config.as_deref(), "safety-core")?;
-    let ipc = Ipc::open("safety-core", &namespace)?;
+    process.init_logging();
+    let machine = process.load_machine("safety-core")?;
+    let ipc = Ipc::open("safety-core", &process.namespace)?;
     let (mut shell, detections) = Shell::open(
         &ipc,
-        &BusChoice::parse(&can),
+        &BusChoice::parse(&process.can),
         machine,
         CoreConfig::from_machine(&machine),
         monotonic_ns,

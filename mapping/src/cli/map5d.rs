@@ -1,6 +1,6 @@
 //! `mapping map5d`: the 5D map with material classes (5.3, 6.6).
 
-use super::{load_machine, read_cloud, read_cloud_i};
+use super::{read_cloud, read_cloud_i};
 use anyhow::{Context, Result};
 use mapping::grid::{ElevationGrid, GridSpec};
 use std::path::{Path, PathBuf};
@@ -25,9 +25,9 @@ pub struct Map5dArgs {
     /// Output (.ply or .csv).
     #[arg(long)]
     pub out: PathBuf,
-    /// Machine configuration (TOML); the built-in thesis machine when omitted.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The machine file (kinematics, bucket width, LiDAR mount): `--config`.
+    #[command(flatten)]
+    pub config: process_args::MachineArgs,
     /// Cell size, m.
     #[arg(long, default_value_t = 0.05)]
     pub cell: f32,
@@ -142,7 +142,7 @@ fn map5d(
     machine_csv: &Path,
     train: Option<&Path>,
     out: &Path,
-    config: Option<PathBuf>,
+    config: process_args::MachineArgs,
     cell: f32,
     (ground_level, force_window): (f32, usize),
     image: std::result::Result<Option<mapping::map5d::ImageEvidence>, String>,
@@ -155,7 +155,7 @@ fn map5d(
             (None, Some(e))
         }
     };
-    let machine = load_machine(config)?;
+    let machine = config.load("mapping")?;
     let g = read_cloud(ground)?;
     let l = read_cloud_i(lidar)?;
     let text = std::fs::read_to_string(machine_csv)

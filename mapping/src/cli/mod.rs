@@ -12,16 +12,7 @@ pub mod register;
 pub mod volume;
 
 use anyhow::Result;
-use machine_model::config::MachineConfig;
-use std::path::{Path, PathBuf};
-
-/// The machine file given with `--config`, or the built-in thesis machine.
-pub(crate) fn load_machine(config: Option<PathBuf>) -> Result<MachineConfig> {
-    Ok(MachineConfig::load_for_process(
-        config.as_deref(),
-        "mapping",
-    )?)
-}
+use std::path::Path;
 
 /// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
 pub(crate) fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {

@@ -1,7 +1,7 @@
 //! `mapping occlusion`: the ground the sensor could not see, filled from the bucket
 //! trajectory (5.2, 6.5).
 
-use super::{load_machine, read_cloud};
+use super::read_cloud;
 use anyhow::{Context, Result};
 use mapping::grid::{ElevationGrid, GridSpec};
 use std::path::{Path, PathBuf};
@@ -30,9 +30,9 @@ pub struct OcclusionArgs {
     /// Output PLY.
     #[arg(long)]
     pub out: PathBuf,
-    /// Machine configuration (TOML); the built-in thesis machine when omitted.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The machine file (kinematics, bucket width, LiDAR mount): `--config`.
+    #[command(flatten)]
+    pub config: process_args::MachineArgs,
     /// Cell size, m.
     #[arg(long, default_value_t = 0.05)]
     pub cell: f32,
@@ -66,7 +66,7 @@ fn occlusion(
     machine_csv: &Path,
     sensor: &[f32],
     out: &Path,
-    config: Option<PathBuf>,
+    config: process_args::MachineArgs,
     cell: f32,
 ) -> Result<()> {
     use mapping::occlusion::{
@@ -75,7 +75,7 @@ fn occlusion(
     let [sx, sy, sz] = sensor else {
         anyhow::bail!("--sensor needs x,y,z, got {} values", sensor.len());
     };
-    let machine = load_machine(config)?;
+    let machine = config.load("mapping")?;
     let after = read_cloud(ground)?;
     let before = match reference {
         Some(r) => read_cloud(r)?,

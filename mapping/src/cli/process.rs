@@ -1,7 +1,6 @@
 //! `mapping run`: the mapping process. Wires iceoryx2, the CAN bus, the clock and the machine
 //! file to the library's dig tracker and live 5D map; publishes a map report after each dig.
 
-use super::load_machine;
 use super::map5d::read_classifier;
 use anyhow::{Context, Result};
 use core::time::Duration;
@@ -17,15 +16,10 @@ use std::path::{Path, PathBuf};
 /// `mapping run`.
 #[derive(clap::Args, Debug)]
 pub struct RunArgs {
-    /// iceoryx2 namespace.
-    #[arg(long, default_value = "exc")]
-    pub namespace: String,
-    /// CAN bus with the machine state (dig cycles from the bucket trajectory): auto[:IFACE], shm[:IFACE] or an interface.
-    #[arg(long, default_value = "auto:vcan0")]
-    pub can: String,
-    /// Machine configuration (TOML); the built-in thesis machine when omitted.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// Namespace, CAN bus (the machine state gives the dig cycles from the bucket trajectory),
+    /// machine file, log filter.
+    #[command(flatten)]
+    pub process: process_args::ProcessArgs,
     /// Elevation grid cell, m.
     #[arg(long, default_value_t = 0.05)]
     pub cell: f32,
@@ -159,26 +153,25 @@ fn export_dig(
 
 pub fn run(a: RunArgs) -> Result<()> {
     let RunArgs {
-        namespace,
-        can,
-        config,
+        process,
         cell,
         duration_s,
         out_dir,
         train,
         ground_level,
     } = a;
-    let machine = load_machine(config)?;
+    let machine = process.load_machine("mapping")?;
+    let (namespace, can) = (&process.namespace, &process.can);
     let classifier = train.as_deref().map(read_classifier).transpose()?;
     if let Some(d) = &out_dir {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    let ipc = Ipc::open("mapping", &namespace)?;
+    let ipc = Ipc::open("mapping", namespace)?;
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
     let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
-    let mut machine_in = ipc_schema::bus::MachineStateInput::open(&can, &namespace, machine)?;
+    let mut machine_in = ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?;
     let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
     let mut live =
         mapping::map5d::LiveMap5d::new(&machine, dig_area(cell)?, ground_level, classifier)?;

@@ -1,0 +1,126 @@
+//! # process-args — the command line every process of the stack shares
+//!
+//! safety-core, perception and mapping run as processes that all need the same four things:
+//! the iceoryx2 namespace, the CAN bus, the machine file and a log filter. They are one
+//! [`ProcessArgs`] (a `clap` group each binary flattens into its `run` subcommand), so that
+//! the flags, their defaults and their help read the same everywhere, and the launcher can
+//! pass one set to every process. Offline tools that only need the machine take
+//! [`MachineArgs`].
+//!
+//! Why a crate of its own: it is neither a message (ipc-schema) nor the machine (machine-model),
+//! and the process crates must not depend on each other to share it.
+//!
+//! This crate must never: fall back to the built-in thesis machine without saying so in the log
+//! (machine-model's `load_for_process` warns), read anything but the arguments and the
+//! environment's `RUST_LOG`, or be linked into safety-core's no_std library.
+
+use machine_model::config::{ConfigError, MachineConfig};
+use std::path::PathBuf;
+
+/// The machine file (`--config`).
+#[derive(clap::Args, Debug, Clone, Default, PartialEq, Eq)]
+pub struct MachineArgs {
+    /// Machine configuration (TOML). Without it: the built-in thesis machine, with a warning in
+    /// the log (never for a real machine).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl MachineArgs {
+    /// The machine file given, or the built-in thesis machine; the log says which, naming
+    /// `process`.
+    pub fn load(&self, process: &str) -> Result<MachineConfig, ConfigError> {
+        MachineConfig::load_for_process(self.config.as_deref(), process)
+    }
+}
+
+/// The arguments of every process: namespace, CAN bus, machine file, log filter.
+#[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
+pub struct ProcessArgs {
+    /// iceoryx2 namespace (services are `<namespace>/<topic>`).
+    #[arg(long, default_value = "exc")]
+    pub namespace: String,
+    /// CAN bus: `auto[:IFACE]` (SocketCAN, else the shared-memory stand-in, said in the log),
+    /// `shm[:IFACE]` or a SocketCAN interface.
+    #[arg(long, default_value = "auto:vcan0")]
+    pub can: String,
+    /// The machine file.
+    #[command(flatten)]
+    pub machine: MachineArgs,
+    /// Log filter in env_logger's syntax (`info`, `warn,perception=debug`); `RUST_LOG` when
+    /// omitted, else `info`.
+    #[arg(long)]
+    pub log: Option<String>,
+}
+
+impl ProcessArgs {
+    /// Starts the process's logging with `--log` (see [`init_logging`]).
+    pub fn init_logging(&self) {
+        init_logging(self.log.as_deref());
+    }
+
+    /// The machine for `process` (see [`MachineArgs::load`]).
+    pub fn load_machine(&self, process: &str) -> Result<MachineConfig, ConfigError> {
+        self.machine.load(process)
+    }
+}
+
+/// Starts logging to stderr with `filter`, or `RUST_LOG`, or `info`; a second call does nothing
+/// (a process logs through one logger).
+pub fn init_logging(filter: Option<&str>) {
+    let env = env_logger::Env::default().default_filter_or("info");
+    let mut b = env_logger::Builder::from_env(env);
+    if let Some(f) = filter {
+        b.parse_filters(f);
+    }
+    let _ = b.try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser, Debug)]
+    struct Cli {
+        #[command(flatten)]
+        p: ProcessArgs,
+    }
+
+    #[test]
+    fn defaults_and_flags() {
+        let c = Cli::try_parse_from(["x"]).expect("defaults");
+        assert_eq!(c.p.namespace, "exc");
+        assert_eq!(c.p.can, "auto:vcan0");
+        assert_eq!(c.p.machine.config, None);
+        assert_eq!(c.p.log, None);
+        let c = Cli::try_parse_from([
+            "x",
+            "--namespace",
+            "t1",
+            "--can",
+            "shm:can9",
+            "--config",
+            "m.toml",
+            "--log",
+            "debug",
+        ])
+        .expect("flags");
+        assert_eq!(c.p.namespace, "t1");
+        assert_eq!(c.p.can, "shm:can9");
+        assert_eq!(c.p.machine.config, Some(PathBuf::from("m.toml")));
+        assert_eq!(c.p.log.as_deref(), Some("debug"));
+    }
+
+    /// A file that is not there is an error naming it, never the built-in machine instead.
+    #[test]
+    fn a_missing_machine_file_is_an_error() {
+        let a = MachineArgs {
+            config: Some(PathBuf::from("/nonexistent/machine.toml")),
+        };
+        let e = a.load("test").expect_err("missing file");
+        assert!(e.to_string().contains("/nonexistent/machine.toml"), "{e}");
+        let builtin = MachineArgs::default().load("test").expect("built in");
+        assert_eq!(builtin, MachineConfig::thesis_default().expect("built in"));
+    }
+}
