@@ -1,9 +1,8 @@
 //! # hil — the stack on a simulated machine, and the tools around the processes
 //!
-//! The launcher ([`launcher`]) starts perception, safety-core and mapping (and later the
-//! recorder) as separate OS processes from one TOML file, forwards their logs with a prefix,
-//! restarts or stops them per policy (and kills one on purpose for fault injection) and shuts
-//! all down cleanly on SIGINT/SIGTERM. The simulator ([`sim`], the `hil sim` process) is the
+//! The stack under test is started by the product's own launcher (the `launcher` crate: the
+//! same launch file, restart policies and shutdown as on the controller; hil adds a kill on
+//! purpose for fault injection). The simulator ([`sim`], the `hil sim` process) is the
 //! machine, its ECU on the CAN bus, the site and the sensors; [`runner`] is `hil run`: the
 //! stack and the simulator on one namespace and bus, the safety status recorded, then the
 //! report ([`report`]: verdicts), the latency chain ([`latency`]) and the plots ([`plots`]).
@@ -11,18 +10,17 @@
 //! runner that executes a command inside a small VM whose kernel has vcan.
 //!
 //! Dependencies: `signal-hook` turns SIGINT/SIGTERM into a flag without our own `unsafe`;
-//! `rustix` sends signals to children safely; `toml`/`serde` read launch and scenario files;
+//! `rustix` sends signals to children safely; `toml`/`serde` read scenario files;
 //! `rand`/`rand_distr` give seeded, repeatable sensor noise; `hdrhistogram` is the standard
 //! latency histogram (bounded memory, exact percentiles to 3 digits); `plotters` draws the
-//! PNGs without a system library. The kinematics are safety-core's and the VLP-16 constants
-//! perception's, so the simulator cannot disagree with the code under test.
+//! PNGs without a system library. The kinematics are machine-model's and the VLP-16 constants
+//! the vlp16 crate's, so the simulator cannot disagree with the code under test.
 //!
 //! This crate must never: be linked into a process of the machine (it is test and bench
 //! tooling), or leave a child process running after it returns.
 
 pub mod evidence;
 pub mod latency;
-pub mod launcher;
 pub mod materials;
 pub mod plots;
 pub mod report;

@@ -1,12 +1,10 @@
 //! `hil`: launch the stack, run it against the (simulated) machine, and the vcan VM.
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use hil::launcher::{self, LaunchEnd, LaunchFile, LaunchOptions};
 use ipc_schema::bus::{self, BusChoice};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::Duration;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -21,25 +19,6 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Start the processes of a launch file and supervise them.
-    Launch {
-        /// Launch file (default: the built-in hil/launch/default.toml).
-        #[arg(long)]
-        file: Option<PathBuf>,
-        /// iceoryx2 namespace for every process.
-        #[arg(long, default_value = "exc")]
-        namespace: String,
-        /// CAN bus for every process: auto[:IFACE], shm[:IFACE] or an interface.
-        #[arg(long, default_value = "auto:vcan0")]
-        can: String,
-        /// The machine file every process runs with (e.g. config/machine.toml): required, so
-        /// that a launched stack never runs with the built-in thesis geometry unnoticed.
-        #[arg(long)]
-        config: PathBuf,
-        /// Stop after this many seconds.
-        #[arg(long)]
-        duration: Option<f64>,
-    },
     /// Run the stack against the simulated machine and site: writes a JSON report, the CAN log
     /// (candump -L), the timeline and the tracks to DIR, and checks the scenario's verdicts.
     Run {
@@ -152,40 +131,6 @@ fn can_arg(s: &str) -> String {
 fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     match Cli::parse().cmd {
-        Cmd::Launch {
-            file,
-            namespace,
-            can,
-            config,
-            duration,
-        } => {
-            let f = match file {
-                Some(p) => LaunchFile::load(&p)?,
-                None => LaunchFile::builtin_default()?,
-            };
-            // refused here, once, rather than by three processes at their start
-            machine_model::config::MachineConfig::load(&config)?;
-            let opts = LaunchOptions {
-                namespace,
-                can,
-                config,
-                duration: duration.map(Duration::from_secs_f64),
-                bin_dir: bin_dir(),
-                stop: stop_flag()?,
-                kills: Vec::new(),
-            };
-            let r = launcher::launch(&f, &opts)?;
-            for p in &r.processes {
-                println!(
-                    "{}: started {}x, unexpected exits {:?}, final {}",
-                    p.name, p.starts, p.unexpected_exits, p.final_status
-                );
-            }
-            if let LaunchEnd::CriticalFailure(name) = &r.end {
-                anyhow::bail!("critical process {name} failed for good; see its log above");
-            }
-            Ok(())
-        }
         Cmd::Run {
             scenario,
             can,

@@ -3,13 +3,11 @@
 //! recorded with a progress line; then the report (JSON), the tracks (CSV) and the verdicts.
 
 use crate::latency::{DetRecord, LatencyReport, StatusRecord};
-use crate::launcher::{
-    self, LaunchEnd, LaunchFile, LaunchOptions, ProcessReport, ProcessSpec, RestartPolicy,
-};
 use crate::report::{self, Outcome, StatusSummary, Verdict};
 use crate::sim::run::SimReport;
 use crate::sim::scenario::Scenario;
 use anyhow::{Context, Result};
+use launcher::{LaunchEnd, LaunchFile, LaunchOptions, ProcessReport, ProcessSpec, RestartPolicy};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -29,9 +29,8 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
     let ns = tests::unique_namespace("stack");
     let ipc = Ipc::open("test", &ns).expect("node");
     let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
-    let launcher = Command::new(tests::workspace_bin("hil"))
+    let launcher = Command::new(tests::workspace_bin("launcher"))
         .args([
-            "launch",
             "--namespace",
             &ns,
             "--can",
@@ -47,7 +46,7 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("start hil launch");
+        .expect("start the launcher");
     // Heartbeats from all three processes, with their pids.
     let mut pids: BTreeMap<u8, u32> = BTreeMap::new();
     let start = Instant::now();

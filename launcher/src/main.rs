@@ -1,0 +1,74 @@
+//! launcher binary: `launcher --config MACHINE.toml [--file LAUNCH.toml]` starts the stack's
+//! processes and supervises them until SIGINT/SIGTERM, the duration, or a critical failure.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use launcher::{LaunchEnd, LaunchFile, LaunchOptions};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Start the processes of a launch file and supervise them.
+#[derive(Parser, Debug)]
+#[command(name = "launcher", version)]
+struct Cli {
+    /// Launch file (default: the built-in launcher/launch/default.toml).
+    #[arg(long)]
+    file: Option<PathBuf>,
+    /// iceoryx2 namespace for every process.
+    #[arg(long, default_value = "exc")]
+    namespace: String,
+    /// CAN bus for every process: auto[:IFACE], shm[:IFACE] or an interface.
+    #[arg(long, default_value = "auto:vcan0")]
+    can: String,
+    /// The machine file every process runs with (e.g. machine-model/config/machine.toml):
+    /// required, so that a launched stack never runs with the built-in thesis geometry unnoticed.
+    #[arg(long)]
+    config: PathBuf,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Log filter (env_logger syntax); RUST_LOG when omitted, else `info`.
+    #[arg(long)]
+    log: Option<String>,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    process_args::init_logging(cli.log.as_deref());
+    let file = match &cli.file {
+        Some(p) => LaunchFile::load(p)?,
+        None => LaunchFile::builtin_default()?,
+    };
+    // refused here, once, rather than by three processes at their start
+    machine_model::config::MachineConfig::load(&cli.config)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    let opts = LaunchOptions {
+        namespace: cli.namespace,
+        can: cli.can,
+        config: cli.config,
+        duration: cli.duration.map(Duration::from_secs_f64),
+        // commands without a slash are looked up beside this executable first
+        bin_dir: std::env::current_exe()
+            .ok()
+            .and_then(|p| p.parent().map(PathBuf::from)),
+        stop,
+        kills: Vec::new(),
+    };
+    let report = launcher::launch(&file, &opts)?;
+    for p in &report.processes {
+        println!(
+            "{}: started {}x, unexpected exits {:?}, final {}",
+            p.name, p.starts, p.unexpected_exits, p.final_status
+        );
+    }
+    if let LaunchEnd::CriticalFailure(name) = &report.end {
+        anyhow::bail!("critical process {name} failed for good; see its log above");
+    }
+    Ok(())
+}
