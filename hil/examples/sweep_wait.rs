@@ -6,8 +6,8 @@
 //! matched, as `hil bench-latency` does, to the first emission holding a box near the actor.
 //!
 //! `cargo run --release -p hil --example sweep_wait [scenario] [revolutions]`
+use hil::scenario::Scenario;
 use hil::sim::lidar::{SweepPasses, Vlp16Sim};
-use hil::sim::scenario::Scenario;
 use hil::sim::scene::Scene;
 use perception::detect::DetectConfig;
 use perception::stream::{Emit, StreamDetector};

@@ -13,8 +13,8 @@
 //! largest acceleration, capped at its top rate, against the emergency TTC), on the true
 //! positions, not by the stack's rating.
 
-use crate::report::{StatusSummary, TrackSample};
-use crate::sim::scenario::{ActorKind, Scenario};
+use crate::scenario::{ActorKind, Scenario};
+use crate::status::{StatusSummary, TrackSample};
 use serde::Serialize;
 
 /// How one actor was tracked.
@@ -441,8 +441,8 @@ pub fn verdicts(
     sc: &Scenario,
     ev: &Evidence,
     emergency_episodes: u64,
-) -> Vec<crate::report::Verdict> {
-    use crate::report::verdict;
+) -> Vec<crate::verdicts::Verdict> {
+    use crate::verdicts::verdict;
     let x = &sc.expect;
     let mut v = Vec::new();
     if let Some(max) = x.false_tracks_max {
@@ -673,9 +673,9 @@ mod tests {
                 .find(|v| v.name.starts_with("released within"))
                 .expect("the release verdict");
             let want = if pass {
-                crate::report::Outcome::Pass
+                crate::verdicts::Outcome::Pass
             } else {
-                crate::report::Outcome::Fail
+                crate::verdicts::Outcome::Fail
             };
             assert_eq!(release.outcome, want, "stop at {stop} s: {release:?}");
         }

@@ -4,8 +4,8 @@
 //! same launch file, restart policies and shutdown as on the controller; hil adds a kill on
 //! purpose for fault injection). The simulator ([`sim`], the `hil sim` process) is the
 //! machine, its ECU on the CAN bus, the site and the sensors; [`runner`] is `hil run`: the
-//! stack and the simulator on one namespace and bus, the safety status recorded, then the
-//! report ([`report`]: verdicts), the latency chain ([`latency`]) and the plots ([`plots`]).
+//! stack and the simulator on one namespace and bus, the safety status recorded ([`status`]),
+//! then the report with its verdicts ([`verdicts`], [`watchdog`]: the bus-log analysis), the latency chain ([`latency`]) and the plots ([`plots`]).
 //! The simulator's ECU checks every safety frame as the machine's would; `vm/` holds the
 //! runner that executes a command inside a small VM whose kernel has vcan.
 //!
@@ -23,6 +23,9 @@ pub mod evidence;
 pub mod latency;
 pub mod materials;
 pub mod plots;
-pub mod report;
 pub mod runner;
+pub mod scenario;
 pub mod sim;
+pub mod status;
+pub mod verdicts;
+pub mod watchdog;

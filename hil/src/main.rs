@@ -71,7 +71,7 @@ enum Cmd {
     /// stereo camera on iceoryx2.
     Sim {
         /// Scenario name or file.
-        #[arg(long, default_value = hil::sim::scenario::DEFAULT)]
+        #[arg(long, default_value = hil::scenario::DEFAULT)]
         scenario: String,
         /// iceoryx2 namespace.
         #[arg(long, default_value = "exc")]
@@ -143,8 +143,8 @@ fn main() -> Result<()> {
             if vm {
                 return run_in_vm();
             }
-            let sc = hil::sim::scenario::Scenario::load(
-                scenario.as_deref().unwrap_or(hil::sim::scenario::DEFAULT),
+            let sc = hil::scenario::Scenario::load(
+                scenario.as_deref().unwrap_or(hil::scenario::DEFAULT),
             )?;
             let opts = hil::runner::RunOptions {
                 duration_s: duration.unwrap_or(sc.duration_s),
@@ -174,7 +174,7 @@ fn main() -> Result<()> {
             can,
             out,
         } => {
-            let mut sc = hil::sim::scenario::Scenario::load(&scenario)?;
+            let mut sc = hil::scenario::Scenario::load(&scenario)?;
             // safety-core runs a cycle per detection list and at least every 10 ms: streamed, a
             // list after every packet in which objects closed (the crowded scene: ≈ 300 cycles/s),
             // ≈ 110 per revolution
@@ -223,7 +223,7 @@ fn main() -> Result<()> {
         }
         Cmd::Labels { run, out } => {
             let sc_path = run.join("scenario.toml");
-            let sc = hil::sim::scenario::Scenario::load(&sc_path.display().to_string())?;
+            let sc = hil::scenario::Scenario::load(&sc_path.display().to_string())?;
             let map_path = run.join("mapping").join("map5d.csv");
             let text = std::fs::read_to_string(&map_path).with_context(|| {
                 format!(
@@ -252,7 +252,7 @@ fn main() -> Result<()> {
             out,
             config,
         } => {
-            let sc = hil::sim::scenario::Scenario::load(&scenario)?;
+            let sc = hil::scenario::Scenario::load(&scenario)?;
             let machine = sc.machine(machine_model::config::MachineConfig::load_for_process(
                 config.as_deref(),
                 "hil sim",

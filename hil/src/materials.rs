@@ -14,8 +14,8 @@
 //! Everything here reads files the processes wrote (`mapping/map5d.csv`, `mapping/digs.jsonl`)
 //! and the scenario's ground truth; nothing is taken from the simulator's internals.
 
-use crate::report::{verdict, Outcome, Verdict};
-use crate::sim::scenario::Scenario;
+use crate::scenario::Scenario;
+use crate::verdicts::{verdict, Outcome, Verdict};
 use serde::Serialize;
 
 /// Table 6.3/6.4 as printed: name, intensity, head force N, net force N, depth m (6.4 only).

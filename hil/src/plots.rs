@@ -6,8 +6,8 @@
 //! (`/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf`) that exists is registered. Without one
 //! the plots are drawn without labels and the run says so.
 
-use crate::report::{StatusSummary, TrackSample};
-use crate::sim::scenario::Scenario;
+use crate::scenario::Scenario;
+use crate::status::{StatusSummary, TrackSample};
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;

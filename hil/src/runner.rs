@@ -3,16 +3,17 @@
 //! recorded with a progress line; then the report (JSON), the tracks (CSV) and the verdicts.
 
 use crate::latency::{DetRecord, LatencyReport, StatusRecord};
-use crate::report::{self, Outcome, StatusSummary, Verdict};
+use crate::scenario::Scenario;
 use crate::sim::run::SimReport;
-use crate::sim::scenario::Scenario;
+use crate::status::StatusSummary;
+use crate::verdicts::{self, Outcome, Verdict};
 use anyhow::{Context, Result};
 use launcher::{LaunchEnd, LaunchFile, LaunchOptions, ProcessReport, ProcessSpec, RestartPolicy};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -203,109 +204,19 @@ fn free_udp_port() -> Result<u16> {
     Ok(s.local_addr()?.port())
 }
 
-const LEVELS: [&str; 3] = ["SAFE", "WARNING", "EMERGENCY"];
-
-fn level_name(l: u8) -> &'static str {
-    LEVELS.get(usize::from(l)).copied().unwrap_or("?")
+/// The run folder as `hil run` prepares it: the scenario and the machine file every process
+/// runs with (the run can be repeated from its folder alone), and the mapping process's output
+/// folder and arguments.
+struct RunFolder {
+    out: PathBuf,
+    scenario_file: PathBuf,
+    machine: machine_model::config::MachineConfig,
+    machine_file: PathBuf,
+    mapping_dir: PathBuf,
+    mapping_args: Vec<String>,
 }
 
-/// What the recorder collected.
-struct Recorded {
-    summary: StatusSummary,
-    /// Map reports: (dig index, excavated m³, cumulative m³).
-    digs: Vec<(u32, f32, f32)>,
-    dets: Vec<DetRecord>,
-    statuses: Vec<StatusRecord>,
-}
-
-/// Records the safety status (and the detection lists' stamps) until `done`; prints a progress
-/// line every second.
-fn record_status(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<Recorded> {
-    let ipc = ipc_schema::transport::Ipc::open("hil-run", namespace)?;
-    let sub = ipc_schema::transport::safety_status(&ipc)?.subscriber()?;
-    let det_sub = ipc_schema::transport::detections(&ipc)?.subscriber()?;
-    let map_sub = ipc_schema::transport::map_report(&ipc)?.subscriber()?;
-    let mut digs = Vec::new();
-    let mut dets: Vec<DetRecord> = Vec::new();
-    let mut statuses: Vec<StatusRecord> = Vec::new();
-    let mut sum = StatusSummary::default();
-    let start = Instant::now();
-    let mut released = false;
-    let mut next_print = 1.0;
-    let mut last = (0u8, 0u8, 0u32, 0u8, 0u8);
-    while !done.load(Ordering::Relaxed) {
-        sub.wait(Duration::from_millis(50));
-        loop {
-            match sub.receive(ipc_schema::clock::monotonic_ns()) {
-                Ok(Some(d)) => match d.accepted() {
-                    Ok(s) => {
-                        let t = start.elapsed().as_secs_f64();
-                        released |= s.brake_request == 0;
-                        sum.push(s, t, released);
-                        statuses.push(StatusRecord {
-                            cycle: s.cycle,
-                            det_tov_ns: s.detections_tov_ns,
-                            det_rx_ns: s.detections_rx_ns,
-                            brake_written_ns: s.brake_written_ns,
-                        });
-                        last = (
-                            s.level,
-                            s.predicted_level,
-                            s.track_count,
-                            s.brake_request,
-                            s.current_level,
-                        );
-                    }
-                    Err(_) => sum.refused += 1,
-                },
-                Ok(None) => break,
-                Err(_) => {
-                    sum.refused += 1;
-                    break;
-                }
-            }
-        }
-        while let Ok(Some(d)) = det_sub.receive(ipc_schema::clock::monotonic_ns()) {
-            if let Ok(m) = d.accepted() {
-                let n = (m.count as usize).min(m.boxes.len());
-                dets.push(DetRecord {
-                    tov_ns: m.header.time_of_validity_ns,
-                    publish_ns: m.header.publish_time_ns,
-                    boxes: m.boxes[..n]
-                        .iter()
-                        .map(|b| (b.x_m, b.y_m, b.time_of_validity_ns))
-                        .collect(),
-                });
-            }
-        }
-        while let Ok(Some(d)) = map_sub.receive(ipc_schema::clock::monotonic_ns()) {
-            if let Ok(m) = d.accepted() {
-                digs.push((m.dig_index, m.excavated_volume_m3, m.cumulative_volume_m3));
-            }
-        }
-        let t = start.elapsed().as_secs_f64();
-        if t >= next_print {
-            next_print += 1.0;
-            eprintln!(
-                "hil: t = {t:5.1} / {duration_s:.0} s   level {:9} (current {:9} predicted {:9}) tracks {:2}  brake {}",
-                level_name(last.0),
-                level_name(last.4),
-                level_name(last.1),
-                last.2,
-                if last.3 != 0 { "ON" } else { "off" }
-            );
-        }
-    }
-    Ok(Recorded {
-        summary: sum,
-        digs,
-        dets,
-        statuses,
-    })
-}
-
-/// Runs the scenario and writes the report.
-pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
+fn prepare_folder(opts: &RunOptions) -> Result<RunFolder> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating the output folder {}", opts.out.display()))?;
     let out = opts.out.canonicalize().unwrap_or_else(|_| opts.out.clone());
@@ -314,8 +225,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         &scenario_file,
         toml_of(&opts.scenario).context("writing the scenario into the run folder")?,
     )?;
-    // the machine every process runs with (the scenario may place the LiDAR tripod), written
-    // into the run folder: the run can be repeated from its folder alone
+    // the machine every process runs with (the scenario may place the LiDAR tripod)
     let machine = opts
         .scenario
         .machine(machine_model::config::MachineConfig::thesis_default()?);
@@ -337,15 +247,19 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))?;
         mapping_args.extend(["--train".to_string(), f.display().to_string()]);
     }
-    let namespace = format!(
-        "hil{}x{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.subsec_micros())
-            .unwrap_or(0)
-    );
-    let udp = format!("127.0.0.1:{}", free_udp_port()?);
+    Ok(RunFolder {
+        out,
+        scenario_file,
+        machine,
+        machine_file,
+        mapping_dir,
+        mapping_args,
+    })
+}
+
+/// The stack's own launch file, with this run's arguments, and the simulator as a critical
+/// process whose exit ends the run.
+fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<LaunchFile> {
     let mut file = LaunchFile::builtin_default()?;
     for p in file.process.iter_mut() {
         // a restart within the 50 ms watchdog would hide the watchdog from the fault test:
@@ -354,36 +268,38 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             p.restart_delay_s = p.restart_delay_s.max(0.2);
         }
         if p.name == "mapping" {
-            p.args.extend(mapping_args.iter().cloned());
+            p.args.extend(folder.mapping_args.iter().cloned());
         }
         if p.name == "perception" {
-            p.args.extend(["--udp".to_string(), udp.clone()]);
+            p.args.extend(["--udp".to_string(), udp.to_string()]);
             if opts.per_revolution {
                 p.args
                     .extend(["--emit".to_string(), "revolution".to_string()]);
             }
         }
     }
+    let args = [
+        "sim",
+        "--scenario",
+        &folder.scenario_file.display().to_string(),
+        "--namespace",
+        "{namespace}",
+        "--can",
+        "{can}",
+        "--udp",
+        udp,
+        "--duration",
+        &opts.duration_s.to_string(),
+        "--out",
+        &folder.out.display().to_string(),
+        "--config",
+        "{config}",
+    ]
+    .map(String::from);
     file.process.push(ProcessSpec {
         name: "sim".into(),
         command: "hil".into(),
-        args: vec![
-            "sim".into(),
-            "--scenario".into(),
-            scenario_file.display().to_string(),
-            "--namespace".into(),
-            "{namespace}".into(),
-            "--can".into(),
-            "{can}".into(),
-            "--udp".into(),
-            udp.clone(),
-            "--duration".into(),
-            opts.duration_s.to_string(),
-            "--out".into(),
-            out.display().to_string(),
-            "--config".into(),
-            "{config}".into(),
-        ],
+        args: args.to_vec(),
         env: Default::default(),
         restart: RestartPolicy::Never,
         max_restarts: 0,
@@ -391,55 +307,39 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         critical: true,
         end_on_exit: true,
     });
-    let lo = LaunchOptions {
-        namespace: namespace.clone(),
-        can: opts.can.clone(),
-        config: machine_file.clone(),
-        duration: Some(Duration::from_secs_f64(opts.duration_s + 10.0)),
-        bin_dir: opts.bin_dir.clone(),
-        stop,
-        kills: opts
-            .kill_safety_at_s
-            .map(|t| vec![(Duration::from_secs_f64(t), "safety-core".to_string())])
-            .unwrap_or_default(),
-    };
-    let done = Arc::new(AtomicBool::new(false));
-    let rec = {
-        let (ns, done, d) = (namespace.clone(), Arc::clone(&done), opts.duration_s);
-        std::thread::spawn(move || record_status(&ns, &done, d))
-    };
-    let launched = launcher::launch(&file, &lo);
-    done.store(true, Ordering::Relaxed);
-    let recorded = rec
-        .join()
-        .map_err(|_| anyhow::anyhow!("status recorder panicked"))?
-        .context("recording the safety status")?;
-    let status = recorded.summary;
-    let launched = launched?;
-    let sim_path = out.join("sim.json");
-    let sim: SimReport =
-        serde_json::from_str(&std::fs::read_to_string(&sim_path).with_context(|| {
-            format!(
-                "the simulator wrote no {} (see its log above; launch ended {:?})",
-                sim_path.display(),
-                launched.end
-            )
-        })?)
-        .context("reading sim.json")?;
+    Ok(file)
+}
+
+/// The verdicts of a run: the launch's, the scenario's (bus, ground truth, status), the
+/// tracking evidence's and the material segments'.
+struct Judged {
+    verdicts: Vec<Verdict>,
+    tracking: crate::evidence::Evidence,
+    materials: Option<crate::materials::MaterialsReport>,
+}
+
+fn judge(
+    opts: &RunOptions,
+    folder: &RunFolder,
+    sim: &SimReport,
+    recorded: &crate::status::Recorded,
+    launched: &launcher::LaunchReport,
+    pauses: &[(u64, u64)],
+) -> Result<Judged> {
+    let (out, machine, status) = (&folder.out, &folder.machine, &recorded.summary);
     let can_log = std::fs::read_to_string(out.join("can.log")).context("reading can.log")?;
-    let pauses = read_pauses(&out)?;
-    let mut verdicts = report::verdicts(&report::Evidence {
+    let mut verdicts = verdicts::verdicts(&verdicts::Evidence {
         scenario: &opts.scenario,
-        sim: &sim,
-        status: &status,
+        sim,
+        status,
         mapping_digs: &recorded.digs,
         can_log: &can_log,
         killed: opts.kill_safety_at_s.is_some(),
         d_min_m: machine.safety.working_area.d_min_m,
-        max_reach_m: machine_model::kinematics::Kinematics::new(&machine)
+        max_reach_m: machine_model::kinematics::Kinematics::new(machine)
             .map(|k| k.max_reach_m())
             .context("the machine file's kinematics")?,
-        pauses_ns: &pauses,
+        pauses_ns: pauses,
     });
     // the tracking evidence from the ground truth
     let tracking = {
@@ -447,7 +347,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         let p = &machine.safety;
         let mut ev = evidence::tracking(
             &opts.scenario,
-            &status,
+            status,
             sim.start_monotonic_ns,
             Bounds {
                 late_after_s: f64::from(p.tracking.confirm_window_s) + 0.3,
@@ -476,7 +376,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let materials = if opts.scenario.material.is_empty() {
         None
     } else {
-        match read_materials(&opts.scenario, &mapping_dir) {
+        match read_materials(&opts.scenario, &folder.mapping_dir) {
             Ok(r) => {
                 verdicts.extend(crate::materials::verdicts(&r));
                 Some(r)
@@ -503,16 +403,22 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             detail: format!("launch ended {:?}", launched.end),
         },
     );
-    status.write_tracks_csv(&out.join("tracks.csv"))?;
-    let latency = latency_of(
-        &out,
-        &recorded.dets,
-        &recorded.statuses,
-        opts.per_revolution,
-        &opts.scenario,
-        sim.start_monotonic_ns,
-        &pauses,
-    )?;
+    Ok(Judged {
+        verdicts,
+        tracking,
+        materials,
+    })
+}
+
+/// Draws the run's PNGs into `out`; returns the names of those drawn (a plot that fails is
+/// logged, never fatal).
+fn draw_plots(
+    out: &std::path::Path,
+    latency: &LatencyReport,
+    status: &StatusSummary,
+    scenario: &Scenario,
+    cut_per_dig_m3: &[f64],
+) -> Vec<String> {
     let mut plots = Vec::new();
     let mut plot = |name: &str, r: Result<(), Box<dyn std::error::Error>>| match r {
         Ok(()) => plots.push(name.to_string()),
@@ -532,14 +438,81 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     );
     plot(
         "top_view.png",
-        crate::plots::top_view(&out.join("top_view.png"), &status, &opts.scenario),
+        crate::plots::top_view(&out.join("top_view.png"), status, scenario),
     );
-    if !sim.cut_per_dig_m3.is_empty() {
+    if !cut_per_dig_m3.is_empty() {
         plot(
             "volume.png",
-            crate::plots::volume_per_dig(&out.join("volume.png"), &sim.cut_per_dig_m3),
+            crate::plots::volume_per_dig(&out.join("volume.png"), cut_per_dig_m3),
         );
     }
+    plots
+}
+
+/// Runs the scenario and writes the report: the run folder, the stack and the simulator
+/// through the launcher with the status recorded meanwhile, then the verdicts, the latency
+/// chain, the plots and `report.json`.
+pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
+    let folder = prepare_folder(opts)?;
+    let out = &folder.out;
+    let namespace = format!(
+        "hil{}x{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_micros())
+            .unwrap_or(0)
+    );
+    let udp = format!("127.0.0.1:{}", free_udp_port()?);
+    let file = launch_file(opts, &folder, &udp)?;
+    let lo = LaunchOptions {
+        namespace: namespace.clone(),
+        can: opts.can.clone(),
+        config: folder.machine_file.clone(),
+        duration: Some(Duration::from_secs_f64(opts.duration_s + 10.0)),
+        bin_dir: opts.bin_dir.clone(),
+        stop,
+        kills: opts
+            .kill_safety_at_s
+            .map(|t| vec![(Duration::from_secs_f64(t), "safety-core".to_string())])
+            .unwrap_or_default(),
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let rec = {
+        let (ns, done, d) = (namespace.clone(), Arc::clone(&done), opts.duration_s);
+        std::thread::spawn(move || crate::status::record(&ns, &done, d))
+    };
+    let launched = launcher::launch(&file, &lo);
+    done.store(true, Ordering::Relaxed);
+    let recorded = rec
+        .join()
+        .map_err(|_| anyhow::anyhow!("status recorder panicked"))?
+        .context("recording the safety status")?;
+    let launched = launched?;
+    let sim_path = out.join("sim.json");
+    let sim: SimReport =
+        serde_json::from_str(&std::fs::read_to_string(&sim_path).with_context(|| {
+            format!(
+                "the simulator wrote no {} (see its log above; launch ended {:?})",
+                sim_path.display(),
+                launched.end
+            )
+        })?)
+        .context("reading sim.json")?;
+    let pauses = read_pauses(out)?;
+    let judged = judge(opts, &folder, &sim, &recorded, &launched, &pauses)?;
+    let status = &recorded.summary;
+    status.write_tracks_csv(&out.join("tracks.csv"))?;
+    let latency = latency_of(
+        out,
+        &recorded.dets,
+        &recorded.statuses,
+        opts.per_revolution,
+        &opts.scenario,
+        sim.start_monotonic_ns,
+        &pauses,
+    )?;
+    let plots = draw_plots(out, &latency, status, &opts.scenario, &sim.cut_per_dig_m3);
     let rep = RunReport {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
@@ -550,18 +523,18 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             "streamed, after every packet"
         },
         sim,
-        safety: status,
+        safety: recorded.summary.clone(),
         processes: launched
             .processes
             .iter()
             .map(ProcessOutcome::from)
             .collect(),
         launch_end: format!("{:?}", launched.end),
-        verdicts,
-        tracking,
+        verdicts: judged.verdicts,
+        tracking: judged.tracking,
         latency,
         plots,
-        materials,
+        materials: judged.materials,
         mapping_digs: recorded
             .digs
             .iter()

@@ -253,8 +253,8 @@ impl Ecu {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scenario::Scenario;
     use crate::sim::machine::MachineSim;
-    use crate::sim::scenario::Scenario;
     use crate::sim::scene::Scene;
     use ipc_schema::can::SafetyHeartbeat;
     use ipc_schema::convert::MachineStateDecoder;

@@ -206,7 +206,7 @@ impl SweepPasses {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::scenario::Scenario;
+    use crate::scenario::Scenario;
     use vlp16::packet::decode_packet;
 
     #[test]

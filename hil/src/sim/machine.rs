@@ -4,8 +4,8 @@
 //! bucket's cut into cylinder pressures. Geometry and kinematics are machine-model's (the same
 //! code and machine file as the processes under test).
 
-use super::scenario::{Command, Dig, MachineScript};
 use super::scene::Scene;
+use crate::scenario::{Command, Dig, MachineScript};
 use machine_model::config::MachineConfig;
 use machine_model::kinematics::{JointAngles, Kinematics, KinematicsError};
 use machine_model::math::wrap_pi;
@@ -348,7 +348,7 @@ impl Default for Command {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::scenario::Scenario;
+    use crate::scenario::Scenario;
 
     fn cfg() -> MachineConfig {
         MachineConfig::thesis_default().expect("cfg")

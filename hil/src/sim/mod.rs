@@ -1,12 +1,17 @@
-//! The simulated machine, site and sensors that `hil sim` runs as one process: the scenario
-//! ([`scenario`]), the site and its ray casting ([`scene`]), the excavator ([`machine`]), its ECU
-//! on the CAN bus ([`ecu`]), the VLP-16 ([`lidar`]) and a witness of the machine's own pauses
-//! ([`witness`]).
+//! The simulated machine, site and sensors that `hil sim` runs as one process ([`run`]: the
+//! orchestration of one run): the site and its ray casting ([`scene`]), the excavator
+//! ([`machine`]), its ECU on the CAN bus ([`ecu`]) and what it observed of the safety core
+//! ([`observed`]), the VLP-16 ([`lidar`]: the sensor; [`lidar_tx`]: its sending thread), the
+//! stereo camera ([`stereo`]), the ground truth ([`truth`]) and a witness of the machine's own
+//! pauses ([`witness`]). The scenarios they play are `crate::scenario`'s.
 
 pub mod ecu;
 pub mod lidar;
+pub mod lidar_tx;
 pub mod machine;
+pub mod observed;
 pub mod run;
-pub mod scenario;
 pub mod scene;
+pub mod stereo;
+pub mod truth;
 pub mod witness;

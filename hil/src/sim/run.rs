@@ -4,54 +4,32 @@
 //! It logs every CAN frame it sends and receives in candump `-L` format, records the ground
 //! truth (clearances, contacts, cut volume per dig) and writes `sim.json` at the end.
 
-use super::ecu::{BrakeReason, Ecu, Received};
-use super::lidar::Vlp16Sim;
+use super::ecu::Ecu;
+use super::lidar_tx::{unix_us, LidarTx};
 use super::machine::{MachineNow, MachineSim};
-use super::scenario::Scenario;
-use super::scene::{BoxNow, Scene};
+use super::observed::Observed;
+use super::scene::Scene;
+use super::truth::Truth;
+use crate::scenario::Scenario;
 use anyhow::{Context, Result};
 use ipc_schema::bus::CanBus;
 use ipc_schema::can::RawFrame;
-use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::StereoPoint;
 use machine_model::config::MachineConfig;
-use rand::SeedableRng;
-use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
-/// Send times of the VLP-16 packets (monotonic ns, little-endian u64 each).
-pub const LIDAR_TX_FILE: &str = "lidar_tx_ns.bin";
-/// The sweep's passes over each actor: `actor,first_tx_ns,last_tx_ns`, the send times of the
-/// first and the last packet holding a return from the actor (ground truth for the latency
-/// from an object's last return).
-pub const LIDAR_PASSES_FILE: &str = "lidar_passes.csv";
-/// Packets without a return from an actor for this long end its pass (one revolution is 100 ms
-/// at 10 Hz), ns.
-const PASS_GAP_NS: u64 = 20_000_000;
+pub use super::lidar_tx::{LIDAR_PASSES_FILE, LIDAR_TX_FILE};
+pub use super::observed::EmergencyEpisode;
+pub use super::truth::ActorTruth;
 
-/// What the VLP-16 thread did.
-#[derive(Debug, Default)]
-struct LidarRun {
-    sent: u64,
-    late: u64,
-    tx_ns: Vec<u64>,
-    /// (actor, first, last) send times of each pass, by first.
-    passes: Vec<(usize, u64, u64)>,
-}
 /// Brake commands as the ECU received them (`rx_ns,cycle8,level`: the cycle's low 8 bits).
 pub const BRAKE_RX_FILE: &str = "brake_rx.csv";
-
 /// ECU cycle, ms.
 pub const ECU_PERIOD_MS: u64 = 10;
-/// Stereo frame period, ms (ZED-like depth at 5 Hz over the dig area).
-pub const STEREO_PERIOD_MS: u64 = 200;
-/// Stereo depth error σ, relative (2 % of the range, ch. 3.4.2).
-pub const STEREO_DEPTH_ERROR: f32 = 0.02;
 
 /// How to run the simulator.
 #[derive(Debug, Clone)]
@@ -68,19 +46,6 @@ pub struct SimOptions {
     pub namespace: Option<String>,
     /// Output folder (`can.log`, `timeline.csv`, `sim.json`).
     pub out: PathBuf,
-}
-
-/// Per actor, the ground truth.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
-pub struct ActorTruth {
-    /// Name.
-    pub name: String,
-    /// Smallest horizontal clearance between the actor and the arm (links and bucket), m.
-    pub min_clearance_m: f32,
-    /// When the clearance first reached zero, s.
-    pub contact_s: Option<f64>,
-    /// Clearance when the machine came to rest after the first EMERGENCY, m.
-    pub clearance_at_stop_m: Option<f32>,
 }
 
 /// What the simulator saw.
@@ -156,72 +121,9 @@ pub struct SimReport {
     pub start_monotonic_ns: u64,
 }
 
-/// One EMERGENCY episode as the ECU saw it.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, Default, PartialEq)]
-pub struct EmergencyEpisode {
-    /// First EMERGENCY frame, s.
-    pub start_s: f64,
-    /// Last EMERGENCY frame, s.
-    pub end_s: f64,
-    /// EMERGENCY frames.
-    pub frames: u64,
-    /// Of those, frames without a fault reason: the safety core saw a hazard.
-    pub hazard_frames: u64,
-    /// The fault bits of its frames, or-ed (`ipc_schema::msg::fault`).
-    pub fault_reasons: u16,
-}
-
-impl EmergencyEpisode {
-    /// A fault reaction: every frame says an input fault, none a hazard.
-    pub fn fault_only(&self) -> bool {
-        self.hazard_frames == 0 && self.fault_reasons != 0
-    }
-}
-
 /// A frame's line in candump `-L` format (`cloud_io::candump`).
 pub fn candump_line(unix_us: u128, iface: &str, f: &RawFrame) -> String {
     cloud_io::candump::format_line(unix_us, iface, u32::from(f.id), f.bytes())
-}
-
-fn unix_us() -> u128 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_micros())
-        .unwrap_or(0)
-}
-
-/// Horizontal clearance between a box and the arm: the links foot→P1→P2→tip as segments
-/// widened by half the bucket width (`bucket_width_m`), m (≤ 0: contact).
-pub fn clearance_m(b: &BoxNow, m: &MachineNow, bucket_width_m: f32) -> f32 {
-    let mut best = f32::INFINITY;
-    let corners = b.corners();
-    for w in m.links_m.windows(2) {
-        let (a, c) = ([w[0][0], w[0][1]], [w[1][0], w[1][1]]);
-        // distance between the segment and the rectangle: min of segment points to the
-        // rectangle and of the rectangle's corners to the segment, 0 when they cross
-        for k in 0..=8 {
-            let t = k as f32 / 8.0;
-            let p = [a[0] + (c[0] - a[0]) * t, a[1] + (c[1] - a[1]) * t];
-            best = best.min(b.distance_xy(p));
-        }
-        for q in corners {
-            best = best.min(seg_dist(q, a, c));
-        }
-    }
-    best - bucket_width_m / 2.0
-}
-
-fn seg_dist(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
-    let ab = [b[0] - a[0], b[1] - a[1]];
-    let ap = [p[0] - a[0], p[1] - a[1]];
-    let l2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if l2 > 0.0 {
-        ((ap[0] * ab[0] + ap[1] * ab[1]) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let d = [ap[0] - t * ab[0], ap[1] - t * ab[1]];
-    (d[0] * d[0] + d[1] * d[1]).sqrt()
 }
 
 /// Live figures for the progress line.
@@ -237,7 +139,113 @@ pub struct Progress {
     pub emergencies: u64,
 }
 
-/// Runs the simulator until `duration_s` or `stop`; the ECU runs on `bus`.
+/// The run's files being written: the bus log (candump `-L`) and the timeline.
+struct Logs {
+    iface: String,
+    can_log: std::io::BufWriter<std::fs::File>,
+    timeline: std::io::BufWriter<std::fs::File>,
+}
+
+impl Logs {
+    fn create(out: &Path, iface: String, actor_names: &[String]) -> Result<Self> {
+        let create = |name: &str| -> Result<std::io::BufWriter<std::fs::File>> {
+            let p = out.join(name);
+            let f =
+                std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;
+            Ok(std::io::BufWriter::new(f))
+        };
+        let mut timeline = create("timeline.csv")?;
+        write!(
+            timeline,
+            "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m"
+        )?;
+        for n in actor_names {
+            let n = n.replace(',', " ");
+            write!(timeline, ",{n}_x_m,{n}_y_m,{n}_clearance_m")?;
+        }
+        writeln!(timeline)?;
+        Ok(Self {
+            iface,
+            can_log: create("can.log")?,
+            timeline,
+        })
+    }
+
+    fn frame(&mut self, f: &RawFrame) {
+        let _ = writeln!(self.can_log, "{}", candump_line(unix_us(), &self.iface, f));
+    }
+
+    fn timeline_row(
+        &mut self,
+        t_s: f64,
+        now: &MachineNow,
+        (braking, tripped, level): (bool, bool, u8),
+        scene: &Scene,
+        clearance_m: &[f32],
+    ) {
+        let tl = &mut self.timeline;
+        let _ = write!(
+            tl,
+            "{t_s:.3},{:.4},{:.4},{},{},{level},{:.3},{:.3},{:.3},{:.3}",
+            now.swing_rad,
+            now.swing_rate_rad_s,
+            u8::from(braking),
+            u8::from(tripped),
+            now.tip_m[0],
+            now.tip_m[1],
+            now.tip_m[2],
+            // the arm's horizontal reach: its farthest link point from the swing axis
+            now.links_m
+                .iter()
+                .map(|p| p[0].hypot(p[1]))
+                .fold(0.0f32, f32::max)
+        );
+        for (b, c) in scene.boxes().iter().zip(clearance_m) {
+            let _ = write!(tl, ",{:.3},{:.3},{c:.3}", b.center_m[0], b.center_m[1]);
+        }
+        let _ = writeln!(tl);
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        self.can_log.flush()?;
+        self.timeline.flush()?;
+        Ok(())
+    }
+}
+
+/// Receives and classifies the safety core's frames until `tick`.
+fn receive_until(
+    tick: Instant,
+    start: Instant,
+    bus: &mut dyn CanBus,
+    ecu: &mut Ecu,
+    seen: &mut Observed,
+    rep: &mut SimReport,
+    logs: &mut Logs,
+) -> Result<()> {
+    loop {
+        let now = Instant::now();
+        if now >= tick {
+            return Ok(());
+        }
+        match bus.receive(tick - now) {
+            Ok(Some(f)) => {
+                rep.frames_received += 1;
+                logs.frame(&f);
+                let t_s = start.elapsed().as_secs_f64();
+                let rx_ns = ipc_schema::clock::monotonic_ns();
+                let r = ecu.on_frame(&f, rx_ns);
+                seen.on_frame(r, t_s, rx_ns, Instant::now(), rep);
+            }
+            Ok(None) => {}
+            Err(e) => anyhow::bail!("CAN receive: {e}"),
+        }
+    }
+}
+
+/// Runs the simulator until `duration_s` or `stop`; the ECU runs on `bus`. The VLP-16 and
+/// the stereo camera run in threads of their own against a copy of the scene refreshed every
+/// 100 ms of the ECU's loop; the ECU's loop steps the machine every 10 ms.
 pub fn run(
     opts: &SimOptions,
     bus: &mut dyn CanBus,
@@ -252,26 +260,8 @@ pub fn run(
         .next()
         .unwrap_or("vcan0")
         .to_string();
-    let can_log_path = opts.out.join("can.log");
-    let mut can_log = std::io::BufWriter::new(
-        std::fs::File::create(&can_log_path)
-            .with_context(|| format!("creating {}", can_log_path.display()))?,
-    );
-    let tl_path = opts.out.join("timeline.csv");
-    let mut timeline = std::io::BufWriter::new(
-        std::fs::File::create(&tl_path)
-            .with_context(|| format!("creating {}", tl_path.display()))?,
-    );
     let names: Vec<String> = opts.scenario.actor.iter().map(|a| a.name.clone()).collect();
-    write!(
-        timeline,
-        "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m"
-    )?;
-    for n in &names {
-        let n = n.replace(',', " ");
-        write!(timeline, ",{n}_x_m,{n}_y_m,{n}_clearance_m")?;
-    }
-    writeln!(timeline)?;
+    let mut logs = Logs::create(&opts.out, iface, &names)?;
 
     let mut machine = MachineSim::new(&opts.machine, &opts.scenario.machine)
         .context("the machine file's kinematics")?;
@@ -284,241 +274,46 @@ pub fn run(
     let duration = Duration::from_secs_f64(opts.duration_s);
 
     let witnesses = super::witness::spawn_per_cpu(&done).context("starting the pause witnesses")?;
-    // VLP-16 thread
-    let lidar = {
-        let shared = Arc::clone(&shared_scene);
-        let done = Arc::clone(&done);
-        let target = opts.udp_target.clone();
-        let (mount, seed) = (opts.machine.lidar, opts.scenario.seed);
-        let rotation_hz = opts.machine.lidar.rotation_hz;
-        let actors = opts.scenario.actor.len();
-        std::thread::Builder::new()
-            .name("vlp16-sim".into())
-            .spawn(move || -> Result<LidarRun> {
-                let sock = std::net::UdpSocket::bind("127.0.0.1:0")
-                    .context("binding the simulator's UDP socket")?;
-                sock.connect(&target)
-                    .with_context(|| format!("UDP target {target}"))?;
-                let mut sim = Vlp16Sim::new(&mount, rotation_hz, seed ^ 0x11DA);
-                let span = Duration::from_secs_f64(sim.packet_span_us() * 1e-6);
-                let mut local = shared
-                    .lock()
-                    .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
-                    .clone();
-                let mut pkt = [0u8; vlp16::packet::DATA_PACKET_LEN];
-                let mut run = LidarRun {
-                    tx_ns: Vec::with_capacity(1 << 16),
-                    ..Default::default()
-                };
-                // the sweep's passes over each actor, by send time
-                let mut passes = super::lidar::SweepPasses::new(actors, PASS_GAP_NS);
-                let mut refreshed = Instant::now();
-                while !done.load(Ordering::Relaxed) {
-                    // the sensor fires from `first`; the packet leaves after its last firing
-                    let first = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
-                    let due = first + span;
-                    let now = Instant::now();
-                    if due > now {
-                        std::thread::sleep(due - now);
-                    } else if now - due > Duration::from_millis(1) {
-                        run.late += 1;
-                    }
-                    if refreshed.elapsed() > Duration::from_millis(50) {
-                        if let Ok(s) = shared.lock() {
-                            local.clone_from(&s);
-                        }
-                        refreshed = Instant::now();
-                    }
-                    // the scene when the packet's firings began; the trailer's time is theirs
-                    local.set_time((first - start).as_secs_f32());
-                    let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
-                    let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
-                    // stamped before the send: the receiver's wake-up may preempt this thread
-                    // inside `send`, so a stamp read after it can be later than perception's
-                    // processing of the packet (seen on 2 cores: up to 0.13 ms)
-                    let t = ipc_schema::clock::monotonic_ns();
-                    match sock.send(&pkt) {
-                        Ok(_) => {
-                            run.sent += 1;
-                            run.tx_ns.push(t);
-                            passes.record(hits, t);
-                        }
-                        // nobody listening yet (perception starting): the sensor sends anyway
-                        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
-                        Err(e) => return Err(e).context("sending a VLP-16 packet"),
-                    }
-                }
-                run.passes = passes.finish();
-                Ok(run)
-            })
-            .context("starting the VLP-16 thread")?
-    };
-
-    // stereo camera thread
+    let lidar = super::lidar_tx::spawn(
+        LidarTx {
+            target: opts.udp_target.clone(),
+            mount: opts.machine.lidar,
+            seed: opts.scenario.seed,
+            actors: names.len(),
+        },
+        Arc::clone(&shared_scene),
+        Arc::clone(&done),
+        start,
+    )?;
     let stereo = opts.namespace.clone().map(|ns| {
-        let shared = Arc::clone(&shared_scene);
-        let done = Arc::clone(&done);
-        let seed = opts.scenario.seed;
-        std::thread::spawn(move || -> Result<u64> {
-            let ipc = ipc_schema::transport::Ipc::open("hil-stereo", &ns)?;
-            let mut publisher =
-                ipc_schema::transport::stereo_cloud(&ipc)?.publisher(SourceId::StereoDriver)?;
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x57E2);
-            let unit = Normal::new(0.0f32, 1.0).expect("σ 1");
-            let cam = [0.0f32, 0.0, 2.2];
-            let mut n_pub = 0u64;
-            let mut k = 0u64;
-            while !done.load(Ordering::Relaxed) {
-                let due = start + Duration::from_millis(k * STEREO_PERIOD_MS);
-                k += 1;
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
-                let snapshot = match shared.lock() {
-                    Ok(s) => s.clone(),
-                    Err(_) => anyhow::bail!("scene lock poisoned"),
-                };
-                let tov = ipc_schema::clock::monotonic_ns();
-                // dig area: 0.8..4.0 m ahead, ±2.0 m across, every 2.5 cm (≈ 20,500 points)
-                let mut pts: Vec<StereoPoint> = Vec::with_capacity(20_480);
-                let step = 0.025f32;
-                let mut x = 0.8f32;
-                while x < 4.0 {
-                    let mut y = -2.0f32;
-                    while y < 2.0 {
-                        let z = snapshot.height([x, y]);
-                        let d = [x - cam[0], y - cam[1], z - cam[2]];
-                        let e = 1.0 + STEREO_DEPTH_ERROR * unit.sample(&mut rng);
-                        pts.push(StereoPoint {
-                            x_m: cam[0] + d[0] * e,
-                            y_m: cam[1] + d[1] * e,
-                            z_m: cam[2] + d[2] * e,
-                            rgba: 0x8B5A2BFF,
-                        });
-                        y += step;
-                    }
-                    x += step;
-                }
-                let n = pts.len().min(ipc_schema::msg::STEREO_CAPACITY);
-                let r = publisher.publish(tov, ipc_schema::clock::monotonic_ns(), |m| {
-                    m.frame_index = k as u32;
-                    m.point_count = n as u32;
-                    m.points[..n].copy_from_slice(&pts[..n]);
-                });
-                match r {
-                    Ok(_) => n_pub += 1,
-                    Err(e) => log::warn!("stereo cloud not published: {e}"),
-                }
-            }
-            Ok(n_pub)
-        })
+        let (scene, done) = (Arc::clone(&shared_scene), Arc::clone(&done));
+        super::stereo::spawn(ns, scene, done, start, opts.scenario.seed)
     });
 
     let mut rep = SimReport {
         start_monotonic_ns,
         scenario: opts.scenario.name.clone(),
         can: bus.describe(),
-        actors: names
-            .iter()
-            .map(|n| ActorTruth {
-                name: n.clone(),
-                min_clearance_m: f32::MAX,
-                ..Default::default()
-            })
-            .collect(),
         ..Default::default()
     };
-    let dig_starts: Vec<f64> = opts
+    let dig_starts_s = opts
         .scenario
         .machine
         .dig
         .iter()
         .map(|d| f64::from(d.t_s))
         .collect();
-    let mut dig_cut_at_start = vec![0.0f64; dig_starts.len()];
-    let mut last_level = 0u8;
-    let mut last_hb: Option<Instant> = None;
-    let mut stopped_after_emergency = false;
+    let mut truth = Truth::new(&names, dig_starts_s, opts.machine.geometry.bucket_width_m);
+    let mut seen = Observed::default();
     let mut cycle = 0u64;
     let mut last_t = 0.0f64;
     let mut result = Ok(());
-    // brake commands as the ECU received them: (rx ns, cycle low 8 bits, level)
-    let mut brake_rx: Vec<(u64, u8, u8)> = Vec::with_capacity(1 << 14);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         // trips seen in this cycle, on a frame's arrival or at the tick
         let trips_before = ecu.watchdog_trips;
         let tick = start + Duration::from_millis(cycle * ECU_PERIOD_MS);
-        // receive until the tick
-        loop {
-            let now = Instant::now();
-            if now >= tick {
-                break;
-            }
-            match bus.receive(tick - now) {
-                Ok(Some(f)) => {
-                    rep.frames_received += 1;
-                    let _ = writeln!(can_log, "{}", candump_line(unix_us(), &iface, &f));
-                    let t_s = start.elapsed().as_secs_f64();
-                    let rx_ns = ipc_schema::clock::monotonic_ns();
-                    match ecu.on_frame(&f, rx_ns) {
-                        Received::Brake(b) => {
-                            brake_rx.push((rx_ns, b.cycle, b.level));
-                            rep.brake_frames += 1;
-                            if rep.released_s.is_none() && !b.brake {
-                                rep.released_s = Some(t_s);
-                            }
-                            if rep.released_s.is_some() {
-                                if b.level >= 1 && last_level == 0 {
-                                    rep.warning_episodes += 1;
-                                }
-                                if b.level >= 2 && last_level < 2 {
-                                    rep.emergency_episodes += 1;
-                                    rep.first_emergency_s.get_or_insert(t_s);
-                                    rep.emergency.push(EmergencyEpisode {
-                                        start_s: t_s,
-                                        ..Default::default()
-                                    });
-                                }
-                                if b.level >= 2 {
-                                    if let Some(e) = rep.emergency.last_mut() {
-                                        e.end_s = t_s;
-                                        e.frames += 1;
-                                        e.hazard_frames += u64::from(b.fault_reasons == 0);
-                                        e.fault_reasons |= b.fault_reasons;
-                                    }
-                                }
-                                match b.level {
-                                    2 => rep.emergency_frames += 1,
-                                    1 => rep.warning_frames += 1,
-                                    _ => {}
-                                }
-                                last_level = b.level;
-                            }
-                        }
-                        Received::Heartbeat => {
-                            let now = Instant::now();
-                            if let (Some(t), Some(_)) = (last_hb, rep.released_s) {
-                                rep.max_heartbeat_gap_ms =
-                                    rep.max_heartbeat_gap_ms.max((now - t).as_secs_f64() * 1e3);
-                            }
-                            last_hb = Some(now);
-                        }
-                        Received::Refused(why) => {
-                            rep.frames_refused += 1;
-                            rep.first_refusal.get_or_insert_with(|| why.to_string());
-                        }
-                        Received::Other => {}
-                    }
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    result = Err(anyhow::anyhow!("CAN receive: {e}"));
-                    break;
-                }
-            }
-        }
+        result = receive_until(tick, start, bus, &mut ecu, &mut seen, &mut rep, &mut logs);
         if result.is_err() {
             break;
         }
@@ -543,69 +338,23 @@ pub fn run(
             match bus.send(&f) {
                 Ok(()) => {
                     rep.frames_sent += 1;
-                    let _ = writeln!(can_log, "{}", candump_line(unix_us(), &iface, &f));
+                    logs.frame(&f);
                 }
                 Err(e) => log::warn!("ECU frame not sent: {e}"),
             }
         }
-        // ground truth
-        let mut clear = Vec::with_capacity(scene.boxes().len());
-        for (k, b) in scene.boxes().iter().enumerate() {
-            let c = clearance_m(b, &now, opts.machine.geometry.bucket_width_m);
-            clear.push(c);
-            let a = &mut rep.actors[k];
-            a.min_clearance_m = a.min_clearance_m.min(c);
-            if c <= 0.0 && a.contact_s.is_none() {
-                a.contact_s = Some(t_s);
-            }
-        }
-        if rep.first_emergency_s.is_some()
-            && !stopped_after_emergency
-            && now.swing_rate_rad_s.abs() < 1e-3
-            && matches!(brake, Some((BrakeReason::Commanded, _)))
-        {
-            stopped_after_emergency = true;
-            for (a, c) in rep.actors.iter_mut().zip(&clear) {
-                a.clearance_at_stop_m = Some(*c);
-            }
-        }
-        for (i, s) in dig_starts.iter().enumerate() {
-            if t_s < *s {
-                dig_cut_at_start[i] = scene.cut_m3();
-            }
-        }
+        let emergency_seen = rep.first_emergency_s.is_some();
+        truth.update(t_s, &scene, &now, emergency_seen, brake.map(|b| b.0));
         if cycle.is_multiple_of(10) {
             if let Ok(mut s) = shared_scene.lock() {
                 s.clone_from(&scene);
             }
-            let _ = write!(
-                timeline,
-                "{t_s:.3},{:.4},{:.4},{},{},{last_level},{:.3},{:.3},{:.3},{:.3}",
-                now.swing_rad,
-                now.swing_rate_rad_s,
-                u8::from(brake.is_some()),
-                u8::from(ecu.tripped()),
-                now.tip_m[0],
-                now.tip_m[1],
-                now.tip_m[2],
-                // the arm's horizontal reach: its farthest link point from the swing axis
-                now.links_m
-                    .iter()
-                    .map(|p| p[0].hypot(p[1]))
-                    .fold(0.0f32, f32::max)
-            );
-            for (b, c) in scene.boxes().iter().zip(&clear) {
-                let _ = write!(
-                    timeline,
-                    ",{:.3},{:.3},{c:.3}",
-                    b.center_m[0], b.center_m[1]
-                );
-            }
-            let _ = writeln!(timeline);
+            let state = (brake.is_some(), ecu.tripped(), seen.last_level);
+            logs.timeline_row(t_s, &now, state, &scene, &truth.clearance_m);
             if let Ok(mut p) = progress.lock() {
                 *p = Progress {
                     t_s,
-                    level: last_level,
+                    level: seen.last_level,
                     braking: brake.is_some(),
                     emergencies: rep.emergency_episodes,
                 };
@@ -615,30 +364,40 @@ pub fn run(
     done.store(true, Ordering::Relaxed);
     rep.duration_s = start.elapsed().as_secs_f64();
     rep.ecu_cycles = cycle;
-    let total = scene.cut_m3();
-    rep.cut_total_m3 = total;
-    for i in 0..dig_cut_at_start.len() {
-        let end = dig_cut_at_start.get(i + 1).copied().unwrap_or(total);
-        rep.cut_per_dig_m3
-            .push((end - dig_cut_at_start[i]).max(0.0));
-    }
+    rep.cut_total_m3 = scene.cut_m3();
+    rep.cut_per_dig_m3 = truth.cut_per_dig_m3(rep.cut_total_m3);
+    rep.actors = truth.actors;
     match lidar.join() {
         Ok(Ok(run)) => {
             rep.lidar_packets = run.sent;
             rep.lidar_late_packets = run.late;
-            let bytes: Vec<u8> = run.tx_ns.iter().flat_map(|t| t.to_le_bytes()).collect();
-            std::fs::write(opts.out.join(LIDAR_TX_FILE), bytes)
-                .context("writing the packet send times")?;
-            let mut csv = String::from("actor,first_tx_ns,last_tx_ns\n");
-            for (a, f, l) in run.passes {
-                csv.push_str(&format!("{a},{f},{l}\n"));
-            }
-            std::fs::write(opts.out.join(LIDAR_PASSES_FILE), csv)
-                .context("writing the sweep's passes")?;
+            run.write(&opts.out)?;
         }
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),
         Err(_) => anyhow::bail!("VLP-16 simulator thread panicked"),
     }
+    join_witnesses(witnesses, &mut rep, &opts.out)?;
+    if let Some(h) = stereo {
+        match h.join() {
+            Ok(Ok(n)) => rep.stereo_clouds = n,
+            Ok(Err(e)) => log::warn!("stereo simulator: {e:#}"),
+            Err(_) => anyhow::bail!("stereo simulator thread panicked"),
+        }
+    }
+    logs.flush()?;
+    write_brake_rx(&opts.out, &seen.brake_rx)?;
+    result?;
+    let json = serde_json::to_string_pretty(&rep)?;
+    std::fs::write(opts.out.join("sim.json"), json).context("writing sim.json")?;
+    Ok(rep)
+}
+
+/// The pause witnesses' findings into the report, their union into `pauses.csv`.
+fn join_witnesses(
+    witnesses: Vec<std::thread::JoinHandle<super::witness::WitnessRun>>,
+    rep: &mut SimReport,
+    out: &Path,
+) -> Result<()> {
     let mut pauses = Vec::new();
     rep.witness_fifo = true;
     for h in witnesses {
@@ -654,31 +413,22 @@ pub fn run(
         pauses.extend(w.pauses);
     }
     std::fs::write(
-        opts.out.join(super::witness::PAUSES_FILE),
+        out.join(super::witness::PAUSES_FILE),
         super::witness::to_csv(&super::witness::merge(pauses)),
     )
-    .context("writing the witnessed pauses")?;
-    if let Some(h) = stereo {
-        match h.join() {
-            Ok(Ok(n)) => rep.stereo_clouds = n,
-            Ok(Err(e)) => log::warn!("stereo simulator: {e:#}"),
-            Err(_) => anyhow::bail!("stereo simulator thread panicked"),
-        }
-    }
-    can_log.flush()?;
-    timeline.flush()?;
+    .context("writing the witnessed pauses")
+}
+
+fn write_brake_rx(out: &Path, brake_rx: &[(u64, u8, u8)]) -> Result<()> {
     let mut f = std::io::BufWriter::new(
-        std::fs::File::create(opts.out.join(BRAKE_RX_FILE)).context("creating brake_rx.csv")?,
+        std::fs::File::create(out.join(BRAKE_RX_FILE)).context("creating brake_rx.csv")?,
     );
     writeln!(f, "rx_ns,cycle8,level")?;
-    for (t, c, l) in &brake_rx {
+    for (t, c, l) in brake_rx {
         writeln!(f, "{t},{c},{l}")?;
     }
     f.flush()?;
-    result?;
-    let json = serde_json::to_string_pretty(&rep)?;
-    std::fs::write(opts.out.join("sim.json"), json).context("writing sim.json")?;
-    Ok(rep)
+    Ok(())
 }
 
 /// Decodes a candump `-L` line back into a frame of the stack's bus (an 11-bit id, 8 data
@@ -703,36 +453,5 @@ mod tests {
         assert!((t - 1_700_000_000.123456).abs() < 1e-6);
         assert_eq!(i, "vcan0");
         assert_eq!(g, f);
-    }
-
-    #[test]
-    fn clearance_is_zero_when_the_bucket_touches() {
-        let m = MachineNow {
-            q: Default::default(),
-            stroke_m: [0.0; 3],
-            head_pa: [0.0; 3],
-            rod_pa: [0.0; 3],
-            swing_rad: 0.0,
-            swing_rate_rad_s: 0.0,
-            tip_m: [3.0, 0.0, 0.0],
-            links_m: [
-                [0.25, 0.0, 0.5],
-                [1.5, 0.0, 1.0],
-                [2.5, 0.0, 0.5],
-                [3.0, 0.0, 0.0],
-            ],
-            dig_force_n: 0.0,
-            braking: false,
-        };
-        let mut b = BoxNow {
-            center_m: [2.0, 1.0],
-            z0_m: 0.0,
-            heading_rad: 0.0,
-            half_m: [0.25, 0.25, 1.8],
-            vel_m_s: [0.0; 2],
-        };
-        assert!((clearance_m(&b, &m, 0.381) - (0.75 - 0.381 / 2.0)).abs() < 1e-4);
-        b.center_m = [2.0, 0.1];
-        assert!(clearance_m(&b, &m, 0.381) < 0.0);
     }
 }

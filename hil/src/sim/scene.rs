@@ -7,7 +7,7 @@
 //! that a full VLP-16 revolution (≈ 29,000 rays) costs a few milliseconds.
 //! The machine itself is not in the scene: perception's self-masking is tested on its own.
 
-use super::scenario::{Actor, FeatureKind, Ground, Material, Scenario};
+use crate::scenario::{Actor, FeatureKind, Ground, Material, Scenario};
 
 /// Cell size of the dug-ground grid, m.
 pub const DIG_CELL_M: f32 = 0.05;
@@ -397,7 +397,7 @@ fn ray_box(o: [f32; 3], d: [f32; 3], b: &BoxNow) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::scenario::{ActorKind, Feature};
+    use crate::scenario::{ActorKind, Feature};
 
     fn scenario(ground: Ground, actors: Vec<Actor>) -> Scenario {
         Scenario {

@@ -9,34 +9,31 @@ use std::path::Path;
 pub const BUILTIN: [(&str, &str); 9] = [
     (
         "single-object",
-        include_str!("../../scenarios/single-object.toml"),
+        include_str!("../scenarios/single-object.toml"),
     ),
     (
         "multi-object",
-        include_str!("../../scenarios/multi-object.toml"),
+        include_str!("../scenarios/multi-object.toml"),
     ),
-    ("no-hazard", include_str!("../../scenarios/no-hazard.toml")),
+    ("no-hazard", include_str!("../scenarios/no-hazard.toml")),
     (
         "digs-uniform",
-        include_str!("../../scenarios/digs-uniform.toml"),
+        include_str!("../scenarios/digs-uniform.toml"),
     ),
-    (
-        "digs-varied",
-        include_str!("../../scenarios/digs-varied.toml"),
-    ),
-    ("occlusion", include_str!("../../scenarios/occlusion.toml")),
-    ("materials", include_str!("../../scenarios/materials.toml")),
-    ("crowded", include_str!("../../scenarios/crowded.toml")),
+    ("digs-varied", include_str!("../scenarios/digs-varied.toml")),
+    ("occlusion", include_str!("../scenarios/occlusion.toml")),
+    ("materials", include_str!("../scenarios/materials.toml")),
+    ("crowded", include_str!("../scenarios/crowded.toml")),
     (
         "materials-survey",
-        include_str!("../../scenarios/materials-survey.toml"),
+        include_str!("../scenarios/materials-survey.toml"),
     ),
 ];
 
 /// Shipped labelled surveys (`train = NAME`), made by `hil labels` from a survey run.
 pub const BUILTIN_TRAIN: &[(&str, &str)] = &[(
     "materials-train",
-    include_str!("../../scenarios/materials-train.csv"),
+    include_str!("../scenarios/materials-train.csv"),
 )];
 
 /// The scenario `hil run` runs without `--scenario` (the thesis' multiple-objects test).

@@ -1,0 +1,140 @@
+//! The simulated VLP-16's sending thread: a packet of the latest scene at each packet's real
+//! time (754 packets/s) over UDP to perception, its send time recorded, and the sweep's passes
+//! over each actor (ground truth for the latency from an object's last return).
+
+use super::lidar::{SweepPasses, Vlp16Sim};
+use super::scene::Scene;
+use anyhow::{Context, Result};
+use machine_model::config::LidarMount;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Send times of the VLP-16 packets (monotonic ns, little-endian u64 each).
+pub const LIDAR_TX_FILE: &str = "lidar_tx_ns.bin";
+/// The sweep's passes over each actor: `actor,first_tx_ns,last_tx_ns`, the send times of the
+/// first and the last packet holding a return from the actor (ground truth for the latency
+/// from an object's last return).
+pub const LIDAR_PASSES_FILE: &str = "lidar_passes.csv";
+/// Packets without a return from an actor for this long end its pass (one revolution is 100 ms
+/// at 10 Hz), ns.
+const PASS_GAP_NS: u64 = 20_000_000;
+
+/// What the VLP-16 thread did.
+#[derive(Debug, Default)]
+pub struct LidarRun {
+    /// Packets sent.
+    pub sent: u64,
+    /// Packets sent more than 1 ms after their time.
+    pub late: u64,
+    /// Each packet's send time, monotonic ns.
+    pub tx_ns: Vec<u64>,
+    /// (actor, first, last) send times of each pass, by first.
+    pub passes: Vec<(usize, u64, u64)>,
+}
+
+impl LidarRun {
+    /// Writes [`LIDAR_TX_FILE`] and [`LIDAR_PASSES_FILE`] into `out`.
+    pub fn write(&self, out: &Path) -> Result<()> {
+        let bytes: Vec<u8> = self.tx_ns.iter().flat_map(|t| t.to_le_bytes()).collect();
+        std::fs::write(out.join(LIDAR_TX_FILE), bytes).context("writing the packet send times")?;
+        let mut csv = String::from("actor,first_tx_ns,last_tx_ns\n");
+        for (a, f, l) in &self.passes {
+            csv.push_str(&format!("{a},{f},{l}\n"));
+        }
+        std::fs::write(out.join(LIDAR_PASSES_FILE), csv).context("writing the sweep's passes")
+    }
+}
+
+/// Wall-clock µs since the epoch (the VLP-16 stamps its packets in µs past the hour).
+pub(crate) fn unix_us() -> u128 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros())
+        .unwrap_or(0)
+}
+
+/// What the sending thread needs.
+#[derive(Debug, Clone)]
+pub struct LidarTx {
+    /// Where perception listens.
+    pub target: String,
+    /// The sensor's mount and rotation rate.
+    pub mount: LidarMount,
+    /// Noise seed.
+    pub seed: u64,
+    /// Actors in the scene (for their passes).
+    pub actors: usize,
+}
+
+/// Starts the thread: packets from `start` until `done`, each of `scene` as it was at most
+/// 50 ms ago, at the time of the packet's first firing.
+pub fn spawn(
+    tx: LidarTx,
+    scene: Arc<Mutex<Scene>>,
+    done: Arc<AtomicBool>,
+    start: Instant,
+) -> Result<JoinHandle<Result<LidarRun>>> {
+    std::thread::Builder::new()
+        .name("vlp16-sim".into())
+        .spawn(move || -> Result<LidarRun> {
+            let sock = std::net::UdpSocket::bind("127.0.0.1:0")
+                .context("binding the simulator's UDP socket")?;
+            sock.connect(&tx.target)
+                .with_context(|| format!("UDP target {}", tx.target))?;
+            let mut sim = Vlp16Sim::new(&tx.mount, tx.mount.rotation_hz, tx.seed ^ 0x11DA);
+            let span = Duration::from_secs_f64(sim.packet_span_us() * 1e-6);
+            let mut local = scene
+                .lock()
+                .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
+                .clone();
+            let mut pkt = [0u8; vlp16::packet::DATA_PACKET_LEN];
+            let mut run = LidarRun {
+                tx_ns: Vec::with_capacity(1 << 16),
+                ..Default::default()
+            };
+            // the sweep's passes over each actor, by send time
+            let mut passes = SweepPasses::new(tx.actors, PASS_GAP_NS);
+            let mut refreshed = Instant::now();
+            while !done.load(Ordering::Relaxed) {
+                // the sensor fires from `first`; the packet leaves after its last firing
+                let first = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
+                let due = first + span;
+                let now = Instant::now();
+                if due > now {
+                    std::thread::sleep(due - now);
+                } else if now - due > Duration::from_millis(1) {
+                    run.late += 1;
+                }
+                if refreshed.elapsed() > Duration::from_millis(50) {
+                    if let Ok(s) = scene.lock() {
+                        local.clone_from(&s);
+                    }
+                    refreshed = Instant::now();
+                }
+                // the scene when the packet's firings began; the trailer's time is theirs
+                local.set_time((first - start).as_secs_f32());
+                let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
+                let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
+                // stamped before the send: the receiver's wake-up may preempt this thread
+                // inside `send`, so a stamp read after it can be later than perception's
+                // processing of the packet (seen on 2 cores: up to 0.13 ms)
+                let t = ipc_schema::clock::monotonic_ns();
+                match sock.send(&pkt) {
+                    Ok(_) => {
+                        run.sent += 1;
+                        run.tx_ns.push(t);
+                        passes.record(hits, t);
+                    }
+                    // nobody listening yet (perception starting): the sensor sends anyway
+                    Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                    Err(e) => return Err(e).context("sending a VLP-16 packet"),
+                }
+            }
+            run.passes = passes.finish();
+            Ok(run)
+        })
+        .context("starting the VLP-16 thread")
+}

@@ -1,0 +1,113 @@
+//! What the simulated ECU observed of the safety core on the bus: brake commands (levels,
+//! warning and EMERGENCY episodes, the first release at start-up), heartbeats (the longest gap)
+//! and refused frames, written into the run's [`SimReport`].
+
+use super::ecu::Received;
+use super::run::SimReport;
+use serde::Serialize;
+use std::time::Instant;
+
+/// One EMERGENCY episode as the ECU saw it.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default, PartialEq)]
+pub struct EmergencyEpisode {
+    /// First EMERGENCY frame, s.
+    pub start_s: f64,
+    /// Last EMERGENCY frame, s.
+    pub end_s: f64,
+    /// EMERGENCY frames.
+    pub frames: u64,
+    /// Of those, frames without a fault reason: the safety core saw a hazard.
+    pub hazard_frames: u64,
+    /// The fault bits of its frames, or-ed (`ipc_schema::msg::fault`).
+    pub fault_reasons: u16,
+}
+
+impl EmergencyEpisode {
+    /// A fault reaction: every frame says an input fault, none a hazard.
+    pub fn fault_only(&self) -> bool {
+        self.hazard_frames == 0 && self.fault_reasons != 0
+    }
+}
+
+/// The ECU's view of the safety core's frames over a run.
+#[derive(Debug)]
+pub struct Observed {
+    /// Level of the last brake command after start-up.
+    pub last_level: u8,
+    last_heartbeat: Option<Instant>,
+    /// Brake commands as received: (rx ns, the cycle's low 8 bits, level).
+    pub brake_rx: Vec<(u64, u8, u8)>,
+}
+
+impl Default for Observed {
+    fn default() -> Self {
+        Self {
+            last_level: 0,
+            last_heartbeat: None,
+            brake_rx: Vec::with_capacity(1 << 14),
+        }
+    }
+}
+
+impl Observed {
+    /// One frame as the ECU classified it, received at `t_s` (run time) / `rx_ns` (monotonic)
+    /// / `now`. Episodes count from the first release (start-up holds the brake by design).
+    pub fn on_frame(
+        &mut self,
+        r: Received,
+        t_s: f64,
+        rx_ns: u64,
+        now: Instant,
+        rep: &mut SimReport,
+    ) {
+        match r {
+            Received::Brake(b) => {
+                self.brake_rx.push((rx_ns, b.cycle, b.level));
+                rep.brake_frames += 1;
+                if rep.released_s.is_none() && !b.brake {
+                    rep.released_s = Some(t_s);
+                }
+                if rep.released_s.is_none() {
+                    return;
+                }
+                if b.level >= 1 && self.last_level == 0 {
+                    rep.warning_episodes += 1;
+                }
+                if b.level >= 2 && self.last_level < 2 {
+                    rep.emergency_episodes += 1;
+                    rep.first_emergency_s.get_or_insert(t_s);
+                    rep.emergency.push(EmergencyEpisode {
+                        start_s: t_s,
+                        ..Default::default()
+                    });
+                }
+                if b.level >= 2 {
+                    if let Some(e) = rep.emergency.last_mut() {
+                        e.end_s = t_s;
+                        e.frames += 1;
+                        e.hazard_frames += u64::from(b.fault_reasons == 0);
+                        e.fault_reasons |= b.fault_reasons;
+                    }
+                }
+                match b.level {
+                    2 => rep.emergency_frames += 1,
+                    1 => rep.warning_frames += 1,
+                    _ => {}
+                }
+                self.last_level = b.level;
+            }
+            Received::Heartbeat => {
+                if let (Some(t), Some(_)) = (self.last_heartbeat, rep.released_s) {
+                    rep.max_heartbeat_gap_ms =
+                        rep.max_heartbeat_gap_ms.max((now - t).as_secs_f64() * 1e3);
+                }
+                self.last_heartbeat = Some(now);
+            }
+            Received::Refused(why) => {
+                rep.frames_refused += 1;
+                rep.first_refusal.get_or_insert_with(|| why.to_string());
+            }
+            Received::Other => {}
+        }
+    }
+}
