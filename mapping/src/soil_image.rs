@@ -45,7 +45,7 @@ fn onnx_err(e: impl std::fmt::Display) -> ImageModelError {
 /// A loaded classifier.
 #[derive(Debug)]
 pub struct SoilImageClassifier {
-    plan: TypedSimplePlan<TypedModel>,
+    plan: std::sync::Arc<TypedSimplePlan>,
     shape: [usize; 4],
     /// Class names, in the model's output order.
     pub classes: Vec<String>,
@@ -98,7 +98,7 @@ impl SoilImageClassifier {
         let v: Vec<f32> = out
             .first()
             .ok_or_else(|| onnx_err("no output"))?
-            .to_array_view::<f32>()
+            .to_plain_array_view::<f32>()
             .map_err(onnx_err)?
             .iter()
             .copied()
