@@ -153,6 +153,8 @@ fn main() {
     ];
     // ONLY=ndt,icp,cpd,peers,grid picks parts (default: all)
     let only = std::env::var("ONLY").unwrap_or_default();
+    // REASONS=1 prints why each result our verdict refused was refused
+    let reasons = std::env::var_os("REASONS").is_some();
     let wanted = |part: &str| only.is_empty() || only.split(',').any(|o| part.contains(o));
     let mut our_ndt_median = std::collections::HashMap::new();
     let mut consecutive: Vec<(String, Vec<Matrix4<f64>>)> = Vec::new();
@@ -176,6 +178,9 @@ fn main() {
                 t.times.push(quantile(&mut times, 0.5));
                 t.n += 1;
                 t.converged += usize::from(r.verdict.is_converged());
+                if let (Some(why), true) = (r.verdict.reason(), reasons) {
+                    println!("    {name} {kind}: not converged: {why}");
+                }
                 let m = Matrix4::from_fn(|i, j| r.transform[i][j]);
                 match p.truth {
                     Some(truth) => {
