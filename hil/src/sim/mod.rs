@@ -2,12 +2,15 @@
 //! orchestration of one run): the site and its ray casting ([`scene`]), the excavator
 //! ([`machine`]), its ECU on the CAN bus ([`ecu`]) and what it observed of the safety core
 //! ([`observed`]), the VLP-16 ([`lidar`]: the sensor; [`lidar_tx`]: its sending thread), the
-//! stereo camera ([`stereo`]), the ground truth ([`truth`]) and a witness of the machine's own
+//! stereo camera ([`stereo`]), the ground truth ([`truth`]), the simulator's own linkage
+//! model ([`linkage`]: cross-checked against the stack's kinematics, not yet driving the
+//! simulated machine) and a witness of the machine's own
 //! pauses ([`witness`]). The scenarios they play are `crate::scenario`'s.
 
 pub mod ecu;
 pub mod lidar;
 pub mod lidar_tx;
+pub mod linkage;
 pub mod machine;
 pub mod observed;
 pub mod run;
