@@ -443,26 +443,48 @@ pub struct AssociationParams {
 pub struct WorkingAreaParams {
     /// Horizon of the working-area prediction, s (default 1).
     pub horizon_s: f32,
-    /// Steps of the prediction over the horizon (default 10).
+    /// Steps of the prediction over the horizon (eq. 4-12's `i`; default 10).
     pub horizon_steps: u8,
-    /// Standard deviation of the joint rates from the LVDTs, rad/s (default 0.02).
+    /// Standard deviation of the joint rates from the LVDTs (eq. 4-12), rad/s (default 0.02).
     pub joint_rate_noise_std_rad_s: f32,
-    /// Clearance kept around the bucket, m (default 0.3; at least half the bucket width).
+    /// Bucket clearance `B_c`, m (default 0.3; at least half the bucket width).
     pub bucket_clearance_m: f32,
-    /// The swing brake's deceleration, rad/s² (default 1.5; also the deceleration the brake
-    /// command asks for).
+    /// The swing brake's deceleration `α_decel,max`, rad/s² (default 1.5; also the
+    /// deceleration the brake command asks for).
     pub swing_decel_max_rad_s2: f32,
     /// The swing's top rate, rad/s (default 1).
     pub swing_rate_max_rad_s: f32,
     /// The swing's largest acceleration from rest, rad/s² (default 1.5): a restart towards a
     /// track is rated with it before the brake is released.
     pub swing_accel_max_rad_s2: f32,
-    /// Sensor uncertainty u_s of eq. 4-21, m (default 0.05).
+    /// Sensor uncertainty `u_sensor` of eq. 4-21, m (default 0.05).
     pub u_sensor_m: f32,
-    /// Control uncertainty u_c of eq. 4-21, m (default 0.1).
+    /// Control uncertainty `u_control` of eq. 4-21, m (default 0.1).
     pub u_control_m: f32,
-    /// Minimum clearance to a person d_min of eq. 4-21, m (default 0.5).
+    /// Minimum clearance to a person `d_min` of eq. 4-21, m (default 0.5).
     pub d_min_m: f32,
+}
+
+impl Default for WorkingAreaParams {
+    /// The shipped machine file's values (a test holds the two together): 1 s horizon in 10
+    /// steps (fig. 6.4 predicts 1 s); σ 0.02 rad/s (LVDT-derived rates); B_c 0.3 m (half a
+    /// bucket width); mini-excavator swing: 1.0 rad/s max, 1.5 rad/s² braking and as the
+    /// largest acceleration from rest; u_sensor 0.05 m (VLP-16 ±3 cm + box), u_control 0.1 m,
+    /// d_min 0.5 m.
+    fn default() -> Self {
+        Self {
+            horizon_s: 1.0,
+            horizon_steps: 10,
+            joint_rate_noise_std_rad_s: 0.02,
+            bucket_clearance_m: 0.3,
+            swing_decel_max_rad_s2: 1.5,
+            swing_rate_max_rad_s: 1.0,
+            swing_accel_max_rad_s2: 1.5,
+            u_sensor_m: 0.05,
+            u_control_m: 0.1,
+            d_min_m: 0.5,
+        }
+    }
 }
 
 /// Level thresholds (thesis 4.5) and the prediction look-ahead (fig. 6.4).
@@ -1120,6 +1142,13 @@ pub const DEFAULT_MACHINE_TOML: &str = include_str!("../config/machine.toml");
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
+
+    /// safety-core's built-in working-area parameters are the shipped file's.
+    #[test]
+    fn working_area_default_is_the_shipped_files() {
+        let c = MachineConfig::thesis_default().expect("shipped config");
+        assert_eq!(c.safety.working_area, WorkingAreaParams::default());
+    }
 
     #[test]
     fn shipped_config_is_valid() {

@@ -31,51 +31,9 @@
 use machine_model::kinematics::{JointAngles, Kinematics};
 use machine_model::math::wrap_pi;
 
-/// Parameters of the safety indices (from config; the thesis gives no numbers, see each).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IndexConfig {
-    /// Prediction horizon of the working area, s.
-    pub horizon_s: f32,
-    /// Steps over the horizon (eq. 4-12's `i`).
-    pub horizon_steps: u8,
-    /// σ of the joint-rate noise (eq. 4-12), rad/s.
-    pub joint_rate_noise_std_rad_s: f32,
-    /// Bucket clearance `B_c`, m.
-    pub bucket_clearance_m: f32,
-    /// Largest swing deceleration `α_decel,max`, rad/s².
-    pub swing_decel_max_rad_s2: f32,
-    /// Largest swing rate, rad/s.
-    pub swing_rate_max_rad_s: f32,
-    /// Largest swing acceleration from rest, rad/s² (the restart test before a release).
-    pub swing_accel_max_rad_s2: f32,
-    /// Sensor uncertainty `u_sensor`, m.
-    pub u_sensor_m: f32,
-    /// Control uncertainty `u_control`, m.
-    pub u_control_m: f32,
-    /// Minimum clearance `d_min`, m.
-    pub d_min_m: f32,
-}
-
-impl Default for IndexConfig {
-    /// 1 s horizon in 10 steps (fig. 6.4 predicts 1 s); σ 0.02 rad/s (LVDT-derived rates);
-    /// B_c 0.3 m (half a bucket width); mini-excavator swing: 1.0 rad/s max, 1.5 rad/s² braking
-    /// and as the largest acceleration from rest;
-    /// u_sensor 0.05 m (VLP-16 ±3 cm + box), u_control 0.1 m, d_min 0.5 m.
-    fn default() -> Self {
-        Self {
-            horizon_s: 1.0,
-            horizon_steps: 10,
-            joint_rate_noise_std_rad_s: 0.02,
-            bucket_clearance_m: 0.3,
-            swing_decel_max_rad_s2: 1.5,
-            swing_rate_max_rad_s: 1.0,
-            swing_accel_max_rad_s2: 1.5,
-            u_sensor_m: 0.05,
-            u_control_m: 0.1,
-            d_min_m: 0.5,
-        }
-    }
-}
+/// Parameters of the safety indices: the machine file's `[safety.working_area]` section, one
+/// type (its fields, units, defaults and the thesis symbols are documented there).
+pub type IndexConfig = machine_model::config::WorkingAreaParams;
 
 /// Working-area radii (m).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

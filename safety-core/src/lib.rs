@@ -109,18 +109,7 @@ impl CoreConfig {
     pub fn from_machine(m: &machine_model::config::MachineConfig) -> Self {
         let p = &m.safety;
         let s_to_ns = |s: f32| (s.max(0.0) * 1.0e9) as u64;
-        let index = IndexConfig {
-            horizon_s: p.working_area.horizon_s,
-            horizon_steps: p.working_area.horizon_steps,
-            joint_rate_noise_std_rad_s: p.working_area.joint_rate_noise_std_rad_s,
-            bucket_clearance_m: p.working_area.bucket_clearance_m,
-            swing_decel_max_rad_s2: p.working_area.swing_decel_max_rad_s2,
-            swing_rate_max_rad_s: p.working_area.swing_rate_max_rad_s,
-            swing_accel_max_rad_s2: p.working_area.swing_accel_max_rad_s2,
-            u_sensor_m: p.working_area.u_sensor_m,
-            u_control_m: p.working_area.u_control_m,
-            d_min_m: p.working_area.d_min_m,
-        };
+        let index = p.working_area;
         Self {
             monitor: MonitorConfig {
                 detections_max_age_ns: s_to_ns(p.freshness.detections_max_age_s),
