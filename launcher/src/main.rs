@@ -17,10 +17,10 @@ struct Cli {
     #[arg(long)]
     file: Option<PathBuf>,
     /// iceoryx2 namespace for every process.
-    #[arg(long, default_value = "exc")]
+    #[arg(long, default_value = process_args::DEFAULT_NAMESPACE)]
     namespace: String,
     /// CAN bus for every process: auto[:IFACE], shm[:IFACE] or an interface.
-    #[arg(long, default_value = "auto:vcan0")]
+    #[arg(long, default_value = process_args::DEFAULT_CAN)]
     can: String,
     /// The machine file every process runs with (e.g. machine-model/config/machine.toml):
     /// required, so that a launched stack never runs with the built-in thesis geometry unnoticed.

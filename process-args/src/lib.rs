@@ -17,6 +17,12 @@
 use machine_model::config::{ConfigError, MachineConfig};
 use std::path::PathBuf;
 
+/// The iceoryx2 namespace every process uses unless told otherwise.
+pub const DEFAULT_NAMESPACE: &str = "exc";
+/// The CAN bus every process uses unless told otherwise (SocketCAN `vcan0`, else the
+/// shared-memory stand-in).
+pub const DEFAULT_CAN: &str = "auto:vcan0";
+
 /// The machine file (`--config`).
 #[derive(clap::Args, Debug, Clone, Default, PartialEq, Eq)]
 pub struct MachineArgs {
@@ -38,11 +44,11 @@ impl MachineArgs {
 #[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
 pub struct ProcessArgs {
     /// iceoryx2 namespace (services are `<namespace>/<topic>`).
-    #[arg(long, default_value = "exc")]
+    #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
     /// CAN bus: `auto[:IFACE]` (SocketCAN, else the shared-memory stand-in, said in the log),
     /// `shm[:IFACE]` or a SocketCAN interface.
-    #[arg(long, default_value = "auto:vcan0")]
+    #[arg(long, default_value = DEFAULT_CAN)]
     pub can: String,
     /// The machine file.
     #[command(flatten)]
