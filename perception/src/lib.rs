@@ -92,34 +92,27 @@ pub enum DecodeError {
     Io(#[from] std::io::Error),
 }
 
-/// Collects the points (x, y, z, intensity) of every revolution of a PCAP image.
+/// Collects the points (x, y, z, intensity) of every revolution of a PCAP image, the last,
+/// possibly partial, one included.
 pub fn pcap_points(
     data: &[u8],
 ) -> Result<(vlp16::source::ReplayStats, Vec<cloud_io::FilePoint>), DecodeError> {
-    let mut asm = vlp16::source::Assembler::new();
-    let mut pts = Vec::new();
-    let mut push = |r: &vlp16::source::Revolution<'_>| {
-        pts.extend(
-            r.points
-                .iter()
-                .map(|p| [p.p.x_m, p.p.y_m, p.p.z_m, f32::from(p.p.intensity)]),
-        )
-    };
-    let mut refused = 0u64;
-    let mut st = vlp16::source::replay(data, vlp16::source::DATA_PORT, |pkt| {
-        if asm.push(pkt.payload, pkt.capture_ns, &mut push).is_err() {
-            refused += 1;
-        }
-    })?;
-    asm.finish(&mut push);
-    st.malformed_count += refused;
-    Ok((st, pts))
+    let (st, revs) = revolutions(data, true)?;
+    Ok((st, revs.concat()))
 }
 
-/// The points (x, y, z, intensity) of each revolution of a PCAP image, sensor frame, with the
-/// replay statistics (malformed records and refused packets counted, never fatal).
+/// The points (x, y, z, intensity) of each complete revolution of a PCAP image, sensor frame,
+/// with the replay statistics (malformed records and refused packets counted, never fatal).
 pub fn pcap_revolutions(
     data: &[u8],
+) -> Result<(vlp16::source::ReplayStats, Vec<Vec<cloud_io::FilePoint>>), DecodeError> {
+    revolutions(data, false)
+}
+
+/// Each revolution's points; `with_last` adds the revolution still open at the end.
+fn revolutions(
+    data: &[u8],
+    with_last: bool,
 ) -> Result<(vlp16::source::ReplayStats, Vec<Vec<cloud_io::FilePoint>>), DecodeError> {
     let mut revs: Vec<Vec<cloud_io::FilePoint>> = Vec::new();
     let mut asm = vlp16::source::Assembler::new();
@@ -137,6 +130,9 @@ pub fn pcap_revolutions(
             refused += 1;
         }
     })?;
+    if with_last {
+        asm.finish(&mut push);
+    }
     st.malformed_count += refused;
     Ok((st, revs))
 }
