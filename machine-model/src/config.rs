@@ -125,7 +125,9 @@ pub struct SwingCal {
     pub offset_deg: f32,
 }
 
-/// Hydraulic cylinder of one link (areas for eq. 3-2).
+/// Hydraulic cylinder of one link: bore and rod (areas for eq. 3-2), and where its travel ends
+/// (the datasheet's retracted pin-to-pin length and stroke: the joint range is where the
+/// linkage puts the pins within them, and LVDT stroke 0 is the retracted length).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "serde",
@@ -137,6 +139,11 @@ pub struct CylinderCal {
     pub bore_m: f32,
     /// Rod diameter, m.
     pub rod_m: f32,
+    /// Pin-to-pin length fully retracted, m.
+    pub closed_length_m: f32,
+    /// Stroke from fully retracted to fully extended, m (at most the LVDT's measurement
+    /// length).
+    pub stroke_m: f32,
     /// Head-side (piston) area A_H, m².
     #[cfg_attr(feature = "serde", serde(skip))]
     pub head_area_m2: f32,
@@ -969,23 +976,48 @@ impl MachineConfig {
                 });
             }
         }
-        for (c, bore, rod) in [
+        for (c, lvdt, [bore, rod, closed, stroke]) in [
             (
                 &mut self.cylinders.boom,
-                "cylinders.boom.bore_m",
-                "cylinders.boom.rod_m",
+                &self.sensors.lvdt.boom,
+                [
+                    "cylinders.boom.bore_m",
+                    "cylinders.boom.rod_m",
+                    "cylinders.boom.closed_length_m",
+                    "cylinders.boom.stroke_m",
+                ],
             ),
             (
                 &mut self.cylinders.arm,
-                "cylinders.arm.bore_m",
-                "cylinders.arm.rod_m",
+                &self.sensors.lvdt.arm,
+                [
+                    "cylinders.arm.bore_m",
+                    "cylinders.arm.rod_m",
+                    "cylinders.arm.closed_length_m",
+                    "cylinders.arm.stroke_m",
+                ],
             ),
             (
                 &mut self.cylinders.bucket,
-                "cylinders.bucket.bore_m",
-                "cylinders.bucket.rod_m",
+                &self.sensors.lvdt.bucket,
+                [
+                    "cylinders.bucket.bore_m",
+                    "cylinders.bucket.rod_m",
+                    "cylinders.bucket.closed_length_m",
+                    "cylinders.bucket.stroke_m",
+                ],
             ),
         ] {
+            positive(closed, c.closed_length_m)?;
+            positive(stroke, c.stroke_m)?;
+            // (a bad LVDT length itself is refused below, under its own key)
+            if lvdt.stroke_max_m > 0.0 && c.stroke_m > lvdt.stroke_max_m {
+                return Err(ConfigError::Invalid {
+                    field: stroke,
+                    value: f64::from(c.stroke_m),
+                    why: "the LVDT cannot measure the whole stroke: it must not exceed the LVDT's stroke_max_m",
+                });
+            }
             positive(bore, c.bore_m)?;
             positive(rod, c.rod_m)?;
             if c.rod_m >= c.bore_m {
@@ -1277,6 +1309,15 @@ mod tests {
 
     #[test]
     fn bad_values_are_named() {
+        let bad = DEFAULT_MACHINE_TOML.replace("stroke_m = 0.2147", "stroke_m = 0.6");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err().to_string();
+        assert!(
+            e.contains("cylinders.arm.stroke_m") && e.contains("LVDT"),
+            "{e}"
+        );
+        let bad = DEFAULT_MACHINE_TOML.replace("closed_length_m = 0.4407", "closed_length_m = 0");
+        let e = MachineConfig::from_toml(&bad, "t").unwrap_err().to_string();
+        assert!(e.contains("cylinders.bucket.closed_length_m"), "{e}");
         let bad = DEFAULT_MACHINE_TOML.replace("stroke_max_m = 0.5", "stroke_max_m = -1.0");
         let e = MachineConfig::from_toml(&bad, "t").unwrap_err();
         assert!(

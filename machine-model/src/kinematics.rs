@@ -15,10 +15,11 @@
 //!   rocker NM, coupler PQ, bucket link DQ); (5-9) divides by `2·ND·k1` (printed `2·FB·k1`).
 //!   With these readings the table's dimensions map a cylinder length of 0.44..0.72 m
 //!   monotonically onto −11°..−157°, the bucket's joint range — the check that they are right.
-//! - Cylinder length = retracted pin length + LVDT stroke. The thesis gives no retracted
-//!   lengths: we take the shortest pin-to-pin length over the joint range as stroke 0
-//!   (ASSUMPTION: each cylinder's stroke spans its joint range), and [`Kinematics::new`]
-//!   refuses a geometry whose range exceeds the LVDT's measurement length.
+//! - Cylinder length = retracted pin length + LVDT stroke, the retracted length and the stroke
+//!   from the machine file's cylinders (`cylinders.*.closed_length_m`, `stroke_m`); the thesis
+//!   gives neither, the shipped values are table 5.1's pin lengths at the joint limits.
+//!   [`Kinematics::new`] refuses a machine whose joint limits ask for pin lengths the cylinder
+//!   cannot reach (the limits must lie inside the mechanism's travel).
 //! - Points in the arm plane: `r` horizontal distance from the swing axis (boom foot at `d`,
 //!   fig. 4.8), `h` height relative to the boom foot. P1 arm joint, P2 bucket joint, P3-1
 //!   bucket tip, P3-2 bucket midpoint (ASSUMPTION: half the bucket link along it).
@@ -71,15 +72,19 @@ pub enum KinematicsError {
         /// Largest valid stroke.
         max_m: f32,
     },
-    /// The configured geometry needs a longer stroke than the LVDT measures.
-    #[error("{link}: the joint range needs {needed_m} m of stroke, the LVDT measures {lvdt_m} m; check table 5.1 values and joint limits")]
+    /// The configured joint limits need pin lengths outside the cylinder's travel.
+    #[error("{link}: the joint limits need pin lengths {needed_min_m}..{needed_max_m} m, the cylinder travels {closed_m}..{open_m} m (closed_length_m + stroke_m); check table 5.1's values, the joint limits and the cylinder's datasheet")]
     GeometryInconsistent {
         /// boom, arm or bucket.
         link: &'static str,
-        /// Stroke the joint range needs.
-        needed_m: f32,
-        /// LVDT range.
-        lvdt_m: f32,
+        /// Shortest pin length the joint limits need, m.
+        needed_min_m: f32,
+        /// Longest pin length the joint limits need, m.
+        needed_max_m: f32,
+        /// The cylinder's retracted pin length, m.
+        closed_m: f32,
+        /// The cylinder's extended pin length, m.
+        open_m: f32,
     },
 }
 
@@ -155,24 +160,31 @@ impl Kinematics {
             retracted_m: [0.0; 3],
             stroke_max_m: [0.0; 3],
         };
-        let lvdt = cfg.sensors.lvdt.as_array();
+        let cylinders = cfg.cylinders.as_array();
         for (j, name) in LINKS.iter().enumerate() {
             let lim = k.limits_rad.get(j).copied().unwrap_or([0.0, 0.0]);
             let (s0, s1) = (k.pin_length(j, lim[0]), k.pin_length(j, lim[1]));
             let (lo, hi) = (s0.min(s1), s0.max(s1));
-            let lvdt_m = lvdt.get(j).map_or(0.0, |c| c.stroke_max_m);
-            if !(lo.is_finite() && hi.is_finite()) || hi - lo > lvdt_m {
+            let (closed_m, stroke_m) = cylinders
+                .get(j)
+                .map_or((0.0, 0.0), |c| (c.closed_length_m, c.stroke_m));
+            let open_m = closed_m + stroke_m;
+            // half a millimetre for the rounding of the file's values
+            let fits = lo >= closed_m - 5e-4 && hi <= open_m + 5e-4;
+            if !(lo.is_finite() && hi.is_finite() && fits) {
                 return Err(KinematicsError::GeometryInconsistent {
                     link: name,
-                    needed_m: hi - lo,
-                    lvdt_m,
+                    needed_min_m: lo,
+                    needed_max_m: hi,
+                    closed_m,
+                    open_m,
                 });
             }
             if let Some(r) = k.retracted_m.get_mut(j) {
-                *r = lo;
+                *r = closed_m;
             }
             if let Some(m) = k.stroke_max_m.get_mut(j) {
-                *m = hi - lo;
+                *m = stroke_m;
             }
         }
         Ok(k)
@@ -426,6 +438,32 @@ mod tests {
 
     fn kin() -> Kinematics {
         Kinematics::new(&MachineConfig::thesis_default().expect("cfg")).expect("kinematics")
+    }
+
+    #[test]
+    fn joint_limits_beyond_the_cylinders_travel_are_refused() {
+        // the arm's pin lengths over −155..−59° are 0.5175..0.7321 m: a cylinder retracted at
+        // 0.520 m cannot reach the −59° end (nor one of 0.2 m stroke the −155° end)
+        for (from, to) in [
+            ("closed_length_m = 0.5175", "closed_length_m = 0.520"),
+            ("stroke_m = 0.2147", "stroke_m = 0.2"),
+        ] {
+            let text = crate::config::DEFAULT_MACHINE_TOML.replace(from, to);
+            let cfg = MachineConfig::from_toml(&text, "t").expect("valid file");
+            match Kinematics::new(&cfg) {
+                Err(KinematicsError::GeometryInconsistent {
+                    link,
+                    needed_min_m,
+                    needed_max_m,
+                    ..
+                }) => {
+                    assert_eq!(link, "arm");
+                    assert!((needed_min_m - 0.5175).abs() < 1e-3, "{needed_min_m}");
+                    assert!((needed_max_m - 0.7321).abs() < 1e-3, "{needed_max_m}");
+                }
+                other => panic!("{to}: {other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -1,13 +1,15 @@
 //! The simulated excavator: boom, arm and bucket driven towards scripted targets at limited
 //! joint rates, the swing with a maximum rate and acceleration, the swing brake at the commanded
 //! deceleration (capped by the machine's maximum), and a digging-load model that turns the
-//! bucket's cut into cylinder pressures. Geometry and kinematics are machine-model's (the same
-//! code and machine file as the processes under test).
+//! bucket's cut into cylinder pressures. The mechanism is the simulator's own
+//! ([`super::linkage`]: the joint ranges where it stops, the strokes, the links' positions and
+//! the operator's tip inverse), from the same machine file as the processes under test but not
+//! their kinematics, so that an error in the stack's kinematics is not cancelled here.
 
+use super::linkage::{Linkage, LinkageError};
 use super::scene::Scene;
 use crate::scenario::{Command, Dig, MachineScript};
 use machine_model::config::MachineConfig;
-use machine_model::kinematics::{JointAngles, Kinematics, KinematicsError};
 use machine_model::math::wrap_pi;
 
 /// Largest joint rate of boom, arm and bucket, rad/s (a 0.5 t mini excavator's cylinders;
@@ -36,8 +38,9 @@ enum SwingDrive {
 /// The machine's state as its transducers see it (before noise).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MachineNow {
-    /// Joint angles.
-    pub q: JointAngles,
+    /// Joint angles (boom from the horizontal, arm relative to the boom, bucket relative to
+    /// the arm), rad.
+    pub joint_rad: [f32; 3],
     /// Cylinder strokes, m.
     pub stroke_m: [f32; 3],
     /// Head and rod pressures, Pa.
@@ -61,7 +64,7 @@ pub struct MachineNow {
 /// The simulated machine.
 #[derive(Debug, Clone)]
 pub struct MachineSim {
-    kin: Kinematics,
+    link: Linkage,
     cfg: MachineConfig,
     q: [f32; 3],
     target: [f32; 3],
@@ -79,8 +82,8 @@ pub struct MachineSim {
 
 impl MachineSim {
     /// The machine at the script's initial pose; dig cycles are expanded into commands.
-    pub fn new(cfg: &MachineConfig, script: &MachineScript) -> Result<Self, KinematicsError> {
-        let kin = Kinematics::new(cfg)?;
+    pub fn new(cfg: &MachineConfig, script: &MachineScript) -> Result<Self, LinkageError> {
+        let link = Linkage::new(cfg)?;
         let p = script.initial;
         let q = [
             p.boom_deg.to_radians(),
@@ -98,8 +101,7 @@ impl MachineSim {
                 .fold(0.0f32, f32::max);
             let total = below + d.depth_m;
             commands.extend(dig_commands(
-                &kin,
-                cfg,
+                &link,
                 &Dig {
                     depth_m: total,
                     ..d.clone()
@@ -110,7 +112,7 @@ impl MachineSim {
         commands.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         let repeat_s = script.repeat_s.filter(|p| *p > 0.0);
         let mut m = Self {
-            kin,
+            link,
             cfg: *cfg,
             q,
             target: q,
@@ -123,7 +125,7 @@ impl MachineSim {
             t_offset_s: 0.0,
             t_s: 0.0,
             last: MachineNow {
-                q: JointAngles::from_array(q),
+                joint_rad: q,
                 stroke_m: [0.0; 3],
                 head_pa: [0.0; 3],
                 rod_pa: [0.0; 3],
@@ -137,11 +139,6 @@ impl MachineSim {
         };
         m.last = m.observe(0.0, false);
         Ok(m)
-    }
-
-    /// The kinematics in use.
-    pub fn kinematics(&self) -> &Kinematics {
-        &self.kin
     }
 
     /// The state after the last step.
@@ -208,10 +205,10 @@ impl MachineSim {
                 SWING_ACCEL_MAX_RAD_S2 * dt_s,
             );
             self.swing_rate += dv;
-            let lim = self.kin.limits_rad();
+            let lim = self.link.range_rad();
             let step = JOINT_RATE_MAX_RAD_S * dt_s;
             for ((q, target), l) in self.q.iter_mut().zip(self.target).zip(lim) {
-                let err = target.clamp(l[0], l[1]) - *q;
+                let err = target.clamp(l[0] as f32, l[1] as f32) - *q;
                 *q += err.clamp(-step, step);
             }
         }
@@ -238,14 +235,25 @@ impl MachineSim {
         &self.last
     }
 
+    /// The links as segments foot→P1→P2→tip, machine frame, m.
+    fn links(&self) -> [[f32; 3]; 4] {
+        self.link
+            .machine_points(self.q.map(f64::from), f64::from(self.swing_rad))
+            .map(|p| p.map(|v| v as f32))
+    }
+
     fn tip3(&self) -> [f32; 3] {
-        self.kin
-            .machine_points(&JointAngles::from_array(self.q), self.swing_rad)[3]
+        self.links()[3]
     }
 
     fn observe(&self, dig_force_n: f32, braking: bool) -> MachineNow {
-        let q = JointAngles::from_array(self.q);
-        let links = self.kin.machine_points(&q, self.swing_rad);
+        let links = self.links();
+        // the joints never leave the mechanism's range (their targets are clamped to it), so
+        // the strokes exist; the last ones stand in if rounding ever says otherwise
+        let stroke_m = self
+            .link
+            .strokes_m(self.q.map(f64::from))
+            .map_or(self.last.stroke_m, |s| s.map(|v| v as f32));
         let mut head = [0.0; 3];
         let mut rod = [0.0; 3];
         for j in 0..3 {
@@ -256,8 +264,8 @@ impl MachineSim {
                 .clamp(0.0, self.cfg.sensors.pressure.p_max_bar * 0.95e5);
         }
         MachineNow {
-            q,
-            stroke_m: self.kin.strokes_from_angles(&q),
+            joint_rad: self.q,
+            stroke_m,
             head_pa: head,
             rod_pa: rod,
             swing_rad: self.swing_rad,
@@ -271,22 +279,24 @@ impl MachineSim {
 }
 
 /// Joint angles (boom, arm, bucket), deg, that put the bucket tip at horizontal distance `r_m`
-/// from the swing axis and height `h_m` above the boom foot with the bucket link at absolute
-/// angle `phi_deg`; clamped to the joint limits.
-pub fn tip_ik(kin: &Kinematics, r_m: f32, h_m: f32, phi_deg: f32) -> [f32; 3] {
-    kin.tip_inverse(r_m, h_m, phi_deg.to_radians())
-        .as_array()
-        .map(f32::to_degrees)
+/// from the swing axis and height `z_m` above the ground with the bucket at absolute angle
+/// `phi_deg`; clamped to where the mechanism stops.
+pub fn tip_ik(link: &Linkage, r_m: f32, z_m: f32, phi_deg: f32) -> [f32; 3] {
+    link.tip_inverse(
+        f64::from(r_m),
+        f64::from(z_m),
+        f64::from(phi_deg).to_radians(),
+    )
+    .map(|q| q.to_degrees() as f32)
 }
 
 /// A dig cycle as operator commands (15 s): swing to the site and reach out, penetrate to the
 /// depth, drag towards the machine, curl and lift, swing to the dump side, dump, swing back.
-pub fn dig_commands(kin: &Kinematics, cfg: &MachineConfig, d: &Dig) -> Vec<Command> {
-    let foot_h = cfg.geometry.boom_foot_height_m;
-    let ground_h = -foot_h; // flat ground at the dig site, relative to the boom foot
+pub fn dig_commands(link: &Linkage, d: &Dig) -> Vec<Command> {
+    let ground_h = 0.0; // flat ground at the dig site
     let (r_far, r_near) = (2.1f32, 1.4f32);
     let pose = |t: f32, r: f32, h: f32, phi: f32| {
-        let [b, a, k] = tip_ik(kin, r, h, phi);
+        let [b, a, k] = tip_ik(link, r, h, phi);
         Command {
             t_s: t,
             swing_rate_deg_s: None,
@@ -352,20 +362,6 @@ mod tests {
 
     fn cfg() -> MachineConfig {
         MachineConfig::thesis_default().expect("cfg")
-    }
-
-    #[test]
-    fn ik_reaches_the_tip_it_is_asked_for() {
-        let c = cfg();
-        let kin = Kinematics::new(&c).expect("kin");
-        for (r, h, phi) in [(2.1, -0.8, -80.0), (1.5, -0.7, -120.0), (1.8, 0.0, -100.0)] {
-            let q = tip_ik(&kin, r, h, phi);
-            let p = kin.points(&JointAngles::from_array(q.map(f32::to_radians)));
-            assert!(
-                (p[2][0] - r).abs() < 0.01 && (p[2][1] - h).abs() < 0.01,
-                "{q:?} {p:?}"
-            );
-        }
     }
 
     #[test]

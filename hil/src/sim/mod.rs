@@ -2,9 +2,9 @@
 //! orchestration of one run): the site and its ray casting ([`scene`]), the excavator
 //! ([`machine`]), its ECU on the CAN bus ([`ecu`]) and what it observed of the safety core
 //! ([`observed`]), the VLP-16 ([`lidar`]: the sensor; [`lidar_tx`]: its sending thread), the
-//! stereo camera ([`stereo`]), the ground truth ([`truth`]), the simulator's own linkage
-//! model ([`linkage`]: cross-checked against the stack's kinematics, not yet driving the
-//! simulated machine) and a witness of the machine's own
+//! stereo camera ([`stereo`]), the ground truth ([`truth`]), the simulator's own
+//! mechanism ([`linkage`]: it drives the simulated machine, and `hil/tests/linkage_vs_stack.rs`
+//! cross-checks it against the stack's kinematics) and a witness of the machine's own
 //! pauses ([`witness`]). The scenarios they play are `crate::scenario`'s.
 
 pub mod ecu;

@@ -264,7 +264,7 @@ pub fn run(
     let mut logs = Logs::create(&opts.out, iface, &names)?;
 
     let mut machine = MachineSim::new(&opts.machine, &opts.scenario.machine)
-        .context("the machine file's kinematics")?;
+        .context("building the simulated mechanism from the machine file")?;
     let mut scene = Scene::new(&opts.scenario);
     let mut ecu = Ecu::new(&opts.machine, opts.scenario.seed);
     let shared_scene = Arc::new(Mutex::new(scene.clone()));

@@ -145,7 +145,7 @@ mod tests {
     #[test]
     fn clearance_is_zero_when_the_bucket_touches() {
         let m = MachineNow {
-            q: Default::default(),
+            joint_rad: [0.0; 3],
             stroke_m: [0.0; 3],
             head_pa: [0.0; 3],
             rod_pa: [0.0; 3],
