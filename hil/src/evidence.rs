@@ -350,6 +350,8 @@ pub struct TimelineRow {
     pub tip_m: [f32; 2],
     /// The arm's horizontal reach (its farthest link point from the swing axis), m.
     pub reach_m: f32,
+    /// The boom foot, the arm joint, the bucket joint and the bucket tip, machine frame, m.
+    pub links_m: [[f32; 3]; 4],
 }
 
 /// Reads `timeline.csv` (the columns it needs; the actors' columns are the scenario's truth).
@@ -374,9 +376,71 @@ pub fn read_timeline(text: &str) -> Result<Vec<TimelineRow>, String> {
             level: num(5)? as u8,
             tip_m: [num(6)? as f32, num(7)? as f32],
             reach_m: num(9)? as f32,
+            links_m: [
+                [num(10)? as f32, num(11)? as f32, num(12)? as f32],
+                [num(13)? as f32, num(14)? as f32, num(15)? as f32],
+                [num(16)? as f32, num(17)? as f32, num(18)? as f32],
+                [num(6)? as f32, num(7)? as f32, num(8)? as f32],
+            ],
         });
     }
     Ok(rows)
+}
+
+/// A confirmed track within this horizontal distance of the machine's outline (its upper
+/// structure's circle or a link's line) is on the machine's own body, m: a cluster of the
+/// machine's returns has its box centre inside or at the body.
+pub const ON_MACHINE_M: f32 = 0.5;
+
+/// Horizontal distance from `p` to the machine at `row`'s pose (0 inside the upper
+/// structure's circle), m.
+pub fn distance_to_machine_m(row: &TimelineRow, body_radius_m: f32, p: [f32; 2]) -> f32 {
+    let upper = (p[0].hypot(p[1]) - body_radius_m).max(0.0);
+    row.links_m
+        .windows(2)
+        .map(|w| {
+            let (a, b) = ([w[0][0], w[0][1]], [w[1][0], w[1][1]]);
+            let ab = [b[0] - a[0], b[1] - a[1]];
+            let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+            let t = if len2 > 0.0 {
+                (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (p[0] - a[0] - t * ab[0]).hypot(p[1] - a[1] - t * ab[1])
+        })
+        .fold(upper, f32::min)
+}
+
+/// The false tracks (confirmed, of no actor) that were ever on the machine's own body
+/// ([`ON_MACHINE_M`]) at the pose of the nearest timeline row: (id, scenario s, x, y).
+pub fn tracks_on_machine(
+    ev: &Evidence,
+    st: &StatusSummary,
+    start_ns: u64,
+    timeline: &[TimelineRow],
+    body_radius_m: f32,
+) -> Vec<(u32, f64, [f32; 2])> {
+    let mut out: Vec<(u32, f64, [f32; 2])> = Vec::new();
+    for tr in &st.tracks {
+        if tr.state == ipc_schema::msg::TrackState::Tentative as u8
+            || !ev.false_tracks.iter().any(|f| f.id == tr.id)
+            || out.iter().any(|o| o.0 == tr.id)
+        {
+            continue;
+        }
+        let t = scenario_s(tr.tov_ns, start_ns);
+        let k = timeline.partition_point(|r| r.t_s < t);
+        let nearest = [k.saturating_sub(1), k]
+            .into_iter()
+            .filter_map(|i| timeline.get(i))
+            .min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs()));
+        let p = [tr.x_m, tr.y_m];
+        if nearest.is_some_and(|row| distance_to_machine_m(row, body_radius_m, p) <= ON_MACHINE_M) {
+            out.push((tr.id, t, p));
+        }
+    }
+    out
 }
 
 /// Every time the brake held for a hazard (an EMERGENCY command applied after start-up), with
@@ -602,7 +666,26 @@ mod tests {
             level,
             tip_m: [1.2, 0.0],
             reach_m: 1.8,
+            links_m: [
+                [0.25, 0.0, 0.55],
+                [1.7, 0.0, 0.55],
+                [1.7, 0.0, -0.3],
+                [1.2, 0.0, -0.3],
+            ],
         }
+    }
+
+    /// By hand: inside the upper structure's circle 0; 1.2 m behind the axis 0.4 out of it;
+    /// 0.3 m beside the boom's line at x = 1.3 (1.33 m from the axis) 0.3; 2.5 m ahead on the arm's line 0.8 past its farthest
+    /// point (the arm joint and bucket joint at x = 1.7).
+    #[test]
+    fn distance_to_the_machines_outline() {
+        let r = row(0.0, false, 0);
+        let d = |x: f32, y: f32| distance_to_machine_m(&r, 0.8, [x, y]);
+        assert_eq!(d(0.3, 0.2), 0.0);
+        assert!((d(-1.2, 0.0) - 0.4).abs() < 1e-6);
+        assert!((d(1.3, 0.3) - 0.3).abs() < 1e-6);
+        assert!((d(2.5, 0.0) - 0.8).abs() < 1e-6);
     }
 
     /// A worker 2 m out at 30° until 5 s, then gone far away: a hold from 2 s, released at

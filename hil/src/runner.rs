@@ -369,6 +369,26 @@ fn judge(
                 predict_ahead_s: p.levels.predict_ahead_s,
             },
         );
+        let on_machine = evidence::tracks_on_machine(
+            &ev,
+            status,
+            sim.start_monotonic_ns,
+            &timeline,
+            machine.geometry.body_radius_m,
+        );
+        verdicts.push(crate::verdicts::verdict(
+            "no confirmed track on the machine's own body",
+            on_machine.is_empty(),
+            format!(
+                "{} false tracks within {} m of the machine's outline: {:?}",
+                on_machine.len(),
+                evidence::ON_MACHINE_M,
+                on_machine
+                    .iter()
+                    .map(|(id, t, p)| format!("T{id} at {t:.1} s at ({:.2}, {:.2})", p[0], p[1]))
+                    .collect::<Vec<_>>()
+            ),
+        ));
         let hazard_episodes = sim.emergency.iter().filter(|e| !e.fault_only()).count() as u64;
         verdicts.extend(evidence::verdicts(&opts.scenario, &ev, hazard_episodes));
         ev

@@ -6,7 +6,7 @@ use serde::Deserialize;
 use std::path::Path;
 
 /// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
-pub const BUILTIN: [(&str, &str); 9] = [
+pub const BUILTIN: [(&str, &str); 10] = [
     (
         "single-object",
         include_str!("../scenarios/single-object.toml"),
@@ -24,6 +24,10 @@ pub const BUILTIN: [(&str, &str); 9] = [
     ("occlusion", include_str!("../scenarios/occlusion.toml")),
     ("materials", include_str!("../scenarios/materials.toml")),
     ("crowded", include_str!("../scenarios/crowded.toml")),
+    (
+        "worker-at-bucket",
+        include_str!("../scenarios/worker-at-bucket.toml"),
+    ),
     (
         "materials-survey",
         include_str!("../scenarios/materials-survey.toml"),

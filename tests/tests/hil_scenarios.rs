@@ -238,6 +238,29 @@ fn no_hazard_digging_raises_no_false_emergency() {
     assert_eq!(verdict(&v, "mapping volume")["outcome"], "pass");
 }
 
+/// Issue 20, the machine in its own scene: the simulated VLP-16 sees the machine's body (the
+/// simulator counts those returns), perception removes them (no confirmed track on the machine)
+/// and still detects a worker standing 0.3 m beside the raised bucket, as one track.
+#[test]
+fn a_worker_beside_the_bucket_is_detected_and_the_machine_itself_is_not() {
+    let (v, _, _) = hil_run("atbucket", &["--scenario", "worker-at-bucket"]);
+    verdicts_pass(&v);
+    let seen = v["sim"]["lidar_machine_returns"]
+        .as_u64()
+        .expect("machine returns");
+    assert!(seen > 1000, "the LiDAR saw the machine {seen} times");
+    assert_eq!(
+        verdict(&v, "machine's own body")["outcome"],
+        "pass",
+        "{}",
+        v["verdicts"]
+    );
+    assert_eq!(
+        verdict(&v, "worker beside the bucket: position error")["outcome"],
+        "pass"
+    );
+}
+
 /// Kill the safety core mid-swing: the ECU's watchdog brakes within 50 ms of silence (plus
 /// at most one 10 ms ECU frame period until the bus shows it), measured on the bus log; the
 /// launcher restarts the safety core, which keeps the machine braked while a restart of the

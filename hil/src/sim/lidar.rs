@@ -43,6 +43,8 @@ pub struct Vlp16Sim {
     trig: [(f32, f32); 16],
     /// Returns written so far.
     pub returns: u64,
+    /// Of them, returns from the machine's own body.
+    pub machine_returns: u64,
 }
 
 impl Vlp16Sim {
@@ -62,6 +64,7 @@ impl Vlp16Sim {
             noise: Normal::new(0.0, RANGE_NOISE_STD_M).expect("positive σ"),
             trig,
             returns: 0,
+            machine_returns: 0,
         }
     }
 
@@ -127,6 +130,7 @@ impl Vlp16Sim {
                                 .clamp(-RANGE_NOISE_MAX_M, RANGE_NOISE_MAX_M);
                             let r = (h.range_m + n).max(MIN_RANGE_M);
                             self.returns += 1;
+                            self.machine_returns += u64::from(h.machine.is_some());
                             (
                                 (r / DISTANCE_UNIT_M).round().min(65_535.0) as u16,
                                 h.reflectivity,

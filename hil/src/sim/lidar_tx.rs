@@ -2,6 +2,7 @@
 //! time (754 packets/s) over UDP to perception, its send time recorded, and the sweep's passes
 //! over each actor (ground truth for the latency from an object's last return).
 
+use super::body::MachineBody;
 use super::lidar::{SweepPasses, Vlp16Sim};
 use super::scene::Scene;
 use anyhow::{Context, Result};
@@ -29,6 +30,8 @@ pub struct LidarRun {
     pub sent: u64,
     /// Packets sent more than 1 ms after their time.
     pub late: u64,
+    /// Returns from the machine's own body in them.
+    pub machine_returns: u64,
     /// Each packet's send time, monotonic ns.
     pub tx_ns: Vec<u64>,
     /// (actor, first, last) send times of each pass, by first.
@@ -70,10 +73,12 @@ pub struct LidarTx {
 }
 
 /// Starts the thread: packets from `start` until `done`, each of `scene` as it was at most
-/// 50 ms ago, at the time of the packet's first firing.
+/// 50 ms ago (its actors at the time of the packet's first firing) with the machine's body at
+/// its latest pose (`machine`, updated every ECU cycle).
 pub fn spawn(
     tx: LidarTx,
     scene: Arc<Mutex<Scene>>,
+    machine: Arc<Mutex<Option<MachineBody>>>,
     done: Arc<AtomicBool>,
     start: Instant,
 ) -> Result<JoinHandle<Result<LidarRun>>> {
@@ -116,6 +121,9 @@ pub fn spawn(
                 }
                 // the scene when the packet's firings began; the trailer's time is theirs
                 local.set_time((first - start).as_secs_f32());
+                if let Ok(body) = machine.lock() {
+                    local.set_machine(*body);
+                }
                 let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
                 let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
                 // stamped before the send: the receiver's wake-up may preempt this thread
@@ -134,6 +142,7 @@ pub fn spawn(
                 }
             }
             run.passes = passes.finish();
+            run.machine_returns = sim.machine_returns;
             Ok(run)
         })
         .context("starting the VLP-16 thread")

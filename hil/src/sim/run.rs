@@ -4,6 +4,7 @@
 //! It logs every CAN frame it sends and receives in candump `-L` format, records the ground
 //! truth (clearances, contacts, cut volume per dig) and writes `sim.json` at the end.
 
+use super::body::MachineBody;
 use super::ecu::Ecu;
 use super::lidar_tx::{unix_us, LidarTx};
 use super::machine::{MachineNow, MachineSim};
@@ -104,6 +105,8 @@ pub struct SimReport {
     pub lidar_packets: u64,
     /// Packets sent later than 1 ms after their time.
     pub lidar_late_packets: u64,
+    /// LiDAR returns from the machine's own body (which perception must remove).
+    pub lidar_machine_returns: u64,
     /// Stereo clouds published.
     pub stereo_clouds: u64,
     /// Every pause witness ran SCHED_FIFO (`witness`).
@@ -157,7 +160,9 @@ impl Logs {
         let mut timeline = create("timeline.csv")?;
         write!(
             timeline,
-            "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m"
+            "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m,\
+             foot_x_m,foot_y_m,foot_z_m,arm_joint_x_m,arm_joint_y_m,arm_joint_z_m,\
+             bucket_joint_x_m,bucket_joint_y_m,bucket_joint_z_m"
         )?;
         for n in actor_names {
             let n = n.replace(',', " ");
@@ -200,6 +205,9 @@ impl Logs {
                 .map(|p| p[0].hypot(p[1]))
                 .fold(0.0f32, f32::max)
         );
+        for p in &now.links_m[..3] {
+            let _ = write!(tl, ",{:.3},{:.3},{:.3}", p[0], p[1], p[2]);
+        }
         for (b, c) in scene.boxes().iter().zip(clearance_m) {
             let _ = write!(tl, ",{:.3},{:.3},{c:.3}", b.center_m[0], b.center_m[1]);
         }
@@ -267,7 +275,18 @@ pub fn run(
         .context("building the simulated mechanism from the machine file")?;
     let mut scene = Scene::new(&opts.scenario);
     let mut ecu = Ecu::new(&opts.machine, opts.scenario.seed);
+    let geometry = opts.machine.geometry;
+    let body = |links_m| {
+        MachineBody::new(
+            links_m,
+            geometry.body_radius_m,
+            geometry.body_height_m,
+            geometry.bucket_width_m,
+        )
+    };
+    scene.set_machine(Some(body(machine.now().links_m)));
     let shared_scene = Arc::new(Mutex::new(scene.clone()));
+    let shared_body = Arc::new(Mutex::new(Some(body(machine.now().links_m))));
     let done = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
     let start_monotonic_ns = ipc_schema::clock::monotonic_ns();
@@ -282,6 +301,7 @@ pub fn run(
             actors: names.len(),
         },
         Arc::clone(&shared_scene),
+        Arc::clone(&shared_body),
         Arc::clone(&done),
         start,
     )?;
@@ -334,6 +354,11 @@ pub fn run(
         }
         scene.set_time(t_s as f32);
         let now = *machine.step(dt, brake.map(|b| b.1), &mut scene);
+        let posed = body(now.links_m);
+        scene.set_machine(Some(posed));
+        if let Ok(mut b) = shared_body.lock() {
+            *b = Some(posed);
+        }
         for f in ecu.frames(&now, brake.map(|b| b.0), now_ns) {
             match bus.send(&f) {
                 Ok(()) => {
@@ -371,6 +396,7 @@ pub fn run(
         Ok(Ok(run)) => {
             rep.lidar_packets = run.sent;
             rep.lidar_late_packets = run.late;
+            rep.lidar_machine_returns = run.machine_returns;
             run.write(&opts.out)?;
         }
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),

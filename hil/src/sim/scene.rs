@@ -5,8 +5,10 @@
 //! Ray casting is analytic where it can be (the base plane, the boxes) and marches in 4 cm steps,
 //! refined by bisection, only over the parts of a ray that cross a pit, a pile or the dug area, so
 //! that a full VLP-16 revolution (≈ 29,000 rays) costs a few milliseconds.
-//! The machine itself is not in the scene: perception's self-masking is tested on its own.
+//! The machine's own body ([`super::body`]) is in the scene at its latest pose
+//! ([`Scene::set_machine`]), so the sensors see it and whatever it hides.
 
+use super::body::{MachineBody, Part, MACHINE_REFLECTIVITY};
 use crate::scenario::{Actor, FeatureKind, Ground, Material, Scenario};
 
 /// Cell size of the dug-ground grid, m.
@@ -23,8 +25,10 @@ pub struct Hit {
     pub range_m: f32,
     /// LiDAR reflectivity, 0..255.
     pub reflectivity: u8,
-    /// Index of the actor hit, or `None` for the ground.
+    /// Index of the actor hit, or `None` for the ground or the machine.
     pub actor: Option<usize>,
+    /// The part of the machine hit, if it was the machine.
+    pub machine: Option<Part>,
 }
 
 /// An actor's box at one instant.
@@ -109,6 +113,8 @@ pub struct Scene {
     dug_bounds: Option<[f32; 4]>,
     /// Volume removed so far, m³.
     cut_m3: f64,
+    /// The machine's body at its latest pose (None: not in the scene).
+    machine: Option<MachineBody>,
 }
 
 impl Scene {
@@ -122,6 +128,7 @@ impl Scene {
             dug_m: vec![0.0; DIG_N * DIG_N],
             dug_bounds: None,
             cut_m3: 0.0,
+            machine: None,
         };
         scene.set_time(0.0);
         scene
@@ -142,6 +149,11 @@ impl Scene {
                 vel_m_s: v,
             });
         }
+    }
+
+    /// Puts the machine's body into the scene at its pose now (or takes it out).
+    pub fn set_machine(&mut self, body: Option<MachineBody>) {
+        self.machine = body;
     }
 
     /// The actors' boxes now.
@@ -235,6 +247,15 @@ impl Scene {
     pub fn cast(&self, o: [f32; 3], d: [f32; 3], max_m: f32) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         let mut tmax = max_m;
+        if let Some((t, part)) = self.machine.as_ref().and_then(|m| m.cast(o, d, tmax)) {
+            tmax = t;
+            best = Some(Hit {
+                range_m: t,
+                reflectivity: MACHINE_REFLECTIVITY,
+                actor: None,
+                machine: Some(part),
+            });
+        }
         for (k, b) in self.boxes.iter().enumerate() {
             if let Some(t) = ray_box(o, d, b) {
                 if t < tmax {
@@ -243,6 +264,7 @@ impl Scene {
                         range_m: t,
                         reflectivity: self.actors[k].reflectivity,
                         actor: Some(k),
+                        machine: None,
                     });
                 }
             }
@@ -255,6 +277,7 @@ impl Scene {
                     .material(p)
                     .map_or(self.ground.reflectivity, |m| m.reflectivity),
                 actor: None,
+                machine: None,
             });
         }
         best
