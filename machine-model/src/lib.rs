@@ -4,7 +4,8 @@
 //! ([`config`]: geometry of thesis 3.3.1 and table 5.1, transducer calibration of 3.4, the
 //! safety function's tunables, the LiDAR mount), the transducer conversions ([`calibration`],
 //! eq. 3-1, 3-2), the linkage kinematics ([`kinematics`], eq. 5-2..5-14 and the Jacobian of
-//! eq. 4-13) and the scalar helpers they share ([`math`]). safety-core, perception, mapping,
+//! eq. 4-13), the machine's envelope for removing its own returns from the sensors' clouds
+//! ([`envelope`]) and the scalar helpers they share ([`math`]). safety-core, perception, mapping,
 //! ipc-schema's CAN decoder and hil's simulator all take the machine from here, so that no
 //! stage imports the safety function to learn the geometry, and the safety function's API is
 //! not shaped by its users.
@@ -38,5 +39,6 @@
 
 pub mod calibration;
 pub mod config;
+pub mod envelope;
 pub mod kinematics;
 pub mod math;

@@ -9,6 +9,10 @@
 //! where the bucket went (within [`DigConfig::roi_m`] of the tip's path below ground): it
 //! cannot have changed elsewhere, and the rest of the map only adds sensor noise.
 //!
+//! The stereo camera sees the machine too: a cloud's points inside the machine's envelope at the
+//! latest machine state (machine-model's `envelope`, the same as perception's) are dropped
+//! before merging, and counted.
+//!
 //! Clouds are merged into the "current" grid whenever no dig is under way; at a dig's start the
 //! current grid becomes the reference, and [`DigConfig::after_frames`] clouds after the dig's end
 //! give the volume.
@@ -17,6 +21,7 @@ use crate::grid::{ElevationGrid, GridSpec};
 use crate::volume::{volume, EmptyCells, VolumeError, VolumeOptions, VolumeResult};
 use ipc_schema::msg::MachineState;
 use machine_model::config::MachineConfig;
+use machine_model::envelope::{EnvelopeBuilder, MachineEnvelope, LINK_RADIUS_M};
 use machine_model::kinematics::{Kinematics, KinematicsError};
 use machine_model::math::wrap_pi;
 
@@ -86,6 +91,13 @@ pub struct DigTracker {
     pub cumulative_m3: f64,
     /// Clouds merged.
     pub frames_merged: u64,
+    envelopes: EnvelopeBuilder,
+    /// The machine's envelope at the latest usable machine state.
+    machine_now: Option<MachineEnvelope>,
+    /// A cloud without the machine's points (reused).
+    ground_pts: Vec<[f32; 3]>,
+    /// Cloud points dropped as the machine's own.
+    pub machine_points_dropped: u64,
 }
 
 /// The tip in the machine frame, m (safety-core's kinematics).
@@ -114,6 +126,10 @@ impl DigTracker {
             digs: 0,
             cumulative_m3: 0.0,
             frames_merged: 0,
+            envelopes: EnvelopeBuilder::new(machine, LINK_RADIUS_M)?,
+            machine_now: None,
+            ground_pts: Vec::new(),
+            machine_points_dropped: 0,
         })
     }
 
@@ -143,6 +159,7 @@ impl DigTracker {
     /// One machine state; the phase moves on with the bucket.
     pub fn on_machine_state(&mut self, m: &MachineState) -> Result<(), KinematicsError> {
         let tip = tip_m(&self.kin, m)?;
+        self.machine_now = Some(self.envelopes.at(m.stroke_m, m.swing_rad)?);
         let ground = self.ground_at(tip[0], tip[1]);
         let t = m.header.time_of_validity_ns;
         match self.phase {
@@ -206,7 +223,16 @@ impl DigTracker {
         if let Phase::Digging { .. } = self.phase {
             return None; // the ground is changing under the bucket
         }
-        self.current.insert(pts);
+        self.ground_pts.clear();
+        match &self.machine_now {
+            Some(env) => {
+                self.ground_pts
+                    .extend(pts.iter().filter(|p| !env.contains(**p)).copied());
+                self.machine_points_dropped += (pts.len() - self.ground_pts.len()) as u64;
+            }
+            None => self.ground_pts.extend_from_slice(pts),
+        }
+        self.current.insert(&self.ground_pts);
         self.frames_merged += 1;
         let Phase::After { frames } = self.phase else {
             return None;
@@ -335,5 +361,59 @@ mod tests {
         assert!((d.cumulative_m3 - r.volume.volume_m3).abs() < 1e-12);
         assert!(r.lowest_tip_m < -0.1);
         assert_eq!((r.start_ns, r.end_ns), (10_000_000, 30_000_000));
+    }
+
+    /// The stereo camera's view of the arm hanging over the ground is not ground: points 0.1 m
+    /// from the arm's line (inside the envelope) are dropped and counted, the ground under the
+    /// arm keeps its height; without a machine state nothing is dropped.
+    #[test]
+    fn the_machines_own_points_are_not_merged_as_ground() {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
+        let kin = Kinematics::new(&machine).expect("kin");
+        let high = [35.0, -80.0, -120.0];
+        let m = state(&kin, 0, high, 0.0);
+        let q = kin.angles_from_strokes(m.stroke_m).expect("angles");
+        let [_, p1, p2, _] = kin.machine_points(&q, 0.0);
+        // 40 points along the arm (P1 → P2), 0.1 m to its side
+        let arm: Vec<[f32; 3]> = (0..40)
+            .map(|k| {
+                let t = k as f32 / 39.0;
+                [
+                    p1[0] + t * (p2[0] - p1[0]),
+                    0.1,
+                    p1[2] + t * (p2[2] - p1[2]),
+                ]
+            })
+            .collect();
+        assert!(
+            arm.iter().all(|p| p[2] > 0.3),
+            "the arm is above the ground"
+        );
+        let mut cloud = ground(None);
+        cloud.extend(&arm);
+        let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        d.on_machine_state(&m).expect("state");
+        assert!(d.on_cloud(&cloud).is_none());
+        // and the ground under the upper structure (within its 0.8 m radius), which no sensor
+        // sees on a real machine
+        let under_body = ground(None)
+            .iter()
+            .filter(|p| p[0].hypot(p[1]) <= 0.8)
+            .count() as u64;
+        assert_eq!(d.machine_points_dropped, 40 + under_body);
+        let g = d.current();
+        let k = g.spec().index(p2[0], 0.1).expect("in the grid");
+        assert!(g.cells()[k].mean_m.abs() < 1e-6, "{:?}", g.cells()[k]);
+        // no machine state yet: every point is merged, the arm's too
+        let mut blind = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        assert!(blind.on_cloud(&cloud).is_none());
+        assert_eq!(blind.machine_points_dropped, 0);
+        let k = blind
+            .current()
+            .spec()
+            .index(p2[0], 0.1)
+            .expect("in the grid");
+        assert!(blind.current().cells()[k].mean_m > 0.1);
     }
 }

@@ -104,7 +104,7 @@ pub struct Detector {
     clusterer: Clusterer,
     /// Per component: points, box.
     comp: Vec<(u32, [f32; 3], [f32; 3])>,
-    mask: Option<crate::mask::MachineMask>,
+    mask: Option<machine_model::envelope::MachineEnvelope>,
     /// Boxes before the output's capacity is applied.
     candidates: Vec<Detection>,
 }
@@ -191,7 +191,7 @@ impl Detector {
     }
 
     /// The machine's envelope to remove from the next clouds (None: no machine state yet).
-    pub fn set_machine_mask(&mut self, mask: Option<crate::mask::MachineMask>) {
+    pub fn set_machine_mask(&mut self, mask: Option<machine_model::envelope::MachineEnvelope>) {
         self.mask = mask;
     }
 

@@ -3,11 +3,11 @@
 //! from the CAN bus turned into the mask of the machine's own points, and the heartbeat.
 //! `main.rs` opens them from its arguments and calls [`run`]; the clock is passed in.
 
-use crate::mask::MaskBuilder;
 use crate::process::Perception;
 use core::time::Duration;
 use ipc_schema::msg::ProcessState;
 use ipc_schema::transport::ProcessHeartbeat;
+use machine_model::envelope::{EnvelopeBuilder, LINK_RADIUS_M};
 use std::path::Path;
 
 /// A machine state older than this no longer masks (the machine then shows up as an object:
@@ -57,7 +57,7 @@ pub enum InputError {
 #[derive(Debug)]
 pub struct MachineInput {
     input: ipc_schema::bus::MachineStateInput,
-    masks: MaskBuilder,
+    masks: EnvelopeBuilder,
     last_ns: Option<u64>,
 }
 
@@ -70,7 +70,7 @@ impl MachineInput {
     ) -> Result<Self, InputError> {
         Ok(Self {
             input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,
-            masks: MaskBuilder::new(&machine, 0.35)?,
+            masks: EnvelopeBuilder::new(&machine, LINK_RADIUS_M)?,
             last_ns: None,
         })
     }
@@ -80,14 +80,15 @@ impl MachineInput {
     pub fn poll(&mut self, p: &mut Perception, now_ns: u64) {
         let masks = &self.masks;
         let last = &mut self.last_ns;
-        self.input
-            .poll(now_ns, FRAMES_PER_POLL, |m| match masks.mask(m) {
+        self.input.poll(now_ns, FRAMES_PER_POLL, |m| {
+            match masks.at(m.stroke_m, m.swing_rad) {
                 Ok(mask) => {
                     p.set_machine_mask(Some(mask));
                     *last = Some(now_ns);
                 }
                 Err(e) => log::warn!("machine state not usable for the mask: {e}"),
-            });
+            }
+        });
         if matches!(self.last_ns, Some(t) if now_ns.saturating_sub(t) > MASK_MAX_AGE_NS) {
             p.set_machine_mask(None);
             self.last_ns = None;

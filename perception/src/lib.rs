@@ -9,7 +9,7 @@
 //! offset).
 //!
 //! Modules: the batch detector on whole clouds ([`detect`]: [`ground`], [`cluster`]), the streaming
-//! detector of the live process ([`stream`]), the machine's own points ([`mask`]), the
+//! detector of the live process ([`stream`]), the machine's own points removed with machine-model's `envelope`, the
 //! process's work per packet ([`process`]) and its inputs and loop ([`input`]: UDP, PCAP replay,
 //! machine state, heartbeat). The VLP-16's packet format, PCAP replay and revolution
 //! assembly are the `vlp16` crate's, cloud files `cloud-io`'s.
@@ -19,7 +19,6 @@ pub mod cluster;
 pub mod detect;
 pub mod ground;
 pub mod input;
-pub mod mask;
 pub mod process;
 pub mod stream;
 

@@ -88,7 +88,7 @@ impl Perception {
     /// The machine's current envelope (from the latest machine state), or None when there is
     /// no fresh machine state: then the machine's own points are not removed, and the machine
     /// shows up as an object — the safe direction.
-    pub fn set_machine_mask(&mut self, mask: Option<crate::mask::MachineMask>) {
+    pub fn set_machine_mask(&mut self, mask: Option<machine_model::envelope::MachineEnvelope>) {
         self.det.set_machine_mask(mask);
     }
 

@@ -228,7 +228,7 @@ pub struct StreamDetector {
     rot: [[f32; 3]; 3],
     bins: ZoneBins,
     ground: GroundFit,
-    mask: Option<crate::mask::MachineMask>,
+    mask: Option<machine_model::envelope::MachineEnvelope>,
     /// Horizontal reach of a point's possible neighbours in the sensor frame, m.
     reach_m: f32,
     /// The sensor's axis is vertical (within 5°).
@@ -352,7 +352,7 @@ impl StreamDetector {
     }
 
     /// The machine's envelope to remove from the next returns (None: no machine state).
-    pub fn set_machine_mask(&mut self, mask: Option<crate::mask::MachineMask>) {
+    pub fn set_machine_mask(&mut self, mask: Option<machine_model::envelope::MachineEnvelope>) {
         self.mask = mask;
     }
 

@@ -297,8 +297,8 @@ fn dug_ground_needs_the_zone_model() {
 fn the_machines_own_arm_is_masked() {
     use ipc_schema::msg::MachineState;
     use machine_model::config::MachineConfig;
+    use machine_model::envelope::EnvelopeBuilder;
     use machine_model::kinematics::{JointAngles, Kinematics};
-    use perception::mask::MaskBuilder;
     let cfg = MachineConfig::thesis_default().expect("cfg");
     let kin = Kinematics::new(&cfg).expect("kin");
     let q = JointAngles {
@@ -311,9 +311,9 @@ fn the_machines_own_arm_is_masked() {
         swing_rad: 0.0,
         ..Default::default()
     };
-    let mask = MaskBuilder::new(&cfg, 0.35)
+    let mask = EnvelopeBuilder::new(&cfg, 0.35)
         .expect("mask")
-        .mask(&state)
+        .at(state.stroke_m, state.swing_rad)
         .expect("pose");
     // The sensor stands 2 m to the side of the swing axis (machine frame y = 2), so that it
     // sees the arm from the side. Objects are given to `scan` relative to the sensor.

@@ -255,8 +255,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         }
     });
     log::info!(
-        "stopping ({end:?}); received {counts:?}; {} digs",
-        reports.len()
+        "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own",
+        reports.len(),
+        tracker.machine_points_dropped
     );
     Ok(())
 }
