@@ -109,6 +109,9 @@ pub struct Scenario {
     /// it to every process, so sensor, perception and mapping agree.
     #[serde(default)]
     pub lidar: Option<machine_model::config::LidarMount>,
+    /// The stereo camera (`[stereo]`; a ZED on a mast at the cab's front edge when absent).
+    #[serde(default)]
+    pub stereo: crate::sim::stereo::StereoCamera,
     /// Labelled survey rows for the mapping process's material classifier: a shipped name
     /// (`materials-train`) or a CSV path (`class,intensity,head_force_n,net_force_n,depth_m`;
     /// `hil labels` makes one from a run). None: the 5D map has no classes.
@@ -551,6 +554,9 @@ impl Scenario {
                     );
                 }
             }
+        }
+        if let Some((field, why)) = self.stereo.invalid() {
+            return bad(field.into(), format!("{:?}", self.stereo), why);
         }
         let m = &self.machine;
         if m.command.windows(2).any(|w| w[1].t_s < w[0].t_s)

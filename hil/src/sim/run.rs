@@ -307,7 +307,9 @@ pub fn run(
     )?;
     let stereo = opts.namespace.clone().map(|ns| {
         let (scene, done) = (Arc::clone(&shared_scene), Arc::clone(&done));
-        super::stereo::spawn(ns, scene, done, start, opts.scenario.seed)
+        let body = Arc::clone(&shared_body);
+        let cam = opts.scenario.stereo;
+        super::stereo::spawn(ns, cam, scene, body, done, start, opts.scenario.seed)
     });
 
     let mut rep = SimReport {

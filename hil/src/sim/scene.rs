@@ -433,6 +433,7 @@ mod tests {
             actor: actors,
             machine: Default::default(),
             lidar: None,
+            stereo: Default::default(),
             train: None,
             expect: Default::default(),
         }
