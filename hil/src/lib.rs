@@ -5,7 +5,9 @@
 //! purpose for fault injection). The simulator ([`sim`], the `hil sim` process) is the
 //! machine, its ECU on the CAN bus, the site and the sensors; [`runner`] is `hil run`: the
 //! stack and the simulator on one namespace and bus, the safety status recorded ([`status`]),
-//! then the report with its verdicts ([`verdicts`], [`watchdog`]: the bus-log analysis), the latency chain ([`latency`]) and the plots ([`plots`]).
+//! then the report with its verdicts ([`verdicts`], [`watchdog`]: the bus-log analysis), the
+//! tracking evidence against the truth ([`evidence`]), the detection coverage grid
+//! ([`coverage`]), the latency chain ([`latency`]) and the plots ([`plots`]).
 //! The simulator's ECU checks every safety frame as the machine's would; `vm/` holds the
 //! runner that executes a command inside a small VM whose kernel has vcan.
 //!
@@ -13,12 +15,14 @@
 //! `rustix` sends signals to children safely; `toml`/`serde` read scenario files;
 //! `rand`/`rand_distr` give seeded, repeatable sensor noise; `hdrhistogram` is the standard
 //! latency histogram (bounded memory, exact percentiles to 3 digits); `plotters` draws the
-//! PNGs without a system library. The kinematics are machine-model's and the VLP-16 constants
-//! the vlp16 crate's, so the simulator cannot disagree with the code under test.
+//! PNGs without a system library. The machine file is machine-model's and the VLP-16 constants
+//! the vlp16 crate's; the simulator's mechanism is its own (`sim::linkage`), so an error in the
+//! stack's kinematics is not cancelled in the loop.
 //!
 //! This crate must never: be linked into a process of the machine (it is test and bench
 //! tooling), or leave a child process running after it returns.
 
+pub mod coverage;
 pub mod evidence;
 pub mod latency;
 pub mod materials;

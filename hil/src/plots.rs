@@ -261,3 +261,65 @@ pub fn volume_per_dig(path: &Path, cut_m3: &[f64]) -> DrawResult {
     root.present()?;
     Ok(())
 }
+
+/// The coverage grid from above: each position a dot, green where a confirmed track was on the
+/// test body, red where not; the rings, the machine's upper structure, and the scenario's piles
+/// and pits as circles.
+pub fn coverage(
+    path: &Path,
+    rows: &[crate::coverage::PositionResult],
+    sc: &Scenario,
+) -> DrawResult {
+    let ok = font_ok();
+    let root = BitMapBackend::new(path, (H + 100, H + 100)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let r = rows.iter().map(|p| f64::from(p.ring_m)).fold(2.0, f64::max) + 1.0;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            caption(
+                ok,
+                "detection coverage from above: detected (green), not detected (red)",
+            ),
+            ("sans-serif", 18),
+        )
+        .margin(15)
+        .x_label_area_size(if ok { 30 } else { 5 })
+        .y_label_area_size(if ok { 40 } else { 5 })
+        .build_cartesian_2d(-r..r, -r..r)?;
+    chart.configure_mesh().draw()?;
+    let circle = |cx: f64, cy: f64, rad: f64| {
+        (0..=72).map(move |k| {
+            let a = f64::from(k) * std::f64::consts::TAU / 72.0;
+            (cx + rad * a.cos(), cy + rad * a.sin())
+        })
+    };
+    let mut rings: Vec<f32> = rows.iter().map(|p| p.ring_m).collect();
+    rings.sort_by(f32::total_cmp);
+    rings.dedup();
+    for ring in rings {
+        chart.draw_series(LineSeries::new(
+            circle(0.0, 0.0, f64::from(ring)),
+            RGBColor(200, 200, 200).stroke_width(1),
+        ))?;
+    }
+    chart.draw_series(LineSeries::new(
+        circle(0.0, 0.0, 0.8),
+        BLACK.stroke_width(2),
+    ))?;
+    for f in &sc.ground.feature {
+        chart.draw_series(LineSeries::new(
+            circle(
+                f64::from(f.center_m[0]),
+                f64::from(f.center_m[1]),
+                f64::from(f.radius_m),
+            ),
+            RGBColor(139, 90, 43).stroke_width(2),
+        ))?;
+    }
+    chart.draw_series(rows.iter().map(|p| {
+        let c = if p.detected { GREEN } else { RED };
+        Circle::new((f64::from(p.x_m), f64::from(p.y_m)), 5, c.filled())
+    }))?;
+    root.present()?;
+    Ok(())
+}

@@ -75,6 +75,8 @@ pub struct RunReport {
     pub mapping_digs: Vec<MappingDig>,
     /// The material segments of 6.6 as the 5D map shows them (scenarios with materials).
     pub materials: Option<crate::materials::MaterialsReport>,
+    /// The detection coverage grid, per position (scenarios with `[coverage]`).
+    pub coverage: Option<Vec<crate::coverage::PositionResult>>,
 }
 
 /// The materials experiment from the mapping process's files in `dir`.
@@ -532,7 +534,26 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         sim.start_monotonic_ns,
         &pauses,
     )?;
-    let plots = draw_plots(out, &latency, status, &opts.scenario, &sim.cut_per_dig_m3);
+    let mut plots = draw_plots(out, &latency, status, &opts.scenario, &sim.cut_per_dig_m3);
+    let coverage = match &opts.scenario.coverage {
+        Some(g) => {
+            let size = g.test_body().size();
+            let rows = crate::coverage::evaluate(
+                g,
+                status,
+                sim.start_monotonic_ns,
+                crate::evidence::match_radius_m(size),
+            );
+            std::fs::write(out.join("coverage.csv"), crate::coverage::to_csv(&rows))
+                .context("writing coverage.csv")?;
+            match crate::plots::coverage(&out.join("coverage.png"), &rows, &opts.scenario) {
+                Ok(()) => plots.push("coverage.png".into()),
+                Err(e) => log::warn!("plot coverage.png not drawn: {e}"),
+            }
+            Some(rows)
+        }
+        None => None,
+    };
     let rep = RunReport {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
@@ -555,6 +576,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         latency,
         plots,
         materials: judged.materials,
+        coverage,
         mapping_digs: recorded
             .digs
             .iter()

@@ -6,7 +6,7 @@ use serde::Deserialize;
 use std::path::Path;
 
 /// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
-pub const BUILTIN: [(&str, &str); 10] = [
+pub const BUILTIN: [(&str, &str); 11] = [
     (
         "single-object",
         include_str!("../scenarios/single-object.toml"),
@@ -27,6 +27,10 @@ pub const BUILTIN: [(&str, &str); 10] = [
     (
         "worker-at-bucket",
         include_str!("../scenarios/worker-at-bucket.toml"),
+    ),
+    (
+        "coverage-grid",
+        include_str!("../scenarios/coverage-grid.toml"),
     ),
     (
         "materials-survey",
@@ -109,6 +113,10 @@ pub struct Scenario {
     /// it to every process, so sensor, perception and mapping agree.
     #[serde(default)]
     pub lidar: Option<machine_model::config::LidarMount>,
+    /// A detection coverage grid (`[coverage]`): a test body placed position by position
+    /// (`crate::coverage`); parsing adds it to the actors.
+    #[serde(default)]
+    pub coverage: Option<crate::coverage::CoverageGrid>,
     /// The stereo camera (`[stereo]`; a ZED on a mast at the cab's front edge when absent).
     #[serde(default)]
     pub stereo: crate::sim::stereo::StereoCamera,
@@ -474,10 +482,30 @@ impl Scenario {
 
     /// Parses and validates.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let s: Self = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        let mut s: Self = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             origin: origin.into(),
             source: Box::new(e),
         })?;
+        if let Some(g) = &s.coverage {
+            if let Some((field, why)) = g.invalid() {
+                return Err(ScenarioError::Invalid {
+                    origin: origin.into(),
+                    field: field.into(),
+                    value: format!("{g:?}"),
+                    why,
+                });
+            }
+            if s.duration_s < g.duration_s() {
+                return Err(ScenarioError::Invalid {
+                    origin: origin.into(),
+                    field: "duration_s".into(),
+                    value: s.duration_s.to_string(),
+                    why:
+                        "shorter than the coverage grid needs (start_s + (positions + 1) × dwell_s)",
+                });
+            }
+            s.actor.push(g.test_body());
+        }
         s.validate(origin)?;
         Ok(s)
     }

@@ -434,6 +434,7 @@ mod tests {
             machine: Default::default(),
             lidar: None,
             stereo: Default::default(),
+            coverage: None,
             train: None,
             expect: Default::default(),
         }
