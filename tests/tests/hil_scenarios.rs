@@ -261,6 +261,34 @@ fn a_worker_beside_the_bucket_is_detected_and_the_machine_itself_is_not() {
     );
 }
 
+/// The coverage grid end to end, on a small grid (one ring at 3 m, four lines; the shipped
+/// `coverage-grid` is the 3.5 min run): every position reported, the test body detected at all
+/// four, `coverage.csv` and `coverage.png` written.
+#[test]
+fn a_small_coverage_grid_reports_every_position() {
+    let dir = out_dir("coverage-file");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let file = dir.join("small-grid.toml");
+    std::fs::write(
+        &file,
+        "name = 'small-grid'\ndescription = 'four positions'\nduration_s = 9.5\nseed = 5\n\
+         [coverage]\nrings_m = [3.0]\nbearing_step_deg = 90.0\ndwell_s = 1.2\nstart_s = 3.0\n",
+    )
+    .expect("scenario file");
+    let (v, _, out) = hil_run("coverage", &["--scenario", file.to_str().expect("path")]);
+    verdicts_pass(&v);
+    let rows = v["coverage"].as_array().expect("coverage rows");
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for r in rows {
+        assert_eq!(r["detected"], true, "{r}");
+        let t = r["time_to_confirm_s"].as_f64().expect("time to confirm");
+        assert!(t > 0.0 && t < 1.2, "{r}");
+    }
+    let csv = std::fs::read_to_string(out.join("coverage.csv")).expect("coverage.csv");
+    assert_eq!(csv.lines().count(), 5);
+    assert!(out.join("coverage.png").exists());
+}
+
 /// Kill the safety core mid-swing: the ECU's watchdog brakes within 50 ms of silence (plus
 /// at most one 10 ms ECU frame period until the bus shows it), measured on the bus log; the
 /// launcher restarts the safety core, which keeps the machine braked while a restart of the
