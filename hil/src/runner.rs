@@ -719,6 +719,35 @@ fn read_pauses(out: &std::path::Path) -> Result<Vec<(u64, u64)>> {
 }
 
 /// The scenario as TOML, so that the simulator process reads exactly what was chosen.
+/// The scenario as the run folder's `scenario.toml`, which the simulator parses again: written
+/// expanded (the coverage grid's test body is already among the actors, so the grid itself is
+/// left out; written with it, parsing would add the body a second time).
 fn toml_of(s: &Scenario) -> Result<String> {
-    Ok(toml::to_string(s)?)
+    let expanded = Scenario {
+        coverage: None,
+        ..s.clone()
+    };
+    Ok(toml::to_string(&expanded)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The run folder's scenario, parsed again by the simulator, holds the coverage grid's test
+    /// body once (the first coverage run had it twice, at the same place).
+    #[test]
+    fn the_run_folders_scenario_has_the_test_body_once() {
+        let sc = Scenario::load("coverage-grid").expect("shipped");
+        let count = |s: &Scenario| {
+            s.actor
+                .iter()
+                .filter(|a| a.name == crate::coverage::TEST_BODY)
+                .count()
+        };
+        assert_eq!(count(&sc), 1);
+        let again = Scenario::parse(&toml_of(&sc).expect("toml"), "run folder").expect("parse");
+        assert_eq!(count(&again), 1);
+        assert_eq!(again.actor, sc.actor);
+    }
 }
