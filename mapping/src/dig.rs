@@ -1,7 +1,7 @@
 //! Dig cycles from the bucket trajectory, and the excavated volume of each from the stereo
 //! clouds before and after it.
 //!
-//! The bucket tip comes from the machine state through safety-core's kinematics (the same code
+//! The bucket tip comes from the machine state through machine-model's kinematics (the same code
 //! and machine file). A dig starts when the tip goes below the ground (the map's height at the
 //! tip, or the machine's ground plane where the map has nothing) and ends when the tip is back
 //! above it by [`DigConfig::lift_m`] and the swing has left the dig bearing by
@@ -78,7 +78,6 @@ enum Phase {
 #[derive(Debug, Clone)]
 pub struct DigTracker {
     cfg: DigConfig,
-    kin: Kinematics,
     phase: Phase,
     current: ElevationGrid,
     reference: ElevationGrid,
@@ -100,7 +99,7 @@ pub struct DigTracker {
     pub machine_points_dropped: u64,
 }
 
-/// The tip in the machine frame, m (safety-core's kinematics).
+/// The tip in the machine frame, m (machine-model's kinematics).
 pub fn tip_m(kin: &Kinematics, m: &MachineState) -> Result<[f32; 3], KinematicsError> {
     let q = kin.angles_from_strokes(m.stroke_m)?;
     Ok(kin.machine_points(&q, m.swing_rad)[3])
@@ -115,7 +114,6 @@ impl DigTracker {
     ) -> Result<Self, KinematicsError> {
         Ok(Self {
             cfg,
-            kin: Kinematics::new(machine)?,
             phase: Phase::Idle,
             current: ElevationGrid::new(spec),
             reference: ElevationGrid::new(spec),
@@ -158,8 +156,10 @@ impl DigTracker {
 
     /// One machine state; the phase moves on with the bucket.
     pub fn on_machine_state(&mut self, m: &MachineState) -> Result<(), KinematicsError> {
-        let tip = tip_m(&self.kin, m)?;
-        self.machine_now = Some(self.envelopes.at(m.stroke_m, m.swing_rad)?);
+        // one pass through the kinematics: the envelope's last link ends at the tip
+        let env = self.envelopes.at(m.stroke_m, m.swing_rad)?;
+        let tip = env.segments[2].1;
+        self.machine_now = Some(env);
         let ground = self.ground_at(tip[0], tip[1]);
         let t = m.header.time_of_validity_ns;
         match self.phase {

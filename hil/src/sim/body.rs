@@ -44,6 +44,8 @@ pub enum Part {
 /// x forward, z up), m.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MachineBody {
+    /// The tracks' boxes (fixed in the machine frame).
+    tracks: [Obb; 2],
     upper_radius_m: f32,
     upper_top_m: f32,
     /// Boom and arm: (start, end) of each capsule's axis.
@@ -53,11 +55,12 @@ pub struct MachineBody {
     bucket: Obb,
 }
 
+/// An oriented box: centre, unit axes, half sizes along them (the scene's actors use it too).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Obb {
-    center: [f32; 3],
-    axes: [[f32; 3]; 3],
-    half: [f32; 3],
+pub(crate) struct Obb {
+    pub(crate) center: [f32; 3],
+    pub(crate) axes: [[f32; 3]; 3],
+    pub(crate) half: [f32; 3],
 }
 
 type V = [f32; 3];
@@ -102,7 +105,14 @@ impl MachineBody {
             [0.0, 1.0, 0.0]
         };
         let n = cross(u, w);
+        let half = TRACK_SIZE_M.map(|v| 0.5 * v);
+        let track = |side: f32| Obb {
+            center: [0.0, side * 0.5 * TRACK_GAUGE_M, half[2]],
+            axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            half,
+        };
         Self {
+            tracks: [track(-1.0), track(1.0)],
             upper_radius_m,
             upper_top_m,
             links: [(foot, c), (c, d)],
@@ -125,14 +135,8 @@ impl MachineBody {
                 }
             }
         };
-        for side in [-1.0f32, 1.0] {
-            let half = TRACK_SIZE_M.map(|v| 0.5 * v);
-            let track = Obb {
-                center: [0.0, side * 0.5 * TRACK_GAUGE_M, half[2]],
-                axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-                half,
-            };
-            take(ray_obb(o, d, &track), Part::Track);
+        for track in &self.tracks {
+            take(ray_obb(o, d, track), Part::Track);
         }
         take(
             ray_vertical_cylinder(
@@ -158,7 +162,7 @@ impl MachineBody {
 
 /// Entry distance of a ray into an oriented box (slabs in the box's frame); None if it misses
 /// or starts inside.
-fn ray_obb(o: V, d: V, b: &Obb) -> Option<f32> {
+pub(crate) fn ray_obb(o: V, d: V, b: &Obb) -> Option<f32> {
     let rel = sub(o, b.center);
     let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
     for k in 0..3 {

@@ -8,7 +8,7 @@
 //! The machine's own body ([`super::body`]) is in the scene at its latest pose
 //! ([`Scene::set_machine`]), so the sensors see it and whatever it hides.
 
-use super::body::{MachineBody, Part, MACHINE_REFLECTIVITY};
+use super::body::{ray_obb, MachineBody, Obb, Part, MACHINE_REFLECTIVITY};
 use crate::scenario::{Actor, FeatureKind, Ground, Material, Scenario};
 
 /// Cell size of the dug-ground grid, m.
@@ -390,31 +390,20 @@ fn slab_xy(o: [f32; 3], d: [f32; 3], r: [f32; 4], tmax: f32) -> Option<(f32, f32
     (t0 <= t1).then_some((t0, t1))
 }
 
-/// Ray against an oriented box (slabs in the box frame); the entry distance.
+/// Ray against an actor's box (its footprint turned by its heading, from its bottom up); the
+/// entry distance.
 fn ray_box(o: [f32; 3], d: [f32; 3], b: &BoxNow) -> Option<f32> {
     let (s, c) = b.heading_rad.sin_cos();
-    let (ox, oy) = (o[0] - b.center_m[0], o[1] - b.center_m[1]);
-    let lo = [ox * c + oy * s, -ox * s + oy * c, o[2] - b.z0_m];
-    let ld = [d[0] * c + d[1] * s, -d[0] * s + d[1] * c, d[2]];
-    let bounds = [
-        (-b.half_m[0], b.half_m[0]),
-        (-b.half_m[1], b.half_m[1]),
-        (0.0, b.half_m[2]),
-    ];
-    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
-    for k in 0..3 {
-        let (lo_b, hi_b) = bounds[k];
-        if ld[k].abs() < 1e-9 {
-            if lo[k] < lo_b || lo[k] > hi_b {
-                return None;
-            }
-        } else {
-            let (a, bb) = ((lo_b - lo[k]) / ld[k], (hi_b - lo[k]) / ld[k]);
-            t0 = t0.max(a.min(bb));
-            t1 = t1.min(a.max(bb));
-        }
-    }
-    (t0 <= t1 && t0 > 0.0).then_some(t0)
+    let half_h = 0.5 * b.half_m[2];
+    ray_obb(
+        o,
+        d,
+        &Obb {
+            center: [b.center_m[0], b.center_m[1], b.z0_m + half_h],
+            axes: [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]],
+            half: [b.half_m[0], b.half_m[1], half_h],
+        },
+    )
 }
 
 #[cfg(test)]
