@@ -756,6 +756,106 @@ pub struct MachineConfig {
     /// when the section is absent is 1.8 m above the swing axis, level, facing forward.
     #[cfg_attr(feature = "serde", serde(default))]
     pub lidar: LidarMount,
+    /// The bucket's inner shape and where it hangs on the bucket joint (the CAD model of thesis
+    /// 5.1.3 as parameters); the thesis bucket when the section is absent.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub bucket: BucketShape,
+}
+
+/// The bucket's inner profile, extruded over `geometry.bucket_width_m` (thesis 5.1.3: the
+/// empty bucket's CAD model; the thesis prints only the 15 in width, so the rest are the
+/// proportions of a mini-excavator bucket of that width). Model frame: x from the back wall
+/// towards the cutting edge, z up with the opening, the lowest inner point at the origin. The
+/// profile, from the top of the back wall to the cutting edge:
+///
+/// ```text
+///   back top (−r−lean, r+back_height)
+///      \
+///       \  back wall (leans out)
+///        (−r, r)
+///         \_  circular bottom, radius r, centre (0, r)
+///            \______________ floor ______ cutting edge (floor, 0)
+///           (0, 0)
+/// ```
+///
+/// The opening is the chord from the back top to the cutting edge. `joint_in_model_m` places the
+/// bucket joint (D in fig. 5.10, where the bucket link starts) in this frame, so that the
+/// kinematics' joint → tip line poses the model: its distance to the cutting edge is the bucket
+/// link's length (checked to 5 mm). Seen in the machine's side view (outwards to the right, up),
+/// the opening lies to the right of the joint → tip direction: facing the machine while digging,
+/// up when curled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
+pub struct BucketShape {
+    /// Radius of the curved bottom, m.
+    pub radius_m: f32,
+    /// Flat floor from the bottom of the curve to the cutting edge, m.
+    pub floor_m: f32,
+    /// Straight back wall above the curve, m.
+    pub back_height_m: f32,
+    /// How far the back wall leans out (towards −x) over its height, m.
+    pub back_lean_m: f32,
+    /// The bucket joint D in the model frame (x, z), m.
+    pub joint_in_model_m: [f32; 2],
+}
+
+impl Default for BucketShape {
+    fn default() -> Self {
+        Self {
+            radius_m: 0.20,
+            floor_m: 0.12,
+            back_height_m: 0.08,
+            back_lean_m: 0.03,
+            joint_in_model_m: [-0.361, 0.385],
+        }
+    }
+}
+
+impl BucketShape {
+    /// The cutting edge in the model frame (x, z), m.
+    pub fn edge_in_model_m(&self) -> [f32; 2] {
+        [self.floor_m, 0.0]
+    }
+
+    /// The top of the back wall in the model frame (x, z), m.
+    pub fn back_top_in_model_m(&self) -> [f32; 2] {
+        [
+            -self.radius_m - self.back_lean_m,
+            self.radius_m + self.back_height_m,
+        ]
+    }
+
+    fn check(&self, bucket_link_m: f32) -> Result<(), ConfigError> {
+        positive("bucket.radius_m", self.radius_m)?;
+        for (field, v) in [
+            ("bucket.floor_m", self.floor_m),
+            ("bucket.back_height_m", self.back_height_m),
+            ("bucket.back_lean_m", self.back_lean_m),
+        ] {
+            if !(v.is_finite() && (0.0..=2.0).contains(&v)) {
+                return Err(ConfigError::Invalid {
+                    field,
+                    value: f64::from(v),
+                    why: "must be finite and in 0..=2 m",
+                });
+            }
+        }
+        let [jx, jz] = self.joint_in_model_m;
+        let [ex, ez] = self.edge_in_model_m();
+        let d = libm::hypotf(jx - ex, jz - ez);
+        if !(d.is_finite() && (d - bucket_link_m).abs() <= 0.005) {
+            return Err(ConfigError::Invalid {
+                field: "bucket.joint_in_model_m",
+                value: f64::from(d),
+                why: "the joint's distance to the cutting edge (floor_m, 0) must be geometry.links.bucket.length_m within 5 mm",
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The LiDAR's pose in the machine frame: a point p in the sensor frame (ROS velodyne
@@ -1057,6 +1157,7 @@ impl MachineConfig {
         ordered("sensors.swing.v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
         self.lidar.check()?;
+        self.bucket.check(g.links.bucket.length_m)?;
         self.safety.check(
             f64::from(self.lidar.period_s()),
             f64::from(g.bucket_width_m),
@@ -1187,6 +1288,28 @@ mod tests {
         let c = MachineConfig::thesis_default().expect("shipped config");
         assert_eq!(c.geometry.links.boom.length_m, 1.4605);
         assert!(c.cylinders.boom.head_area_m2 > c.cylinders.boom.rod_area_m2);
+    }
+
+    /// By hand: the joint (−0.361, 0.385) is √(0.481² + 0.385²) = 0.6161 m from the edge
+    /// (0.12, 0), within 5 mm of the bucket link's 0.61595 m; moved 2 cm it is refused, and the
+    /// message names the key's line in the file.
+    #[test]
+    fn the_bucket_hangs_at_the_bucket_links_length_from_its_edge() {
+        let c = MachineConfig::thesis_default().unwrap();
+        assert_eq!(c.bucket, BucketShape::default());
+        let bad = DEFAULT_MACHINE_TOML.replace(
+            "joint_in_model_m = [-0.361, 0.385]",
+            "joint_in_model_m = [-0.361, 0.405]",
+        );
+        assert_ne!(bad, DEFAULT_MACHINE_TOML);
+        let e = MachineConfig::from_toml(&bad, "m.toml").unwrap_err();
+        assert_eq!(e.field(), Some("bucket.joint_in_model_m"));
+        let line = bad
+            .lines()
+            .position(|l| l.starts_with("joint_in_model_m"))
+            .unwrap()
+            + 1;
+        assert!(e.to_string().contains(&format!("line {line}")), "{e}");
     }
 
     #[test]
