@@ -71,7 +71,7 @@ macro_rules! code_enum {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::LidarPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::LidarPoint"))]
 pub struct LidarPoint {
     /// Position in the frame given by [`LidarFrame::frame`], m.
     pub x_m: f32,
@@ -112,7 +112,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::LidarFrame"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::LidarFrame"))]
 pub struct LidarFrame {
     /// E2E header; time of validity = first firing of the frame.
     pub header: Header,
@@ -137,7 +137,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v3::LidarFrame");
+message!(LidarFrame, "exc::v4::LidarFrame");
 
 impl LidarFrame {
     fn used_bytes(&self) -> usize {
@@ -186,7 +186,7 @@ impl LidarFrame {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::Detection"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::Detection"))]
 pub struct Detection {
     /// Box centre in the machine frame, m.
     pub x_m: f32,
@@ -219,7 +219,7 @@ pub const MAX_BOX_AGE_NS: u64 = 1_000_000_000;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::DetectionList"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::DetectionList"))]
 pub struct DetectionList {
     /// E2E header; time of validity = the firing time of the newest return examined: every
     /// object the sweep had passed by then is in this list or an earlier one (the list says
@@ -238,7 +238,7 @@ pub struct DetectionList {
     /// Boxes; only `..count` are valid, nearest to the machine first when the list is full.
     pub boxes: [Detection; DETECTION_CAPACITY],
 }
-message!(DetectionList, "exc::v3::DetectionList");
+message!(DetectionList, "exc::v4::DetectionList");
 
 /// Largest box side accepted, m (larger than any site vehicle).
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
@@ -313,7 +313,7 @@ pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::MachineState"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::MachineState"))]
 pub struct MachineState {
     /// E2E header; time of validity = reception of the cycle's first CAN frame.
     pub header: Header,
@@ -334,7 +334,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v3::MachineState");
+message!(MachineState, "exc::v4::MachineState");
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -454,7 +454,7 @@ pub mod fault {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::TrackStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::TrackStatus"))]
 pub struct TrackStatus {
     /// Stable id (T1, T2, … as in thesis fig. 6.2).
     pub id: u32,
@@ -488,7 +488,7 @@ pub struct TrackStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::WorkingArea"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::WorkingArea"))]
 pub struct WorkingArea {
     /// Radius with every link fully extended, m.
     pub max_reach_m: f32,
@@ -506,7 +506,7 @@ pub struct WorkingArea {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::SafetyStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::SafetyStatus"))]
 pub struct SafetyStatus {
     /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
@@ -543,7 +543,7 @@ pub struct SafetyStatus {
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
-message!(SafetyStatus, "exc::v3::SafetyStatus");
+message!(SafetyStatus, "exc::v4::SafetyStatus");
 
 impl SafetyStatus {
     fn used_bytes(&self) -> usize {
@@ -639,7 +639,7 @@ impl SafetyStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::StereoPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::StereoPoint"))]
 pub struct StereoPoint {
     /// Machine frame, m.
     pub x_m: f32,
@@ -655,7 +655,7 @@ pub struct StereoPoint {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::StereoCloud"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::StereoCloud"))]
 pub struct StereoCloud {
     /// E2E header; time of validity = image exposure.
     pub header: Header,
@@ -666,7 +666,7 @@ pub struct StereoCloud {
     /// Points; only `..point_count` are valid.
     pub points: [StereoPoint; STEREO_CAPACITY],
 }
-message!(StereoCloud, "exc::v3::StereoCloud");
+message!(StereoCloud, "exc::v4::StereoCloud");
 
 impl StereoCloud {
     fn used_bytes(&self) -> usize {
@@ -691,17 +691,18 @@ impl StereoCloud {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::MapReport"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::MapReport"))]
 pub struct MapReport {
     /// E2E header; time of validity = newest cloud merged.
     pub header: Header,
     /// Dig cycle counter (0 before the first dig).
     pub dig_index: u32,
-    /// Reserved, 0.
-    pub _reserved: u32,
+    /// [`MapReport::BUCKET_MEASURED`]; other bits 0.
+    pub flags: u32,
     /// Ground volume removed by the last dig (two-scan difference), m³.
     pub excavated_volume_m3: f32,
-    /// Soil volume in the bucket at the last lift (against the bucket model), m³.
+    /// Soil volume in the bucket at the last lift (against the bucket model), m³; 0 and
+    /// [`MapReport::BUCKET_MEASURED`] clear when no scan of the lifted bucket was measured.
     pub bucket_volume_m3: f32,
     /// Ground volume removed since the start, m³.
     pub cumulative_volume_m3: f32,
@@ -722,15 +723,24 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v3::MapReport");
+message!(MapReport, "exc::v4::MapReport");
 
 impl MapReport {
+    /// `flags` bit: `bucket_volume_m3` was measured for this dig.
+    pub const BUCKET_MEASURED: u32 = 1;
+
     fn used_bytes(&self) -> usize {
         size_of::<Self>()
     }
     fn check(&self) -> Result<(), ValidationError> {
         validate::count("rows", u32::from(self.rows), MAP_GRID_SIDE)?;
         validate::count("cols", u32::from(self.cols), MAP_GRID_SIDE)?;
+        if self.flags & !Self::BUCKET_MEASURED != 0 {
+            return Err(ValidationError::InvalidCode {
+                field: "flags",
+                value: self.flags,
+            });
+        }
         validate::in_range(
             "excavated_volume_m3",
             0,
@@ -793,7 +803,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v3::Heartbeat"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v4::Heartbeat"))]
 pub struct Heartbeat {
     /// E2E header; time of validity = when the heartbeat was produced.
     pub header: Header,
@@ -812,7 +822,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v3::Heartbeat");
+message!(Heartbeat, "exc::v4::Heartbeat");
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {

@@ -49,6 +49,18 @@ impl Default for BucketParams {
 }
 
 impl BucketParams {
+    /// The machine file's bucket (`[bucket]` and `geometry.bucket_width_m`).
+    pub fn of_machine(cfg: &machine_model::config::MachineConfig) -> Self {
+        let b = &cfg.bucket;
+        Self {
+            width_m: f64::from(cfg.geometry.bucket_width_m),
+            radius_m: f64::from(b.radius_m),
+            floor_m: f64::from(b.floor_m),
+            back_height_m: f64::from(b.back_height_m),
+            back_lean_m: f64::from(b.back_lean_m),
+        }
+    }
+
     /// The inner profile from the top of the back wall to the cutting edge, (x, z), m.
     pub fn profile(&self, arc_steps: usize) -> Vec<[f64; 2]> {
         let r = self.radius_m;
@@ -316,7 +328,7 @@ pub struct BucketVolume {
     pub coverage: f64,
     /// Cells filled from the triangulated soil surface.
     pub interpolated_cells: usize,
-    /// Cells neither seen nor inside the triangulation (counted as empty).
+    /// Cells neither seen nor inside the triangulation (given the nearest seen cell's depth).
     pub missing_cells: usize,
     /// Scan points inside the opening.
     pub points_used: usize,
@@ -406,9 +418,12 @@ pub fn volume_in_frame(
                         interp += 1;
                         d.max(0.0)
                     }
+                    // outside the seen cells' hull (a strip hidden by a side plate or the arm
+                    // at the opening's edge): the nearest seen cell's depth, soil or bare
                     None => {
                         missing += 1;
-                        0.0
+                        tri.nearest_neighbor(Point2::new(x, y))
+                            .map_or(0.0, |v| v.data().d.max(0.0))
                     }
                 }
             }
@@ -495,6 +510,76 @@ pub struct BucketMeasurement {
     pub registration: Registration,
 }
 
+/// A bucket model ready to measure scans: its height field and samples made once.
+#[derive(Debug, Clone)]
+pub struct BucketModel {
+    field: HeightField,
+    samples: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    tree: ImmutableKdTree<f32, 3>,
+    opts: BucketOptions,
+}
+
+impl BucketModel {
+    /// The model of `mesh` under `opts`.
+    pub fn new(mesh: &Mesh, opts: &BucketOptions) -> Result<Self, ModelError> {
+        let field = HeightField::of(mesh, opts.cell_m)?;
+        let (samples, normals) = mesh.sample_with_normals(opts.samples, 1);
+        let tree = ImmutableKdTree::new_from_slice(&samples);
+        Ok(Self {
+            field,
+            samples,
+            normals,
+            tree,
+            opts: opts.clone(),
+        })
+    }
+
+    /// Registers `scan` (from `init`, scan → model) onto the model's samples and measures the
+    /// soil.
+    pub fn measure(
+        &self,
+        scan: &[[f32; 3]],
+        init: Matrix4<f64>,
+    ) -> Result<BucketMeasurement, BucketError> {
+        let opts = &self.opts;
+        let surface = registration::OneSidedSurface {
+            points: &self.samples,
+            normals: &self.normals,
+            inside_m: f64::from(opts.on_model_m),
+            max_normal_angle_rad: opts.max_normal_angle_rad,
+        };
+        let reg = registration::register_onto_surface(
+            scan,
+            &surface,
+            init,
+            &opts.register.icp,
+            &opts.register.accept,
+        )?;
+        if !reg.verdict.is_converged() {
+            return Err(BucketError::NotConverged(Box::new(reg)));
+        }
+        let t = Matrix4::from_fn(|i, j| reg.transform[i][j]);
+        let moved = registration::transformed(scan, &t);
+        let tol2 = opts.on_model_m * opts.on_model_m;
+        let on_model = |p: &[f32; 3]| self.tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;
+        Ok(BucketMeasurement {
+            volume: volume_in_frame(&self.field, &moved, on_model),
+            registration: reg,
+        })
+    }
+}
+
+impl BucketModel {
+    /// The soil of a scan already in the model's frame (no registration: the pose it was taken
+    /// into the frame with is trusted).
+    pub fn volume_as_posed(&self, scan: &[[f32; 3]]) -> BucketVolume {
+        let tol2 = self.opts.on_model_m * self.opts.on_model_m;
+        let on_model = |p: &[f32; 3]| self.tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;
+        volume_in_frame(&self.field, scan, on_model)
+    }
+}
+
 /// Registers `scan` (from `init`, scan → model) onto the model's samples and measures the soil.
 pub fn measure(
     mesh: &Mesh,
@@ -502,33 +587,56 @@ pub fn measure(
     init: Matrix4<f64>,
     opts: &BucketOptions,
 ) -> Result<BucketMeasurement, BucketError> {
-    let field = HeightField::of(mesh, opts.cell_m)?;
-    let (model, normals) = mesh.sample_with_normals(opts.samples, 1);
-    let surface = registration::OneSidedSurface {
-        points: &model,
-        normals: &normals,
-        inside_m: f64::from(opts.on_model_m),
-        max_normal_angle_rad: opts.max_normal_angle_rad,
-    };
-    let reg = registration::register_onto_surface(
-        scan,
-        &surface,
-        init,
-        &opts.register.icp,
-        &opts.register.accept,
-    )?;
-    if !reg.verdict.is_converged() {
-        return Err(BucketError::NotConverged(Box::new(reg)));
+    BucketModel::new(mesh, opts)?.measure(scan, init)
+}
+
+/// The bucket model's pose in the machine frame (model → machine) from the kinematics' bucket
+/// joint and tip and the swing angle. The model's x-z plane is the arm plane; seen in the
+/// machine's side view (outwards to the right, up) the model is mirrored (its opening lies to
+/// the right of the joint → tip line, [`machine_model::config::BucketShape`]), so the side
+/// view's coordinates are taken as (inwards, up) and the model's y points the other way than
+/// the machine's left: the pose is a proper rotation. The in-plane angle turns the model's
+/// joint → edge vector onto the kinematics' joint → tip vector.
+pub fn model_to_machine(
+    shape: &machine_model::config::BucketShape,
+    joint_m: [f32; 3],
+    tip_m: [f32; 3],
+    swing_rad: f32,
+) -> Matrix4<f64> {
+    let (s, c) = f64::from(swing_rad).sin_cos();
+    let radial = Vector3::new(c, s, 0.0);
+    let up = Vector3::new(0.0, 0.0, 1.0);
+    let inwards = -radial;
+    let j = Vector3::new(
+        f64::from(joint_m[0]),
+        f64::from(joint_m[1]),
+        f64::from(joint_m[2]),
+    );
+    let a = Vector3::new(
+        f64::from(tip_m[0]),
+        f64::from(tip_m[1]),
+        f64::from(tip_m[2]),
+    ) - j;
+    let [jx, jz] = shape.joint_in_model_m.map(f64::from);
+    let [ex, ez] = shape.edge_in_model_m().map(f64::from);
+    let theta = a.dot(&up).atan2(a.dot(&inwards)) - (ez - jz).atan2(ex - jx);
+    let (st, ct) = theta.sin_cos();
+    let x = inwards * ct + up * st;
+    let z = -inwards * st + up * ct;
+    let y = z.cross(&x);
+    let mut m = Matrix4::identity();
+    for r in 0..3 {
+        m[(r, 0)] = x[r];
+        m[(r, 1)] = y[r];
+        m[(r, 2)] = z[r];
     }
-    let t = Matrix4::from_fn(|i, j| reg.transform[i][j]);
-    let moved = registration::transformed(scan, &t);
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&model);
-    let tol2 = opts.on_model_m * opts.on_model_m;
-    let on_model = |p: &[f32; 3]| tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;
-    Ok(BucketMeasurement {
-        volume: volume_in_frame(&field, &moved, on_model),
-        registration: reg,
-    })
+    let joint_model = Vector3::new(jx, 0.0, jz);
+    let rot = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let t = j - rot * joint_model;
+    for r in 0..3 {
+        m[(r, 3)] = t[r];
+    }
+    m
 }
 
 #[cfg(test)]
@@ -549,6 +657,66 @@ mod tests {
         assert!(s
             .iter()
             .all(|p| p[1].abs() <= 0.191 && p[2] >= -1e-6 && p[2] <= 0.281));
+    }
+
+    #[test]
+    fn the_default_bucket_is_the_machine_files() {
+        let cfg = machine_model::config::MachineConfig::thesis_default().expect("machine");
+        let (a, b) = (BucketParams::of_machine(&cfg), BucketParams::default());
+        for (x, y) in [
+            (a.width_m, b.width_m),
+            (a.radius_m, b.radius_m),
+            (a.floor_m, b.floor_m),
+            (a.back_height_m, b.back_height_m),
+            (a.back_lean_m, b.back_lean_m),
+        ] {
+            assert!((x - y).abs() < 1e-7, "{a:?} vs {b:?}");
+        }
+    }
+
+    /// By hand: with the joint → tip vector pointing inwards and down as the model's joint →
+    /// edge vector (0.481, −0.385) does in its own x-z plane, the model is not turned: its x
+    /// points at the swing axis, its z up, and the edge lands on the tip. With the tip straight
+    /// below the joint (a digging bucket) the opening (model z) faces the machine and up:
+    /// turned by 90° − 38.7° = 51.3°, z = 0.781 · inwards + 0.625 · up.
+    #[test]
+    fn the_bucket_model_is_posed_on_the_joint_and_tip() {
+        let shape = machine_model::config::BucketShape::default();
+        let joint = [2.0f32, 0.0, 1.0];
+        let m = model_to_machine(&shape, joint, [2.0 - 0.481, 0.0, 1.0 - 0.385], 0.0);
+        let at = |m: &Matrix4<f64>, p: [f64; 3]| {
+            let v = m * nalgebra::Vector4::new(p[0], p[1], p[2], 1.0);
+            [v.x, v.y, v.z]
+        };
+        let edge = at(&m, [0.12, 0.0, 0.0]);
+        for (a, b) in edge.iter().zip([2.0 - 0.481, 0.0, 1.0 - 0.385]) {
+            assert!((a - b).abs() < 1e-6, "{edge:?}");
+        }
+        assert!((m[(0, 0)] + 1.0).abs() < 1e-9 && (m[(2, 2)] - 1.0).abs() < 1e-9);
+        // the lowest inner point: 0.481 − 0.12 further in than the joint → edge line's end
+        let low = at(&m, [0.0, 0.0, 0.0]);
+        assert!((low[0] - (2.0 - 0.361)).abs() < 1e-6 && (low[2] - (1.0 - 0.385)).abs() < 1e-6);
+        // digging, swung 30°: z faces the machine and up; a proper rotation; edge on the tip
+        let s = 30f32.to_radians();
+        let j = [1.5 * s.cos(), 1.5 * s.sin(), 0.5];
+        let tip = [j[0], j[1], j[2] - 0.616];
+        let m = model_to_machine(&shape, j, tip, s);
+        let inwards = [-f64::from(s.cos()), -f64::from(s.sin()), 0.0];
+        let z = [m[(0, 2)], m[(1, 2)], m[(2, 2)]];
+        let zi = z[0] * inwards[0] + z[1] * inwards[1];
+        assert!(
+            (zi - 0.781).abs() < 2e-3 && (z[2] - 0.625).abs() < 2e-3,
+            "{z:?}"
+        );
+        let r = m.fixed_view::<3, 3>(0, 0).into_owned();
+        assert!((r.determinant() - 1.0).abs() < 1e-9);
+        assert!((r.transpose() * r - nalgebra::Matrix3::identity()).norm() < 1e-9);
+        let e = at(&m, [0.12, 0.0, 0.0]);
+        let d = (0..3)
+            .map(|k| (e[k] - f64::from(tip[k])).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(d < 2e-4, "edge {e:?} vs tip {tip:?}");
     }
 
     #[test]

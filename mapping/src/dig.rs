@@ -16,7 +16,18 @@
 //! Clouds are merged into the "current" grid whenever no dig is under way; at a dig's start the
 //! current grid becomes the reference, and [`DigConfig::after_frames`] clouds after the dig's end
 //! give the volume.
+//!
+//! The bucket volume (5.1.3-5.1.4): while the bucket is lifted out of the ground and held still
+//! (the strokes and the swing steady over [`DigConfig::still_s`]) at the dig's bearing, each
+//! cloud's points around the bucket (the machine file's bucket model posed by the kinematics)
+//! are taken into the model's frame and gathered; when the bucket leaves the dig site they are
+//! measured against the model ([`crate::bucket::BucketModel`]): registered onto the empty
+//! bucket where the scan constrains the fit, else at the kinematics' pose (the stereo camera's
+//! centimetre of noise at the bucket's range leaves few points on the bare walls, and a scan of
+//! mostly level soil does not fix all six degrees of freedom — measured in the HIL), then the
+//! soil above it.
 
+use crate::bucket::{model_to_machine, BucketModel, BucketOptions, BucketParams, ModelError};
 use crate::grid::{ElevationGrid, GridSpec};
 use crate::volume::{volume, EmptyCells, VolumeError, VolumeOptions, VolumeResult};
 use ipc_schema::msg::MachineState;
@@ -24,6 +35,8 @@ use machine_model::config::MachineConfig;
 use machine_model::envelope::{EnvelopeBuilder, MachineEnvelope, LINK_RADIUS_M};
 use machine_model::kinematics::{Kinematics, KinematicsError};
 use machine_model::math::wrap_pi;
+use nalgebra::{Matrix4, Vector4};
+use std::collections::VecDeque;
 
 /// Tunables.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,6 +51,15 @@ pub struct DigConfig {
     pub roi_m: f32,
     /// Clouds merged after a dig before its volume is computed.
     pub after_frames: u32,
+    /// The bucket is still when its strokes moved less than `still_stroke_m` and the swing less
+    /// than `still_swing_rad` over this long, s.
+    pub still_s: f32,
+    /// m.
+    pub still_stroke_m: f32,
+    /// rad.
+    pub still_swing_rad: f32,
+    /// Fewest cloud points around the bucket for a bucket scan.
+    pub bucket_min_points: usize,
 }
 
 impl Default for DigConfig {
@@ -48,6 +70,10 @@ impl Default for DigConfig {
             away_rad: 20f32.to_radians(),
             roi_m: 0.4,
             after_frames: 10,
+            still_s: 0.2,
+            still_stroke_m: 0.002,
+            still_swing_rad: 0.5f32.to_radians(),
+            bucket_min_points: 200,
         }
     }
 }
@@ -65,6 +91,73 @@ pub struct DigReport {
     pub volume: VolumeResult,
     /// Lowest tip height during the dig, m.
     pub lowest_tip_m: f32,
+    /// The soil the bucket held when lifted (None: no scan of the lifted bucket measured).
+    pub bucket: Option<BucketReport>,
+    /// What came of looking for the lifted bucket during this dig.
+    pub bucket_attempts: BucketAttempts,
+}
+
+/// How a dig's bucket scans went (for the log when none was measured).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct BucketAttempts {
+    /// Machine states with the bucket lifted at the dig's bearing.
+    pub lifted_states: u32,
+    /// … of them with the bucket held still.
+    pub still_states: u32,
+    /// Clouds that came while it was lifted and still.
+    pub clouds: u32,
+    /// … with fewer points around the bucket than a scan needs.
+    pub too_few_points: u32,
+    /// Scans that did not register onto the model, or registered further from the
+    /// kinematics' pose than [`REGISTRATION_LIMIT`] (measured at the kinematics' pose).
+    pub refused: u32,
+}
+
+/// The bucket volume of one dig.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BucketReport {
+    /// Soil above the empty bucket, m³.
+    pub volume_m3: f64,
+    /// Clouds whose points made the scan.
+    pub clouds: u32,
+    /// Points in the scan.
+    pub points: u32,
+    /// Whether the scan was registered onto the model (else measured at the kinematics' pose).
+    pub registered: bool,
+    /// Share of the opening's cells the scan saw.
+    pub coverage: f64,
+}
+
+/// Heaped soil rises at most this far above the bucket's opening, m (a heap at the angle of
+/// repose over a 0.45 m opening; ASSUMPTION). Above it the camera sees the arm, not soil.
+pub const HEAP_M: f32 = 0.12;
+/// Cloud points this close to the arm's axis are the arm, not the bucket's load, m (the arm's
+/// half depth with the camera's noise).
+pub const ARM_CLEARANCE_M: f32 = 0.12;
+
+/// How far a bucket registration may move the scan from the kinematics' pose: m, rad.
+pub const REGISTRATION_LIMIT: (f64, f64) = (0.02, 0.035);
+
+/// Whether a registration (scan → model, row-major 4 × 4) stays within
+/// [`REGISTRATION_LIMIT`] of the pose the scan was taken in with.
+fn within_kinematics(t: &[[f64; 4]; 4]) -> bool {
+    let shift = (t[0][3] * t[0][3] + t[1][3] * t[1][3] + t[2][3] * t[2][3]).sqrt();
+    let cos = ((t[0][0] + t[1][1] + t[2][2] - 1.0) / 2.0).clamp(-1.0, 1.0);
+    shift <= REGISTRATION_LIMIT.0 && cos.acos() <= REGISTRATION_LIMIT.1
+}
+
+/// Most points a dig's bucket scan gathers.
+pub const BUCKET_SCAN_CAPACITY: usize = 50_000;
+
+/// Why the dig tracker cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DigTrackerError {
+    /// The kinematics refused the machine file.
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// The bucket model could not be built.
+    #[error("the machine file's bucket: {0}")]
+    Bucket(#[from] ModelError),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,6 +190,25 @@ pub struct DigTracker {
     ground_pts: Vec<[f32; 3]>,
     /// Cloud points dropped as the machine's own.
     pub machine_points_dropped: u64,
+    bucket: BucketModel,
+    shape: machine_model::config::BucketShape,
+    /// The model's box where soil and bucket points can be, model frame: min, max, m.
+    bucket_box_m: [[f32; 3]; 2],
+    /// The opening's line in the model's x-z plane: a point on it and its unit normal out of
+    /// the bucket; points more than [`HEAP_M`] above it are not the bucket's load.
+    opening: ([f32; 2], [f32; 2]),
+    /// The arm's axis (arm joint → bucket joint) at the lifted pose, machine frame.
+    arm_axis: ([f32; 3], [f32; 3]),
+    /// Recent (time ns, strokes, swing) for the stillness test.
+    recent: VecDeque<(u64, [f32; 3], f32)>,
+    /// Model → machine while the bucket is lifted and still at the dig's bearing.
+    bucket_pose: Option<Matrix4<f64>>,
+    /// The lifted bucket's points in the model's frame, gathered over the still clouds.
+    bucket_scan: Vec<[f32; 3]>,
+    bucket_clouds: u32,
+    attempts: BucketAttempts,
+    /// The bucket volume of the dig under way, once measured.
+    bucket_result: Option<BucketReport>,
 }
 
 /// The tip in the machine frame, m (machine-model's kinematics).
@@ -111,7 +223,29 @@ impl DigTracker {
         machine: &MachineConfig,
         spec: GridSpec,
         cfg: DigConfig,
-    ) -> Result<Self, KinematicsError> {
+    ) -> Result<Self, DigTrackerError> {
+        let params = BucketParams::of_machine(machine);
+        let bucket = BucketModel::new(&params.mesh(), &BucketOptions::default())?;
+        let b = &machine.bucket;
+        let half_w = 0.5 * machine.geometry.bucket_width_m;
+        // the opening's outline with a margin, and room for heaped soil above the rim
+        let margin = 0.03;
+        let bucket_box_m = [
+            [
+                b.back_top_in_model_m()[0] - margin,
+                -half_w - margin,
+                -margin,
+            ],
+            [
+                b.floor_m + margin,
+                half_w + margin,
+                b.back_top_in_model_m()[1] + 0.25,
+            ],
+        ];
+        let (bt, edge) = (b.back_top_in_model_m(), b.edge_in_model_m());
+        let along = [edge[0] - bt[0], edge[1] - bt[1]];
+        let len = along[0].hypot(along[1]).max(1e-6);
+        let opening = (edge, [-along[1] / len, along[0] / len]);
         Ok(Self {
             cfg,
             phase: Phase::Idle,
@@ -128,6 +262,116 @@ impl DigTracker {
             machine_now: None,
             ground_pts: Vec::new(),
             machine_points_dropped: 0,
+            bucket,
+            shape: machine.bucket,
+            bucket_box_m,
+            opening,
+            arm_axis: ([0.0; 3], [0.0; 3]),
+            recent: VecDeque::new(),
+            bucket_pose: None,
+            bucket_scan: Vec::new(),
+            bucket_clouds: 0,
+            attempts: BucketAttempts::default(),
+            bucket_result: None,
+        })
+    }
+
+    /// Whether strokes and swing held still over the last [`DigConfig::still_s`].
+    fn still(&mut self, t_ns: u64, stroke_m: [f32; 3], swing_rad: f32) -> bool {
+        let window_ns = (f64::from(self.cfg.still_s) * 1e9) as u64;
+        self.recent.push_back((t_ns, stroke_m, swing_rad));
+        while self
+            .recent
+            .front()
+            .is_some_and(|f| t_ns.saturating_sub(f.0) > window_ns || f.0 > t_ns)
+        {
+            self.recent.pop_front();
+        }
+        // bounded: a window of samples, never more than a few seconds of 100 Hz states
+        while self.recent.len() > 1024 {
+            self.recent.pop_front();
+        }
+        let spans = self
+            .recent
+            .front()
+            .is_some_and(|f| t_ns.saturating_sub(f.0) * 10 >= window_ns * 9);
+        spans
+            && self.recent.iter().all(|(_, s, w)| {
+                s.iter()
+                    .zip(stroke_m)
+                    .all(|(a, b)| (a - b).abs() <= self.cfg.still_stroke_m)
+                    && wrap_pi(w - swing_rad).abs() <= self.cfg.still_swing_rad
+            })
+    }
+
+    /// One cloud's view of the lifted bucket: its points around the bucket, in the model's
+    /// frame, added to the dig's bucket scan (at most [`BUCKET_SCAN_CAPACITY`] points).
+    fn scan_bucket(&mut self, pts: &[[f32; 3]], pose: &Matrix4<f64>) {
+        let Some(inv) = pose.try_inverse() else {
+            return;
+        };
+        let [lo, hi] = self.bucket_box_m;
+        let (on, n) = self.opening;
+        let (a, b) = self.arm_axis;
+        let ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let ab2 = (ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]).max(1e-12);
+        let near_arm = |p: &[f32; 3]| {
+            let ap = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+            let t = ((ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / ab2).clamp(0.0, 1.0);
+            let d = [0, 1, 2].map(|k| ap[k] - t * ab[k]);
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= ARM_CLEARANCE_M * ARM_CLEARANCE_M
+        };
+        let before = self.bucket_scan.len();
+        let room = BUCKET_SCAN_CAPACITY.saturating_sub(before);
+        self.bucket_scan.extend(
+            pts.iter()
+                .filter(|p| !near_arm(p))
+                .filter_map(|p| {
+                    let v =
+                        inv * Vector4::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]), 1.0);
+                    let m = [v.x as f32, v.y as f32, v.z as f32];
+                    let above = n[0] * (m[0] - on[0]) + n[1] * (m[2] - on[1]);
+                    ((0..3).all(|k| m[k] >= lo[k] && m[k] <= hi[k]) && above <= HEAP_M).then_some(m)
+                })
+                .take(room),
+        );
+        self.attempts.clouds += 1;
+        if self.bucket_scan.len() - before < self.cfg.bucket_min_points / 4 {
+            self.attempts.too_few_points += 1;
+        } else {
+            self.bucket_clouds += 1;
+        }
+    }
+
+    /// The gathered scan measured: registered where it constrains the fit, else as posed.
+    fn measure_bucket(&mut self) -> Option<BucketReport> {
+        let n = self.bucket_scan.len();
+        if n < self.cfg.bucket_min_points {
+            self.attempts.too_few_points += u32::from(n > 0);
+            return None;
+        }
+        let (volume, registered) = match self.bucket.measure(&self.bucket_scan, Matrix4::identity())
+        {
+            // the kinematics place the bucket to a centimetre: a registration that moved it
+            // further slid along the level soil (seen in the HIL: a quarter of the volume)
+            Ok(m) if within_kinematics(&m.registration.transform) => (m.volume, true),
+            Ok(_) => {
+                self.attempts.refused += 1;
+                log::debug!("bucket scan of {n} points registered too far from the kinematics' pose, measured as posed");
+                (self.bucket.volume_as_posed(&self.bucket_scan), false)
+            }
+            Err(e) => {
+                self.attempts.refused += 1;
+                log::debug!("bucket scan of {n} points not registered, measured as posed: {e}");
+                (self.bucket.volume_as_posed(&self.bucket_scan), false)
+            }
+        };
+        Some(BucketReport {
+            volume_m3: volume.volume_m3,
+            clouds: self.bucket_clouds,
+            points: n as u32,
+            registered,
+            coverage: volume.coverage,
         })
     }
 
@@ -158,10 +402,13 @@ impl DigTracker {
     pub fn on_machine_state(&mut self, m: &MachineState) -> Result<(), KinematicsError> {
         // one pass through the kinematics: the envelope's last link ends at the tip
         let env = self.envelopes.at(m.stroke_m, m.swing_rad)?;
-        let tip = env.segments[2].1;
+        let (joint, tip) = env.segments[2];
+        let arm = env.segments[1];
         self.machine_now = Some(env);
         let ground = self.ground_at(tip[0], tip[1]);
         let t = m.header.time_of_validity_ns;
+        let still = self.still(t, m.stroke_m, m.swing_rad);
+        self.bucket_pose = None;
         match self.phase {
             Phase::Idle | Phase::After { .. } if tip[2] < ground - self.cfg.below_m => {
                 // a dig starts: what was merged since the last one is the reference
@@ -174,6 +421,10 @@ impl DigTracker {
                 self.roi.fill(false);
                 self.start_ns = t;
                 self.lowest_m = tip[2];
+                self.bucket_scan.clear();
+                self.bucket_clouds = 0;
+                self.attempts = BucketAttempts::default();
+                self.bucket_result = None;
                 self.phase = Phase::Digging {
                     bearing_rad: m.swing_rad,
                 };
@@ -185,7 +436,17 @@ impl DigTracker {
                     self.mark_roi(tip);
                 }
                 let away = wrap_pi(m.swing_rad - bearing_rad).abs() > self.cfg.away_rad;
-                if away && tip[2] > ground + self.cfg.lift_m {
+                let lifted = tip[2] > ground + self.cfg.lift_m;
+                if lifted && !away {
+                    self.attempts.lifted_states += 1;
+                    self.attempts.still_states += u32::from(still);
+                }
+                if lifted && still && !away {
+                    self.bucket_pose = Some(model_to_machine(&self.shape, joint, tip, m.swing_rad));
+                    self.arm_axis = arm;
+                }
+                if away && lifted {
+                    self.bucket_result = self.measure_bucket();
                     self.end_ns = t;
                     self.phase = Phase::After { frames: 0 };
                 }
@@ -221,6 +482,9 @@ impl DigTracker {
     /// completed its after-scan.
     pub fn on_cloud(&mut self, pts: &[[f32; 3]]) -> Option<Result<DigReport, VolumeError>> {
         if let Phase::Digging { .. } = self.phase {
+            if let Some(pose) = self.bucket_pose {
+                self.scan_bucket(pts, &pose);
+            }
             return None; // the ground is changing under the bucket
         }
         self.ground_pts.clear();
@@ -252,6 +516,8 @@ impl DigTracker {
                 end_ns: self.end_ns,
                 volume: v,
                 lowest_tip_m: self.lowest_m,
+                bucket: self.bucket_result,
+                bucket_attempts: self.attempts,
             }
         });
         Some(r)
@@ -284,6 +550,7 @@ impl DigTracker {
 mod tests {
     use super::*;
     use machine_model::kinematics::JointAngles;
+    use nalgebra::Vector4;
 
     fn state(kin: &Kinematics, t_ms: u64, q_deg: [f32; 3], swing_deg: f32) -> MachineState {
         let q = JointAngles::from_array(q_deg.map(f32::to_radians));
@@ -361,6 +628,82 @@ mod tests {
         assert!((d.cumulative_m3 - r.volume.volume_m3).abs() < 1e-12);
         assert!(r.lowest_tip_m < -0.1);
         assert_eq!((r.start_ns, r.end_ns), (10_000_000, 30_000_000));
+    }
+
+    /// The lifted bucket's scan is measured: soil level at 0.1 m in the model's frame holds, by
+    /// hand, 0.381 × (0.12 × 0.1 + ∫₋₀.₁₇₃₂⁰ (√(0.04 − x²) − 0.1) dx) = 0.381 × 0.024284 =
+    /// 0.009252 m³. The scan (the bare inner surface above the soil, the soil surface every
+    /// centimetre) is posed at the lifted pose; scans come only once the bucket has held still.
+    #[test]
+    fn the_lifted_bucket_is_scanned_and_its_soil_measured() {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
+        let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        let kin = Kinematics::new(&machine).expect("kin");
+        let (low, high) = ([-10.0, -75.0, -60.0], [35.0, -80.0, -120.0]);
+        let level = 0.1f32;
+        let params = BucketParams::of_machine(&machine);
+        let mut model: Vec<[f32; 3]> = params
+            .mesh()
+            .sample(6000, 3)
+            .into_iter()
+            .filter(|p| p[2] > level + 0.005)
+            .collect();
+        for i in 0..60 {
+            for j in 0..39 {
+                let (x, y) = (
+                    -0.3 + 0.005 + 0.01 * f64::from(i),
+                    -0.19 + 0.01 * f64::from(j),
+                );
+                if params.floor_z(x).is_some_and(|z| z < f64::from(level)) {
+                    model.push([x as f32, y as f32, level]);
+                }
+            }
+        }
+        let hi_state = |t_ms: u64| state(&kin, t_ms, high, 0.0);
+        let q = kin
+            .angles_from_strokes(hi_state(0).stroke_m)
+            .expect("angles");
+        let [_, _, joint, tip] = kin.machine_points(&q, 0.0);
+        let pose = model_to_machine(&machine.bucket, joint, tip, 0.0);
+        let scan: Vec<[f32; 3]> = model
+            .iter()
+            .map(|p| {
+                let v = pose * Vector4::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]), 1.0);
+                [v.x as f32, v.y as f32, v.z as f32]
+            })
+            .collect();
+        d.on_machine_state(&hi_state(0)).expect("state");
+        for _ in 0..3 {
+            assert!(d.on_cloud(&ground(None)).is_none());
+        }
+        d.on_machine_state(&state(&kin, 10, low, 0.0)).expect("dig");
+        // lifted, but only just: not still yet, so no scan is taken
+        d.on_machine_state(&hi_state(20)).expect("state");
+        assert!(d.on_cloud(&scan).is_none());
+        assert!(d.bucket_scan.is_empty());
+        for t in (30..=300).step_by(10) {
+            d.on_machine_state(&hi_state(t)).expect("state");
+        }
+        for _ in 0..3 {
+            assert!(d.on_cloud(&scan).is_none());
+        }
+        assert!(d.bucket_scan.len() > 3 * 1000, "{}", d.bucket_scan.len());
+        d.on_machine_state(&state(&kin, 310, high, 40.0))
+            .expect("away");
+        let mut report = None;
+        for _ in 0..DigConfig::default().after_frames {
+            report = d.on_cloud(&ground(None)).or(report);
+        }
+        let r = report.expect("report").expect("volume");
+        let b = r.bucket.expect("a bucket volume");
+        assert_eq!(b.clouds, 3, "{b:?}");
+        assert!(b.registered, "{b:?}");
+        let truth = 0.009252;
+        assert!(
+            (b.volume_m3 - truth).abs() / truth < 0.03,
+            "{b:?} vs {truth}"
+        );
     }
 
     /// The stereo camera's view of the arm hanging over the ground is not ground: points 0.1 m

@@ -36,6 +36,45 @@ pub struct RunArgs {
     /// Ground level for the digging depth, m (machine frame).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub ground_level: f32,
+    /// The job's planned volume, m³: with it, tables 6.1/6.2 (accumulated ground and bucket
+    /// volumes, progress rates) are rewritten to `progress.json` in --out-dir after each dig.
+    #[arg(long, value_parser = positive_m3)]
+    pub planned_m3: Option<f64>,
+}
+
+fn positive_m3(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e6 => Ok(v),
+        Ok(v) => Err(format!(
+            "{v} m³: the planned volume must be a finite number in (0, 1e6)"
+        )),
+        Err(e) => Err(format!("`{s}`: {e}")),
+    }
+}
+
+/// Tables 6.1/6.2 over the digs so far (mapping::progress, the mean ground-bucket difference
+/// as the offset, as table 6.1's last column gives it); an error entry when a dig has no
+/// bucket volume, since the tables need both.
+fn progress_json(reports: &[DigReport], planned_m3: f64) -> serde_json::Value {
+    use mapping::progress::{progress, DigVolumes, Offset};
+    let mut volumes = Vec::with_capacity(reports.len());
+    for d in reports {
+        match d.bucket {
+            Some(b) => volumes.push(DigVolumes {
+                ground_m3: d.volume.volume_m3,
+                bucket_m3: b.volume_m3,
+            }),
+            None => {
+                return serde_json::json!({
+                    "error": format!("dig {} has no bucket volume ({:?}); the tables need both volumes of every dig", d.index, d.bucket_attempts),
+                })
+            }
+        }
+    }
+    match progress(&volumes, planned_m3, Offset::MeanDifference) {
+        Ok(p) => serde_json::json!({ "per_dig": volumes, "progress": p }),
+        Err(e) => serde_json::json!({ "error": e.to_string() }),
+    }
 }
 
 fn drain<M: Topic>(
@@ -76,6 +115,10 @@ fn dig_area(cell: f32) -> Result<GridSpec> {
 fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &ElevationGrid) {
     r.dig_index = d.index;
     r.excavated_volume_m3 = d.volume.volume_m3 as f32;
+    if let Some(b) = d.bucket.filter(|b| (0.0..100.0).contains(&b.volume_m3)) {
+        r.bucket_volume_m3 = b.volume_m3 as f32;
+        r.flags |= MapReport::BUCKET_MEASURED;
+    }
     r.cumulative_volume_m3 = cumulative as f32;
     let s = grid.spec();
     r.grid_origin_x_m = s.origin_m[0];
@@ -136,6 +179,8 @@ fn export_dig(
         "coverage": d.volume.coverage,
         "cumulative_m3": cumulative_m3,
         "lowest_tip_m": d.lowest_tip_m,
+        "bucket": d.bucket,
+        "bucket_attempts": d.bucket_attempts,
         "contact": contact,
         "intensity_cells": live.intensity.observed(),
         "map_cells": map.iter().filter(|c| c.height_m.is_finite()).count(),
@@ -159,6 +204,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         out_dir,
         train,
         ground_level,
+        planned_m3,
     } = a;
     let machine = process.load_machine("mapping")?;
     let (namespace, can) = (&process.namespace, &process.can);
@@ -236,6 +282,17 @@ pub fn run(a: RunArgs) -> Result<()> {
                 d.index, d.volume.volume_m3, d.volume.cut_m3, d.volume.fill_m3, d.volume.coverage,
                 d.volume.uncertainty_m3, tracker.cumulative_m3
             );
+            match d.bucket {
+                Some(b) => log::info!(
+                    "dig {}: bucket held {:.4} m³ ({} points from {} clouds, coverage {:.2}, {})",
+                    d.index, b.volume_m3, b.points, b.clouds, b.coverage,
+                    if b.registered { "registered onto the model" } else { "at the kinematics' pose: the scan did not constrain a registration" }
+                ),
+                None => log::info!(
+                    "dig {}: no scan of the lifted bucket measured ({:?}: the bucket is scanned while lifted at the dig's bearing and still, from clouds with enough points around it)",
+                    d.index, d.bucket_attempts
+                ),
+            }
             let cumulative = tracker.cumulative_m3;
             let grid = tracker.current();
             if let Err(e) = report.publish(now, monotonic_ns(), |r| {
@@ -252,6 +309,15 @@ pub fn run(a: RunArgs) -> Result<()> {
                 }
             }
             reports.push(d);
+            if let (Some(dir), Some(planned)) = (&out_dir, planned_m3) {
+                let j = progress_json(&reports, planned);
+                if let Err(e) = serde_json::to_vec_pretty(&j)
+                    .map_err(anyhow::Error::from)
+                    .and_then(|b| write_atomic(&dir.join("progress.json"), &b))
+                {
+                    log::error!("progress.json not written: {e:#}");
+                }
+            }
         }
     });
     log::info!(
