@@ -125,6 +125,10 @@ pub struct Scenario {
     /// `hil labels` makes one from a run). None: the 5D map has no classes.
     #[serde(default)]
     pub train: Option<String>,
+    /// The job's planned volume, m³ (tables 6.1/6.2: the mapping process's progress rates
+    /// are over it). None: no tables.
+    #[serde(default)]
+    pub planned_m3: Option<f64>,
     /// What the run must show.
     #[serde(default)]
     pub expect: Expect,
@@ -348,6 +352,22 @@ pub struct MachineScript {
     /// Repeat the commands with this period, s (for long benchmark runs).
     #[serde(default)]
     pub repeat_s: Option<f32>,
+    /// How the operator ends each dig cycle (default: quick).
+    #[serde(default)]
+    pub cycle: DigCycle,
+}
+
+/// How a dig cycle ends after the drag.
+#[derive(Debug, Clone, Copy, Deserialize, serde::Serialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DigCycle {
+    /// Curl while lifting and swing to the dump at once (the soil runs out of the half-open
+    /// bucket as it leaves the trench: little is carried).
+    #[default]
+    Quick,
+    /// Curl in the ground until the opening faces up, lift, hold the bucket still in front of
+    /// the stereo camera for the bucket-view scan, then swing to dump (15 s as well).
+    Measuring,
 }
 
 impl MachineScript {
@@ -585,6 +605,16 @@ impl Scenario {
         }
         if let Some((field, why)) = self.stereo.invalid() {
             return bad(field.into(), format!("{:?}", self.stereo), why);
+        }
+        if let Some(v) = self
+            .planned_m3
+            .filter(|v| !(v.is_finite() && *v > 0.0 && *v < 1e6))
+        {
+            return bad(
+                "planned_m3".into(),
+                v.to_string(),
+                "a finite volume in (0, 1e6) m³",
+            );
         }
         let m = &self.machine;
         if m.command.windows(2).any(|w| w[1].t_s < w[0].t_s)

@@ -19,9 +19,6 @@ pub const TRACK_GAUGE_M: f32 = 0.5;
 pub const UPPER_UNDERSIDE_M: f32 = 0.35;
 /// Radius of the boom's and the arm's capsules, m (their plates' half depth; ASSUMPTION).
 pub const LINK_RADIUS_M: [f32; 2] = [0.08, 0.06];
-/// Depth of the bucket's box across its link (the bucket's shell, back to lip), m
-/// (ASSUMPTION, about a 0.03 m³ bucket's).
-pub const BUCKET_DEPTH_M: f32 = 0.25;
 /// The machine's reflectivity on the VLP-16's calibrated scale (painted steel; ASSUMPTION).
 pub const MACHINE_REFLECTIVITY: u8 = 40;
 
@@ -36,8 +33,10 @@ pub enum Part {
     Boom,
     /// The arm.
     Arm,
-    /// The bucket.
+    /// The bucket's shell.
     Bucket,
+    /// The soil in the bucket.
+    Load,
 }
 
 /// The machine's body at one pose, machine frame (origin on the swing axis at ground level,
@@ -50,9 +49,8 @@ pub struct MachineBody {
     upper_top_m: f32,
     /// Boom and arm: (start, end) of each capsule's axis.
     links: [([f32; 3], [f32; 3]); 2],
-    /// The bucket's box: centre, unit axes (along the link, across the arm plane, their
-    /// normal), half sizes.
-    bucket: Obb,
+    /// The bucket and its soil.
+    bucket: PosedBucket,
 }
 
 /// An oriented box: centre, unit axes, half sizes along them (the scene's actors use it too).
@@ -65,6 +63,8 @@ pub(crate) struct Obb {
 
 type V = [f32; 3];
 
+use super::bucket::PosedBucket;
+
 fn sub(a: V, b: V) -> V {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
@@ -73,38 +73,18 @@ fn dot(a: V, b: V) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-fn cross(a: V, b: V) -> V {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
 impl MachineBody {
     /// The body with its links at `links_m` (boom foot, arm joint, bucket joint, bucket tip in
-    /// the machine frame, as [`super::linkage::Linkage::machine_points`] gives them) and the
-    /// upper structure of the machine file's radius and height; the bucket `bucket_width_m`
-    /// wide.
+    /// the machine frame, as [`super::linkage::Linkage::machine_points`] gives them), the
+    /// upper structure of the machine file's radius and height, and the bucket posed on the
+    /// last link.
     pub fn new(
         links_m: [[f32; 3]; 4],
         upper_radius_m: f32,
         upper_top_m: f32,
-        bucket_width_m: f32,
+        bucket: PosedBucket,
     ) -> Self {
-        let [foot, c, d, tip] = links_m;
-        let along = sub(tip, d);
-        let len = dot(along, along).sqrt().max(1e-6);
-        let u = along.map(|v| v / len);
-        // across the arm plane: horizontal, perpendicular to the arm's bearing
-        let bearing = [c[0] - foot[0], c[1] - foot[1]];
-        let b_len = bearing[0].hypot(bearing[1]);
-        let w = if b_len > 1e-6 {
-            [-bearing[1] / b_len, bearing[0] / b_len, 0.0]
-        } else {
-            [0.0, 1.0, 0.0]
-        };
-        let n = cross(u, w);
+        let [foot, c, d, _tip] = links_m;
         let half = TRACK_SIZE_M.map(|v| 0.5 * v);
         let track = |side: f32| Obb {
             center: [0.0, side * 0.5 * TRACK_GAUGE_M, half[2]],
@@ -116,11 +96,7 @@ impl MachineBody {
             upper_radius_m,
             upper_top_m,
             links: [(foot, c), (c, d)],
-            bucket: Obb {
-                center: [0, 1, 2].map(|i| 0.5 * (d[i] + tip[i])),
-                axes: [u, w, n],
-                half: [0.5 * len, 0.5 * bucket_width_m, 0.5 * BUCKET_DEPTH_M],
-            },
+            bucket,
         }
     }
 
@@ -155,7 +131,9 @@ impl MachineBody {
         {
             take(ray_capsule(o, d, *a, *b, r), p);
         }
-        take(ray_obb(o, d, &self.bucket), Part::Bucket);
+        if let Some((t, soil)) = self.bucket.cast(o, d, max_m) {
+            take(Some(t), if soil { Part::Load } else { Part::Bucket });
+        }
         best
     }
 }
@@ -254,6 +232,13 @@ fn ray_capsule(o: V, d: V, a: V, b: V, r: f32) -> Option<f32> {
 mod tests {
     use super::*;
 
+    fn bucket() -> PosedBucket {
+        let shell = super::super::bucket::BucketShell::new(
+            &machine_model::config::MachineConfig::thesis_default().expect("machine"),
+        );
+        PosedBucket::new(&shell, [1.7, 0.0, -0.3], [1.1, 0.0, -0.3], 0.0, 0.0)
+    }
+
     fn body() -> MachineBody {
         // boom foot at 0.25 m, boom level to 1.7 m, arm straight down, bucket pointing back
         MachineBody::new(
@@ -265,7 +250,7 @@ mod tests {
             ],
             0.8,
             1.6,
-            0.4,
+            bucket(),
         )
     }
 
@@ -299,18 +284,21 @@ mod tests {
             .expect("arm");
         assert_eq!(h.1, Part::Arm);
         assert!((h.0 - (2.0 - 0.06)).abs() < 1e-5, "{h:?}");
-        // up under the bucket (lying along x from 1.1 to 1.7 at z = −0.3): 0.125 below it
+        // up under the bucket at its lowest inner point (the pose's own tests place it by
+        // hand): the shell is met there
+        let low = bucket().to_machine([0.0, 0.0, 0.0]);
         let h = b
-            .cast([1.4, 0.0, -2.0], [0.0, 0.0, 1.0], 100.0)
+            .cast([low[0], 0.0, -2.0], [0.0, 0.0, 1.0], 100.0)
             .expect("bucket");
         assert_eq!(h.1, Part::Bucket);
-        assert!((h.0 - (2.0 - 0.3 - 0.125)).abs() < 1e-5, "{h:?}");
-        // and across it: half the width
+        assert!((h.0 - (2.0 + low[2])).abs() < 1e-4, "{h:?} {low:?}");
+        // and across it, inside the profile: a side plate, half the width (0.381 m) in
+        let mid = bucket().to_machine([-0.05, 0.0, 0.1]);
         let h = b
-            .cast([1.4, -2.0, -0.3], [0.0, 1.0, 0.0], 100.0)
+            .cast([mid[0], -2.0, mid[2]], [0.0, 1.0, 0.0], 100.0)
             .expect("bucket");
         assert_eq!(h.1, Part::Bucket);
-        assert!((h.0 - (2.0 - 0.2)).abs() < 1e-5, "{h:?}");
+        assert!((h.0 - (2.0 - 0.1905)).abs() < 1e-5, "{h:?}");
         // along x at the tracks' height from behind: the upper structure is above them, the
         // track's back end is at −0.55
         let h = b

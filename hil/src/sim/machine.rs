@@ -6,9 +6,10 @@
 //! the operator's tip inverse), from the same machine file as the processes under test but not
 //! their kinematics, so that an error in the stack's kinematics is not cancelled here.
 
+use super::bucket::{BucketShell, PosedBucket};
 use super::linkage::{Linkage, LinkageError};
 use super::scene::Scene;
-use crate::scenario::{Command, Dig, MachineScript};
+use crate::scenario::{Command, Dig, DigCycle, MachineScript};
 use machine_model::config::MachineConfig;
 use machine_model::math::wrap_pi;
 
@@ -17,6 +18,10 @@ use machine_model::math::wrap_pi;
 pub const JOINT_RATE_MAX_RAD_S: f32 = 0.8;
 /// Largest swing acceleration when not braking, rad/s² (ASSUMPTION).
 pub const SWING_ACCEL_MAX_RAD_S2: f32 = 1.0;
+/// The bucket's absolute angle (joint → tip from the horizontal) while it is carried, deg: the
+/// joint → tip line level and pointing back, which puts the machine file's bucket's opening
+/// level (its joint lies on the opening's line).
+const CARRY_DEG: f32 = -180.0;
 /// How much the drag rises from where the bucket entered to where it curls, m.
 const DRAG_RISE_M: f32 = 0.03;
 /// How far ahead of the cutting edge (towards the machine) the soil it faces is taken, m.
@@ -57,9 +62,15 @@ pub struct MachineNow {
     pub links_m: [[f32; 3]; 4],
     /// Digging force on the bucket edge, N.
     pub dig_force_n: f32,
+    /// Soil in the bucket, m³.
+    pub bucket_held_m3: f32,
     /// Whether the swing brake is applied.
     pub braking: bool,
 }
+
+/// How far the swing must leave the bearing where the bucket was last in the ground before
+/// what it carries counts as the dig's load (the truth for mapping's bucket volume), rad.
+const CARRIED_AWAY_RAD: f32 = 0.1745; // 10°
 
 /// The simulated machine.
 #[derive(Debug, Clone)]
@@ -78,6 +89,15 @@ pub struct MachineSim {
     t_offset_s: f32,
     t_s: f32,
     last: MachineNow,
+    shell: BucketShell,
+    cycle: DigCycle,
+    held_m3: f32,
+    /// Bearing where the bucket was last in the ground, until its load is counted.
+    dig_bearing: Option<f32>,
+    /// The load each dig carried away from the dig site, m³ (in the order of the digs).
+    pub carried_m3: Vec<f64>,
+    /// Soil that ran out over the lip before the bucket left the dig site, m³.
+    pub spilled_m3: f64,
 }
 
 impl MachineSim {
@@ -106,6 +126,7 @@ impl MachineSim {
                     depth_m: total,
                     ..d.clone()
                 },
+                script.cycle,
             ));
             bottoms.push((d.swing_deg, total));
         }
@@ -134,8 +155,15 @@ impl MachineSim {
                 tip_m: [0.0; 3],
                 links_m: [[0.0; 3]; 4],
                 dig_force_n: 0.0,
+                bucket_held_m3: 0.0,
                 braking: false,
             },
+            shell: BucketShell::new(cfg),
+            cycle: script.cycle,
+            held_m3: 0.0,
+            dig_bearing: None,
+            carried_m3: Vec::new(),
+            spilled_m3: 0.0,
         };
         m.last = m.observe(0.0, false);
         Ok(m)
@@ -206,10 +234,21 @@ impl MachineSim {
             );
             self.swing_rate += dv;
             let lim = self.link.range_rad();
+            // an operator's levers: each joint at its own rate limit towards its target; the
+            // measuring cycle is a controller's, whose joints move together (the one with the
+            // farthest to go at the rate limit, the others in proportion, all arriving at
+            // once: the tip stays on the line between targets, which the curl about the tip
+            // in the ground needs)
             let step = JOINT_RATE_MAX_RAD_S * dt_s;
-            for ((q, target), l) in self.q.iter_mut().zip(self.target).zip(lim) {
-                let err = target.clamp(l[0] as f32, l[1] as f32) - *q;
-                *q += err.clamp(-step, step);
+            let err: [f32; 3] = [0, 1, 2]
+                .map(|j| self.target[j].clamp(lim[j][0] as f32, lim[j][1] as f32) - self.q[j]);
+            let scale = err.iter().fold(0.0f32, |m, e| m.max(e.abs())) / step;
+            for (q, e) in self.q.iter_mut().zip(err) {
+                *q += match self.cycle {
+                    DigCycle::Measuring if scale > 1.0 => e / scale,
+                    DigCycle::Measuring => e,
+                    DigCycle::Quick => e.clamp(-step, step),
+                };
             }
         }
         self.swing_rad += self.swing_rate * dt_s;
@@ -220,16 +259,36 @@ impl MachineSim {
         let tip = self.tip3();
         let ground = scene.height([tip[0], tip[1]]);
         let mut force = 0.0;
+        // the load stays in the bucket while it is in its trench (below the ground as it was
+        // before any digging); above that, level soil runs out over the lip
+        let in_trench = tip[2] < scene.undug_height([tip[0], tip[1]]);
         if tip[2] < ground {
             let (sn, cs) = self.swing_rad.sin_cos();
             let ahead = [tip[0] - EDGE_AHEAD_M * cs, tip[1] - EDGE_AHEAD_M * sn];
             let embedded_m = ground.max(scene.height(ahead)) - tip[2];
             let width_m = self.cfg.geometry.bucket_width_m;
-            scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], width_m);
+            self.held_m3 += scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], width_m) as f32;
+            self.dig_bearing = Some(self.swing_rad);
             let resistance = scene
                 .material([tip[0], tip[1]])
                 .map_or(60_000.0, |m| m.resistance_n_m2);
             force = resistance * width_m * embedded_m;
+        }
+        if !in_trench {
+            // out of the ground the soil lies level: what is above the lip runs out
+            let cap = self.bucket().capacity_m3();
+            if self.held_m3 > cap {
+                if self.dig_bearing.is_some() {
+                    self.spilled_m3 += f64::from(self.held_m3 - cap);
+                }
+                self.held_m3 = cap;
+            }
+            if let Some(b) = self.dig_bearing {
+                if wrap_pi(self.swing_rad - b).abs() > CARRIED_AWAY_RAD {
+                    self.carried_m3.push(f64::from(self.held_m3));
+                    self.dig_bearing = None;
+                }
+            }
         }
         self.last = self.observe(force, braking);
         &self.last
@@ -244,6 +303,12 @@ impl MachineSim {
 
     fn tip3(&self) -> [f32; 3] {
         self.links()[3]
+    }
+
+    /// The bucket at the current pose with its soil.
+    pub fn bucket(&self) -> PosedBucket {
+        let l = self.links();
+        PosedBucket::new(&self.shell, l[2], l[3], self.swing_rad, self.held_m3)
     }
 
     fn observe(&self, dig_force_n: f32, braking: bool) -> MachineNow {
@@ -273,6 +338,7 @@ impl MachineSim {
             tip_m: links[3],
             links_m: links,
             dig_force_n,
+            bucket_held_m3: self.held_m3,
             braking,
         }
     }
@@ -291,8 +357,10 @@ pub fn tip_ik(link: &Linkage, r_m: f32, z_m: f32, phi_deg: f32) -> [f32; 3] {
 }
 
 /// A dig cycle as operator commands (15 s): swing to the site and reach out, penetrate to the
-/// depth, drag towards the machine, curl and lift, swing to the dump side, dump, swing back.
-pub fn dig_commands(link: &Linkage, d: &Dig) -> Vec<Command> {
+/// depth, drag towards the machine, then ([`DigCycle`]) curl while lifting and swing to the
+/// dump side at once, or curl in the ground, lift and hold still for the bucket-view scan before
+/// swinging; dump, swing back.
+pub fn dig_commands(link: &Linkage, d: &Dig, cycle: DigCycle) -> Vec<Command> {
     let ground_h = 0.0; // flat ground at the dig site
     let (r_far, r_near) = (2.1f32, 1.4f32);
     let pose = |t: f32, r: f32, h: f32, phi: f32| {
@@ -324,21 +392,66 @@ pub fn dig_commands(link: &Linkage, d: &Dig) -> Vec<Command> {
             -80.0 - 40.0 * f,
         ));
     }
-    v.push(pose(t + 7.5, r_near + 0.2, ground_h + 0.7, -170.0));
-    v.push(Command {
-        t_s: t + 8.5,
-        swing_to_deg: Some(d.dump_deg),
-        ..Default::default()
-    });
-    v.push(Command {
-        t_s: t + 11.0,
-        bucket_deg: Some(-15.0),
-        ..Default::default()
-    });
-    v.push(Command {
-        swing_to_deg: Some(d.swing_deg),
-        ..pose(t + 12.0, r_far, ground_h + 0.4, -80.0)
-    });
+    match cycle {
+        DigCycle::Quick => {
+            v.push(pose(t + 7.5, r_near + 0.2, ground_h + 0.7, -170.0));
+            v.push(Command {
+                t_s: t + 8.5,
+                swing_to_deg: Some(d.dump_deg),
+                ..Default::default()
+            });
+            v.push(Command {
+                t_s: t + 11.0,
+                bucket_deg: Some(-15.0),
+                ..Default::default()
+            });
+            v.push(Command {
+                swing_to_deg: Some(d.swing_deg),
+                ..pose(t + 12.0, r_far, ground_h + 0.4, -80.0)
+            });
+        }
+        DigCycle::Measuring => {
+            // curl in the ground (the tip stays where the drag ended) until the bucket's opening
+            // faces up, so that the soil stays in it when it comes out; then lift and hold still a
+            // moment in front of the stereo camera (the bucket-view scan) before swinging to dump
+            // (in small steps: the joints each run at their own rate between targets, and one big step
+            // would swing the tip through the ground or tip the bucket open on the way)
+            let end_h = ground_h - d.depth_m + DRAG_RISE_M;
+            let steps = 8;
+            for i in 1..=steps {
+                let f = i as f32 / steps as f32;
+                v.push(pose(
+                    t + 7.0 + 1.2 * f,
+                    r_near,
+                    end_h,
+                    -120.0 + (CARRY_DEG + 120.0) * f,
+                ));
+            }
+            for i in 1..=steps {
+                let f = i as f32 / steps as f32;
+                v.push(pose(
+                    t + 8.3 + 1.0 * f,
+                    r_near + 0.2 * f,
+                    end_h + (ground_h + 0.7 - end_h) * f,
+                    CARRY_DEG,
+                ));
+            }
+            v.push(Command {
+                t_s: t + 10.3,
+                swing_to_deg: Some(d.dump_deg),
+                ..Default::default()
+            });
+            v.push(Command {
+                t_s: t + 12.8,
+                bucket_deg: Some(-15.0),
+                ..Default::default()
+            });
+            v.push(Command {
+                swing_to_deg: Some(d.swing_deg),
+                ..pose(t + 13.5, r_far, ground_h + 0.4, -80.0)
+            });
+        }
+    }
     v
 }
 
@@ -421,7 +534,7 @@ mod tests {
         let mut min_tip = f32::MAX;
         let idle_head = m.now().head_pa[2];
         let mut max_head = 0.0f32;
-        for _ in 0..1500 {
+        for _ in 0..1700 {
             let n = m.step(0.01, None, &mut scene);
             max_force = max_force.max(n.dig_force_n);
             min_tip = min_tip.min(n.tip_m[2]);
@@ -454,5 +567,55 @@ mod tests {
         let v2 = scene.cut_m3() - v;
         assert!(v2 > 0.5 * v && v2 < 2.0 * v, "second dig {v2} vs first {v}");
         assert!(min_tip < -0.25, "{min_tip}");
+    }
+
+    /// The soil a dig cuts goes into the bucket: a shallow dig's load (less than the bucket
+    /// holds curled) is carried away whole, a deep dig's only up to what the curled bucket
+    /// holds — the rest runs out at the dig site — and dumping empties the bucket.
+    #[test]
+    fn the_bucket_carries_what_it_cut_up_to_what_it_holds() {
+        let c = cfg();
+        let run = |depth: f32| {
+            let s = Scenario::parse(
+                &format!("name='t'\ndescription='t'\nduration_s=17\n[machine]\ncycle='measuring'\n[[machine.dig]]\nt_s=0\nswing_deg=0\ndepth_m={depth}\n"),
+                "t",
+            )
+            .expect("scenario");
+            let mut m = MachineSim::new(&c, &s.machine).expect("machine");
+            let mut scene = Scene::new(&s);
+            let mut carry_capacity = 0.0f32;
+            for k in 0..1700 {
+                let n = *m.step(0.01, None, &mut scene);
+                if k == 1000 {
+                    // lifted and held in front of the camera (t = 10 s)
+                    assert!(n.tip_m[2] > 0.5, "{:?}", n.tip_m);
+                    carry_capacity = m.bucket().capacity_m3();
+                }
+            }
+            assert_eq!(m.carried_m3.len(), 1);
+            assert_eq!(m.now().bucket_held_m3, 0.0, "dumped");
+            (
+                scene.cut_m3(),
+                m.carried_m3[0],
+                m.spilled_m3,
+                f64::from(carry_capacity),
+            )
+        };
+        let (cut, carried, spilled, cap) = run(0.03);
+        assert!(cut < cap, "the shallow dig must fit: {cut} vs {cap}");
+        assert!(
+            (carried - cut).abs() < 1e-6 * cut.max(1e-3) + 1e-7 && spilled < 1e-9,
+            "{cut} {carried} {spilled}"
+        );
+        let (cut, carried, spilled, cap) = run(0.15);
+        assert!(cut > cap, "{cut} vs {cap}");
+        assert!(
+            carried <= cap + 1e-6 && carried > 0.5 * cap,
+            "{carried} vs {cap}"
+        );
+        assert!(
+            (carried + spilled - cut).abs() < 1e-4 * cut,
+            "{cut} = {carried} + {spilled}"
+        );
     }
 }

@@ -1,6 +1,6 @@
 //! The simulated machine, site and sensors that `hil sim` runs as one process ([`run`]: the
 //! orchestration of one run): the site and its ray casting ([`scene`]), the excavator
-//! ([`machine`]; its solid body in the scene: [`body`]), its ECU on the CAN bus ([`ecu`]) and what it observed of the safety core
+//! ([`machine`]; its solid body in the scene: [`body`], its bucket and load: [`bucket`]), its ECU on the CAN bus ([`ecu`]) and what it observed of the safety core
 //! ([`observed`]), the VLP-16 ([`lidar`]: the sensor; [`lidar_tx`]: its sending thread), the
 //! stereo camera ([`stereo`]), the ground truth ([`truth`]), the simulator's own
 //! mechanism ([`linkage`]: it drives the simulated machine, and `hil/tests/linkage_vs_stack.rs`
@@ -8,6 +8,7 @@
 //! pauses ([`witness`]). The scenarios they play are `crate::scenario`'s.
 
 pub mod body;
+pub mod bucket;
 pub mod ecu;
 pub mod lidar;
 pub mod lidar_tx;

@@ -99,6 +99,11 @@ pub struct SimReport {
     pub actors: Vec<ActorTruth>,
     /// Ground removed per dig (and in all), m³.
     pub cut_per_dig_m3: Vec<f64>,
+    /// The soil each dig's bucket carried away from the dig site (the truth for mapping's
+    /// bucket volume), m³.
+    pub carried_per_dig_m3: Vec<f64>,
+    /// Soil that ran out over the bucket's lip before it left the dig site, m³.
+    pub spilled_m3: f64,
     /// Total cut, m³.
     pub cut_total_m3: f64,
     /// VLP-16 packets sent.
@@ -276,17 +281,17 @@ pub fn run(
     let mut scene = Scene::new(&opts.scenario);
     let mut ecu = Ecu::new(&opts.machine, opts.scenario.seed);
     let geometry = opts.machine.geometry;
-    let body = |links_m| {
+    let body = |m: &MachineSim| {
         MachineBody::new(
-            links_m,
+            m.now().links_m,
             geometry.body_radius_m,
             geometry.body_height_m,
-            geometry.bucket_width_m,
+            m.bucket(),
         )
     };
-    scene.set_machine(Some(body(machine.now().links_m)));
+    scene.set_machine(Some(body(&machine)));
     let shared_scene = Arc::new(Mutex::new(scene.clone()));
-    let shared_body = Arc::new(Mutex::new(Some(body(machine.now().links_m))));
+    let shared_body = Arc::new(Mutex::new(Some(body(&machine))));
     let done = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
     let start_monotonic_ns = ipc_schema::clock::monotonic_ns();
@@ -356,7 +361,7 @@ pub fn run(
         }
         scene.set_time(t_s as f32);
         let now = *machine.step(dt, brake.map(|b| b.1), &mut scene);
-        let posed = body(now.links_m);
+        let posed = body(&machine);
         scene.set_machine(Some(posed));
         if let Ok(mut b) = shared_body.lock() {
             *b = Some(posed);
@@ -393,6 +398,8 @@ pub fn run(
     rep.ecu_cycles = cycle;
     rep.cut_total_m3 = scene.cut_m3();
     rep.cut_per_dig_m3 = truth.cut_per_dig_m3(rep.cut_total_m3);
+    rep.carried_per_dig_m3 = machine.carried_m3.clone();
+    rep.spilled_m3 = machine.spilled_m3;
     rep.actors = truth.actors;
     match lidar.join() {
         Ok(Ok(run)) => {

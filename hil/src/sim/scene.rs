@@ -425,6 +425,7 @@ mod tests {
             stereo: Default::default(),
             coverage: None,
             train: None,
+            planned_m3: None,
             expect: Default::default(),
         }
     }

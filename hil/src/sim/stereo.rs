@@ -44,8 +44,11 @@ pub struct StereoCamera {
     /// How the clouds are made (default: the height grid).
     pub model: CameraModel,
     /// Optical centre (the left lens), machine frame, m. Default: on a mast at the front edge
-    /// of the cab roof, 2.2 m up (ASSUMPTION; the thesis fixed its camera where it saw the dig
-    /// area and the bucket, fig. 5.4).
+    /// of the cab roof, 2.2 m up, on the cab's side of the boom (0.5 m left of it, where a
+    /// mini excavator's cab is), so that the arm does not hide the raised bucket's inside
+    /// (ASSUMPTION; the thesis fixed its camera where it saw the dig area and the bucket, fig.
+    /// 5.4). On the boom's line (y = 0) the arm hid the middle of the bucket: 194 points in the
+    /// opening against 464, and the bucket volume of a 4 L load 14 % high against 5 %.
     pub position_m: [f32; 3],
     /// Heading of the optical axis, deg (counter-clockwise from the machine's x axis).
     pub yaw_deg: f32,
@@ -72,7 +75,7 @@ impl Default for StereoCamera {
     fn default() -> Self {
         Self {
             model: CameraModel::HeightGrid,
-            position_m: [0.85, 0.0, 2.2],
+            position_m: [0.85, 0.5, 2.2],
             yaw_deg: 0.0,
             pitch_down_deg: 55.0,
             resolution_px: [672, 376],
@@ -351,6 +354,7 @@ mod tests {
     fn a_worker_hides_the_ground_behind_him() {
         let cam = StereoCamera {
             disparity_noise_px: 0.0,
+            position_m: [0.85, 0.0, 2.2],
             ..Default::default()
         };
         let with = Scenario::parse(

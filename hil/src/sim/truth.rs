@@ -159,6 +159,7 @@ mod tests {
                 [3.0, 0.0, 0.0],
             ],
             dig_force_n: 0.0,
+            bucket_held_m3: 0.0,
             braking: false,
         };
         let mut b = BoxNow {
