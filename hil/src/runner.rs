@@ -75,6 +75,8 @@ pub struct RunReport {
     pub mapping_digs: Vec<MappingDig>,
     /// The material segments of 6.6 as the 5D map shows them (scenarios with materials).
     pub materials: Option<crate::materials::MaterialsReport>,
+    /// Tables 6.1/6.2 from the mapping process beside the truth (scenarios with `planned_m3`).
+    pub excavation: Option<crate::excavation::Tables>,
     /// The detection coverage grid, per position (scenarios with `[coverage]`).
     pub coverage: Option<Vec<crate::coverage::PositionResult>>,
 }
@@ -103,16 +105,7 @@ fn read_materials(
     ))
 }
 
-/// One map report.
-#[derive(Debug, Clone, Serialize)]
-pub struct MappingDig {
-    /// Dig index (1, 2, …).
-    pub dig: u32,
-    /// Excavated volume the mapping process measured, m³.
-    pub excavated_m3: f32,
-    /// Its cumulative volume, m³.
-    pub cumulative_m3: f32,
-}
+pub use crate::status::MappingDig;
 
 /// One process's run.
 #[derive(Debug, Clone, Serialize)]
@@ -196,6 +189,9 @@ impl RunReport {
             t.push_str("material segments (5D map, thesis 6.6) beside tables 6.3-6.4:\n");
             t.push_str(&crate::materials::table(m));
         }
+        if let Some(x) = &self.excavation {
+            t.push_str(&crate::excavation::table(x));
+        }
         t.push_str(&format!("report: {}/report.json\n", self.out));
         t
     }
@@ -248,6 +244,9 @@ fn prepare_folder(opts: &RunOptions) -> Result<RunFolder> {
         let f = out.join("train.csv");
         std::fs::write(&f, text).with_context(|| format!("writing {}", f.display()))?;
         mapping_args.extend(["--train".to_string(), f.display().to_string()]);
+    }
+    if let Some(v) = opts.scenario.planned_m3 {
+        mapping_args.extend(["--planned-m3".to_string(), v.to_string()]);
     }
     Ok(RunFolder {
         out,
@@ -554,6 +553,12 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         }
         None => None,
     };
+    let excavation = opts.scenario.planned_m3.and_then(|_| {
+        let f = out.join("mapping").join("progress.json");
+        crate::excavation::read(&f, &sim.cut_per_dig_m3, &sim.carried_per_dig_m3)
+            .map_err(|e| log::warn!("tables 6.1/6.2 not read: {e}"))
+            .ok()
+    });
     let rep = RunReport {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
@@ -577,15 +582,8 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         plots,
         materials: judged.materials,
         coverage,
-        mapping_digs: recorded
-            .digs
-            .iter()
-            .map(|(i, v, c)| MappingDig {
-                dig: *i,
-                excavated_m3: *v,
-                cumulative_m3: *c,
-            })
-            .collect(),
+        mapping_digs: recorded.digs.clone(),
+        excavation,
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
         .context("writing report.json")?;

@@ -5,7 +5,7 @@
 
 use crate::latency::{DetRecord, StatusRecord};
 use anyhow::Result;
-use ipc_schema::msg::SafetyStatus;
+use ipc_schema::msg::{MapReport, SafetyStatus};
 use serde::Serialize;
 use std::io::Write;
 use std::path::Path;
@@ -235,13 +235,26 @@ fn level_name(l: u8) -> &'static str {
     LEVELS.get(usize::from(l)).copied().unwrap_or("?")
 }
 
+/// One dig as the mapping process reported it (`map_report`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MappingDig {
+    /// Dig index (1, 2, …).
+    pub dig: u32,
+    /// Excavated (ground) volume the mapping process measured, m³.
+    pub excavated_m3: f32,
+    /// Its cumulative volume, m³.
+    pub cumulative_m3: f32,
+    /// The soil it measured in the lifted bucket, m³ (None: not measured).
+    pub bucket_m3: Option<f32>,
+}
+
 /// What the recorder collected.
 #[derive(Debug)]
 pub struct Recorded {
     /// Levels and indices over time.
     pub summary: StatusSummary,
-    /// Map reports: (dig index, excavated m³, cumulative m³).
-    pub digs: Vec<(u32, f32, f32)>,
+    /// Map reports, one per dig.
+    pub digs: Vec<MappingDig>,
     /// The detection lists' stamps.
     pub dets: Vec<DetRecord>,
     /// The statuses' stamps.
@@ -310,7 +323,13 @@ pub fn record(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<Rec
         }
         while let Ok(Some(d)) = map_sub.receive(ipc_schema::clock::monotonic_ns()) {
             if let Ok(m) = d.accepted() {
-                digs.push((m.dig_index, m.excavated_volume_m3, m.cumulative_volume_m3));
+                digs.push(MappingDig {
+                    dig: m.dig_index,
+                    excavated_m3: m.excavated_volume_m3,
+                    cumulative_m3: m.cumulative_volume_m3,
+                    bucket_m3: (m.flags & MapReport::BUCKET_MEASURED != 0)
+                        .then_some(m.bucket_volume_m3),
+                });
             }
         }
         let t = start.elapsed().as_secs_f64();

@@ -48,8 +48,8 @@ pub struct Evidence<'a> {
     pub sim: &'a SimReport,
     /// The safety status as recorded.
     pub status: &'a StatusSummary,
-    /// The mapping process's reports: (dig index, excavated m³, cumulative m³).
-    pub mapping_digs: &'a [(u32, f32, f32)],
+    /// The mapping process's reports, one per dig.
+    pub mapping_digs: &'a [crate::status::MappingDig],
     /// The candump log.
     pub can_log: &'a str,
     /// Whether a process was killed on purpose.
@@ -264,10 +264,14 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
         let mut errs = Vec::new();
         let mut ok = !mapping_digs.is_empty();
         for (i, truth) in sim.cut_per_dig_m3.iter().enumerate() {
-            let Some((_, measured, _)) = mapping_digs.iter().find(|d| d.0 as usize == i + 1) else {
+            let Some(measured) = mapping_digs
+                .iter()
+                .find(|d| d.dig as usize == i + 1)
+                .map(|d| d.excavated_m3)
+            else {
                 continue;
             };
-            let rel = (f64::from(*measured) - truth) / truth.max(1e-9);
+            let rel = (f64::from(measured) - truth) / truth.max(1e-9);
             ok &= rel.abs() <= 0.05;
             errs.push(format!(
                 "dig {}: {measured:.4} vs {truth:.4} m³ ({:+.1} %)",
@@ -287,6 +291,43 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
                 errs.join("; ")
             },
         ));
+        // the bucket-view scan needs a camera that sees into the bucket: the ray-cast one
+        if sc.stereo.model == crate::sim::stereo::CameraModel::Rays {
+            let mut errs = Vec::new();
+            let mut ok = !mapping_digs.is_empty();
+            for (i, truth) in sim.carried_per_dig_m3.iter().enumerate() {
+                let Some(d) = mapping_digs.iter().find(|d| d.dig as usize == i + 1) else {
+                    continue;
+                };
+                match d.bucket_m3 {
+                    Some(b) => {
+                        let rel = (f64::from(b) - truth) / truth.max(1e-9);
+                        ok &= rel.abs() <= 0.05;
+                        errs.push(format!(
+                            "dig {}: {b:.4} vs {truth:.4} m³ ({:+.1} %)",
+                            i + 1,
+                            rel * 100.0
+                        ));
+                    }
+                    None => {
+                        ok = false;
+                        errs.push(format!("dig {}: not measured (truth {truth:.4} m³)", i + 1));
+                    }
+                }
+            }
+            v.push(verdict(
+                "bucket volume per dig within 5 % of the load the simulated bucket carried",
+                ok,
+                if errs.is_empty() {
+                    format!(
+                        "no map report from the mapping process; loads carried {:?} m³",
+                        sim.carried_per_dig_m3
+                    )
+                } else {
+                    errs.join("; ")
+                },
+            ));
+        }
     }
     v
 }

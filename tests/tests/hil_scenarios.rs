@@ -238,6 +238,45 @@ fn no_hazard_digging_raises_no_false_emergency() {
     assert_eq!(verdict(&v, "mapping volume")["outcome"], "pass");
 }
 
+/// Issue 20, live bucket volume: on the ray-cast camera the mapping process measures each dig's
+/// ground volume from the scans before and after it and the soil in the lifted bucket from the
+/// scan of it, each within 5 % of the simulator's truth (the ground it cut, the load its bucket
+/// carried: its own bucket shape and spill, not mapping's), and writes tables 6.1/6.2, which the
+/// report sets beside the truth.
+#[test]
+fn digs_varied_measures_ground_and_bucket_volume_and_prints_tables_6_1_and_6_2() {
+    let (v, stdout, _) = hil_run("digsvaried", &["--scenario", "digs-varied"]);
+    verdicts_pass(&v);
+    assert_eq!(verdict(&v, "bucket volume per dig")["outcome"], "pass");
+    let carried = v["sim"]["carried_per_dig_m3"].as_array().expect("carried");
+    assert_eq!(carried.len(), 5, "{carried:?}");
+    let digs = v["mapping_digs"].as_array().expect("mapping_digs");
+    assert_eq!(digs.len(), 5, "{digs:?}");
+    for (d, truth) in digs.iter().zip(carried) {
+        let (b, t) = (
+            d["bucket_m3"].as_f64().expect("a bucket volume"),
+            truth.as_f64().expect("m³"),
+        );
+        assert!(
+            t > 0.005 && ((b - t) / t).abs() <= 0.05,
+            "bucket {b} vs carried {t}"
+        );
+    }
+    let rows = v["excavation"]["rows"].as_array().expect("tables");
+    assert_eq!(rows.len(), 5);
+    let last = &rows[4];
+    let (g, gt) = (
+        last["ground_m3"].as_f64().expect("m³"),
+        last["ground_truth_m3"].as_f64().expect("m³"),
+    );
+    assert!(((g - gt) / gt).abs() <= 0.05, "accumulated {g} vs {gt}");
+    assert!(
+        stdout.contains("table 6.1") && stdout.contains("table 6.2"),
+        "{}",
+        tail(&stdout)
+    );
+}
+
 /// Issue 20, the machine in its own scene: the simulated VLP-16 sees the machine's body (the
 /// simulator counts those returns), perception removes them (no confirmed track on the machine)
 /// and still detects a worker standing 0.3 m beside the raised bucket, as one track.
