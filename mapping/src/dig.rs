@@ -29,6 +29,7 @@
 
 use crate::bucket::{model_to_machine, BucketModel, BucketOptions, BucketParams, ModelError};
 use crate::grid::{ElevationGrid, GridSpec};
+use crate::occlusion::BucketSweep;
 use crate::volume::{volume, EmptyCells, VolumeError, VolumeOptions, VolumeResult};
 use ipc_schema::msg::MachineState;
 use machine_model::config::MachineConfig;
@@ -60,6 +61,12 @@ pub struct DigConfig {
     pub still_swing_rad: f32,
     /// Fewest cloud points around the bucket for a bucket scan.
     pub bucket_min_points: usize,
+    /// Whether after-scan cells the sensor saw higher than the bucket went are lowered to its
+    /// path (6.5.2's merge), not only the hidden ones filled. Off by default: in the HIL it
+    /// took the ray-cast camera's `occlusion` digs from −1.8 / −12.0 % to +0.9 / −0.7 %, but
+    /// the height-grid camera's `materials` dig 6 from +2.4 % to +5.9 % (cells along the
+    /// trench's side that the edge crossed only in part).
+    pub lower_seen: bool,
 }
 
 impl Default for DigConfig {
@@ -74,6 +81,7 @@ impl Default for DigConfig {
             still_stroke_m: 0.002,
             still_swing_rad: 0.5f32.to_radians(),
             bucket_min_points: 200,
+            lower_seen: false,
         }
     }
 }
@@ -91,6 +99,10 @@ pub struct DigReport {
     pub volume: VolumeResult,
     /// Lowest tip height during the dig, m.
     pub lowest_tip_m: f32,
+    /// After-scan cells hidden from the sensor whose height came from the bucket's path.
+    pub filled_hidden: u32,
+    /// After-scan cells the sensor saw higher than the bucket went, lowered to its path.
+    pub filled_lowered: u32,
     /// The soil the bucket held when lifted (None: no scan of the lifted bucket measured).
     pub bucket: Option<BucketReport>,
     /// What came of looking for the lifted bucket during this dig.
@@ -146,8 +158,25 @@ fn within_kinematics(t: &[[f64; 4]; 4]) -> bool {
     shift <= REGISTRATION_LIMIT.0 && cos.acos() <= REGISTRATION_LIMIT.1
 }
 
+/// A cell with fewer points than this was not seen.
+pub const MIN_SEEN_POINTS: u32 = 3;
+/// The bucket's path counts where it went this far below the ground, m (the sensor's noise).
+pub const FILL_BELOW_M: f32 = 0.02;
+
 /// Most points a dig's bucket scan gathers.
 pub const BUCKET_SCAN_CAPACITY: usize = 50_000;
+
+/// A cell of the after-scan whose height the bucket's path gave (thesis 5.2, 6.5.2: where the
+/// bucket passed below the ground, the ground is at most as high as the bucket went).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct FilledCell {
+    /// Cell centre, m.
+    pub xy_m: [f32; 2],
+    /// The height used: the lowest the cutting edge passed there, m.
+    pub z_m: f32,
+    /// What the sensor saw there (None: nothing, the cell was hidden from it), m.
+    pub seen_m: Option<f32>,
+}
 
 /// Why the dig tracker cannot be made.
 #[derive(Debug, thiserror::Error)]
@@ -209,6 +238,10 @@ pub struct DigTracker {
     attempts: BucketAttempts,
     /// The bucket volume of the dig under way, once measured.
     bucket_result: Option<BucketReport>,
+    /// The bucket's path below the ground during the dig under way (5.2).
+    sweep: BucketSweep,
+    /// The last dig's cells whose after-scan height came from the bucket's path.
+    pub filled: Vec<FilledCell>,
 }
 
 /// The tip in the machine frame, m (machine-model's kinematics).
@@ -273,6 +306,12 @@ impl DigTracker {
             bucket_clouds: 0,
             attempts: BucketAttempts::default(),
             bucket_result: None,
+            sweep: BucketSweep::new(
+                spec,
+                Kinematics::new(machine)?,
+                machine.geometry.bucket_width_m - spec.cell_m,
+            ),
+            filled: Vec::new(),
         })
     }
 
@@ -425,13 +464,28 @@ impl DigTracker {
                 self.bucket_clouds = 0;
                 self.attempts = BucketAttempts::default();
                 self.bucket_result = None;
+                self.sweep.reset();
                 self.phase = Phase::Digging {
                     bearing_rad: m.swing_rad,
                 };
                 self.mark_roi(tip);
+                if let Err(e) = self.sweep.push(m) {
+                    log::debug!("machine state not usable for the bucket's path: {e}");
+                }
             }
             Phase::Digging { bearing_rad } => {
                 self.lowest_m = self.lowest_m.min(tip[2]);
+                // the bucket's path where it is below the ground around (the reference): in
+                // the air it is not the ground, and a stroke never joins across the air
+                if tip[2] < ground {
+                    // (the raw states: a mean of the last 100 ms cut the noise but lagged
+                    // off the path in the quick cycle's fast curl, 0.1-0.2 m low at its end)
+                    if let Err(e) = self.sweep.push(m) {
+                        log::debug!("machine state not usable for the bucket's path: {e}");
+                    }
+                } else {
+                    self.sweep.break_stroke();
+                }
                 if tip[2] < ground + 0.05 {
                     self.mark_roi(tip);
                 }
@@ -509,6 +563,7 @@ impl DigTracker {
         self.phase = Phase::Idle;
         self.digs += 1;
         let r = self.roi_volume().map(|v| {
+            let hidden = self.filled.iter().filter(|c| c.seen_m.is_none()).count() as u32;
             self.cumulative_m3 += v.volume_m3;
             DigReport {
                 index: self.digs,
@@ -516,6 +571,8 @@ impl DigTracker {
                 end_ns: self.end_ns,
                 volume: v,
                 lowest_tip_m: self.lowest_m,
+                filled_hidden: hidden,
+                filled_lowered: self.filled.len() as u32 - hidden,
                 bucket: self.bucket_result,
                 bucket_attempts: self.attempts,
             }
@@ -523,7 +580,49 @@ impl DigTracker {
         Some(r)
     }
 
-    fn roi_volume(&self) -> Result<VolumeResult, VolumeError> {
+    /// 6.5.2 in the after-scan: where the cutting edge passed more than
+    /// [`FILL_BELOW_M`] below the reference ground, the ground is at most as high as it went.
+    /// A cell the sensor did not see (fewer than [`MIN_SEEN_POINTS`] points: hidden behind a
+    /// trench wall or a pile) takes the edge's height; with [`DigConfig::lower_seen`] one it saw
+    /// higher (the wall's returns in a narrow trench) is lowered to it. The sweep is a cell narrower than the bucket (half a
+    /// cell each side), so that only cells the edge crossed whole are filled.
+    fn fill_from_sweep(&mut self, before: &ElevationGrid, after: &mut ElevationGrid) {
+        self.filled.clear();
+        let spec = *after.spec();
+        let low = self.sweep.lowest_m();
+        for (k, inside) in self.roi.iter().enumerate() {
+            let (Some(&z), true) = (low.get(k), *inside) else {
+                continue;
+            };
+            let Some(b) = before.cells().get(k).filter(|c| c.count >= MIN_SEEN_POINTS) else {
+                continue;
+            };
+            if !(z.is_finite() && z < b.mean_m - FILL_BELOW_M) {
+                continue;
+            }
+            let seen = after
+                .cells()
+                .get(k)
+                .filter(|c| c.count >= MIN_SEEN_POINTS)
+                .map(|c| c.mean_m);
+            if seen.is_some_and(|h| !self.cfg.lower_seen || h <= z + FILL_BELOW_M) {
+                continue;
+            }
+            let xy_m = [
+                spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m,
+                spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
+            ];
+            after.forget(k);
+            after.insert(&[[xy_m[0], xy_m[1], z]; MIN_SEEN_POINTS as usize]);
+            self.filled.push(FilledCell {
+                xy_m,
+                z_m: z,
+                seen_m: seen,
+            });
+        }
+    }
+
+    fn roi_volume(&mut self) -> Result<VolumeResult, VolumeError> {
         let mut before = self.reference.clone();
         let mut after = self.current.clone();
         for (k, inside) in self.roi.iter().enumerate() {
@@ -532,6 +631,7 @@ impl DigTracker {
                 after.forget(k);
             }
         }
+        self.fill_from_sweep(&before, &mut after);
         volume(
             &before,
             &after,
@@ -609,8 +709,10 @@ mod tests {
             .expect("state");
         d.on_machine_state(&state(&kin, 30, high, 40.0))
             .expect("state");
-        // the after-scan: a 0.4 x 0.4 x 0.1 m trench where the tip was
-        let trench = Some(([tip[0], tip[1]], 0.1));
+        // the after-scan: a 0.4 x 0.4 m trench where the tip was, as deep as it went (a
+        // shallower one would be lowered to the bucket's path: the ground is at most there)
+        let depth = -tip[2];
+        let trench = Some(([tip[0], tip[1]], depth));
         let mut report = None;
         for k in 0..DigConfig::default().after_frames {
             let r = d.on_cloud(&ground(trench));
@@ -624,10 +726,87 @@ mod tests {
             .expect("a report after the after-scan")
             .expect("a volume");
         assert_eq!(r.index, 1);
-        assert!((r.volume.volume_m3 - 0.016).abs() < 0.0005, "{r:?}");
+        let want = 0.16 * f64::from(depth);
+        assert!(
+            (r.volume.volume_m3 - want).abs() < 0.03 * want,
+            "{r:?} vs {want}"
+        );
+        assert_eq!(r.filled_hidden + r.filled_lowered, 0, "{r:?}");
         assert!((d.cumulative_m3 - r.volume.volume_m3).abs() < 1e-12);
         assert!(r.lowest_tip_m < -0.1);
         assert_eq!((r.start_ns, r.end_ns), (10_000_000, 30_000_000));
+    }
+
+    /// 6.5.2 in the after-scan: the bucket's edge passes between two poses below the ground
+    /// (tips A and B from the kinematics, 4-10 cm deep); the after-scan hides the band between
+    /// them where y > 0 (no points: a pile in the camera's way) and shows it where y < 0 at only
+    /// −1 cm (a trench wall's returns). Every cell the edge crossed takes a height between A's
+    /// and B's, and the hidden ones are told apart from those seen above the path.
+    #[test]
+    fn cells_hidden_or_seen_above_the_buckets_path_take_its_height() {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
+        let cfg = DigConfig {
+            lower_seen: true,
+            ..Default::default()
+        };
+        let mut d = DigTracker::new(&machine, spec, cfg).expect("tracker");
+        let kin = Kinematics::new(&machine).expect("kin");
+        let tip_at = |q: [f32; 3]| tip_m(&kin, &state(&kin, 0, q, 0.0)).expect("tip");
+        // the boom angle that puts the tip 10 cm deep with arm −80°, bucket −60° (bisected: the
+        // tip falls as the boom lowers)
+        let (mut lo, mut hi) = (-29.0f32, 60.0f32);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if tip_at([mid, -80.0, -60.0])[2] < -0.1 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let (pa, pb) = ([lo, -80.0, -60.0], [lo, -72.0, -60.0]);
+        let (a, b) = (tip_at(pa), tip_at(pb));
+        assert!(
+            a[2] < -0.04 && b[2] < -0.04 && (a[0] - b[0]).abs() > 0.15,
+            "{a:?} {b:?}"
+        );
+        let high = [35.0, -80.0, -120.0];
+        d.on_machine_state(&state(&kin, 0, high, 0.0))
+            .expect("state");
+        for _ in 0..3 {
+            assert!(d.on_cloud(&ground(None)).is_none());
+        }
+        d.on_machine_state(&state(&kin, 10, pa, 0.0)).expect("dig");
+        d.on_machine_state(&state(&kin, 20, pb, 0.0)).expect("dig");
+        d.on_machine_state(&state(&kin, 30, high, 0.0)).expect("up");
+        d.on_machine_state(&state(&kin, 40, high, 40.0))
+            .expect("away");
+        let (x0, x1) = (a[0].min(b[0]) + 0.03, a[0].max(b[0]) - 0.03);
+        let band = |p: &[f32; 3]| p[0] > x0 && p[0] < x1 && p[1].abs() < 0.12;
+        let after: Vec<[f32; 3]> = ground(None)
+            .into_iter()
+            .filter(|p| !(band(p) && p[1] > 0.0))
+            .map(|p| if band(&p) { [p[0], p[1], -0.01] } else { p })
+            .collect();
+        let mut report = None;
+        for _ in 0..DigConfig::default().after_frames {
+            report = d.on_cloud(&after).or(report);
+        }
+        let r = report.expect("report").expect("volume");
+        assert!(r.filled_hidden >= 3 && r.filled_lowered >= 3, "{r:?}");
+        let (zlo, zhi) = (a[2].min(b[2]) - 1e-3, a[2].max(b[2]) + 1e-3);
+        for c in &d.filled {
+            assert!(c.z_m >= zlo && c.z_m <= zhi, "{c:?} vs {a:?} {b:?}");
+            let p = [c.xy_m[0], c.xy_m[1], 0.0];
+            match c.seen_m {
+                // hidden: only where the after-scan had no points
+                None => assert!(band(&p) && p[1] > 0.0, "{c:?}"),
+                // seen above the path: the wall's −1 cm in the band, the flat ground beside it
+                // (the bucket is wider than the band)
+                // (a cell on the band's border has both)
+                Some(s) => assert!((-0.0101..=1e-4).contains(&s), "{c:?}"),
+            }
+        }
     }
 
     /// The lifted bucket's scan is measured: soil level at 0.1 m in the model's frame holds, by

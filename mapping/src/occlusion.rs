@@ -211,6 +211,13 @@ impl BucketSweep {
         Ok(())
     }
 
+    /// Forgets the path (keeps the allocation).
+    pub fn reset(&mut self) {
+        self.low.fill(f32::INFINITY);
+        self.last = None;
+        self.samples = 0;
+    }
+
     /// Ends a stroke (the next state does not connect to this one, e.g. after a gap).
     pub fn break_stroke(&mut self) {
         self.last = None;
@@ -259,9 +266,9 @@ impl BucketSweep {
                 }
             }
         }
-        for p in [a, b, c] {
-            self.point(p);
-        }
+        // only cells whose centre the edge crossed: the cells the corners fall in may be
+        // barely touched (in the HIL the corners' cells at the ends of a stroke were not cut at
+        // all and came out 0.12-0.27 m too low)
     }
 
     /// Lowest bucket height per cell (∞ where it never passed), m.

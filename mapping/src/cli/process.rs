@@ -154,6 +154,7 @@ fn export_dig(
     grid: &ElevationGrid,
     d: &DigReport,
     cumulative_m3: f64,
+    filled: &[mapping::dig::FilledCell],
 ) -> Result<()> {
     let map = live.map(grid, None);
     let classes = live.classes();
@@ -179,6 +180,9 @@ fn export_dig(
         "coverage": d.volume.coverage,
         "cumulative_m3": cumulative_m3,
         "lowest_tip_m": d.lowest_tip_m,
+        "filled_hidden": d.filled_hidden,
+        "filled_lowered": d.filled_lowered,
+        "filled": filled,
         "bucket": d.bucket,
         "bucket_attempts": d.bucket_attempts,
         "contact": contact,
@@ -282,6 +286,10 @@ pub fn run(a: RunArgs) -> Result<()> {
                 d.index, d.volume.volume_m3, d.volume.cut_m3, d.volume.fill_m3, d.volume.coverage,
                 d.volume.uncertainty_m3, tracker.cumulative_m3
             );
+            log::info!(
+                "dig {}: {} cells hidden from the camera and {} seen above the bucket's path took their height from the path (5.2)",
+                d.index, d.filled_hidden, d.filled_lowered
+            );
             match d.bucket {
                 Some(b) => log::info!(
                     "dig {}: bucket held {:.4} m³ ({} points from {} clouds, coverage {:.2}, {})",
@@ -301,7 +309,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                 log::error!("map report not published: {e}");
             }
             if let Some(dir) = &out_dir {
-                match export_dig(dir, &live, grid, &d, cumulative) {
+                match export_dig(dir, &live, grid, &d, cumulative, &tracker.filled) {
                     Ok(()) => {
                         log::info!("5D map after dig {} written to {}", d.index, dir.display())
                     }
