@@ -7,7 +7,7 @@
 //! stack and the simulator on one namespace and bus, the safety status recorded ([`status`]),
 //! then the report with its verdicts ([`verdicts`], [`watchdog`]: the bus-log analysis), the
 //! tracking evidence against the truth ([`evidence`]), the detection coverage grid
-//! ([`coverage`]), tables 6.1/6.2 beside the truth ([`excavation`]), the latency chain ([`latency`]) and the plots ([`plots`]).
+//! ([`coverage`]), tables 6.1/6.2 beside the truth ([`excavation`]), the occlusion filling against it ([`fill`]), the latency chain ([`latency`]) and the plots ([`plots`]).
 //! The simulator's ECU checks every safety frame as the machine's would; `vm/` holds the
 //! runner that executes a command inside a small VM whose kernel has vcan.
 //!
@@ -25,6 +25,7 @@
 pub mod coverage;
 pub mod evidence;
 pub mod excavation;
+pub mod fill;
 pub mod latency;
 pub mod materials;
 pub mod plots;

@@ -77,6 +77,8 @@ pub struct RunReport {
     pub materials: Option<crate::materials::MaterialsReport>,
     /// Tables 6.1/6.2 from the mapping process beside the truth (scenarios with `planned_m3`).
     pub excavation: Option<crate::excavation::Tables>,
+    /// The cells filled from the bucket's path per dig against the truth (scenarios with digs).
+    pub occlusion_fill: Option<Vec<crate::fill::DigFill>>,
     /// The detection coverage grid, per position (scenarios with `[coverage]`).
     pub coverage: Option<Vec<crate::coverage::PositionResult>>,
 }
@@ -191,6 +193,9 @@ impl RunReport {
         }
         if let Some(x) = &self.excavation {
             t.push_str(&crate::excavation::table(x));
+        }
+        if let Some(f) = &self.occlusion_fill {
+            t.push_str(&crate::fill::table(f));
         }
         t.push_str(&format!("report: {}/report.json\n", self.out));
         t
@@ -559,6 +564,13 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
             .map_err(|e| log::warn!("tables 6.1/6.2 not read: {e}"))
             .ok()
     });
+    let occlusion_fill = (!opts.scenario.machine.dig.is_empty())
+        .then(|| {
+            crate::fill::judge(&opts.scenario, out)
+                .map_err(|e| log::warn!("occlusion filling not judged: {e}"))
+                .ok()
+        })
+        .flatten();
     let rep = RunReport {
         scenario: opts.scenario.name.clone(),
         description: opts.scenario.description.clone(),
@@ -584,6 +596,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         coverage,
         mapping_digs: recorded.digs.clone(),
         excavation,
+        occlusion_fill,
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
         .context("writing report.json")?;

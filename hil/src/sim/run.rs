@@ -256,6 +256,18 @@ fn receive_until(
     }
 }
 
+/// The dug cells' heights after each dig (`after_dig,x_m,y_m,z_m`), in the run folder.
+pub const GROUND_TRUTH_FILE: &str = "ground_truth.csv";
+
+fn write_ground_truth(dir: &std::path::Path, rows: &[(usize, [f32; 2], f32)]) -> Result<()> {
+    let mut s = String::from("after_dig,x_m,y_m,z_m\n");
+    for (k, c, z) in rows {
+        s.push_str(&format!("{k},{:.3},{:.3},{z:.5}\n", c[0], c[1]));
+    }
+    let p = dir.join(GROUND_TRUTH_FILE);
+    std::fs::write(&p, s).with_context(|| format!("writing {}", p.display()))
+}
+
 /// Runs the simulator until `duration_s` or `stop`; the ECU runs on `bus`. The VLP-16 and
 /// the stereo camera run in threads of their own against a copy of the scene refreshed every
 /// 100 ms of the ECU's loop; the ECU's loop steps the machine every 10 ms.
@@ -398,6 +410,10 @@ pub fn run(
     rep.ecu_cycles = cycle;
     rep.cut_total_m3 = scene.cut_m3();
     rep.cut_per_dig_m3 = truth.cut_per_dig_m3(rep.cut_total_m3);
+    truth.finish(&scene);
+    if let Err(e) = write_ground_truth(&opts.out, &truth.ground_after_digs) {
+        log::warn!("{GROUND_TRUTH_FILE} not written: {e:#}");
+    }
     rep.carried_per_dig_m3 = machine.carried_m3.clone();
     rep.spilled_m3 = machine.spilled_m3;
     rep.actors = truth.actors;

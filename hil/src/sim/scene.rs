@@ -192,6 +192,22 @@ impl Scene {
         }
     }
 
+    /// Every cell dug so far: its centre and its height now, m.
+    pub fn dug_cells(&self) -> Vec<([f32; 2], f32)> {
+        self.dug_m
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| **d > 0.0)
+            .map(|(k, _)| {
+                let c = [
+                    (k % DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0,
+                    (k / DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0,
+                ];
+                (c, self.height(c))
+            })
+            .collect()
+    }
+
     /// Ground height before any digging, m.
     pub fn undug_height(&self, p: [f32; 2]) -> f32 {
         self.base_height(p) + self.feature_offset(p)

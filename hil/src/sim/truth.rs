@@ -65,6 +65,10 @@ pub struct Truth {
     stopped_after_emergency: bool,
     dig_starts_s: Vec<f64>,
     cut_at_dig_start_m3: Vec<f64>,
+    /// The dug cells after each dig (taken when the next one starts, the last at the run's
+    /// end): (dig, cell centre, height), m.
+    pub ground_after_digs: Vec<(usize, [f32; 2], f32)>,
+    snapshots: usize,
 }
 
 impl Truth {
@@ -84,6 +88,8 @@ impl Truth {
             stopped_after_emergency: false,
             cut_at_dig_start_m3: vec![0.0; dig_starts_s.len()],
             dig_starts_s,
+            ground_after_digs: Vec::new(),
+            snapshots: 0,
         }
     }
 
@@ -116,6 +122,13 @@ impl Truth {
                 a.clearance_at_stop_m = Some(*c);
             }
         }
+        // the ground after dig k is the ground when dig k + 1 starts
+        while let Some(&next) = self.dig_starts_s.get(self.snapshots + 1) {
+            if t_s < next {
+                break;
+            }
+            self.snapshot(scene);
+        }
         for (s, cut) in self
             .dig_starts_s
             .iter()
@@ -124,6 +137,21 @@ impl Truth {
             if t_s < *s {
                 *cut = scene.cut_m3();
             }
+        }
+    }
+
+    /// Records the dug cells as the ground after the next dig in line.
+    fn snapshot(&mut self, scene: &Scene) {
+        self.snapshots += 1;
+        let k = self.snapshots;
+        self.ground_after_digs
+            .extend(scene.dug_cells().into_iter().map(|(c, z)| (k, c, z)));
+    }
+
+    /// At the run's end: the ground after the last dig (and any dig not followed by another).
+    pub fn finish(&mut self, scene: &Scene) {
+        while self.snapshots < self.dig_starts_s.len() {
+            self.snapshot(scene);
         }
     }
 
