@@ -266,9 +266,9 @@ impl BucketSweep {
                 }
             }
         }
-        // only cells whose centre the edge crossed: the cells the corners fall in may be
-        // barely touched (in the HIL the corners' cells at the ends of a stroke were not cut at
-        // all and came out 0.12-0.27 m too low)
+        for p in [a, b, c] {
+            self.point(p);
+        }
     }
 
     /// Lowest bucket height per cell (∞ where it never passed), m.
