@@ -561,16 +561,12 @@ impl BucketModel {
         }
         let t = Matrix4::from_fn(|i, j| reg.transform[i][j]);
         let moved = registration::transformed(scan, &t);
-        let tol2 = opts.on_model_m * opts.on_model_m;
-        let on_model = |p: &[f32; 3]| self.tree.nearest_one::<SquaredEuclidean>(p).distance <= tol2;
         Ok(BucketMeasurement {
-            volume: volume_in_frame(&self.field, &moved, on_model),
+            volume: self.volume_as_posed(&moved),
             registration: reg,
         })
     }
-}
 
-impl BucketModel {
     /// The soil of a scan already in the model's frame (no registration: the pose it was taken
     /// into the frame with is trusted).
     pub fn volume_as_posed(&self, scan: &[[f32; 3]]) -> BucketVolume {

@@ -103,22 +103,27 @@ impl BucketShell {
     /// x-z plane), m²: the polygon clipped by the half plane (Sutherland-Hodgman), shoelace.
     pub fn area_below_m2(&self, up: [f32; 2], level: f32) -> f32 {
         let f = |p: [f32; 2]| up[0] * p[0] + up[1] * p[1] - level;
-        let mut out: Vec<[f32; 2]> = Vec::with_capacity(2 * N);
+        // at most a kept vertex and a crossing per edge: a fixed array, no allocation (this
+        // runs ~40 times per bisection, twice per ECU cycle)
+        let mut out = [[0.0f32; 2]; 2 * N];
+        let mut n = 0;
         for i in 0..N {
             let (a, b) = (self.profile_m[i], self.profile_m[(i + 1) % N]);
             let (fa, fb) = (f(a), f(b));
             if fa <= 0.0 {
-                out.push(a);
+                out[n] = a;
+                n += 1;
             }
             if (fa <= 0.0) != (fb <= 0.0) {
                 let t = fa / (fa - fb);
-                out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+                out[n] = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+                n += 1;
             }
         }
-        if out.len() < 3 {
+        if n < 3 {
             0.0
         } else {
-            area(&out)
+            area(&out[..n])
         }
     }
 
