@@ -84,8 +84,8 @@ impl Shell {
     /// command and heartbeat, publishes the status (and every 10th cycle the heartbeat topic).
     pub fn cycle(&mut self, detections: &TopicSubscriber<DetectionList>) -> Decision {
         let start = (self.clock)();
-        let now = start;
-        self.drain_detections(detections, now);
+        self.drain_detections(detections);
+        let now = (self.clock)();
         self.drain_can(now);
         self.step_and_send(start, now)
     }
@@ -100,12 +100,17 @@ impl Shell {
         if self.drain_can(start) == 0 {
             return None;
         }
-        self.drain_detections(detections, start);
-        Some(self.step_and_send(start, start))
+        self.drain_detections(detections);
+        Some(self.step_and_send(start, (self.clock)()))
     }
 
-    fn drain_detections(&mut self, detections: &TopicSubscriber<DetectionList>, now: u64) {
+    /// Takes up to [`MAX_DETECTIONS_PER_CYCLE`] lists, each judged at the clock read just before
+    /// it is taken: with the cycle's start time, a list published after it (the thread preempted
+    /// between the clock read and the take, 2 ms under a hypervisor pause in the HIL's
+    /// `digs-uniform`) would look stamped in the future and be refused as STALE.
+    fn drain_detections(&mut self, detections: &TopicSubscriber<DetectionList>) {
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
+            let now = (self.clock)();
             match detections.receive(now) {
                 Ok(Some(d)) => match d.accepted() {
                     Ok(m) => match self.core.on_detections(m) {

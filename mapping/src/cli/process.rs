@@ -77,16 +77,20 @@ fn progress_json(reports: &[DigReport], planned_m3: f64) -> serde_json::Value {
     }
 }
 
+/// Takes the topic's samples (at most 64), each judged fresh at the clock read just before it
+/// is taken: `f` may run for long (a dig's volume), and with one time for the whole drain the
+/// samples published meanwhile would look stamped in the future and be refused as STALE (the
+/// HIL saw clouds refused 45-244 ms "in the future").
 fn drain<M: Topic>(
     sub: &TopicSubscriber<M>,
-    now: u64,
+    clock: fn() -> u64,
     ok: &mut u64,
     rejected: &mut u64,
     mut f: impl FnMut(&M),
 ) {
     // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
     for _ in 0..64 {
-        match sub.receive(now) {
+        match sub.receive(clock()) {
             Ok(Some(d)) => match d.accepted() {
                 Ok(m) => {
                     *ok += 1;
@@ -251,7 +255,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         });
         drain(
             &lidar,
-            now,
+            monotonic_ns,
             &mut counts.lidar_ok,
             &mut counts.rejected,
             |m| {
@@ -266,7 +270,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         let mut done: Vec<DigReport> = Vec::new();
         drain(
             &stereo,
-            now,
+            monotonic_ns,
             &mut counts.stereo_ok,
             &mut counts.rejected,
             |m| {
