@@ -256,6 +256,8 @@ pub struct SwingFrame {
 
 /// Levels in the brake command (bits 4-7 of byte 1), same codes as `msg::SafetyLevel`.
 pub const MAX_LEVEL: u8 = 2;
+/// Brake-hold codes in the brake command (bits 4-7 of byte 2), same codes as `msg::BrakeHold`.
+pub const MAX_BRAKE_HOLD: u8 = 4;
 
 /// `BrakeCommand` (0x080).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -266,6 +268,10 @@ pub struct BrakeCommand {
     pub level: u8,
     /// true: brake the swing at `decel_mrad_s2`.
     pub brake: bool,
+    /// Why the brake is held (`msg::BrakeHold` code, 0..=[`MAX_BRAKE_HOLD`]): an input fault,
+    /// the detection input settling after one, a hazard's hold, or an unsafe restart. With it
+    /// the ECU (and the HIL) tells a fault reaction from a hazard without the IPC status.
+    pub brake_hold: u8,
     /// Commanded swing deceleration, mrad/s² (0..=65534).
     pub decel_mrad_s2: u16,
     /// `msg::fault` bits (low 16), why the brake is requested without a hazard.
@@ -320,7 +326,7 @@ impl BusFrame {
             Self::Brake(b) => {
                 let mut d = [0u8; 8];
                 d[1] = (b.counter & 0x0F) | ((b.level & 0x0F) << 4);
-                d[2] = u8::from(b.brake);
+                d[2] = u8::from(b.brake) | ((b.brake_hold & 0x0F) << 4);
                 put_u16(&mut d, 3, b.decel_mrad_s2);
                 put_u16(&mut d, 5, b.fault_reasons);
                 d[7] = b.cycle;
@@ -383,11 +389,19 @@ impl BusFrame {
                     0,
                     u16::from(MAX_LEVEL),
                 )?;
-                let brake = ranged(frame.id, "BrakeRequest", u16::from(d[2]), 0, 1)?;
+                let brake = ranged(frame.id, "BrakeRequest", u16::from(d[2] & 0x0F), 0, 1)?;
+                let hold = ranged(
+                    frame.id,
+                    "BrakeHold",
+                    u16::from(d[2] >> 4),
+                    0,
+                    u16::from(MAX_BRAKE_HOLD),
+                )?;
                 Ok(Self::Brake(BrakeCommand {
                     counter: d[1] & 0x0F,
                     level: level as u8,
                     brake: brake == 1,
+                    brake_hold: hold as u8,
                     decel_mrad_s2: ranged(frame.id, "SwingDecel", u16_at(&d, 3), 0, 0xFFFE)?,
                     fault_reasons: u16_at(&d, 5),
                     cycle: d[7],
@@ -513,6 +527,7 @@ mod tests {
                 counter: 7,
                 level: 2,
                 brake: true,
+                brake_hold: 2,
                 decel_mrad_s2: 1500,
                 fault_reasons: 0x121,
                 cycle: 242,

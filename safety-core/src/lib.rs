@@ -553,7 +553,7 @@ impl SafetyCore {
         let (brake_frame, heartbeat_frame) = self.outputs.frames(
             cycle,
             level,
-            brake,
+            self.release.hold(),
             self.cfg.brake_decel_rad_s2,
             reasons,
             heartbeat,

@@ -2,7 +2,7 @@
 //! and CRC-8 (see `ipc_schema::can`).
 
 use ipc_schema::can::{BrakeCommand, BusFrame, RawFrame, SafetyHeartbeat};
-use ipc_schema::msg::SafetyLevel;
+use ipc_schema::msg::{BrakeHold, SafetyLevel};
 
 /// The heartbeat's period, ns: a cycle sends it when this long has passed since the last (9 ms,
 /// so that the 10 ms cycle floor sends it every cycle it is not sent earlier; the ECU's watchdog
@@ -40,7 +40,7 @@ impl CanOutputs {
         &mut self,
         cycle: u64,
         level: SafetyLevel,
-        brake: bool,
+        hold: BrakeHold,
         decel_rad_s2: f32,
         fault_reasons: u32,
         heartbeat: bool,
@@ -56,7 +56,9 @@ impl CanOutputs {
         let b = BusFrame::Brake(BrakeCommand {
             counter: self.brake_counter,
             level: level as u8,
-            brake,
+            // the brake is requested exactly when the level is EMERGENCY
+            brake: level == SafetyLevel::Emergency,
+            brake_hold: hold as u8,
             decel_mrad_s2,
             fault_reasons: (fault_reasons & 0xFFFF) as u16,
             cycle: (cycle & 0xFF) as u8,
@@ -91,7 +93,7 @@ mod tests {
         let mut o = CanOutputs::new();
         let mut check = AliveCounter::new(0);
         for cycle in 0..40 {
-            let (_, h) = o.frames(cycle, SafetyLevel::Safe, false, 1.0, 0, true);
+            let (_, h) = o.frames(cycle, SafetyLevel::Safe, BrakeHold::None, 1.0, 0, true);
             let h = h.expect("a heartbeat when asked");
             let Ok(BusFrame::Heartbeat(hb)) = BusFrame::decode(&h) else {
                 panic!("heartbeat does not decode");

@@ -45,6 +45,7 @@ fn socketcan_to_candump() -> Result<(), String> {
             counter: 1,
             level: 2,
             brake: true,
+            brake_hold: 1,
             decel_mrad_s2: 1500,
             fault_reasons: 0x20,
             cycle: 9,

@@ -312,6 +312,7 @@ mod tests {
             counter,
             level: 0,
             brake: on,
+            brake_hold: 0,
             decel_mrad_s2: 1500,
             fault_reasons: 0,
             cycle: 0,

@@ -4,6 +4,7 @@
 
 use super::ecu::Received;
 use super::run::SimReport;
+use ipc_schema::msg::BrakeHold;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -16,7 +17,10 @@ pub struct EmergencyEpisode {
     pub end_s: f64,
     /// EMERGENCY frames.
     pub frames: u64,
-    /// Of those, frames without a fault reason: the safety core saw a hazard.
+    /// Of those, frames held for a hazard (the frame's brake hold: a hazard's hold, or a restart
+    /// towards a track that would be EMERGENCY): the safety core saw a hazard. A fault's frames
+    /// and those of the detection input settling after it (no fault bit left, the objects being
+    /// confirmed again) are not.
     pub hazard_frames: u64,
     /// The fault bits of its frames, or-ed (`ipc_schema::msg::fault`).
     pub fault_reasons: u16,
@@ -85,7 +89,10 @@ impl Observed {
                     if let Some(e) = rep.emergency.last_mut() {
                         e.end_s = t_s;
                         e.frames += 1;
-                        e.hazard_frames += u64::from(b.fault_reasons == 0);
+                        e.hazard_frames += u64::from(matches!(
+                            BrakeHold::try_from(b.brake_hold),
+                            Ok(BrakeHold::HazardHold | BrakeHold::RestartUnsafe)
+                        ));
                         e.fault_reasons |= b.fault_reasons;
                     }
                 }
@@ -109,5 +116,53 @@ impl Observed {
             }
             Received::Other => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::can::BrakeCommand;
+    use ipc_schema::msg::fault;
+
+    fn frame(level: u8, hold: BrakeHold, fault_reasons: u16) -> Received {
+        Received::Brake(BrakeCommand {
+            level,
+            brake: level == 2,
+            brake_hold: hold as u8,
+            fault_reasons,
+            ..Default::default()
+        })
+    }
+
+    /// A detection fault, the inputs settling after it (no fault bit left) and the release: one
+    /// fault reaction, no hazard frame. A hazard after it: a second episode, all hazard frames.
+    #[test]
+    fn settling_after_a_fault_is_no_hazard() {
+        let (mut o, mut rep, now) = (Observed::default(), SimReport::default(), Instant::now());
+        let frames = [
+            frame(0, BrakeHold::None, 0),
+            frame(2, BrakeHold::Fault, fault::DETECTIONS_E2E as u16),
+            frame(2, BrakeHold::InputsSettling, 0),
+            frame(2, BrakeHold::InputsSettling, 0),
+            frame(0, BrakeHold::None, 0),
+            frame(2, BrakeHold::HazardHold, 0),
+            frame(2, BrakeHold::RestartUnsafe, 0),
+            frame(0, BrakeHold::None, 0),
+        ];
+        for (k, f) in frames.into_iter().enumerate() {
+            o.on_frame(f, k as f64 * 0.01, k as u64, now, &mut rep);
+        }
+        assert_eq!(rep.emergency_episodes, 2);
+        let [fault_reaction, hazard] = &rep.emergency[..] else {
+            panic!("two episodes: {:?}", rep.emergency);
+        };
+        assert_eq!(
+            (fault_reaction.frames, fault_reaction.hazard_frames),
+            (3, 0)
+        );
+        assert!(fault_reaction.fault_only());
+        assert_eq!((hazard.frames, hazard.hazard_frames), (2, 2));
+        assert!(!hazard.fault_only());
     }
 }
