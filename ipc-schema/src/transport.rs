@@ -562,6 +562,17 @@ const SOURCE_SLOTS: usize = 9;
 impl<M: Topic> TopicSubscriber<M> {
     /// Takes the next queued sample, if any, and classifies it at `now_ns`.
     pub fn receive(&self, now_ns: u64) -> Result<Option<Delivery<M>>, ReceiveError> {
+        self.receive_then_read(|| now_ns)
+    }
+
+    /// Takes the next queued sample, if any, then reads `clock` and classifies the sample at
+    /// that time. A consumer's time read before the take can be older than a sample published
+    /// just before the take (the thread preempted in between), which then looks stamped in the
+    /// future; a time read after the take cannot be.
+    pub fn receive_then_read(
+        &self,
+        clock: impl FnOnce() -> u64,
+    ) -> Result<Option<Delivery<M>>, ReceiveError> {
         let Some(sample) = self.subscriber.receive().map_err(|e| ReceiveError {
             service: M::NAME,
             reason: err_str(e),
@@ -569,6 +580,7 @@ impl<M: Topic> TopicSubscriber<M> {
         else {
             return Ok(None);
         };
+        let now_ns = clock();
         let payload = sample.payload();
         let mut checkers = self.checkers.get();
         let slot = usize::from(payload.header().source).min(SOURCE_SLOTS - 1);

@@ -104,14 +104,18 @@ impl Shell {
         Some(self.step_and_send(start, (self.clock)()))
     }
 
-    /// Takes up to [`MAX_DETECTIONS_PER_CYCLE`] lists, each judged at the clock read just before
+    /// Takes up to [`MAX_DETECTIONS_PER_CYCLE`] lists, each judged at the clock read just after
     /// it is taken: with the cycle's start time, a list published after it (the thread preempted
     /// between the clock read and the take, 2 ms under a hypervisor pause in the HIL's
     /// `digs-uniform`) would look stamped in the future and be refused as STALE.
     fn drain_detections(&mut self, detections: &TopicSubscriber<DetectionList>) {
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
-            let now = (self.clock)();
-            match detections.receive(now) {
+            let mut now = 0;
+            let taken = detections.receive_then_read(|| {
+                now = (self.clock)();
+                now
+            });
+            match taken {
                 Ok(Some(d)) => match d.accepted() {
                     Ok(m) => match self.core.on_detections(m) {
                         Ok(o) => {
@@ -137,6 +141,8 @@ impl Shell {
                 Ok(None) => break,
                 Err(e) => {
                     log::error!("{e}");
+                    // nothing was taken: the clock was not read
+                    let now = (self.clock)();
                     self.core.monitor_mut().detections_e2e_failed(now);
                     break;
                 }

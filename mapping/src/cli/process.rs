@@ -77,7 +77,7 @@ fn progress_json(reports: &[DigReport], planned_m3: f64) -> serde_json::Value {
     }
 }
 
-/// Takes the topic's samples (at most 64), each judged fresh at the clock read just before it
+/// Takes the topic's samples (at most 64), each judged fresh at the clock read just after it
 /// is taken: `f` may run for long (a dig's volume), and with one time for the whole drain the
 /// samples published meanwhile would look stamped in the future and be refused as STALE (the
 /// HIL saw clouds refused 45-244 ms "in the future").
@@ -90,7 +90,7 @@ fn drain<M: Topic>(
 ) {
     // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
     for _ in 0..64 {
-        match sub.receive(clock()) {
+        match sub.receive_then_read(clock) {
             Ok(Some(d)) => match d.accepted() {
                 Ok(m) => {
                     *ok += 1;
