@@ -541,7 +541,7 @@ impl SafetyCore {
             self.cfg.thresholds.release_hold_s,
             self.cfg.tracker.confirm_window_s,
         );
-        let brake = level == SafetyLevel::Emergency;
+        let brake = output::brake_requested(level);
         let cycle = self.cycle;
         self.cycle = self.cycle.wrapping_add(1);
         let heartbeat = self

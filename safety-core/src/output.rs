@@ -9,6 +9,11 @@ use ipc_schema::msg::{BrakeHold, SafetyLevel};
 /// allows 50 ms).
 pub const HEARTBEAT_PERIOD_NS: u64 = 9_000_000;
 
+/// Whether the brake command requests the brake at `level`: exactly at EMERGENCY.
+pub fn brake_requested(level: SafetyLevel) -> bool {
+    level == SafetyLevel::Emergency
+}
+
 /// Alive counters of the two output frames.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CanOutputs {
@@ -56,8 +61,7 @@ impl CanOutputs {
         let b = BusFrame::Brake(BrakeCommand {
             counter: self.brake_counter,
             level: level as u8,
-            // the brake is requested exactly when the level is EMERGENCY
-            brake: level == SafetyLevel::Emergency,
+            brake: brake_requested(level),
             brake_hold: hold as u8,
             decel_mrad_s2,
             fault_reasons: (fault_reasons & 0xFFFF) as u16,
