@@ -326,6 +326,31 @@ impl Linkage {
         };
         Some(dist(l, m))
     }
+
+    /// The cylinder forces (boom, arm, bucket; N, positive pushing) that hold the mechanism
+    /// at joint angles `q_rad` against `tip_force_n` acting on the bucket tip (arm plane:
+    /// outwards from the swing axis, up), by virtual work: the force's moment about joint j,
+    /// `τ_j = (tip − joint_j) × F` (the tip turns about joint j when q_j alone moves), balances
+    /// the cylinder's `f_j · dL_j/dq_j` (the length's rate from [`Self::cylinder_m`], through
+    /// the four-bar for the bucket). None where a cylinder's length does not change with its
+    /// joint (a lock) or the mechanism does not close.
+    pub fn cylinder_forces_n(&self, q_rad: [f64; 3], tip_force_n: [f64; 2]) -> Option<[f64; 3]> {
+        const H: f64 = 1e-6;
+        let p = self.arm_plane_points(q_rad);
+        let tip = p[3];
+        let mut f = [0.0; 3];
+        for (j, slot) in f.iter_mut().enumerate() {
+            let lever = [tip[0] - p[j][0], tip[1] - p[j][1]];
+            let moment = lever[0] * tip_force_n[1] - lever[1] * tip_force_n[0];
+            let rate = (self.cylinder_m(j, q_rad[j] + H)? - self.cylinder_m(j, q_rad[j] - H)?)
+                / (2.0 * H);
+            if rate.abs() < 1e-6 {
+                return None;
+            }
+            *slot = -moment / rate;
+        }
+        Some(f)
+    }
 }
 
 #[cfg(test)]
@@ -334,6 +359,37 @@ mod tests {
 
     fn linkage() -> Linkage {
         Linkage::new(&MachineConfig::thesis_default().expect("machine")).expect("linkage")
+    }
+
+    /// The cylinder forces balance the tip force by work, not by the lever arms the statics
+    /// use: moving each joint a little, the cylinders' work `f_j ΔL_j` plus the tip force's
+    /// work on the tip's displacement (positions from the forward model) is zero.
+    #[test]
+    fn cylinder_forces_balance_the_tip_force_by_work() {
+        let l = linkage();
+        let r = l.range_rad();
+        let f_tip = [2_500.0, -1_200.0];
+        for k in 1..10 {
+            let t = f64::from(k) / 10.0;
+            let q = [0, 1, 2].map(|j| r[j][0] + t * (r[j][1] - r[j][0]));
+            let f = l.cylinder_forces_n(q, f_tip).expect("statics");
+            for j in 0..3 {
+                let h = 1e-5;
+                let mut up = q;
+                up[j] += h;
+                let mut down = q;
+                down[j] -= h;
+                let d_len = l.cylinder_m(j, up[j]).expect("len") - l.cylinder_m(j, down[j]).expect("len");
+                let (a, b) = (l.arm_plane_points(up)[3], l.arm_plane_points(down)[3]);
+                let tip_work = f_tip[0] * (a[0] - b[0]) + f_tip[1] * (a[1] - b[1]);
+                let work = f[j] * d_len + tip_work;
+                assert!(
+                    work.abs() < 1e-6 * tip_work.abs().max(1e-3),
+                    "joint {j} at {t}: cylinder {} N over {d_len} m, tip work {tip_work}",
+                    f[j]
+                );
+            }
+        }
     }
 
     /// By hand, boom: at θ_b = 44° the angle at F between the pins is 180 − 45 − 31 − 44 = 60°,
