@@ -342,8 +342,8 @@ impl Linkage {
         for (j, slot) in f.iter_mut().enumerate() {
             let lever = [tip[0] - p[j][0], tip[1] - p[j][1]];
             let moment = lever[0] * tip_force_n[1] - lever[1] * tip_force_n[0];
-            let rate = (self.cylinder_m(j, q_rad[j] + H)? - self.cylinder_m(j, q_rad[j] - H)?)
-                / (2.0 * H);
+            let rate =
+                (self.cylinder_m(j, q_rad[j] + H)? - self.cylinder_m(j, q_rad[j] - H)?) / (2.0 * H);
             if rate.abs() < 1e-6 {
                 return None;
             }
@@ -379,7 +379,8 @@ mod tests {
                 up[j] += h;
                 let mut down = q;
                 down[j] -= h;
-                let d_len = l.cylinder_m(j, up[j]).expect("len") - l.cylinder_m(j, down[j]).expect("len");
+                let d_len =
+                    l.cylinder_m(j, up[j]).expect("len") - l.cylinder_m(j, down[j]).expect("len");
                 let (a, b) = (l.arm_plane_points(up)[3], l.arm_plane_points(down)[3]);
                 let tip_work = f_tip[0] * (a[0] - b[0]) + f_tip[1] * (a[1] - b[1]);
                 let work = f[j] * d_len + tip_work;
