@@ -277,7 +277,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                 cloud.clear();
                 let n = (m.point_count as usize).min(m.points.len());
                 cloud.extend(m.points[..n].iter().map(|p| [p.x_m, p.y_m, p.z_m]));
-                match tracker.on_cloud(&cloud, m.header.time_of_validity_ns) {
+                match tracker.on_cloud(&cloud) {
                     Some(Ok(d)) => done.push(d),
                     Some(Err(e)) => log::warn!("dig volume not computed: {e}"),
                     None => {}
@@ -333,11 +333,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         }
     });
     log::info!(
-        "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own; {} stereo clouds not merged (no machine state within {} ms of their time)",
+        "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own",
         reports.len(),
-        tracker.machine_points_dropped,
-        tracker.clouds_unposed,
-        mapping::dig::ENVELOPE_MAX_GAP_NS / 1_000_000
+        tracker.machine_points_dropped
     );
     Ok(())
 }
