@@ -10,8 +10,11 @@
 //! cannot have changed elsewhere, and the rest of the map only adds sensor noise.
 //!
 //! The stereo camera sees the machine too: a cloud's points inside the machine's envelope at the
-//! latest machine state (machine-model's `envelope`, the same as perception's) are dropped
-//! before merging, and counted.
+//! cloud's time of validity (machine-model's `envelope`, the same as perception's; the envelopes
+//! of the machine states within [`ENVELOPE_SPAN_NS`] of it, else the nearest) are dropped before
+//! merging, and counted. The latest state would not do: a cloud reaches the tracker after the
+//! states that followed it, and during a swing the bucket has moved on by then (its points,
+//! merged as ground, then read as ground above the tip and started a dig in the HIL).
 //!
 //! Clouds are merged into the "current" grid whenever no dig is under way; at a dig's start the
 //! current grid becomes the reference, and [`DigConfig::after_frames`] clouds after the dig's end
@@ -165,6 +168,19 @@ pub const FILL_BELOW_M: f32 = 0.02;
 
 /// Most points a dig's bucket scan gathers.
 pub const BUCKET_SCAN_CAPACITY: usize = 50_000;
+/// Machine envelopes kept for the clouds still to come (at 100 Hz, 1.28 s: a cloud older
+/// than that is cleaned with the oldest).
+pub const ENVELOPE_HISTORY: usize = 128;
+/// A cloud is cleaned with the envelopes of every machine state this close to its time of
+/// validity, ns (the states' period is 10 ms: the two around it at least).
+pub const ENVELOPE_SPAN_NS: u64 = 15_000_000;
+/// A cloud with no machine state this close to its time is not merged (counted in
+/// [`DigTracker::clouds_unposed`]): where the machine stood is not known, so its points cannot
+/// be told from the ground, ns. Seen in the HIL: while a dig's volume and bucket were computed
+/// the machine states queued on the bus overflowed, the newest one left was 0.17-0.55 s older
+/// than the next clouds, the arm's points were merged as ground 1.1 m high, and the tip passing
+/// under them on the way to the dump started a dig.
+pub const ENVELOPE_MAX_GAP_NS: u64 = 50_000_000;
 
 /// A cell of the after-scan whose height the bucket's path gave (thesis 5.2, 6.5.2: where the
 /// bucket passed below the ground, the ground is at most as high as the bucket went).
@@ -213,12 +229,15 @@ pub struct DigTracker {
     /// Clouds merged.
     pub frames_merged: u64,
     envelopes: EnvelopeBuilder,
-    /// The machine's envelope at the latest usable machine state.
-    machine_now: Option<MachineEnvelope>,
+    /// The machine's envelopes at the recent usable machine states (time of validity ns),
+    /// oldest first, at most [`ENVELOPE_HISTORY`].
+    envelopes_recent: VecDeque<(u64, MachineEnvelope)>,
     /// A cloud without the machine's points (reused).
     ground_pts: Vec<[f32; 3]>,
     /// Cloud points dropped as the machine's own.
     pub machine_points_dropped: u64,
+    /// Clouds not merged: no machine state within [`ENVELOPE_MAX_GAP_NS`] of their time.
+    pub clouds_unposed: u64,
     bucket: BucketModel,
     shape: machine_model::config::BucketShape,
     /// The model's box where soil and bucket points can be, model frame: min, max, m.
@@ -292,9 +311,10 @@ impl DigTracker {
             cumulative_m3: 0.0,
             frames_merged: 0,
             envelopes: EnvelopeBuilder::new(machine, LINK_RADIUS_M)?,
-            machine_now: None,
+            envelopes_recent: VecDeque::with_capacity(ENVELOPE_HISTORY),
             ground_pts: Vec::new(),
             machine_points_dropped: 0,
+            clouds_unposed: 0,
             bucket,
             shape: machine.bucket,
             bucket_box_m,
@@ -443,9 +463,12 @@ impl DigTracker {
         let env = self.envelopes.at(m.stroke_m, m.swing_rad)?;
         let (joint, tip) = env.segments[2];
         let arm = env.segments[1];
-        self.machine_now = Some(env);
-        let ground = self.ground_at(tip[0], tip[1]);
         let t = m.header.time_of_validity_ns;
+        if self.envelopes_recent.len() >= ENVELOPE_HISTORY {
+            self.envelopes_recent.pop_front();
+        }
+        self.envelopes_recent.push_back((t, env));
+        let ground = self.ground_at(tip[0], tip[1]);
         let still = self.still(t, m.stroke_m, m.swing_rad);
         self.bucket_pose = None;
         match self.phase {
@@ -455,6 +478,15 @@ impl DigTracker {
                     // the previous dig's volume was not computed yet: too few clouds came
                     log::warn!("a dig started before the previous one's after-scan was complete");
                 }
+                log::info!(
+                    "dig {} starts at {:.3} s: tip at ({:.2}, {:.2}, {:.3}) m, {:.3} m below the ground there",
+                    self.digs + 1,
+                    t as f64 * 1e-9,
+                    tip[0],
+                    tip[1],
+                    tip[2],
+                    ground - tip[2]
+                );
                 std::mem::swap(&mut self.reference, &mut self.current);
                 self.current.clear();
                 self.roi.fill(false);
@@ -532,24 +564,61 @@ impl DigTracker {
         }
     }
 
-    /// One ground cloud (machine frame). Returns a finished dig's report when this cloud
-    /// completed its after-scan.
-    pub fn on_cloud(&mut self, pts: &[[f32; 3]]) -> Option<Result<DigReport, VolumeError>> {
+    /// The machine's envelopes at time `t_ns`: those within [`ENVELOPE_SPAN_NS`], else the
+    /// nearest in time; none before the first machine state.
+    fn envelopes_at(&self, t_ns: u64) -> impl Iterator<Item = &MachineEnvelope> {
+        let near = move |e: &&(u64, MachineEnvelope)| e.0.abs_diff(t_ns) <= ENVELOPE_SPAN_NS;
+        let nearest = if self.envelopes_recent.iter().any(|e| near(&e)) {
+            None
+        } else {
+            self.envelopes_recent
+                .iter()
+                .min_by_key(|e| e.0.abs_diff(t_ns))
+        };
+        self.envelopes_recent
+            .iter()
+            .filter(near)
+            .chain(nearest)
+            .map(|(_, e)| e)
+    }
+
+    /// Whether the machine's pose at `t_ns` is known: some state within
+    /// [`ENVELOPE_MAX_GAP_NS`] of it, or no state ever (a tracker without machine states
+    /// merges every point).
+    fn posed_at(&self, t_ns: u64) -> bool {
+        self.envelopes_recent.is_empty()
+            || self
+                .envelopes_recent
+                .iter()
+                .any(|e| e.0.abs_diff(t_ns) <= ENVELOPE_MAX_GAP_NS)
+    }
+
+    /// One ground cloud (machine frame) whose time of validity is `time_ns`. Returns a
+    /// finished dig's report when this cloud completed its after-scan.
+    pub fn on_cloud(
+        &mut self,
+        pts: &[[f32; 3]],
+        time_ns: u64,
+    ) -> Option<Result<DigReport, VolumeError>> {
         if let Phase::Digging { .. } = self.phase {
             if let Some(pose) = self.bucket_pose {
                 self.scan_bucket(pts, &pose);
             }
             return None; // the ground is changing under the bucket
         }
-        self.ground_pts.clear();
-        match &self.machine_now {
-            Some(env) => {
-                self.ground_pts
-                    .extend(pts.iter().filter(|p| !env.contains(**p)).copied());
-                self.machine_points_dropped += (pts.len() - self.ground_pts.len()) as u64;
-            }
-            None => self.ground_pts.extend_from_slice(pts),
+        if !self.posed_at(time_ns) {
+            self.clouds_unposed += 1;
+            return None;
         }
+        let mut ground_pts = std::mem::take(&mut self.ground_pts);
+        ground_pts.clear();
+        ground_pts.extend(
+            pts.iter()
+                .filter(|p| !self.envelopes_at(time_ns).any(|e| e.contains(**p)))
+                .copied(),
+        );
+        self.machine_points_dropped += (pts.len() - ground_pts.len()) as u64;
+        self.ground_pts = ground_pts;
         self.current.insert(&self.ground_pts);
         self.frames_merged += 1;
         let Phase::After { frames } = self.phase else {
@@ -699,12 +768,12 @@ mod tests {
         d.on_machine_state(&state(&kin, 0, high, 0.0))
             .expect("state");
         for _ in 0..5 {
-            assert!(d.on_cloud(&ground(None)).is_none());
+            assert!(d.on_cloud(&ground(None), 0).is_none());
         }
         // the dig: the bucket goes down (clouds during it are not merged), lifts, swings away
         d.on_machine_state(&state(&kin, 10, low, 0.0))
             .expect("state");
-        assert!(d.on_cloud(&ground(None)).is_none());
+        assert!(d.on_cloud(&ground(None), 10_000_000).is_none());
         d.on_machine_state(&state(&kin, 20, high, 0.0))
             .expect("state");
         d.on_machine_state(&state(&kin, 30, high, 40.0))
@@ -715,7 +784,7 @@ mod tests {
         let trench = Some(([tip[0], tip[1]], depth));
         let mut report = None;
         for k in 0..DigConfig::default().after_frames {
-            let r = d.on_cloud(&ground(trench));
+            let r = d.on_cloud(&ground(trench), 30_000_000);
             if k + 1 < DigConfig::default().after_frames {
                 assert!(r.is_none());
             } else {
@@ -774,7 +843,7 @@ mod tests {
         d.on_machine_state(&state(&kin, 0, high, 0.0))
             .expect("state");
         for _ in 0..3 {
-            assert!(d.on_cloud(&ground(None)).is_none());
+            assert!(d.on_cloud(&ground(None), 0).is_none());
         }
         d.on_machine_state(&state(&kin, 10, pa, 0.0)).expect("dig");
         d.on_machine_state(&state(&kin, 20, pb, 0.0)).expect("dig");
@@ -790,7 +859,7 @@ mod tests {
             .collect();
         let mut report = None;
         for _ in 0..DigConfig::default().after_frames {
-            report = d.on_cloud(&after).or(report);
+            report = d.on_cloud(&after, 40_000_000).or(report);
         }
         let r = report.expect("report").expect("volume");
         assert!(r.filled_hidden >= 3 && r.filled_lowered >= 3, "{r:?}");
@@ -854,25 +923,25 @@ mod tests {
             .collect();
         d.on_machine_state(&hi_state(0)).expect("state");
         for _ in 0..3 {
-            assert!(d.on_cloud(&ground(None)).is_none());
+            assert!(d.on_cloud(&ground(None), 0).is_none());
         }
         d.on_machine_state(&state(&kin, 10, low, 0.0)).expect("dig");
         // lifted, but only just: not still yet, so no scan is taken
         d.on_machine_state(&hi_state(20)).expect("state");
-        assert!(d.on_cloud(&scan).is_none());
+        assert!(d.on_cloud(&scan, 20_000_000).is_none());
         assert!(d.bucket_scan.is_empty());
         for t in (30..=300).step_by(10) {
             d.on_machine_state(&hi_state(t)).expect("state");
         }
         for _ in 0..3 {
-            assert!(d.on_cloud(&scan).is_none());
+            assert!(d.on_cloud(&scan, 300_000_000).is_none());
         }
         assert!(d.bucket_scan.len() > 3 * 1000, "{}", d.bucket_scan.len());
         d.on_machine_state(&state(&kin, 310, high, 40.0))
             .expect("away");
         let mut report = None;
         for _ in 0..DigConfig::default().after_frames {
-            report = d.on_cloud(&ground(None)).or(report);
+            report = d.on_cloud(&ground(None), 310_000_000).or(report);
         }
         let r = report.expect("report").expect("volume");
         let b = r.bucket.expect("a bucket volume");
@@ -916,7 +985,7 @@ mod tests {
         cloud.extend(&arm);
         let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
         d.on_machine_state(&m).expect("state");
-        assert!(d.on_cloud(&cloud).is_none());
+        assert!(d.on_cloud(&cloud, 0).is_none());
         // and the ground under the upper structure (within its 0.8 m radius), which no sensor
         // sees on a real machine
         let under_body = ground(None)
@@ -929,7 +998,7 @@ mod tests {
         assert!(g.cells()[k].mean_m.abs() < 1e-6, "{:?}", g.cells()[k]);
         // no machine state yet: every point is merged, the arm's too
         let mut blind = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
-        assert!(blind.on_cloud(&cloud).is_none());
+        assert!(blind.on_cloud(&cloud, 0).is_none());
         assert_eq!(blind.machine_points_dropped, 0);
         let k = blind
             .current()
@@ -937,5 +1006,61 @@ mod tests {
             .index(p2[0], 0.1)
             .expect("in the grid");
         assert!(blind.current().cells()[k].mean_m > 0.1);
+    }
+    /// A cloud is cleaned of the machine as it stood at the cloud's time, not at the latest
+    /// state: the arm's points from before a swing are dropped though the states that came
+    /// after have the arm 40° away, and the same points in a cloud stamped after the swing are
+    /// ground (nothing of the machine is there by then).
+    #[test]
+    fn a_cloud_is_cleaned_with_the_machine_at_its_own_time() {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
+        let kin = Kinematics::new(&machine).expect("kin");
+        let high = [35.0, -80.0, -120.0];
+        let q = kin
+            .angles_from_strokes(state(&kin, 0, high, 0.0).stroke_m)
+            .expect("angles");
+        let [_, p1, p2, _] = kin.machine_points(&q, 0.0);
+        // 40 points along the arm at swing 0, 0.1 m to its side, all outside the upper
+        // structure's radius
+        let arm: Vec<[f32; 3]> = (0..40)
+            .map(|k| {
+                let t = k as f32 / 39.0;
+                [
+                    p1[0] + t * (p2[0] - p1[0]),
+                    0.1,
+                    p1[2] + t * (p2[2] - p1[2]),
+                ]
+            })
+            .collect();
+        assert!(arm.iter().all(|p| p[0].hypot(p[1]) > 1.0 && p[2] > 0.3));
+        let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        // the swing from 0° to 40° in 200 ms, every 10 ms
+        for k in 0..=20u64 {
+            d.on_machine_state(&state(&kin, 10 * k, high, 2.0 * k as f32))
+                .expect("state");
+        }
+        assert!(d.on_cloud(&arm, 0).is_none());
+        assert_eq!(d.machine_points_dropped, 40, "stamped before the swing");
+        assert!(d.on_cloud(&arm, 200_000_000).is_none());
+        assert_eq!(d.machine_points_dropped, 40, "stamped after it: ground");
+        // no state within 50 ms of the cloud (older than the history, or newer than the last
+        // state by more): not merged, counted
+        let mut late = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        for k in 0..(ENVELOPE_HISTORY as u64 + 20) {
+            let swing_deg = if k < 20 { 0.0 } else { 40.0 };
+            late.on_machine_state(&state(&kin, 10 * k, high, swing_deg))
+                .expect("state");
+        }
+        let merged = late.frames_merged;
+        assert!(late.on_cloud(&arm, 0).is_none());
+        let newest_ns = 10 * (ENVELOPE_HISTORY as u64 + 19) * 1_000_000;
+        assert!(late.on_cloud(&arm, newest_ns + 60_000_000).is_none());
+        assert_eq!(late.clouds_unposed, 2);
+        assert_eq!(late.frames_merged, merged, "nothing merged");
+        // 40 ms after the newest state: posed, cleaned with it (the arm has swung away)
+        assert!(late.on_cloud(&arm, newest_ns + 40_000_000).is_none());
+        assert_eq!(late.frames_merged, merged + 1);
+        assert_eq!(late.machine_points_dropped, 0);
     }
 }

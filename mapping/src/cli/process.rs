@@ -80,13 +80,15 @@ fn progress_json(reports: &[DigReport], planned_m3: f64) -> serde_json::Value {
 /// Takes the topic's samples (at most 64), each judged fresh at the clock read just after it
 /// is taken: `f` may run for long (a dig's volume), and with one time for the whole drain the
 /// samples published meanwhile would look stamped in the future and be refused as STALE (the
-/// HIL saw clouds refused 45-244 ms "in the future").
+/// HIL saw clouds refused 45-244 ms "in the future"). `f` returns whether to go on: after
+/// long work the caller stops, so that inputs that queued meanwhile (the machine states) are
+/// read before the next sample.
 fn drain<M: Topic>(
     sub: &TopicSubscriber<M>,
     clock: fn() -> u64,
     ok: &mut u64,
     rejected: &mut u64,
-    mut f: impl FnMut(&M),
+    mut f: impl FnMut(&M) -> bool,
 ) {
     // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
     for _ in 0..64 {
@@ -94,7 +96,9 @@ fn drain<M: Topic>(
             Ok(Some(d)) => match d.accepted() {
                 Ok(m) => {
                     *ok += 1;
-                    f(m);
+                    if !f(m) {
+                        break;
+                    }
                 }
                 Err(e) => {
                     *rejected += 1;
@@ -265,6 +269,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                     .map(|p| [p.x_m, p.y_m, p.z_m, f32::from(p.intensity)]);
                 let sensor_frame = m.frame != ipc_schema::msg::CoordFrame::Machine as u8;
                 live.on_lidar(pts, sensor_frame, tracker.current());
+                true
             },
         );
         let mut done: Vec<DigReport> = Vec::new();
@@ -277,10 +282,17 @@ pub fn run(a: RunArgs) -> Result<()> {
                 cloud.clear();
                 let n = (m.point_count as usize).min(m.points.len());
                 cloud.extend(m.points[..n].iter().map(|p| [p.x_m, p.y_m, p.z_m]));
-                match tracker.on_cloud(&cloud) {
-                    Some(Ok(d)) => done.push(d),
-                    Some(Err(e)) => log::warn!("dig volume not computed: {e}"),
-                    None => {}
+                match tracker.on_cloud(&cloud, m.header.time_of_validity_ns) {
+                    Some(Ok(d)) => {
+                        done.push(d);
+                        // a dig's volumes took long: read the states that queued first
+                        false
+                    }
+                    Some(Err(e)) => {
+                        log::warn!("dig volume not computed: {e}");
+                        false
+                    }
+                    None => true,
                 }
             },
         );
@@ -333,9 +345,11 @@ pub fn run(a: RunArgs) -> Result<()> {
         }
     });
     log::info!(
-        "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own",
+        "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own; {} stereo clouds not merged (no machine state within {} ms of their time)",
         reports.len(),
-        tracker.machine_points_dropped
+        tracker.machine_points_dropped,
+        tracker.clouds_unposed,
+        mapping::dig::ENVELOPE_MAX_GAP_NS / 1_000_000
     );
     Ok(())
 }
