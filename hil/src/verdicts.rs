@@ -291,8 +291,12 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
                 errs.join("; ")
             },
         ));
-        // the bucket-view scan needs a camera that sees into the bucket: the ray-cast one
-        if sc.stereo.model == crate::sim::stereo::CameraModel::Rays {
+        // the bucket-view scan needs a camera that sees into the bucket (the ray-cast one) and a
+        // cycle that holds the loaded bucket in its view (the quick cycle spills the load as it
+        // swings away: nothing is carried to measure)
+        if sc.stereo.model == crate::sim::stereo::CameraModel::Rays
+            && sc.machine.cycle == crate::scenario::DigCycle::Measuring
+        {
             let mut errs = Vec::new();
             let mut ok = !mapping_digs.is_empty();
             for (i, truth) in sim.carried_per_dig_m3.iter().enumerate() {

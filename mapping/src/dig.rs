@@ -65,10 +65,13 @@ pub struct DigConfig {
     /// Fewest cloud points around the bucket for a bucket scan.
     pub bucket_min_points: usize,
     /// Whether after-scan cells the sensor saw higher than the bucket went are lowered to its
-    /// path (6.5.2's merge), not only the hidden ones filled. Off by default: in the HIL it
-    /// took the ray-cast camera's `occlusion` digs from −1.8 / −12.0 % to +0.9 / −0.7 %, but
-    /// the height-grid camera's `materials` dig 6 from +2.4 % to +5.9 % (cells along the
-    /// trench's side that the edge crossed only in part).
+    /// path (6.5.2's merge), not only the hidden ones filled. On by default: seen from the cab,
+    /// a trench's near wall hides part of its bottom and its far wall's returns, spread along
+    /// the rays, fall into the bottom's cells and read them high; after the edge passed, soil
+    /// cannot stand above it. Only the footprint's inner cells (the edge passed over their
+    /// whole width, [`PATH_MARGIN_M`]) are lowered, so a cell the edge crossed in part keeps the
+    /// camera's height. In the HIL on the ray-cast camera it took `occlusion`'s digs from
+    /// −1.8 / −12.0 % to −0.3 / −3.3 % (docs/hil.md).
     pub lower_seen: bool,
 }
 
@@ -84,10 +87,17 @@ impl Default for DigConfig {
             still_stroke_m: 0.002,
             still_swing_rad: 0.5f32.to_radians(),
             bucket_min_points: 200,
-            lower_seen: false,
+            lower_seen: true,
         }
     }
 }
+
+/// How far inside the bucket's path a cell's centre must lie to be filled from it, m: the tip
+/// from the strokes is good to a few millimetres (LVDT resolution, noise), so where a stroke
+/// ends within this of a centre it is not known whether the edge passed it. ASSUMPTION (in the
+/// HIL, cells the path ended 1-2 mm beyond were filled 0.12-0.3 m too low; the simulator had
+/// not cut them).
+pub const PATH_MARGIN_M: f32 = 0.01;
 
 /// One finished dig.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -165,6 +175,11 @@ fn within_kinematics(t: &[[f64; 4]; 4]) -> bool {
 pub const MIN_SEEN_POINTS: u32 = 3;
 /// The bucket's path counts where it went this far below the ground, m (the sensor's noise).
 pub const FILL_BELOW_M: f32 = 0.02;
+/// A cell the sensor saw higher than this above the bucket's path is lowered to it
+/// ([`DigConfig::lower_seen`]), m: after the edge passed, soil cannot stand above it, so a
+/// higher reading is the bias of a wall's returns; a few millimetres leave the noise of a seen
+/// bottom alone.
+pub const LOWER_ABOVE_M: f32 = 0.005;
 
 /// Most points a dig's bucket scan gathers.
 pub const BUCKET_SCAN_CAPACITY: usize = 50_000;
@@ -258,9 +273,20 @@ pub struct DigTracker {
     /// The bucket volume of the dig under way, once measured.
     bucket_result: Option<BucketReport>,
     /// The bucket's path below the ground during the dig under way (5.2).
+    /// The bucket's path at its full width: the cells whose centres it covered are the dig's
+    /// footprint, and their heights the filling's.
     sweep: BucketSweep,
     /// The last dig's cells whose after-scan height came from the bucket's path.
     pub filled: Vec<FilledCell>,
+    /// Per cell, the height the tracker holds for it (∞: none), used in later digs' before- and
+    /// after-scans until the bucket passes there again: a dig's filling, whose camera view (the
+    /// wall's returns, or none) is no better in the next dig than in the one that filled it,
+    /// and a dig's region cells outside its footprint, which keep their before-scan height (the
+    /// bucket did not pass there; the new wall's returns, spread along the rays, fall into the
+    /// cells at the trench's edge and read them low: `digs-uniform` dig 4, −6.6 % without).
+    /// ASSUMPTION: between digs, nothing but the bucket changes the ground in a dig's region
+    /// (the dump is away from it).
+    pinned_m: Vec<f32>,
 }
 
 /// The tip in the machine frame, m (machine-model's kinematics).
@@ -329,10 +355,18 @@ impl DigTracker {
             sweep: BucketSweep::new(
                 spec,
                 Kinematics::new(machine)?,
-                machine.geometry.bucket_width_m - spec.cell_m,
-            ),
+                machine.geometry.bucket_width_m,
+            )
+            .with_margin(PATH_MARGIN_M),
             filled: Vec::new(),
+            pinned_m: vec![f32::INFINITY; spec.cols * spec.rows],
         })
+    }
+
+    fn push_sweeps(&mut self, m: &MachineState) {
+        if let Err(e) = self.sweep.push(m) {
+            log::debug!("machine state not usable for the bucket's path: {e}");
+        }
     }
 
     /// Whether strokes and swing held still over the last [`DigConfig::still_s`].
@@ -501,9 +535,7 @@ impl DigTracker {
                     bearing_rad: m.swing_rad,
                 };
                 self.mark_roi(tip);
-                if let Err(e) = self.sweep.push(m) {
-                    log::debug!("machine state not usable for the bucket's path: {e}");
-                }
+                self.push_sweeps(m);
             }
             Phase::Digging { bearing_rad } => {
                 self.lowest_m = self.lowest_m.min(tip[2]);
@@ -512,9 +544,7 @@ impl DigTracker {
                 if tip[2] < ground {
                     // (the raw states: a mean of the last 100 ms cut the noise but lagged
                     // off the path in the quick cycle's fast curl, 0.1-0.2 m low at its end)
-                    if let Err(e) = self.sweep.push(m) {
-                        log::debug!("machine state not usable for the bucket's path: {e}");
-                    }
+                    self.push_sweeps(m);
                 } else {
                     self.sweep.break_stroke();
                 }
@@ -651,38 +681,56 @@ impl DigTracker {
 
     /// 6.5.2 in the after-scan: where the cutting edge passed more than
     /// [`FILL_BELOW_M`] below the reference ground, the ground is at most as high as it went.
-    /// A cell the sensor did not see (fewer than [`MIN_SEEN_POINTS`] points: hidden behind a
-    /// trench wall or a pile) takes the edge's height; with [`DigConfig::lower_seen`] one it saw
-    /// higher (the wall's returns in a narrow trench) is lowered to it. The sweep is a cell narrower than the bucket (half a
-    /// cell each side), so that only cells the edge crossed whole are filled.
+    /// Of the footprint's cells (those whose centre the full-width edge passed over, by at
+    /// least [`PATH_MARGIN_M`]: a cell's height is its centre's), one the sensor did not see (fewer than [`MIN_SEEN_POINTS`]
+    /// points: hidden behind a trench wall or a pile) takes the edge's height; with
+    /// [`DigConfig::lower_seen`] one it saw higher (a trench wall's returns falling into the
+    /// cells along it) is lowered to it. A cell filled by an earlier dig and not dug since keeps
+    /// that height ([`DigTracker::pinned_m`]).
     fn fill_from_sweep(&mut self, before: &ElevationGrid, after: &mut ElevationGrid) {
         self.filled.clear();
         let spec = *after.spec();
-        let low = self.sweep.lowest_m();
+        let low = self.sweep.covered_m();
         for (k, inside) in self.roi.iter().enumerate() {
-            let (Some(&z), true) = (low.get(k), *inside) else {
+            if !inside {
                 continue;
-            };
+            }
             let Some(b) = before.cells().get(k).filter(|c| c.count >= MIN_SEEN_POINTS) else {
                 continue;
             };
-            if !(z.is_finite() && z < b.mean_m - FILL_BELOW_M) {
-                continue;
-            }
             let seen = after
                 .cells()
                 .get(k)
                 .filter(|c| c.count >= MIN_SEEN_POINTS)
                 .map(|c| c.mean_m);
-            if seen.is_some_and(|h| !self.cfg.lower_seen || h <= z + FILL_BELOW_M) {
+            // where the edge passed the centre; filled from only where it passed the whole cell
+            let passed = low.get(k).copied().unwrap_or(f32::INFINITY);
+            let path = if self.sweep.inner(k) {
+                passed
+            } else {
+                f32::INFINITY
+            };
+            let z = match seen {
+                None => Some(path),
+                Some(h) if self.cfg.lower_seen && h > path + LOWER_ABOVE_M => Some(path),
+                Some(_) => None,
+            };
+            let xy_m = cell_centre(&spec, k);
+            let pin = self.pinned_m.get(k).copied().unwrap_or(f32::INFINITY);
+            let Some(z) = z.filter(|&z| z.is_finite() && z < b.mean_m - FILL_BELOW_M) else {
+                if pin.is_finite() && passed >= pin - FILL_BELOW_M {
+                    // filled by an earlier dig and not dug since: held
+                    set_cell(after, k, xy_m, pin);
+                } else if let Some(p) = self.pinned_m.get_mut(k) {
+                    // dug again and seen well enough: the camera's height stands
+                    *p = f32::INFINITY;
+                }
                 continue;
+            };
+            set_cell(after, k, xy_m, z);
+            if let Some(p) = self.pinned_m.get_mut(k) {
+                *p = z;
             }
-            let xy_m = [
-                spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m,
-                spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
-            ];
-            after.forget(k);
-            after.insert(&[[xy_m[0], xy_m[1], z]; MIN_SEEN_POINTS as usize]);
             self.filled.push(FilledCell {
                 xy_m,
                 z_m: z,
@@ -691,13 +739,39 @@ impl DigTracker {
         }
     }
 
+    /// The dig's volume: the before- and after-scans compared over its footprint (the cells
+    /// whose centre the bucket's edge passed over, within the region around the tip's path).
+    /// Outside the footprint the dig cannot have lowered the ground; comparing the cells along
+    /// the trench's sides only adds the camera's bias there (a wall's returns, noisy along the
+    /// ray, fall into the cells on either side of it: the HIL's `no-hazard` digs read +3.7 /
+    /// +5.8 % with the whole region, ASSUMPTION: no wall collapses into the trench). Without a
+    /// footprint (no usable machine states) the whole region is compared.
     fn roi_volume(&mut self) -> Result<VolumeResult, VolumeError> {
         let mut before = self.reference.clone();
         let mut after = self.current.clone();
+        let spec = *before.spec();
+        let footprint = self.sweep.covered_m();
+        let any_footprint = self
+            .roi
+            .iter()
+            .zip(footprint)
+            .any(|(inside, z)| *inside && z.is_finite());
         for (k, inside) in self.roi.iter().enumerate() {
-            if !inside {
+            let in_footprint = footprint.get(k).is_some_and(|z| z.is_finite());
+            if *inside && any_footprint && !in_footprint {
+                // not dug: its before-scan height holds for the next dig
+                if let (Some(p), Some(c)) = (self.pinned_m.get_mut(k), before.cells().get(k)) {
+                    if !p.is_finite() && c.count >= MIN_SEEN_POINTS {
+                        *p = c.mean_m;
+                    }
+                }
+            }
+            if !inside || (any_footprint && !in_footprint) {
                 before.forget(k);
                 after.forget(k);
+            } else if let Some(&pin) = self.pinned_m.get(k).filter(|p| p.is_finite()) {
+                // an earlier dig's filling: the before-scan is that dig's after-scan
+                set_cell(&mut before, k, cell_centre(&spec, k), pin);
             }
         }
         self.fill_from_sweep(&before, &mut after);
@@ -713,6 +787,20 @@ impl DigTracker {
             },
         )
     }
+}
+
+/// The centre of cell `k`, m.
+fn cell_centre(spec: &GridSpec, k: usize) -> [f32; 2] {
+    [
+        spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m,
+        spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
+    ]
+}
+
+/// Replaces cell `k`'s heights by one height (as [`MIN_SEEN_POINTS`] points: seen).
+fn set_cell(g: &mut ElevationGrid, k: usize, xy_m: [f32; 2], z_m: f32) {
+    g.forget(k);
+    g.insert(&[[xy_m[0], xy_m[1], z_m]; MIN_SEEN_POINTS as usize]);
 }
 
 #[cfg(test)]

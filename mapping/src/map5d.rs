@@ -196,9 +196,13 @@ pub enum TrainError {
 }
 
 /// A class's variance of a feature is at least this share of the feature's variance over all
-/// training rows (a σ floor of 10 % of the overall spread; cf. scikit-learn's `var_smoothing`,
-/// which adds a share of the largest variance).
-pub const VAR_FLOOR_SHARE: f64 = 0.01;
+/// training rows (a σ floor of 32 % of the overall spread; cf. scikit-learn's `var_smoothing`,
+/// which adds a share of the largest variance). A survey digs each material once, so every
+/// cell of a class has one contact's force and depth: the floor stands for how well one
+/// contact repeats. Measured in the HIL: the same dig plan under two noise seeds gave contact
+/// head forces 12-273 N apart, against an overall spread of 722 N (σ floor 228 N); with a 10 %
+/// floor (share 0.01) the soil's cells came out natural ground.
+pub const VAR_FLOOR_SHARE: f64 = 0.1;
 
 /// Gaussian naive Bayes over [`FEATURES`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

@@ -164,6 +164,11 @@ pub struct BucketSweep {
     kin: Kinematics,
     width_m: f32,
     low: Vec<f32>,
+    covered: Vec<f32>,
+    /// Per cell, which of the four points `margin_m` from its centre (±x, ±y) the swept area
+    /// covered (bits 0-3).
+    around: Vec<u8>,
+    margin_m: f32,
     last: Option<[[f32; 3]; 3]>,
     /// Machine states used.
     pub samples: u64,
@@ -177,9 +182,20 @@ impl BucketSweep {
             kin,
             width_m,
             low: vec![f32::INFINITY; spec.cols * spec.rows],
+            covered: vec![f32::INFINITY; spec.cols * spec.rows],
+            around: vec![0; spec.cols * spec.rows],
+            margin_m: 0.0,
             last: None,
             samples: 0,
         }
+    }
+
+    /// The same sweep, whose [`BucketSweep::inner`] cells have their centre at least
+    /// `margin_m` inside the swept area (a tip position's error: where the path ends within
+    /// it of a cell's centre, whether the edge passed the centre is not known).
+    pub fn with_margin(mut self, margin_m: f32) -> Self {
+        self.margin_m = margin_m.max(0.0);
+        self
     }
 
     /// Adds one machine state: the bucket's cutting edge as three points (left, centre,
@@ -214,6 +230,8 @@ impl BucketSweep {
     /// Forgets the path (keeps the allocation).
     pub fn reset(&mut self) {
         self.low.fill(f32::INFINITY);
+        self.covered.fill(f32::INFINITY);
+        self.around.fill(0);
         self.last = None;
         self.samples = 0;
     }
@@ -241,9 +259,10 @@ impl BucketSweep {
             }
             return;
         }
-        let lo = |v: f32, o: f32| (((v - o) / s.cell_m).floor().max(0.0)) as usize;
+        let m = self.margin_m;
+        let lo = |v: f32, o: f32| (((v - m - o) / s.cell_m).floor().max(0.0)) as usize;
         let hi =
-            |v: f32, o: f32, n: usize| ((((v - o) / s.cell_m).ceil().max(0.0)) as usize).min(n);
+            |v: f32, o: f32, n: usize| ((((v + m - o) / s.cell_m).ceil().max(0.0)) as usize).min(n);
         let (i0, i1) = (
             lo(a[0].min(b[0]).min(c[0]), s.origin_m[0]),
             hi(a[0].max(b[0]).max(c[0]), s.origin_m[0], s.cols),
@@ -252,16 +271,32 @@ impl BucketSweep {
             lo(a[1].min(b[1]).min(c[1]), s.origin_m[1]),
             hi(a[1].max(b[1]).max(c[1]), s.origin_m[1], s.rows),
         );
+        // barycentric coordinates of a point in the triangle
+        let bary = |px: f32, py: f32| {
+            let u = ((px - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (py - a[1])) / d;
+            let v = ((b[0] - a[0]) * (py - a[1]) - (px - a[0]) * (b[1] - a[1])) / d;
+            (u, v, u >= -1e-6 && v >= -1e-6 && u + v <= 1.0 + 1e-6)
+        };
         for j in j0..j1 {
             for i in i0..i1 {
                 let k = j * s.cols + i;
                 let (px, py) = centre(&s, k);
-                let u = ((px - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (py - a[1])) / d;
-                let v = ((b[0] - a[0]) * (py - a[1]) - (px - a[0]) * (b[1] - a[1])) / d;
-                if u >= -1e-6 && v >= -1e-6 && u + v <= 1.0 + 1e-6 {
+                let (u, v, inside) = bary(px, py);
+                if inside {
                     let z = a[2] + u * (b[2] - a[2]) + v * (c[2] - a[2]);
                     if let Some(l) = self.low.get_mut(k) {
                         *l = l.min(z);
+                    }
+                    if let Some(l) = self.covered.get_mut(k) {
+                        *l = l.min(z);
+                    }
+                }
+                let offsets = [(m, 0.0), (-m, 0.0), (0.0, m), (0.0, -m)];
+                for (bit, (dx, dy)) in offsets.into_iter().enumerate() {
+                    if bary(px + dx, py + dy).2 {
+                        if let Some(f) = self.around.get_mut(k) {
+                            *f |= 1 << bit;
+                        }
                     }
                 }
             }
@@ -271,9 +306,23 @@ impl BucketSweep {
         }
     }
 
-    /// Lowest bucket height per cell (∞ where it never passed), m.
+    /// Lowest bucket height per cell (∞ where it never passed), m: every cell the edge's
+    /// triangles cover or its points fall in.
     pub fn lowest_m(&self) -> &[f32] {
         &self.low
+    }
+
+    /// Lowest bucket height per cell whose centre the swept area covers (∞ elsewhere), m:
+    /// not the cells an edge point only touches (at a stroke's ends those lie beyond the cut).
+    pub fn covered_m(&self) -> &[f32] {
+        &self.covered
+    }
+
+    /// Whether cell `k`'s centre lies at least the margin ([`BucketSweep::with_margin`])
+    /// inside the swept area (the centre and the four points the margin from it covered).
+    pub fn inner(&self, k: usize) -> bool {
+        self.covered.get(k).is_some_and(|z| z.is_finite())
+            && self.around.get(k).is_some_and(|f| *f == 0b1111)
     }
 }
 
@@ -531,6 +580,57 @@ mod tests {
         assert_eq!(at(2.5, 0.0), Visibility::Occluded);
         assert_eq!(at(3.8, 0.8), Visibility::Unseen);
         assert_eq!(at(1.0, 0.0), Visibility::Observed);
+    }
+
+    /// A straight drag at swing 0: the edge sweeps the rectangle between the two tips' x, ±half
+    /// the width in y (hand calculation from the two tip positions). Covered: the cells whose
+    /// centre lies in it; inner: those whose centre lies the margin inside it.
+    #[test]
+    fn the_footprint_is_the_cells_whose_centre_the_edge_passed() {
+        use machine_model::kinematics::JointAngles;
+        let m = machine_model::config::MachineConfig::thesis_default().expect("machine");
+        let kin = Kinematics::new(&m).expect("kinematics");
+        let spec = GridSpec::covering(0.0, -1.0, 8.0, 1.0, 0.05).expect("spec");
+        let (width_m, margin_m) = (0.4, 0.01);
+        let mut sweep = BucketSweep::new(spec, kin, width_m).with_margin(margin_m);
+        let mut tips = Vec::new();
+        for arm_deg in [-100.0f32, -60.0] {
+            let q = JointAngles::from_array([10.0, arm_deg, -40.0].map(f32::to_radians));
+            let state = MachineState {
+                stroke_m: kin.strokes_from_angles(&q),
+                ..Default::default()
+            };
+            tips.push(kin.machine_points(&q, 0.0)[3]);
+            sweep.push(&state).expect("in range");
+        }
+        let (x0, x1) = (tips[0][0].min(tips[1][0]), tips[0][0].max(tips[1][0]));
+        assert!(x1 - x0 > 0.3, "the drag is long enough to test: {tips:?}");
+        let h = 0.5 * width_m;
+        let (mut covered, mut inner) = (0, 0);
+        for k in 0..spec.cols * spec.rows {
+            let (x, y) = centre(&spec, k);
+            let in_rect = |d: f32| x > x0 + d && x < x1 - d && y.abs() < h - d;
+            // centres 1 mm from the rectangle's edge are not judged: f32 rounding of the tips
+            let near_edge = in_rect(-0.001) && !in_rect(0.001);
+            let near_margin = in_rect(margin_m - 0.001) && !in_rect(margin_m + 0.001);
+            if !near_edge {
+                assert_eq!(
+                    sweep.covered_m()[k].is_finite(),
+                    in_rect(0.0),
+                    "cell {k} at ({x}, {y})"
+                );
+                covered += usize::from(in_rect(0.0));
+            }
+            if !near_edge && !near_margin {
+                assert_eq!(sweep.inner(k), in_rect(margin_m), "cell {k} at ({x}, {y})");
+                inner += usize::from(in_rect(margin_m));
+            }
+        }
+        // 8 columns across the 0.4 m (centres at ±0.025 … ±0.175), fewer inner than covered
+        assert!(
+            covered > 0 && inner > 0 && inner <= covered,
+            "{covered} {inner}"
+        );
     }
 
     #[test]

@@ -8,7 +8,7 @@
 
 use super::bucket::{BucketShell, PosedBucket};
 use super::linkage::{Linkage, LinkageError};
-use super::scene::Scene;
+use super::scene::{EdgeAt, Scene};
 use crate::scenario::{Command, Dig, DigCycle, MachineScript};
 use machine_model::config::MachineConfig;
 use machine_model::math::wrap_pi;
@@ -94,6 +94,8 @@ pub struct MachineSim {
     held_m3: f32,
     /// Bearing where the bucket was last in the ground, until its load is counted.
     dig_bearing: Option<f32>,
+    /// The cutting edge at the last step (what the next step's motion cuts from).
+    last_edge: Option<EdgeAt>,
     /// The load each dig carried away from the dig site, m³ (in the order of the digs).
     pub carried_m3: Vec<f64>,
     /// Soil that ran out over the lip before the bucket left the dig site, m³.
@@ -162,6 +164,7 @@ impl MachineSim {
             cycle: script.cycle,
             held_m3: 0.0,
             dig_bearing: None,
+            last_edge: None,
             carried_m3: Vec::new(),
             spilled_m3: 0.0,
         };
@@ -262,13 +265,27 @@ impl MachineSim {
         // the load stays in the bucket while it is in its trench (below the ground as it was
         // before any digging); above that, level soil runs out over the lip
         let in_trench = tip[2] < scene.undug_height([tip[0], tip[1]]);
-        if tip[2] < ground {
-            let (sn, cs) = self.swing_rad.sin_cos();
-            let ahead = [tip[0] - EDGE_AHEAD_M * cs, tip[1] - EDGE_AHEAD_M * sn];
-            let embedded_m = ground.max(scene.height(ahead)) - tip[2];
-            let width_m = self.cfg.geometry.bucket_width_m;
-            self.held_m3 += scene.cut([tip[0], tip[1]], tip[2], [-sn, cs], width_m) as f32;
+        let (sn, cs) = self.swing_rad.sin_cos();
+        let edge = EdgeAt {
+            centre_m: tip,
+            along: [-sn, cs],
+        };
+        let width_m = self.cfg.geometry.bucket_width_m;
+        // the edge cuts wherever it passes below the ground (in the air it cuts nothing)
+        let removed = self
+            .last_edge
+            .map_or(0.0, |from| scene.cut(from, edge, width_m));
+        self.last_edge = Some(edge);
+        self.held_m3 += removed as f32;
+        // the load is the soil the edge faces: it is embedded to the depth of the uncut ground
+        // just ahead of it (the drag runs towards the machine), so that it meets resistance
+        // from the moment it enters, not only where it cuts a new slice
+        let ahead = [tip[0] - EDGE_AHEAD_M * cs, tip[1] - EDGE_AHEAD_M * sn];
+        let embedded_m = ground.max(scene.height(ahead)) - tip[2];
+        if embedded_m > 0.0 || removed > 0.0 {
             self.dig_bearing = Some(self.swing_rad);
+        }
+        if embedded_m > 0.0 {
             let resistance = scene
                 .material([tip[0], tip[1]])
                 .map_or(60_000.0, |m| m.resistance_n_m2);

@@ -117,6 +117,15 @@ pub struct Scene {
     machine: Option<MachineBody>,
 }
 
+/// The bucket's cutting edge at one instant, for [`Scene::cut`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeAt {
+    /// The edge's centre (the tip), machine frame, m.
+    pub centre_m: [f32; 3],
+    /// Unit horizontal direction along the edge.
+    pub along: [f32; 2],
+}
+
 impl Scene {
     /// The scenario's site at t = 0.
     pub fn new(s: &Scenario) -> Self {
@@ -229,30 +238,73 @@ impl Scene {
         self.cut_m3
     }
 
-    /// The bucket's cutting edge at `edge` (centre, m, and height `z_m`) across the direction
-    /// `across` (unit, horizontal), `width_m` wide: lowers every cell under the edge to `z_m`.
-    /// Returns the volume removed by this cut, m³.
-    pub fn cut(&mut self, edge: [f32; 2], z_m: f32, across: [f32; 2], width_m: f32) -> f64 {
-        let n = (width_m / (DIG_CELL_M * 0.5)).ceil().max(1.0) as i32;
+    /// The bucket's cutting edge moved from `from` to `to` (each: the edge's centre and height,
+    /// m, and the unit horizontal direction along the edge), `width_m` wide: every cell whose
+    /// centre the edge passed over is lowered to the edge's height there (linear along the
+    /// motion) where that is below it. A cell's height is its centre's, so a cell the edge only
+    /// grazed keeps its height, and one it crossed is cut whatever the edge's bearing (cutting
+    /// only under points of the edge's current line left cells standing between the lines in
+    /// a slanted trench). Returns the volume removed by this motion, m³.
+    pub fn cut(&mut self, from: EdgeAt, to: EdgeAt, width_m: f32) -> f64 {
+        let h = width_m / 2.0;
+        let ends = |e: &EdgeAt| {
+            [
+                [
+                    e.centre_m[0] - e.along[0] * h,
+                    e.centre_m[1] - e.along[1] * h,
+                    e.centre_m[2],
+                ],
+                [
+                    e.centre_m[0] + e.along[0] * h,
+                    e.centre_m[1] + e.along[1] * h,
+                    e.centre_m[2],
+                ],
+            ]
+        };
+        let ([a, b], [d, c]) = (ends(&from), ends(&to));
+        self.cut_triangle(a, b, c) + self.cut_triangle(a, c, d)
+    }
+
+    fn cut_triangle(&mut self, a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f64 {
+        let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+        if det.abs() < 1e-9 {
+            return 0.0; // no area swept
+        }
+        let index = |v: f32| ((v + DIG_HALF_M) / DIG_CELL_M - 0.5).floor() as i64;
+        let (i0, i1) = (
+            index(a[0].min(b[0]).min(c[0])),
+            index(a[0].max(b[0]).max(c[0])) + 1,
+        );
+        let (j0, j1) = (
+            index(a[1].min(b[1]).min(c[1])),
+            index(a[1].max(b[1]).max(c[1])) + 1,
+        );
         let mut removed = 0.0f64;
-        for k in 0..=n {
-            let s = -width_m / 2.0 + width_m * k as f32 / n as f32;
-            let p = [edge[0] + across[0] * s, edge[1] + across[1] * s];
-            let Some(idx) = Self::cell(p) else { continue };
-            // the cell's centre, so that every point of the cell sees the same cut
-            let cx = (idx % DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
-            let cy = (idx / DIG_N) as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
-            let undug = self.undug_height([cx, cy]);
-            let want = (undug - z_m).max(0.0);
-            if want > self.dug_m[idx] {
-                removed += f64::from(want - self.dug_m[idx]) * f64::from(DIG_CELL_M * DIG_CELL_M);
-                self.dug_m[idx] = want;
-                let (x0, y0) = (cx - DIG_CELL_M, cy - DIG_CELL_M);
-                let (x1, y1) = (cx + DIG_CELL_M, cy + DIG_CELL_M);
-                self.dug_bounds = Some(match self.dug_bounds {
-                    None => [x0, y0, x1, y1],
-                    Some(b) => [b[0].min(x0), b[1].min(y0), b[2].max(x1), b[3].max(y1)],
-                });
+        for j in j0.max(0)..=j1.min(DIG_N as i64 - 1) {
+            for i in i0.max(0)..=i1.min(DIG_N as i64 - 1) {
+                let (i, j) = (i as usize, j as usize);
+                let cx = i as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
+                let cy = j as f32 * DIG_CELL_M - DIG_HALF_M + DIG_CELL_M / 2.0;
+                // barycentric coordinates of the centre
+                let u = ((cx - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (cy - a[1])) / det;
+                let v = ((b[0] - a[0]) * (cy - a[1]) - (cx - a[0]) * (b[1] - a[1])) / det;
+                if u < 0.0 || v < 0.0 || u + v > 1.0 {
+                    continue;
+                }
+                let z = a[2] + u * (b[2] - a[2]) + v * (c[2] - a[2]);
+                let idx = j * DIG_N + i;
+                let want = (self.undug_height([cx, cy]) - z).max(0.0);
+                if want > self.dug_m[idx] {
+                    removed +=
+                        f64::from(want - self.dug_m[idx]) * f64::from(DIG_CELL_M * DIG_CELL_M);
+                    self.dug_m[idx] = want;
+                    let (x0, y0) = (cx - DIG_CELL_M, cy - DIG_CELL_M);
+                    let (x1, y1) = (cx + DIG_CELL_M, cy + DIG_CELL_M);
+                    self.dug_bounds = Some(match self.dug_bounds {
+                        None => [x0, y0, x1, y1],
+                        Some(b) => [b[0].min(x0), b[1].min(y0), b[2].max(x1), b[3].max(y1)],
+                    });
+                }
             }
         }
         self.cut_m3 += removed;
@@ -545,12 +597,43 @@ mod tests {
             (h.range_m * down(-10.0, 0.0)[0] - 3.75).abs() < 1e-3,
             "{h:?}"
         );
-        let v = s.cut([2.0, 0.0], -0.2, [0.0, 1.0], 0.4);
-        assert!(v > 0.0 && (s.cut_m3() - v).abs() < 1e-12);
-        assert!((s.height([2.0, 0.0]) + 0.2).abs() < 1e-6);
+        // a 0.4 m wide edge 0.2 m down dragged 0.1 m towards the machine at bearing 0: the
+        // cells whose centres it passed over (x 1.925 and 1.975; y −0.175 … 0.175, 8 × 2 cells
+        // of 2.5e-3 m²) go 0.2 m down: 8.0e-3 m³ (hand count)
+        let at = |x: f32| EdgeAt {
+            centre_m: [x, 0.0, -0.2],
+            along: [0.0, 1.0],
+        };
+        let v = s.cut(at(2.0), at(1.9), 0.4);
+        assert!((v - 8.0e-3).abs() < 1e-6, "{v}");
+        assert!((s.cut_m3() - v).abs() < 1e-12);
+        assert!((s.height([1.95, 0.0]) + 0.2).abs() < 1e-6);
+        assert_eq!(
+            s.height([2.03, 0.0]),
+            0.0,
+            "a cell only grazed keeps its height"
+        );
         // cutting the same place again removes nothing
-        assert_eq!(s.cut([2.0, 0.0], -0.2, [0.0, 1.0], 0.4), 0.0);
-        let e = -(1.8f32 / 2.0).atan().to_degrees();
+        assert_eq!(s.cut(at(2.0), at(1.9), 0.4), 0.0);
+        // at 15° (a slanted drag), no cell the edge passed over stays standing
+        let (sn, cs) = 15f32.to_radians().sin_cos();
+        let on = |r: f32| EdgeAt {
+            centre_m: [r * cs, r * sn, -0.2],
+            along: [-sn, cs],
+        };
+        let mut r = 3.0;
+        while r > 2.5 {
+            s.cut(on(r), on(r - 0.003), 0.4);
+            r -= 0.003;
+        }
+        for k in 0..6 {
+            let rr = 2.6 + 0.06 * k as f32;
+            for lat in [-0.15f32, -0.05, 0.05, 0.15] {
+                let p = [rr * cs - lat * sn, rr * sn + lat * cs];
+                assert!((s.height(p) + 0.2).abs() < 1e-5, "{p:?}: {}", s.height(p));
+            }
+        }
+        let e = -(1.8f32 / 1.95).atan().to_degrees();
         let dug = s.cast([0.0, 0.0, 1.8], down(e, 0.0), 100.0).expect("dug");
         assert!(
             dug.range_m > 1.8 / (-e).to_radians().sin() + 0.05,

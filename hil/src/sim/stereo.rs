@@ -7,11 +7,10 @@
 //! pixels, B the baseline). The clouds go out in the machine frame (the driver's extrinsic
 //! transform applied) on iceoryx2's `stereo_cloud` topic, from a thread of its own.
 //!
-//! [`CameraModel::HeightGrid`] is the earlier model, still the default: the ground's height
-//! sampled on a 2.5 cm grid over the dig area with a 2 % range error, seen through nothing. The
-//! ray-cast camera is chosen per scenario (`[stereo] model = "rays"`) until mapping's volume per
-//! dig holds on it: on a ray-cast camera the trench walls hide and blur the bottom of a deep
-//! cut, and mapping does not yet fill those cells from the bucket trajectory (docs/hil.md).
+//! [`CameraModel::Rays`] is the default. [`CameraModel::HeightGrid`] is the earlier model, kept
+//! for comparison (`[stereo] model = "height-grid"`): the ground's height sampled on a 2.5 cm
+//! grid over the dig area with a 2 % range error, seen through nothing — no wall hides a
+//! trench's bottom, nothing is filled from the bucket's path, the bucket is never seen.
 
 use super::body::MachineBody;
 use super::scene::Scene;
@@ -31,9 +30,9 @@ use std::time::{Duration, Instant};
 #[serde(rename_all = "kebab-case")]
 pub enum CameraModel {
     /// The ground's height sampled on a grid over the dig area, 2 % range error, no occlusion.
-    #[default]
     HeightGrid,
     /// The pinhole camera below, ray-cast into the scene.
+    #[default]
     Rays,
 }
 
@@ -74,7 +73,7 @@ pub struct StereoCamera {
 impl Default for StereoCamera {
     fn default() -> Self {
         Self {
-            model: CameraModel::HeightGrid,
+            model: CameraModel::Rays,
             position_m: [0.85, 0.5, 2.2],
             yaw_deg: 0.0,
             pitch_down_deg: 55.0,
