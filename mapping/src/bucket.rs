@@ -357,7 +357,8 @@ pub fn volume_in_frame(
     on_model: impl Fn(&[f32; 3]) -> bool,
 ) -> BucketVolume {
     let n = field.z.len();
-    let (mut sum, mut cnt) = (vec![0.0f64; n], vec![0u32; n]);
+    // (cell, soil point height): a cell's soil surface is its points' median height
+    let mut heights: Vec<(usize, f64)> = Vec::with_capacity(scan.len());
     let mut bare = vec![false; n];
     let mut used = 0;
     for p in scan {
@@ -371,13 +372,29 @@ pub fn volume_in_frame(
                 if on_model(p) {
                     bare[k] = true;
                 } else {
-                    sum[k] += z;
-                    cnt[k] += 1;
+                    heights.push((k, z));
                 }
             }
         }
     }
-    // soil depth per seen cell: the mean surface height above the inner surface
+    // The soil surface per cell: the median of its points' heights, not the mean. The stereo
+    // camera's range noise (1-3 cm at the lifted bucket, growing with the square of the range)
+    // carries points of the side plates and the back wall along their rays into the soil's
+    // cells, all of them higher than the soil; the mean rose with them (digs-varied: +3 to
+    // +6 % at the digs seen from the side), the median stands where most of the points are.
+    heights.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut surface = vec![None::<f64>; n];
+    for cell in heights.chunk_by(|a, b| a.0 == b.0) {
+        let m = cell.len() / 2;
+        let median = if cell.len() % 2 == 1 {
+            cell[m].1
+        } else {
+            0.5 * (cell[m - 1].1 + cell[m].1)
+        };
+        if let Some(slot) = surface.get_mut(cell[0].0) {
+            *slot = Some(median);
+        }
+    }
     let mut depth = vec![None::<f64>; n];
     let mut tri = DelaunayTriangulation::<Depth>::new();
     let (mut opening, mut seen) = (0usize, 0usize);
@@ -386,13 +403,12 @@ pub fn volume_in_frame(
             continue;
         };
         opening += 1;
-        if cnt[k] > 0 || bare[k] {
+        if surface[k].is_some() || bare[k] {
             seen += 1;
-            let d = if cnt[k] > 0 {
-                (sum[k] / f64::from(cnt[k]) - zb).max(0.0)
-            } else {
-                0.0
-            };
+            // signed: where the soil thins out (or a seen cell is bare) the estimate scatters
+            // around zero, and cutting each cell's negative side off summed the noise into
+            // volume (+2 % on a 7 l load in the HIL); only the total is bounded below
+            let d = surface[k].map_or(0.0, |h| h - zb);
             depth[k] = Some(d);
             let (x, y) = field.centre(k);
             // a failed insertion (a duplicate position) only loses a support point
@@ -416,14 +432,14 @@ pub fn volume_in_frame(
                 match bary.interpolate(|v| v.data().d, Point2::new(x, y)) {
                     Some(d) => {
                         interp += 1;
-                        d.max(0.0)
+                        d
                     }
                     // outside the seen cells' hull (a strip hidden by a side plate or the arm
                     // at the opening's edge): the nearest seen cell's depth, soil or bare
                     None => {
                         missing += 1;
                         tri.nearest_neighbor(Point2::new(x, y))
-                            .map_or(0.0, |v| v.data().d.max(0.0))
+                            .map_or(0.0, |v| v.data().d)
                     }
                 }
             }
@@ -431,7 +447,7 @@ pub fn volume_in_frame(
         vol += d * area;
     }
     BucketVolume {
-        volume_m3: vol,
+        volume_m3: vol.max(0.0),
         coverage: seen as f64 / opening.max(1) as f64,
         interpolated_cells: interp,
         missing_cells: missing,

@@ -22,6 +22,10 @@ pub const SWING_ACCEL_MAX_RAD_S2: f32 = 1.0;
 /// joint → tip line level and pointing back, which puts the machine file's bucket's opening
 /// level (its joint lies on the opening's line).
 const CARRY_DEG: f32 = -180.0;
+/// The measuring cycle turns the lifted bucket this far to the right (away from the stereo
+/// camera's side, +y) for the bucket-view scan, deg; mapping takes the scan within its 20° of
+/// the dig's bearing.
+const PRESENT_TURN_DEG: f32 = 8.0;
 /// How much the drag rises from where the bucket entered to where it curls, m.
 const DRAG_RISE_M: f32 = 0.03;
 /// How far ahead of the cutting edge (towards the machine) the soil it faces is taken, m.
@@ -453,19 +457,31 @@ pub fn dig_commands(link: &Linkage, d: &Dig, cycle: DigCycle) -> Vec<Command> {
                     CARRY_DEG,
                 ));
             }
+            // halfway up, out of the ground, present the opening to the camera: turn away from
+            // the camera's side of the cab so that the arm does not stand between the two (the
+            // thesis set its camera where it saw the whole bucket; held at the dig's bearing,
+            // digs-varied's +10° dig had 38-52 % of the opening hidden by the arm and its bucket
+            // volume read +2…+6.6 %)
             v.push(Command {
-                t_s: t + 10.3,
+                t_s: t + 8.8,
+                swing_to_deg: Some(d.swing_deg - PRESENT_TURN_DEG),
+                ..Default::default()
+            });
+            // held 1.7 s: 8 clouds of the 5 Hz camera once the bucket is still (1 s gave 4,
+            // and the bucket volume scattered ±2 % more from run to run)
+            v.push(Command {
+                t_s: t + 11.0,
                 swing_to_deg: Some(d.dump_deg),
                 ..Default::default()
             });
             v.push(Command {
-                t_s: t + 12.8,
+                t_s: t + 13.5,
                 bucket_deg: Some(-15.0),
                 ..Default::default()
             });
             v.push(Command {
                 swing_to_deg: Some(d.swing_deg),
-                ..pose(t + 13.5, r_far, ground_h + 0.4, -80.0)
+                ..pose(t + 14.2, r_far, ground_h + 0.4, -80.0)
             });
         }
     }
