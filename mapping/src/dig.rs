@@ -774,6 +774,43 @@ impl DigTracker {
                 set_cell(&mut before, k, cell_centre(&spec, k), pin);
             }
         }
+        // A footprint cell the camera saw in neither scan (beyond the image's edge, or hidden
+        // throughout) held no volume: its ground before the dig is taken from the cells seen
+        // around it in the before-scan (the undug ground, smooth at this scale), so that the
+        // bucket's path fills its after-scan (5.2). Seen in the HIL: the ±40° digs of
+        // `materials` lost 4-5 cells at the trench's near corner, under the image's lower edge
+        // (0.7-1.3 l, 3-4 % of the cut).
+        let seen = |g: &ElevationGrid, k: usize| {
+            g.cells()
+                .get(k)
+                .filter(|c| c.count >= MIN_SEEN_POINTS)
+                .map(|c| c.mean_m)
+        };
+        for k in 0..spec.cols * spec.rows {
+            let in_footprint = footprint.get(k).is_some_and(|z| z.is_finite());
+            let inside = self.roi.get(k).copied().unwrap_or(false);
+            if !(inside && in_footprint) || seen(&before, k).is_some() || seen(&after, k).is_some()
+            {
+                continue;
+            }
+            let (c0, r0) = ((k % spec.cols) as i64, (k / spec.cols) as i64);
+            let (mut sum, mut n) = (0.0f32, 0u32);
+            for dr in -UNSEEN_NEIGHBOURS..=UNSEEN_NEIGHBOURS {
+                for dc in -UNSEEN_NEIGHBOURS..=UNSEEN_NEIGHBOURS {
+                    let (c, r) = (c0 + dc, r0 + dr);
+                    if c < 0 || r < 0 || c as usize >= spec.cols || r as usize >= spec.rows {
+                        continue;
+                    }
+                    if let Some(z) = seen(&self.reference, r as usize * spec.cols + c as usize) {
+                        sum += z;
+                        n += 1;
+                    }
+                }
+            }
+            if n >= MIN_SEEN_POINTS {
+                set_cell(&mut before, k, cell_centre(&spec, k), sum / n as f32);
+            }
+        }
         self.fill_from_sweep(&before, &mut after);
         volume(
             &before,
@@ -788,6 +825,10 @@ impl DigTracker {
         )
     }
 }
+
+/// How many cells around a footprint cell seen in neither scan its before-height is taken from
+/// (each way).
+const UNSEEN_NEIGHBOURS: i64 = 2;
 
 /// The centre of cell `k`, m.
 fn cell_centre(spec: &GridSpec, k: usize) -> [f32; 2] {
@@ -964,6 +1005,67 @@ mod tests {
                 Some(s) => assert!((-0.0101..=1e-4).contains(&s), "{c:?}"),
             }
         }
+    }
+
+    /// A strip of the bucket's path that the camera saw in neither scan (beyond the image's
+    /// edge) is filled from the path too, with the ground before it from the cells seen around
+    /// it: the tip went 4-10 cm deep there (by the kinematics), so each such cell holds at least
+    /// its area times the shallower depth.
+    #[test]
+    fn path_cells_seen_in_neither_scan_are_filled_from_the_path() {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
+        let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
+        let kin = Kinematics::new(&machine).expect("kin");
+        let tip_at = |q: [f32; 3]| tip_m(&kin, &state(&kin, 0, q, 0.0)).expect("tip");
+        let (mut lo, mut hi) = (-29.0f32, 60.0f32);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if tip_at([mid, -80.0, -60.0])[2] < -0.1 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let (pa, pb) = ([lo, -80.0, -60.0], [lo, -72.0, -60.0]);
+        let (a, b) = (tip_at(pa), tip_at(pb));
+        let (x0, x1) = (a[0].min(b[0]) + 0.03, a[0].max(b[0]) - 0.03);
+        let unseen = |p: &[f32; 3]| p[0] > x0 && p[0] < x1 && p[1] > 0.0 && p[1] < 0.15;
+        let view: Vec<[f32; 3]> = ground(None).into_iter().filter(|p| !unseen(p)).collect();
+        let high = [35.0, -80.0, -120.0];
+        d.on_machine_state(&state(&kin, 0, high, 0.0))
+            .expect("state");
+        for _ in 0..3 {
+            assert!(d.on_cloud(&view, 0).is_none());
+        }
+        d.on_machine_state(&state(&kin, 10, pa, 0.0)).expect("dig");
+        d.on_machine_state(&state(&kin, 20, pb, 0.0)).expect("dig");
+        d.on_machine_state(&state(&kin, 30, high, 0.0)).expect("up");
+        d.on_machine_state(&state(&kin, 40, high, 40.0))
+            .expect("away");
+        let mut report = None;
+        for _ in 0..DigConfig::default().after_frames {
+            report = d.on_cloud(&view, 40_000_000).or(report);
+        }
+        let r = report.expect("report").expect("volume");
+        let hidden: Vec<&FilledCell> = d.filled.iter().filter(|c| c.seen_m.is_none()).collect();
+        assert!(hidden.len() >= 3, "{r:?} {:?}", d.filled);
+        let (zlo, zhi) = (a[2].min(b[2]) - 1e-3, a[2].max(b[2]) + 1e-3);
+        for c in &hidden {
+            // a cell of the strip (the clouds add up: a cell it covers in part is seen)
+            let [x, y] = c.xy_m;
+            assert!(
+                x > x0 - 0.05 && x < x1 + 0.05 && y > 0.0 && y < 0.15,
+                "{c:?}"
+            );
+            assert!(c.z_m >= zlo && c.z_m <= zhi, "{c:?} vs {a:?} {b:?}");
+        }
+        let least = hidden.len() as f64 * 0.05 * 0.05 * f64::from(-a[2].max(b[2]));
+        assert!(
+            r.volume.volume_m3 >= least,
+            "{} < {least}",
+            r.volume.volume_m3
+        );
     }
 
     /// The lifted bucket's scan is measured: soil level at 0.1 m in the model's frame holds, by
