@@ -695,14 +695,10 @@ impl DigTracker {
             if !inside {
                 continue;
             }
-            let Some(b) = before.cells().get(k).filter(|c| c.count >= MIN_SEEN_POINTS) else {
+            let Some(before_m) = seen_height(before, k) else {
                 continue;
             };
-            let seen = after
-                .cells()
-                .get(k)
-                .filter(|c| c.count >= MIN_SEEN_POINTS)
-                .map(|c| c.mean_m);
+            let seen = seen_height(after, k);
             // where the edge passed the centre; filled from only where it passed the whole cell
             let passed = low.get(k).copied().unwrap_or(f32::INFINITY);
             let path = if self.sweep.inner(k) {
@@ -717,7 +713,7 @@ impl DigTracker {
             };
             let xy_m = cell_centre(&spec, k);
             let pin = self.pinned_m.get(k).copied().unwrap_or(f32::INFINITY);
-            let Some(z) = z.filter(|&z| z.is_finite() && z < b.mean_m - FILL_BELOW_M) else {
+            let Some(z) = z.filter(|&z| z.is_finite() && z < before_m - FILL_BELOW_M) else {
                 if pin.is_finite() && passed >= pin - FILL_BELOW_M {
                     // filled by an earlier dig and not dug since: held
                     set_cell(after, k, xy_m, pin);
@@ -780,16 +776,12 @@ impl DigTracker {
         // bucket's path fills its after-scan (5.2). Seen in the HIL: the ±40° digs of
         // `materials` lost 4-5 cells at the trench's near corner, under the image's lower edge
         // (0.7-1.3 l, 3-4 % of the cut).
-        let seen = |g: &ElevationGrid, k: usize| {
-            g.cells()
-                .get(k)
-                .filter(|c| c.count >= MIN_SEEN_POINTS)
-                .map(|c| c.mean_m)
-        };
         for k in 0..spec.cols * spec.rows {
             let in_footprint = footprint.get(k).is_some_and(|z| z.is_finite());
             let inside = self.roi.get(k).copied().unwrap_or(false);
-            if !(inside && in_footprint) || seen(&before, k).is_some() || seen(&after, k).is_some()
+            if !(inside && in_footprint)
+                || seen_height(&before, k).is_some()
+                || seen_height(&after, k).is_some()
             {
                 continue;
             }
@@ -801,7 +793,9 @@ impl DigTracker {
                     if c < 0 || r < 0 || c as usize >= spec.cols || r as usize >= spec.rows {
                         continue;
                     }
-                    if let Some(z) = seen(&self.reference, r as usize * spec.cols + c as usize) {
+                    if let Some(z) =
+                        seen_height(&self.reference, r as usize * spec.cols + c as usize)
+                    {
                         sum += z;
                         n += 1;
                     }
@@ -829,6 +823,14 @@ impl DigTracker {
 /// How many cells around a footprint cell seen in neither scan its before-height is taken from
 /// (each way).
 const UNSEEN_NEIGHBOURS: i64 = 2;
+
+/// Cell `k`'s mean height, if the camera saw it (at least [`MIN_SEEN_POINTS`] points).
+fn seen_height(g: &ElevationGrid, k: usize) -> Option<f32> {
+    g.cells()
+        .get(k)
+        .filter(|c| c.count >= MIN_SEEN_POINTS)
+        .map(|c| c.mean_m)
+}
 
 /// The centre of cell `k`, m.
 fn cell_centre(spec: &GridSpec, k: usize) -> [f32; 2] {
