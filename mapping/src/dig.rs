@@ -863,6 +863,45 @@ mod tests {
         m
     }
 
+    /// Joint angles A, B (boom bisected so that arm −80°, bucket −60° puts the tip 10 cm deep;
+    /// the tip falls as the boom lowers; B with the arm at −72°) and their tips.
+    fn drag_10_cm_deep(kin: &Kinematics) -> ([[f32; 3]; 2], [[f32; 3]; 2]) {
+        let tip_at = |q: [f32; 3]| tip_m(kin, &state(kin, 0, q, 0.0)).expect("tip");
+        let (mut lo, mut hi) = (-29.0f32, 60.0f32);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if tip_at([mid, -80.0, -60.0])[2] < -0.1 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let (pa, pb) = ([lo, -80.0, -60.0], [lo, -72.0, -60.0]);
+        ([pa, pb], [tip_at(pa), tip_at(pb)])
+    }
+
+    /// Before-scans of `before` with the bucket high, then a dig from A to B, lifted and swung
+    /// 40° away (the dig ends; the after-scan begins).
+    fn dig_from_to(
+        d: &mut DigTracker,
+        kin: &Kinematics,
+        before: &[[f32; 3]],
+        pa: [f32; 3],
+        pb: [f32; 3],
+    ) {
+        let high = [35.0, -80.0, -120.0];
+        d.on_machine_state(&state(kin, 0, high, 0.0))
+            .expect("state");
+        for _ in 0..3 {
+            assert!(d.on_cloud(before, 0).is_none());
+        }
+        d.on_machine_state(&state(kin, 10, pa, 0.0)).expect("dig");
+        d.on_machine_state(&state(kin, 20, pb, 0.0)).expect("dig");
+        d.on_machine_state(&state(kin, 30, high, 0.0)).expect("up");
+        d.on_machine_state(&state(kin, 40, high, 40.0))
+            .expect("away");
+    }
+
     fn ground(trench: Option<([f32; 2], f32)>) -> Vec<[f32; 3]> {
         let mut v = Vec::new();
         for i in 0..160 {
@@ -952,35 +991,12 @@ mod tests {
         };
         let mut d = DigTracker::new(&machine, spec, cfg).expect("tracker");
         let kin = Kinematics::new(&machine).expect("kin");
-        let tip_at = |q: [f32; 3]| tip_m(&kin, &state(&kin, 0, q, 0.0)).expect("tip");
-        // the boom angle that puts the tip 10 cm deep with arm −80°, bucket −60° (bisected: the
-        // tip falls as the boom lowers)
-        let (mut lo, mut hi) = (-29.0f32, 60.0f32);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if tip_at([mid, -80.0, -60.0])[2] < -0.1 {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let (pa, pb) = ([lo, -80.0, -60.0], [lo, -72.0, -60.0]);
-        let (a, b) = (tip_at(pa), tip_at(pb));
+        let ([pa, pb], [a, b]) = drag_10_cm_deep(&kin);
         assert!(
             a[2] < -0.04 && b[2] < -0.04 && (a[0] - b[0]).abs() > 0.15,
             "{a:?} {b:?}"
         );
-        let high = [35.0, -80.0, -120.0];
-        d.on_machine_state(&state(&kin, 0, high, 0.0))
-            .expect("state");
-        for _ in 0..3 {
-            assert!(d.on_cloud(&ground(None), 0).is_none());
-        }
-        d.on_machine_state(&state(&kin, 10, pa, 0.0)).expect("dig");
-        d.on_machine_state(&state(&kin, 20, pb, 0.0)).expect("dig");
-        d.on_machine_state(&state(&kin, 30, high, 0.0)).expect("up");
-        d.on_machine_state(&state(&kin, 40, high, 40.0))
-            .expect("away");
+        dig_from_to(&mut d, &kin, &ground(None), pa, pb);
         let (x0, x1) = (a[0].min(b[0]) + 0.03, a[0].max(b[0]) - 0.03);
         let band = |p: &[f32; 3]| p[0] > x0 && p[0] < x1 && p[1].abs() < 0.12;
         let after: Vec<[f32; 3]> = ground(None)
@@ -1019,32 +1035,11 @@ mod tests {
         let spec = GridSpec::covering(0.5, -2.5, 4.5, 2.5, 0.05).expect("spec");
         let mut d = DigTracker::new(&machine, spec, DigConfig::default()).expect("tracker");
         let kin = Kinematics::new(&machine).expect("kin");
-        let tip_at = |q: [f32; 3]| tip_m(&kin, &state(&kin, 0, q, 0.0)).expect("tip");
-        let (mut lo, mut hi) = (-29.0f32, 60.0f32);
-        for _ in 0..60 {
-            let mid = 0.5 * (lo + hi);
-            if tip_at([mid, -80.0, -60.0])[2] < -0.1 {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let (pa, pb) = ([lo, -80.0, -60.0], [lo, -72.0, -60.0]);
-        let (a, b) = (tip_at(pa), tip_at(pb));
+        let ([pa, pb], [a, b]) = drag_10_cm_deep(&kin);
         let (x0, x1) = (a[0].min(b[0]) + 0.03, a[0].max(b[0]) - 0.03);
         let unseen = |p: &[f32; 3]| p[0] > x0 && p[0] < x1 && p[1] > 0.0 && p[1] < 0.15;
         let view: Vec<[f32; 3]> = ground(None).into_iter().filter(|p| !unseen(p)).collect();
-        let high = [35.0, -80.0, -120.0];
-        d.on_machine_state(&state(&kin, 0, high, 0.0))
-            .expect("state");
-        for _ in 0..3 {
-            assert!(d.on_cloud(&view, 0).is_none());
-        }
-        d.on_machine_state(&state(&kin, 10, pa, 0.0)).expect("dig");
-        d.on_machine_state(&state(&kin, 20, pb, 0.0)).expect("dig");
-        d.on_machine_state(&state(&kin, 30, high, 0.0)).expect("up");
-        d.on_machine_state(&state(&kin, 40, high, 40.0))
-            .expect("away");
+        dig_from_to(&mut d, &kin, &view, pa, pb);
         let mut report = None;
         for _ in 0..DigConfig::default().after_frames {
             report = d.on_cloud(&view, 40_000_000).or(report);
