@@ -218,6 +218,33 @@ impl ElevationGrid {
             .then(|| &self.cells[row * self.spec.cols + col])
     }
 
+    /// The surface's unit normal at a cell (column, row), from the mean heights of its
+    /// observed neighbours: a central difference where both neighbours along an axis are
+    /// observed, one-sided where one is, level along an axis with neither. None: the cell
+    /// is outside the grid or was never observed.
+    pub fn normal(&self, col: usize, row: usize) -> Option<[f32; 3]> {
+        let here = self.cell(col, row).filter(|c| c.observed())?.mean_m;
+        let at = |c: Option<usize>, r: Option<usize>| {
+            self.cell(c?, r?).filter(|c| c.observed()).map(|c| c.mean_m)
+        };
+        let slope = |lo: Option<f32>, hi: Option<f32>| match (lo, hi) {
+            (Some(a), Some(b)) => (b - a) / (2.0 * self.spec.cell_m),
+            (Some(a), None) => (here - a) / self.spec.cell_m,
+            (None, Some(b)) => (b - here) / self.spec.cell_m,
+            (None, None) => 0.0,
+        };
+        let dx = slope(
+            at(col.checked_sub(1), Some(row)),
+            at(col.checked_add(1), Some(row)),
+        );
+        let dy = slope(
+            at(Some(col), row.checked_sub(1)),
+            at(Some(col), row.checked_add(1)),
+        );
+        let len = (dx * dx + dy * dy + 1.0).sqrt();
+        Some([-dx / len, -dy / len, 1.0 / len])
+    }
+
     /// Cells observed.
     pub fn observed(&self) -> usize {
         self.cells.iter().filter(|c| c.observed()).count()
@@ -227,6 +254,35 @@ impl ElevationGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// By hand: the plane z = 0.5·x has the normal (−0.5, 0, 1)/√1.25 = (−0.447, 0, 0.894),
+    /// inside the grid (central differences) and at its edge (one-sided); a cell with no
+    /// observed neighbour is taken as level; an unobserved cell has none.
+    #[test]
+    fn normal_of_a_tilted_plane() {
+        let spec = GridSpec::covering(0.0, 0.0, 0.5, 0.5, 0.1).expect("spec");
+        let mut g = ElevationGrid::new(spec);
+        let mut pts = Vec::new();
+        for i in 0..5 {
+            for j in 0..5 {
+                let (x, y) = (0.05 + 0.1 * i as f32, 0.05 + 0.1 * j as f32);
+                pts.push([x, y, 0.5 * x]);
+            }
+        }
+        g.insert(&pts);
+        for (c, r) in [(2, 2), (0, 0), (4, 3)] {
+            let n = g.normal(c, r).expect("observed");
+            let want = [-0.5 / 1.25f32.sqrt(), 0.0, 1.0 / 1.25f32.sqrt()];
+            for (a, b) in n.iter().zip(want) {
+                assert!((a - b).abs() < 1e-4, "cell ({c}, {r}): {n:?}");
+            }
+        }
+        let mut lone = ElevationGrid::new(spec);
+        lone.insert(&[[0.25, 0.25, 3.0]]);
+        assert_eq!(lone.normal(2, 2), Some([0.0, 0.0, 1.0]));
+        assert_eq!(lone.normal(1, 1), None);
+        assert_eq!(lone.normal(9, 9), None);
+    }
 
     #[test]
     fn cells_keep_their_statistics() {

@@ -142,18 +142,31 @@ pub enum Feature {
     NetForce,
     /// Digging depth, m.
     Depth,
+    /// LiDAR intensity corrected for the angle of incidence: what the surface is, not how
+    /// it is seen (see [`IntensityGrid`]).
+    Reflectance,
 }
 
 /// The order of the feature vector.
-pub const FEATURES: [Feature; 4] = [
+pub const FEATURES: [Feature; 5] = [
     Feature::Intensity,
     Feature::HeadForce,
     Feature::NetForce,
     Feature::Depth,
+    Feature::Reflectance,
+];
+
+/// The labelled CSV's column of each feature, in [`FEATURES`] order.
+pub const FEATURE_COLUMNS: [&str; 5] = [
+    "intensity",
+    "head_force_n",
+    "net_force_n",
+    "depth_m",
+    "reflectance",
 ];
 
 /// A cell's features (None: not measured there).
-pub type Features = [Option<f64>; 4];
+pub type Features = [Option<f64>; 5];
 
 impl From<cloud_io::table::FieldError> for TrainError {
     fn from(e: cloud_io::table::FieldError) -> Self {
@@ -168,7 +181,7 @@ impl From<cloud_io::table::FieldError> for TrainError {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TrainError {
     /// Header lacks a class column or every feature.
-    #[error("header `{0}`: needs a `class` column and at least one of intensity, head_force_n, net_force_n, depth_m")]
+    #[error("header `{0}`: needs a `class` column and at least one of intensity, head_force_n, net_force_n, depth_m, reflectance")]
     Header(String),
     /// A bad row.
     #[error("line {line}: {what}")]
@@ -210,7 +223,7 @@ pub struct Classifier {
     /// Class names.
     pub classes: Vec<String>,
     /// Per class: per feature (mean, variance), None when the training data had none.
-    pub stats: Vec<[Option<(f64, f64)>; 4]>,
+    pub stats: Vec<[Option<(f64, f64)>; 5]>,
     /// Per class prior (share of the training rows).
     pub prior: Vec<f64>,
 }
@@ -230,7 +243,7 @@ impl Classifier {
         // each feature's variance over all rows: a class's variance is floored at a share of
         // it, so that a class seen at one dig (every cell of its footprint has the same force)
         // does not get a zero-width likelihood that only its exact value could match
-        let pooled: [f64; 4] = core::array::from_fn(|f| {
+        let pooled: [f64; 5] = core::array::from_fn(|f| {
             let v: Vec<f64> = rows.iter().filter_map(|r| r.1[f]).collect();
             let n = v.len().max(1) as f64;
             let m = v.iter().sum::<f64>() / n;
@@ -241,7 +254,7 @@ impl Classifier {
         for c in &classes {
             let mine: Vec<&Features> = rows.iter().filter(|r| &r.0 == c).map(|r| &r.1).collect();
             prior.push(mine.len() as f64 / rows.len() as f64);
-            let mut s = [None; 4];
+            let mut s = [None; 5];
             for (f, slot) in s.iter_mut().enumerate() {
                 let v: Vec<f64> = mine.iter().filter_map(|x| x[f]).collect();
                 if v.is_empty() {
@@ -272,11 +285,11 @@ impl Classifier {
 
     /// Per-class log-likelihood of each present feature (rows: classes, columns: features;
     /// None where the cell or the class lacks the feature): why a cell got its class.
-    pub fn explain(&self, x: &Features) -> Vec<[Option<f64>; 4]> {
+    pub fn explain(&self, x: &Features) -> Vec<[Option<f64>; 5]> {
         self.stats
             .iter()
             .map(|s| {
-                let mut out = [None; 4];
+                let mut out = [None; 5];
                 for (f, o) in out.iter_mut().enumerate() {
                     if let (Some(v), Some((m, var))) = (x[f], s[f]) {
                         *o = Some(
@@ -304,12 +317,12 @@ impl Classifier {
         w.iter().map(|v| v / s.max(f64::MIN_POSITIVE)).collect()
     }
 
-    /// Reads labelled rows: CSV with a `class` column and any of `intensity`, `head_force_n`,
-    /// `net_force_n`, `depth_m` (empty field: not measured).
+    /// Reads labelled rows: CSV with a `class` column and any of [`FEATURE_COLUMNS`] (empty
+    /// field: not measured). The classifier learns the features the CSV has.
     pub fn read_labelled(text: &str) -> Result<Vec<(String, Features)>, TrainError> {
         let t =
             cloud_io::table::Table::parse(text).ok_or_else(|| TrainError::Header(String::new()))?;
-        let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
+        let names = FEATURE_COLUMNS;
         let idx = names.map(|n| t.column(n));
         let Some(ic) = t.column("class") else {
             return Err(TrainError::Header(t.header.to_string()));
@@ -323,7 +336,7 @@ impl Classifier {
             if class.is_empty() {
                 return Err(r.error("no class").into());
             }
-            let mut x = [None; 4];
+            let mut x = [None; 5];
             for ((slot, col), name) in x.iter_mut().zip(idx).zip(names) {
                 if let Some(c) = col {
                     *slot = r.optional_number(c, name)?;
@@ -388,20 +401,39 @@ pub struct Cell5 {
     pub class: Option<(usize, f64)>,
 }
 
+/// The most grazing incidence a return may have to count in a cell's reflectance: cos θ of
+/// 0.25 (75.5° from the surface normal). The reflectance divides the count by cos θ, so a
+/// grazing return multiplies the count's noise (±1 count and more) and the error of the normal
+/// (from 5 cm cells of stereo heights) by 4 or more; such returns still count in the intensity.
+pub const MIN_COS_INCIDENCE: f32 = 0.25;
+
 /// The LiDAR intensity per cell: a running mean of the returns that fell in each cell,
 /// kept between clouds (a cloud of one VLP-16 revolution lays only a few rings over the dig
 /// area). Returns off the ground — the arm, the bucket, a worker over the cell — are not the
 /// material's and are left out: only returns within [`IntensityGrid::ground_band_m`] of the
 /// cell's ground height count. Allocated once; merging allocates nothing.
+///
+/// Beside it, the **reflectance** per cell: each return's intensity divided by the cosine of
+/// its incidence on the ground (the ray from the sensor's optical centre against the ground
+/// grid's normal at the cell, [`ElevationGrid::normal`]). A diffuse surface returns in
+/// proportion to that cosine, and the VLP-16's calibration compensates the range but not the
+/// angle (user manual 9.1), so the same sand reads 15 on a trench wall turned away from the
+/// sensor and 43 on one facing it; divided by the cosine it reads the same. Only with a ground
+/// grid and a sensor position; returns more grazing than [`MIN_COS_INCIDENCE`] are left out
+/// of it and counted in [`IntensityGrid::grazing`].
 #[derive(Debug, Clone)]
 pub struct IntensityGrid {
     spec: GridSpec,
     sum: Vec<f64>,
     count: Vec<u32>,
+    reflectance_sum: Vec<f64>,
+    reflectance_count: Vec<u32>,
     /// Largest height difference from the ground a return may have to count, m.
     pub ground_band_m: f32,
     /// Returns left out (off the ground, outside the grid, no ground there, not finite).
     pub rejected: u64,
+    /// Returns in the intensity but left out of the reflectance: too grazing.
+    pub grazing: u64,
 }
 
 impl IntensityGrid {
@@ -412,8 +444,11 @@ impl IntensityGrid {
             spec,
             sum: vec![0.0; n],
             count: vec![0; n],
+            reflectance_sum: vec![0.0; n],
+            reflectance_count: vec![0; n],
             ground_band_m: 0.1,
             rejected: 0,
+            grazing: 0,
         }
     }
 
@@ -423,46 +458,79 @@ impl IntensityGrid {
     }
 
     /// Merges returns (x, y, z, intensity; the grid's frame). With `ground`, only returns
-    /// near its height at their cell count; without, every return in the grid does.
-    pub fn insert(&mut self, pts: &[[f32; 4]], ground: Option<&ElevationGrid>) {
+    /// near its height at their cell count; without, every return in the grid does. With
+    /// `ground` and `sensor_m` (the optical centre in the grid's frame), the reflectance is
+    /// merged too.
+    pub fn insert(
+        &mut self,
+        pts: &[[f32; 4]],
+        ground: Option<&ElevationGrid>,
+        sensor_m: Option<[f32; 3]>,
+    ) {
         for p in pts {
             let k = p
                 .iter()
                 .all(|v| v.is_finite())
                 .then(|| self.spec.index(p[0], p[1]))
                 .flatten();
-            let on_ground = |k: usize| {
-                match ground {
-                    None => true,
-                    Some(g) => g
-                        .spec()
-                        .index(p[0], p[1])
-                        .and_then(|j| g.cells().get(j))
-                        .is_some_and(|c| {
-                            c.observed() && (p[2] - c.mean_m).abs() <= self.ground_band_m
-                        }),
-                }
-                .then_some(k)
+            // the ground cell under the return, when it is near that cell's height
+            let ground_cell = ground.and_then(|g| {
+                let s = g.spec();
+                let j = s.index(p[0], p[1])?;
+                let c = g.cells().get(j)?;
+                (c.observed() && (p[2] - c.mean_m).abs() <= self.ground_band_m).then_some((
+                    g,
+                    j % s.cols,
+                    j / s.cols,
+                ))
+            });
+            let Some(k) = k.filter(|_| ground.is_none() || ground_cell.is_some()) else {
+                self.rejected += 1;
+                continue;
             };
-            match k.and_then(on_ground) {
-                Some(k) => {
-                    if let (Some(s), Some(c)) = (self.sum.get_mut(k), self.count.get_mut(k)) {
-                        *s += f64::from(p[3]);
+            if let (Some(s), Some(c)) = (self.sum.get_mut(k), self.count.get_mut(k)) {
+                *s += f64::from(p[3]);
+                *c += 1;
+            }
+            let cos = ground_cell.zip(sensor_m).and_then(|((g, col, row), o)| {
+                let n = g.normal(col, row)?;
+                let r = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+                let len = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                (len > 0.0).then(|| (r[0] * n[0] + r[1] * n[1] + r[2] * n[2]).abs() / len)
+            });
+            match cos {
+                Some(cos) if cos >= MIN_COS_INCIDENCE => {
+                    if let (Some(s), Some(c)) = (
+                        self.reflectance_sum.get_mut(k),
+                        self.reflectance_count.get_mut(k),
+                    ) {
+                        *s += f64::from(p[3]) / f64::from(cos);
                         *c += 1;
                     }
                 }
-                None => self.rejected += 1,
+                Some(_) => self.grazing += 1,
+                None => {}
             }
         }
     }
 
     /// Mean intensity at a point, if any return fell in its cell.
     pub fn at(&self, x: f32, y: f32) -> Option<f64> {
+        self.mean_at(&self.sum, &self.count, x, y)
+    }
+
+    fn mean_at(&self, sum: &[f64], count: &[u32], x: f32, y: f32) -> Option<f64> {
         let k = self.spec.index(x, y)?;
-        let c = *self.count.get(k)?;
+        let c = *count.get(k)?;
         (c > 0)
-            .then(|| self.sum.get(k).map(|s| s / f64::from(c)))
+            .then(|| sum.get(k).map(|s| s / f64::from(c)))
             .flatten()
+    }
+
+    /// Mean reflectance (intensity over the cosine of incidence) at a point, if any return
+    /// counted in its cell's reflectance.
+    pub fn reflectance_at(&self, x: f32, y: f32) -> Option<f64> {
+        self.mean_at(&self.reflectance_sum, &self.reflectance_count, x, y)
     }
 
     /// Cells with at least one return.
@@ -491,8 +559,9 @@ pub fn build(
             spec.origin_m[0] + ((k % spec.cols) as f32 + 0.5) * spec.cell_m,
             spec.origin_m[1] + ((k / spec.cols) as f32 + 0.5) * spec.cell_m,
         ];
-        let mut f: Features = [None; 4];
+        let mut f: Features = [None; 5];
         f[0] = intensity.at(xy[0], xy[1]);
+        f[4] = intensity.reflectance_at(xy[0], xy[1]);
         // the nearest contact whose footprint covers the cell
         let near = contacts
             .iter()
@@ -614,7 +683,8 @@ impl LiveMap5d {
                 p
             }
         }));
-        self.intensity.insert(&self.scratch, Some(ground));
+        self.intensity
+            .insert(&self.scratch, Some(ground), Some(m.position_m));
     }
 
     /// The classifier's class names (empty without one).
@@ -636,7 +706,7 @@ impl LiveMap5d {
 }
 
 /// Writes the 5D map as ASCII PLY with the custom properties `intensity`, `head_force_n`,
-/// `net_force_n`, `depth_m`, `class` (index, −1 none) and `class_prob` (NaN where unknown);
+/// `net_force_n`, `depth_m`, `reflectance`, `class` (index, −1 none) and `class_prob` (NaN where unknown);
 /// cells without a height are left out.
 pub fn write_ply(
     out: &mut impl std::io::Write,
@@ -662,6 +732,7 @@ pub fn write_ply(
             ("float", "head_force_n"),
             ("float", "net_force_n"),
             ("float", "depth_m"),
+            ("float", "reflectance"),
             ("int", "class"),
             ("float", "class_prob"),
         ],
@@ -671,7 +742,7 @@ pub fn write_ply(
         let (ci, cp) = c.class.map_or((-1i64, f64::NAN), |(i, p)| (i as i64, p));
         writeln!(
             out,
-            "{:.3} {:.3} {:.4} {} {} {} {} {ci} {cp:.4}",
+            "{:.3} {:.3} {:.4} {} {} {} {} {} {ci} {cp:.4}",
             c.xy_m[0],
             c.xy_m[1],
             c.height_m,
@@ -679,6 +750,7 @@ pub fn write_ply(
             v(c.features[1]),
             v(c.features[2]),
             v(c.features[3]),
+            v(c.features[4]),
         )?;
     }
     Ok(())
@@ -692,7 +764,7 @@ pub fn write_csv(
 ) -> std::io::Result<()> {
     writeln!(
         out,
-        "x_m,y_m,height_m,intensity,head_force_n,net_force_n,depth_m,class,class_prob"
+        "x_m,y_m,height_m,intensity,head_force_n,net_force_n,depth_m,reflectance,class,class_prob"
     )?;
     let v = |o: Option<f64>| o.map_or(String::new(), |x| x.to_string());
     for c in cells.iter().filter(|c| c.height_m.is_finite()) {
@@ -704,14 +776,15 @@ pub fn write_csv(
         });
         writeln!(
             out,
-            "{:.3},{:.3},{:.4},{},{},{},{},{cn},{cp}",
+            "{:.3},{:.3},{:.4},{},{},{},{},{},{cn},{cp}",
             c.xy_m[0],
             c.xy_m[1],
             c.height_m,
             v(c.features[0]),
             v(c.features[1]),
             v(c.features[2]),
-            v(c.features[3])
+            v(c.features[3]),
+            v(c.features[4])
         )?;
     }
     Ok(())
@@ -745,6 +818,7 @@ mod tests {
                         Some(h + 20.0 * e),
                         Some(n - 20.0 * e),
                         d.map(|d| d + 0.01 * e),
+                        None,
                     ],
                 ));
             }
@@ -756,7 +830,7 @@ mod tests {
     fn the_six_segments_classify_as_themselves_and_keep_the_thesis_relations() {
         let cl = Classifier::train(&labelled()).expect("train");
         for (k, (name, i, h, n, d)) in SEGMENTS.iter().enumerate() {
-            let p = cl.predict(&[Some(*i), Some(*h), Some(*n), *d]);
+            let p = cl.predict(&[Some(*i), Some(*h), Some(*n), *d, None]);
             assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
             let best = p
                 .iter()
@@ -798,7 +872,7 @@ mod tests {
             "intensity does not rank the resistance"
         );
         // without force (a cell never dug), intensity alone still tells sand from soil
-        let p = cl.predict(&[Some(70.0), None, None, None]);
+        let p = cl.predict(&[Some(70.0), None, None, None, None]);
         assert_eq!(
             cl.classes[p
                 .iter()
@@ -910,7 +984,7 @@ mod tests {
         let mut inten = IntensityGrid::new(spec);
         // a return on the bucket 0.5 m above the ground is not the ground's material
         lidar.push([1.25, 0.85, 0.5, 250.0]);
-        inten.insert(&lidar, Some(&g));
+        inten.insert(&lidar, Some(&g), None);
         assert_eq!(inten.rejected, 1);
         assert_eq!(inten.observed(), 400);
         let map = build(&g, &inten, &found, 0.381, Some(&cl), None);
@@ -940,7 +1014,7 @@ mod tests {
         )
         .expect("rows");
         assert_eq!(rows.len(), 3);
-        assert_eq!(rows[1].1, [Some(71.0), None, None, None]);
+        assert_eq!(rows[1].1, [Some(71.0), None, None, None, None]);
         assert!(matches!(
             Classifier::read_labelled("x,y\n1,2\n"),
             Err(TrainError::Header(_))

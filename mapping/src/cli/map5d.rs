@@ -19,7 +19,7 @@ pub struct Map5dArgs {
     #[arg(long)]
     pub machine: PathBuf,
     /// Labelled training rows: class plus any of intensity, head_force_n, net_force_n,
-    /// depth_m. Without it, no classes.
+    /// depth_m, reflectance (the classifier learns the columns given). Without it, no classes.
     #[arg(long)]
     pub train: Option<PathBuf>,
     /// Output (.ply or .csv).
@@ -186,7 +186,7 @@ fn map5d(
     let mut grid = ElevationGrid::new(spec);
     grid.insert(&g);
     let mut intensity = mapping::map5d::IntensityGrid::new(spec);
-    intensity.insert(&l, Some(&grid));
+    intensity.insert(&l, Some(&grid), Some(machine.lidar.position_m));
     if intensity.rejected > 0 {
         log::info!(
             "{} of {} LiDAR returns left out of the intensity (off the ground, or outside the ground scan)",
