@@ -106,15 +106,18 @@ fn map5d_cli_classifies_cells_and_names_bad_training_files() {
     let text = std::fs::read_to_string(&out).expect("map");
     let mut sand = 0;
     let mut soil_dug = 0;
+    let header: Vec<&str> = text.lines().next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (class_col, net_col) = (col("class"), col("net_force_n"));
     for l in text.lines().skip(1) {
         let f: Vec<&str> = l.split(',').collect();
         let x: f32 = f[0].parse().expect("x");
-        let class = f[7];
+        let class = f[class_col];
         if x < 1.55 {
             assert_eq!(class, "sand", "{l}");
             sand += 1;
         }
-        if !f[5].is_empty() {
+        if !f[net_col].is_empty() {
             // the force index only where the bucket dug, and there it is soil
             assert!((x - 2.0).abs() < 0.25, "{l}");
             assert_eq!(class, "soil", "{l}");
