@@ -801,7 +801,7 @@ impl DigTracker {
                     }
                 }
             }
-            if n >= MIN_SEEN_POINTS {
+            if n >= UNSEEN_MIN_NEIGHBOURS {
                 set_cell(&mut before, k, cell_centre(&spec, k), sum / n as f32);
             }
         }
@@ -823,6 +823,9 @@ impl DigTracker {
 /// How many cells around a footprint cell seen in neither scan its before-height is taken from
 /// (each way).
 const UNSEEN_NEIGHBOURS: i64 = 2;
+/// … and how many of those cells must have been seen for it to be filled (fewer: it stays
+/// empty; a count of cells, not of points as [`MIN_SEEN_POINTS`]).
+const UNSEEN_MIN_NEIGHBOURS: u32 = 3;
 
 /// Cell `k`'s mean height, if the camera saw it (at least [`MIN_SEEN_POINTS`] points).
 fn seen_height(g: &ElevationGrid, k: usize) -> Option<f32> {
