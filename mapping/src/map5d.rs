@@ -4,7 +4,7 @@
 //! trajectory in each excavation cycle (6.6.2) — with the digging depth; and a material
 //! classifier over those features.
 //!
-//! The classifier is Gaussian naive Bayes (per class and feature a mean and a variance,
+//! The classifier is Gaussian naive Bayes (per class and feature a robust centre and spread,
 //! learnt from a labelled CSV): small, explainable (each feature's log-likelihood is its share
 //! of the decision, see [`Classifier::explain`]), gives per-cell class probabilities, and
 //! skips a feature a cell does not have (a cell the bucket never dug has no force) instead of
@@ -217,12 +217,36 @@ pub enum TrainError {
 /// floor (share 0.01) the soil's cells came out natural ground.
 pub const VAR_FLOOR_SHARE: f64 = 0.1;
 
-/// Gaussian naive Bayes over [`FEATURES`].
+/// σ of a normal distribution per median absolute deviation.
+pub const MAD_TO_SIGMA: f64 = 1.4826;
+
+/// The median of `v` (sorted in place; 0 when empty).
+fn median_of(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => v.get(n / 2).copied().unwrap_or(0.0),
+        _ => {
+            0.5 * (v.get(n / 2 - 1).copied().unwrap_or(0.0) + v.get(n / 2).copied().unwrap_or(0.0))
+        }
+    }
+}
+
+/// Gaussian naive Bayes over [`FEATURES`]. Each class's centre and spread of a feature are
+/// robust estimates — the median and 1.4826 × the median absolute deviation — not the mean and
+/// the standard deviation: some of a patch's cells do not read its material (cells on its
+/// border share their area with the next material; on a trench wall the stereo ground's normal
+/// is off and so is the reflectance). Measured in the HIL `materials` survey (five seeds): with
+/// the plain mean and variance, sand + soil's reflectance σ came out 7.4 counts against 2.9 for
+/// natural ground 1, whose mean is 3 counts lower, and 77 % of sand + soil's dug cells went to
+/// natural ground 1.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Classifier {
     /// Class names.
     pub classes: Vec<String>,
-    /// Per class: per feature (mean, variance), None when the training data had none.
+    /// Per class: per feature (centre, variance: median and squared 1.4826 · MAD), None when
+    /// the training data had none.
     pub stats: Vec<[Option<(f64, f64)>; 5]>,
     /// Per class prior (share of the training rows).
     pub prior: Vec<f64>,
@@ -267,9 +291,13 @@ impl Classifier {
                         n: v.len(),
                     });
                 }
-                let n = v.len() as f64;
-                let mean = v.iter().sum::<f64>() / n;
-                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                // robust: the median and 1.4826 × the median absolute deviation (σ of a
+                // normal distribution), so that the few cells whose reading is not their
+                // material's do not widen the class
+                let mut v = v;
+                let mean = median_of(&mut v);
+                let mut dev: Vec<f64> = v.iter().map(|x| (x - mean).abs()).collect();
+                let var = (MAD_TO_SIGMA * median_of(&mut dev)).powi(2);
                 // a floor so that one perfectly repeated value does not decide alone
                 let floor = (VAR_FLOOR_SHARE * pooled[f]).max(1e-9 * (1.0 + mean * mean));
                 *slot = Some((mean, var.max(floor)));
@@ -1005,6 +1033,41 @@ mod tests {
         let mut csv = Vec::new();
         write_csv(&mut csv, &map, &cl.classes).expect("csv");
         assert_eq!(String::from_utf8_lossy(&csv).lines().count(), 401);
+    }
+
+    /// By hand: a class of twenty cells reading 9.0, 9.1 … 10.9 and three border cells reading
+    /// 40 has its centre at the 12th of the 23 sorted values, 10.1 (the mean would be 14.1),
+    /// and its spread from the median absolute deviation, 0.6 (the 12th of the sorted
+    /// deviations 0, 0.1, 0.1, 0.2, 0.2 …) × 1.4826 = 0.89 (the standard deviation would be
+    /// 10.0), unless the floor (a share of the spread of all rows) is wider.
+    #[test]
+    fn class_centre_and_spread_are_robust_to_a_few_stray_cells() {
+        let mut rows: Vec<(String, Features)> = (0..20)
+            .map(|k| {
+                let mut f: Features = [None; 5];
+                f[4] = Some(9.0 + 0.1 * k as f64);
+                ("a".to_string(), f)
+            })
+            .collect();
+        for _ in 0..3 {
+            let mut f: Features = [None; 5];
+            f[4] = Some(40.0);
+            rows.push(("a".to_string(), f));
+        }
+        let cl = Classifier::train(&rows).expect("train");
+        let (centre, var) = cl.stats[0][4].expect("reflectance");
+        assert!((centre - 10.1).abs() < 1e-9, "{centre}");
+        let pooled = {
+            let v: Vec<f64> = rows.iter().filter_map(|r| r.1[4]).collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
+        };
+        let want = (0.6f64 * 1.4826).powi(2).max(VAR_FLOOR_SHARE * pooled);
+        assert!((var - want).abs() < 1e-6, "{var} vs {want}");
+        assert!(
+            cl.stats[0][0].is_none(),
+            "no intensity column, no intensity"
+        );
     }
 
     #[test]
