@@ -96,9 +96,11 @@ enum Cmd {
     /// scenario, labelled with the patch's class (`class` or name). Train the mapping
     /// process's classifier with them (`mapping run --train`, a scenario's `train`).
     Labels {
-        /// A `hil run` output folder (its `scenario.toml` and `mapping/map5d.csv`).
-        #[arg(long)]
-        run: PathBuf,
+        /// `hil run` output folders (each one's `scenario.toml` and `mapping/map5d.csv`): their
+        /// rows go out together (a survey under several noise seeds teaches the classifier how
+        /// much one contact's force repeats).
+        #[arg(long, num_args = 1.., required = true)]
+        run: Vec<PathBuf>,
         /// Output CSV.
         #[arg(long)]
         out: PathBuf,
@@ -222,23 +224,37 @@ fn main() -> Result<()> {
             Ok(())
         }
         Cmd::Labels { run, out } => {
-            let sc_path = run.join("scenario.toml");
-            let sc = hil::scenario::Scenario::load(&sc_path.display().to_string())?;
-            let map_path = run.join("mapping").join("map5d.csv");
-            let text = std::fs::read_to_string(&map_path).with_context(|| {
-                format!(
-                    "reading {} (was it a run with material patches?)",
+            let mut all = String::new();
+            for run in &run {
+                let sc_path = run.join("scenario.toml");
+                let sc = hil::scenario::Scenario::load(&sc_path.display().to_string())?;
+                let map_path = run.join("mapping").join("map5d.csv");
+                let text = std::fs::read_to_string(&map_path).with_context(|| {
+                    format!(
+                        "reading {} (was it a run with material patches?)",
+                        map_path.display()
+                    )
+                })?;
+                let map = hil::materials::read_map(&text, &map_path.display().to_string())?;
+                let rows = hil::materials::labels(&sc, &map);
+                println!(
+                    "{} labelled rows from {} cells of {}",
+                    rows.lines().count().saturating_sub(1),
+                    map.len(),
                     map_path.display()
-                )
-            })?;
-            let map = hil::materials::read_map(&text, &map_path.display().to_string())?;
-            let rows = hil::materials::labels(&sc, &map);
-            std::fs::write(&out, &rows).with_context(|| format!("writing {}", out.display()))?;
+                );
+                // one header: the first run's
+                let body = if all.is_empty() {
+                    rows.as_str()
+                } else {
+                    rows.split_once('\n').map_or("", |(_, b)| b)
+                };
+                all.push_str(body);
+            }
+            std::fs::write(&out, &all).with_context(|| format!("writing {}", out.display()))?;
             println!(
-                "{} labelled rows from {} cells of {} → {}",
-                rows.lines().count().saturating_sub(1),
-                map.len(),
-                map_path.display(),
+                "{} labelled rows → {}",
+                all.lines().count().saturating_sub(1),
                 out.display()
             );
             Ok(())

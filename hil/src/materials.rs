@@ -56,8 +56,8 @@ pub enum MaterialsError {
 pub struct MapRow {
     /// Cell centre, m.
     pub xy_m: [f32; 2],
-    /// Intensity, head force N, net force N, depth m (None: not measured).
-    pub features: [Option<f64>; 4],
+    /// Intensity, head force N, net force N, depth m, reflectance (None: not measured).
+    pub features: [Option<f64>; 5],
     /// Class and its probability.
     pub class: Option<(String, f64)>,
 }
@@ -89,12 +89,20 @@ pub fn read_map(text: &str, path: &str) -> Result<Vec<MapRow>, MaterialsError> {
             .ok_or_else(|| bad(1, format!("no `{n}` column in `{}`", t.header)))
     };
     let ix = [col("x_m")?, col("y_m")?];
-    let names = ["intensity", "head_force_n", "net_force_n", "depth_m"];
+    // the mapping process's columns (docs/mapping.md), read by name
+    let names = [
+        "intensity",
+        "head_force_n",
+        "net_force_n",
+        "depth_m",
+        "reflectance",
+    ];
     let fx = [
         col(names[0])?,
         col(names[1])?,
         col(names[2])?,
         col(names[3])?,
+        col(names[4])?,
     ];
     let (cc, cp) = (col("class")?, col("class_prob")?);
     let mut rows = Vec::new();
@@ -105,7 +113,7 @@ pub fn read_map(text: &str, path: &str) -> Result<Vec<MapRow>, MaterialsError> {
         };
         let x = num(ix[0], "x_m")?.ok_or_else(|| bad(row.line, "no x_m".into()))?;
         let y = num(ix[1], "y_m")?.ok_or_else(|| bad(row.line, "no y_m".into()))?;
-        let mut features = [None; 4];
+        let mut features = [None; 5];
         for (slot, (k, n)) in features.iter_mut().zip(fx.iter().zip(names)) {
             *slot = num(*k, n)?;
         }
@@ -156,6 +164,14 @@ pub struct Segment {
     pub intensity: Option<f64>,
     /// Cells with an intensity.
     pub intensity_cells: usize,
+    /// The simulated VLP-16's mean noiseless reading of its returns from the patch, counts
+    /// (the patch's reflectance through incidence and range: the truth for `intensity`).
+    pub sensor_reading: Option<f64>,
+    /// Median reflectance (intensity over the cosine of incidence) of the patch's cells.
+    pub reflectance: Option<f64>,
+    /// The simulated VLP-16's noiseless reading of the patch seen square-on (its reflectance
+    /// through the range alone: the truth for `reflectance`).
+    pub sensor_square_on: Option<f64>,
     /// Contacts found on the patch.
     pub contacts: usize,
     /// Mean over those contacts: head force N, net force N, depth m.
@@ -183,8 +199,8 @@ pub struct MaterialsReport {
 }
 
 /// The median: the patch's own value, whatever share of its edge cells also caught returns
-/// from the ground beside it.
-fn median(mut v: Vec<f64>) -> Option<f64> {
+/// from the ground beside it (the simulator's truth takes the same statistic).
+pub fn median(mut v: Vec<f64>) -> Option<f64> {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     match n {
@@ -199,23 +215,33 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
-/// The segments' figures from the map and the contacts.
-pub fn analyse(sc: &Scenario, map: &[MapRow], contacts: &[ContactRow]) -> MaterialsReport {
+/// The segments' figures from the map and the contacts; `sensor_readings` and
+/// `sensor_square_on` are the simulator's readings per patch (in the scenario's order).
+pub fn analyse(
+    sc: &Scenario,
+    map: &[MapRow],
+    contacts: &[ContactRow],
+    sensor_readings: &[Option<f64>],
+    sensor_square_on: &[Option<f64>],
+) -> MaterialsReport {
     let segments = sc
         .material
         .iter()
-        .map(|m| {
+        .enumerate()
+        .map(|(k, m)| {
             let cells: Vec<&MapRow> = map.iter().filter(|r| m.contains(r.xy_m)).collect();
             let inten: Vec<f64> = cells.iter().filter_map(|r| r.features[0]).collect();
+            let refl: Vec<f64> = cells.iter().filter_map(|r| r.features[4]).collect();
             let mine: Vec<&ContactRow> = contacts
                 .iter()
                 .filter(|c| m.contains([c.position_m[0], c.position_m[1]]))
                 .collect();
-            // the cells with every index: intensity and the force of a dig (the thesis tells
-            // soil from natural ground 1 by intensity alone: their forces are alike)
+            // the cells with every index: a LiDAR reflectance and the force of a dig (the
+            // thesis tells soil from natural ground 1 by intensity alone: their forces are
+            // alike)
             let dug: Vec<&(String, f64)> = cells
                 .iter()
-                .filter(|r| r.features[0].is_some() && r.features[2].is_some())
+                .filter(|r| r.features[4].is_some() && r.features[2].is_some())
                 .filter_map(|r| r.class.as_ref())
                 .collect();
             let mut votes: Vec<(&str, usize, f64)> = Vec::new();
@@ -240,6 +266,9 @@ pub fn analyse(sc: &Scenario, map: &[MapRow], contacts: &[ContactRow]) -> Materi
                 label: m.label().to_string(),
                 intensity: median(inten.clone()),
                 intensity_cells: inten.len(),
+                sensor_reading: sensor_readings.get(k).copied().flatten(),
+                reflectance: median(refl),
+                sensor_square_on: sensor_square_on.get(k).copied().flatten(),
                 contacts: mine.len(),
                 head_force_n: mean(mine.iter().map(|c| f64::from(c.head_force_n))),
                 net_force_n: mean(mine.iter().map(|c| f64::from(c.net_force_n))),
@@ -286,7 +315,80 @@ fn names(s: &[&Segment], idx: &[usize]) -> String {
         .join(" > ")
 }
 
-/// The thesis' readings of tables 6.3-6.4 as verdicts.
+/// A segment's intensity in the map may differ from the sensor's mean reading of the patch by
+/// this share (or [`INTENSITY_SLACK_COUNTS`], whichever is more): the map's is the median of
+/// its cells' means, the sensor's the mean over returns, and near cells catch more returns at
+/// steeper incidence.
+pub const INTENSITY_SLACK: f64 = 0.1;
+/// … or this many counts (the whole counts the VLP-16 reports, and their noise).
+pub const INTENSITY_SLACK_COUNTS: f64 = 2.0;
+
+/// A segment's reflectance in the map may differ from the sensor's square-on reading of the
+/// patch by this share (or [`INTENSITY_SLACK_COUNTS`], whichever is more): on top of the
+/// intensity's differences, the map's cosine comes from the normal of 5 cm cells of stereo
+/// heights, the sensor's from the true surface.
+pub const REFLECTANCE_SLACK: f64 = 0.15;
+
+/// Compared, not judged: the simulator's soil mechanics and reflectances come from the
+/// literature, not from the thesis' table, so its ranking need not come out as the thesis'.
+fn compared(name: &str, as_thesis: bool, detail: String) -> Verdict {
+    Verdict {
+        name: name.into(),
+        outcome: Outcome::NotChecked,
+        detail: format!(
+            "compared with the thesis, not judged (the physics is not tuned to its table): {} the thesis' ranking; {detail}",
+            if as_thesis { "as" } else { "unlike" }
+        ),
+    }
+}
+
+/// Whether every segment's figure in the map (`pick`'s first) is within `slack` of the
+/// sensor's truth (its second), or [`INTENSITY_SLACK_COUNTS`], whichever is more; a figure or
+/// truth missing fails.
+fn reading_verdict(
+    name: &str,
+    r: &MaterialsReport,
+    pick: impl Fn(&Segment) -> (Option<f64>, Option<f64>),
+    slack: f64,
+) -> Verdict {
+    let off: Vec<String> = r
+        .segments
+        .iter()
+        .filter_map(|s| match pick(s) {
+            (Some(i), Some(t)) if (i - t).abs() <= (slack * t).max(INTENSITY_SLACK_COUNTS) => None,
+            (i, t) => Some(format!("{}: map {i:.1?} vs sensor {t:.1?}", s.name)),
+        })
+        .collect();
+    verdict(
+        name,
+        off.is_empty() && !r.segments.is_empty(),
+        if off.is_empty() {
+            r.segments
+                .iter()
+                .map(|s| {
+                    let (i, t) = pick(s);
+                    format!(
+                        "{} {:.1} vs {:.1}",
+                        s.name,
+                        i.unwrap_or(f64::NAN),
+                        t.unwrap_or(f64::NAN)
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        } else {
+            format!(
+                "off by more than {:.0} % or {INTENSITY_SLACK_COUNTS} counts: {}",
+                slack * 100.0,
+                off.join("; ")
+            )
+        },
+    )
+}
+
+/// The checks of the materials run: every segment mapped, each intensity against the sensor's
+/// truth, the brightest material brightest, the survey's classes; tables 6.3-6.4's rankings
+/// set beside the thesis' (see [`compared`]).
 pub fn verdicts(r: &MaterialsReport) -> Vec<Verdict> {
     let mut out = Vec::new();
     let seg = |n: &str| r.segments.iter().find(|s| s.name == n);
@@ -304,6 +406,18 @@ pub fn verdicts(r: &MaterialsReport) -> Vec<Verdict> {
         } else {
             format!("missing for: {}", missing.join(", "))
         },
+    ));
+    out.push(reading_verdict(
+        "each segment's intensity in the 5D map is the simulated sensor's reading of it",
+        r,
+        |s| (s.intensity, s.sensor_reading),
+        INTENSITY_SLACK,
+    ));
+    out.push(reading_verdict(
+        "each segment's reflectance in the 5D map is the simulated sensor's square-on reading of it",
+        r,
+        |s| (s.reflectance, s.sensor_square_on),
+        REFLECTANCE_SLACK,
     ));
     let all: Vec<&Segment> = r.segments.iter().collect();
     let by_i = order(&all.iter().map(|s| s.intensity).collect::<Vec<_>>());
@@ -323,7 +437,7 @@ pub fn verdicts(r: &MaterialsReport) -> Vec<Verdict> {
         let i = order(&laid.iter().map(|s| s.intensity).collect::<Vec<_>>());
         let h = order(&laid.iter().map(|s| s.head_force_n).collect::<Vec<_>>());
         let n = order(&laid.iter().map(|s| s.net_force_n).collect::<Vec<_>>());
-        out.push(verdict(
+        out.push(compared(
             "sand, sand + soil, soil: intensity, head force and net force rank alike (table 6.3)",
             alike(&i, &h, &n),
             format!(
@@ -348,7 +462,7 @@ pub fn verdicts(r: &MaterialsReport) -> Vec<Verdict> {
         );
         let h = order(&natural.iter().map(|s| s.head_force_n).collect::<Vec<_>>());
         let n = order(&natural.iter().map(|s| s.net_force_n).collect::<Vec<_>>());
-        out.push(verdict(
+        out.push(compared(
             "natural grounds: digging depth ranks as net and head force (table 6.4)",
             alike(&d, &h, &n),
             format!(
@@ -406,7 +520,7 @@ pub fn verdicts(r: &MaterialsReport) -> Vec<Verdict> {
 pub fn table(r: &MaterialsReport) -> String {
     let f = |v: Option<f64>, p: usize| v.map_or("—".to_string(), |x| format!("{x:.p$}"));
     let mut s = String::from(
-        "segment              intensity  head force N  net force N  depth m   class (share, p)          | thesis: intensity  head N  net N  depth m\n",
+        "segment              intensity (sensor)  reflectance (sensor)  head force N  net force N  depth m   class (share, p)          | thesis: intensity  head N  net N  depth m\n",
     );
     for g in &r.segments {
         let class = g.class.as_ref().map_or("—".to_string(), |(c, share, p)| {
@@ -414,9 +528,12 @@ pub fn table(r: &MaterialsReport) -> String {
         });
         let t = g.thesis.unwrap_or([None; 4]);
         s.push_str(&format!(
-            "{:<20} {:>9} {:>13} {:>12} {:>8}   {:<25} | {:>17} {:>7} {:>6} {:>8}\n",
+            "{:<20} {:>9} {:>8} {:>11} {:>8} {:>13} {:>12} {:>8}   {:<25} | {:>17} {:>7} {:>6} {:>8}\n",
             g.name,
             f(g.intensity, 1),
+            format!("({})", f(g.sensor_reading, 1)),
+            f(g.reflectance, 1),
+            format!("({})", f(g.sensor_square_on, 1)),
             f(g.head_force_n, 0),
             f(g.net_force_n, 0),
             f(g.depth_m, 3),
@@ -431,19 +548,23 @@ pub fn table(r: &MaterialsReport) -> String {
 }
 
 /// Labelled rows for the classifier from a run's map: every cell on a patch with a feature,
-/// labelled with the patch's survey class (`class,intensity,head_force_n,net_force_n,depth_m`).
+/// labelled with the patch's survey class
+/// (`class,reflectance,head_force_n,net_force_n,depth_m`). The raw intensity is left out: it
+/// is the reflectance times the cosine of incidence, so the classifier would count the same
+/// evidence twice, and the cosine (how the trench wall faces the sensor) says nothing of the
+/// material.
 pub fn labels(sc: &Scenario, map: &[MapRow]) -> String {
-    let mut s = String::from("class,intensity,head_force_n,net_force_n,depth_m\n");
+    let mut s = String::from("class,reflectance,head_force_n,net_force_n,depth_m\n");
     let v = |o: Option<f64>| o.map_or(String::new(), |x| format!("{x:.4}"));
     for r in map {
-        if r.features.iter().all(Option::is_none) {
+        if r.features[1..].iter().all(Option::is_none) {
             continue;
         }
         if let Some(m) = sc.material.iter().rev().find(|m| m.contains(r.xy_m)) {
             s.push_str(&format!(
                 "{},{},{},{},{}\n",
                 m.label(),
-                v(r.features[0]),
+                v(r.features[4]),
                 v(r.features[1]),
                 v(r.features[2]),
                 v(r.features[3])
@@ -471,7 +592,7 @@ mod tests {
         for (m, t) in sc.material.iter().zip(THESIS) {
             map.push(MapRow {
                 xy_m: m.center_m,
-                features: [Some(t.1), Some(t.2), Some(t.3), t.4],
+                features: [Some(t.1), Some(t.2), Some(t.3), t.4, Some(t.1)],
                 class: Some((m.label().to_string(), 0.9)),
             });
             contacts.push(ContactRow {
@@ -481,25 +602,61 @@ mod tests {
                 depth_m: t.4.unwrap_or(-0.1) as f32,
             });
         }
-        let r = analyse(&sc, &map, &contacts);
+        // the sensor read each patch as the thesis' intensity (within the slack below)
+        let truth: Vec<Option<f64>> = THESIS.iter().map(|t| Some(t.1 + 1.5)).collect();
+        let r = analyse(&sc, &map, &contacts, &truth, &truth);
         let v = verdicts(&r);
-        assert!(v.iter().all(|x| x.outcome == Outcome::Pass), "{v:#?}");
+        let judged: Vec<&Verdict> = v
+            .iter()
+            .filter(|x| x.outcome != Outcome::NotChecked)
+            .collect();
+        assert!(judged.iter().all(|x| x.outcome == Outcome::Pass), "{v:#?}");
+        assert_eq!(judged.len(), 5, "{v:#?}");
+        // the thesis' own numbers rank as the thesis: compared, and said to be alike
+        for name in ["rank alike (table 6.3)", "table 6.4"] {
+            let x = v.iter().find(|x| x.name.contains(name)).expect("verdict");
+            assert_eq!(x.outcome, Outcome::NotChecked, "{x:?}");
+            assert!(x.detail.contains(": as the thesis"), "{x:?}");
+        }
         assert!(table(&r).contains("natural ground 2"));
-        // swap the net forces of natural grounds 1 and 2
+        // swap the net forces of natural grounds 1 and 2: table 6.4 is then unlike the thesis,
+        // and nothing judged fails for it
         let (a, b) = (contacts[3].net_force_n, contacts[4].net_force_n);
         contacts[3].net_force_n = b;
         contacts[4].net_force_n = a;
-        let v = verdicts(&analyse(&sc, &map, &contacts));
+        let v = verdicts(&analyse(&sc, &map, &contacts, &truth, &truth));
+        assert!(v.iter().all(|x| x.outcome != Outcome::Fail), "{v:#?}");
+        let x = v
+            .iter()
+            .find(|x| x.name.contains("table 6.4"))
+            .expect("verdict");
+        assert!(x.detail.contains(": unlike the thesis"), "{x:?}");
+        // a segment whose map intensity is 3 counts (> 10 % of 22, > 2 counts) off the sensor's
+        let mut off = truth.clone();
+        off[1] = Some(THESIS[1].1 + 3.0);
+        let v = verdicts(&analyse(&sc, &map, &contacts, &off, &truth));
         let failed: Vec<&str> = v
             .iter()
             .filter(|x| x.outcome == Outcome::Fail)
             .map(|x| x.name.as_str())
             .collect();
-        assert_eq!(failed.len(), 1, "{failed:?}");
-        assert!(failed[0].contains("table 6.4"), "{failed:?}");
-        // no contacts at all: nothing ranks, nothing passes by default
-        let v = verdicts(&analyse(&sc, &map, &[]));
-        for name in ["every segment", "rank alike", "table 6.4"] {
+        assert_eq!(
+            failed,
+            ["each segment's intensity in the 5D map is the simulated sensor's reading of it"]
+        );
+        // a reflectance 4 counts (> 15 % of 22) off the square-on reading fails its own verdict
+        let mut off = truth.clone();
+        off[1] = Some(THESIS[1].1 + 4.0);
+        let v = verdicts(&analyse(&sc, &map, &contacts, &truth, &off));
+        let failed: Vec<&str> = v
+            .iter()
+            .filter(|x| x.outcome == Outcome::Fail)
+            .map(|x| x.name.as_str())
+            .collect();
+        assert_eq!(failed, ["each segment's reflectance in the 5D map is the simulated sensor's square-on reading of it"]);
+        // no contacts at all, no sensor truth: nothing passes by default
+        let v = verdicts(&analyse(&sc, &map, &[], &[], &[]));
+        for name in ["every segment", "sensor's reading", "square-on reading"] {
             let x = v.iter().find(|x| x.name.contains(name)).expect("verdict");
             assert_eq!(x.outcome, Outcome::Fail, "{x:?}");
         }
@@ -507,11 +664,12 @@ mod tests {
 
     #[test]
     fn map_csv_and_contacts_are_read_and_errors_named() {
-        let text = "x_m,y_m,height_m,intensity,head_force_n,net_force_n,depth_m,class,class_prob\n\
-                    1.341,-1.125,0.0,70,,,,sand,0.8\n1.0,0.0,0.0,,,,,,\n";
+        let text = "x_m,y_m,height_m,intensity,head_force_n,net_force_n,depth_m,reflectance,class,class_prob\n\
+                    1.341,-1.125,0.0,70,,,,75,sand,0.8\n1.0,0.0,0.0,,,,,,,\n";
         let m = read_map(text, "m.csv").expect("map");
         assert_eq!(m.len(), 2);
         assert_eq!(m[0].features[0], Some(70.0));
+        assert_eq!(m[0].features[4], Some(75.0));
         assert_eq!(m[0].class, Some(("sand".into(), 0.8)));
         assert!(m[1].class.is_none());
         let e = read_map("x_m,y_m\n", "m.csv").unwrap_err().to_string();
@@ -530,7 +688,9 @@ mod tests {
         let l = labels(&scenario(), &m);
         assert_eq!(l.lines().count(), 2, "{l}");
         assert!(
-            l.lines().nth(1).is_some_and(|r| r.starts_with("sand,70")),
+            l.lines()
+                .nth(1)
+                .is_some_and(|r| r.starts_with("sand,75.0000,")),
             "{l}"
         );
     }

@@ -87,6 +87,8 @@ pub struct RunReport {
 fn read_materials(
     sc: &Scenario,
     dir: &std::path::Path,
+    sensor_readings: &[Option<f64>],
+    sensor_square_on: &[Option<f64>],
 ) -> Result<crate::materials::MaterialsReport, crate::materials::MaterialsError> {
     use crate::materials::{analyse, read_contacts, read_map, MaterialsError};
     let read = |name: &str| {
@@ -104,6 +106,8 @@ fn read_materials(
         sc,
         &read_map(&map, &mp)?,
         &read_contacts(&digs, &dp)?,
+        sensor_readings,
+        sensor_square_on,
     ))
 }
 
@@ -402,7 +406,12 @@ fn judge(
     let materials = if opts.scenario.material.is_empty() {
         None
     } else {
-        match read_materials(&opts.scenario, &folder.mapping_dir) {
+        match read_materials(
+            &opts.scenario,
+            &folder.mapping_dir,
+            &sim.lidar_reading_by_material,
+            &sim.lidar_square_on_by_material,
+        ) {
             Ok(r) => {
                 verdicts.extend(crate::materials::verdicts(&r));
                 Some(r)

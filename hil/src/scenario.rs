@@ -99,7 +99,7 @@ pub struct Scenario {
     /// The ground.
     #[serde(default)]
     pub ground: Ground,
-    /// Material patches on the ground (reflectivity and digging resistance).
+    /// Material patches on the ground (reflectance and soil mechanics).
     #[serde(default)]
     pub material: Vec<Material>,
     /// Workers and vehicles.
@@ -148,16 +148,19 @@ pub struct Ground {
     /// dz/dx, dz/dy.
     #[serde(default)]
     pub slope: [f32; 2],
-    /// LiDAR reflectivity of bare ground, 0..255.
-    #[serde(default = "default_ground_reflectivity")]
-    pub reflectivity: u8,
+    /// Diffuse reflectance of bare ground at the LiDAR's 905 nm, 0..1 (the simulated sensor
+    /// reads it through the incidence and range, `sim::reflect`).
+    #[serde(default = "default_ground_reflectance")]
+    pub reflectance: f32,
     /// Pits and piles.
     #[serde(default)]
     pub feature: Vec<Feature>,
 }
 
-fn default_ground_reflectivity() -> u8 {
-    20
+/// A dry loam's 905 nm reflectance (ASSUMPTION: mineral soils lie between 0.1 dark and moist
+/// and 0.5 light dry sand in the near infrared).
+fn default_ground_reflectance() -> f32 {
+    0.25
 }
 
 impl Default for Ground {
@@ -165,7 +168,7 @@ impl Default for Ground {
         Self {
             height_m: 0.0,
             slope: [0.0, 0.0],
-            reflectivity: default_ground_reflectivity(),
+            reflectance: default_ground_reflectance(),
             feature: Vec::new(),
         }
     }
@@ -212,10 +215,10 @@ pub struct Material {
     /// The patch's rotation about z, deg (0: sides along the machine's x and y).
     #[serde(default)]
     pub yaw_deg: f32,
-    /// LiDAR reflectivity, 0..255.
-    pub reflectivity: u8,
-    /// Digging resistance: force on the bucket edge per metre of edge and metre of depth, N/m².
-    pub resistance_n_m2: f32,
+    /// Diffuse reflectance at the LiDAR's 905 nm, 0..1.
+    pub reflectance: f32,
+    /// The soil's mechanics, which the bucket's cutting force comes from (`sim::soil`).
+    pub soil: crate::sim::soil::SoilProperties,
 }
 
 /// Worker or vehicle.
@@ -554,6 +557,13 @@ impl Scenario {
                 "height must be finite and |slope| ≤ 1",
             );
         }
+        if !(g.reflectance >= 0.0 && g.reflectance <= 1.0) {
+            return bad(
+                "ground.reflectance".into(),
+                format!("{}", g.reflectance),
+                "in [0, 1]",
+            );
+        }
         for (i, f) in g.feature.iter().enumerate() {
             let radius_ok = f.radius_m > 0.1 && f.radius_m < 50.0;
             let amplitude_ok = f.amplitude_m >= 0.0 && f.amplitude_m < 5.0;
@@ -567,12 +577,19 @@ impl Scenario {
         }
         for (i, m) in self.material.iter().enumerate() {
             if m.half_size_m.iter().any(|h| !(*h > 0.0 && h.is_finite()))
-                || !(m.resistance_n_m2 >= 0.0 && m.resistance_n_m2.is_finite())
+                || !(m.reflectance >= 0.0 && m.reflectance <= 1.0)
             {
                 return bad(
                     format!("material[{i}] ({})", m.name),
                     format!("{m:?}"),
-                    "half sizes > 0, resistance ≥ 0",
+                    "half sizes > 0, reflectance in [0, 1]",
+                );
+            }
+            if let Some((key, range)) = m.soil.out_of_range() {
+                return bad(
+                    format!("material[{i}] ({}).soil.{key}", m.name),
+                    format!("{:?}", m.soil),
+                    range,
                 );
             }
         }

@@ -11,6 +11,7 @@ use super::scene::Scene;
 use machine_model::config::LidarMount;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
+use std::collections::HashMap;
 use vlp16::packet::{
     DATA_PACKET_LEN, DISTANCE_UNIT_M, FIRING_US, PRODUCT_VLP16, RETURN_STRONGEST, SEQUENCE_US,
     VERTICAL_DEG, VERTICAL_OFFSET_M,
@@ -28,6 +29,39 @@ pub const MIN_RANGE_M: f32 = 0.3;
 /// same at any rotation rate).
 pub const PACKET_PERIOD_US: f64 = 24.0 * SEQUENCE_US as f64;
 
+/// The lattice of [`Vlp16Sim::material_cells`], m: the 5D map's cells (mapping's default
+/// `--cell`, on the machine frame's multiples of it).
+pub const TRUTH_CELL_M: f32 = 0.05;
+
+/// The returns of one [`TRUTH_CELL_M`] cell of a material patch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthCell {
+    /// The patch (index in the scenario's order).
+    pub patch: usize,
+    /// Sum of the noiseless readings, counts.
+    pub reading_sum: f64,
+    /// Sum of the noiseless readings the returns would have had square-on, counts.
+    pub square_on_sum: f64,
+    /// Returns.
+    pub returns: u64,
+}
+
+/// The median over a patch's cells of their mean reading (`sum` picks which), per patch
+/// index (`patches` long; None: no return from it).
+pub fn median_cell_reading(
+    cells: &HashMap<(i32, i32), TruthCell>,
+    patches: usize,
+    sum: impl Fn(&TruthCell) -> f64,
+) -> Vec<Option<f64>> {
+    let mut per: Vec<Vec<f64>> = vec![Vec::new(); patches];
+    for c in cells.values() {
+        if let Some(v) = per.get_mut(c.patch).filter(|_| c.returns > 0) {
+            v.push(sum(c) / c.returns as f64);
+        }
+    }
+    per.into_iter().map(crate::materials::median).collect()
+}
+
 /// The simulated sensor.
 #[derive(Debug)]
 pub struct Vlp16Sim {
@@ -40,9 +74,15 @@ pub struct Vlp16Sim {
     t_us: f64,
     rng: rand::rngs::StdRng,
     noise: Normal<f32>,
+    /// Standard normal, for the intensity's noise ([`super::reflect::counts`]).
+    unit: Normal<f32>,
     trig: [(f32, f32); 16],
     /// Returns written so far.
     pub returns: u64,
+    /// The returns from material patches on a [`TRUTH_CELL_M`] lattice. The truth the 5D
+    /// map's intensity and reflectance are judged against, taken as the map takes them (a
+    /// mean per cell).
+    pub material_cells: HashMap<(i32, i32), TruthCell>,
     /// Of them, returns from the machine's own body.
     pub machine_returns: u64,
 }
@@ -62,8 +102,10 @@ impl Vlp16Sim {
             t_us: 0.0,
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             noise: Normal::new(0.0, RANGE_NOISE_STD_M).expect("positive σ"),
+            unit: Normal::new(0.0, 1.0).expect("positive σ"),
             trig,
             returns: 0,
+            material_cells: HashMap::new(),
             machine_returns: 0,
         }
     }
@@ -131,9 +173,26 @@ impl Vlp16Sim {
                             let r = (h.range_m + n).max(MIN_RANGE_M);
                             self.returns += 1;
                             self.machine_returns += u64::from(h.machine.is_some());
+                            if let Some(k) = h.material {
+                                let at = |i: usize| {
+                                    ((origin[i] + d[i] * h.range_m) / TRUTH_CELL_M).floor() as i32
+                                };
+                                let c = self.material_cells.entry((at(0), at(1))).or_insert(
+                                    TruthCell {
+                                        patch: k,
+                                        reading_sum: 0.0,
+                                        square_on_sum: 0.0,
+                                        returns: 0,
+                                    },
+                                );
+                                c.reading_sum += f64::from(h.reading);
+                                c.square_on_sum += f64::from(h.square_on_reading);
+                                c.returns += 1;
+                            }
+                            let unit = self.unit.sample(&mut self.rng);
                             (
                                 (r / DISTANCE_UNIT_M).round().min(65_535.0) as u16,
-                                h.reflectivity,
+                                super::reflect::counts(h.reading, unit),
                             )
                         }
                         _ => (0u16, 0u8),

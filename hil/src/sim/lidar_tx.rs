@@ -32,6 +32,11 @@ pub struct LidarRun {
     pub late: u64,
     /// Returns from the machine's own body in them.
     pub machine_returns: u64,
+    /// Per material patch, the median over its cells of their mean noiseless reading
+    /// ([`super::lidar::median_cell_reading`]).
+    pub material_readings: Vec<Option<f64>>,
+    /// The same of the square-on readings.
+    pub material_square_on: Vec<Option<f64>>,
     /// Each packet's send time, monotonic ns.
     pub tx_ns: Vec<u64>,
     /// (actor, first, last) send times of each pass, by first.
@@ -143,6 +148,16 @@ pub fn spawn(
             }
             run.passes = passes.finish();
             run.machine_returns = sim.machine_returns;
+            run.material_readings = super::lidar::median_cell_reading(
+                &sim.material_cells,
+                local.material_count(),
+                |c| c.reading_sum,
+            );
+            run.material_square_on = super::lidar::median_cell_reading(
+                &sim.material_cells,
+                local.material_count(),
+                |c| c.square_on_sum,
+            );
             Ok(run)
         })
         .context("starting the VLP-16 thread")

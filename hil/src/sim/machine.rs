@@ -1,7 +1,9 @@
 //! The simulated excavator: boom, arm and bucket driven towards scripted targets at limited
 //! joint rates, the swing with a maximum rate and acceleration, the swing brake at the commanded
-//! deceleration (capped by the machine's maximum), and a digging-load model that turns the
-//! bucket's cut into cylinder pressures. The mechanism is the simulator's own
+//! deceleration (capped by the machine's maximum), and a digging load from the soil's
+//! mechanics ([`super::soil`]: the fundamental earthmoving equation at the edge's depth, rake
+//! and travel) turned into cylinder pressures through the mechanism's own statics
+//! ([`Linkage::cylinder_forces_n`]). The mechanism is the simulator's own
 //! ([`super::linkage`]: the joint ranges where it stops, the strokes, the links' positions and
 //! the operator's tip inverse), from the same machine file as the processes under test but not
 //! their kinematics, so that an error in the stack's kinematics is not cancelled here.
@@ -9,6 +11,7 @@
 use super::bucket::{BucketShell, PosedBucket};
 use super::linkage::{Linkage, LinkageError};
 use super::scene::{EdgeAt, Scene};
+use super::soil::{cutting_force, SoilProperties};
 use crate::scenario::{Command, Dig, DigCycle, MachineScript};
 use machine_model::config::MachineConfig;
 use machine_model::math::wrap_pi;
@@ -34,8 +37,9 @@ const EDGE_AHEAD_M: f32 = 0.1;
 const BACK_PRESSURE_PA: f32 = 10.0e5;
 /// Holding forces of boom, arm, bucket without load, N (the links' weight; ASSUMPTION).
 const HOLD_FORCE_N: [f32; 3] = [9_000.0, 3_500.0, 1_200.0];
-/// Share of the digging force each cylinder carries (boom, arm, bucket).
-const DIG_SHARE: [f32; 3] = [0.3, 1.0, 0.8];
+/// The tip moving less than this between steps has no travel of its own: the last travel
+/// stands (or, at first, a drag towards the machine), m.
+const TRAVEL_MIN_M: f32 = 1e-5;
 
 /// How the swing is driven.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,6 +104,10 @@ pub struct MachineSim {
     dig_bearing: Option<f32>,
     /// The cutting edge at the last step (what the next step's motion cuts from).
     last_edge: Option<EdgeAt>,
+    /// The tip's last travel in the arm plane (outwards, up), unit.
+    travel: [f32; 2],
+    /// The digging load's share of each cylinder's force (boom, arm, bucket), N, pushing > 0.
+    dig_cylinder_n: [f32; 3],
     /// The load each dig carried away from the dig site, m³ (in the order of the digs).
     pub carried_m3: Vec<f64>,
     /// Soil that ran out over the lip before the bucket left the dig site, m³.
@@ -169,6 +177,8 @@ impl MachineSim {
             held_m3: 0.0,
             dig_bearing: None,
             last_edge: None,
+            travel: [-1.0, 0.0],
+            dig_cylinder_n: [0.0; 3],
             carried_m3: Vec::new(),
             spilled_m3: 0.0,
         };
@@ -289,11 +299,51 @@ impl MachineSim {
         if embedded_m > 0.0 || removed > 0.0 {
             self.dig_bearing = Some(self.swing_rad);
         }
+        // the tip's travel in the arm plane, from where it was
+        let prev = self.last.tip_m;
+        let d_r = (tip[0] - prev[0]) * cs + (tip[1] - prev[1]) * sn;
+        let d_z = tip[2] - prev[2];
+        let moved = d_r.hypot(d_z);
+        if moved > TRAVEL_MIN_M && moved.is_finite() {
+            self.travel = [d_r / moved, d_z / moved];
+        }
+        self.dig_cylinder_n = [0.0; 3];
         if embedded_m > 0.0 {
-            let resistance = scene
+            let soil = scene
                 .material([tip[0], tip[1]])
-                .map_or(60_000.0, |m| m.resistance_n_m2);
-            force = resistance * width_m * embedded_m;
+                .map_or(SoilProperties::DEFAULT_GROUND, |m| m.soil);
+            let links = self.links();
+            let plane = |p: [f32; 3]| [p[0] * cs + p[1] * sn, p[2]];
+            let (joint, edge) = (plane(links[2]), plane(links[3]));
+            // the rake: between the edge's face (edge → bucket joint, ASSUMPTION: the bucket's
+            // lip plate lies along it) and the travel
+            let face = [joint[0] - edge[0], joint[1] - edge[1]];
+            let u = self.travel;
+            let rake = (face[0] * u[1] - face[1] * u[0])
+                .abs()
+                .atan2(face[0] * u[0] + face[1] * u[1]);
+            let cut = cutting_force(
+                &soil,
+                f64::from(width_m),
+                f64::from(embedded_m),
+                f64::from(rake),
+                0.0,
+            );
+            force = cut.total_n as f32;
+            // against the travel, and across it into the ground (the normal pointing down)
+            let n = if u[0] >= 0.0 {
+                [u[1], -u[0]]
+            } else {
+                [-u[1], u[0]]
+            };
+            let (against, into) = (cut.against_travel_n as f32, cut.into_ground_n as f32);
+            let on_tip = [-against * u[0] + into * n[0], -against * u[1] + into * n[1]];
+            if let Some(f) = self
+                .link
+                .cylinder_forces_n(self.q.map(f64::from), on_tip.map(f64::from))
+            {
+                self.dig_cylinder_n = f.map(|v| v as f32);
+            }
         }
         if !in_trench {
             // out of the ground the soil lies level: what is above the lip runs out
@@ -344,10 +394,18 @@ impl MachineSim {
         let mut rod = [0.0; 3];
         for j in 0..3 {
             let cyl = self.cfg.cylinders.as_array()[j];
-            let f = HOLD_FORCE_N[j] + DIG_SHARE[j] * dig_force_n;
-            rod[j] = BACK_PRESSURE_PA;
-            head[j] = ((f + BACK_PRESSURE_PA * cyl.rod_area_m2) / cyl.head_area_m2)
-                .clamp(0.0, self.cfg.sensors.pressure.p_max_bar * 0.95e5);
+            let f = HOLD_FORCE_N[j] + self.dig_cylinder_n[j];
+            let p_max = self.cfg.sensors.pressure.p_max_bar * 0.95e5;
+            // the valve pressurises the side the load needs; the other holds the back pressure
+            if f >= 0.0 {
+                rod[j] = BACK_PRESSURE_PA;
+                head[j] =
+                    ((f + BACK_PRESSURE_PA * cyl.rod_area_m2) / cyl.head_area_m2).clamp(0.0, p_max);
+            } else {
+                head[j] = BACK_PRESSURE_PA;
+                rod[j] = ((-f + BACK_PRESSURE_PA * cyl.head_area_m2) / cyl.rod_area_m2)
+                    .clamp(0.0, p_max);
+            }
         }
         MachineNow {
             joint_rad: self.q,

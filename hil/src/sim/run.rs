@@ -112,6 +112,13 @@ pub struct SimReport {
     pub lidar_late_packets: u64,
     /// LiDAR returns from the machine's own body (which perception must remove).
     pub lidar_machine_returns: u64,
+    /// Per material patch (the scenario's order): the median over its 5 cm cells of the mean
+    /// noiseless reading of the VLP-16's returns there, counts (its reflectance through
+    /// incidence and range; null: no return), the statistic the 5D map's segment figure is.
+    pub lidar_reading_by_material: Vec<Option<f64>>,
+    /// The same for the reading each return would have had square-on (the reflectance
+    /// through the range alone), the truth of the 5D map's incidence-corrected reflectance.
+    pub lidar_square_on_by_material: Vec<Option<f64>>,
     /// Stereo clouds published.
     pub stereo_clouds: u64,
     /// Every pause witness ran SCHED_FIFO (`witness`).
@@ -422,6 +429,8 @@ pub fn run(
             rep.lidar_packets = run.sent;
             rep.lidar_late_packets = run.late;
             rep.lidar_machine_returns = run.machine_returns;
+            rep.lidar_reading_by_material = run.material_readings.clone();
+            rep.lidar_square_on_by_material = run.material_square_on.clone();
             run.write(&opts.out)?;
         }
         Ok(Err(e)) => return Err(e.context("VLP-16 simulator")),

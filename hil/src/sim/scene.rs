@@ -17,16 +17,25 @@ pub const DIG_CELL_M: f32 = 0.05;
 pub const DIG_HALF_M: f32 = 5.0;
 const DIG_N: usize = (2.0 * DIG_HALF_M / DIG_CELL_M) as usize;
 const MARCH_STEP_M: f32 = 0.04;
+/// Half the span over which the ground's normal is taken, m (one dug cell).
+pub const NORMAL_SPAN_M: f32 = DIG_CELL_M;
 
 /// What a ray hit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hit {
     /// Distance along the (unit) ray, m.
     pub range_m: f32,
-    /// LiDAR reflectivity, 0..255.
-    pub reflectivity: u8,
+    /// The VLP-16's calibrated reflectivity for this return before noise, 0..255 counts: the
+    /// ground's from its reflectance, the incidence and the range ([`super::reflect`]), an
+    /// actor's or the machine's as given.
+    pub reading: f32,
+    /// The same seen square-on (cos θ = 1): the ground's reflectance through the range alone;
+    /// an actor's or the machine's reading as given.
+    pub square_on_reading: f32,
     /// Index of the actor hit, or `None` for the ground or the machine.
     pub actor: Option<usize>,
+    /// Index of the material patch hit (the scenario's order), if the ground there is one.
+    pub material: Option<usize>,
     /// The part of the machine hit, if it was the machine.
     pub machine: Option<Part>,
 }
@@ -228,9 +237,28 @@ impl Scene {
         self.undug_height(p) - dug
     }
 
+    /// The ground's unit normal at `p`, from its height [`NORMAL_SPAN_M`] to either side.
+    pub fn normal(&self, p: [f32; 2]) -> [f32; 3] {
+        let h = NORMAL_SPAN_M;
+        let dx = (self.height([p[0] + h, p[1]]) - self.height([p[0] - h, p[1]])) / (2.0 * h);
+        let dy = (self.height([p[0], p[1] + h]) - self.height([p[0], p[1] - h])) / (2.0 * h);
+        let len = (dx * dx + dy * dy + 1.0).sqrt();
+        [-dx / len, -dy / len, 1.0 / len]
+    }
+
     /// Material at a ground point (the last patch listed wins), if any.
     pub fn material(&self, p: [f32; 2]) -> Option<&Material> {
-        self.materials.iter().rev().find(|m| m.contains(p))
+        self.material_index(p).and_then(|k| self.materials.get(k))
+    }
+
+    /// How many material patches the scene has.
+    pub fn material_count(&self) -> usize {
+        self.materials.len()
+    }
+
+    /// The index of the material patch at a ground point (the last listed wins), if any.
+    pub fn material_index(&self, p: [f32; 2]) -> Option<usize> {
+        self.materials.iter().rposition(|m| m.contains(p))
     }
 
     /// Volume removed so far, m³ (the ground truth of the excavation volume).
@@ -319,8 +347,10 @@ impl Scene {
             tmax = t;
             best = Some(Hit {
                 range_m: t,
-                reflectivity: MACHINE_REFLECTIVITY,
+                reading: f32::from(MACHINE_REFLECTIVITY),
+                square_on_reading: f32::from(MACHINE_REFLECTIVITY),
                 actor: None,
+                material: None,
                 machine: Some(part),
             });
         }
@@ -330,8 +360,10 @@ impl Scene {
                     tmax = t;
                     best = Some(Hit {
                         range_m: t,
-                        reflectivity: self.actors[k].reflectivity,
+                        reading: f32::from(self.actors[k].reflectivity),
+                        square_on_reading: f32::from(self.actors[k].reflectivity),
                         actor: Some(k),
+                        material: None,
                         machine: None,
                     });
                 }
@@ -339,12 +371,18 @@ impl Scene {
         }
         if let Some(t) = self.cast_ground(o, d, tmax) {
             let p = [o[0] + d[0] * t, o[1] + d[1] * t];
+            let n = self.normal(p);
+            let cos = -(d[0] * n[0] + d[1] * n[1] + d[2] * n[2]);
+            let material = self.material_index(p);
+            let rho = material
+                .and_then(|k| self.materials.get(k))
+                .map_or(self.ground.reflectance, |m| m.reflectance);
             best = Some(Hit {
                 range_m: t,
-                reflectivity: self
-                    .material(p)
-                    .map_or(self.ground.reflectivity, |m| m.reflectivity),
+                reading: super::reflect::diffuse_reading(rho, cos, t),
+                square_on_reading: super::reflect::diffuse_reading(rho, 1.0, t),
                 actor: None,
+                material,
                 machine: None,
             });
         }
@@ -592,7 +630,7 @@ mod tests {
             .cast([0.0, 0.0, 1.8], down(-10.0, 0.0), 100.0)
             .expect("hit");
         assert_eq!(h.actor, Some(0));
-        assert_eq!(h.reflectivity, 99);
+        assert_eq!(h.reading, 99.0);
         assert!(
             (h.range_m * down(-10.0, 0.0)[0] - 3.75).abs() < 1e-3,
             "{h:?}"
