@@ -37,9 +37,14 @@ const EDGE_AHEAD_M: f32 = 0.1;
 const BACK_PRESSURE_PA: f32 = 10.0e5;
 /// Holding forces of boom, arm, bucket without load, N (the links' weight; ASSUMPTION).
 const HOLD_FORCE_N: [f32; 3] = [9_000.0, 3_500.0, 1_200.0];
-/// The tip moving less than this between steps has no travel of its own: the last travel
-/// stands (or, at first, a drag towards the machine), m.
-const TRAVEL_MIN_M: f32 = 1e-5;
+/// The tip's travel (which sets the edge's rake and the direction of the soil's force) is the
+/// direction of its path over the last this many metres, not over one step: where the tip
+/// turns from sinking to dragging it moves a fraction of a millimetre per 10 ms step, and one
+/// step's direction is then whatever the joints' rate limits make it (measured: in about one
+/// dig in six the bucket cylinder's head force at the contact read 2000-4550 N where the same
+/// dig read 1500-1700 N under other seeds). Until the tip has moved this far, the last travel
+/// stands (at first, a drag towards the machine).
+const TRAVEL_SPAN_M: f32 = 0.02;
 
 /// How the swing is driven.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -106,6 +111,8 @@ pub struct MachineSim {
     last_edge: Option<EdgeAt>,
     /// The tip's last travel in the arm plane (outwards, up), unit.
     travel: [f32; 2],
+    /// Where the tip was when the travel was last measured (machine frame), m.
+    travel_from: Option<[f32; 3]>,
     /// The digging load's share of each cylinder's force (boom, arm, bucket), N, pushing > 0.
     dig_cylinder_n: [f32; 3],
     /// The load each dig carried away from the dig site, m³ (in the order of the digs).
@@ -178,6 +185,7 @@ impl MachineSim {
             dig_bearing: None,
             last_edge: None,
             travel: [-1.0, 0.0],
+            travel_from: None,
             dig_cylinder_n: [0.0; 3],
             carried_m3: Vec::new(),
             spilled_m3: 0.0,
@@ -299,13 +307,14 @@ impl MachineSim {
         if embedded_m > 0.0 || removed > 0.0 {
             self.dig_bearing = Some(self.swing_rad);
         }
-        // the tip's travel in the arm plane, from where it was
-        let prev = self.last.tip_m;
-        let d_r = (tip[0] - prev[0]) * cs + (tip[1] - prev[1]) * sn;
-        let d_z = tip[2] - prev[2];
+        // the tip's travel in the arm plane, over the last TRAVEL_SPAN_M of its path
+        let from = *self.travel_from.get_or_insert(tip);
+        let d_r = (tip[0] - from[0]) * cs + (tip[1] - from[1]) * sn;
+        let d_z = tip[2] - from[2];
         let moved = d_r.hypot(d_z);
-        if moved > TRAVEL_MIN_M && moved.is_finite() {
+        if moved >= TRAVEL_SPAN_M && moved.is_finite() {
             self.travel = [d_r / moved, d_z / moved];
+            self.travel_from = Some(tip);
         }
         self.dig_cylinder_n = [0.0; 3];
         if embedded_m > 0.0 {
