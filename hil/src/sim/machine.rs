@@ -29,8 +29,24 @@ const CARRY_DEG: f32 = -180.0;
 /// camera's side, +y) for the bucket-view scan, deg; mapping takes the scan within its 20° of
 /// the dig's bearing.
 const PRESENT_TURN_DEG: f32 = 8.0;
-/// How much the drag rises from where the bucket entered to where it curls, m.
+/// How much the drag's end (where the bucket curls) lies above its deepest point, m.
 const DRAG_RISE_M: f32 = 0.03;
+/// Where along the drag (0 where the bucket went in, 1 where it curls) its deepest point
+/// lies. An operator's drag is an arc: the bucket goes in, cuts down to its depth while it is
+/// pulled back and rises towards the end. Deepest at the entry (as the drag was until this
+/// was written), the contact of 6.6.2 — the cycle's lowest point — fell where the tip turned
+/// from sinking to dragging, and the load there depended on which 10 ms step the turn fell in
+/// (measured: the contact's net force on natural ground 2 read −5670 N under one seed and
+/// −11 023 N under another).
+const DRAG_DEEPEST_AT: f32 = 0.4;
+
+/// The drag's height at `f` (0 entry … 1 curl) below flat ground at `ground_h`: `depth_m`
+/// below it at [`DRAG_DEEPEST_AT`], rising as a parabola to [`DRAG_RISE_M`] above that at the
+/// curl (and a share of it at the entry).
+fn drag_height_m(ground_h: f32, depth_m: f32, f: f32) -> f32 {
+    let u = (f - DRAG_DEEPEST_AT) / (1.0 - DRAG_DEEPEST_AT);
+    ground_h - depth_m + DRAG_RISE_M * u * u
+}
 /// How far ahead of the cutting edge (towards the machine) the soil it faces is taken, m.
 const EDGE_AHEAD_M: f32 = 0.1;
 /// Rod-side back pressure, Pa.
@@ -467,16 +483,21 @@ pub fn dig_commands(link: &Linkage, d: &Dig, cycle: DigCycle) -> Vec<Command> {
         swing_to_deg: Some(d.swing_deg),
         ..pose(t, r_far, ground_h + 0.4, -80.0)
     }];
-    v.push(pose(t + 3.0, r_far, ground_h - d.depth_m, -80.0));
+    v.push(pose(
+        t + 3.0,
+        r_far,
+        drag_height_m(ground_h, d.depth_m, 0.0),
+        -80.0,
+    ));
     let n = 12;
     for i in 1..=n {
         let f = i as f32 / n as f32;
         v.push(pose(
             t + 4.0 + 3.0 * f,
             r_far + (r_near - r_far) * f,
-            // the drag rises a little towards the machine, as an operator's does: the deepest
-            // point of the cycle (the contact of 6.6.2) is where the bucket went in
-            ground_h - d.depth_m + DRAG_RISE_M * f,
+            // an arc, as an operator's drag is: the cycle's deepest point (the contact of
+            // 6.6.2) lies in the steady drag, not where the bucket went in
+            drag_height_m(ground_h, d.depth_m, f),
             -80.0 - 40.0 * f,
         ));
     }
@@ -504,7 +525,7 @@ pub fn dig_commands(link: &Linkage, d: &Dig, cycle: DigCycle) -> Vec<Command> {
             // moment in front of the stereo camera (the bucket-view scan) before swinging to dump
             // (in small steps: the joints each run at their own rate between targets, and one big step
             // would swing the tip through the ground or tip the bucket open on the way)
-            let end_h = ground_h - d.depth_m + DRAG_RISE_M;
+            let end_h = drag_height_m(ground_h, d.depth_m, 1.0);
             let steps = 8;
             for i in 1..=steps {
                 let f = i as f32 / steps as f32;
@@ -634,13 +655,23 @@ mod tests {
         let mut min_tip = f32::MAX;
         let idle_head = m.now().head_pa[2];
         let mut max_head = 0.0f32;
+        let mut reach_at_min_m = 0.0f32;
         for _ in 0..1700 {
             let n = m.step(0.01, None, &mut scene);
             max_force = max_force.max(n.dig_force_n);
-            min_tip = min_tip.min(n.tip_m[2]);
+            if n.tip_m[2] < min_tip {
+                min_tip = n.tip_m[2];
+                reach_at_min_m = n.tip_m[0].hypot(n.tip_m[1]);
+            }
             max_head = max_head.max(n.head_pa[2]);
         }
         assert!(min_tip < -0.1 && min_tip > -0.2, "tip went to {min_tip}");
+        // the deepest point is in the drag (2.1 → 1.4 m, deepest 40 % along it: 1.82 m), not
+        // where the bucket went in at 2.1 m
+        assert!(
+            (1.7..1.95).contains(&reach_at_min_m),
+            "deepest at {reach_at_min_m} m reach"
+        );
         let v = scene.cut_m3();
         // a 0.381 m wide, ≈0.7 m long, ≈0.15 m deep trench
         assert!(v > 0.01 && v < 0.08, "cut {v} m³");
