@@ -631,15 +631,17 @@ mod tests {
             .find(|x| x.name.contains("table 6.4"))
             .expect("verdict");
         assert!(x.detail.contains(": unlike the thesis"), "{x:?}");
+        let failed_names = |v: &[Verdict]| -> Vec<String> {
+            v.iter()
+                .filter(|x| x.outcome == Outcome::Fail)
+                .map(|x| x.name.clone())
+                .collect()
+        };
         // a segment whose map intensity is 3 counts (> 10 % of 22, > 2 counts) off the sensor's
         let mut off = truth.clone();
         off[1] = Some(THESIS[1].1 + 3.0);
         let v = verdicts(&analyse(&sc, &map, &contacts, &off, &truth));
-        let failed: Vec<&str> = v
-            .iter()
-            .filter(|x| x.outcome == Outcome::Fail)
-            .map(|x| x.name.as_str())
-            .collect();
+        let failed = failed_names(&v);
         assert_eq!(
             failed,
             ["each segment's intensity in the 5D map is the simulated sensor's reading of it"]
@@ -648,11 +650,7 @@ mod tests {
         let mut off = truth.clone();
         off[1] = Some(THESIS[1].1 + 4.0);
         let v = verdicts(&analyse(&sc, &map, &contacts, &truth, &off));
-        let failed: Vec<&str> = v
-            .iter()
-            .filter(|x| x.outcome == Outcome::Fail)
-            .map(|x| x.name.as_str())
-            .collect();
+        let failed = failed_names(&v);
         assert_eq!(failed, ["each segment's reflectance in the 5D map is the simulated sensor's square-on reading of it"]);
         // no contacts at all, no sensor truth: nothing passes by default
         let v = verdicts(&analyse(&sc, &map, &[], &[], &[]));
