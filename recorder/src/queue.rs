@@ -1,0 +1,163 @@
+//! Between the polling side and the file: a bounded queue (by bytes) to a writer thread that
+//! owns the [`McapSink`]. A message that would take the queue past its capacity is dropped
+//! and counted per channel; the poll never waits for the disk or the compressor.
+
+use crate::sink::{ChannelId, McapSink, SinkError};
+use crate::taps::SinkWrite;
+use std::io::{Seek, Write};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Messages in flight at most, whatever their size (the byte capacity is the real bound).
+const QUEUE_MESSAGES: usize = 65_536;
+
+/// One message on its way to the file.
+#[derive(Debug)]
+struct Queued {
+    channel: ChannelId,
+    log_time_ns: u64,
+    publish_time_ns: u64,
+    data: Vec<u8>,
+}
+
+/// The polling side of the queue.
+#[derive(Debug)]
+pub struct QueueSink {
+    tx: SyncSender<Queued>,
+    in_flight_bytes: Arc<AtomicUsize>,
+    capacity_bytes: usize,
+    dropped: Vec<u64>,
+}
+
+/// The writer thread.
+#[derive(Debug)]
+pub struct WriterThread {
+    handle: JoinHandle<Result<Vec<(String, u64)>, SinkError>>,
+}
+
+/// Starts the writer thread on `sink`, holding at most `capacity_bytes` of messages.
+pub fn start<W: Write + Seek + Send + 'static>(
+    sink: McapSink<W>,
+    capacity_bytes: usize,
+) -> Result<(QueueSink, WriterThread), SinkError> {
+    let (tx, rx) = sync_channel(QUEUE_MESSAGES);
+    let in_flight_bytes = Arc::new(AtomicUsize::new(0));
+    let channels = sink.counts().len();
+    let flight = Arc::clone(&in_flight_bytes);
+    let handle = std::thread::Builder::new()
+        .name("mcap-writer".into())
+        .spawn(move || write_all(sink, rx, &flight))
+        .map_err(|e| SinkError::Start(format!("cannot start the writer thread: {e}")))?;
+    Ok((
+        QueueSink {
+            tx,
+            in_flight_bytes,
+            capacity_bytes,
+            dropped: vec![0; channels],
+        },
+        WriterThread { handle },
+    ))
+}
+
+fn write_all<W: Write + Seek>(
+    mut sink: McapSink<W>,
+    rx: Receiver<Queued>,
+    in_flight_bytes: &AtomicUsize,
+) -> Result<Vec<(String, u64)>, SinkError> {
+    // until the polling side hangs up (then every queued message has been received)
+    for q in rx {
+        let r = sink.write(q.channel, q.log_time_ns, q.publish_time_ns, &q.data);
+        in_flight_bytes.fetch_sub(q.data.len(), Ordering::AcqRel);
+        r?;
+    }
+    let counts = sink.counts();
+    sink.finish()?;
+    Ok(counts)
+}
+
+impl QueueSink {
+    /// Messages dropped per channel (in the order the channels were added) because the queue
+    /// was full.
+    pub fn dropped(&self) -> &[u64] {
+        &self.dropped
+    }
+
+    fn count_drop(&mut self, channel: ChannelId) {
+        if let Some(d) = self.dropped.get_mut(channel.index()) {
+            *d += 1;
+        }
+    }
+}
+
+impl SinkWrite for QueueSink {
+    fn write_message(
+        &mut self,
+        channel: ChannelId,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), SinkError> {
+        let len = data.len();
+        let held = self.in_flight_bytes.load(Ordering::Acquire);
+        if held.saturating_add(len) > self.capacity_bytes {
+            self.count_drop(channel);
+            return Ok(());
+        }
+        self.in_flight_bytes.fetch_add(len, Ordering::AcqRel);
+        let q = Queued {
+            channel,
+            log_time_ns,
+            publish_time_ns,
+            data: data.to_vec(),
+        };
+        match self.tx.try_send(q) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(_)) => {
+                self.in_flight_bytes.fetch_sub(len, Ordering::AcqRel);
+                self.count_drop(channel);
+                Ok(())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(SinkError::Write {
+                topic: format!("channel {}", channel.index()),
+                reason: "the writer thread has stopped (an earlier write failed; see its error at the end)".into(),
+            }),
+        }
+    }
+}
+
+impl WriterThread {
+    /// Waits for the writer to write what was queued and close the file (the polling side must
+    /// have been dropped first). Returns the messages written per channel (topic, count).
+    pub fn finish(self) -> Result<Vec<(String, u64)>, SinkError> {
+        self.handle
+            .join()
+            .map_err(|_| SinkError::Finish("the writer thread panicked".into()))?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sink::SinkOptions;
+    use std::io::Cursor;
+
+    /// Past the capacity a message is dropped and counted, not queued; what was queued is
+    /// written when the polling side hangs up.
+    #[test]
+    fn a_full_queue_counts_its_drops_and_the_rest_is_written() {
+        let mut sink =
+            McapSink::create(Cursor::new(Vec::new()), SinkOptions::default()).expect("sink");
+        let a = sink.add_raw_channel("a", "exc::v4::A", 100, 4).expect("a");
+        let b = sink.add_raw_channel("b", "exc::v4::B", 100, 4).expect("b");
+        // a writer that cannot keep up: capacity 0 drops everything but empty messages
+        let (mut q, w) = start(sink, 0).expect("start");
+        q.write_message(a, 1, 1, &[1; 10]).expect("a");
+        q.write_message(b, 2, 2, &[]).expect("b");
+        assert_eq!(q.dropped(), [1, 0]);
+        drop(q);
+        let written = w.finish().expect("finish");
+        assert_eq!(written, [("a".to_string(), 0), ("b".to_string(), 1)]);
+    }
+}
