@@ -353,7 +353,7 @@ mod tests {
     fn builtin_default_parses() {
         let f = LaunchFile::builtin_default().expect("default launch file");
         let names: Vec<_> = f.process.iter().map(|p| p.name.as_str()).collect();
-        assert_eq!(names, ["safety-core", "perception", "mapping"]);
+        assert_eq!(names, ["recorder", "safety-core", "perception", "mapping"]);
         // every process is given the machine file explicitly
         for p in &f.process {
             let at = p.args.iter().position(|a| a == "--config");

@@ -29,7 +29,11 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
     let ns = tests::unique_namespace("stack");
     let ipc = Ipc::open("test", &ns).expect("node");
     let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
+    // the recorder writes runs/run.mcap below the launcher's working directory
+    let cwd = std::env::temp_dir().join(format!("exc-stack-{ns}"));
+    std::fs::create_dir_all(&cwd).expect("working directory");
     let launcher = Command::new(tests::workspace_bin("launcher"))
+        .current_dir(&cwd)
         .args([
             "--namespace",
             &ns,
@@ -47,10 +51,10 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("start the launcher");
-    // Heartbeats from all three processes, with their pids.
+    // Heartbeats from all four processes, with their pids.
     let mut pids: BTreeMap<u8, u32> = BTreeMap::new();
     let start = Instant::now();
-    while pids.len() < 3 && start.elapsed() < Duration::from_secs(20) {
+    while pids.len() < 4 && start.elapsed() < Duration::from_secs(20) {
         while let Some(d) = hb.receive(monotonic_ns()).expect("receive") {
             if let Ok(m) = d.accepted() {
                 pids.insert(m.process, m.pid);
@@ -59,6 +63,7 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
         hb.wait(Duration::from_millis(50));
     }
     for k in [
+        ProcessKind::Recorder,
         ProcessKind::SafetyCore,
         ProcessKind::Perception,
         ProcessKind::Mapping,
@@ -109,7 +114,7 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
             .any(|l| l.starts_with("[perception] ") && l.contains("listening for VLP-16 data")),
         "child logs are forwarded with a prefix:\n{stderr}"
     );
-    for name in ["safety-core", "perception", "mapping"] {
+    for name in ["recorder", "safety-core", "perception", "mapping"] {
         assert!(
             stdout
                 .lines()
@@ -117,6 +122,15 @@ fn launcher_runs_restarts_and_stops_the_real_processes() {
             "{name} did not exit cleanly:\n{stdout}"
         );
     }
+    // the recorder closed its file: MCAP's magic at both ends (the summary is written last)
+    let mcap = std::fs::read(cwd.join("runs/run.mcap")).expect("runs/run.mcap");
+    let magic = b"\x89MCAP0\r\n";
+    assert!(
+        mcap.starts_with(magic) && mcap.ends_with(magic),
+        "{} bytes",
+        mcap.len()
+    );
+    let _ = std::fs::remove_dir_all(&cwd);
     // no process left behind
     for p in pids.values().chain(new_pid.iter()) {
         let pid = rustix::process::Pid::from_raw(*p as i32).expect("pid");
