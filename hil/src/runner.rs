@@ -267,6 +267,57 @@ fn prepare_folder(opts: &RunOptions) -> Result<RunFolder> {
     })
 }
 
+/// The recorder's account of the run (`recorder.json`, written when it closed `run.mcap`):
+/// nothing published missed by its subscribers, nothing dropped by its queue. A recorder that
+/// crashed or never closed its file leaves no account, and the verdict fails.
+fn recording_verdict(out: &std::path::Path) -> Verdict {
+    let name = "the recording is whole (run.mcap: nothing published missed or dropped)";
+    let path = out.join("recorder.json");
+    let account = std::fs::read_to_string(&path)
+        .map_err(|e| {
+            format!(
+                "no {} ({e}): the recorder did not close its file",
+                path.display()
+            )
+        })
+        .and_then(|t| {
+            serde_json::from_str::<serde_json::Value>(&t)
+                .map_err(|e| format!("{} is not JSON: {e}", path.display()))
+        });
+    let (outcome, detail) = match account {
+        Err(e) => (Outcome::Fail, e),
+        Ok(v) => {
+            let missed = v["missed"].as_u64();
+            let dropped: Option<u64> = v["dropped_by_recorder"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|d| d[1].as_u64()).sum());
+            let written: u64 = v["written"]
+                .as_array()
+                .map_or(0, |a| a.iter().filter_map(|d| d[1].as_u64()).sum());
+            let ok = missed == Some(0) && dropped == Some(0) && written > 0;
+            (
+                if ok { Outcome::Pass } else { Outcome::Fail },
+                format!(
+                    "{written} messages written; missed {missed:?} (sequence gaps), dropped by the recorder's queue {dropped:?}"
+                ),
+            )
+        }
+    };
+    Verdict {
+        name: name.into(),
+        outcome,
+        detail,
+    }
+}
+
+/// Sets option `flag` of `args` to `value`: replaces the value after it, or appends both.
+fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
+    match args.iter().position(|a| a == flag) {
+        Some(i) if i + 1 < args.len() => args[i + 1] = value.to_string(),
+        _ => args.extend([flag.to_string(), value.to_string()]),
+    }
+}
+
 /// The stack's own launch file, with this run's arguments, and the simulator as a critical
 /// process whose exit ends the run.
 fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<LaunchFile> {
@@ -279,6 +330,18 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
         }
         if p.name == "mapping" {
             p.args.extend(folder.mapping_args.iter().cloned());
+        }
+        if p.name == "recorder" {
+            set_arg(
+                &mut p.args,
+                "--out",
+                &folder.out.join("run.mcap").display().to_string(),
+            );
+            set_arg(
+                &mut p.args,
+                "--report",
+                &folder.out.join("recorder.json").display().to_string(),
+            );
         }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.to_string()]);
@@ -426,6 +489,7 @@ fn judge(
             }
         }
     };
+    verdicts.push(recording_verdict(&folder.out));
     verdicts.insert(
         0,
         Verdict {
