@@ -20,13 +20,13 @@ if [ ${#need[@]} -gt 0 ]; then
     as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}"
 fi
 
-step "python packages for the DBC cross-check (cantools, crc) and the ONNX check (onnx, onnxruntime) in target/pyenv"
+step "python packages for the DBC cross-check (cantools, crc), the ONNX check (onnx, onnxruntime) and the MCAP reader (mcap) in target/pyenv"
 if [ ! -x target/pyenv/bin/python ]; then
     mkdir -p target
     python3 -m venv target/pyenv
 fi
 target/pyenv/bin/python -m pip install --quiet --disable-pip-version-check cantools==45.1.0 crc==8.0.0 \
-    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6
+    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 mcap==1.6.0
 export PYTHON="$PWD/target/pyenv/bin/python"
 
 step "cargo fmt --check"

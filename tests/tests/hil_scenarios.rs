@@ -212,12 +212,124 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
     );
 }
 
+/// Issue 21, the recorder: the run folder's `run.mcap`, read by Foxglove's Python `mcap`
+/// package (chunk CRCs validated) in `tests/python/read_mcap.py`, holds every topic that had a
+/// publisher and the CAN frames; each payload's own CRC holds; every producer's sequence
+/// numbers are contiguous (nothing published was lost: the publishers' count, not the
+/// recorder's); the summary's counts and the recorder's report agree with what was read.
+fn check_recording(out: &Path) {
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let mcap = out.join("run.mcap");
+    let o = Command::new(&python)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/python/read_mcap.py"))
+        .arg(&mcap)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("cannot run {python}: {e} (the README's test command installs `mcap`)")
+        });
+    assert!(
+        o.status.success(),
+        "read_mcap.py on {} failed:\n{}",
+        mcap.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let read: Value = serde_json::from_slice(&o.stdout).expect("read_mcap.py prints JSON");
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("recorder.json")).expect("recorder.json"),
+    )
+    .expect("recorder.json is JSON");
+    let topics = read["topics"].as_object().expect("topics");
+    for topic in [
+        "lidar_cloud",
+        "detections",
+        "safety_status",
+        "stereo_cloud",
+        "map_report",
+        "heartbeat",
+        "can",
+    ] {
+        let t = &topics
+            .get(topic)
+            .unwrap_or_else(|| panic!("no {topic} in {read}"));
+        assert!(t["count"].as_u64().expect("count") > 0, "{topic}: {t}");
+        assert_eq!(t["bad_crc"], 0, "{topic}: {t}");
+        for (source, st) in t["streams"].as_object().expect("streams") {
+            assert_eq!(st["gaps"], 0, "{topic} from source {source}: {st}");
+        }
+        assert_eq!(read["summary_counts"][topic], t["count"], "{topic}");
+    }
+    assert!(read["can_frames"].as_u64().expect("can") > 1000, "{read}");
+    // the recorder's own account says the same
+    assert_eq!(report["missed"], 0, "{report}");
+    for w in report["written"].as_array().expect("written") {
+        let (topic, n) = (w[0].as_str().expect("topic"), w[1].as_u64().expect("n"));
+        let read_n = topics
+            .get(topic)
+            .map_or(0, |t| t["count"].as_u64().unwrap_or(0));
+        assert_eq!(
+            n, read_n,
+            "{topic}: recorder wrote {n}, the reader read {read_n}"
+        );
+    }
+    for d in report["dropped_by_recorder"].as_array().expect("dropped") {
+        assert_eq!(d[1], 0, "{d}");
+    }
+    // cut at 60 % (a power loss), the file is recovered up to its last whole chunk, and the
+    // independent reader accepts what `recorder --recover` wrote
+    let bytes = std::fs::read(&mcap).expect("run.mcap");
+    let cut = out.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).expect("cut.mcap");
+    let o = Command::new(tests::workspace_bin("recorder"))
+        .arg("--recover")
+        .arg(&cut)
+        .output()
+        .expect("recorder --recover");
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let found: Value = serde_json::from_str(said.trim()).expect("recover prints JSON");
+    assert!(
+        found["ended"]
+            .as_str()
+            .expect("ended")
+            .contains("byte offset"),
+        "{found}"
+    );
+    let kept = found["messages"].as_u64().expect("messages");
+    let o = Command::new(&python)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/python/read_mcap.py"))
+        .arg(out.join("cut.recovered.mcap"))
+        .output()
+        .expect("read_mcap.py");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let again: Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let total: u64 = again["topics"]
+        .as_object()
+        .expect("topics")
+        .values()
+        .map(|t| t["count"].as_u64().unwrap_or(0))
+        .sum();
+    let before: u64 = topics
+        .values()
+        .map(|t| t["count"].as_u64().unwrap_or(0))
+        .sum();
+    assert_eq!(total, kept, "{again}");
+    assert!(
+        total > before * 4 / 10 && total < before,
+        "{total} of {before}"
+    );
+}
+
 /// Digging with nobody near: not one EMERGENCY; the mapping process measures each dig's volume
-/// within 5 % of the simulator's ground truth.
+/// within 5 % of the simulator's ground truth; the run is recorded whole ([`check_recording`]).
 #[test]
 fn no_hazard_digging_raises_no_false_emergency() {
-    let (v, _, _) = hil_run("nohazard", &["--scenario", "no-hazard"]);
+    let (v, _, out) = hil_run("nohazard", &["--scenario", "no-hazard"]);
     verdicts_pass(&v);
+    check_recording(&out);
     assert_eq!(hazard_episodes(&v), 0, "{}", v["sim"]);
     let cuts = v["sim"]["cut_per_dig_m3"].as_array().expect("cuts");
     assert_eq!(cuts.len(), 2);
