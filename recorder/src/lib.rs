@@ -7,6 +7,8 @@
 //! exact `#[repr(C)]` bytes (its used length), with the payload type and schema version as the
 //! schema record, for replay; the CAN frames are one channel of 12-byte records. Log time is
 //! the recorder's monotonic clock when it took the message, publish time the producer's stamp.
+//! Beside them, Foxglove channels in Foxglove's well-known JSON schemas ([`foxglove`]): the
+//! clouds, the tracks and working areas as a scene, a status for plotting, the LiDAR's mount.
 //!
 //! Why a crate of its own: recording is neither a stage (it must never be a dependency of
 //! perception, safety-core or mapping) nor a message layout (ipc-schema); it is the one process
@@ -16,6 +18,7 @@
 //! drains what has arrived), drop a message silently (every publisher numbers its messages, and
 //! [`streams`] counts the gaps), or decide anything for the machine.
 
+pub mod foxglove;
 pub mod queue;
 pub mod recover;
 pub mod sink;

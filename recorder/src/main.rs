@@ -9,7 +9,7 @@ use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{ProcessKind, ProcessState};
 use ipc_schema::transport::{Ipc, ProcessHeartbeat};
 use recorder::sink::{McapSink, SinkOptions};
-use recorder::taps::{open_topic_taps, CanTap};
+use recorder::taps::{open_topic_taps, CanTap, TransformTap};
 use recorder::{unused_path, Recorder, QUEUE_CAPACITY_BYTES};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -122,11 +122,13 @@ fn record(a: RunArgs) -> Result<()> {
         let bytes = std::fs::read(cfg).with_context(|| format!("reading {}", cfg.display()))?;
         sink.attach("machine.toml", "application/toml", monotonic_ns(), &bytes)?;
     }
+    let machine = a.process.load_machine("recorder")?;
     let ns = &a.process.namespace;
     let ipc = Ipc::open("recorder", ns)?;
     let mut taps = open_topic_taps(&ipc, &mut sink)?;
     let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&a.process.can), ns)?;
     taps.push(Box::new(CanTap::open(bus, &mut sink)?));
+    taps.push(Box::new(TransformTap::open(machine.lidar, &mut sink)?));
     let mut rec = Recorder::start(sink, taps, QUEUE_CAPACITY_BYTES)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Recorder, SourceId::Recorder)?;
     log::info!(

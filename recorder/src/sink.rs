@@ -147,6 +147,24 @@ impl<W: Write + Seek> McapSink<W> {
         )
     }
 
+    /// Adds a JSON channel `topic` whose schema is `schema_name` with the JSON Schema
+    /// `schema_json` (Foxglove's encoding names: `jsonschema` and `json`).
+    pub fn add_json_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_json: &str,
+    ) -> Result<ChannelId, SinkError> {
+        self.add(
+            topic,
+            schema_name,
+            "jsonschema",
+            schema_json.as_bytes(),
+            "json",
+            BTreeMap::new(),
+        )
+    }
+
     /// Adds the raw CAN channel `topic` for the bus `bus` (its description).
     pub fn add_can_channel(&mut self, topic: &str, bus: &str) -> Result<ChannelId, SinkError> {
         let text = format!(

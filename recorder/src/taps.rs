@@ -55,12 +55,25 @@ pub enum TapError {
     Sink(#[from] SinkError),
 }
 
-/// One iceoryx2 topic.
-#[derive(Debug)]
+/// A view of a payload for another channel (a Foxglove message, say).
+pub type Derive<M> = fn(&M) -> serde_json::Value;
+
+/// One iceoryx2 topic, with the JSON channels derived from it.
 pub struct TopicTap<M: Topic> {
     subscriber: TopicSubscriber<M>,
     channel: ChannelId,
+    derived: Vec<(ChannelId, Derive<M>)>,
     refused: u64,
+}
+
+impl<M: Topic> std::fmt::Debug for TopicTap<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TopicTap")
+            .field("topic", &M::NAME)
+            .field("channel", &self.channel)
+            .field("derived", &self.derived.len())
+            .finish()
+    }
 }
 
 impl<M: Topic> TopicTap<M> {
@@ -76,8 +89,24 @@ impl<M: Topic> TopicTap<M> {
         Ok(Self {
             subscriber,
             channel,
+            derived: Vec::new(),
             refused: 0,
         })
+    }
+
+    /// Also writes `derive(payload)` to a JSON channel `topic` of schema `schema_name`
+    /// (`schema_json`), for every message.
+    pub fn with_json<W: Write + Seek>(
+        mut self,
+        sink: &mut McapSink<W>,
+        topic: &str,
+        schema_name: &str,
+        schema_json: &str,
+        derive: Derive<M>,
+    ) -> Result<Self, OpenTapError> {
+        let ch = sink.add_json_channel(topic, schema_name, schema_json)?;
+        self.derived.push((ch, derive));
+        Ok(self)
     }
 }
 
@@ -131,6 +160,13 @@ impl<M: Topic> Tap for TopicTap<M> {
             let used = bytes.get(..m.used_len()).unwrap_or(bytes);
             sink.write_message(self.channel, now, h.publish_time_ns, used)?;
             streams.record(M::NAME, h.source, h.sequence);
+            for (ch, derive) in &self.derived {
+                let json = serde_json::to_vec(&derive(m)).map_err(|e| TapError::Receive {
+                    topic: M::NAME.into(),
+                    reason: format!("a derived JSON message: {e}"),
+                })?;
+                sink.write_message(*ch, now, h.publish_time_ns, &json)?;
+            }
         }
         Ok(taken)
     }
@@ -211,16 +247,117 @@ pub fn open_topic_taps<W: Write + Seek>(
     ipc: &Ipc,
     sink: &mut McapSink<W>,
 ) -> Result<Vec<Box<dyn Tap>>, OpenTapError> {
+    use crate::foxglove as fg;
     use ipc_schema::msg::{
         DetectionList, Heartbeat, LidarFrame, MachineState, MapReport, SafetyStatus, StereoCloud,
     };
     Ok(vec![
-        Box::new(TopicTap::<LidarFrame>::open(ipc, sink)?),
-        Box::new(TopicTap::<DetectionList>::open(ipc, sink)?),
+        Box::new(TopicTap::<LidarFrame>::open(ipc, sink)?.with_json(
+            sink,
+            fg::LIDAR_CHANNEL,
+            "foxglove.PointCloud",
+            fg::POINT_CLOUD_SCHEMA,
+            fg::lidar_point_cloud,
+        )?),
+        Box::new(TopicTap::<DetectionList>::open(ipc, sink)?.with_json(
+            sink,
+            fg::DETECTIONS_CHANNEL,
+            "foxglove.SceneUpdate",
+            fg::SCENE_UPDATE_SCHEMA,
+            fg::detection_scene,
+        )?),
         Box::new(TopicTap::<MachineState>::open(ipc, sink)?),
-        Box::new(TopicTap::<SafetyStatus>::open(ipc, sink)?),
-        Box::new(TopicTap::<StereoCloud>::open(ipc, sink)?),
+        Box::new(
+            TopicTap::<SafetyStatus>::open(ipc, sink)?
+                .with_json(
+                    sink,
+                    fg::SCENE_CHANNEL,
+                    "foxglove.SceneUpdate",
+                    fg::SCENE_UPDATE_SCHEMA,
+                    fg::safety_scene,
+                )?
+                .with_json(
+                    sink,
+                    fg::STATUS_CHANNEL,
+                    "exc.SafetyStatusPlot",
+                    fg::STATUS_SCHEMA,
+                    fg::safety_plot,
+                )?,
+        ),
+        Box::new(TopicTap::<StereoCloud>::open(ipc, sink)?.with_json(
+            sink,
+            fg::STEREO_CHANNEL,
+            "foxglove.PointCloud",
+            fg::POINT_CLOUD_SCHEMA,
+            fg::stereo_point_cloud,
+        )?),
         Box::new(TopicTap::<MapReport>::open(ipc, sink)?),
         Box::new(TopicTap::<Heartbeat>::open(ipc, sink)?),
     ])
+}
+
+/// The LiDAR's mount as a transform (`/tf`), written once a second of the clock so that a
+/// reader that seeks anywhere has one close before.
+#[derive(Debug)]
+pub struct TransformTap {
+    channel: ChannelId,
+    mount: machine_model::config::LidarMount,
+    last_ns: Option<u64>,
+}
+
+/// Between two transforms, ns.
+const TRANSFORM_PERIOD_NS: u64 = 1_000_000_000;
+
+impl TransformTap {
+    /// Adds the `/tf` channel for `mount`.
+    pub fn open<W: Write + Seek>(
+        mount: machine_model::config::LidarMount,
+        sink: &mut McapSink<W>,
+    ) -> Result<Self, OpenTapError> {
+        let channel = sink.add_json_channel(
+            crate::foxglove::TF_CHANNEL,
+            "foxglove.FrameTransform",
+            crate::foxglove::FRAME_TRANSFORM_SCHEMA,
+        )?;
+        Ok(Self {
+            channel,
+            mount,
+            last_ns: None,
+        })
+    }
+}
+
+impl Tap for TransformTap {
+    fn topic(&self) -> &str {
+        crate::foxglove::TF_CHANNEL
+    }
+
+    fn drain(
+        &mut self,
+        sink: &mut dyn SinkWrite,
+        _streams: &mut Streams,
+        clock: &mut dyn FnMut() -> u64,
+        _max: usize,
+    ) -> Result<usize, TapError> {
+        let now = clock();
+        if self
+            .last_ns
+            .is_some_and(|t| now.saturating_sub(t) < TRANSFORM_PERIOD_NS)
+        {
+            return Ok(0);
+        }
+        self.last_ns = Some(now);
+        let json = serde_json::to_vec(&crate::foxglove::lidar_transform(&self.mount, now))
+            .map_err(|e| TapError::Receive {
+                topic: crate::foxglove::TF_CHANNEL.into(),
+                reason: e.to_string(),
+            })?;
+        sink.write_message(self.channel, now, now, &json)?;
+        // not counted as taken: a transform is the recorder's own, not a message that arrived
+        Ok(0)
+    }
+
+    fn refused(&self) -> u64 {
+        0
+    }
 }
