@@ -13,6 +13,7 @@ need=()
 command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 command -v candump >/dev/null || need+=(can-utils)
 command -v python3 >/dev/null || need+=(python3)
+command -v npm >/dev/null || need+=(npm)
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
 # apt lists are needed anyway: the VM runner downloads its kernel with apt-get download.
 as_root apt-get update -qq
@@ -20,14 +21,24 @@ if [ ${#need[@]} -gt 0 ]; then
     as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}"
 fi
 
-step "python packages for the DBC cross-check (cantools, crc), the ONNX check (onnx, onnxruntime) and the MCAP reader (mcap) in target/pyenv"
+step "python packages for the DBC cross-check (cantools, crc), the ONNX check (onnx, onnxruntime) and the MCAP reader (mcap, jsonschema) in target/pyenv"
 if [ ! -x target/pyenv/bin/python ]; then
     mkdir -p target
     python3 -m venv target/pyenv
 fi
 target/pyenv/bin/python -m pip install --quiet --disable-pip-version-check cantools==45.1.0 crc==8.0.0 \
-    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 mcap==1.6.0
+    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 mcap==1.6.0 jsonschema==4.26.0
 export PYTHON="$PWD/target/pyenv/bin/python"
+
+step "Foxglove's JSON Schemas (npm @foxglove/schemas 2.1.0), which the MCAP reader checks the recorder's Foxglove channels against, in target/foxglove-schemas.json"
+if [ ! -s target/foxglove-schemas.json ]; then
+    fg="$(mktemp -d)"
+    (cd "$fg" && npm pack --silent @foxglove/schemas@2.1.0 >/dev/null && tar xzf foxglove-schemas-2.1.0.tgz)
+    node -e 'process.stdout.write(JSON.stringify(require(process.argv[1])))' "$fg/package/jsonschema.js" \
+        > target/foxglove-schemas.json
+    rm -rf "$fg"
+fi
+export FOXGLOVE_SCHEMAS="$PWD/target/foxglove-schemas.json"
 
 step "cargo fmt --check"
 cargo fmt --all -- --check

@@ -1,29 +1,50 @@
-"""Independent reader of a recorder MCAP file (tests/tests/recorder_mcap.rs runs it).
+"""Independent reader of a recorder MCAP file (tests/tests/hil_scenarios.rs runs it).
 
 Reads the file with Foxglove's Python `mcap` package (chunk and data CRCs validated), and per
 raw payload channel checks every message's own CRC-32 (the payload's e2e header: CRC-32/ISO-HDLC
 over bytes 4..end, which is zlib's crc32) and its producer's sequence numbers (contiguous per
-source: a gap is a message published and not recorded). Prints JSON:
-{"topics": {topic: {"count", "schema", "encoding", "bad_crc", "streams": {source: {"first",
-"last", "count", "gaps"}}}}, "summary_counts": {topic: count}, "can_frames": n}.
+source: a gap is a message published and not recorded). JSON messages are checked with
+`jsonschema` (every one of a channel with at most CHECKED_PER_CHANNEL, else that many spread
+evenly over it: the scene's thousands of statuses take minutes whole): a `foxglove.*` one against Foxglove's own JSON Schema of that name from the npm
+package @foxglove/schemas (argument 2: the package's `jsonschema` export as one JSON object,
+which scripts/test.sh makes), never the copy the recorder wrote; any other against the schema
+record in the file. Prints JSON:
+{"topics": {topic: {"count", "schema", "encoding", "bad_crc", "invalid", "first_error",
+"streams": {source: {"first", "last", "count", "gaps"}}}}, "summary_counts": {topic: count},
+"can_frames": n}.
 """
 import json
 import struct
 import sys
 import zlib
 
+import jsonschema
 from mcap.reader import make_reader
 
 RAW = "x-exc-repr-c"
+CHECKED_PER_CHANNEL = 400
 CAN = "x-exc-can-frame"
 
 
-def main(path):
+def validator(schema):
+    cls = jsonschema.validators.validator_for(schema, default=jsonschema.Draft202012Validator)
+    return cls(schema)
+
+
+def main(path, foxglove_schemas_path=None):
+    foxglove = {}
+    if foxglove_schemas_path:
+        with open(foxglove_schemas_path) as f:
+            foxglove = {f"foxglove.{k}": v for k, v in json.load(f).items()}
+    validators = {}
     topics = {}
     can_frames = 0
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            raise SystemExit(f"{path}: no summary with statistics")
+        per_channel = summary.statistics.channel_message_counts
         for schema, channel, message in reader.iter_messages():
             t = topics.setdefault(
                 channel.topic,
@@ -32,11 +53,35 @@ def main(path):
                     "schema": schema.name if schema else None,
                     "encoding": channel.message_encoding,
                     "bad_crc": 0,
+                    "invalid": 0,
+                    "first_error": None,
                     "streams": {},
                 },
             )
             t["count"] += 1
             data = message.data
+            if channel.message_encoding == "json":
+                t.setdefault("checked", 0)
+                n = per_channel.get(channel.id, 0)
+                step = max(1, n // CHECKED_PER_CHANNEL)
+                if (t["count"] - 1) % step != 0:
+                    continue
+                t["checked"] += 1
+                name = schema.name if schema else None
+                if name not in validators:
+                    if name in foxglove:
+                        validators[name] = validator(foxglove[name])
+                    elif name and name.startswith("foxglove."):
+                        raise SystemExit(f"{channel.topic}: no npm schema {name} to check against")
+                    else:
+                        validators[name] = validator(json.loads(schema.data))
+                errors = list(validators[name].iter_errors(json.loads(data)))
+                if errors:
+                    t["invalid"] += 1
+                    if t["first_error"] is None:
+                        e = errors[0]
+                        t["first_error"] = f"{list(e.absolute_path)}: {e.message[:300]}"
+                continue
             if channel.message_encoding == CAN:
                 if len(data) != 12:
                     raise SystemExit(f"{channel.topic}: a CAN record of {len(data)} bytes")
@@ -64,4 +109,4 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)

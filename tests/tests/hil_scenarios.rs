@@ -219,10 +219,22 @@ fn multi_object_brakes_for_the_worker_walking_into_the_swing() {
 /// recorder's); the summary's counts and the recorder's report agree with what was read.
 fn check_recording(out: &Path) {
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let schemas = std::env::var("FOXGLOVE_SCHEMAS").unwrap_or_else(|_| {
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../target/foxglove-schemas.json"
+        )
+        .into()
+    });
+    assert!(
+        Path::new(&schemas).is_file(),
+        "no {schemas}: Foxglove's JSON Schemas from npm, which scripts/test.sh fetches (npm pack @foxglove/schemas@2.1.0)"
+    );
     let mcap = out.join("run.mcap");
     let o = Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/python/read_mcap.py"))
         .arg(&mcap)
+        .arg(&schemas)
         .output()
         .unwrap_or_else(|e| {
             panic!("cannot run {python}: {e} (the README's test command installs `mcap`)")
@@ -259,6 +271,29 @@ fn check_recording(out: &Path) {
         assert_eq!(read["summary_counts"][topic], t["count"], "{topic}");
     }
     assert!(read["can_frames"].as_u64().expect("can") > 1000, "{read}");
+    // the Foxglove channels: one message per payload, each valid against Foxglove's own schema
+    for (topic, from) in [
+        ("/foxglove/lidar", "lidar_cloud"),
+        ("/foxglove/stereo", "stereo_cloud"),
+        ("/foxglove/scene", "safety_status"),
+        ("/foxglove/detections", "detections"),
+        ("/foxglove/status", "safety_status"),
+        ("/tf", ""),
+    ] {
+        let t = &topics.get(topic).unwrap_or_else(|| panic!("no {topic}"));
+        assert_eq!(t["encoding"], "json", "{topic}");
+        assert_eq!(t["invalid"], 0, "{topic}: {}", t["first_error"]);
+        assert!(
+            t["checked"].as_u64().unwrap_or(0) > 0,
+            "{topic}: none checked"
+        );
+        let n = t["count"].as_u64().expect("count");
+        match topics.get(from) {
+            Some(raw) => assert_eq!(Some(n), raw["count"].as_u64(), "{topic} vs {from}"),
+            // one transform a second over the ~30 s run
+            None => assert!((20..=40).contains(&n), "{topic}: {n}"),
+        }
+    }
     // the recorder's own account says the same
     assert_eq!(report["missed"], 0, "{report}");
     for w in report["written"].as_array().expect("written") {
@@ -302,6 +337,7 @@ fn check_recording(out: &Path) {
     let o = Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/python/read_mcap.py"))
         .arg(out.join("cut.recovered.mcap"))
+        .arg(&schemas)
         .output()
         .expect("read_mcap.py");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
