@@ -132,7 +132,7 @@ impl StatusSummary {
             restart_blocked_by: s.restart_blocked_by,
             fault_reasons: s.fault_reasons,
         });
-        let n = (s.track_count as usize).min(s.tracks.len());
+        let valid = s.valid_tracks();
         // the tracks of a status every 10 ms at most (statuses come at the list rate, several
         // hundred a second), start-up included (the tracking evidence needs when each object
         // was first confirmed)
@@ -141,7 +141,7 @@ impl StatusSummary {
             .tracks
             .last()
             .is_none_or(|t| tov.saturating_sub(t.tov_ns) >= TRACK_SAMPLE_NS);
-        let sampled = if due { &s.tracks[..n] } else { &[] };
+        let sampled = if due { valid } else { &[] };
         for tr in sampled {
             self.tracks.push(TrackSample {
                 t_s,
@@ -171,7 +171,7 @@ impl StatusSummary {
         if s.predicted_level >= 1 {
             self.first_predicted_warning_s.get_or_insert(t_s);
         }
-        self.max_tracks = self.max_tracks.max(n as u32);
+        self.max_tracks = self.max_tracks.max(valid.len() as u32);
         let w = &s.working_area;
         self.areas.push([
             t_s as f32,
@@ -180,7 +180,7 @@ impl StatusSummary {
             w.predicted_reach_m,
             w.swing_rad,
         ]);
-        for tr in &s.tracks[..n] {
+        for tr in valid {
             if !self.track_ids.contains(&tr.id) {
                 self.track_ids.push(tr.id);
                 self.per_track.push(TrackSummary {
@@ -310,11 +310,11 @@ pub fn record(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<Rec
         }
         while let Ok(Some(d)) = det_sub.receive(ipc_schema::clock::monotonic_ns()) {
             if let Ok(m) = d.accepted() {
-                let n = (m.count as usize).min(m.boxes.len());
                 dets.push(DetRecord {
                     tov_ns: m.header.time_of_validity_ns,
                     publish_ns: m.header.publish_time_ns,
-                    boxes: m.boxes[..n]
+                    boxes: m
+                        .valid_boxes()
                         .iter()
                         .map(|b| (b.x_m, b.y_m, b.time_of_validity_ns))
                         .collect(),

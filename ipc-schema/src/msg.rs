@@ -140,6 +140,12 @@ pub struct LidarFrame {
 message!(LidarFrame, "exc::v4::LidarFrame");
 
 impl LidarFrame {
+    /// The valid entries of `points`: the first `point_count`, never more than the array holds
+    /// (a corrupt count gives the whole array, which validation refuses).
+    pub fn valid_points(&self) -> &[LidarPoint] {
+        let n = (self.point_count as usize).min(self.points.len());
+        self.points.get(..n).unwrap_or(&[])
+    }
     fn used_bytes(&self) -> usize {
         offset_of!(Self, points)
             + (self.point_count as usize).min(LIDAR_FRAME_CAPACITY) * size_of::<LidarPoint>()
@@ -244,6 +250,12 @@ message!(DetectionList, "exc::v4::DetectionList");
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
 
 impl DetectionList {
+    /// The valid entries of `boxes`: the first `count`, never more than the array holds
+    /// (a corrupt count gives the whole array, which validation refuses).
+    pub fn valid_boxes(&self) -> &[Detection] {
+        let n = (self.count as usize).min(self.boxes.len());
+        self.boxes.get(..n).unwrap_or(&[])
+    }
     fn used_bytes(&self) -> usize {
         offset_of!(Self, boxes)
             + (self.count as usize).min(DETECTION_CAPACITY) * size_of::<Detection>()
@@ -546,6 +558,12 @@ pub struct SafetyStatus {
 message!(SafetyStatus, "exc::v4::SafetyStatus");
 
 impl SafetyStatus {
+    /// The valid entries of `tracks`: the first `track_count`, never more than the array holds
+    /// (a corrupt count gives the whole array, which validation refuses).
+    pub fn valid_tracks(&self) -> &[TrackStatus] {
+        let n = (self.track_count as usize).min(self.tracks.len());
+        self.tracks.get(..n).unwrap_or(&[])
+    }
     fn used_bytes(&self) -> usize {
         offset_of!(Self, tracks)
             + (self.track_count as usize).min(TRACK_CAPACITY) * size_of::<TrackStatus>()
@@ -669,6 +687,12 @@ pub struct StereoCloud {
 message!(StereoCloud, "exc::v4::StereoCloud");
 
 impl StereoCloud {
+    /// The valid entries of `points`: the first `point_count`, never more than the array holds
+    /// (a corrupt count gives the whole array, which validation refuses).
+    pub fn valid_points(&self) -> &[StereoPoint] {
+        let n = (self.point_count as usize).min(self.points.len());
+        self.points.get(..n).unwrap_or(&[])
+    }
     fn used_bytes(&self) -> usize {
         offset_of!(Self, points)
             + (self.point_count as usize).min(STEREO_CAPACITY) * size_of::<StereoPoint>()

@@ -80,11 +80,8 @@ const TRACK_BOX_M: [f64; 3] = [0.5, 0.5, 1.8];
 /// Segments of a working-area circle.
 const CIRCLE_SEGMENTS: usize = 72;
 
+/// Foxglove's time and duration alike: `{sec, nsec}`.
 fn time(ns: u64) -> Value {
-    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
-}
-
-fn duration(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 
@@ -122,25 +119,20 @@ fn finite_or_null(v: f32) -> Value {
     }
 }
 
-/// The first `count` of `points` (at most all) as a cloud whose fields are at their offsets in
-/// `P`.
+/// `points` as a cloud whose fields are at their offsets in `P`.
 fn point_cloud<P: bytemuck::Pod>(
     tov_ns: u64,
     frame_id: &str,
     fields: Value,
     points: &[P],
-    count: u32,
 ) -> Value {
-    let used = points
-        .get(..(count as usize).min(points.len()))
-        .unwrap_or(&[]);
     json!({
         "timestamp": time(tov_ns),
         "frame_id": frame_id,
         "pose": identity_pose(),
         "point_stride": std::mem::size_of::<P>(),
         "fields": fields,
-        "data": base64::engine::general_purpose::STANDARD.encode(bytemuck::cast_slice::<P, u8>(used)),
+        "data": base64::engine::general_purpose::STANDARD.encode(bytemuck::cast_slice::<P, u8>(points)),
     })
 }
 
@@ -163,8 +155,7 @@ pub fn lidar_point_cloud(f: &LidarFrame) -> Value {
         f.header.time_of_validity_ns,
         frame,
         fields,
-        &f.points,
-        f.point_count,
+        f.valid_points(),
     )
 }
 
@@ -184,8 +175,7 @@ pub fn stereo_point_cloud(c: &StereoCloud) -> Value {
         c.header.time_of_validity_ns,
         MACHINE_FRAME,
         fields,
-        &c.points,
-        c.point_count,
+        c.valid_points(),
     )
 }
 
@@ -194,7 +184,7 @@ fn entity(id: String, tov_ns: u64) -> Value {
         "timestamp": time(tov_ns),
         "frame_id": MACHINE_FRAME,
         "id": id,
-        "lifetime": duration(ENTITY_LIFETIME_NS),
+        "lifetime": time(ENTITY_LIFETIME_NS),
         "frame_locked": false,
         "metadata": [],
         "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
@@ -220,9 +210,8 @@ fn circle(radius_m: f64, colour: Value) -> Value {
 /// working areas (circles of the actual, predicted and maximum reach).
 pub fn safety_scene(s: &SafetyStatus) -> Value {
     let tov = s.header.time_of_validity_ns;
-    let n = (s.track_count as usize).min(s.tracks.len());
-    let mut entities: Vec<Value> = Vec::with_capacity(n + 1);
-    for t in s.tracks.get(..n).unwrap_or(&[]) {
+    let mut entities: Vec<Value> = Vec::with_capacity(s.valid_tracks().len() + 1);
+    for t in s.valid_tracks() {
         let mut e = entity(format!("track-{}", t.id), tov);
         let p = t.position_m.map(f64::from);
         let centre = [p[0], p[1], p[2] + TRACK_BOX_M[2] / 2.0];
@@ -278,11 +267,8 @@ pub fn safety_scene(s: &SafetyStatus) -> Value {
 /// only the boxes that closed in its emission, so each box lives its 0.3 s on its own), a grey
 /// wire-frame-like box at the box's pose and size.
 pub fn detection_scene(d: &DetectionList) -> Value {
-    let n = (d.count as usize).min(d.boxes.len());
     let entities: Vec<Value> = d
-        .boxes
-        .get(..n)
-        .unwrap_or(&[])
+        .valid_boxes()
         .iter()
         .enumerate()
         .map(|(k, b)| {
@@ -303,11 +289,8 @@ pub fn detection_scene(d: &DetectionList) -> Value {
 
 /// A safety status for the Plot panel ([`STATUS_SCHEMA`]).
 pub fn safety_plot(s: &SafetyStatus) -> Value {
-    let n = (s.track_count as usize).min(s.tracks.len());
     let tracks: Vec<Value> = s
-        .tracks
-        .get(..n)
-        .unwrap_or(&[])
+        .valid_tracks()
         .iter()
         .map(|t| {
             json!({

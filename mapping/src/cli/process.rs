@@ -263,8 +263,8 @@ pub fn run(a: RunArgs) -> Result<()> {
             &mut counts.lidar_ok,
             &mut counts.rejected,
             |m| {
-                let n = (m.point_count as usize).min(m.points.len());
-                let pts = m.points[..n]
+                let pts = m
+                    .valid_points()
                     .iter()
                     .map(|p| [p.x_m, p.y_m, p.z_m, f32::from(p.intensity)]);
                 let sensor_frame = m.frame != ipc_schema::msg::CoordFrame::Machine as u8;
@@ -280,8 +280,7 @@ pub fn run(a: RunArgs) -> Result<()> {
             &mut counts.rejected,
             |m| {
                 cloud.clear();
-                let n = (m.point_count as usize).min(m.points.len());
-                cloud.extend(m.points[..n].iter().map(|p| [p.x_m, p.y_m, p.z_m]));
+                cloud.extend(m.valid_points().iter().map(|p| [p.x_m, p.y_m, p.z_m]));
                 match tracker.on_cloud(&cloud, m.header.time_of_validity_ns) {
                     Some(Ok(d)) => {
                         done.push(d);
