@@ -97,7 +97,7 @@ impl SinkWrite for QueueSink {
         channel: ChannelId,
         log_time_ns: u64,
         publish_time_ns: u64,
-        data: &[u8],
+        data: Vec<u8>,
     ) -> Result<(), SinkError> {
         let len = data.len();
         let held = self.in_flight_bytes.load(Ordering::Acquire);
@@ -110,7 +110,7 @@ impl SinkWrite for QueueSink {
             channel,
             log_time_ns,
             publish_time_ns,
-            data: data.to_vec(),
+            data,
         };
         match self.tx.try_send(q) {
             Ok(()) => Ok(()),
@@ -153,8 +153,8 @@ mod tests {
         let b = sink.add_raw_channel("b", "exc::v4::B", 100, 4).expect("b");
         // a writer that cannot keep up: capacity 0 drops everything but empty messages
         let (mut q, w) = start(sink, 0).expect("start");
-        q.write_message(a, 1, 1, &[1; 10]).expect("a");
-        q.write_message(b, 2, 2, &[]).expect("b");
+        q.write_message(a, 1, 1, vec![1; 10]).expect("a");
+        q.write_message(b, 2, 2, Vec::new()).expect("b");
         assert_eq!(q.dropped(), [1, 0]);
         drop(q);
         let written = w.finish().expect("finish");

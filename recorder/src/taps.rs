@@ -27,7 +27,9 @@ pub trait Tap {
     fn refused(&self) -> u64;
 }
 
-/// What a tap writes to (the recorder's queue to its writer thread), object-safe.
+/// What a tap writes to (the recorder's queue to its writer thread), object-safe. It takes the
+/// message's bytes by value: a derived JSON message is handed over as encoded, a payload is
+/// copied once out of shared memory.
 pub trait SinkWrite {
     /// See [`McapSink::write`].
     fn write_message(
@@ -35,7 +37,7 @@ pub trait SinkWrite {
         channel: ChannelId,
         log_time_ns: u64,
         publish_time_ns: u64,
-        data: &[u8],
+        data: Vec<u8>,
     ) -> Result<(), SinkError>;
 }
 
@@ -46,6 +48,16 @@ pub enum TapError {
     #[error("receiving from {topic:?}: {reason}")]
     Receive {
         /// Topic.
+        topic: String,
+        /// Why.
+        reason: String,
+    },
+    /// A derived JSON message could not be encoded.
+    #[error("encoding the {channel} message derived from {topic:?}: {reason}")]
+    Encode {
+        /// The derived channel.
+        channel: String,
+        /// The topic it is derived from.
         topic: String,
         /// Why.
         reason: String,
@@ -158,14 +170,15 @@ impl<M: Topic> Tap for TopicTap<M> {
             let h = *m.header();
             let bytes = bytemuck::bytes_of(m);
             let used = bytes.get(..m.used_len()).unwrap_or(bytes);
-            sink.write_message(self.channel, now, h.publish_time_ns, used)?;
+            sink.write_message(self.channel, now, h.publish_time_ns, used.to_vec())?;
             streams.record(M::NAME, h.source, h.sequence);
             for (ch, derive) in &self.derived {
-                let json = serde_json::to_vec(&derive(m)).map_err(|e| TapError::Receive {
+                let json = serde_json::to_vec(&derive(m)).map_err(|e| TapError::Encode {
+                    channel: format!("channel {}", ch.index()),
                     topic: M::NAME.into(),
-                    reason: format!("a derived JSON message: {e}"),
+                    reason: e.to_string(),
                 })?;
-                sink.write_message(*ch, now, h.publish_time_ns, &json)?;
+                sink.write_message(*ch, now, h.publish_time_ns, json)?;
             }
         }
         Ok(taken)
@@ -230,7 +243,12 @@ impl Tap for CanTap {
             let Some(f) = f else { break };
             taken += 1;
             let now = clock();
-            sink.write_message(self.channel, now, now, &can_record(f.id, f.len, &f.data))?;
+            sink.write_message(
+                self.channel,
+                now,
+                now,
+                can_record(f.id, f.len, &f.data).to_vec(),
+            )?;
         }
         Ok(taken)
     }
@@ -348,11 +366,12 @@ impl Tap for TransformTap {
         }
         self.last_ns = Some(now);
         let json = serde_json::to_vec(&crate::foxglove::lidar_transform(&self.mount, now))
-            .map_err(|e| TapError::Receive {
-                topic: crate::foxglove::TF_CHANNEL.into(),
+            .map_err(|e| TapError::Encode {
+                channel: crate::foxglove::TF_CHANNEL.into(),
+                topic: "the machine file's [lidar] mount".into(),
                 reason: e.to_string(),
             })?;
-        sink.write_message(self.channel, now, now, &json)?;
+        sink.write_message(self.channel, now, now, json)?;
         // not counted as taken: a transform is the recorder's own, not a message that arrived
         Ok(0)
     }
