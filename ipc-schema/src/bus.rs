@@ -349,7 +349,7 @@ pub mod shm {
     /// One frame on the shared-memory bus (24 bytes).
     #[repr(C)]
     #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-    #[type_name("exc::v4::ShmCanFrame")]
+    #[type_name("exc::v5::ShmCanFrame")]
     pub struct ShmCanFrame {
         /// 11-bit id.
         pub id: u16,

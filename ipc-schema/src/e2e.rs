@@ -61,7 +61,7 @@ impl TryFrom<u16> for SourceId {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::Header"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Header"))]
 pub struct Header {
     /// CRC-32 over bytes `4..used_len` of the payload (see the module docs). First, so that
     /// it is the only byte range the CRC does not cover.
@@ -265,6 +265,74 @@ impl E2eChecker {
         };
         self.last_sequence = Some(received);
         status
+    }
+}
+
+/// Checker slots of [`SourceCheckers`]: one per `SourceId` code 0..=7 and one for undefined
+/// codes.
+pub const SOURCE_SLOTS: usize = 9;
+
+/// One [`E2eChecker`] per producer of a topic (`header.source`), so that a topic with several
+/// publishers (heartbeats) keeps one sequence per stream and a restarted producer is reported
+/// as WRONG-SEQUENCE. The last slot serves undefined source codes. The subscriber of
+/// `transport` and a replay of recorded messages classify with the same one.
+#[derive(Debug, Clone, Copy)]
+pub struct SourceCheckers {
+    checkers: [E2eChecker; SOURCE_SLOTS],
+}
+
+impl SourceCheckers {
+    /// Every producer starts with a copy of `checker` (nothing seen yet).
+    pub const fn new(checker: E2eChecker) -> Self {
+        Self {
+            checkers: [checker; SOURCE_SLOTS],
+        }
+    }
+
+    /// The E2E verdict and the validation verdict of `msg` received at `now_ns`.
+    pub fn classify<M: Message>(&mut self, msg: &M, now_ns: u64) -> Verdicts {
+        let source = usize::from(msg.header().source).min(SOURCE_SLOTS - 1);
+        let e2e = match self.checkers.get_mut(source) {
+            Some(c) => c.check(msg, now_ns),
+            None => E2eStatus::WrongSequence {
+                expected: 0,
+                received: msg.header().sequence,
+            },
+        };
+        Verdicts {
+            e2e,
+            validation: msg.validate(),
+        }
+    }
+}
+
+/// Why a received payload may not be used.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// The E2E checker refused it.
+    #[error("E2E check: {0}")]
+    E2e(E2eStatus),
+    /// Validation refused it.
+    #[error("validation: {0}")]
+    Invalid(crate::ValidationError),
+}
+
+/// The two verdicts on one received payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdicts {
+    /// E2E verdict.
+    pub e2e: E2eStatus,
+    /// Validation verdict.
+    pub validation: Result<(), crate::ValidationError>,
+}
+
+impl Verdicts {
+    /// `Ok` if both verdicts allow the payload's use (`OK` or `OK-SOME-LOST`, and valid).
+    pub fn usable(&self) -> Result<(), Rejection> {
+        if !self.e2e.is_usable() {
+            return Err(Rejection::E2e(self.e2e));
+        }
+        self.validation.map_err(Rejection::Invalid)
     }
 }
 

@@ -54,4 +54,4 @@ pub use validate::ValidationError;
 /// Schema version of every payload in this crate. Bump it (and the `vN` in every
 /// `type_name`) whenever any layout changes: iceoryx2 then refuses to connect processes
 /// built from different schemas, and the E2E checker reports `VersionError`.
-pub const SCHEMA_VERSION: u16 = 4;
+pub const SCHEMA_VERSION: u16 = 5;

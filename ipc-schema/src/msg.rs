@@ -71,7 +71,7 @@ macro_rules! code_enum {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::LidarPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarPoint"))]
 pub struct LidarPoint {
     /// Position in the frame given by [`LidarFrame::frame`], m.
     pub x_m: f32,
@@ -112,7 +112,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::LidarFrame"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarFrame"))]
 pub struct LidarFrame {
     /// E2E header; time of validity = first firing of the frame.
     pub header: Header,
@@ -137,7 +137,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v4::LidarFrame");
+message!(LidarFrame, "exc::v5::LidarFrame");
 
 impl LidarFrame {
     /// The valid entries of `points`: the first `point_count`, never more than the array holds
@@ -192,7 +192,7 @@ impl LidarFrame {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::Detection"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Detection"))]
 pub struct Detection {
     /// Box centre in the machine frame, m.
     pub x_m: f32,
@@ -225,7 +225,7 @@ pub const MAX_BOX_AGE_NS: u64 = 1_000_000_000;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::DetectionList"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::DetectionList"))]
 pub struct DetectionList {
     /// E2E header; time of validity = the firing time of the newest return examined: every
     /// object the sweep had passed by then is in this list or an earlier one (the list says
@@ -244,7 +244,7 @@ pub struct DetectionList {
     /// Boxes; only `..count` are valid, nearest to the machine first when the list is full.
     pub boxes: [Detection; DETECTION_CAPACITY],
 }
-message!(DetectionList, "exc::v4::DetectionList");
+message!(DetectionList, "exc::v5::DetectionList");
 
 /// Largest box side accepted, m (larger than any site vehicle).
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
@@ -325,7 +325,7 @@ pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::MachineState"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MachineState"))]
 pub struct MachineState {
     /// E2E header; time of validity = reception of the cycle's first CAN frame.
     pub header: Header,
@@ -346,7 +346,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v4::MachineState");
+message!(MachineState, "exc::v5::MachineState");
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -466,7 +466,7 @@ pub mod fault {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::TrackStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::TrackStatus"))]
 pub struct TrackStatus {
     /// Stable id (T1, T2, … as in thesis fig. 6.2).
     pub id: u32,
@@ -500,7 +500,7 @@ pub struct TrackStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::WorkingArea"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::WorkingArea"))]
 pub struct WorkingArea {
     /// Radius with every link fully extended, m.
     pub max_reach_m: f32,
@@ -514,11 +514,120 @@ pub struct WorkingArea {
     pub predicted_swing_rad: f32,
 }
 
-/// Output of one safety-core cycle (4,200 bytes). v2: the latency-chain stamps.
+/// Detection lists one safety-core cycle takes at most (the rest wait for the next cycle).
+pub const DETECTION_TAKES_PER_CYCLE: usize = 32;
+/// CAN reads journalled per safety-core cycle: the cycle's own and those of wake-ups by the
+/// CAN socket that completed no machine state. More set [`CycleInputs::journal_overflow`].
+pub const CAN_READS_PER_CYCLE: usize = 16;
+
+/// One detection message a safety-core cycle took from its subscriber (16 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::DetectionTake"))]
+pub struct DetectionTake {
+    /// The message's `header.sequence`, as read (whatever its verdicts).
+    pub sequence: u64,
+    /// The clock reading it was judged at (its E2E age), monotonic ns.
+    pub read_ns: u64,
+}
+
+/// One read of the machine's CAN bus by safety-core (16 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::CanRead"))]
+pub struct CanRead {
+    /// The clock reading the frames were stamped with (the machine-state decoder's reception
+    /// time), monotonic ns.
+    pub read_ns: u64,
+    /// Machine-state frames taken (the bus filters the four machine-state ids), in bus order.
+    pub frames: u32,
+    /// 1 if the read ended on a bus error (a MACHINE_STATE_E2E fault at `read_ns`).
+    pub receive_error: u32,
+}
+
+/// What one safety-core cycle read, with the clock readings it judged each input at: the
+/// journal a replay needs to run the cycle again bit for bit from the recorded messages and
+/// CAN frames (copper-rs records its clock with each copper list for the same reason). 800
+/// bytes. v5.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::CycleInputs"))]
+pub struct CycleInputs {
+    /// Clock reading of a detection receive that failed (a DETECTIONS_E2E fault then), valid
+    /// when `detections_receive_error` is 1, monotonic ns.
+    pub detections_error_read_ns: u64,
+    /// 1 if taking detections ended on a subscriber error.
+    pub detections_receive_error: u32,
+    /// Valid entries in `detection_takes`.
+    pub detection_take_count: u32,
+    /// Valid entries in `can_reads`.
+    pub can_read_count: u32,
+    /// How many of `can_reads` came before the detection takes (the rest came after): a cycle
+    /// woken by CAN frames reads them first, a periodic or detection cycle reads the
+    /// detections first.
+    pub can_reads_before_detections: u32,
+    /// 1: more CAN reads happened since the last cycle than `can_reads` holds (the cycle
+    /// cannot be replayed exactly; it is reported as such).
+    pub journal_overflow: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Detection messages taken, in order.
+    pub detection_takes: [DetectionTake; DETECTION_TAKES_PER_CYCLE],
+    /// CAN reads since the previous cycle, in order; the last is this cycle's own.
+    pub can_reads: [CanRead; CAN_READS_PER_CYCLE],
+}
+
+impl CycleInputs {
+    /// The valid detection takes (never more than the array holds).
+    pub fn valid_detection_takes(&self) -> &[DetectionTake] {
+        let n = (self.detection_take_count as usize).min(DETECTION_TAKES_PER_CYCLE);
+        self.detection_takes.get(..n).unwrap_or(&[])
+    }
+    /// The valid CAN reads (never more than the array holds).
+    pub fn valid_can_reads(&self) -> &[CanRead] {
+        let n = (self.can_read_count as usize).min(CAN_READS_PER_CYCLE);
+        self.can_reads.get(..n).unwrap_or(&[])
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::count(
+            "inputs.detection_take_count",
+            self.detection_take_count,
+            DETECTION_TAKES_PER_CYCLE,
+        )?;
+        let reads = validate::count(
+            "inputs.can_read_count",
+            self.can_read_count,
+            CAN_READS_PER_CYCLE,
+        )?;
+        validate::count(
+            "inputs.can_reads_before_detections",
+            self.can_reads_before_detections,
+            reads,
+        )?;
+        for (field, v) in [
+            (
+                "inputs.detections_receive_error",
+                self.detections_receive_error,
+            ),
+            ("inputs.journal_overflow", self.journal_overflow),
+        ] {
+            if v > 1 {
+                return Err(ValidationError::InvalidCode { field, value: v });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Output of one safety-core cycle (5,000 bytes). v2: the latency-chain stamps; v5: the
+/// cycle's input journal.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::SafetyStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::SafetyStatus"))]
 pub struct SafetyStatus {
     /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
@@ -552,10 +661,12 @@ pub struct SafetyStatus {
     pub working_area: WorkingArea,
     /// [`BrakeHold`] code: why the level is EMERGENCY (or 0).
     pub brake_hold: u32,
+    /// What the cycle read and when: the replay's input journal.
+    pub inputs: CycleInputs,
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
-message!(SafetyStatus, "exc::v4::SafetyStatus");
+message!(SafetyStatus, "exc::v5::SafetyStatus");
 
 impl SafetyStatus {
     /// The valid entries of `tracks`: the first `track_count`, never more than the array holds
@@ -616,6 +727,7 @@ impl SafetyStatus {
             -tau,
             2.0 * tau,
         )?;
+        self.inputs.check()?;
         let n = validate::count("track_count", self.track_count, TRACK_CAPACITY)?;
         for (i, t) in self.tracks.iter().take(n).enumerate() {
             validate::code::<TrackState>("tracks.state", t.state)?;
@@ -657,7 +769,7 @@ impl SafetyStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::StereoPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::StereoPoint"))]
 pub struct StereoPoint {
     /// Machine frame, m.
     pub x_m: f32,
@@ -673,7 +785,7 @@ pub struct StereoPoint {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::StereoCloud"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::StereoCloud"))]
 pub struct StereoCloud {
     /// E2E header; time of validity = image exposure.
     pub header: Header,
@@ -684,7 +796,7 @@ pub struct StereoCloud {
     /// Points; only `..point_count` are valid.
     pub points: [StereoPoint; STEREO_CAPACITY],
 }
-message!(StereoCloud, "exc::v4::StereoCloud");
+message!(StereoCloud, "exc::v5::StereoCloud");
 
 impl StereoCloud {
     /// The valid entries of `points`: the first `point_count`, never more than the array holds
@@ -715,7 +827,7 @@ impl StereoCloud {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::MapReport"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MapReport"))]
 pub struct MapReport {
     /// E2E header; time of validity = newest cloud merged.
     pub header: Header,
@@ -747,7 +859,7 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v4::MapReport");
+message!(MapReport, "exc::v5::MapReport");
 
 impl MapReport {
     /// `flags` bit: `bucket_volume_m3` was measured for this dig.
@@ -827,7 +939,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v4::Heartbeat"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Heartbeat"))]
 pub struct Heartbeat {
     /// E2E header; time of validity = when the heartbeat was produced.
     pub header: Header,
@@ -846,7 +958,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v4::Heartbeat");
+message!(Heartbeat, "exc::v5::Heartbeat");
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {
@@ -882,9 +994,11 @@ mod tests {
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
         assert_eq!(size_of::<WorkingArea>(), 20);
-        assert_eq!(size_of::<SafetyStatus>(), 4_200);
+        assert_eq!(size_of::<SafetyStatus>(), 5_000);
+        assert_eq!(size_of::<CycleInputs>(), 800);
         assert_eq!(offset_of!(SafetyStatus, detections_tov_ns), 56);
-        assert_eq!(offset_of!(SafetyStatus, tracks), 104);
+        assert_eq!(offset_of!(SafetyStatus, inputs), 104);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 904);
         assert_eq!(size_of::<StereoPoint>(), 16);
         assert_eq!(size_of::<StereoCloud>(), 1_048_616);
         assert_eq!(size_of::<MapReport>(), 67_656);

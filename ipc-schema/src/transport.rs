@@ -14,7 +14,7 @@
 //! send, subscribers attach the listener to a `WaitSet` (with `attach_deadline` to detect a
 //! silent publisher) instead of polling.
 
-use crate::e2e::{E2eChecker, E2eStatus, Message, SourceId};
+use crate::e2e::{E2eChecker, E2eStatus, Message, SourceCheckers, SourceId, Verdicts};
 use crate::msg;
 use crate::validate::ValidationError;
 use core::fmt::Debug;
@@ -415,7 +415,7 @@ impl<M: Topic> TopicService<M> {
         Ok(TopicSubscriber {
             subscriber,
             listener,
-            checkers: core::cell::Cell::new([checker; SOURCE_SLOTS]),
+            checkers: core::cell::Cell::new(SourceCheckers::new(checker)),
         })
     }
 }
@@ -507,16 +507,7 @@ impl<M: Topic> TopicPublisher<M> {
     }
 }
 
-/// Why a received payload may not be used.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum Rejection {
-    /// The E2E checker refused it.
-    #[error("E2E check: {0}")]
-    E2e(E2eStatus),
-    /// Validation refused it.
-    #[error("validation: {0}")]
-    Invalid(ValidationError),
-}
+pub use crate::e2e::Rejection;
 
 /// One received sample with its verdicts.
 #[derive(Debug)]
@@ -531,10 +522,11 @@ pub struct Delivery<M: Topic> {
 impl<M: Topic> Delivery<M> {
     /// The payload if both verdicts allow its use (`OK` or `OK-SOME-LOST`, and valid).
     pub fn accepted(&self) -> Result<&M, Rejection> {
-        if !self.e2e.is_usable() {
-            return Err(Rejection::E2e(self.e2e));
+        Verdicts {
+            e2e: self.e2e,
+            validation: self.validation,
         }
-        self.validation.map_err(Rejection::Invalid)?;
+        .usable()?;
         Ok(self.sample.payload())
     }
 
@@ -544,20 +536,26 @@ impl<M: Topic> Delivery<M> {
     }
 }
 
+/// One sample taken without verdicts (see [`TopicSubscriber::take_then_read`]).
+#[derive(Debug)]
+pub struct Taken<M: Topic>(Sample<Svc, M, ()>);
+
+impl<M: Topic> Taken<M> {
+    /// The payload, unchecked: classify it before use.
+    pub fn payload(&self) -> &M {
+        self.0.payload()
+    }
+}
+
 /// Subscribes to one topic.
 #[derive(Debug)]
 pub struct TopicSubscriber<M: Topic> {
     subscriber: Subscriber<Svc, M, ()>,
     listener: Listener<Svc>,
-    // One checker per producer (`header.source`), so that a topic with several publishers
-    // (heartbeats) keeps one sequence per stream, and a restarted producer is reported as
-    // WRONG-SEQUENCE. The last slot serves undefined source codes. A Cell so that `receive`
-    // takes `&self`: a WaitSet guard borrows the listener while the callback receives.
-    checkers: core::cell::Cell<[E2eChecker; SOURCE_SLOTS]>,
+    // A Cell so that `receive` takes `&self`: a WaitSet guard borrows the listener while the
+    // callback receives.
+    checkers: core::cell::Cell<SourceCheckers>,
 }
-
-/// Checker slots per subscriber: one per `SourceId` code 0..=7 and one for undefined codes.
-const SOURCE_SLOTS: usize = 9;
 
 impl<M: Topic> TopicSubscriber<M> {
     /// Takes the next queued sample, if any, and classifies it at `now_ns`.
@@ -581,23 +579,31 @@ impl<M: Topic> TopicSubscriber<M> {
             return Ok(None);
         };
         let now_ns = clock();
-        let payload = sample.payload();
         let mut checkers = self.checkers.get();
-        let slot = usize::from(payload.header().source).min(SOURCE_SLOTS - 1);
-        let e2e = match checkers.get_mut(slot) {
-            Some(c) => c.check(payload, now_ns),
-            None => E2eStatus::WrongSequence {
-                expected: 0,
-                received: payload.header().sequence,
-            },
-        };
+        let Verdicts { e2e, validation } = checkers.classify(sample.payload(), now_ns);
         self.checkers.set(checkers);
-        let validation = payload.validate();
         Ok(Some(Delivery {
             sample,
             e2e,
             validation,
         }))
+    }
+
+    /// Takes the next queued sample without classifying it, then reads `clock`: for a consumer
+    /// that classifies with its own [`SourceCheckers`] (safety-core's cycle, whose replay must
+    /// run the very same checks on the recorded messages).
+    pub fn take_then_read(
+        &self,
+        clock: impl FnOnce() -> u64,
+    ) -> Result<Option<(Taken<M>, u64)>, ReceiveError> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| ReceiveError {
+            service: M::NAME,
+            reason: err_str(e),
+        })?
+        else {
+            return Ok(None);
+        };
+        Ok(Some((Taken(sample), clock())))
     }
 
     /// The event listener, to attach to a `WaitSet` (`attach_notification` or

@@ -316,7 +316,7 @@ mod tests {
         };
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
         let a = sink
-            .add_raw_channel("lidar_cloud", "exc::v4::LidarFrame", 64, 4)
+            .add_raw_channel("lidar_cloud", "exc::v5::LidarFrame", 64, 4)
             .expect("a");
         let can = sink.add_can_channel("can", "shm:vcan0").expect("can");
         for k in 0..10u64 {
@@ -339,7 +339,7 @@ mod tests {
         assert_eq!(first.channel.topic, "lidar_cloud");
         assert_eq!(first.channel.message_encoding, RAW_ENCODING);
         let schema = first.channel.schema.as_ref().expect("schema");
-        assert_eq!(schema.name, "exc::v4::LidarFrame");
+        assert_eq!(schema.name, "exc::v5::LidarFrame");
         assert!(String::from_utf8_lossy(&schema.data).contains("64 bytes, schema version 4"));
         let can_msgs: Vec<_> = msgs.iter().filter(|m| m.channel.topic == "can").collect();
         assert_eq!(
@@ -370,7 +370,7 @@ mod tests {
             zstd_level: 1,
         };
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
-        let a = sink.add_raw_channel("t", "exc::v4::T", 8, 4).expect("a");
+        let a = sink.add_raw_channel("t", "exc::v5::T", 8, 4).expect("a");
         for k in 0..100u64 {
             sink.write(a, 100 * k, 100 * k, &k.to_le_bytes())
                 .expect("write");
