@@ -33,6 +33,7 @@
     )
 )]
 
+pub mod cycle;
 pub mod decision;
 pub mod ekf;
 pub mod imm;

@@ -5,6 +5,7 @@
 //! a cycle allocates (a test counts), every loop is bounded, and the clock is the one given.
 
 extern crate std;
+use crate::cycle::{DetectionOutcome, FrameOutcome, SafetyCycle};
 use crate::{CoreConfig, Decision, SafetyCore};
 use core::time::Duration;
 use iceoryx2::prelude::*;
@@ -13,14 +14,13 @@ use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
 use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use ipc_schema::bus::{self, BusChoice, CanBus, CanBusError, IdFilter};
 use ipc_schema::can;
-use ipc_schema::convert::{MachineFrameError, MachineStateDecoder};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{DetectionList, ProcessKind, ProcessState, SafetyStatus};
 use ipc_schema::transport::{
-    self, Ipc, OpenError, ProcessHeartbeat, Rejection, TopicPublisher, TopicSubscriber,
+    self, Ipc, OpenError, ProcessHeartbeat, TopicPublisher, TopicSubscriber,
 };
 use machine_model::config::MachineConfig;
-use machine_model::kinematics::{Kinematics, KinematicsError};
+use machine_model::kinematics::KinematicsError;
 use std::boxed::Box;
 
 /// The CAN socket's fd, borrowed (not closed on drop), for the WaitSet.
@@ -63,20 +63,18 @@ const HEARTBEAT_EVERY_CYCLES: u64 = 10;
 /// Wake-ups (cycles) before `run` reports the process ready.
 const WARM_UP_WAKEUPS: u32 = 20;
 
-/// The process around the core: its CAN bus, publishers and machine-state decoder.
+/// The process around the core: its CAN bus and publishers; the core with its input side is a
+/// [`SafetyCycle`], which the replay tool runs the same way on recorded inputs.
 #[allow(missing_debug_implementations)] // holds a `dyn CanBus` and iceoryx2 ports
 pub struct Shell {
-    core: Box<SafetyCore>,
+    cycle: Box<SafetyCycle>,
     clock: fn() -> u64,
     status: TopicPublisher<SafetyStatus>,
     heartbeat: ProcessHeartbeat,
     bus: Box<dyn CanBus>,
-    decoder: MachineStateDecoder,
     can_tx_failed: bool,
     shm_bus: bool,
     loans: u32,
-    /// Latency chain: the last accepted detection list's time of validity and reception.
-    last_detections: (u64, u64),
 }
 
 impl Shell {
@@ -98,6 +96,7 @@ impl Shell {
     ) -> Option<Decision> {
         let start = (self.clock)();
         if self.drain_can(start) == 0 {
+            self.cycle.end_read_without_step();
             return None;
         }
         self.drain_detections(detections);
@@ -109,75 +108,52 @@ impl Shell {
     /// between the clock read and the take, 2 ms under a hypervisor pause in the HIL's
     /// `digs-uniform`) would look stamped in the future and be refused as STALE.
     fn drain_detections(&mut self, detections: &TopicSubscriber<DetectionList>) {
+        self.cycle.begin_detections();
         for _ in 0..MAX_DETECTIONS_PER_CYCLE {
-            let mut now = 0;
-            let taken = detections.receive_then_read(|| {
-                now = (self.clock)();
-                now
-            });
-            match taken {
-                Ok(Some(d)) => match d.accepted() {
-                    Ok(m) => match self.core.on_detections(m) {
-                        Ok(o) => {
-                            self.last_detections = (m.header.time_of_validity_ns, now);
-                            if o.overflow_count > 0 {
-                                log::warn!(
-                                    "perception dropped {} boxes beyond the list's capacity (the farthest from the machine): braking (DETECTIONS_OVERFLOW)",
-                                    o.overflow_count
-                                );
-                            }
+            match detections.take_then_read(self.clock) {
+                Ok(Some((taken, now))) => match self.cycle.on_detections(taken.payload(), now) {
+                    DetectionOutcome::Tracked(o) => {
+                        if o.overflow_count > 0 {
+                            log::warn!(
+                                "perception dropped {} boxes beyond the list's capacity (the farthest from the machine): braking (DETECTIONS_OVERFLOW)",
+                                o.overflow_count
+                            );
                         }
-                        Err(e) => log::warn!("detections rejected: {e}"),
-                    },
-                    Err(Rejection::E2e(s)) => {
-                        log::warn!("detections rejected: {s}");
-                        self.core.monitor_mut().detections_e2e_failed(now);
                     }
-                    Err(Rejection::Invalid(e)) => {
-                        log::warn!("detections rejected: {e}");
-                        self.core.monitor_mut().input_invalid(now);
-                    }
+                    DetectionOutcome::Refused(e) => log::warn!("detections rejected: {e}"),
+                    DetectionOutcome::Rejected(r) => log::warn!("detections rejected: {r}"),
                 },
                 Ok(None) => break,
                 Err(e) => {
                     log::error!("{e}");
                     // nothing was taken: the clock was not read
-                    let now = (self.clock)();
-                    self.core.monitor_mut().detections_e2e_failed(now);
+                    self.cycle.on_detections_receive_error((self.clock)());
                     break;
                 }
             }
         }
     }
 
-    /// Drains up to 64 CAN frames; returns how many machine states they completed.
+    /// Drains up to 64 CAN frames, stamped `now`; returns how many machine states they
+    /// completed.
     fn drain_can(&mut self, now: u64) -> u32 {
         let mut states = 0u32;
+        self.cycle.begin_can_read(now);
         for _ in 0..MAX_FRAMES_PER_CYCLE {
             match self.bus.receive(Duration::ZERO) {
-                Ok(Some(frame)) => match self.decoder.push(&frame, now) {
-                    Ok(Some(m)) => {
+                Ok(Some(frame)) => match self.cycle.on_can_frame(&frame) {
+                    FrameOutcome::MachineState => states = states.saturating_add(1),
+                    FrameOutcome::Pending => {}
+                    FrameOutcome::Refused(e) => {
                         states = states.saturating_add(1);
-                        if let Err(e) = self.core.on_machine_state(&m) {
-                            log::warn!("machine state: {e}");
-                        }
-                    }
-                    Ok(None) => {}
-                    Err(e @ MachineFrameError::Invalid(_))
-                    | Err(e @ MachineFrameError::Decode(can::CanDecodeError::SignalRange { .. })) =>
-                    {
                         log::warn!("machine state: {e}");
-                        self.core.monitor_mut().input_invalid(now);
                     }
-                    Err(e) => {
-                        log::warn!("machine state: {e}");
-                        self.core.monitor_mut().machine_state_e2e_failed(now);
-                    }
+                    FrameOutcome::Rejected(e) => log::warn!("machine state: {e}"),
                 },
                 Ok(None) => break,
                 Err(e) => {
                     log::error!("{e}");
-                    self.core.monitor_mut().machine_state_e2e_failed(now);
+                    self.cycle.on_can_receive_error();
                     break;
                 }
             }
@@ -186,7 +162,7 @@ impl Shell {
     }
 
     fn step_and_send(&mut self, start: u64, now: u64) -> Decision {
-        let d = self.core.step(now);
+        let d = self.cycle.step(now);
         let mut loans = 0u32;
         let mut tx_ok = true;
         let mut brake_written_ns = 0u64;
@@ -207,14 +183,11 @@ impl Shell {
             }
         }
         self.can_tx_failed = !tx_ok;
-        let core = &self.core;
+        let cycle = &self.cycle;
         // Tracks are predicted to the cycle time: that is the status's time of validity.
         loans = loans.saturating_add(1);
-        let (det_tov, det_rx) = self.last_detections;
         let published = self.status.publish(now, (self.clock)(), |s| {
-            core.fill_status(&d, s);
-            s.detections_tov_ns = det_tov;
-            s.detections_rx_ns = det_rx;
+            cycle.fill_status(&d, s);
             s.brake_written_ns = brake_written_ns;
         });
         if let Err(e) = published {
@@ -257,12 +230,8 @@ impl Shell {
     ) -> Result<(Self, TopicSubscriber<DetectionList>), ShellError> {
         // the E2E checker's max age is the machine file's freshness limit, not the topic's
         // default (one number for the monitor and the checker)
-        use ipc_schema::transport::Topic as _;
-        let detections =
-            transport::detections(ipc)?.subscriber_with(ipc_schema::E2eChecker::new(
-                DetectionList::QOS.max_lost,
-                core_cfg.monitor.detections_max_age_ns,
-            ))?;
+        // (the cycle runs the E2E checks: the subscriber's own are not used)
+        let detections = transport::detections(ipc)?.subscriber()?;
         let status = transport::safety_status(ipc)?.publisher(SourceId::SafetyCore)?;
         let heartbeat = ProcessHeartbeat::open(ipc, ProcessKind::SafetyCore, SourceId::SafetyCore)?;
         let mut bus = bus::open(can, ipc.namespace())?;
@@ -273,25 +242,22 @@ impl Shell {
             IdFilter::exact(can::id::MACHINE_PRESSURE_ROD),
             IdFilter::exact(can::id::MACHINE_SWING),
         ])?;
-        let kin = Kinematics::new(&machine)?;
         let shell = Self {
-            core: Box::new(SafetyCore::new(core_cfg, kin)),
+            cycle: Box::new(SafetyCycle::new(machine, core_cfg)?),
             clock,
             status,
             heartbeat,
             bus,
-            decoder: MachineStateDecoder::new(machine, 2),
             can_tx_failed: false,
             shm_bus,
             loans: 0,
-            last_detections: (0, 0),
         };
         Ok((shell, detections))
     }
 
     /// The core (read-only).
     pub fn core(&self) -> &SafetyCore {
-        &self.core
+        self.cycle.core()
     }
 
     /// Runs cycles until `stop_at_ns` (by the shell's clock) or SIGINT/SIGTERM. `on_ready` is
@@ -311,7 +277,8 @@ impl Shell {
         let tick = waitset
             .attach_interval(CYCLE)
             .map_err(|e| ShellError::WaitSet(std::format!("interval: {e:?}")))?;
-        let deadline = Duration::from_nanos(self.core.config().monitor.detections_max_age_ns);
+        let deadline =
+            Duration::from_nanos(self.cycle.core().config().monitor.detections_max_age_ns);
         let det_guard = waitset
             .attach_deadline(detections.listener(), deadline)
             .map_err(|e| ShellError::WaitSet(std::format!("deadline: {e:?}")))?;
