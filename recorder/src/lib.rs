@@ -20,6 +20,7 @@
 
 pub mod foxglove;
 pub mod queue;
+pub mod read;
 pub mod recover;
 pub mod sink;
 pub mod streams;

@@ -45,16 +45,8 @@ pub enum RecoverError {
     Write(String),
 }
 
-/// Bytes of a record's opcode and length.
-const RECORD_PREFIX: usize = 9;
-
 /// Reads `src` (a whole or cut-off MCAP file) and writes what is readable to `out`.
 pub fn recover<W: Write + Seek>(src: &[u8], out: W) -> Result<Recovered, RecoverError> {
-    if !src.starts_with(mcap::MAGIC) {
-        return Err(RecoverError::NotMcap {
-            first: src.iter().take(8).copied().collect(),
-        });
-    }
     let werr = |e: mcap::McapError| RecoverError::Write(e.to_string());
     let mut w = mcap::WriteOptions::new()
         .profile("exc")
@@ -77,97 +69,58 @@ pub fn recover<W: Write + Seek>(src: &[u8], out: W) -> Result<Recovered, Recover
         readable_bytes: mcap::MAGIC.len() as u64,
         ended: String::new(),
     };
-    let mut at = mcap::MAGIC.len();
-    found.ended = loop {
-        let Some(prefix) = src.get(at..at + RECORD_PREFIX) else {
-            break if at == src.len() {
-                "the file ends after a whole record, without its footer".to_string()
-            } else {
-                format!("a record's opcode and length are cut off at byte offset {at}")
-            };
-        };
-        let opcode = prefix[0];
-        let mut len = [0u8; 8];
-        len.copy_from_slice(&prefix[1..]);
-        let len = u64::from_le_bytes(len);
-        let body_start = at + RECORD_PREFIX;
-        let Some(body) = usize::try_from(len)
-            .ok()
-            .and_then(|n| body_start.checked_add(n))
-            .and_then(|end| src.get(body_start..end))
-        else {
-            break format!(
-                "a record (opcode {opcode:#04x}) of {len} bytes at byte offset {at} runs past the end of the file ({} bytes)",
-                src.len()
-            );
-        };
-        let record = match mcap::parse_record(opcode, body) {
-            Ok(r) => r,
-            Err(e) => {
-                break format!("a damaged record (opcode {opcode:#04x}) at byte offset {at}: {e}")
+    let mut failed: Option<RecoverError> = None;
+    let end = crate::read::walk(src, |_, record| {
+        let result = match record {
+            mcap::records::Record::Schema { header, data } => {
+                schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+                Ok(())
             }
-        };
-        match record {
-            mcap::records::Record::Chunk { header, data } => {
-                // a chunk is kept whole or not at all
-                let inner: Result<Vec<_>, _> = match mcap::read::ChunkReader::new(header, &data) {
-                    Ok(r) => r.collect(),
-                    Err(e) => Err(e),
-                };
-                let inner = match inner {
-                    Ok(v) => v,
-                    Err(e) => break format!("a damaged chunk at byte offset {at}: {e}"),
-                };
-                for r in inner {
-                    match r {
-                        mcap::records::Record::Schema { header, data } => {
-                            schemas.insert(
-                                header.id,
-                                (header.name, header.encoding, data.into_owned()),
-                            );
-                        }
-                        mcap::records::Record::Channel(c) => {
-                            channels.insert(c.id, c);
-                        }
-                        mcap::records::Record::Message { header, data } => {
-                            let id = match new_ids.get(&header.channel_id) {
-                                Some(id) => *id,
-                                None => {
-                                    let Some(c) = channels.get(&header.channel_id) else {
-                                        // a message before its channel: not a recorder file's way
-                                        continue;
-                                    };
-                                    let schema_id = match schemas.get(&c.schema_id) {
-                                        Some((name, enc, data)) => {
-                                            w.add_schema(name, enc, data).map_err(werr)?
-                                        }
-                                        None => 0,
-                                    };
-                                    let id = w
-                                        .add_channel(
-                                            schema_id,
-                                            &c.topic,
-                                            &c.message_encoding,
-                                            &c.metadata,
-                                        )
-                                        .map_err(werr)?;
+            mcap::records::Record::Channel(c) => {
+                channels.insert(c.id, c);
+                Ok(())
+            }
+            mcap::records::Record::Message { header, data } => {
+                let id = match new_ids.get(&header.channel_id) {
+                    Some(id) => Some(*id),
+                    // a message before its channel: not a recorder file's way
+                    None => match channels.get(&header.channel_id) {
+                        None => None,
+                        Some(c) => {
+                            let added = match schemas.get(&c.schema_id) {
+                                Some((name, enc, data)) => w.add_schema(name, enc, data),
+                                None => Ok(0),
+                            }
+                            .and_then(|schema_id| {
+                                w.add_channel(schema_id, &c.topic, &c.message_encoding, &c.metadata)
+                            });
+                            match added {
+                                Ok(id) => {
                                     new_ids.insert(header.channel_id, id);
-                                    id
+                                    Some(id)
                                 }
-                            };
-                            let h = mcap::records::MessageHeader {
-                                channel_id: id,
-                                ..header
-                            };
-                            w.write_to_known_channel(&h, &data).map_err(werr)?;
-                            found.messages += 1;
+                                Err(e) => {
+                                    failed = Some(werr(e));
+                                    return std::ops::ControlFlow::Break(());
+                                }
+                            }
                         }
-                        _ => {}
+                    },
+                };
+                match id {
+                    None => Ok(()),
+                    Some(id) => {
+                        let h = mcap::records::MessageHeader {
+                            channel_id: id,
+                            ..header
+                        };
+                        found.messages += 1;
+                        w.write_to_known_channel(&h, &data)
                     }
                 }
-                found.chunks += 1;
             }
             mcap::records::Record::Attachment { header, data, .. } => {
+                found.attachments += 1;
                 w.attach(&mcap::Attachment {
                     log_time: header.log_time,
                     create_time: header.create_time,
@@ -175,26 +128,24 @@ pub fn recover<W: Write + Seek>(src: &[u8], out: W) -> Result<Recovered, Recover
                     media_type: header.media_type,
                     data,
                 })
-                .map_err(werr)?;
-                found.attachments += 1;
             }
-            mcap::records::Record::DataEnd(_) | mcap::records::Record::Footer(_) => {
-                // every message is before the data end; the summary after it is rewritten
-                found.readable_bytes = (body_start + body.len()) as u64;
-                break if src.len() > 2 * mcap::MAGIC.len() && src.ends_with(mcap::MAGIC) {
-                    "complete".to_string()
-                } else {
-                    format!(
-                        "the data section is whole; the summary after byte offset {} is cut off",
-                        found.readable_bytes
-                    )
-                };
+            _ => Ok(()),
+        };
+        match result {
+            Ok(()) => std::ops::ControlFlow::Continue(()),
+            Err(e) => {
+                failed = Some(werr(e));
+                std::ops::ControlFlow::Break(())
             }
-            _ => {}
         }
-        at = body_start + body.len();
-        found.readable_bytes = at as u64;
-    };
+    })
+    .map_err(|crate::read::NotMcap { first }| RecoverError::NotMcap { first })?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    found.chunks = end.chunks;
+    found.readable_bytes = end.readable_bytes;
+    found.ended = end.ended;
     if found.chunks == 0 && found.attachments == 0 && found.ended != "complete" {
         return Err(RecoverError::Unreadable {
             offset: found.readable_bytes,
@@ -222,7 +173,7 @@ mod tests {
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
         sink.attach("machine.toml", "application/toml", 0, b"[machine]")
             .expect("attach");
-        let a = sink.add_raw_channel("t", "exc::v4::T", 1024, 4).expect("a");
+        let a = sink.add_raw_channel("t", "exc::v5::T", 1024, 4).expect("a");
         // payloads that do not compress away, so that the data section is most of the file
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         for k in 0..n {
