@@ -532,7 +532,7 @@ pub struct DetectionTake {
     pub read_ns: u64,
 }
 
-/// One read of the machine's CAN bus by safety-core (16 bytes).
+/// One read of the machine's CAN bus by safety-core (24 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
@@ -541,15 +541,23 @@ pub struct CanRead {
     /// The clock reading the frames were stamped with (the machine-state decoder's reception
     /// time), monotonic ns.
     pub read_ns: u64,
+    /// The data of the first frame taken (zero if none): with its id, it says where in the
+    /// bus's frame stream the read began, which a replay needs to find the frames of a
+    /// process that joined the bus after others (the recorder) were already on it.
+    pub first_frame_data: [u8; 8],
     /// Machine-state frames taken (the bus filters the four machine-state ids), in bus order.
     pub frames: u32,
+    /// The id of the first frame taken (0 if none).
+    pub first_frame_id: u16,
     /// 1 if the read ended on a bus error (a MACHINE_STATE_E2E fault at `read_ns`).
-    pub receive_error: u32,
+    pub receive_error: u8,
+    /// Zero.
+    pub reserved: u8,
 }
 
 /// What one safety-core cycle read, with the clock readings it judged each input at: the
 /// journal a replay needs to run the cycle again bit for bit from the recorded messages and
-/// CAN frames (copper-rs records its clock with each copper list for the same reason). 800
+/// CAN frames (copper-rs records its clock with each copper list for the same reason). 928
 /// bytes. v5.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
@@ -618,11 +626,19 @@ impl CycleInputs {
                 return Err(ValidationError::InvalidCode { field, value: v });
             }
         }
+        for r in self.valid_can_reads() {
+            if r.receive_error > 1 {
+                return Err(ValidationError::InvalidCode {
+                    field: "inputs.can_reads.receive_error",
+                    value: u32::from(r.receive_error),
+                });
+            }
+        }
         Ok(())
     }
 }
 
-/// Output of one safety-core cycle (5,000 bytes). v2: the latency-chain stamps; v5: the
+/// Output of one safety-core cycle (5,128 bytes). v2: the latency-chain stamps; v5: the
 /// cycle's input journal.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -994,11 +1010,11 @@ mod tests {
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
         assert_eq!(size_of::<WorkingArea>(), 20);
-        assert_eq!(size_of::<SafetyStatus>(), 5_000);
-        assert_eq!(size_of::<CycleInputs>(), 800);
+        assert_eq!(size_of::<SafetyStatus>(), 5_128);
+        assert_eq!(size_of::<CycleInputs>(), 928);
         assert_eq!(offset_of!(SafetyStatus, detections_tov_ns), 56);
         assert_eq!(offset_of!(SafetyStatus, inputs), 104);
-        assert_eq!(offset_of!(SafetyStatus, tracks), 904);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 1_032);
         assert_eq!(size_of::<StereoPoint>(), 16);
         assert_eq!(size_of::<StereoCloud>(), 1_048_616);
         assert_eq!(size_of::<MapReport>(), 67_656);

@@ -140,8 +140,7 @@ impl SafetyCycle {
             Some(slot) => {
                 *slot = CanRead {
                     read_ns,
-                    frames: 0,
-                    receive_error: 0,
+                    ..CanRead::default()
                 };
                 self.journal.can_read_count = self.journal.can_read_count.saturating_add(1);
                 Some(n)
@@ -160,6 +159,10 @@ impl SafetyCycle {
     /// One frame of the open read (see [`Self::begin_can_read`]).
     pub fn on_can_frame(&mut self, frame: &RawFrame) -> FrameOutcome {
         if let Some(r) = self.open_read() {
+            if r.frames == 0 {
+                r.first_frame_id = frame.id;
+                r.first_frame_data = frame.data;
+            }
             r.frames = r.frames.saturating_add(1);
         }
         let now = self.can_read_ns;
@@ -315,12 +318,16 @@ mod tests {
                 CanRead {
                     read_ns: 100 * MS,
                     frames: 2,
-                    receive_error: 0
+                    first_frame_id: f[0].id,
+                    first_frame_data: f[0].data,
+                    ..CanRead::default()
                 },
                 CanRead {
                     read_ns: 103 * MS,
                     frames: 2,
-                    receive_error: 0
+                    first_frame_id: f[2].id,
+                    first_frame_data: f[2].data,
+                    ..CanRead::default()
                 }
             ]
         );
