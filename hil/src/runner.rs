@@ -379,6 +379,7 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
         restart_delay_s: 0.0,
         critical: true,
         end_on_exit: true,
+        ready_timeout_s: None,
     });
     Ok(file)
 }

@@ -62,6 +62,12 @@ pub struct ProcessSpec {
     /// simulator, whose scenario is over.
     #[serde(default)]
     pub end_on_exit: bool,
+    /// At launch, wait up to this long for the process to say it is ready (`READY=1` by the
+    /// `sd_notify` protocol, to the socket the launcher names in its `NOTIFY_SOCKET`) before
+    /// starting the next one, s: the recorder, so that it has subscribed before the others
+    /// publish. Not at a restart (the others are running then).
+    #[serde(default)]
+    pub ready_timeout_s: Option<f64>,
 }
 
 fn default_restart() -> RestartPolicy {
@@ -128,6 +134,17 @@ impl LaunchFile {
                     path: origin.into(),
                     message: format!("{}: restart_delay_s must be >= 0", p.name),
                 });
+            }
+            if let Some(t) = p.ready_timeout_s {
+                if !(t.is_finite() && t > 0.0 && t <= 600.0) {
+                    return Err(LaunchError::Parse {
+                        path: origin.into(),
+                        message: format!(
+                            "{}: ready_timeout_s must be a number of seconds in (0, 600], not {t}",
+                            p.name
+                        ),
+                    });
+                }
             }
         }
         if !(f.shutdown_grace_s.is_finite() && f.shutdown_grace_s >= 0.0) {

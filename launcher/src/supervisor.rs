@@ -110,7 +110,84 @@ fn forward(name: String, stream: impl Read + Send + 'static, to_stderr: bool) {
     });
 }
 
+/// A socket for one child's `READY=1` (the `sd_notify` protocol), removed when dropped.
+struct ReadySocket {
+    socket: std::os::unix::net::UnixDatagram,
+    path: PathBuf,
+}
+
+impl ReadySocket {
+    fn bind(name: &str) -> std::io::Result<Self> {
+        let path = std::env::temp_dir().join(format!(
+            "launcher-{}-{}.notify",
+            std::process::id(),
+            name.replace(|c: char| !c.is_ascii_alphanumeric(), "_")
+        ));
+        let _ = std::fs::remove_file(&path);
+        let socket = std::os::unix::net::UnixDatagram::bind(&path)?;
+        socket.set_read_timeout(Some(Duration::from_millis(50)))?;
+        Ok(Self { socket, path })
+    }
+
+    /// Waits until `READY=1` arrives, the child exits or `timeout` passes.
+    fn wait(&self, name: &str, child: &mut Child, timeout: Duration) {
+        let start = Instant::now();
+        let mut buf = [0u8; 4096];
+        while start.elapsed() < timeout {
+            if let Ok(n) = self.socket.recv(&mut buf) {
+                let text = String::from_utf8_lossy(buf.get(..n).unwrap_or(&[]));
+                if text.lines().any(|l| l == "READY=1") {
+                    let status = text
+                        .lines()
+                        .find_map(|l| l.strip_prefix("STATUS="))
+                        .unwrap_or("");
+                    log::info!(
+                        "{name} ready after {} ms: {status}",
+                        start.elapsed().as_millis()
+                    );
+                    return;
+                }
+            }
+            if matches!(child.try_wait(), Ok(Some(_))) {
+                return;
+            }
+        }
+        log::warn!(
+            "{name} did not say it was ready within {timeout:?}: starting the next processes anyway (it may miss their first messages)"
+        );
+    }
+}
+
+impl Drop for ReadySocket {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
 fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError> {
+    spawn_waiting(spec, opts, false)
+}
+
+/// Spawns `spec`; with `wait_ready` and the spec's `ready_timeout_s`, returns once it said it
+/// is ready (or the timeout passed).
+fn spawn_waiting(
+    spec: &ProcessSpec,
+    opts: &LaunchOptions,
+    wait_ready: bool,
+) -> Result<Child, LaunchError> {
+    let ready = match spec.ready_timeout_s.filter(|_| wait_ready) {
+        Some(t) => match ReadySocket::bind(&spec.name) {
+            Ok(r) => Some((r, Duration::from_secs_f64(t))),
+            Err(e) => {
+                log::warn!(
+                    "cannot open a readiness socket for {} ({e}): not waiting for it",
+                    spec.name
+                );
+                None
+            }
+        },
+        None => None,
+    };
     let cmd = resolve(&spec.command, opts.bin_dir.as_deref());
     let args: Vec<String> = spec
         .args
@@ -121,7 +198,11 @@ fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError>
                 .replace("{config}", &opts.config.display().to_string())
         })
         .collect();
-    let mut child = Command::new(&cmd)
+    let mut command = Command::new(&cmd);
+    if let Some((r, _)) = &ready {
+        command.env("NOTIFY_SOCKET", &r.path);
+    }
+    let mut child = command
         .args(&args)
         .envs(&spec.env)
         .stdin(Stdio::null())
@@ -140,6 +221,9 @@ fn spawn(spec: &ProcessSpec, opts: &LaunchOptions) -> Result<Child, LaunchError>
         forward(spec.name.clone(), err, true);
     }
     log::info!("started {} (pid {})", spec.name, child.id());
+    if let Some((r, timeout)) = &ready {
+        r.wait(&spec.name, &mut child, *timeout);
+    }
     Ok(child)
 }
 
@@ -163,7 +247,7 @@ fn terminate(child: &Child) {
 pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, LaunchError> {
     let mut procs: Vec<Running> = Vec::new();
     for spec in &file.process {
-        let child = match spawn(spec, opts) {
+        let child = match spawn_waiting(spec, opts, true) {
             Ok(c) => c,
             Err(e) => {
                 shutdown(&mut procs, file.shutdown_grace_s);
@@ -397,6 +481,53 @@ mod tests {
         assert_eq!(r.processes[0].unexpected_exits, vec!["exit status 3"; 3]);
         // the steady one was stopped by SIGTERM at shutdown
         assert_eq!(r.processes[1].final_status, "signal 15");
+    }
+
+    /// The next process starts only once the first has said READY=1: the first writes its
+    /// ready time after a 0.4 s start-up, the second its start time, both in nanoseconds of the
+    /// same clock (`date +%s%N`), read back by the test.
+    #[test]
+    fn the_next_process_waits_for_ready() {
+        let dir = std::env::temp_dir().join(format!("launcher-ready-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let (a, b) = (dir.join("a"), dir.join("b"));
+        let script = dir.join("ready.py");
+        std::fs::write(
+            &script,
+            "import os, socket\ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)\ns.sendto(b'READY=1\\nSTATUS=up\\n', os.environ['NOTIFY_SOCKET'])\n",
+        )
+        .expect("script");
+        let f = LaunchFile::parse(
+            &format!(
+                "[[process]]\nname='slow'\ncommand='/bin/sh'\nargs=['-c','sleep 0.4; date +%s%N > {}; python3 {}; sleep 30']\nready_timeout_s=5.0\n\
+                 [[process]]\nname='next'\ncommand='/bin/sh'\nargs=['-c','date +%s%N > {}; sleep 30']\n",
+                a.display(),
+                script.display(),
+                b.display()
+            ),
+            "t",
+        )
+        .expect("parse");
+        let r = launch(&f, &opts(1.0)).expect("launch");
+        assert_eq!(r.end, LaunchEnd::DurationElapsed);
+        let read = |p: &Path| -> u128 {
+            std::fs::read_to_string(p)
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+                .trim()
+                .parse()
+                .expect("ns")
+        };
+        let (ready, next) = (read(&a), read(&b));
+        assert!(
+            next >= ready,
+            "next started {} ms before ready",
+            (ready - next) / 1_000_000
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+        // a bad timeout is refused at parse
+        let bad = "[[process]]\nname='a'\ncommand='true'\nready_timeout_s=-1\n";
+        let e = LaunchFile::parse(bad, "t").unwrap_err();
+        assert!(e.to_string().contains("ready_timeout_s"), "{e}");
     }
 
     #[test]

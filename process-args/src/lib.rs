@@ -12,7 +12,7 @@
 //!
 //! This crate must never: fall back to the built-in thesis machine without saying so in the log
 //! (machine-model's `load_for_process` warns), read anything but the arguments and the
-//! environment's `RUST_LOG`, or be linked into safety-core's no_std library.
+//! environment's `RUST_LOG` and `NOTIFY_SOCKET` ([`notify_ready`]), or be linked into safety-core's no_std library.
 
 use machine_model::config::{ConfigError, MachineConfig};
 use std::path::PathBuf;
@@ -128,5 +128,56 @@ mod tests {
         assert!(e.to_string().contains("/nonexistent/machine.toml"), "{e}");
         let builtin = MachineArgs::default().load("test").expect("built in");
         assert_eq!(builtin, MachineConfig::thesis_default().expect("built in"));
+    }
+}
+
+/// Tells the supervisor that the process is ready (its subscriptions are open), by the
+/// `sd_notify` protocol: `READY=1` and a `STATUS=` line as one datagram to the Unix socket in
+/// `NOTIFY_SOCKET` (a path, or `@name` in the abstract namespace). systemd (`Type=notify`) and
+/// the launcher (`ready_timeout_s`) both wait for it before starting what comes after. Without
+/// `NOTIFY_SOCKET` it does nothing (`Ok(false)`).
+pub fn notify_ready(status: &str) -> std::io::Result<bool> {
+    let Some(target) = std::env::var_os("NOTIFY_SOCKET") else {
+        return Ok(false);
+    };
+    let socket = std::os::unix::net::UnixDatagram::unbound()?;
+    let message = format!("READY=1\nSTATUS={status}\n");
+    let bytes = target.as_encoded_bytes();
+    match bytes.strip_prefix(b"@") {
+        Some(name) => {
+            use std::os::linux::net::SocketAddrExt;
+            let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
+            socket.send_to_addr(message.as_bytes(), &addr)?;
+        }
+        None => {
+            socket.send_to(message.as_bytes(), std::path::Path::new(&target))?;
+        }
+    }
+    Ok(true)
+}
+
+#[cfg(test)]
+mod notify_tests {
+    /// The datagram arrives as systemd expects it (one test: it sets the process's
+    /// environment).
+    #[test]
+    fn ready_reaches_the_socket_named_in_the_environment() {
+        let dir = std::env::temp_dir().join(format!("notify-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("n.sock");
+        let _ = std::fs::remove_file(&path);
+        let rx = std::os::unix::net::UnixDatagram::bind(&path).expect("bind");
+        // (edition 2021: set_var is safe; no other test of this crate reads the environment)
+        std::env::set_var("NOTIFY_SOCKET", &path);
+        assert!(super::notify_ready("subscribed to 7 topics").expect("send"));
+        let mut buf = [0u8; 256];
+        let n = rx.recv(&mut buf).expect("recv");
+        assert_eq!(
+            std::str::from_utf8(&buf[..n]).expect("utf-8"),
+            "READY=1\nSTATUS=subscribed to 7 topics\n"
+        );
+        std::env::remove_var("NOTIFY_SOCKET");
+        assert!(!super::notify_ready("x").expect("no socket: nothing"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -142,6 +142,10 @@ fn record(a: RunArgs) -> Result<()> {
     let mut clock = monotonic_ns;
     let mut failure = None;
     let mut last_beat_ns = 0;
+    // subscribed to every topic and the bus: the supervisor may start the others
+    if let Err(e) = process_args::notify_ready(&format!("recording to {}", out.display())) {
+        log::warn!("could not tell the supervisor that the recorder is ready: {e}");
+    }
     // until a signal (the node's wait fails), the duration or a failed write
     while ipc.node().wait(POLL_PERIOD).is_ok() {
         let start = monotonic_ns();
