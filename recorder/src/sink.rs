@@ -301,10 +301,36 @@ pub fn can_record(id: u16, len: u8, data: &[u8; 8]) -> [u8; CAN_RECORD_LEN] {
     r
 }
 
+/// A CAN channel's record read back (the inverse of [`can_record`]); `None` if it is not
+/// [`CAN_RECORD_LEN`] bytes, its length is over 8 or its unused bytes are not zero.
+pub fn parse_can_record(r: &[u8]) -> Option<ipc_schema::can::RawFrame> {
+    let r: &[u8; CAN_RECORD_LEN] = r.try_into().ok()?;
+    let len = r[2];
+    let mut data = [0u8; 8];
+    data.copy_from_slice(&r[4..]);
+    let unused_zero = data.iter().skip(usize::from(len)).all(|&b| b == 0);
+    (len <= 8 && r[3] == 0 && unused_zero).then_some(ipc_schema::can::RawFrame {
+        id: u16::from_le_bytes([r[0], r[1]]),
+        len,
+        data,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::io::Cursor;
+
+    #[test]
+    fn a_can_record_reads_back() {
+        let r = can_record(0x103, 6, &[1, 2, 3, 4, 5, 6, 0, 0]);
+        let f = parse_can_record(&r).expect("record");
+        assert_eq!((f.id, f.len, f.data), (0x103, 6, [1, 2, 3, 4, 5, 6, 0, 0]));
+        assert_eq!(parse_can_record(&r[..11]), None);
+        let mut bad = r;
+        bad[2] = 9;
+        assert_eq!(parse_can_record(&bad), None);
+    }
 
     /// What the sink writes reads back through mcap's own reader (messages, channels,
     /// schemas and the summary's statistics), and a chunk is closed once it spans the span.

@@ -359,6 +359,80 @@ fn check_recording(out: &Path) {
     );
 }
 
+/// The safety stage of a recorded run, replayed: every status and brake frame identical byte
+/// for byte; with one value of the machine file changed (the prediction look-ahead, which
+/// moves every moving track's predicted position) the replay differs and names the first
+/// differing message and field; a recording cut in its data section is refused with the byte
+/// offset where it stops being readable. The truth is the recording of the running process,
+/// not the replay's own code.
+fn check_replay(out: &Path) {
+    let mcap = out.join("run.mcap");
+    let replay = |extra: &[&str]| {
+        let o = Command::new(tests::workspace_bin("replay"))
+            .arg(&mcap)
+            .args(extra)
+            .output()
+            .expect("run replay");
+        let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+        let report: Option<Value> = serde_json::from_slice(&o.stdout).ok();
+        (o.status.code(), report, stderr)
+    };
+    let (code, report, stderr) = replay(&[]);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(code, Some(0), "{r}\n{stderr}");
+    let compared = r["statuses_compared"].as_u64().expect("statuses_compared");
+    // 32 s at 100 Hz or more (detections wake cycles too)
+    assert!(compared > 3_000, "{r}");
+    assert_eq!(r["statuses_identical"], compared, "{r}");
+    let brakes = r["brake_frames_compared"].as_u64().expect("brake frames");
+    assert!(brakes > 3_000, "{r}");
+    assert_eq!(r["brake_frames_identical"], brakes, "{r}");
+    assert_eq!(r["safety_core_starts"], 1, "{r}");
+    // one value changed
+    let machine = std::fs::read_to_string(out.join("machine.toml")).expect("machine.toml");
+    assert!(machine.contains("predict_ahead_s = 1.0"), "{machine}");
+    let changed = out.join("machine-changed.toml");
+    std::fs::write(
+        &changed,
+        machine.replace("predict_ahead_s = 1.0", "predict_ahead_s = 1.5"),
+    )
+    .expect("write");
+    let (code, report, stderr) = replay(&["--config", changed.to_str().expect("utf-8")]);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(
+        code,
+        Some(1),
+        "a changed look-ahead must differ: {r}\n{stderr}"
+    );
+    let d = &r["first_difference"];
+    assert_eq!(d["topic"], "safety_status", "{r}");
+    let field = d["field"].as_str().expect("field");
+    assert!(
+        field.contains("predicted") || field.ends_with("level"),
+        "the look-ahead changes a prediction first: {field} ({d})"
+    );
+    assert_ne!(d["recorded"], d["replayed"], "{d}");
+    assert!(d["time_s"].as_f64().expect("time_s") >= 0.0, "{d}");
+    assert!(
+        stderr.contains("DIFFERS") && stderr.contains(field),
+        "{stderr}"
+    );
+    // cut in the data section
+    let bytes = std::fs::read(&mcap).expect("read");
+    let cut = out.join("cut-for-replay.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+    let o = Command::new(tests::workspace_bin("replay"))
+        .arg(&cut)
+        .output()
+        .expect("run replay");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("byte offset") && stderr.contains("--recover"),
+        "{stderr}"
+    );
+}
+
 /// Digging with nobody near: not one EMERGENCY; the mapping process measures each dig's volume
 /// within 5 % of the simulator's ground truth; the run is recorded whole ([`check_recording`]).
 #[test]
@@ -366,6 +440,7 @@ fn no_hazard_digging_raises_no_false_emergency() {
     let (v, _, out) = hil_run("nohazard", &["--scenario", "no-hazard"]);
     verdicts_pass(&v);
     check_recording(&out);
+    check_replay(&out);
     assert_eq!(hazard_episodes(&v), 0, "{}", v["sim"]);
     let cuts = v["sim"]["cut_per_dig_m3"].as_array().expect("cuts");
     assert_eq!(cuts.len(), 2);
