@@ -493,6 +493,106 @@ impl AliveCounter {
     }
 }
 
+/// Signals per DBC message at most (the Crc signal not counted).
+pub const DBC_MAX_SIGNALS: usize = 7;
+
+/// A decoded frame as `can/excavator.dbc` names it: the message and its signals' physical
+/// values (the DBC's factor applied: volts, rad/s², counts), the `Crc` signal left out (the
+/// frame's first byte). The recorder writes these as the decoded CAN channels; the cantools
+/// test checks them against the DBC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DbcSignals {
+    /// The DBC message name (`BO_`).
+    pub message: &'static str,
+    signals: [(&'static str, f64); DBC_MAX_SIGNALS],
+    count: usize,
+}
+
+impl DbcSignals {
+    fn new(message: &'static str, list: &[(&'static str, f64)]) -> Self {
+        let mut signals = [("", 0.0); DBC_MAX_SIGNALS];
+        for (slot, s) in signals.iter_mut().zip(list) {
+            *slot = *s;
+        }
+        Self {
+            message,
+            signals,
+            count: list.len().min(DBC_MAX_SIGNALS),
+        }
+    }
+
+    /// (signal name, physical value), in the DBC's order.
+    pub fn signals(&self) -> &[(&'static str, f64)] {
+        self.signals.get(..self.count).unwrap_or(&[])
+    }
+}
+
+fn volts(mv: u16) -> f64 {
+    f64::from(mv) / 1000.0
+}
+
+fn triple_signals(message: &'static str, names: [&'static str; 3], t: &Triple) -> DbcSignals {
+    DbcSignals::new(
+        message,
+        &[
+            ("AliveCounter", f64::from(t.counter)),
+            (names[0], volts(t.mv[0])),
+            (names[1], volts(t.mv[1])),
+            (names[2], volts(t.mv[2])),
+        ],
+    )
+}
+
+impl BusFrame {
+    /// The frame's DBC message and signal values.
+    pub fn dbc_signals(&self) -> DbcSignals {
+        match self {
+            Self::Lvdt(t) => {
+                triple_signals("MachineLvdt", ["BoomLvdt", "ArmLvdt", "BucketLvdt"], t)
+            }
+            Self::HeadPressure(t) => triple_signals(
+                "MachinePressureHead",
+                ["BoomHeadPressure", "ArmHeadPressure", "BucketHeadPressure"],
+                t,
+            ),
+            Self::RodPressure(t) => triple_signals(
+                "MachinePressureRod",
+                ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"],
+                t,
+            ),
+            Self::Swing(s) => DbcSignals::new(
+                "MachineSwing",
+                &[
+                    ("AliveCounter", f64::from(s.counter)),
+                    ("SwingEncoder", volts(s.encoder_mv)),
+                    ("EcuStatus", f64::from(s.ecu_status)),
+                    ("EcuTime", f64::from(s.ecu_time_ms)),
+                ],
+            ),
+            Self::Brake(b) => DbcSignals::new(
+                "BrakeCommand",
+                &[
+                    ("AliveCounter", f64::from(b.counter)),
+                    ("SafetyLevel", f64::from(b.level)),
+                    ("BrakeRequest", f64::from(u8::from(b.brake))),
+                    ("BrakeHold", f64::from(b.brake_hold)),
+                    ("SwingDecel", f64::from(b.decel_mrad_s2) / 1000.0),
+                    ("FaultReasons", f64::from(b.fault_reasons)),
+                    ("Cycle", f64::from(b.cycle)),
+                ],
+            ),
+            Self::Heartbeat(h) => DbcSignals::new(
+                "SafetyHeartbeat",
+                &[
+                    ("AliveCounter", f64::from(h.counter)),
+                    ("SafetyState", f64::from(h.state)),
+                    ("Cycle", f64::from(h.cycle)),
+                ],
+            ),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -81,7 +81,7 @@ const TRACK_BOX_M: [f64; 3] = [0.5, 0.5, 1.8];
 const CIRCLE_SEGMENTS: usize = 72;
 
 /// Foxglove's time and duration alike: `{sec, nsec}`.
-fn time(ns: u64) -> Value {
+pub(crate) fn time(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 

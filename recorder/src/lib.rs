@@ -18,6 +18,7 @@
 //! drains what has arrived), drop a message silently (every publisher numbers its messages, and
 //! [`streams`] counts the gaps), or decide anything for the machine.
 
+pub mod dbc;
 pub mod foxglove;
 pub mod queue;
 pub mod read;

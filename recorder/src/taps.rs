@@ -196,6 +196,7 @@ pub const CAN_TOPIC: &str = "can";
 pub struct CanTap {
     bus: Box<dyn CanBus>,
     channel: ChannelId,
+    decoded: crate::dbc::DecodedCan,
 }
 
 impl std::fmt::Debug for CanTap {
@@ -208,14 +209,20 @@ impl std::fmt::Debug for CanTap {
 }
 
 impl CanTap {
-    /// Records every frame of `bus` (its filters cleared: all ids).
+    /// Records every frame of `bus` (its filters cleared: all ids), raw and decoded per the
+    /// DBC ([`crate::dbc`]).
     pub fn open<W: Write + Seek>(
         mut bus: Box<dyn CanBus>,
         sink: &mut McapSink<W>,
     ) -> Result<Self, OpenTapError> {
         bus.set_filters(&[])?;
         let channel = sink.add_can_channel(CAN_TOPIC, &bus.describe())?;
-        Ok(Self { bus, channel })
+        let decoded = crate::dbc::DecodedCan::open(sink)?;
+        Ok(Self {
+            bus,
+            channel,
+            decoded,
+        })
     }
 }
 
@@ -249,6 +256,8 @@ impl Tap for CanTap {
                 now,
                 can_record(f.id, f.len, &f.data).to_vec(),
             )?;
+            let (channel, json) = self.decoded.message(&f, now);
+            sink.write_message(channel, now, now, json)?;
         }
         Ok(taken)
     }

@@ -8,7 +8,9 @@ source: a gap is a message published and not recorded). JSON messages are checke
 evenly over it: the scene's thousands of statuses take minutes whole): a `foxglove.*` one against Foxglove's own JSON Schema of that name from the npm
 package @foxglove/schemas (argument 2: the package's `jsonschema` export as one JSON object,
 which scripts/test.sh makes), never the copy the recorder wrote; any other against the schema
-record in the file. Prints JSON:
+record in the file. With the DBC (argument 3), every message of a decoded CAN channel
+(`exc.can.<Message>`) is checked against `cantools`' own decoding of the frame's bytes: same
+message, same value for every signal (`dbc_mismatch` counts those that differ). Prints JSON:
 {"topics": {topic: {"count", "schema", "encoding", "bad_crc", "invalid", "first_error",
 "streams": {source: {"first", "last", "count", "gaps"}}}}, "summary_counts": {topic: count},
 "can_frames": n}.
@@ -31,7 +33,12 @@ def validator(schema):
     return cls(schema)
 
 
-def main(path, foxglove_schemas_path=None):
+def main(path, foxglove_schemas_path=None, dbc_path=None):
+    db = None
+    if dbc_path:
+        import cantools
+
+        db = cantools.database.load_file(dbc_path)
     foxglove = {}
     if foxglove_schemas_path:
         with open(foxglove_schemas_path) as f:
@@ -61,6 +68,21 @@ def main(path, foxglove_schemas_path=None):
             t["count"] += 1
             data = message.data
             if channel.message_encoding == "json":
+                name = schema.name if schema else None
+                if db is not None and name and name.startswith("exc.can.") and name != "exc.can.Undecodable":
+                    t.setdefault("dbc_checked", 0)
+                    t.setdefault("dbc_mismatch", 0)
+                    m = json.loads(data)
+                    msg = db.get_message_by_frame_id(m["id"])
+                    decoded = msg.decode(bytes(m["data"]), decode_choices=False, scaling=True)
+                    ok = msg.name == name[len("exc.can."):] and all(
+                        abs(float(m.get(k, float("nan"))) - float(v)) < 1e-9 for k, v in decoded.items()
+                    )
+                    t["dbc_checked"] += 1
+                    if not ok:
+                        t["dbc_mismatch"] += 1
+                        if t["first_error"] is None:
+                            t["first_error"] = f"cantools decodes {msg.name} {dict(decoded)}, the channel holds {m}"
                 t.setdefault("checked", 0)
                 n = per_channel.get(channel.id, 0)
                 step = max(1, n // CHECKED_PER_CHANNEL)
@@ -109,4 +131,8 @@ def main(path, foxglove_schemas_path=None):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else None)
+    main(
+        sys.argv[1],
+        sys.argv[2] if len(sys.argv) > 2 else None,
+        sys.argv[3] if len(sys.argv) > 3 else None,
+    )

@@ -6,62 +6,17 @@ use serde_json::{json, Value};
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-fn v(mv: u16) -> f64 {
-    f64::from(mv) / 1000.0
-}
-
-fn triple(name: &str, names: [&str; 3], t: &Triple) -> (String, Vec<(String, f64)>) {
-    let mut s = vec![("AliveCounter".to_string(), f64::from(t.counter))];
-    for (n, mv) in names.iter().zip(t.mv) {
-        s.push((n.to_string(), v(mv)));
-    }
-    (name.into(), s)
-}
-
-/// Message name and physical signal values, as the DBC names them.
+/// Message name and physical signal values, as ipc-schema names them for the DBC (the
+/// recorder's decoded channels): cantools, reading the DBC itself, must agree.
 fn signals(f: &BusFrame) -> (String, Vec<(String, f64)>) {
-    match f {
-        BusFrame::Lvdt(t) => triple("MachineLvdt", ["BoomLvdt", "ArmLvdt", "BucketLvdt"], t),
-        BusFrame::HeadPressure(t) => triple(
-            "MachinePressureHead",
-            ["BoomHeadPressure", "ArmHeadPressure", "BucketHeadPressure"],
-            t,
-        ),
-        BusFrame::RodPressure(t) => triple(
-            "MachinePressureRod",
-            ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"],
-            t,
-        ),
-        BusFrame::Swing(s) => (
-            "MachineSwing".into(),
-            vec![
-                ("AliveCounter".into(), f64::from(s.counter)),
-                ("SwingEncoder".into(), v(s.encoder_mv)),
-                ("EcuStatus".into(), f64::from(s.ecu_status)),
-                ("EcuTime".into(), f64::from(s.ecu_time_ms)),
-            ],
-        ),
-        BusFrame::Brake(b) => (
-            "BrakeCommand".into(),
-            vec![
-                ("AliveCounter".into(), f64::from(b.counter)),
-                ("SafetyLevel".into(), f64::from(b.level)),
-                ("BrakeRequest".into(), f64::from(u8::from(b.brake))),
-                ("BrakeHold".into(), f64::from(b.brake_hold)),
-                ("SwingDecel".into(), f64::from(b.decel_mrad_s2) / 1000.0),
-                ("FaultReasons".into(), f64::from(b.fault_reasons)),
-                ("Cycle".into(), f64::from(b.cycle)),
-            ],
-        ),
-        BusFrame::Heartbeat(h) => (
-            "SafetyHeartbeat".into(),
-            vec![
-                ("AliveCounter".into(), f64::from(h.counter)),
-                ("SafetyState".into(), f64::from(h.state)),
-                ("Cycle".into(), f64::from(h.cycle)),
-            ],
-        ),
-    }
+    let d = f.dbc_signals();
+    (
+        d.message.to_string(),
+        d.signals()
+            .iter()
+            .map(|(k, v)| (k.to_string(), *v))
+            .collect(),
+    )
 }
 
 fn samples() -> Vec<BusFrame> {
@@ -166,6 +121,18 @@ fn rust_codec_matches_dbc_via_cantools() {
     for (f, r) in frames.iter().zip(&res) {
         let raw = f.encode();
         let (name, sig) = signals(f);
+        // the names are the DBC's, every signal of the message (its Crc apart)
+        let mut dbc_names: Vec<&str> = r["decoded"]
+            .as_object()
+            .expect("decoded")
+            .keys()
+            .map(String::as_str)
+            .filter(|k| *k != "Crc")
+            .collect();
+        let mut ours: Vec<&str> = sig.iter().map(|(k, _)| k.as_str()).collect();
+        dbc_names.sort_unstable();
+        ours.sort_unstable();
+        assert_eq!(ours, dbc_names, "{name}: signals");
         // cantools decodes Rust's bytes to the same physical values
         for (k, want) in &sig {
             let got = r["decoded"][k]

@@ -231,10 +231,15 @@ fn check_recording(out: &Path) {
         "no {schemas}: Foxglove's JSON Schemas from npm, which scripts/test.sh fetches (npm pack @foxglove/schemas@2.1.0)"
     );
     let mcap = out.join("run.mcap");
+    let dbc = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../ipc-schema/can/excavator.dbc"
+    );
     let o = Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/python/read_mcap.py"))
         .arg(&mcap)
         .arg(&schemas)
+        .arg(dbc)
         .output()
         .unwrap_or_else(|e| {
             panic!("cannot run {python}: {e} (the README's test command installs `mcap`)")
@@ -270,7 +275,32 @@ fn check_recording(out: &Path) {
         }
         assert_eq!(read["summary_counts"][topic], t["count"], "{topic}");
     }
-    assert!(read["can_frames"].as_u64().expect("can") > 1000, "{read}");
+    let can_frames = read["can_frames"].as_u64().expect("can");
+    assert!(can_frames > 1000, "{read}");
+    // the frames decoded per the DBC: one JSON message per frame, cantools (reading the DBC
+    // itself) decodes each one's bytes to the same message and signal values
+    let mut decoded = 0;
+    for m in [
+        "BrakeCommand",
+        "SafetyHeartbeat",
+        "MachineLvdt",
+        "MachinePressureHead",
+        "MachinePressureRod",
+        "MachineSwing",
+    ] {
+        let topic = format!("/can/{m}");
+        let t = &topics.get(&topic).unwrap_or_else(|| panic!("no {topic}"));
+        let n = t["count"].as_u64().expect("count");
+        assert!(n > 100, "{topic}: {t}");
+        assert_eq!(t["dbc_checked"], n, "{topic}: every message checked");
+        assert_eq!(t["dbc_mismatch"], 0, "{topic}: {}", t["first_error"]);
+        assert_eq!(t["invalid"], 0, "{topic}: {}", t["first_error"]);
+        decoded += n;
+    }
+    let undecodable = topics
+        .get("/can/undecodable")
+        .map_or(0, |t| t["count"].as_u64().unwrap_or(0));
+    assert_eq!(decoded + undecodable, can_frames, "{read}");
     // the Foxglove channels: one message per payload, each valid against Foxglove's own schema
     for (topic, from) in [
         ("/foxglove/lidar", "lidar_cloud"),
