@@ -22,13 +22,13 @@ if [ ${#need[@]} -gt 0 ]; then
     as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}"
 fi
 
-step "python packages for the DBC cross-check (cantools, crc), the ONNX check (onnx, onnxruntime) and the MCAP reader (mcap, jsonschema) in target/pyenv"
+step "python packages for the DBC cross-check (cantools, crc), the ONNX check (onnx, onnxruntime), the MCAP reader (mcap, jsonschema) and the Foxglove WebSocket client (websockets) in target/pyenv"
 if [ ! -x target/pyenv/bin/python ]; then
     mkdir -p target
     python3 -m venv target/pyenv
 fi
 target/pyenv/bin/python -m pip install --quiet --disable-pip-version-check cantools==45.1.0 crc==8.0.0 \
-    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 mcap==1.6.0 jsonschema==4.26.0
+    onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 mcap==1.6.0 jsonschema==4.26.0 websockets==15.0.1
 export PYTHON="$PWD/target/pyenv/bin/python"
 
 step "Foxglove's JSON Schemas (npm @foxglove/schemas 2.1.0), which the MCAP reader checks the recorder's Foxglove channels against, in target/foxglove-schemas.json"

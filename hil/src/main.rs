@@ -44,6 +44,11 @@ enum Cmd {
         /// Run the whole thing inside the project's vcan VM (kernel CAN on vcan0).
         #[arg(long)]
         vm: bool,
+        /// Watch it live in the Foxglove app: the recorder serves its Foxglove channels on
+        /// HOST:PORT over the Foxglove WebSocket protocol (default 127.0.0.1:8765 when given
+        /// without a value; open ws://127.0.0.1:8765 with docs/foxglove-layout.json).
+        #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        foxglove: Option<String>,
     },
     /// The latency benchmark: a long crowded run (≥ 100,000 safety cycles by default), the
     /// latency chain per stage from HDR histograms, against the scan-to-brake target.
@@ -141,6 +146,7 @@ fn main() -> Result<()> {
             per_revolution,
             kill_safety_at,
             vm,
+            foxglove,
         } => {
             if vm {
                 return run_in_vm();
@@ -156,6 +162,7 @@ fn main() -> Result<()> {
                 per_revolution,
                 kill_safety_at_s: kill_safety_at,
                 bin_dir: bin_dir(),
+                foxglove,
             };
             let r = hil::runner::run(&opts, stop_flag()?)?;
             print!("{}", r.summary());
@@ -191,6 +198,7 @@ fn main() -> Result<()> {
                 per_revolution,
                 kill_safety_at_s: None,
                 bin_dir: bin_dir(),
+                foxglove: None,
             };
             println!(
                 "hil bench-latency: {} for {duration_s:.0} s (≈ {cycles} safety cycles), perception {}, {}",
@@ -330,4 +338,28 @@ fn run_in_vm() -> Result<()> {
         anyhow::bail!("hil run in the VM failed: {status}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+        let fox = |args: &[&str]| match Cli::try_parse_from(args).expect("parse").cmd {
+            Cmd::Run { foxglove, .. } => foxglove,
+            _ => panic!("not run"),
+        };
+        assert_eq!(fox(&["hil", "run"]), None);
+        assert_eq!(
+            fox(&["hil", "run", "--foxglove"]).as_deref(),
+            Some("127.0.0.1:8765")
+        );
+        assert_eq!(
+            fox(&["hil", "run", "--foxglove", "0.0.0.0:9000"]).as_deref(),
+            Some("0.0.0.0:9000")
+        );
+    }
 }

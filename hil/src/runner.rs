@@ -32,6 +32,8 @@ pub struct RunOptions {
     pub kill_safety_at_s: Option<f64>,
     /// Where the process binaries are.
     pub bin_dir: Option<PathBuf>,
+    /// Serve the recorder's Foxglove channels live on this `HOST:PORT` (Foxglove WebSocket).
+    pub foxglove: Option<String>,
 }
 
 /// A new folder under `runs/` named by the time.
@@ -342,6 +344,9 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
                 "--report",
                 &folder.out.join("recorder.json").display().to_string(),
             );
+            if let Some(addr) = &opts.foxglove {
+                set_arg(&mut p.args, "--foxglove", addr);
+            }
         }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.to_string()]);

@@ -8,7 +8,9 @@
 //! schema record, for replay; the CAN frames are one channel of 12-byte records. Log time is
 //! the recorder's monotonic clock when it took the message, publish time the producer's stamp.
 //! Beside them, Foxglove channels in Foxglove's well-known JSON schemas ([`foxglove`]): the
-//! clouds, the tracks and working areas as a scene, a status for plotting, the LiDAR's mount.
+//! clouds, the tracks and working areas as a scene, a status for plotting, the LiDAR's mount;
+//! and the CAN frames decoded per the DBC ([`dbc`]). With a [`live::LiveView`] the writer thread
+//! also serves the JSON channels over the Foxglove WebSocket protocol.
 //!
 //! Why a crate of its own: recording is neither a stage (it must never be a dependency of
 //! perception, safety-core or mapping) nor a message layout (ipc-schema); it is the one process
@@ -20,6 +22,7 @@
 
 pub mod dbc;
 pub mod foxglove;
+pub mod live;
 pub mod queue;
 pub mod read;
 pub mod recover;
@@ -107,9 +110,10 @@ impl Recorder {
         sink: McapSink<W>,
         taps: Vec<Box<dyn Tap>>,
         capacity_bytes: usize,
+        live: Option<live::LiveView>,
     ) -> Result<Self, SinkError> {
         let topics = sink.counts().into_iter().map(|(t, _)| t).collect();
-        let (queue, writer) = queue::start(sink, capacity_bytes)?;
+        let (queue, writer) = queue::start(sink, capacity_bytes, live)?;
         Ok(Self {
             taps,
             streams: Streams::default(),

@@ -58,6 +58,10 @@ struct RunArgs {
     /// Stop after this many seconds.
     #[arg(long)]
     duration: Option<f64>,
+    /// Also serve the Foxglove channels live over the Foxglove WebSocket protocol on HOST:PORT
+    /// (open it in the Foxglove app: "Open connection", ws://HOST:PORT).
+    #[arg(long, value_name = "HOST:PORT")]
+    foxglove: Option<String>,
 }
 
 fn main() -> Result<()> {
@@ -129,7 +133,19 @@ fn record(a: RunArgs) -> Result<()> {
     let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&a.process.can), ns)?;
     taps.push(Box::new(CanTap::open(bus, &mut sink)?));
     taps.push(Box::new(TransformTap::open(machine.lidar, &mut sink)?));
-    let mut rec = Recorder::start(sink, taps, QUEUE_CAPACITY_BYTES)?;
+    let live = match &a.foxglove {
+        Some(addr) => {
+            let l = recorder::live::LiveView::start(addr, sink.descriptions())?;
+            log::info!(
+                "serving the Foxglove channels on ws://{}:{} (foxglove.websocket.v1)",
+                recorder::live::parse_address(addr)?.0,
+                l.port()
+            );
+            Some(l)
+        }
+        None => None,
+    };
+    let mut rec = Recorder::start(sink, taps, QUEUE_CAPACITY_BYTES, live)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Recorder, SourceId::Recorder)?;
     log::info!(
         "recording namespace {ns:?} and CAN {:?} to {}",

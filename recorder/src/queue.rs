@@ -37,10 +37,12 @@ pub struct WriterThread {
     handle: JoinHandle<Result<Vec<(String, u64)>, SinkError>>,
 }
 
-/// Starts the writer thread on `sink`, holding at most `capacity_bytes` of messages.
+/// Starts the writer thread on `sink`, holding at most `capacity_bytes` of messages; each
+/// message written is also handed to `live` (the WebSocket view), if any.
 pub fn start<W: Write + Seek + Send + 'static>(
     sink: McapSink<W>,
     capacity_bytes: usize,
+    live: Option<crate::live::LiveView>,
 ) -> Result<(QueueSink, WriterThread), SinkError> {
     let (tx, rx) = sync_channel(QUEUE_MESSAGES);
     let in_flight_bytes = Arc::new(AtomicUsize::new(0));
@@ -48,7 +50,7 @@ pub fn start<W: Write + Seek + Send + 'static>(
     let flight = Arc::clone(&in_flight_bytes);
     let handle = std::thread::Builder::new()
         .name("mcap-writer".into())
-        .spawn(move || write_all(sink, rx, &flight))
+        .spawn(move || write_all(sink, rx, &flight, live))
         .map_err(|e| SinkError::Start(format!("cannot start the writer thread: {e}")))?;
     Ok((
         QueueSink {
@@ -65,10 +67,14 @@ fn write_all<W: Write + Seek>(
     mut sink: McapSink<W>,
     rx: Receiver<Queued>,
     in_flight_bytes: &AtomicUsize,
+    live: Option<crate::live::LiveView>,
 ) -> Result<Vec<(String, u64)>, SinkError> {
     // until the polling side hangs up (then every queued message has been received)
     for q in rx {
         let r = sink.write(q.channel, q.log_time_ns, q.publish_time_ns, &q.data);
+        if let Some(l) = &live {
+            l.log(q.channel, q.log_time_ns, &q.data);
+        }
         in_flight_bytes.fetch_sub(q.data.len(), Ordering::AcqRel);
         r?;
     }
@@ -152,7 +158,7 @@ mod tests {
         let a = sink.add_raw_channel("a", "exc::v5::A", 100, 4).expect("a");
         let b = sink.add_raw_channel("b", "exc::v5::B", 100, 4).expect("b");
         // a writer that cannot keep up: capacity 0 drops everything but empty messages
-        let (mut q, w) = start(sink, 0).expect("start");
+        let (mut q, w) = start(sink, 0, None).expect("start");
         q.write_message(a, 1, 1, vec![1; 10]).expect("a");
         q.write_message(b, 2, 2, Vec::new()).expect("b");
         assert_eq!(q.dropped(), [1, 0]);

@@ -82,6 +82,21 @@ impl ChannelId {
     }
 }
 
+/// What a channel is, as added (for a live view serving the same channels).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelDescription {
+    /// Topic.
+    pub topic: String,
+    /// Schema name.
+    pub schema_name: String,
+    /// Schema encoding (`jsonschema`, or the raw ones).
+    pub schema_encoding: String,
+    /// Schema data.
+    pub schema: Vec<u8>,
+    /// Message encoding (`json`, or the raw ones).
+    pub message_encoding: String,
+}
+
 /// An MCAP file being written.
 pub struct McapSink<W: Write + Seek> {
     writer: mcap::Writer<W>,
@@ -89,6 +104,7 @@ pub struct McapSink<W: Write + Seek> {
     /// Per channel (by [`ChannelId::index`]): the file's channel id, topic and messages
     /// written (the MCAP sequence of the next).
     channels: Vec<(u16, String, u32)>,
+    descriptions: Vec<ChannelDescription>,
     chunk_started_ns: Option<u64>,
 }
 
@@ -117,6 +133,7 @@ impl<W: Write + Seek> McapSink<W> {
             writer,
             options,
             channels: Vec::new(),
+            descriptions: Vec::new(),
             chunk_started_ns: None,
         })
     }
@@ -209,6 +226,13 @@ impl<W: Write + Seek> McapSink<W> {
             reason: "more than 65535 channels".into(),
         })?;
         self.channels.push((id, topic.to_string(), 0));
+        self.descriptions.push(ChannelDescription {
+            topic: topic.to_string(),
+            schema_name: schema_name.to_string(),
+            schema_encoding: schema_encoding.to_string(),
+            schema: schema.to_vec(),
+            message_encoding: message_encoding.to_string(),
+        });
         Ok(ChannelId(index))
     }
 
@@ -274,6 +298,12 @@ impl<W: Write + Seek> McapSink<W> {
     }
 
     /// Messages written per channel, as (topic, count).
+    /// Every channel added, in [`ChannelId`] order.
+    pub fn descriptions(&self) -> &[ChannelDescription] {
+        &self.descriptions
+    }
+
+    /// Messages written per channel (topic, count), in [`ChannelId`] order.
     pub fn counts(&self) -> Vec<(String, u64)> {
         self.channels
             .iter()
