@@ -15,10 +15,11 @@
 //! | `/foxglove/scene` | `foxglove.SceneUpdate` | `safety_status`: one entity per track (stable id `track-N`, a box coloured by level, velocity arrow, predicted position), the working areas as circles (actual, predicted, maximum reach) |
 //! | `/foxglove/detections` | `foxglove.SceneUpdate` | `detections`: each box as an entity of its own (`det-LIST-K`, 0.3 s) |
 //! | `/foxglove/status` | `exc.SafetyStatusPlot` (own JSON Schema) | `safety_status`: level, brake, per track TTC and warning index (`null` when not closing), for the Plot panel |
+//! | `/foxglove/elevation` | `foxglove.Grid` | `map_report`: the elevation map, a FLOAT32 `elevation` per cell (m, NaN where the ground was never seen), its corner at the grid's origin in frame `machine` |
 //! | `/tf` | `foxglove.FrameTransform` | the machine file's `[lidar]` mount: `machine` → `lidar`, once a second |
 
 use base64::Engine as _;
-use ipc_schema::msg::{DetectionList, LidarFrame, SafetyStatus, StereoCloud};
+use ipc_schema::msg::{DetectionList, LidarFrame, MapReport, SafetyStatus, StereoCloud};
 use serde_json::{json, Value};
 
 /// JSON Schema of `foxglove.PointCloud`.
@@ -27,6 +28,8 @@ pub const POINT_CLOUD_SCHEMA: &str = include_str!("../schemas/foxglove.PointClou
 pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../schemas/foxglove.SceneUpdate.json");
 /// JSON Schema of `foxglove.FrameTransform`.
 pub const FRAME_TRANSFORM_SCHEMA: &str = include_str!("../schemas/foxglove.FrameTransform.json");
+/// JSON Schema of `foxglove.Grid`.
+pub const GRID_SCHEMA: &str = include_str!("../schemas/foxglove.Grid.json");
 /// JSON Schema of the status channel (the stack's own).
 pub const STATUS_SCHEMA: &str = r#"{
   "title": "exc.SafetyStatusPlot",
@@ -66,6 +69,8 @@ pub const DETECTIONS_CHANNEL: &str = "/foxglove/detections";
 pub const STATUS_CHANNEL: &str = "/foxglove/status";
 /// Channel names.
 pub const TF_CHANNEL: &str = "/tf";
+/// The elevation map.
+pub const ELEVATION_CHANNEL: &str = "/foxglove/elevation";
 
 /// The machine frame's name (origin on the swing axis at ground level, x forward).
 pub const MACHINE_FRAME: &str = "machine";
@@ -157,6 +162,43 @@ pub fn lidar_point_cloud(f: &LidarFrame) -> Value {
         fields,
         f.valid_points(),
     )
+}
+
+/// A map report's elevation map as `foxglove.Grid` in the machine frame: the used rows and
+/// columns, row-major with x along a row (as mapping fills it), one FLOAT32 `elevation` per
+/// cell, NaN where the cell was never observed (the report's `known` bit clear).
+pub fn elevation_grid(r: &MapReport) -> Value {
+    use ipc_schema::msg::MAP_GRID_SIDE;
+    let (rows, cols) = (
+        usize::from(r.rows).min(MAP_GRID_SIDE),
+        usize::from(r.cols).min(MAP_GRID_SIDE),
+    );
+    let mut data = Vec::with_capacity(rows * cols * 4);
+    for row in 0..rows {
+        for col in 0..cols {
+            let k = row * MAP_GRID_SIDE + col;
+            let known = r
+                .known
+                .get(k / 32)
+                .is_some_and(|w| w & (1 << (k % 32)) != 0);
+            let h = match r.elevation_m.get(k) {
+                Some(h) if known => *h,
+                _ => f32::NAN,
+            };
+            data.extend_from_slice(&h.to_le_bytes());
+        }
+    }
+    json!({
+        "timestamp": time(r.header.time_of_validity_ns),
+        "frame_id": MACHINE_FRAME,
+        "pose": pose([f64::from(r.grid_origin_x_m), f64::from(r.grid_origin_y_m), 0.0], [0.0, 0.0, 0.0, 1.0]),
+        "column_count": cols,
+        "cell_size": {"x": r.cell_size_m, "y": r.cell_size_m},
+        "row_stride": cols * 4,
+        "cell_stride": 4,
+        "fields": [{"name": "elevation", "offset": 0, "type": 7}],
+        "data": base64::engine::general_purpose::STANDARD.encode(&data),
+    })
 }
 
 /// A stereo cloud as `foxglove.PointCloud` in the machine frame: x, y, z (FLOAT32) and the
@@ -340,6 +382,45 @@ pub fn lidar_transform(mount: &machine_model::config::LidarMount, time_ns: u64) 
 mod tests {
     use super::*;
     use bytemuck::Zeroable;
+
+    /// The grid holds the used rows and columns with x along a row, NaN where the cell was
+    /// never seen (values set by hand here, read back from the base64 bytes).
+    #[test]
+    fn the_elevation_grid_is_the_reports_cells() {
+        use ipc_schema::msg::MAP_GRID_SIDE;
+        let mut r = MapReport::zeroed();
+        r.header.time_of_validity_ns = 2_000_000_000;
+        (r.rows, r.cols, r.cell_size_m) = (2, 3, 0.25);
+        (r.grid_origin_x_m, r.grid_origin_y_m) = (1.0, -0.5);
+        for (row, col, h) in [(0, 0, 0.5f32), (0, 2, -0.25), (1, 1, 1.5)] {
+            let k = row * MAP_GRID_SIDE + col;
+            r.elevation_m[k] = h;
+            r.known[k / 32] |= 1 << (k % 32);
+        }
+        // a value in a cell not marked known is not shown
+        r.elevation_m[MAP_GRID_SIDE] = 9.0;
+        let g = elevation_grid(&r);
+        assert_eq!(
+            (g["column_count"].as_u64(), g["row_stride"].as_u64()),
+            (Some(3), Some(12))
+        );
+        assert_eq!(g["frame_id"], "machine");
+        assert_eq!(g["pose"]["position"]["x"], 1.0);
+        assert_eq!(g["pose"]["position"]["y"], -0.5);
+        assert_eq!(g["cell_size"]["x"], 0.25);
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(g["data"].as_str().expect("data"))
+            .expect("base64");
+        let h: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        assert_eq!(h.len(), 6);
+        assert_eq!((h[0], h[2], h[4]), (0.5, -0.25, 1.5));
+        for k in [1, 3, 5] {
+            assert!(h[k].is_nan(), "cell {k}: {}", h[k]);
+        }
+    }
 
     /// The transform's quaternion turns a sensor point as machine-model's rotation matrix does
     /// (an independent path: the quaternion product by hand against the matrix).

@@ -318,7 +318,13 @@ pub fn open_topic_taps<W: Write + Seek>(
             fg::POINT_CLOUD_SCHEMA,
             fg::stereo_point_cloud,
         )?),
-        Box::new(TopicTap::<MapReport>::open(ipc, sink)?),
+        Box::new(TopicTap::<MapReport>::open(ipc, sink)?.with_json(
+            sink,
+            fg::ELEVATION_CHANNEL,
+            "foxglove.Grid",
+            fg::GRID_SCHEMA,
+            fg::elevation_grid,
+        )?),
         Box::new(TopicTap::<Heartbeat>::open(ipc, sink)?),
     ])
 }

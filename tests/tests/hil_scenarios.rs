@@ -308,6 +308,7 @@ fn check_recording(out: &Path) {
         ("/foxglove/scene", "safety_status"),
         ("/foxglove/detections", "detections"),
         ("/foxglove/status", "safety_status"),
+        ("/foxglove/elevation", "map_report"),
         ("/tf", ""),
     ] {
         let t = &topics.get(topic).unwrap_or_else(|| panic!("no {topic}"));
