@@ -86,7 +86,7 @@ topic!(
 topic!(
     msg::DetectionList,
     "detections",
-    Qos { history: 0, subscriber_buffer: 32, max_publishers: 1, max_subscribers: 4, max_lost: 2, max_age_ns: 250 * MS },
+    Qos { history: 0, subscriber_buffer: 32, max_publishers: 1, max_subscribers: 4, max_lost: msg::DETECTIONS_MAX_LOST, max_age_ns: 250 * MS },
     detections,
     "Detections, perception → safety-core, streamed (a list per packet in which objects closed, at least every 10 ms). Buffer 32 (tens of ms of lists); max age 2.5 LiDAR periods (the subscriber takes the machine file's); a gap above 2 lists is a fault: every list's objects are measured once."
 );
@@ -571,14 +571,9 @@ impl<M: Topic> TopicSubscriber<M> {
         &self,
         clock: impl FnOnce() -> u64,
     ) -> Result<Option<Delivery<M>>, ReceiveError> {
-        let Some(sample) = self.subscriber.receive().map_err(|e| ReceiveError {
-            service: M::NAME,
-            reason: err_str(e),
-        })?
-        else {
+        let Some((Taken(sample), now_ns)) = self.take_then_read(clock)? else {
             return Ok(None);
         };
-        let now_ns = clock();
         let mut checkers = self.checkers.get();
         let Verdicts { e2e, validation } = checkers.classify(sample.payload(), now_ns);
         self.checkers.set(checkers);
