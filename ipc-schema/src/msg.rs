@@ -514,6 +514,9 @@ pub struct WorkingArea {
     pub predicted_swing_rad: f32,
 }
 
+/// Largest gap in a producer's detection-list sequence still accepted (`OK-SOME-LOST`): the
+/// `detections` topic's `max_lost`, and safety-core's E2E check of each list.
+pub const DETECTIONS_MAX_LOST: u64 = 2;
 /// Detection lists one safety-core cycle takes at most (the rest wait for the next cycle).
 pub const DETECTION_TAKES_PER_CYCLE: usize = 32;
 /// CAN reads journalled per safety-core cycle: the cycle's own and those of wake-ups by the

@@ -15,8 +15,6 @@ use ipc_schema::msg::{CanRead, CycleInputs, DetectionList, DetectionTake, Safety
 use machine_model::config::MachineConfig;
 use machine_model::kinematics::{Kinematics, KinematicsError};
 
-/// Detection lists' largest sequence gap still accepted (the topic's `max_lost`).
-pub const DETECTIONS_MAX_LOST: u64 = 2;
 /// Machine-state frames per id that may be missing before a counter jump is an error.
 pub const MACHINE_FRAMES_MAX_LOST: u8 = 2;
 
@@ -69,7 +67,7 @@ impl SafetyCycle {
             core: SafetyCore::new(cfg, kin),
             decoder: MachineStateDecoder::new(machine, MACHINE_FRAMES_MAX_LOST),
             detection_checks: SourceCheckers::new(E2eChecker::new(
-                DETECTIONS_MAX_LOST,
+                ipc_schema::msg::DETECTIONS_MAX_LOST,
                 cfg.monitor.detections_max_age_ns,
             )),
             journal: empty_journal(),

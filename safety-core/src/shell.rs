@@ -56,7 +56,7 @@ pub enum ShellError {
 const MAX_FRAMES_PER_CYCLE: usize = 64;
 /// Detection lists handled per cycle at most (the topic queue holds 32; perception streams a
 /// list per packet when objects close, every 10 ms when none do).
-const MAX_DETECTIONS_PER_CYCLE: usize = 32;
+const MAX_DETECTIONS_PER_CYCLE: usize = ipc_schema::msg::DETECTION_TAKES_PER_CYCLE;
 /// The safety cycle's floor: a cycle runs at least this often.
 pub const CYCLE: Duration = Duration::from_millis(10);
 const HEARTBEAT_EVERY_CYCLES: u64 = 10;
