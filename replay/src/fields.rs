@@ -7,6 +7,7 @@ use core::mem::{offset_of, size_of};
 use ipc_schema::msg::{
     CanRead, CycleInputs, DetectionTake, SafetyStatus, TrackStatus, WorkingArea,
 };
+use ipc_schema::Header;
 
 /// How a field's bytes read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,14 +46,41 @@ impl Kind {
 /// (name, offset, kind, count): `count` > 1 for an array of that many elements.
 type Row = (&'static str, usize, Kind, usize);
 
-const HEADER: &[Row] = &[
-    ("header.payload_crc32", 0, Kind::U32, 1),
-    ("header.schema_version", 4, Kind::U16, 1),
-    ("header.source", 6, Kind::U16, 1),
-    ("header.sequence", 8, Kind::U64, 1),
-    ("header.time_of_validity_ns", 16, Kind::U64, 1),
-    ("header.publish_time_ns", 24, Kind::U64, 1),
-];
+fn header_rows() -> [Row; 6] {
+    [
+        (
+            "header.payload_crc32",
+            offset_of!(Header, payload_crc32),
+            Kind::U32,
+            1,
+        ),
+        (
+            "header.schema_version",
+            offset_of!(Header, schema_version),
+            Kind::U16,
+            1,
+        ),
+        ("header.source", offset_of!(Header, source), Kind::U16, 1),
+        (
+            "header.sequence",
+            offset_of!(Header, sequence),
+            Kind::U64,
+            1,
+        ),
+        (
+            "header.time_of_validity_ns",
+            offset_of!(Header, time_of_validity_ns),
+            Kind::U64,
+            1,
+        ),
+        (
+            "header.publish_time_ns",
+            offset_of!(Header, publish_time_ns),
+            Kind::U64,
+            1,
+        ),
+    ]
+}
 
 fn status_rows() -> [Row; 17] {
     let wa = offset_of!(SafetyStatus, working_area);
@@ -323,7 +351,7 @@ fn locate(off: usize) -> (String, usize, Kind) {
         if let Some((name, at, kind)) = sub {
             return (format!("inputs.{name}"), inputs + at, kind);
         }
-    } else if let Some(found) = find(HEADER, off).or_else(|| find(&status_rows(), off)) {
+    } else if let Some(found) = find(&header_rows(), off).or_else(|| find(&status_rows(), off)) {
         return found;
     }
     (format!("byte {off}"), off, Kind::U8)
