@@ -35,6 +35,15 @@ pub mod id {
     pub const MACHINE_PRESSURE_ROD: u16 = 0x102;
     /// Swing encoder and ECU status, ECU → all, 100 Hz.
     pub const MACHINE_SWING: u16 = 0x103;
+
+    /// One of the four machine-state frames (all from the ECU: every participant sees them in
+    /// the same order, whereas frames of several senders may interleave differently).
+    pub fn is_machine_state(id: u16) -> bool {
+        matches!(
+            id,
+            MACHINE_LVDT | MACHINE_PRESSURE_HEAD | MACHINE_PRESSURE_ROD | MACHINE_SWING
+        )
+    }
 }
 
 /// Raw value of a voltage signal that means "signal not available" (sensor or ADC fault).

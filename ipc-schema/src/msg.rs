@@ -185,6 +185,68 @@ impl LidarFrame {
 }
 
 // ---------------------------------------------------------------------------------------------
+// LiDAR packets (perception's input journal)
+
+/// Bytes of a datagram a [`LidarPacket`] keeps (a VLP-16 data packet is 1,206).
+pub const LIDAR_PACKET_CAPACITY: usize = 1_248;
+
+/// One datagram perception processed, as it processed it (1,304 bytes): the bytes, the clock
+/// reading it was processed at and the machine state its machine mask was built from. The
+/// input journal a replay of perception re-runs (in the manner of a ROS `velodyne_packets`
+/// topic); perception publishes one per datagram, before processing it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarPacket"))]
+pub struct LidarPacket {
+    /// E2E header; time of validity = the clock reading perception processed the datagram at
+    /// (its receive time for the streaming detector).
+    pub header: Header,
+    /// Bytes received; above [`LIDAR_PACKET_CAPACITY`] only the first that many are kept (such
+    /// a datagram is no VLP-16 packet, and perception refuses it for its length).
+    pub datagram_len: u32,
+    /// 1: the machine's own points were removed with the envelope at `mask_stroke_m` and
+    /// `mask_swing_rad`; 0: no machine state was fresh, nothing was removed.
+    pub mask_valid: u8,
+    /// Reserved, 0.
+    pub _reserved: [u8; 3],
+    /// Cylinder strokes the mask was built from, m.
+    pub mask_stroke_m: [f32; 3],
+    /// Swing angle the mask was built from, rad.
+    pub mask_swing_rad: f32,
+    /// The datagram's bytes; only `..min(datagram_len, capacity)` are valid.
+    pub payload: [u8; LIDAR_PACKET_CAPACITY],
+}
+message!(LidarPacket, "exc::v5::LidarPacket");
+
+impl LidarPacket {
+    /// The datagram's bytes kept.
+    pub fn datagram(&self) -> &[u8] {
+        let n = (self.datagram_len as usize).min(LIDAR_PACKET_CAPACITY);
+        self.payload.get(..n).unwrap_or(&[])
+    }
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, payload) + (self.datagram_len as usize).min(LIDAR_PACKET_CAPACITY)
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        if self.mask_valid > 1 {
+            return Err(ValidationError::InvalidCode {
+                field: "mask_valid",
+                value: u32::from(self.mask_valid),
+            });
+        }
+        if self.mask_valid == 1 {
+            for (i, s) in self.mask_stroke_m.iter().enumerate() {
+                validate::in_range("mask_stroke_m", i, *s, 0.0, MAX_STROKE_M)?;
+            }
+            let tau = core::f32::consts::TAU;
+            validate::in_range("mask_swing_rad", 0, self.mask_swing_rad, 0.0, tau)?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // Detections
 
 /// One axis-aligned (or yaw-oriented) box `[x y z l w h]` (thesis 4.2.3) with its own time of
@@ -923,6 +985,72 @@ impl MapReport {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Mapping's input journal
+
+/// Stereo clouds one mapping pass journals at most (its subscriber queue holds 2).
+pub const STEREO_TAKES_PER_PASS: usize = 16;
+
+/// What one pass of the mapping process read, with the clock readings it judged each input at
+/// (336 bytes): the journal a replay runs the dig tracker again from, as safety-core's
+/// [`CycleInputs`]. Published on `mapping_inputs` after every pass that read anything.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MappingInputs"))]
+pub struct MappingInputs {
+    /// E2E header; time of validity = the pass's clock reading.
+    pub header: Header,
+    /// Passes since the process started, from 0 (passes that read nothing are not published).
+    pub pass: u64,
+    /// The pass's one read of the CAN bus (its machine-state frames, in bus order).
+    pub can_read: CanRead,
+    /// Valid entries in `stereo_takes`.
+    pub stereo_take_count: u32,
+    /// 1 if taking stereo clouds ended on a subscriber error.
+    pub stereo_receive_error: u32,
+    /// 1: the pass took more clouds than `stereo_takes` holds (it cannot be replayed exactly).
+    pub journal_overflow: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Stereo clouds taken, in order (their sequence and the clock reading each was judged at).
+    pub stereo_takes: [DetectionTake; STEREO_TAKES_PER_PASS],
+}
+message!(MappingInputs, "exc::v5::MappingInputs");
+
+impl MappingInputs {
+    /// The valid stereo takes (never more than the array holds).
+    pub fn valid_stereo_takes(&self) -> &[DetectionTake] {
+        let n = (self.stereo_take_count as usize).min(STEREO_TAKES_PER_PASS);
+        self.stereo_takes.get(..n).unwrap_or(&[])
+    }
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, stereo_takes)
+            + (self.stereo_take_count as usize).min(STEREO_TAKES_PER_PASS)
+                * size_of::<DetectionTake>()
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::count(
+            "stereo_take_count",
+            self.stereo_take_count,
+            STEREO_TAKES_PER_PASS,
+        )?;
+        for (field, v) in [
+            ("stereo_receive_error", self.stereo_receive_error),
+            ("journal_overflow", self.journal_overflow),
+            (
+                "can_read.receive_error",
+                u32::from(self.can_read.receive_error),
+            ),
+        ] {
+            if v > 1 {
+                return Err(ValidationError::InvalidCode { field, value: v });
+            }
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // Heartbeat
 
 code_enum!(
@@ -990,6 +1118,136 @@ impl Heartbeat {
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Log lines
+
+/// Bytes of a log line's text a [`LogLine`] keeps (a longer line is cut at a character
+/// boundary and says so).
+pub const LOG_TEXT_CAPACITY: usize = 480;
+/// Bytes of the log target (the Rust module path) kept.
+pub const LOG_TARGET_CAPACITY: usize = 64;
+
+code_enum!(
+    /// Severity of a [`LogLine`] (the `log` crate's levels).
+    LogLevel {
+        /// Very detailed.
+        Trace = 0,
+        /// Debugging.
+        Debug = 1,
+        /// Normal operation.
+        Info = 2,
+        /// Something is off.
+        Warn = 3,
+        /// Something failed.
+        Error = 4,
+    }
+);
+
+/// One line a process logged (592 bytes), for the recorder (`foxglove.Log`) and the HMI.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LogLine"))]
+pub struct LogLine {
+    /// E2E header; time of validity = when the line was logged.
+    pub header: Header,
+    /// [`ProcessKind`] code of the process that logged it.
+    pub process: u8,
+    /// [`LogLevel`] code.
+    pub level: u8,
+    /// Bytes of `target` used.
+    pub target_len: u16,
+    /// Bytes of `text` used.
+    pub text_len: u16,
+    /// 1 if the text was longer than [`LOG_TEXT_CAPACITY`] and was cut.
+    pub truncated: u8,
+    /// Reserved, 0.
+    pub _reserved: u8,
+    /// Lines this process could not forward before this one (its queue was full), since start.
+    pub lines_dropped: u64,
+    /// The log target (module path), UTF-8.
+    pub target: [u8; LOG_TARGET_CAPACITY],
+    /// The message, UTF-8.
+    pub text: [u8; LOG_TEXT_CAPACITY],
+}
+message!(LogLine, "exc::v5::LogLine");
+
+/// The longest prefix of `s` that fits `n` bytes and ends at a character boundary.
+fn utf8_prefix(s: &str, n: usize) -> &str {
+    let mut end = s.len().min(n);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    s.get(..end).unwrap_or("")
+}
+
+impl LogLine {
+    /// Fills the line's fields (the header is the publisher's).
+    pub fn fill(
+        &mut self,
+        process: ProcessKind,
+        level: LogLevel,
+        target: &str,
+        text: &str,
+        lines_dropped: u64,
+    ) {
+        self.process = process as u8;
+        self.level = level as u8;
+        let t = utf8_prefix(target, LOG_TARGET_CAPACITY);
+        let x = utf8_prefix(text, LOG_TEXT_CAPACITY);
+        if let (Some(d), Some(e)) = (self.target.get_mut(..t.len()), self.text.get_mut(..x.len())) {
+            d.copy_from_slice(t.as_bytes());
+            e.copy_from_slice(x.as_bytes());
+        }
+        self.target_len = t.len() as u16;
+        self.text_len = x.len() as u16;
+        self.truncated = u8::from(x.len() < text.len());
+        self.lines_dropped = lines_dropped;
+    }
+    /// The target (empty if it is not UTF-8: validation refuses that).
+    pub fn target_str(&self) -> &str {
+        let n = usize::from(self.target_len).min(LOG_TARGET_CAPACITY);
+        self.target
+            .get(..n)
+            .and_then(|b| core::str::from_utf8(b).ok())
+            .unwrap_or("")
+    }
+    /// The text (empty if it is not UTF-8: validation refuses that).
+    pub fn text_str(&self) -> &str {
+        let n = usize::from(self.text_len).min(LOG_TEXT_CAPACITY);
+        self.text
+            .get(..n)
+            .and_then(|b| core::str::from_utf8(b).ok())
+            .unwrap_or("")
+    }
+    fn used_bytes(&self) -> usize {
+        offset_of!(Self, text) + usize::from(self.text_len).min(LOG_TEXT_CAPACITY)
+    }
+    fn check(&self) -> Result<(), ValidationError> {
+        validate::code::<ProcessKind>("process", self.process)?;
+        validate::code::<LogLevel>("level", self.level)?;
+        validate::count(
+            "target_len",
+            u32::from(self.target_len),
+            LOG_TARGET_CAPACITY,
+        )?;
+        validate::count("text_len", u32::from(self.text_len), LOG_TEXT_CAPACITY)?;
+        let utf8 = |field, b: Option<&[u8]>| match b.map(core::str::from_utf8) {
+            Some(Ok(_)) => Ok(()),
+            _ => Err(ValidationError::InvalidCode { field, value: 0 }),
+        };
+        utf8("target", self.target.get(..usize::from(self.target_len)))?;
+        utf8("text", self.text.get(..usize::from(self.text_len)))?;
+        if self.truncated > 1 {
+            return Err(ValidationError::InvalidCode {
+                field: "truncated",
+                value: u32::from(self.truncated),
+            });
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1023,7 +1281,39 @@ mod tests {
         assert_eq!(size_of::<MapReport>(), 67_656);
         assert_eq!(offset_of!(MapReport, elevation_m), 72);
         assert_eq!(size_of::<Heartbeat>(), 64);
+        assert_eq!(size_of::<LidarPacket>(), 1_304);
+        assert_eq!(offset_of!(LidarPacket, payload), 56);
+        assert_eq!(size_of::<MappingInputs>(), 336);
+        assert_eq!(size_of::<LogLine>(), 592);
         assert_eq!(core::mem::align_of::<LidarFrame>(), 8);
+    }
+
+    /// A line longer than the text holds is cut at a character boundary and says so; the
+    /// used length covers the text only.
+    #[test]
+    fn a_log_line_is_cut_on_a_character_and_validated() {
+        let mut l: LogLine = Zeroable::zeroed();
+        let long = "é".repeat(300); // 600 bytes
+        l.fill(
+            ProcessKind::Mapping,
+            LogLevel::Warn,
+            "mapping::pass",
+            &long,
+            3,
+        );
+        assert_eq!(l.validate(), Ok(()));
+        assert_eq!((l.text_len, l.truncated, l.lines_dropped), (480, 1, 3));
+        assert_eq!(l.text_str(), "é".repeat(240));
+        assert_eq!(l.target_str(), "mapping::pass");
+        assert_eq!(l.used_len(), offset_of!(LogLine, text) + 480);
+        let odd = format!("x{}", "é".repeat(300));
+        l.fill(ProcessKind::Mapping, LogLevel::Info, "t", &odd, 0);
+        assert_eq!((l.text_len, l.text_str().len()), (479, 479));
+        l.text[0] = 0xff;
+        assert!(l.validate().is_err(), "not UTF-8");
+        l.fill(ProcessKind::Recorder, LogLevel::Info, "t", "short", 0);
+        l.level = 9;
+        assert!(l.validate().is_err());
     }
 
     fn zeroed_status() -> SafetyStatus {

@@ -84,6 +84,20 @@ topic!(
     "LiDAR clouds, perception → mapping and recorder. Buffer 2: mapping may skip frames."
 );
 topic!(
+    msg::LidarPacket,
+    "lidar_packets",
+    Qos {
+        history: 0,
+        subscriber_buffer: 256,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_lost: 0,
+        max_age_ns: 1_000 * MS
+    },
+    lidar_packets,
+    "The datagrams perception processed, with its clock reading and machine mask for each: its input journal, perception → recorder (a replay re-runs them). Buffer 256 (a third of a second of VLP-16 packets); no loss allowed: a replay needs every one."
+);
+topic!(
     msg::DetectionList,
     "detections",
     Qos { history: 0, subscriber_buffer: 32, max_publishers: 1, max_subscribers: 4, max_lost: msg::DETECTIONS_MAX_LOST, max_age_ns: 250 * MS },
@@ -145,6 +159,34 @@ topic!(
     },
     map_report,
     "Elevation map and volume report, mapping → recorder, HMI."
+);
+topic!(
+    msg::MappingInputs,
+    "mapping_inputs",
+    Qos {
+        history: 0,
+        subscriber_buffer: 64,
+        max_publishers: 1,
+        max_subscribers: 4,
+        max_lost: 0,
+        max_age_ns: 1_000 * MS
+    },
+    mapping_inputs,
+    "What each mapping pass read (CAN frames, stereo clouds) with its clock readings: its input journal, mapping → recorder (a replay re-runs the dig tracker). No loss allowed: a replay needs every one."
+);
+topic!(
+    msg::LogLine,
+    "log",
+    Qos {
+        history: 0,
+        subscriber_buffer: 256,
+        max_publishers: 8,
+        max_subscribers: 4,
+        max_lost: u64::MAX,
+        max_age_ns: 60_000 * MS
+    },
+    log_lines,
+    "The processes' log lines, every process → recorder (foxglove.Log), HMI. Several publishers: a sequence per source."
 );
 topic!(
     msg::Heartbeat,
