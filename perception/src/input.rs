@@ -3,11 +3,10 @@
 //! from the CAN bus turned into the mask of the machine's own points, and the heartbeat.
 //! `main.rs` opens them from its arguments and calls [`run`]; the clock is passed in.
 
-use crate::process::Perception;
+use crate::process::{MaskInput, Outputs, Perception};
 use core::time::Duration;
 use ipc_schema::msg::ProcessState;
 use ipc_schema::transport::ProcessHeartbeat;
-use machine_model::envelope::{EnvelopeBuilder, LINK_RADIUS_M};
 use std::path::Path;
 
 /// A machine state older than this no longer masks (the machine then shows up as an object:
@@ -48,16 +47,19 @@ pub enum InputError {
     /// The CAN input could not be opened.
     #[error("machine-state input: {0}")]
     Can(#[from] ipc_schema::bus::CanBusError),
+    /// A publisher could not be opened.
+    #[error(transparent)]
+    Ipc(#[from] ipc_schema::transport::OpenError),
     /// The machine file's geometry does not give a kinematics for the mask.
     #[error("machine mask: {0}")]
     Mask(#[from] machine_model::kinematics::KinematicsError),
 }
 
-/// The machine state from the CAN bus, turned into the mask of the machine's own points.
+/// The machine state from the CAN bus, handed to perception for the mask of the machine's own
+/// points.
 #[derive(Debug)]
 pub struct MachineInput {
     input: ipc_schema::bus::MachineStateInput,
-    masks: EnvelopeBuilder,
     last_ns: Option<u64>,
 }
 
@@ -70,27 +72,27 @@ impl MachineInput {
     ) -> Result<Self, InputError> {
         Ok(Self {
             input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,
-            masks: EnvelopeBuilder::new(&machine, LINK_RADIUS_M)?,
             last_ns: None,
         })
     }
 
     /// Drains up to 64 frames and updates the mask; drops the mask when the machine state is
     /// older than [`MASK_MAX_AGE_NS`].
-    pub fn poll(&mut self, p: &mut Perception, now_ns: u64) {
-        let masks = &self.masks;
+    pub fn poll<O: Outputs>(&mut self, p: &mut Perception<O>, now_ns: u64) {
         let last = &mut self.last_ns;
         self.input.poll(now_ns, FRAMES_PER_POLL, |m| {
-            match masks.at(m.stroke_m, m.swing_rad) {
-                Ok(mask) => {
-                    p.set_machine_mask(Some(mask));
-                    *last = Some(now_ns);
-                }
+            let state = MaskInput {
+                stroke_m: m.stroke_m,
+                swing_rad: m.swing_rad,
+            };
+            match p.set_machine_state(Some(state)) {
+                Ok(()) => *last = Some(now_ns),
                 Err(e) => log::warn!("machine state not usable for the mask: {e}"),
             }
         });
         if matches!(self.last_ns, Some(t) if now_ns.saturating_sub(t) > MASK_MAX_AGE_NS) {
-            p.set_machine_mask(None);
+            // clearing cannot fail
+            let _ = p.set_machine_state(None);
             self.last_ns = None;
         }
     }
@@ -212,9 +214,9 @@ pub enum RunEnd {
 /// logged with where it came from and counted by [`Perception`]), and beats the heartbeat every
 /// [`HEARTBEAT_NS`]; it returns when `stop(now)` is true or a replay ends, after a last
 /// `Stopping` heartbeat.
-pub fn run(
+pub fn run<O: Outputs>(
     source: &mut PacketSource,
-    p: &mut Perception,
+    p: &mut Perception<O>,
     machine: &mut MachineInput,
     hb: &mut ProcessHeartbeat,
     clock: fn() -> u64,

@@ -98,7 +98,7 @@ fn main() -> Result<()> {
                 mount: machine.lidar,
                 ..DetectConfig::default()
             };
-            let mut p = Perception::open(&ipc, detect, emit, monotonic_ns)?;
+            let mut p = Perception::open(&ipc, detect, emit, &machine, monotonic_ns)?;
             let mut hb =
                 ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
             let mut source = match pcap {

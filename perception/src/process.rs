@@ -1,21 +1,130 @@
-//! The perception process's work, callable from tests: packets in; objects streamed out as
-//! detection lists ([`crate::stream`]: each object once per revolution, as soon as the sweep
-//! has passed it, with its own time) and the cloud published per revolution, through iceoryx2.
+//! The perception process's work, callable from tests and from a replay: packets in; objects
+//! streamed out as detection lists ([`crate::stream`]: each object once per revolution, as soon
+//! as the sweep has passed it, with its own time) and the cloud published per revolution.
+//! Where the outputs go is an [`Outputs`]: iceoryx2 in the process ([`IpcOutputs`], which also
+//! publishes every datagram with the clock reading and machine mask it was processed under, the
+//! input journal), a comparison with a recording in `replay --stage perception`.
 
 use crate::detect::{keep_nearest, DetectConfig};
 use crate::stream::{Emit, StreamDetector, StreamStats};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{
-    CoordFrame, Detection, DetectionList, FrameKind, LidarFrame, LidarPoint, DETECTION_CAPACITY,
-    LIDAR_FRAME_CAPACITY,
+    CoordFrame, Detection, DetectionList, FrameKind, LidarFrame, LidarPacket, LidarPoint,
+    DETECTION_CAPACITY, LIDAR_FRAME_CAPACITY, LIDAR_PACKET_CAPACITY,
 };
 use ipc_schema::transport::{self, Ipc, OpenError, PublishError, TopicPublisher};
+use machine_model::config::MachineConfig;
+use machine_model::envelope::{EnvelopeBuilder, LINK_RADIUS_M};
+use machine_model::kinematics::KinematicsError;
 use vlp16::packet::{self, PacketError};
 use vlp16::source::{Assembler, PacketPoints, Revolution};
 
 /// A list is published at least this often while detection runs, boxes or not (ns): it tells
 /// safety-core how far the sweep has looked (its freshness).
 pub const KEEPALIVE_NS: u64 = 10_000_000;
+
+/// The machine state the mask of the machine's own points is built from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MaskInput {
+    /// Cylinder strokes, m.
+    pub stroke_m: [f32; 3],
+    /// Swing angle, rad.
+    pub swing_rad: f32,
+}
+
+/// Where perception's outputs go. Each publish fills a zeroed message in place; an error means
+/// it was not published (counted, and the stream goes on).
+pub trait Outputs {
+    /// The datagram about to be processed at `rx_ns`, under `mask` (None: no machine mask).
+    fn packet(
+        &mut self,
+        datagram: &[u8],
+        rx_ns: u64,
+        mask: Option<MaskInput>,
+    ) -> Result<(), PublishError>;
+    /// A detection list with time of validity `tov_ns`.
+    fn detections(
+        &mut self,
+        tov_ns: u64,
+        fill: impl FnOnce(&mut DetectionList),
+    ) -> Result<(), PublishError>;
+    /// A revolution's cloud with time of validity `tov_ns`.
+    fn cloud(
+        &mut self,
+        tov_ns: u64,
+        fill: impl FnOnce(&mut LidarFrame),
+    ) -> Result<(), PublishError>;
+}
+
+/// The process's outputs: the three topics, stamped with `clock`.
+pub struct IpcOutputs {
+    packets: TopicPublisher<LidarPacket>,
+    detections: TopicPublisher<DetectionList>,
+    cloud: TopicPublisher<LidarFrame>,
+    clock: fn() -> u64,
+}
+
+impl core::fmt::Debug for IpcOutputs {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("IpcOutputs")
+    }
+}
+
+impl IpcOutputs {
+    /// Opens the publishers of `lidar_packets`, `detections` and `lidar_cloud`.
+    pub fn open(ipc: &Ipc, clock: fn() -> u64) -> Result<Self, OpenError> {
+        Ok(Self {
+            packets: transport::lidar_packets(ipc)?.publisher(SourceId::Perception)?,
+            detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
+            cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
+            clock,
+        })
+    }
+}
+
+/// Fills a journal record of one datagram (the bytes past the capacity are not kept; the length
+/// says so).
+pub fn fill_packet(m: &mut LidarPacket, datagram: &[u8], mask: Option<MaskInput>) {
+    let n = datagram.len().min(LIDAR_PACKET_CAPACITY);
+    m.datagram_len = u32::try_from(datagram.len()).unwrap_or(u32::MAX);
+    if let (Some(dst), Some(src)) = (m.payload.get_mut(..n), datagram.get(..n)) {
+        dst.copy_from_slice(src);
+    }
+    if let Some(k) = mask {
+        m.mask_valid = 1;
+        m.mask_stroke_m = k.stroke_m;
+        m.mask_swing_rad = k.swing_rad;
+    }
+}
+
+impl Outputs for IpcOutputs {
+    fn packet(
+        &mut self,
+        datagram: &[u8],
+        rx_ns: u64,
+        mask: Option<MaskInput>,
+    ) -> Result<(), PublishError> {
+        self.packets
+            .publish(rx_ns, (self.clock)(), |m| fill_packet(m, datagram, mask))
+            .map(|_| ())
+    }
+    fn detections(
+        &mut self,
+        tov_ns: u64,
+        fill: impl FnOnce(&mut DetectionList),
+    ) -> Result<(), PublishError> {
+        self.detections
+            .publish(tov_ns, (self.clock)(), fill)
+            .map(|_| ())
+    }
+    fn cloud(
+        &mut self,
+        tov_ns: u64,
+        fill: impl FnOnce(&mut LidarFrame),
+    ) -> Result<(), PublishError> {
+        self.cloud.publish(tov_ns, (self.clock)(), fill).map(|_| ())
+    }
+}
 
 /// Counters of the process.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -36,64 +145,117 @@ pub struct Counters {
     pub refused_packets: u64,
     /// Publishes that failed.
     pub publish_errors: u64,
+    /// Input-journal records (`lidar_packets`) that could not be published: a replay of this
+    /// run cannot be exact.
+    pub journal_errors: u64,
+    /// Machine states whose mask could not be built (the previous mask stayed).
+    pub mask_errors: u64,
     /// Points beyond the cloud capacity (not published).
     pub points_over_capacity: u64,
     /// The streaming detector's counters.
     pub stream: StreamStats,
 }
 
-/// Perception's publishers, assembler and streaming detector.
-pub struct Perception {
+/// Perception's assembler, streaming detector and machine mask, with its outputs.
+pub struct Perception<O: Outputs> {
     asm: Assembler,
     det: StreamDetector,
     emit: Emit,
-    detections: TopicPublisher<DetectionList>,
-    cloud: TopicPublisher<LidarFrame>,
+    masks: EnvelopeBuilder,
+    mask_input: Option<MaskInput>,
+    outputs: O,
     boxes: Vec<Detection>,
     out: [Detection; DETECTION_CAPACITY],
     last_list_ns: Option<u64>,
-    clock: fn() -> u64,
     /// Counters.
     pub counters: Counters,
 }
 
-impl core::fmt::Debug for Perception {
+impl<O: Outputs> core::fmt::Debug for Perception<O> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "Perception({:?})", self.counters)
     }
 }
 
-impl Perception {
-    /// Opens the publishers; detections are emitted as `emit` says (clouds per revolution).
+impl Perception<IpcOutputs> {
+    /// The process's perception: publishes through iceoryx2, stamped with `clock`.
     pub fn open(
         ipc: &Ipc,
         cfg: DetectConfig,
         emit: Emit,
+        machine: &MachineConfig,
         clock: fn() -> u64,
-    ) -> Result<Self, OpenError> {
+    ) -> Result<Self, crate::input::InputError> {
+        let outputs = IpcOutputs::open(ipc, clock)?;
+        Ok(Self::new(cfg, emit, machine, outputs)?)
+    }
+}
+
+impl<O: Outputs> Perception<O> {
+    /// Detections emitted as `emit` says (clouds per revolution), the machine's own points
+    /// masked with `machine`'s geometry, everything sent to `outputs`.
+    pub fn new(
+        cfg: DetectConfig,
+        emit: Emit,
+        machine: &MachineConfig,
+        outputs: O,
+    ) -> Result<Self, KinematicsError> {
         Ok(Self {
             asm: Assembler::new(),
             det: StreamDetector::new(cfg, emit),
             emit,
-            detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
-            cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
+            masks: EnvelopeBuilder::new(machine, LINK_RADIUS_M)?,
+            mask_input: None,
+            outputs,
             boxes: Vec::with_capacity(4 * DETECTION_CAPACITY),
             out: [Detection::default(); DETECTION_CAPACITY],
             last_list_ns: None,
-            clock,
             counters: Counters::default(),
         })
     }
 
-    /// The machine's current envelope (from the latest machine state), or None when there is
-    /// no fresh machine state: then the machine's own points are not removed, and the machine
-    /// shows up as an object — the safe direction.
-    pub fn set_machine_mask(&mut self, mask: Option<machine_model::envelope::MachineEnvelope>) {
-        self.det.set_machine_mask(mask);
+    /// The outputs (a replay reads what it compared).
+    pub fn outputs(&self) -> &O {
+        &self.outputs
+    }
+
+    /// The outputs, to take what was collected.
+    pub fn outputs_mut(&mut self) -> &mut O {
+        &mut self.outputs
+    }
+
+    /// The machine state the mask of the machine's own points is built from, or None when
+    /// there is no fresh machine state: then nothing is removed and the machine shows up as an
+    /// object — the safe direction. A state that gives no envelope leaves the previous mask
+    /// and is counted.
+    pub fn set_machine_state(&mut self, state: Option<MaskInput>) -> Result<(), KinematicsError> {
+        if state == self.mask_input {
+            return Ok(());
+        }
+        let Some(s) = state else {
+            self.mask_input = None;
+            self.det.set_machine_mask(None);
+            return Ok(());
+        };
+        match self.masks.at(s.stroke_m, s.swing_rad) {
+            Ok(mask) => {
+                self.mask_input = Some(s);
+                self.det.set_machine_mask(Some(mask));
+                Ok(())
+            }
+            Err(e) => {
+                self.counters.mask_errors += 1;
+                Err(e)
+            }
+        }
     }
 
     /// One UDP payload received at `rx_ns`.
     pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
+        if let Err(e) = self.outputs.packet(payload, rx_ns, self.mask_input) {
+            self.counters.journal_errors += 1;
+            log::error!("{e}");
+        }
         // decode once; the detector and the revolution assembler share the packet
         let (pts, info) = match PacketPoints::decode(payload) {
             Ok(v) => v,
@@ -117,8 +279,7 @@ impl Perception {
         self.counters.stream = self.det.stats;
         let Self {
             asm,
-            cloud,
-            clock,
+            outputs,
             counters,
             ..
         } = self;
@@ -128,7 +289,7 @@ impl Perception {
                 return;
             }
             counters.revolutions += 1;
-            if let Err(e) = publish_cloud(rev, cloud, *clock, counters) {
+            if let Err(e) = publish_cloud(rev, outputs, counters) {
                 counters.publish_errors += 1;
                 log::error!("{e}");
             }
@@ -142,7 +303,7 @@ impl Perception {
         let (n, dropped) = keep_nearest(&mut self.boxes, &mut self.out);
         self.boxes.clear();
         let out = &self.out;
-        let r = self.detections.publish(tov, (self.clock)(), |m| {
+        let r = self.outputs.detections(tov, |m| {
             m.frame_index = index;
             m.count = n as u32;
             m.overflow_count = dropped;
@@ -165,15 +326,14 @@ impl Perception {
 
 fn publish_cloud(
     rev: &Revolution<'_>,
-    cloud: &mut TopicPublisher<LidarFrame>,
-    clock: fn() -> u64,
+    outputs: &mut impl Outputs,
     c: &mut Counters,
 ) -> Result<(), PublishError> {
     let total = rev.points.len();
     c.points_over_capacity += total.saturating_sub(LIDAR_FRAME_CAPACITY) as u64;
     let first_az = rev.points.first().map_or(0, |p| p.p.azimuth_cdeg);
     let last_az = rev.points.last().map_or(0, |p| p.p.azimuth_cdeg);
-    cloud.publish(rev.rx_ns, clock(), |m| {
+    outputs.cloud(rev.rx_ns, |m| {
         m.revolution = rev.index;
         m.kind = FrameKind::Revolution as u8;
         m.frame = CoordFrame::Sensor as u8;
