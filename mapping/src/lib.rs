@@ -17,7 +17,8 @@
 //! 6.1-6.2); the preprocessing of fig. 1.3 ([`cloud`]); occluded cells found by ray casting
 //! over the grid and filled from the bucket trajectory ([`occlusion`], 5.2, 6.5); the 5D map
 //! with a naive Bayes material classifier ([`map5d`], 5.3, 6.6) and the ONNX soil-image class
-//! (`soil_image`, feature `onnx`, 5.3.3).
+//! (`soil_image`, feature `onnx`, 5.3.3). The process's input side — CAN frames and stereo
+//! clouds into the dig tracker, with the journal a replay re-runs — is [`pass`].
 //!
 //! Dependencies: safety-core's kinematics (the same code and machine file as the safety path;
 //! the library is `no_std` and shares nothing at run time), `cloud-io` for every file format
@@ -32,6 +33,7 @@ pub mod dig;
 pub mod grid;
 pub mod map5d;
 pub mod occlusion;
+pub mod pass;
 pub mod progress;
 pub mod registration;
 #[cfg(feature = "onnx")]

@@ -6,10 +6,11 @@ use anyhow::{Context, Result};
 use core::time::Duration;
 use ipc_schema::clock::monotonic_ns;
 use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::{MapReport, ProcessKind, MAP_GRID_SIDE};
+use ipc_schema::msg::ProcessKind;
 use ipc_schema::transport::{self, Ipc, ProcessHeartbeat, Topic, TopicSubscriber};
-use mapping::dig::{DigConfig, DigReport, DigTracker};
-use mapping::grid::{ElevationGrid, GridSpec};
+use mapping::dig::DigReport;
+use mapping::grid::ElevationGrid;
+use mapping::pass::{dig_area, fill_report, CloudOutcome, FrameOutcome, MappingPass};
 use mapping::InputCounts;
 use std::path::{Path, PathBuf};
 
@@ -77,18 +78,21 @@ fn progress_json(reports: &[DigReport], planned_m3: f64) -> serde_json::Value {
     }
 }
 
+/// CAN frames one pass takes at most (the ECU sends five per 10 ms cycle).
+const MAX_FRAMES_PER_PASS: usize = 256;
+/// Stereo clouds one pass takes at most: what its journal holds.
+const STEREO_TAKES_PER_PASS: usize = ipc_schema::msg::STEREO_TAKES_PER_PASS;
+
 /// Takes the topic's samples (at most 64), each judged fresh at the clock read just after it
-/// is taken: `f` may run for long (a dig's volume), and with one time for the whole drain the
-/// samples published meanwhile would look stamped in the future and be refused as STALE (the
-/// HIL saw clouds refused 45-244 ms "in the future"). `f` returns whether to go on: after
-/// long work the caller stops, so that inputs that queued meanwhile (the machine states) are
-/// read before the next sample.
+/// is taken (with one time for the whole drain, samples published meanwhile would look
+/// stamped in the future and be refused as STALE: the HIL saw clouds refused 45-244 ms "in
+/// the future").
 fn drain<M: Topic>(
     sub: &TopicSubscriber<M>,
     clock: fn() -> u64,
     ok: &mut u64,
     rejected: &mut u64,
-    mut f: impl FnMut(&M) -> bool,
+    mut f: impl FnMut(&M),
 ) {
     // The queue holds at most a few samples (Topic::QOS); bound the loop anyway.
     for _ in 0..64 {
@@ -96,9 +100,7 @@ fn drain<M: Topic>(
             Ok(Some(d)) => match d.accepted() {
                 Ok(m) => {
                     *ok += 1;
-                    if !f(m) {
-                        break;
-                    }
+                    f(m);
                 }
                 Err(e) => {
                     *rejected += 1;
@@ -109,38 +111,6 @@ fn drain<M: Topic>(
             Err(e) => {
                 log::error!("{e}");
                 break;
-            }
-        }
-    }
-}
-
-/// The dig area's grid in the machine frame: 0.5..4.5 m ahead, ±2.5 m across (fits the
-/// 128 × 128 cells of a map report at 5 cm... and up to 4 cm).
-fn dig_area(cell: f32) -> Result<GridSpec> {
-    Ok(GridSpec::covering(0.5, -2.5, 4.5, 2.5, cell)?)
-}
-
-fn fill_report(r: &mut MapReport, d: &DigReport, cumulative: f64, grid: &ElevationGrid) {
-    r.dig_index = d.index;
-    r.excavated_volume_m3 = d.volume.volume_m3 as f32;
-    if let Some(b) = d.bucket.filter(|b| (0.0..100.0).contains(&b.volume_m3)) {
-        r.bucket_volume_m3 = b.volume_m3 as f32;
-        r.flags |= MapReport::BUCKET_MEASURED;
-    }
-    r.cumulative_volume_m3 = cumulative as f32;
-    let s = grid.spec();
-    r.grid_origin_x_m = s.origin_m[0];
-    r.grid_origin_y_m = s.origin_m[1];
-    r.cell_size_m = s.cell_m;
-    let (cols, rows) = (s.cols.min(MAP_GRID_SIDE), s.rows.min(MAP_GRID_SIDE));
-    r.cols = cols as u16;
-    r.rows = rows as u16;
-    for row in 0..rows {
-        for col in 0..cols {
-            if let Some(c) = grid.cell(col, row).filter(|c| c.observed()) {
-                let k = row * MAP_GRID_SIDE + col;
-                r.elevation_m[k] = c.mean_m;
-                r.known[k / 32] |= 1 << (k % 32);
             }
         }
     }
@@ -228,35 +198,51 @@ pub fn run(a: RunArgs) -> Result<()> {
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
     let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
+    let mut journal = transport::mapping_inputs(&ipc)?.publisher(SourceId::Mapping)?;
     let mut hb = ProcessHeartbeat::open(&ipc, ProcessKind::Mapping, SourceId::Mapping)?;
-    let mut machine_in = ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?;
-    let mut tracker = DigTracker::new(&machine, dig_area(cell)?, DigConfig::default())?;
+    let mut bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(can), namespace)?;
+    let mut pass = MappingPass::new(&machine, cell)?;
     let mut live =
         mapping::map5d::LiveMap5d::new(&machine, dig_area(cell)?, ground_level, classifier)?;
     log::info!(
         "mapping: elevation grid {:?}, machine state from {}",
-        tracker.current().spec(),
-        machine_in.describe()
+        pass.tracker.current().spec(),
+        bus.describe()
     );
     let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
     let mut counts = InputCounts::default();
-    let mut cloud: Vec<[f32; 3]> = Vec::with_capacity(ipc_schema::msg::STEREO_CAPACITY);
     let mut reports: Vec<DigReport> = Vec::new();
     let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(20), stop_at, |now| {
+        pass.begin(now);
         // machine state first: the dig phase decides whether a cloud is merged
-        machine_in.poll(now, 256, |m| {
-            if let Err(e) = tracker.on_machine_state(m) {
-                log::warn!("machine state not usable for the bucket trajectory: {e}");
+        for _ in 0..MAX_FRAMES_PER_PASS {
+            let f = match bus.receive(Duration::ZERO) {
+                Ok(Some(f)) => f,
+                Ok(None) => break,
+                Err(e) => {
+                    log::warn!("CAN: {e}");
+                    pass.on_can_receive_error();
+                    break;
+                }
+            };
+            match pass.on_can_frame(&f) {
+                FrameOutcome::Pending => {}
+                FrameOutcome::Refused(e) => log::warn!("machine state: {e}"),
+                FrameOutcome::State(m, used) => {
+                    if let Err(e) = used {
+                        log::warn!("machine state not usable for the bucket trajectory: {e}");
+                    }
+                    match live.on_machine_state(&m) {
+                        Ok(Some(c)) => log::info!(
+                            "digging contact at ({:.2}, {:.2}, {:.2}) m: head force {:.0} N, net force {:.0} N, depth {:.3} m",
+                            c.position_m[0], c.position_m[1], c.position_m[2], c.head_force_n, c.net_force_n, c.depth_m
+                        ),
+                        Ok(None) => {}
+                        Err(e) => log::warn!("machine state not usable for the force index: {e}"),
+                    }
+                }
             }
-            match live.on_machine_state(m) {
-                Ok(Some(c)) => log::info!(
-                    "digging contact at ({:.2}, {:.2}, {:.2}) m: head force {:.0} N, net force {:.0} N, depth {:.3} m",
-                    c.position_m[0], c.position_m[1], c.position_m[2], c.head_force_n, c.net_force_n, c.depth_m
-                ),
-                Ok(None) => {}
-                Err(e) => log::warn!("machine state not usable for the force index: {e}"),
-            }
-        });
+        }
         drain(
             &lidar,
             monotonic_ns,
@@ -268,33 +254,46 @@ pub fn run(a: RunArgs) -> Result<()> {
                     .iter()
                     .map(|p| [p.x_m, p.y_m, p.z_m, f32::from(p.intensity)]);
                 let sensor_frame = m.frame != ipc_schema::msg::CoordFrame::Machine as u8;
-                live.on_lidar(pts, sensor_frame, tracker.current());
-                true
+                live.on_lidar(pts, sensor_frame, pass.tracker.current());
             },
         );
         let mut done: Vec<DigReport> = Vec::new();
-        drain(
-            &stereo,
-            monotonic_ns,
-            &mut counts.stereo_ok,
-            &mut counts.rejected,
-            |m| {
-                cloud.clear();
-                cloud.extend(m.valid_points().iter().map(|p| [p.x_m, p.y_m, p.z_m]));
-                match tracker.on_cloud(&cloud, m.header.time_of_validity_ns) {
-                    Some(Ok(d)) => {
-                        done.push(d);
-                        // a dig's volumes took long: read the states that queued first
-                        false
-                    }
-                    Some(Err(e)) => {
-                        log::warn!("dig volume not computed: {e}");
-                        false
-                    }
-                    None => true,
+        // stereo clouds, each judged at the clock read after its take; after a dig (its
+        // volumes took long) the pass ends, so that the machine states queued meanwhile are
+        // read before the next cloud
+        for _ in 0..STEREO_TAKES_PER_PASS {
+            let (taken, read_ns) = match stereo.take_then_read(monotonic_ns) {
+                Ok(Some(t)) => t,
+                Ok(None) => break,
+                Err(e) => {
+                    log::error!("{e}");
+                    pass.on_stereo_receive_error();
+                    break;
                 }
-            },
-        );
+            };
+            match pass.on_stereo(taken.payload(), read_ns) {
+                CloudOutcome::Rejected(e) => {
+                    counts.rejected += 1;
+                    log::warn!("{}: {e}", ipc_schema::msg::StereoCloud::NAME);
+                }
+                CloudOutcome::Merged => counts.stereo_ok += 1,
+                CloudOutcome::Dig(r) => {
+                    counts.stereo_ok += 1;
+                    match r {
+                        Ok(d) => done.push(d),
+                        Err(e) => log::warn!("dig volume not computed: {e}"),
+                    }
+                    break;
+                }
+            }
+        }
+        if let Some(j) = pass.end() {
+            let j = *j;
+            if let Err(e) = journal.publish(now, monotonic_ns(), |m| *m = j) {
+                log::error!("mapping's input journal not published (a replay of this run cannot be exact): {e}");
+            }
+        }
+        let tracker = &pass.tracker;
         for d in done {
             log::info!(
                 "dig {}: excavated {:.4} m³ (cut {:.4}, fill {:.4}, coverage {:.2}, ±{:.4}), cumulative {:.4} m³",
@@ -346,8 +345,8 @@ pub fn run(a: RunArgs) -> Result<()> {
     log::info!(
         "stopping ({end:?}); received {counts:?}; {} digs; {} stereo points dropped as the machine's own; {} stereo clouds not merged (no machine state within {} ms of their time)",
         reports.len(),
-        tracker.machine_points_dropped,
-        tracker.clouds_unposed,
+        pass.tracker.machine_points_dropped,
+        pass.tracker.clouds_unposed,
         mapping::dig::ENVELOPE_MAX_GAP_NS / 1_000_000
     );
     Ok(())
