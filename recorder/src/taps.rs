@@ -268,17 +268,20 @@ impl Tap for CanTap {
 }
 
 /// Taps on every topic of ipc-schema (`transport`'s services), each adding its channel to
-/// `sink`: LiDAR frames, detections, machine state, safety status, stereo clouds, map
-/// reports, heartbeats.
+/// `sink`: perception's journaled datagrams (first, so that a packet is mostly logged before
+/// what it produced), LiDAR frames, detections, machine state, safety status, stereo clouds,
+/// map reports, mapping's input journal, heartbeats.
 pub fn open_topic_taps<W: Write + Seek>(
     ipc: &Ipc,
     sink: &mut McapSink<W>,
 ) -> Result<Vec<Box<dyn Tap>>, OpenTapError> {
     use crate::foxglove as fg;
     use ipc_schema::msg::{
-        DetectionList, Heartbeat, LidarFrame, MachineState, MapReport, SafetyStatus, StereoCloud,
+        DetectionList, Heartbeat, LidarFrame, LidarPacket, MachineState, MapReport, MappingInputs,
+        SafetyStatus, StereoCloud,
     };
     Ok(vec![
+        Box::new(TopicTap::<LidarPacket>::open(ipc, sink)?),
         Box::new(TopicTap::<LidarFrame>::open(ipc, sink)?.with_json(
             sink,
             fg::LIDAR_CHANNEL,
@@ -325,6 +328,7 @@ pub fn open_topic_taps<W: Write + Seek>(
             fg::GRID_SCHEMA,
             fg::elevation_grid,
         )?),
+        Box::new(TopicTap::<MappingInputs>::open(ipc, sink)?),
         Box::new(TopicTap::<Heartbeat>::open(ipc, sink)?),
     ])
 }
