@@ -1,11 +1,12 @@
-//! Names for the bytes of a `SafetyStatus`: the field that holds a byte offset, with both
-//! payloads' values of it, so that a difference reads "tracks[3].ttc_s: 2.41 recorded, 2.38
-//! replayed" and not "byte 1,172". The offsets come from the structs (`offset_of!`), so the
-//! table cannot drift from the layout.
+//! Names for the bytes of a `SafetyStatus` (and of perception's `DetectionList` and
+//! `LidarFrame`): the field that holds a byte offset, with both payloads' values of it, so that
+//! a difference reads "tracks[3].ttc_s: 2.41 recorded, 2.38 replayed" and not "byte 1,172". The
+//! offsets come from the structs (`offset_of!`), so the table cannot drift from the layout.
 
 use core::mem::{offset_of, size_of};
 use ipc_schema::msg::{
-    CanRead, CycleInputs, DetectionTake, SafetyStatus, TrackStatus, WorkingArea,
+    CanRead, CycleInputs, Detection, DetectionList, DetectionTake, LidarFrame, LidarPoint,
+    MapReport, SafetyStatus, TrackStatus, WorkingArea, MAP_GRID_SIDE,
 };
 use ipc_schema::Header;
 
@@ -363,8 +364,260 @@ pub fn first_difference(
     recorded: &SafetyStatus,
     replayed: &SafetyStatus,
 ) -> Option<FieldDifference> {
-    let a = bytemuck::bytes_of(recorded);
-    let b = bytemuck::bytes_of(replayed);
+    first_difference_by(
+        bytemuck::bytes_of(recorded),
+        bytemuck::bytes_of(replayed),
+        locate,
+    )
+}
+
+/// An element of an array of structs at `array` (element rows `rows`), or None past it.
+fn in_array<T>(
+    off: usize,
+    array: usize,
+    len: usize,
+    name: &str,
+    rows: &[Row],
+) -> Option<(String, usize, Kind)> {
+    let rel = off.checked_sub(array)?;
+    let k = rel / size_of::<T>();
+    if k >= len {
+        return None;
+    }
+    let base = array + k * size_of::<T>();
+    find(rows, off - base).map(|(n, at, kind)| (format!("{name}[{k}].{n}"), base + at, kind))
+}
+
+fn locate_list(off: usize) -> (String, usize, Kind) {
+    let rows: [Row; 4] = [
+        (
+            "frame_index",
+            offset_of!(DetectionList, frame_index),
+            Kind::U32,
+            1,
+        ),
+        ("count", offset_of!(DetectionList, count), Kind::U32, 1),
+        (
+            "overflow_count",
+            offset_of!(DetectionList, overflow_count),
+            Kind::U32,
+            1,
+        ),
+        (
+            "_reserved",
+            offset_of!(DetectionList, _reserved),
+            Kind::U32,
+            1,
+        ),
+    ];
+    let boxes: [Row; 9] = [
+        ("x_m", offset_of!(Detection, x_m), Kind::F32, 1),
+        ("y_m", offset_of!(Detection, y_m), Kind::F32, 1),
+        ("z_m", offset_of!(Detection, z_m), Kind::F32, 1),
+        ("l_m", offset_of!(Detection, l_m), Kind::F32, 1),
+        ("w_m", offset_of!(Detection, w_m), Kind::F32, 1),
+        ("h_m", offset_of!(Detection, h_m), Kind::F32, 1),
+        (
+            "point_count",
+            offset_of!(Detection, point_count),
+            Kind::U32,
+            1,
+        ),
+        ("yaw_rad", offset_of!(Detection, yaw_rad), Kind::F32, 1),
+        (
+            "time_of_validity_ns",
+            offset_of!(Detection, time_of_validity_ns),
+            Kind::U64,
+            1,
+        ),
+    ];
+    let array = offset_of!(DetectionList, boxes);
+    in_array::<Detection>(
+        off,
+        array,
+        ipc_schema::msg::DETECTION_CAPACITY,
+        "boxes",
+        &boxes,
+    )
+    .or_else(|| find(&header_rows(), off))
+    .or_else(|| find(&rows, off))
+    .unwrap_or_else(|| (format!("byte {off}"), off, Kind::U8))
+}
+
+fn locate_frame(off: usize) -> (String, usize, Kind) {
+    let rows: [Row; 9] = [
+        (
+            "revolution",
+            offset_of!(LidarFrame, revolution),
+            Kind::U32,
+            1,
+        ),
+        (
+            "point_count",
+            offset_of!(LidarFrame, point_count),
+            Kind::U32,
+            1,
+        ),
+        (
+            "start_azimuth_rad",
+            offset_of!(LidarFrame, start_azimuth_rad),
+            Kind::F32,
+            1,
+        ),
+        (
+            "end_azimuth_rad",
+            offset_of!(LidarFrame, end_azimuth_rad),
+            Kind::F32,
+            1,
+        ),
+        ("kind", offset_of!(LidarFrame, kind), Kind::U8, 1),
+        ("frame", offset_of!(LidarFrame, frame), Kind::U8, 1),
+        (
+            "return_mode",
+            offset_of!(LidarFrame, return_mode),
+            Kind::U8,
+            1,
+        ),
+        (
+            "product_id",
+            offset_of!(LidarFrame, product_id),
+            Kind::U8,
+            1,
+        ),
+        ("_reserved", offset_of!(LidarFrame, _reserved), Kind::U32, 1),
+    ];
+    let points: [Row; 7] = [
+        ("x_m", offset_of!(LidarPoint, x_m), Kind::F32, 1),
+        ("y_m", offset_of!(LidarPoint, y_m), Kind::F32, 1),
+        ("z_m", offset_of!(LidarPoint, z_m), Kind::F32, 1),
+        (
+            "time_offset_ns",
+            offset_of!(LidarPoint, time_offset_ns),
+            Kind::U32,
+            1,
+        ),
+        ("intensity", offset_of!(LidarPoint, intensity), Kind::U8, 1),
+        ("ring", offset_of!(LidarPoint, ring), Kind::U8, 1),
+        ("_reserved", offset_of!(LidarPoint, _reserved), Kind::U8, 2),
+    ];
+    let array = offset_of!(LidarFrame, points);
+    let capacity = ipc_schema::msg::LIDAR_FRAME_CAPACITY;
+    in_array::<LidarPoint>(off, array, capacity, "points", &points)
+        .or_else(|| find(&header_rows(), off))
+        .or_else(|| find(&rows, off))
+        .unwrap_or_else(|| (format!("byte {off}"), off, Kind::U8))
+}
+
+fn locate_report(off: usize) -> (String, usize, Kind) {
+    let rows: [Row; 11] = [
+        ("dig_index", offset_of!(MapReport, dig_index), Kind::U32, 1),
+        ("flags", offset_of!(MapReport, flags), Kind::U32, 1),
+        (
+            "excavated_volume_m3",
+            offset_of!(MapReport, excavated_volume_m3),
+            Kind::F32,
+            1,
+        ),
+        (
+            "bucket_volume_m3",
+            offset_of!(MapReport, bucket_volume_m3),
+            Kind::F32,
+            1,
+        ),
+        (
+            "cumulative_volume_m3",
+            offset_of!(MapReport, cumulative_volume_m3),
+            Kind::F32,
+            1,
+        ),
+        (
+            "progress_ratio",
+            offset_of!(MapReport, progress_ratio),
+            Kind::F32,
+            1,
+        ),
+        (
+            "grid_origin_x_m",
+            offset_of!(MapReport, grid_origin_x_m),
+            Kind::F32,
+            1,
+        ),
+        (
+            "grid_origin_y_m",
+            offset_of!(MapReport, grid_origin_y_m),
+            Kind::F32,
+            1,
+        ),
+        (
+            "cell_size_m",
+            offset_of!(MapReport, cell_size_m),
+            Kind::F32,
+            1,
+        ),
+        ("rows", offset_of!(MapReport, rows), Kind::U16, 1),
+        ("cols", offset_of!(MapReport, cols), Kind::U16, 1),
+    ];
+    let elevation = offset_of!(MapReport, elevation_m);
+    let known = offset_of!(MapReport, known);
+    if off >= known {
+        let k = (off - known) / 4;
+        return (format!("known[{k}]"), known + 4 * k, Kind::U32);
+    }
+    if off >= elevation {
+        let k = (off - elevation) / 4;
+        let (row, col) = (k / MAP_GRID_SIDE, k % MAP_GRID_SIDE);
+        return (
+            format!("elevation_m[{k}] (row {row}, column {col})"),
+            elevation + 4 * k,
+            Kind::F32,
+        );
+    }
+    find(&header_rows(), off)
+        .or_else(|| find(&rows, off))
+        .unwrap_or_else(|| (format!("byte {off}"), off, Kind::U8))
+}
+
+/// The first field in which two map reports differ (the CRC last), or `None`.
+pub fn first_report_difference(
+    recorded: &MapReport,
+    replayed: &MapReport,
+) -> Option<FieldDifference> {
+    first_difference_by(
+        bytemuck::bytes_of(recorded),
+        bytemuck::bytes_of(replayed),
+        locate_report,
+    )
+}
+
+/// The first field in which two detection lists differ (the CRC last), or `None`.
+pub fn first_list_difference(
+    recorded: &DetectionList,
+    replayed: &DetectionList,
+) -> Option<FieldDifference> {
+    first_difference_by(
+        bytemuck::bytes_of(recorded),
+        bytemuck::bytes_of(replayed),
+        locate_list,
+    )
+}
+
+/// The first field in which two LiDAR frames differ (the CRC last), or `None`.
+pub fn first_frame_difference(
+    recorded: &LidarFrame,
+    replayed: &LidarFrame,
+) -> Option<FieldDifference> {
+    first_difference_by(
+        bytemuck::bytes_of(recorded),
+        bytemuck::bytes_of(replayed),
+        locate_frame,
+    )
+}
+
+fn first_difference_by(
+    a: &[u8],
+    b: &[u8],
+    locate: fn(usize) -> (String, usize, Kind),
+) -> Option<FieldDifference> {
     let crc = size_of::<u32>();
     let off = a
         .iter()
@@ -436,6 +689,59 @@ mod tests {
         assert_eq!(
             first_difference(&a, &b).expect("d").field,
             "header.payload_crc32"
+        );
+    }
+
+    #[test]
+    fn perception_outputs_are_named_by_their_fields() {
+        let a: Box<DetectionList> = bytemuck::allocation::zeroed_box();
+        assert_eq!(first_list_difference(&a, &a), None);
+        let mut b = a.clone();
+        b.boxes[5].time_of_validity_ns = 7;
+        let d = first_list_difference(&a, &b).expect("d");
+        assert_eq!(
+            (d.field.as_str(), d.replayed.as_str()),
+            ("boxes[5].time_of_validity_ns", "7")
+        );
+        let mut b = a.clone();
+        b.count = 2;
+        assert_eq!(first_list_difference(&a, &b).expect("d").field, "count");
+        let mut b = a.clone();
+        b.header.time_of_validity_ns = 3;
+        assert_eq!(
+            first_list_difference(&a, &b).expect("d").field,
+            "header.time_of_validity_ns"
+        );
+        let f: Box<LidarFrame> = bytemuck::allocation::zeroed_box();
+        let mut g = f.clone();
+        g.points[32_767].ring = 15;
+        let d = first_frame_difference(&f, &g).expect("d");
+        assert_eq!(
+            (d.field.as_str(), d.replayed.as_str()),
+            ("points[32767].ring", "15")
+        );
+        let mut g = f.clone();
+        g.points[2].y_m = 1.5;
+        assert_eq!(
+            first_frame_difference(&f, &g).expect("d").field,
+            "points[2].y_m"
+        );
+        let r: Box<MapReport> = bytemuck::allocation::zeroed_box();
+        let mut q = r.clone();
+        q.elevation_m[129] = 0.25;
+        let d = first_report_difference(&r, &q).expect("d");
+        assert_eq!(d.field, "elevation_m[129] (row 1, column 1)");
+        let mut q = r.clone();
+        q.cumulative_volume_m3 = 0.5;
+        assert_eq!(
+            first_report_difference(&r, &q).expect("d").field,
+            "cumulative_volume_m3"
+        );
+        let mut g = f.clone();
+        g.end_azimuth_rad = 1.0;
+        assert_eq!(
+            first_frame_difference(&f, &g).expect("d").field,
+            "end_azimuth_rad"
         );
     }
 }

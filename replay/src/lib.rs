@@ -7,7 +7,10 @@
 //! published. For safety-core the contract is bit-identical output ([`safety`]): every
 //! `safety_status` payload byte for byte and every brake command frame, from the detection
 //! messages and CAN frames in the recording and the clock readings in each status's input
-//! journal. The first differing message is named by time, topic and field ([`fields`]).
+//! journal. Perception ([`perception`]) and mapping ([`mapping`]) are replayed from the input
+//! journals they publish (`lidar_packets`, `mapping_inputs`), their detection lists, clouds
+//! and map reports compared byte for byte and their differences counted. The first differing
+//! message is named by time, topic and field ([`fields`]).
 //!
 //! Why a crate of its own: it depends on a stage's library and on the recording's format, and
 //! neither the stage nor the recorder may depend on the other.
@@ -17,5 +20,7 @@
 //! was missing from the recording (that is an error of its own).
 
 pub mod fields;
+pub mod mapping;
+pub mod perception;
 pub mod recording;
 pub mod safety;

@@ -187,13 +187,6 @@ impl std::fmt::Debug for SafetyReplay {
     }
 }
 
-fn is_machine_frame(frame_id: u16) -> bool {
-    matches!(
-        frame_id,
-        id::MACHINE_LVDT | id::MACHINE_PRESSURE_HEAD | id::MACHINE_PRESSURE_ROD | id::MACHINE_SWING
-    )
-}
-
 impl SafetyReplay {
     /// A replay with `machine`'s geometry and `cfg` (normally `CoreConfig::from_machine`);
     /// statuses later than `until_s` after the first are not compared.
@@ -263,7 +256,7 @@ impl SafetyReplay {
             "can" => {
                 let f = recorder::sink::parse_can_record(m.data)
                     .ok_or_else(|| self.bad_payload(&m, "not a CAN record of the recorder"))?;
-                if is_machine_frame(f.id) {
+                if id::is_machine_state(f.id) {
                     self.machine_frames.push_back((m.log_time_ns, f));
                 } else if f.id == id::BRAKE_COMMAND {
                     self.brake_frames.push_back(f);

@@ -257,11 +257,13 @@ fn check_recording(out: &Path) {
     .expect("recorder.json is JSON");
     let topics = read["topics"].as_object().expect("topics");
     for topic in [
+        "lidar_packets",
         "lidar_cloud",
         "detections",
         "safety_status",
         "stereo_cloud",
         "map_report",
+        "mapping_inputs",
         "heartbeat",
         "can",
     ] {
@@ -462,6 +464,70 @@ fn check_replay(out: &Path) {
         stderr.contains("byte offset") && stderr.contains("--recover"),
         "{stderr}"
     );
+    // perception: every list and cloud the process published, from its journaled datagrams
+    let (code, report, stderr) = replay(&["--stage", "perception"]);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(code, Some(0), "{r}\n{stderr}");
+    let lists = r["detections"]["compared"].as_u64().expect("lists");
+    // a list at least every 10 ms of the 32 s
+    assert!(lists > 2_500, "{r}");
+    assert_eq!(r["detections"]["identical"], lists, "{r}");
+    let clouds = r["lidar_cloud"]["compared"].as_u64().expect("clouds");
+    assert!(clouds > 250, "{r}");
+    assert_eq!(r["lidar_cloud"]["identical"], clouds, "{r}");
+    assert_eq!(r["perception_starts"], 1, "{r}");
+    // the sensor mounted 10 cm higher: the boxes and the ground in the machine frame move
+    assert!(
+        machine.contains("position_m = [0.0, 0.0, 1.8]"),
+        "{machine}"
+    );
+    let moved = out.join("machine-lidar-moved.toml");
+    std::fs::write(
+        &moved,
+        machine.replace(
+            "position_m = [0.0, 0.0, 1.8]",
+            "position_m = [0.0, 0.0, 1.9]",
+        ),
+    )
+    .expect("write");
+    let args = [
+        "--stage",
+        "perception",
+        "--config",
+        moved.to_str().expect("utf-8"),
+    ];
+    let (code, report, stderr) = replay(&args);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(code, Some(1), "a moved sensor must differ: {r}\n{stderr}");
+    let d = &r["first_difference"];
+    assert_eq!(
+        d["topic"], "detections",
+        "the clouds are in the sensor frame: {r}"
+    );
+    assert_ne!(d["recorded"], d["replayed"], "{d}");
+    assert!(stderr.contains("DIFFERS"), "{stderr}");
+    // mapping: both digs' map reports, from its journaled CAN frames and stereo clouds
+    let (code, report, stderr) = replay(&["--stage", "mapping"]);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(code, Some(0), "{r}\n{stderr}");
+    assert_eq!(r["reports_compared"], 2, "{r}");
+    assert_eq!(r["reports_identical"], 2, "{r}");
+    assert!(
+        r["passes_replayed"].as_u64().expect("passes") > 1_000,
+        "{r}"
+    );
+    assert_eq!(r["mapping_starts"], 1, "{r}");
+    // a 4 cm grid instead of the run's 5 cm: the report's grid differs, and says by how much
+    let (code, report, stderr) = replay(&["--stage", "mapping", "--cell", "0.04"]);
+    let r = report.unwrap_or_else(|| panic!("replay printed no report: {stderr}"));
+    assert_eq!(code, Some(1), "another grid must differ: {r}\n{stderr}");
+    let d = &r["first_difference"];
+    assert_ne!(d["recorded"], d["replayed"], "{d}");
+    assert!(
+        r["largest_volume_difference_m3"].as_f64().expect("dv") > 0.0,
+        "{r}"
+    );
+    assert!(stderr.contains("DIFFERS"), "{stderr}");
 }
 
 /// Digging with nobody near: not one EMERGENCY; the mapping process measures each dig's volume
