@@ -92,6 +92,8 @@ fn main() -> Result<()> {
         } => {
             process.init_logging();
             let ipc = Ipc::open("perception", &process.namespace)?;
+            let _log_lines =
+                process.forward_logs("perception", ProcessKind::Perception, SourceId::Perception);
             let machine = process.load_machine("perception")?;
             let mut machine_in = MachineInput::open(&process.can, &process.namespace, machine)?;
             let detect = DetectConfig {

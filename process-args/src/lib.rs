@@ -10,6 +10,11 @@
 //! Why a crate of its own: it is neither a message (ipc-schema) nor the machine (machine-model),
 //! and the process crates must not depend on each other to share it.
 //!
+//! It also starts the process's logging ([`init_logging`]: env_logger on stderr) and, with
+//! [`forward_logs`], hands a copy of every line to a thread that publishes it on the `log`
+//! topic (the recorder's `foxglove.Log` channel), so that a log call never waits on shared
+//! memory.
+//!
 //! This crate must never: fall back to the built-in thesis machine without saying so in the log
 //! (machine-model's `load_for_process` warns), read anything but the arguments and the
 //! environment's `RUST_LOG` and `NOTIFY_SOCKET` ([`notify_ready`]), or be linked into safety-core's no_std library.
@@ -65,6 +70,25 @@ impl ProcessArgs {
         init_logging(self.log.as_deref());
     }
 
+    /// Forwards the process's log lines to the `log` topic of its namespace (see
+    /// [`forward_logs`]); keep the result alive until the process ends. When they cannot be,
+    /// says so in the log and returns None: the lines still go to stderr.
+    pub fn forward_logs(
+        &self,
+        name: &str,
+        process: ipc_schema::msg::ProcessKind,
+        source: ipc_schema::e2e::SourceId,
+    ) -> Option<LogForwarder> {
+        let clock = ipc_schema::clock::monotonic_ns;
+        match forward_logs(name, &self.namespace, process, source, clock) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                log::warn!("{e}: the log lines go to stderr only, not to the recorder");
+                None
+            }
+        }
+    }
+
     /// The machine for `process` (see [`MachineArgs::load`]).
     pub fn load_machine(&self, process: &str) -> Result<MachineConfig, ConfigError> {
         self.machine.load(process)
@@ -79,7 +103,187 @@ pub fn init_logging(filter: Option<&str>) {
     if let Some(f) = filter {
         b.parse_filters(f);
     }
-    let _ = b.try_init();
+    let inner = b.build();
+    let max = inner.filter();
+    let logger: &'static TeeLogger = Box::leak(Box::new(TeeLogger {
+        inner,
+        tee: std::sync::OnceLock::new(),
+        dropped: std::sync::atomic::AtomicU64::new(0),
+    }));
+    if log::set_logger(logger).is_ok() {
+        log::set_max_level(max);
+        let _ = LOGGER.set(logger);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Log lines to the `log` topic
+
+/// A log line handed from the logger to the forwarding thread.
+#[derive(Debug, Clone)]
+struct LogEntry {
+    time_ns: u64,
+    level: log::Level,
+    target: String,
+    text: String,
+}
+
+/// Lines queued for the forwarding thread at most; more are counted as dropped (a log call
+/// never waits).
+pub const LOG_QUEUE_LINES: usize = 256;
+
+/// Where a line's copy goes: the forwarding thread's queue, and the clock that stamps it.
+type Tee = (std::sync::mpsc::SyncSender<LogEntry>, fn() -> u64);
+
+/// env_logger's logger, with a copy of each line it prints handed to the forwarding thread
+/// once [`forward_logs`] has started one.
+struct TeeLogger {
+    inner: env_logger::Logger,
+    tee: std::sync::OnceLock<Tee>,
+    dropped: std::sync::atomic::AtomicU64,
+}
+
+static LOGGER: std::sync::OnceLock<&'static TeeLogger> = std::sync::OnceLock::new();
+
+impl log::Log for TeeLogger {
+    fn enabled(&self, metadata: &log::Metadata<'_>) -> bool {
+        self.inner.enabled(metadata)
+    }
+    fn log(&self, record: &log::Record<'_>) {
+        if !self.inner.matches(record) {
+            return;
+        }
+        self.inner.log(record);
+        if let Some((tx, clock)) = self.tee.get() {
+            let e = LogEntry {
+                time_ns: clock(),
+                level: record.level(),
+                target: record.target().to_string(),
+                text: record.args().to_string(),
+            };
+            if tx.try_send(e).is_err() {
+                self.dropped
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    }
+    fn flush(&self) {
+        self.inner.flush();
+    }
+}
+
+/// Why the process's log lines are not forwarded.
+#[derive(Debug, thiserror::Error)]
+pub enum ForwardLogsError {
+    /// [`init_logging`] has not installed the logger (or another logger was installed first).
+    #[error("the process's logger is not process-args' (call init_logging first)")]
+    NoLogger,
+    /// Lines are forwarded already.
+    #[error("the process's log lines are forwarded already")]
+    AlreadyForwarded,
+    /// The forwarding thread could not open its iceoryx2 node or the `log` publisher.
+    #[error("forwarding the log lines: {0}")]
+    Ipc(String),
+}
+
+/// The thread that publishes this process's log lines; dropping it publishes what is queued and
+/// stops the thread.
+#[derive(Debug)]
+pub struct LogForwarder {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for LogForwarder {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Publishes every line this process logs (as filtered by `--log`) on the `log` topic of
+/// `namespace`, from a thread with an iceoryx2 node of its own (`NAME-log`), so that a log call
+/// only formats the line and queues it ([`LOG_QUEUE_LINES`]; a full queue counts the line, and
+/// the next line published says how many were dropped). Lines are stamped with `clock` when
+/// logged. The thread never logs (that would feed itself): it writes its own failures to stderr.
+pub fn forward_logs(
+    name: &str,
+    namespace: &str,
+    process: ipc_schema::msg::ProcessKind,
+    source: ipc_schema::e2e::SourceId,
+    clock: fn() -> u64,
+) -> Result<LogForwarder, ForwardLogsError> {
+    use ipc_schema::msg::LogLevel;
+    use std::sync::atomic::Ordering;
+    let logger = *LOGGER.get().ok_or(ForwardLogsError::NoLogger)?;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<LogEntry>(LOG_QUEUE_LINES);
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), String>>();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (node, ns, stopping) = (format!("{name}-log"), namespace.to_string(), stop.clone());
+    let thread = std::thread::Builder::new()
+        .name(node.clone())
+        .spawn(move || {
+            let opened = ipc_schema::transport::Ipc::open(&node, &ns)
+                .and_then(|ipc| {
+                    let p = ipc_schema::transport::log_lines(&ipc)?.publisher(source)?;
+                    Ok((ipc, p))
+                })
+                .map_err(|e| e.to_string());
+            let (_ipc, mut publisher) = match opened {
+                Ok(v) => {
+                    let _ = ready_tx.send(Ok(()));
+                    v
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            let mut failed = 0u64;
+            loop {
+                let e = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
+                    Ok(e) => e,
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                        if stopping.load(Ordering::Relaxed) {
+                            break;
+                        }
+                        continue;
+                    }
+                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+                };
+                let level = match e.level {
+                    log::Level::Error => LogLevel::Error,
+                    log::Level::Warn => LogLevel::Warn,
+                    log::Level::Info => LogLevel::Info,
+                    log::Level::Debug => LogLevel::Debug,
+                    log::Level::Trace => LogLevel::Trace,
+                };
+                let dropped = logger.dropped.load(Ordering::Relaxed) + failed;
+                let r = publisher.publish(e.time_ns, clock(), |m| {
+                    m.fill(process, level, &e.target, &e.text, dropped)
+                });
+                if let Err(err) = r {
+                    failed += 1;
+                    eprintln!("log line not published on `log` (counted as dropped): {err}");
+                }
+            }
+        })
+        .map_err(|e| ForwardLogsError::Ipc(e.to_string()))?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(ForwardLogsError::Ipc(e)),
+        Err(_) => return Err(ForwardLogsError::Ipc("the thread ended".into())),
+    }
+    logger
+        .tee
+        .set((tx, clock))
+        .map_err(|_| ForwardLogsError::AlreadyForwarded)?;
+    Ok(LogForwarder {
+        stop,
+        thread: Some(thread),
+    })
 }
 
 #[cfg(test)]

@@ -129,6 +129,9 @@ fn record(a: RunArgs) -> Result<()> {
     let machine = a.process.load_machine("recorder")?;
     let ns = &a.process.namespace;
     let ipc = Ipc::open("recorder", ns)?;
+    let _log_lines = a
+        .process
+        .forward_logs("recorder", ProcessKind::Recorder, SourceId::Recorder);
     let mut taps = open_topic_taps(&ipc, &mut sink)?;
     let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&a.process.can), ns)?;
     taps.push(Box::new(CanTap::open(bus, &mut sink)?));

@@ -112,6 +112,11 @@ fn main() -> Result<()> {
     process.init_logging();
     let machine = process.load_machine("safety-core")?;
     let ipc = Ipc::open("safety-core", &process.namespace)?;
+    let _log_lines = process.forward_logs(
+        "safety-core",
+        ipc_schema::msg::ProcessKind::SafetyCore,
+        ipc_schema::e2e::SourceId::SafetyCore,
+    );
     let (mut shell, detections) = Shell::open(
         &ipc,
         &BusChoice::parse(&process.can),

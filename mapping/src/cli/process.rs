@@ -195,6 +195,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
     let ipc = Ipc::open("mapping", namespace)?;
+    let _log_lines = process.forward_logs("mapping", ProcessKind::Mapping, SourceId::Mapping);
     let lidar = transport::lidar_cloud(&ipc)?.subscriber()?;
     let stereo = transport::stereo_cloud(&ipc)?.subscriber()?;
     let mut report = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
