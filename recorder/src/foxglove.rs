@@ -16,10 +16,13 @@
 //! | `/foxglove/detections` | `foxglove.SceneUpdate` | `detections`: each box as an entity of its own (`det-LIST-K`, 0.3 s) |
 //! | `/foxglove/status` | `exc.SafetyStatusPlot` (own JSON Schema) | `safety_status`: level, brake, per track TTC and warning index (`null` when not closing), for the Plot panel |
 //! | `/foxglove/elevation` | `foxglove.Grid` | `map_report`: the elevation map, a FLOAT32 `elevation` per cell (m, NaN where the ground was never seen), its corner at the grid's origin in frame `machine` |
+//! | `/foxglove/log` | `foxglove.Log` | `log`: every process's log lines (`name` the process, `file` the Rust module that logged, `line` 0) |
 //! | `/tf` | `foxglove.FrameTransform` | the machine file's `[lidar]` mount: `machine` → `lidar`, once a second |
 
 use base64::Engine as _;
-use ipc_schema::msg::{DetectionList, LidarFrame, MapReport, SafetyStatus, StereoCloud};
+use ipc_schema::msg::{
+    DetectionList, LidarFrame, LogLevel, LogLine, MapReport, ProcessKind, SafetyStatus, StereoCloud,
+};
 use serde_json::{json, Value};
 
 /// JSON Schema of `foxglove.PointCloud`.
@@ -30,6 +33,8 @@ pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../schemas/foxglove.SceneUpd
 pub const FRAME_TRANSFORM_SCHEMA: &str = include_str!("../schemas/foxglove.FrameTransform.json");
 /// JSON Schema of `foxglove.Grid`.
 pub const GRID_SCHEMA: &str = include_str!("../schemas/foxglove.Grid.json");
+/// JSON Schema of `foxglove.Log`.
+pub const LOG_SCHEMA: &str = include_str!("../schemas/foxglove.Log.json");
 /// JSON Schema of the status channel (the stack's own).
 pub const STATUS_SCHEMA: &str = r#"{
   "title": "exc.SafetyStatusPlot",
@@ -71,6 +76,8 @@ pub const STATUS_CHANNEL: &str = "/foxglove/status";
 pub const TF_CHANNEL: &str = "/tf";
 /// The elevation map.
 pub const ELEVATION_CHANNEL: &str = "/foxglove/elevation";
+/// The processes' log lines.
+pub const LOG_CHANNEL: &str = "/foxglove/log";
 
 /// The machine frame's name (origin on the swing axis at ground level, x forward).
 pub const MACHINE_FRAME: &str = "machine";
@@ -162,6 +169,39 @@ pub fn lidar_point_cloud(f: &LidarFrame) -> Value {
         fields,
         f.valid_points(),
     )
+}
+
+/// A process's log line as `foxglove.Log`: `name` is the process, `file` the Rust module that
+/// logged it (its `log` target), `line` 0 (not carried); a line cut at the message's capacity
+/// ends in "…".
+pub fn log_message(l: &LogLine) -> Value {
+    let level = match LogLevel::try_from(l.level) {
+        Ok(LogLevel::Trace | LogLevel::Debug) => 1,
+        Ok(LogLevel::Info) => 2,
+        Ok(LogLevel::Warn) => 3,
+        Ok(LogLevel::Error) => 4,
+        Err(_) => 0,
+    };
+    let name = match ProcessKind::try_from(l.process) {
+        Ok(ProcessKind::Perception) => "perception",
+        Ok(ProcessKind::SafetyCore) => "safety-core",
+        Ok(ProcessKind::Mapping) => "mapping",
+        Ok(ProcessKind::Recorder) => "recorder",
+        Ok(ProcessKind::Simulator) => "hil-sim",
+        Err(_) => "unknown",
+    };
+    let mut message = l.text_str().to_string();
+    if l.truncated != 0 {
+        message.push('…');
+    }
+    json!({
+        "timestamp": time(l.header.time_of_validity_ns),
+        "level": level,
+        "message": message,
+        "name": name,
+        "file": l.target_str(),
+        "line": 0,
+    })
 }
 
 /// A map report's elevation map as `foxglove.Grid` in the machine frame: the used rows and
@@ -472,6 +512,42 @@ mod tests {
                 "{by_q:?} vs {by_mount:?}"
             );
         }
+    }
+
+    /// A log line keeps its process, level (Foxglove's numbering: WARNING is 3), module and
+    /// text; a cut line says so.
+    #[test]
+    fn a_log_line_maps_to_foxglove_log() {
+        let mut l: LogLine = bytemuck::Zeroable::zeroed();
+        l.header.time_of_validity_ns = 3_500_000_001;
+        let long = "x".repeat(500);
+        l.fill(
+            ProcessKind::Mapping,
+            LogLevel::Warn,
+            "mapping::pass",
+            &long,
+            0,
+        );
+        let v = log_message(&l);
+        assert_eq!(v["level"], 3);
+        assert_eq!(v["name"], "mapping");
+        assert_eq!(v["file"], "mapping::pass");
+        assert_eq!(v["timestamp"]["sec"], 3);
+        assert_eq!(v["timestamp"]["nsec"], 500_000_001);
+        let m = v["message"].as_str().expect("message");
+        assert!(m.ends_with('…') && m.starts_with("xxx"), "{m}");
+        l.fill(
+            ProcessKind::SafetyCore,
+            LogLevel::Error,
+            "safety_core",
+            "brake",
+            2,
+        );
+        let v = log_message(&l);
+        assert_eq!(
+            (v["level"].clone(), v["message"].clone()),
+            (4.into(), "brake".into())
+        );
     }
 
     /// A cloud's data is its points' own bytes, and the fields' offsets read them back.

@@ -270,15 +270,15 @@ impl Tap for CanTap {
 /// Taps on every topic of ipc-schema (`transport`'s services), each adding its channel to
 /// `sink`: perception's journaled datagrams (first, so that a packet is mostly logged before
 /// what it produced), LiDAR frames, detections, machine state, safety status, stereo clouds,
-/// map reports, mapping's input journal, heartbeats.
+/// map reports, mapping's input journal, log lines, heartbeats.
 pub fn open_topic_taps<W: Write + Seek>(
     ipc: &Ipc,
     sink: &mut McapSink<W>,
 ) -> Result<Vec<Box<dyn Tap>>, OpenTapError> {
     use crate::foxglove as fg;
     use ipc_schema::msg::{
-        DetectionList, Heartbeat, LidarFrame, LidarPacket, MachineState, MapReport, MappingInputs,
-        SafetyStatus, StereoCloud,
+        DetectionList, Heartbeat, LidarFrame, LidarPacket, LogLine, MachineState, MapReport,
+        MappingInputs, SafetyStatus, StereoCloud,
     };
     Ok(vec![
         Box::new(TopicTap::<LidarPacket>::open(ipc, sink)?),
@@ -329,6 +329,13 @@ pub fn open_topic_taps<W: Write + Seek>(
             fg::elevation_grid,
         )?),
         Box::new(TopicTap::<MappingInputs>::open(ipc, sink)?),
+        Box::new(TopicTap::<LogLine>::open(ipc, sink)?.with_json(
+            sink,
+            fg::LOG_CHANNEL,
+            "foxglove.Log",
+            fg::LOG_SCHEMA,
+            fg::log_message,
+        )?),
         Box::new(TopicTap::<Heartbeat>::open(ipc, sink)?),
     ])
 }

@@ -171,6 +171,14 @@ fn a_foxglove_client_sees_the_channels_and_decodes_a_status() {
             }
         } else if id.starts_with("RawMessages!") {
             used.push(c["topicPath"].as_str().expect("topicPath").to_string());
+        } else if id.starts_with("RosOut!") {
+            // Foxglove's Log panel
+            used.push(
+                c["topicToRender"]
+                    .as_str()
+                    .expect("topicToRender")
+                    .to_string(),
+            );
         }
     }
     for t in &used {
@@ -184,6 +192,7 @@ fn a_foxglove_client_sees_the_channels_and_decodes_a_status() {
         "/foxglove/scene",
         "/foxglove/detections",
         "/can/BrakeCommand",
+        "/foxglove/log",
     ] {
         assert!(used.iter().any(|u| u == t), "the layout shows no {t}");
     }
