@@ -616,3 +616,103 @@ impl MappingReplay {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The replay's refusals on recordings made here; that it reproduces the process's reports
+    //! is the HIL test's (the real mapping process against its recording).
+    use super::*;
+    use crate::recording::stream;
+    use recorder::sink::{can_record, McapSink, SinkOptions};
+    use std::io::Cursor;
+    use std::ops::ControlFlow;
+
+    const MS: u64 = 1_000_000;
+
+    /// Journal entries (sequence, pass, frames taken, first frame) and recorded CAN frames.
+    fn recording(entries: &[(u64, u64, u32, [u8; 8])], frames: &[[u8; 8]]) -> Vec<u8> {
+        let opts = SinkOptions {
+            chunk_span_ns: 100 * MS,
+            zstd_level: 1,
+        };
+        let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
+        let v = ipc_schema::SCHEMA_VERSION;
+        let j = sink
+            .add_raw_channel("mapping_inputs", MappingInputs::TYPE_NAME, 336, v)
+            .expect("channel");
+        let can = sink.add_can_channel("can", "test").expect("can");
+        for (k, data) in frames.iter().enumerate() {
+            let t = 1_000 * MS + k as u64 * MS;
+            let r = can_record(ipc_schema::can::id::MACHINE_LVDT, 8, data);
+            sink.write(can, t, t, &r).expect("write");
+        }
+        // the recording goes on for 10 s: what is missing is not its tail
+        let r = can_record(ipc_schema::can::id::MACHINE_LVDT, 8, &[7; 8]);
+        sink.write(can, 10_000 * MS, 10_000 * MS, &r)
+            .expect("write");
+        for (k, &(seq, pass, n, first)) in entries.iter().enumerate() {
+            let mut m: MappingInputs = bytemuck::Zeroable::zeroed();
+            let t = 1_000 * MS + 20 * MS * k as u64;
+            m.header.sequence = seq;
+            m.header.time_of_validity_ns = t;
+            m.pass = pass;
+            m.can_read.read_ns = t;
+            m.can_read.frames = n;
+            m.can_read.first_frame_id = ipc_schema::can::id::MACHINE_LVDT;
+            m.can_read.first_frame_data = first;
+            m.seal();
+            let b = &bytemuck::bytes_of(&m)[..m.used_len()];
+            sink.write(j, t + MS, t, b).expect("write");
+        }
+        sink.finish().expect("finish").into_inner()
+    }
+
+    fn replay(file: &[u8]) -> Result<MappingReport, MappingReplayError> {
+        let machine = MachineConfig::thesis_default().expect("machine");
+        let mut r = MappingReplay::new(machine, 0.05, None);
+        let mut failed = None;
+        stream(
+            file,
+            |_, _| {},
+            |m| match r.feed(m, &mut |_| {}) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    failed = Some(e);
+                    ControlFlow::Break(())
+                }
+            },
+        )
+        .expect("stream");
+        match failed {
+            Some(e) => Err(e),
+            None => r.finish(&mut |_| {}),
+        }
+    }
+
+    #[test]
+    fn missing_frames_a_journal_gap_and_a_late_start_are_refused() {
+        let (a, b, c) = ([1u8; 8], [2u8; 8], [3u8; 8]);
+        // two passes taking the recorded frames a, b then c: replayed, nothing to compare
+        let ok = replay(&recording(&[(0, 0, 2, a), (1, 1, 1, c)], &[a, b, c])).expect("replay");
+        assert_eq!((ok.passes_replayed, ok.reports_compared), (2, 0));
+        assert_eq!(ok.frames_not_read, 0);
+        // the second pass began with a frame the recording does not hold
+        match replay(&recording(&[(0, 0, 1, a), (1, 1, 1, [9; 8])], &[a, b, c])) {
+            Err(MappingReplayError::MissingInput { pass: 1, what, .. }) => {
+                assert!(what.contains("0x100"), "{what}")
+            }
+            other => panic!("{other:?}"),
+        }
+        match replay(&recording(&[(0, 0, 1, a), (2, 2, 1, b)], &[a, b, c])) {
+            Err(MappingReplayError::MissingJournal {
+                expected: 1,
+                found: 2,
+            }) => {}
+            other => panic!("{other:?}"),
+        }
+        match replay(&recording(&[(5, 5, 1, a)], &[a, b, c])) {
+            Err(MappingReplayError::StartsMidRun { pass: 5 }) => {}
+            other => panic!("{other:?}"),
+        }
+    }
+}

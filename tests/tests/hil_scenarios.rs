@@ -264,6 +264,7 @@ fn check_recording(out: &Path) {
         "stereo_cloud",
         "map_report",
         "mapping_inputs",
+        "log",
         "heartbeat",
         "can",
     ] {
@@ -277,6 +278,10 @@ fn check_recording(out: &Path) {
         }
         assert_eq!(read["summary_counts"][topic], t["count"], "{topic}");
     }
+    // every process of the stack forwards its log lines (perception, safety-core, mapping,
+    // recorder: a sequence each)
+    let log_sources = topics["log"]["streams"].as_object().expect("log streams");
+    assert!(log_sources.len() >= 4, "{:?}", topics["log"]);
     let can_frames = read["can_frames"].as_u64().expect("can");
     assert!(can_frames > 1000, "{read}");
     // the frames decoded per the DBC: one JSON message per frame, cantools (reading the DBC
@@ -311,6 +316,7 @@ fn check_recording(out: &Path) {
         ("/foxglove/detections", "detections"),
         ("/foxglove/status", "safety_status"),
         ("/foxglove/elevation", "map_report"),
+        ("/foxglove/log", "log"),
         ("/tf", ""),
     ] {
         let t = &topics.get(topic).unwrap_or_else(|| panic!("no {topic}"));
@@ -476,20 +482,22 @@ fn check_replay(out: &Path) {
     assert!(clouds > 250, "{r}");
     assert_eq!(r["lidar_cloud"]["identical"], clouds, "{r}");
     assert_eq!(r["perception_starts"], 1, "{r}");
-    // the sensor mounted 10 cm higher: the boxes and the ground in the machine frame move
+    // the sensor mounted at 1.9 m instead of 1.8 m (the only `position_m` is the [lidar]
+    // mount's): the boxes in the machine frame move
+    let lines: Vec<String> = machine
+        .lines()
+        .map(|l| match l.starts_with("position_m = ") {
+            true => "position_m = [0.0, 0.0, 1.9]".to_string(),
+            false => l.to_string(),
+        })
+        .collect();
+    assert_eq!(machine.matches("position_m = ").count(), 1, "{machine}");
     assert!(
-        machine.contains("position_m = [0.0, 0.0, 1.8]"),
+        machine.contains("position_m = [0.0, 0.0, 1.79999"),
         "{machine}"
     );
     let moved = out.join("machine-lidar-moved.toml");
-    std::fs::write(
-        &moved,
-        machine.replace(
-            "position_m = [0.0, 0.0, 1.8]",
-            "position_m = [0.0, 0.0, 1.9]",
-        ),
-    )
-    .expect("write");
+    std::fs::write(&moved, lines.join("\n")).expect("write");
     let args = [
         "--stage",
         "perception",
@@ -503,6 +511,12 @@ fn check_replay(out: &Path) {
     assert_eq!(
         d["topic"], "detections",
         "the clouds are in the sensor frame: {r}"
+    );
+    assert_eq!(r["lidar_cloud"]["identical"], clouds, "sensor frame: {r}");
+    let field = d["field"].as_str().expect("field");
+    assert!(
+        field.starts_with("boxes[") || field == "count",
+        "the boxes move: {d}"
     );
     assert_ne!(d["recorded"], d["replayed"], "{d}");
     assert!(stderr.contains("DIFFERS"), "{stderr}");
