@@ -11,14 +11,14 @@
 //! only feed it.
 
 use crate::fields::{first_report_difference, FieldDifference};
-use crate::recording::{payload, Recorded};
+use crate::recording::{payload, BySequence, Recorded};
 use ipc_schema::can::RawFrame;
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{MapReport, MappingInputs, StereoCloud, MAP_GRID_CELLS};
 use ipc_schema::Message;
 use machine_model::config::MachineConfig;
 use mapping::pass::{fill_report, CloudOutcome, MappingPass};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 /// A pass's first frame is looked for among the frames logged no earlier than this before the
 /// pass (a pass can wait behind a dig's volume computation; an identical frame, same id and
@@ -156,12 +156,6 @@ impl MappingReport {
     }
 }
 
-struct StoredCloud {
-    publish_ns: u64,
-    log_ns: u64,
-    msg: Box<StereoCloud>,
-}
-
 /// The replay's state, fed one recorded message at a time.
 pub struct MappingReplay {
     machine: MachineConfig,
@@ -170,7 +164,7 @@ pub struct MappingReplay {
     generation: u32,
     next_journal: u64,
     frames: VecDeque<(u64, RawFrame)>,
-    clouds: BTreeMap<u64, Vec<StoredCloud>>,
+    clouds: BySequence<StereoCloud>,
     pending: VecDeque<(u64, Box<MappingInputs>)>,
     replayed: VecDeque<(u32, Box<MapReport>)>,
     recorded: VecDeque<(u32, Box<MapReport>)>,
@@ -202,7 +196,7 @@ impl MappingReplay {
             generation: 0,
             next_journal: 0,
             frames: VecDeque::new(),
-            clouds: BTreeMap::new(),
+            clouds: BySequence::default(),
             pending: VecDeque::new(),
             replayed: VecDeque::new(),
             recorded: VecDeque::new(),
@@ -267,14 +261,8 @@ impl MappingReplay {
                     // a megabyte each: not kept for a journal that is not coming
                     return Err(MappingReplayError::NoJournal);
                 }
-                self.clouds
-                    .entry(msg.header.sequence)
-                    .or_default()
-                    .push(StoredCloud {
-                        publish_ns: msg.header.publish_time_ns,
-                        log_ns: m.log_time_ns,
-                        msg,
-                    });
+                let (seq, publish_ns) = (msg.header.sequence, msg.header.publish_time_ns);
+                self.clouds.insert(seq, publish_ns, m.log_time_ns, msg);
             }
             "mapping_inputs" => {
                 let j = payload::<MappingInputs>(m.data)
@@ -352,11 +340,7 @@ impl MappingReplay {
     /// The recorded stereo cloud a take refers to: the latest with that sequence published no
     /// later than it was read.
     fn resolve(&self, sequence: u64, read_ns: u64) -> Option<&StereoCloud> {
-        let c = self.clouds.get(&sequence)?;
-        c.iter()
-            .filter(|l| l.publish_ns <= read_ns)
-            .max_by_key(|l| l.publish_ns)
-            .map(|l| l.msg.as_ref())
+        self.clouds.resolve(sequence, read_ns, None)
     }
 
     fn missing(&self, j: &MappingInputs) -> Option<String> {
@@ -513,10 +497,7 @@ impl MappingReplay {
         self.report.passes_replayed += 1;
         if self.report.passes_replayed.is_multiple_of(256) {
             let horizon = tov.saturating_sub(KEEP_CLOUDS_NS);
-            self.clouds.retain(|_, v| {
-                v.retain(|c| c.log_ns >= horizon);
-                !v.is_empty()
-            });
+            self.clouds.forget_before(horizon);
         }
         Ok(())
     }

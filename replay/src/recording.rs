@@ -113,6 +113,84 @@ pub fn payload<M: ipc_schema::Message>(data: &[u8]) -> Option<Box<M>> {
     Some(m)
 }
 
+/// Recorded messages of one topic kept by sequence number, so that a journal's take finds the
+/// very message it took: the latest with that sequence published no later than it was read (a
+/// restarted producer repeats sequence numbers; its earlier messages were published before).
+pub struct BySequence<M> {
+    map: BTreeMap<u64, Vec<Stored<M>>>,
+}
+
+struct Stored<M> {
+    publish_ns: u64,
+    log_ns: u64,
+    msg: Box<M>,
+}
+
+impl<M> Default for BySequence<M> {
+    fn default() -> Self {
+        Self {
+            map: BTreeMap::new(),
+        }
+    }
+}
+
+impl<M> std::fmt::Debug for BySequence<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "BySequence({} sequence numbers)", self.map.len())
+    }
+}
+
+impl<M> BySequence<M> {
+    /// Keeps a message with its sequence number, publish stamp and the recorder's log time.
+    pub fn insert(&mut self, sequence: u64, publish_ns: u64, log_ns: u64, msg: Box<M>) {
+        self.map.entry(sequence).or_default().push(Stored {
+            publish_ns,
+            log_ns,
+            msg,
+        });
+    }
+
+    /// The message a take of `sequence` at `read_ns` refers to; with `nearest_within_ns`, when
+    /// none was published by then (clocks of two processes read a few µs apart), the one logged
+    /// nearest to the read within that window.
+    pub fn resolve(
+        &self,
+        sequence: u64,
+        read_ns: u64,
+        nearest_within_ns: Option<u64>,
+    ) -> Option<&M> {
+        let c = self.map.get(&sequence)?;
+        c.iter()
+            .filter(|l| l.publish_ns <= read_ns)
+            .max_by_key(|l| l.publish_ns)
+            .or_else(|| {
+                let w = nearest_within_ns?;
+                c.iter()
+                    .filter(|l| l.log_ns.abs_diff(read_ns) < w)
+                    .min_by_key(|l| l.log_ns.abs_diff(read_ns))
+            })
+            .map(|l| l.msg.as_ref())
+    }
+
+    /// Forgets what was logged before `log_ns`.
+    pub fn forget_before(&mut self, log_ns: u64) {
+        self.map.retain(|_, v| {
+            v.retain(|l| l.log_ns >= log_ns);
+            !v.is_empty()
+        });
+    }
+
+    /// Sequence numbers kept.
+    pub fn len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Nothing kept.
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,14 +16,14 @@
 //! never a difference and never "identical".
 
 use crate::fields::{first_difference, FieldDifference};
-use crate::recording::{payload, Recorded};
+use crate::recording::{payload, BySequence, Recorded};
 use ipc_schema::can::{id, BusFrame, RawFrame};
 use ipc_schema::msg::{CanRead, DetectionList, SafetyStatus};
 use ipc_schema::Message;
 use machine_model::config::MachineConfig;
 use safety_core::cycle::SafetyCycle;
 use safety_core::CoreConfig;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 /// A recorded machine-state frame is the one a read began with only if the recorder logged it
 /// no earlier than this before the read (safety-core reads the bus every cycle, 10 ms; an
@@ -156,18 +156,12 @@ impl SafetyReport {
     }
 }
 
-struct StoredList {
-    publish_ns: u64,
-    log_ns: u64,
-    msg: Box<DetectionList>,
-}
-
 /// The replay's state, fed one recorded message at a time.
 pub struct SafetyReplay {
     machine: MachineConfig,
     cfg: CoreConfig,
     cycle: Option<Box<SafetyCycle>>,
-    detections: BTreeMap<u64, Vec<StoredList>>,
+    detections: BySequence<DetectionList>,
     machine_frames: VecDeque<(u64, RawFrame)>,
     brake_frames: VecDeque<RawFrame>,
     pending: VecDeque<(u64, Box<SafetyStatus>)>,
@@ -195,7 +189,7 @@ impl SafetyReplay {
             machine,
             cfg,
             cycle: None,
-            detections: BTreeMap::new(),
+            detections: BySequence::default(),
             machine_frames: VecDeque::new(),
             brake_frames: VecDeque::new(),
             pending: VecDeque::new(),
@@ -244,14 +238,8 @@ impl SafetyReplay {
             "detections" => {
                 let msg = payload::<DetectionList>(m.data)
                     .ok_or_else(|| self.bad_payload(&m, "longer than a DetectionList"))?;
-                self.detections
-                    .entry(msg.header.sequence)
-                    .or_default()
-                    .push(StoredList {
-                        publish_ns: msg.header.publish_time_ns,
-                        log_ns: m.log_time_ns,
-                        msg,
-                    });
+                let (seq, publish_ns) = (msg.header.sequence, msg.header.publish_time_ns);
+                self.detections.insert(seq, publish_ns, m.log_time_ns, msg);
             }
             "can" => {
                 let f = recorder::sink::parse_can_record(m.data)
@@ -287,16 +275,8 @@ impl SafetyReplay {
     /// The recorded detection message a take refers to: the latest with that sequence number
     /// published no later than it was read (else the one logged nearest to the read).
     fn resolve(&self, sequence: u64, read_ns: u64) -> Option<&DetectionList> {
-        let c = self.detections.get(&sequence)?;
-        c.iter()
-            .filter(|l| l.publish_ns <= read_ns)
-            .max_by_key(|l| l.publish_ns)
-            .or_else(|| {
-                c.iter()
-                    .filter(|l| l.log_ns.abs_diff(read_ns) < INPUT_HORIZON_NS)
-                    .min_by_key(|l| l.log_ns.abs_diff(read_ns))
-            })
-            .map(|l| l.msg.as_ref())
+        self.detections
+            .resolve(sequence, read_ns, Some(INPUT_HORIZON_NS))
     }
 
     /// What the front status still lacks, if anything.
@@ -594,10 +574,7 @@ impl SafetyReplay {
         }
         if self.report.statuses_compared.is_multiple_of(128) {
             let horizon = tov.saturating_sub(KEEP_DETECTIONS_NS);
-            self.detections.retain(|_, v| {
-                v.retain(|l| l.log_ns >= horizon);
-                !v.is_empty()
-            });
+            self.detections.forget_before(horizon);
         }
         Ok(())
     }
