@@ -161,11 +161,19 @@ struct Trig {
     azimuth: Vec<(f32, f32)>,
 }
 
+///
+/// The sines and cosines are `libm`'s (plain IEEE arithmetic in Rust), not the platform's: a
+/// release build and a test build decoded the shipped capture to points that differed in the
+/// last bit (the optimiser evaluates some of the platform's sines differently), so a replay
+/// of a release run by a test build differed; `libm` gives the same bits in every build.
 static TRIG: std::sync::LazyLock<Trig> = std::sync::LazyLock::new(|| Trig {
-    cos_w: VERTICAL_DEG.map(|w| w.to_radians().cos()),
-    sin_w: VERTICAL_DEG.map(|w| w.to_radians().sin()),
+    cos_w: VERTICAL_DEG.map(|w| libm::cosf(w.to_radians())),
+    sin_w: VERTICAL_DEG.map(|w| libm::sinf(w.to_radians())),
     azimuth: (0..36_000u32)
-        .map(|azc| (azc as f32 * 0.01).to_radians().sin_cos())
+        .map(|azc| {
+            let a = (azc as f32 * 0.01).to_radians();
+            (libm::sinf(a), libm::cosf(a))
+        })
         .collect(),
 });
 
