@@ -145,6 +145,12 @@ struct TeeLogger {
 
 static LOGGER: std::sync::OnceLock<&'static TeeLogger> = std::sync::OnceLock::new();
 
+std::thread_local! {
+    /// Set on the forwarding thread: what it logs (the transport may warn while it publishes)
+    /// goes to stderr only, never back into its own queue.
+    static ON_FORWARDER: core::cell::Cell<bool> = const { core::cell::Cell::new(false) };
+}
+
 impl log::Log for TeeLogger {
     fn enabled(&self, metadata: &log::Metadata<'_>) -> bool {
         self.inner.enabled(metadata)
@@ -154,6 +160,9 @@ impl log::Log for TeeLogger {
             return;
         }
         self.inner.log(record);
+        if ON_FORWARDER.with(|f| f.get()) {
+            return;
+        }
         if let Some((tx, clock)) = self.tee.get() {
             let e = LogEntry {
                 time_ns: clock(),
@@ -207,7 +216,8 @@ impl Drop for LogForwarder {
 /// `namespace`, from a thread with an iceoryx2 node of its own (`NAME-log`), so that a log call
 /// only formats the line and queues it ([`LOG_QUEUE_LINES`]; a full queue counts the line, and
 /// the next line published says how many were dropped). Lines are stamped with `clock` when
-/// logged. The thread never logs (that would feed itself): it writes its own failures to stderr.
+/// logged. Nothing logged on the thread itself is forwarded (that would feed itself): its own
+/// failures go to stderr.
 pub fn forward_logs(
     name: &str,
     namespace: &str,
@@ -225,6 +235,7 @@ pub fn forward_logs(
     let thread = std::thread::Builder::new()
         .name(node.clone())
         .spawn(move || {
+            ON_FORWARDER.with(|f| f.set(true));
             let opened = ipc_schema::transport::Ipc::open(&node, &ns)
                 .and_then(|ipc| {
                     let p = ipc_schema::transport::log_lines(&ipc)?.publisher(source)?;
