@@ -30,7 +30,7 @@ enum Cmd {
         #[arg(long, default_value = "auto")]
         can: String,
         /// Seconds to run (default: the scenario's).
-        #[arg(long)]
+        #[arg(long, value_parser = process_args::parse_positive_seconds)]
         duration: Option<f64>,
         /// Output folder (default: a new folder under runs/).
         #[arg(long)]
@@ -39,7 +39,7 @@ enum Cmd {
         #[arg(long)]
         per_revolution: bool,
         /// Fault injection: SIGKILL the safety-core process this many seconds after the start.
-        #[arg(long)]
+        #[arg(long, value_parser = process_args::parse_seconds)]
         kill_safety_at: Option<f64>,
         /// Run the whole thing inside the project's vcan VM (kernel CAN on vcan0).
         #[arg(long)]
@@ -88,7 +88,7 @@ enum Cmd {
         #[arg(long, default_value = "127.0.0.1:2368")]
         udp: String,
         /// Seconds to run (default: the scenario's).
-        #[arg(long)]
+        #[arg(long, value_parser = process_args::parse_positive_seconds)]
         duration: Option<f64>,
         /// Output folder.
         #[arg(long)]

@@ -27,7 +27,7 @@ struct Cli {
     #[arg(long)]
     config: PathBuf,
     /// Stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = process_args::parse_positive_seconds)]
     duration: Option<f64>,
     /// Log filter (env_logger syntax); RUST_LOG when omitted, else `info`.
     #[arg(long)]

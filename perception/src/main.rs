@@ -46,7 +46,7 @@ enum Cmd {
         #[arg(long, default_value = "packet", value_parser = perception::stream::Emit::parse)]
         emit: perception::stream::Emit,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
-        #[arg(long)]
+        #[arg(long, value_parser = process_args::parse_positive_seconds)]
         duration_s: Option<f64>,
     },
     /// Decode a VLP-16 PCAP capture to points: `.csv` (revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us), `.pcd` or `.ply`.
@@ -121,7 +121,7 @@ fn main() -> Result<()> {
                     PacketSource::Udp(u)
                 }
             };
-            let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+            let stop_at = duration_s.map(|s| process_args::deadline_ns(monotonic_ns(), s));
             let end = perception::input::run(
                 &mut source,
                 &mut p,

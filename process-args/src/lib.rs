@@ -95,6 +95,36 @@ impl ProcessArgs {
     }
 }
 
+/// Longest span a command line may give in seconds (a year): a larger number is a mistake, and
+/// `seconds × 1e9` must stay well inside a `u64` of nanoseconds.
+pub const MAX_SECONDS: f64 = 365.0 * 86_400.0;
+
+/// A span of seconds from the command line (clap's `value_parser`): finite, 0 or more, at most
+/// [`MAX_SECONDS`]. NaN, infinities, negatives and `1e20` are refused with what was given.
+pub fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.0..=MAX_SECONDS).contains(&v) => Ok(v),
+        Ok(v) => Err(format!(
+            "{v} s: give a number of seconds from 0 to {MAX_SECONDS} (a year)"
+        )),
+        Err(e) => Err(format!("`{s}` is not a number of seconds: {e}")),
+    }
+}
+
+/// Like [`parse_seconds`], but more than 0.
+pub fn parse_positive_seconds(s: &str) -> Result<f64, String> {
+    match parse_seconds(s)? {
+        v if v > 0.0 => Ok(v),
+        v => Err(format!("{v} s: give a number of seconds above 0")),
+    }
+}
+
+/// The clock reading `seconds` (as [`parse_seconds`] accepts) after `now_ns`, saturating.
+pub fn deadline_ns(now_ns: u64, seconds: f64) -> u64 {
+    let span = (seconds.clamp(0.0, MAX_SECONDS) * 1e9) as u64;
+    now_ns.saturating_add(span)
+}
+
 /// Starts logging to stderr with `filter`, or `RUST_LOG`, or `info`; a second call does nothing
 /// (a process logs through one logger).
 pub fn init_logging(filter: Option<&str>) {
@@ -334,6 +364,20 @@ mod tests {
     }
 
     /// A file that is not there is an error naming it, never the built-in machine instead.
+    #[test]
+    fn seconds_are_finite_in_range_and_refused_with_what_was_given() {
+        assert_eq!(parse_seconds("2.5"), Ok(2.5));
+        assert_eq!(parse_seconds("0"), Ok(0.0));
+        for bad in ["nan", "inf", "-1", "1e20", "-0.001", "ten", ""] {
+            let e = parse_seconds(bad).expect_err(bad);
+            assert!(e.contains("seconds"), "{bad}: {e}");
+        }
+        assert!(parse_positive_seconds("0").is_err());
+        assert_eq!(parse_positive_seconds("0.1"), Ok(0.1));
+        assert_eq!(deadline_ns(5, 1.0), 1_000_000_005);
+        assert_eq!(deadline_ns(u64::MAX - 1, MAX_SECONDS), u64::MAX);
+    }
+
     #[test]
     fn a_missing_machine_file_is_an_error() {
         let a = MachineArgs {

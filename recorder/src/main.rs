@@ -56,7 +56,7 @@ struct RunArgs {
     #[arg(long)]
     report: Option<PathBuf>,
     /// Stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = process_args::parse_positive_seconds)]
     duration: Option<f64>,
     /// Also serve the Foxglove channels live over the Foxglove WebSocket protocol on HOST:PORT
     /// (open it in the Foxglove app: "Open connection", ws://HOST:PORT).
@@ -157,7 +157,7 @@ fn record(a: RunArgs) -> Result<()> {
     );
     let stop_at = a
         .duration
-        .map(|s| monotonic_ns() + (s.max(0.0) * 1e9) as u64);
+        .map(|s| process_args::deadline_ns(monotonic_ns(), s));
     let mut clock = monotonic_ns;
     let mut failure = None;
     let mut last_beat_ns = 0;

@@ -38,7 +38,7 @@ enum Cmd {
         #[command(flatten)]
         process: ProcessArgs,
         /// Stop after this many seconds (default: until SIGINT/SIGTERM).
-        #[arg(long)]
+        #[arg(long, value_parser = process_args::parse_positive_seconds)]
         duration_s: Option<f64>,
     },
     /// Run the tracker and safety indices offline on recorded inputs (deterministic).
@@ -126,7 +126,7 @@ fn main() -> Result<()> {
     )
     .context("starting safety-core")?;
     safety_core::shell::realtime::lock_memory_and_raise_priority();
-    let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+    let stop_at = duration_s.map(|s| process_args::deadline_ns(monotonic_ns(), s));
     let result = shell.run(&detections, stop_at, &|| ALLOC.activate());
     ALLOC.deactivate();
     log::info!(

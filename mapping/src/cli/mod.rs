@@ -16,6 +16,12 @@ use std::path::Path;
 
 /// `--init x,y,z,roll,pitch,yaw` as a transform (identity when absent).
 pub(crate) fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
+    if let Some(k) = v.and_then(|v| v.iter().position(|x| !x.is_finite())) {
+        anyhow::bail!(
+            "--init: value {} of x,y,z,roll,pitch,yaw is not a finite number; give six finite numbers (m, rad)",
+            k + 1
+        );
+    }
     Ok(match v {
         Some([x, y, z, r, p, w]) => mapping::registration::pose(*x, *y, *z, *r, *p, *w),
         Some(v) => anyhow::bail!(

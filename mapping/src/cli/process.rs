@@ -25,7 +25,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 0.05)]
     pub cell: f32,
     /// Stop after this many seconds (default: until SIGINT/SIGTERM).
-    #[arg(long)]
+    #[arg(long, value_parser = process_args::parse_positive_seconds)]
     pub duration_s: Option<f64>,
     /// Folder for the 5D map (`map5d.ply`, `map5d.csv`, rewritten after each dig) and
     /// `digs.jsonl` (one line per dig: volume and digging contact). None: not written.
@@ -210,7 +210,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         pass.tracker.current().spec(),
         bus.describe()
     );
-    let stop_at = duration_s.map(|s| monotonic_ns() + (s * 1e9) as u64);
+    let stop_at = duration_s.map(|s| process_args::deadline_ns(monotonic_ns(), s));
     let mut counts = InputCounts::default();
     let mut reports: Vec<DigReport> = Vec::new();
     let end = transport::run_periodic(&ipc, &mut hb, Duration::from_millis(20), stop_at, |now| {

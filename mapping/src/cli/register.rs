@@ -33,8 +33,16 @@ pub struct RegisterArgs {
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub init: Option<Vec<f64>>,
     /// Largest partner distance, m.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = positive_m)]
     pub max_correspondence: f64,
+}
+
+fn positive_m(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e3 => Ok(v),
+        Ok(v) => Err(format!("{v} m: give a distance in (0, 1000] m")),
+        Err(e) => Err(format!("`{s}`: {e}")),
+    }
 }
 
 /// `mapping register`.
@@ -46,8 +54,8 @@ pub fn run(a: RegisterArgs) -> Result<()> {
         init,
         max_correspondence,
     } = a;
-    let (s, t) = (read_cloud(&source)?, read_cloud(&target)?);
     let init = parse_init(init.as_deref())?;
+    let (s, t) = (read_cloud(&source)?, read_cloud(&target)?);
     let mut cfg = mapping::registration::RegisterConfig::default();
     cfg.icp.max_correspondence_m = max_correspondence;
     let m = match method {
@@ -62,4 +70,19 @@ pub fn run(a: RegisterArgs) -> Result<()> {
     r.time_ms = t0.elapsed().as_secs_f64() * 1e3;
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_distance_must_be_positive_and_finite_and_init_finite() {
+        assert_eq!(positive_m("0.5"), Ok(0.5));
+        for bad in ["-0.5", "0", "nan", "inf", "1e9"] {
+            assert!(positive_m(bad).is_err(), "{bad}");
+        }
+        assert!(super::super::parse_init(Some(&[0.0, 0.0, 0.0, 0.0, 0.0, f64::NAN])).is_err());
+        assert!(super::super::parse_init(Some(&[0.0; 6])).is_ok());
+    }
 }
