@@ -105,6 +105,22 @@ pub trait Message: Pod {
         bytes.get(4..end).map_or(0, |b| CRC32.checksum(b))
     }
 
+    /// Stamps the header as a publisher does: the producer, its sequence number, the time of
+    /// validity and the publish time (then [`Self::validate`] and [`Self::seal`]).
+    fn stamp(
+        &mut self,
+        source: SourceId,
+        sequence: u64,
+        time_of_validity_ns: u64,
+        publish_ns: u64,
+    ) {
+        let h = self.header_mut();
+        h.source = source as u16;
+        h.sequence = sequence;
+        h.time_of_validity_ns = time_of_validity_ns;
+        h.publish_time_ns = publish_ns;
+    }
+
     /// Sets the schema version and the CRC; call after the last write, right before sending.
     fn seal(&mut self) {
         self.header_mut().schema_version = crate::SCHEMA_VERSION;

@@ -499,11 +499,12 @@ impl<M: Topic> TopicPublisher<M> {
         };
         let msg = sample.payload_mut();
         fill(msg);
-        let h = msg.header_mut();
-        h.source = self.source as u16;
-        h.sequence = self.sequence;
-        h.time_of_validity_ns = time_of_validity_ns;
-        h.publish_time_ns = publish_time_ns;
+        msg.stamp(
+            self.source,
+            self.sequence,
+            time_of_validity_ns,
+            publish_time_ns,
+        );
         msg.validate().map_err(|source| PublishError::Invalid {
             service: M::NAME,
             source,
