@@ -11,7 +11,9 @@
 //! only feed it.
 
 use crate::fields::{first_report_difference, FieldDifference};
-use crate::recording::{payload, BySequence, Recorded};
+use crate::recording::{
+    payload, BySequence, Recorded, INPUT_HORIZON_NS, KEEP_INPUTS_NS, RECORDING_TAIL_NS,
+};
 use ipc_schema::can::RawFrame;
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{MapReport, MappingInputs, StereoCloud, MAP_GRID_CELLS};
@@ -24,13 +26,6 @@ use std::collections::VecDeque;
 /// pass (a pass can wait behind a dig's volume computation; an identical frame, same id and
 /// bytes, comes round much later: the frames carry an alive counter and the sensors' readings), ns.
 pub const FRAME_MATCH_WINDOW_NS: u64 = 2_000_000_000;
-/// How much recording time a journal entry waits for the inputs it took, ns.
-pub const INPUT_HORIZON_NS: u64 = 5_000_000_000;
-/// Journal entries of the recording's last this much log time may lack inputs the recorder
-/// stopped taking before mapping stopped, ns.
-pub const RECORDING_TAIL_NS: u64 = 500_000_000;
-/// Recorded stereo clouds are kept this long behind the passes replayed, ns.
-const KEEP_CLOUDS_NS: u64 = 10_000_000_000;
 
 /// A replay that could not run to the end.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -438,16 +433,18 @@ impl MappingReplay {
             self.frames.drain(..k + n);
             self.report.frames_not_read += k as u64;
         }
-        let mut clouds: Vec<(Box<StereoCloud>, u64)> = Vec::new();
-        for t in j.valid_stereo_takes() {
-            let c = self.resolve(t.sequence, t.read_ns).ok_or_else(|| {
-                MappingReplayError::MissingInput {
-                    pass: j.pass,
-                    time_s: self.time_s(tov),
-                    what: format!("the stereo cloud of sequence {}", t.sequence),
-                }
-            })?;
-            clouds.push((Box::new(*c), t.read_ns));
+        // every cloud the pass took is there (else the pass cannot be replayed); they are fed
+        // from the store below, not copied (a megabyte each)
+        if let Some(t) = j
+            .valid_stereo_takes()
+            .iter()
+            .find(|t| self.resolve(t.sequence, t.read_ns).is_none())
+        {
+            return Err(MappingReplayError::MissingInput {
+                pass: j.pass,
+                time_s: self.time_s(tov),
+                what: format!("the stereo cloud of sequence {}", t.sequence),
+            });
         }
         if self
             .until_ns
@@ -468,8 +465,11 @@ impl MappingReplay {
             pass.on_can_receive_error();
         }
         let mut digs = Vec::new();
-        for (c, read_ns) in &clouds {
-            if let CloudOutcome::Dig(Ok(d)) = pass.on_stereo(c, *read_ns) {
+        for t in j.valid_stereo_takes() {
+            let Some(c) = self.clouds.resolve(t.sequence, t.read_ns, None) else {
+                continue; // checked above
+            };
+            if let CloudOutcome::Dig(Ok(d)) = pass.on_stereo(c, t.read_ns) {
                 digs.push(d);
             }
         }
@@ -485,10 +485,7 @@ impl MappingReplay {
                 pass.tracker.cumulative_m3,
                 pass.tracker.current(),
             );
-            let h = r.header_mut();
-            h.source = SourceId::Mapping as u16;
-            h.sequence = self.next_report;
-            h.time_of_validity_ns = tov;
+            r.stamp(SourceId::Mapping, self.next_report, tov, 0);
             if r.validate().is_ok() {
                 self.next_report += 1;
                 self.replayed.push_back((self.generation, r));
@@ -496,7 +493,7 @@ impl MappingReplay {
         }
         self.report.passes_replayed += 1;
         if self.report.passes_replayed.is_multiple_of(256) {
-            let horizon = tov.saturating_sub(KEEP_CLOUDS_NS);
+            let horizon = tov.saturating_sub(KEEP_INPUTS_NS);
             self.clouds.forget_before(horizon);
         }
         Ok(())

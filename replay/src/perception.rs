@@ -9,12 +9,12 @@
 //!
 //! The recorder logs each topic in its own order, so a recorded output may come before or
 //! after the packets that produced it: each side waits for the other, up to
-//! [`OUTPUT_HORIZON_NS`] of sensor time; what is still unmatched then is a difference (an output
+//! [`INPUT_HORIZON_NS`] of sensor time; what is still unmatched then is a difference (an output
 //! one side has and the other not). A restarted perception (its journal starts again at
 //! sequence 0) is replayed by a new [`Perception`], its outputs compared with the new process's.
 
 use crate::fields::{first_frame_difference, first_list_difference, FieldDifference};
-use crate::recording::{payload, Recorded};
+use crate::recording::{payload, Recorded, INPUT_HORIZON_NS, RECORDING_TAIL_NS};
 use ipc_schema::e2e::SourceId;
 use ipc_schema::msg::{DetectionList, LidarFrame, LidarPacket};
 use ipc_schema::transport::{PublishError, Topic};
@@ -24,14 +24,6 @@ use perception::detect::DetectConfig;
 use perception::process::{MaskInput, Outputs, Perception};
 use perception::stream::Emit;
 use std::collections::VecDeque;
-
-/// How much sensor time a recorded output waits for its replayed counterpart (and the other way
-/// round) before it counts as unmatched, ns.
-pub const OUTPUT_HORIZON_NS: u64 = 5_000_000_000;
-/// Replayed outputs of a process's last this much time that the recording does not hold are
-/// counted apart (the process was stopped or killed after journaling a packet and before
-/// publishing what it produced), ns.
-pub const STOP_TAIL_NS: u64 = 500_000_000;
 
 /// A replay that could not run to the end.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -193,10 +185,7 @@ fn publish_into<M: Topic>(
 ) -> Result<(), PublishError> {
     let mut m: Box<M> = bytemuck::allocation::zeroed_box();
     fill(&mut m);
-    let h = m.header_mut();
-    h.source = SourceId::Perception as u16;
-    h.sequence = *sequence;
-    h.time_of_validity_ns = tov_ns;
+    m.stamp(SourceId::Perception, *sequence, tov_ns, 0);
     m.validate().map_err(|source| PublishError::Invalid {
         service: M::NAME,
         source,
@@ -523,7 +512,7 @@ impl PerceptionReplay {
                     || self
                         .latest_ns
                         .saturating_sub(o.msg.header().time_of_validity_ns)
-                        > OUTPUT_HORIZON_NS
+                        > INPUT_HORIZON_NS
             };
             // which front is unmatched, if either: a newer process's output on the other side
             // means this one's counterpart will not come; else wait for the horizon
@@ -540,7 +529,9 @@ impl PerceptionReplay {
                 let end = self.generation_end(a.generation);
                 let process_stopped = end.is_some() || at_end;
                 let last = end.unwrap_or(self.latest_ns);
-                if process_stopped && last.saturating_sub(h.time_of_validity_ns) <= STOP_TAIL_NS {
+                if process_stopped
+                    && last.saturating_sub(h.time_of_validity_ns) <= RECORDING_TAIL_NS
+                {
                     self.report.outputs_at_stop_not_recorded += 1;
                     continue;
                 }
@@ -645,11 +636,7 @@ mod tests {
             fill(&mut m);
             let seq = self.sequences[k];
             self.sequences[k] += 1;
-            let h = m.header_mut();
-            h.source = SourceId::Perception as u16;
-            h.sequence = seq;
-            h.time_of_validity_ns = tov;
-            h.publish_time_ns = tov + 1_000;
+            m.stamp(SourceId::Perception, seq, tov, tov + 1_000);
             let b = bytemuck::bytes_of_mut(m.as_mut());
             if self.alter == Some((k, seq)) && k == 1 {
                 let at = core::mem::offset_of!(DetectionList, frame_index);

@@ -113,6 +113,15 @@ pub fn payload<M: ipc_schema::Message>(data: &[u8]) -> Option<Box<M>> {
     Some(m)
 }
 
+/// How much recording time a replayed message waits for its counterparts (the inputs a journal
+/// names, or the other side's output): the recorder logs each topic in its own order, ns.
+pub const INPUT_HORIZON_NS: u64 = 5_000_000_000;
+/// At the end of a recording (or of a process), its last this much time may lack what the
+/// recorder stopped taking first (every process is stopped at once), ns.
+pub const RECORDING_TAIL_NS: u64 = 500_000_000;
+/// Recorded inputs are kept this long behind what has been replayed, ns.
+pub const KEEP_INPUTS_NS: u64 = 10_000_000_000;
+
 /// Recorded messages of one topic kept by sequence number, so that a journal's take finds the
 /// very message it took: the latest with that sequence published no later than it was read (a
 /// restarted producer repeats sequence numbers; its earlier messages were published before).

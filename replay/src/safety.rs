@@ -16,7 +16,9 @@
 //! never a difference and never "identical".
 
 use crate::fields::{first_difference, FieldDifference};
-use crate::recording::{payload, BySequence, Recorded};
+use crate::recording::{
+    payload, BySequence, Recorded, INPUT_HORIZON_NS, KEEP_INPUTS_NS, RECORDING_TAIL_NS,
+};
 use ipc_schema::can::{id, BusFrame, RawFrame};
 use ipc_schema::msg::{CanRead, DetectionList, SafetyStatus};
 use ipc_schema::Message;
@@ -31,13 +33,6 @@ use std::collections::VecDeque;
 pub const FRAME_MATCH_WINDOW_NS: u64 = 50_000_000;
 /// How much recording time a status waits for its brake command frame, ns.
 pub const BRAKE_FRAME_WAIT_NS: u64 = 1_000_000_000;
-/// How much recording time a status waits for the inputs it took, ns.
-pub const INPUT_HORIZON_NS: u64 = 5_000_000_000;
-/// At the end of a recording, the statuses of its last this much log time may lack inputs the
-/// recorder stopped taking before safety-core stopped (every process is stopped at once), ns.
-pub const RECORDING_TAIL_NS: u64 = 500_000_000;
-/// Recorded detection messages are kept this long behind the statuses replayed, ns.
-const KEEP_DETECTIONS_NS: u64 = 10_000_000_000;
 
 /// A replay that could not run to the end.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -573,7 +568,7 @@ impl SafetyReplay {
             self.compare_brake_frame(rec, &d.brake_frame, time_s);
         }
         if self.report.statuses_compared.is_multiple_of(128) {
-            let horizon = tov.saturating_sub(KEEP_DETECTIONS_NS);
+            let horizon = tov.saturating_sub(KEEP_INPUTS_NS);
             self.detections.forget_before(horizon);
         }
         Ok(())
