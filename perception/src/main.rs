@@ -113,6 +113,9 @@ fn main() -> Result<()> {
                         r.stats.malformed_count,
                         if fast { ", as fast as possible" } else { "" }
                     );
+                    for m in &r.stats.malformed {
+                        log::warn!("{}: byte {}: {}", path.display(), m.offset, m.reason);
+                    }
                     PacketSource::Replay(r)
                 }
                 None => {

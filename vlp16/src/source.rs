@@ -35,6 +35,9 @@ pub struct ReplayStats {
     pub malformed_count: u64,
     /// The first malformed records.
     pub malformed: Vec<Malformed>,
+    /// Bytes not read as records: skipped to resynchronise after a corrupt record header, or
+    /// a cut-off tail.
+    pub skipped_bytes: u64,
 }
 
 impl ReplayStats {
@@ -50,6 +53,54 @@ impl ReplayStats {
 #[derive(Debug, thiserror::Error)]
 #[error("not a classic PCAP file: {0}; pcapng is not supported, convert with `editcap -F pcap`")]
 pub struct PcapHeaderError(String);
+
+/// A candidate record this far from the last good record's timestamp is not believed (s).
+const RESYNC_TS_WINDOW_S: u64 = 86_400;
+
+/// What a record-header error says, in words.
+fn describe(e: &pcap_file::PcapError) -> String {
+    match e {
+        pcap_file::PcapError::IncompleteBuffer => "its length runs past the end of the file".into(),
+        e => e.to_string(),
+    }
+}
+
+/// Whether `rem` (which does not parse as a record) is a record cut off by the end of the file:
+/// less than a header, or a header whose included length is within the snap length but longer
+/// than what is left.
+fn cut_off(parser: &PcapParser, rem: &[u8]) -> bool {
+    let Some(b) = rem.get(8..12).and_then(|b| <[u8; 4]>::try_from(b).ok()) else {
+        return true;
+    };
+    let header = parser.header();
+    let incl = match header.endianness {
+        pcap_file::Endianness::Big => u32::from_be_bytes(b),
+        pcap_file::Endianness::Little => u32::from_le_bytes(b),
+    };
+    incl <= header.snaplen && incl as usize > rem.len().saturating_sub(16)
+}
+
+/// The distance from the start of `rem` to the next believable record header: one that parses,
+/// whose record is followed by another that parses (or by the end of the file), both within
+/// [`RESYNC_TS_WINDOW_S`] of `last_ts` when there is one. A scan of every offset, each tried in
+/// constant time: linear in the file's length. None when there is no such header.
+fn resync(
+    parser: &PcapParser,
+    rem: &[u8],
+    last_ts: Option<std::time::Duration>,
+) -> Option<usize> {
+    let near = |t: std::time::Duration| {
+        last_ts.is_none_or(|l| t.as_secs().abs_diff(l.as_secs()) <= RESYNC_TS_WINDOW_S)
+    };
+    (1..rem.len()).find(|&p| {
+        let Some(Ok((after, pkt))) = rem.get(p..).map(|r| parser.next_packet(r)) else {
+            return false;
+        };
+        near(pkt.timestamp)
+            && (after.is_empty()
+                || matches!(parser.next_packet(after), Ok((_, next)) if near(next.timestamp)))
+    })
+}
 
 /// A data packet from the replay.
 #[derive(Debug, Clone, Copy)]
@@ -70,12 +121,14 @@ pub fn replay<'a>(
 ) -> Result<ReplayStats, PcapHeaderError> {
     let (mut rem, parser) = PcapParser::new(data).map_err(|e| PcapHeaderError(e.to_string()))?;
     let mut st = ReplayStats::default();
+    let mut last_ts: Option<std::time::Duration> = None;
     while !rem.is_empty() {
         let offset = data.len() - rem.len();
         match parser.next_packet(rem) {
             Ok((next, pkt)) => {
                 rem = next;
                 st.records += 1;
+                last_ts = Some(pkt.timestamp);
                 let bytes: &'a [u8] = match pkt.data {
                     std::borrow::Cow::Borrowed(b) => b,
                     std::borrow::Cow::Owned(_) => {
@@ -121,15 +174,35 @@ pub fn replay<'a>(
                     st.other += 1;
                 }
             }
-            Err(pcap_file::PcapError::IncompleteBuffer) => {
-                st.bad(
-                    offset,
-                    format!("truncated record: {} bytes left", rem.len()),
-                );
-                break;
-            }
             Err(e) => {
-                st.bad(offset, format!("record header: {e}"));
+                // a damaged record header: look for the next record further on (a header that
+                // parses and is followed by another one, both near the last good timestamp)
+                if let Some(skip) = resync(&parser, rem, last_ts) {
+                    st.bad(
+                        offset,
+                        format!(
+                            "corrupt record header ({}): {skip} bytes skipped to the next valid record at byte {}",
+                            describe(&e),
+                            offset + skip
+                        ),
+                    );
+                    st.skipped_bytes += skip as u64;
+                    rem = rem.get(skip..).unwrap_or(&[]);
+                    continue;
+                }
+                let reason = match e {
+                    // a plausible header the file ends inside of: the capture was cut off
+                    pcap_file::PcapError::IncompleteBuffer if cut_off(&parser, rem) => {
+                        format!("truncated record: {} bytes left", rem.len())
+                    }
+                    e => format!(
+                        "corrupt record header ({}) and no valid record after it: the last {} bytes are not read",
+                        describe(&e),
+                        rem.len()
+                    ),
+                };
+                st.skipped_bytes += rem.len() as u64;
+                st.bad(offset, reason);
                 break;
             }
         }

@@ -202,3 +202,67 @@ fn truncated_capture_keeps_what_came_before() {
     assert!(revs.len() >= 12);
     assert!(source::replay(b"not a pcap at all", 2368, |_| {}).is_err());
 }
+
+/// Byte offsets of the capture's records, walked here from the classic PCAP layout (a 24-byte
+/// file header, then per record 16 bytes of header with the included length at bytes 8..12,
+/// little endian in this capture) — independently of the reader under test.
+fn record_offsets(data: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = 24;
+    while at + 16 <= data.len() {
+        let incl = u32::from_le_bytes(data[at + 8..at + 12].try_into().expect("4 bytes")) as usize;
+        out.push((at, incl));
+        at += 16 + incl;
+    }
+    out
+}
+
+/// A corrupt record header mid-file used to end the replay there ("truncated", exit 0): now
+/// the reader names the offset, skips exactly that record and reads every record after it.
+#[test]
+fn a_corrupt_record_header_mid_file_is_skipped_and_the_rest_read() {
+    let recs = record_offsets(CAPTURE);
+    assert_eq!(recs.len(), 982, "the capture's records, walked by hand");
+    for (k, field, value) in [
+        (400usize, 8usize, 0x7FFF_FFF0u32), // included length past the end of the file
+        (401, 8, 70_000),                   // included length over the snap length
+        (500, 4, 2_000_000),                // microseconds over a second
+        (700, 12, 10),                      // original length under the included length
+    ] {
+        let (at, incl) = recs[k];
+        let mut bad = CAPTURE.to_vec();
+        bad[at + field..at + field + 4].copy_from_slice(&value.to_le_bytes());
+        let (st, _, _) = revolutions(&bad);
+        assert_eq!(st.records, 981, "record {k}: every other record read");
+        assert_eq!(st.malformed_count, 1, "record {k}: {:?}", st.malformed);
+        assert_eq!(st.malformed[0].offset, at, "record {k}");
+        let why = &st.malformed[0].reason;
+        let next = at + 16 + incl;
+        assert!(
+            why.contains("corrupt record header") && why.contains(&format!("at byte {next}")),
+            "record {k}: {why}"
+        );
+        assert_eq!(st.skipped_bytes, (16 + incl) as u64, "record {k}");
+        assert!(st.data_packets >= 826, "record {k}: {}", st.data_packets);
+    }
+}
+
+/// Garbage after the last good record (no believable header anywhere after it) is reported
+/// with its offset and length, and what came before is kept.
+#[test]
+fn garbage_after_the_records_is_named_not_read() {
+    let mut bad = CAPTURE.to_vec();
+    let end = bad.len();
+    bad.extend(std::iter::repeat_n(0xA5u8, 3_000));
+    let (st, _, _) = revolutions(&bad);
+    assert_eq!(st.records, 982);
+    assert_eq!(st.malformed_count, 1);
+    assert_eq!(st.malformed[0].offset, end);
+    assert!(
+        st.malformed[0].reason.contains("no valid record after it")
+            && st.malformed[0].reason.contains("3000 bytes"),
+        "{:?}",
+        st.malformed[0]
+    );
+    assert_eq!(st.skipped_bytes, 3_000);
+}
