@@ -101,6 +101,9 @@ pub fn spawn(
                 .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
                 .clone();
             let mut pkt = [0u8; vlp16::packet::DATA_PACKET_LEN];
+            // the wall clock at `start`: the sensor's clock, which stamps each packet with its
+            // first firing's time whenever the packet leaves (as the VLP-16's own clock does)
+            let start_unix_us = unix_us().saturating_sub(start.elapsed().as_micros());
             let mut run = LidarRun {
                 tx_ns: Vec::with_capacity(1 << 16),
                 ..Default::default()
@@ -110,7 +113,8 @@ pub fn spawn(
             let mut refreshed = Instant::now();
             while !done.load(Ordering::Relaxed) {
                 // the sensor fires from `first`; the packet leaves after its last firing
-                let first = start + Duration::from_secs_f64(sim.next_time_us() * 1e-6);
+                let first_us = sim.next_time_us();
+                let first = start + Duration::from_secs_f64(first_us * 1e-6);
                 let due = first + span;
                 let now = Instant::now();
                 if due > now {
@@ -129,7 +133,9 @@ pub fn spawn(
                 if let Ok(body) = machine.lock() {
                     local.set_machine(*body);
                 }
-                let stamp = ((unix_us() - span.as_micros()) % 3_600_000_000) as u32;
+                // the firing's time, not the send's: a late send (this thread preempted) does
+                // not move the sensor's clock, which perception's sweep check relies on
+                let stamp = ((start_unix_us + first_us as u128) % 3_600_000_000) as u32;
                 let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
                 // stamped before the send: the receiver's wake-up may preempt this thread
                 // inside `send`, so a stamp read after it can be later than perception's
