@@ -17,7 +17,7 @@ use machine_model::config::MachineConfig;
 use machine_model::envelope::{EnvelopeBuilder, LINK_RADIUS_M};
 use machine_model::kinematics::KinematicsError;
 use vlp16::packet::{self, PacketError};
-use vlp16::source::{Assembler, PacketPoints, Revolution};
+use vlp16::source::{Assembler, PacketPoints, Revolution, SweepCheck, SweepFault};
 
 /// A list is published at least this often while detection runs, boxes or not (ns): it tells
 /// safety-core how far the sweep has looked (its freshness).
@@ -126,6 +126,29 @@ impl Outputs for IpcOutputs {
     }
 }
 
+/// Why a datagram was not processed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Refused {
+    /// It is not a VLP-16 data packet.
+    #[error(transparent)]
+    Decode(#[from] PacketError),
+    /// It does not continue the sweep (its time or azimuth): nothing of it is detected, so a
+    /// persistent fault stops the detection lists and safety-core brakes on their age.
+    #[error(transparent)]
+    Sweep(#[from] SweepFault),
+}
+
+/// Packets refused for not continuing the sweep, by fault.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SweepFaults {
+    /// The sensor timestamp did not advance.
+    pub time_stalled: u64,
+    /// The sensor timestamp went back.
+    pub time_backward: u64,
+    /// The azimuth advanced at a rate the sensor cannot turn at.
+    pub rotation_rate: u64,
+}
+
 /// Counters of the process.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Counters {
@@ -143,6 +166,8 @@ pub struct Counters {
     pub clouds: u64,
     /// Packets the decoder refused.
     pub refused_packets: u64,
+    /// Decoded packets refused for not continuing the sweep.
+    pub sweep_faults: SweepFaults,
     /// Publishes that failed.
     pub publish_errors: u64,
     /// Input-journal records (`lidar_packets`) that could not be published: a replay of this
@@ -159,6 +184,7 @@ pub struct Counters {
 /// Perception's assembler, streaming detector and machine mask, with its outputs.
 pub struct Perception<O: Outputs> {
     asm: Assembler,
+    sweep: SweepCheck,
     det: StreamDetector,
     emit: Emit,
     masks: EnvelopeBuilder,
@@ -202,6 +228,7 @@ impl<O: Outputs> Perception<O> {
     ) -> Result<Self, KinematicsError> {
         Ok(Self {
             asm: Assembler::new(),
+            sweep: SweepCheck::default(),
             det: StreamDetector::new(cfg, emit),
             emit,
             masks: EnvelopeBuilder::new(machine, LINK_RADIUS_M)?,
@@ -250,8 +277,9 @@ impl<O: Outputs> Perception<O> {
         }
     }
 
-    /// One UDP payload received at `rx_ns`.
-    pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), PacketError> {
+    /// One UDP payload received at `rx_ns`: journaled, decoded, checked for the sweep's
+    /// continuity, then detected on and assembled into the revolution's cloud.
+    pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), Refused> {
         if let Err(e) = self.outputs.packet(payload, rx_ns, self.mask_input) {
             self.counters.journal_errors += 1;
             log::error!("{e}");
@@ -261,9 +289,19 @@ impl<O: Outputs> Perception<O> {
             Ok(v) => v,
             Err(e) => {
                 self.counters.refused_packets += 1;
-                return Err(e);
+                return Err(e.into());
             }
         };
+        if let Err(fault) = self.sweep.check(&info) {
+            let f = &mut self.counters.sweep_faults;
+            match fault {
+                SweepFault::SensorTimeStalled { .. } => f.time_stalled += 1,
+                SweepFault::SensorTimeBackward { .. } => f.time_backward += 1,
+                SweepFault::RotationRate { .. } => f.rotation_rate += 1,
+            }
+            return Err(fault.into());
+        }
+        let cut_before = self.det.stats.revolutions_cut;
         if let Some(em) = self.det.push(&pts, info, rx_ns) {
             let (index, tov) = (em.index, em.tov_ns);
             self.boxes.extend_from_slice(em.boxes);
@@ -277,6 +315,13 @@ impl<O: Outputs> Perception<O> {
             }
         }
         self.counters.stream = self.det.stats;
+        if self.det.stats.revolutions_cut > cut_before {
+            log::warn!(
+                "no full turn of the sensor in {} ms: detection paused until the azimuth wraps ({} times so far)",
+                vlp16::source::MAX_REVOLUTION_NS / 1_000_000,
+                self.det.stats.revolutions_cut
+            );
+        }
         let Self {
             asm,
             outputs,
@@ -295,6 +340,12 @@ impl<O: Outputs> Perception<O> {
             }
         });
         Ok(())
+    }
+
+    /// Returns held now (the detector's and the cloud's revolution): bounded by a revolution's
+    /// worth whatever the stream does.
+    pub fn buffered_points(&self) -> usize {
+        self.det.buffered_points() + self.asm.buffered_points()
     }
 
     /// Publishes the boxes closed since the last list (the nearest to the machine when they do

@@ -52,7 +52,7 @@ use crate::detect::{box_of, is_object, to_machine_in_roi, DetectConfig, GroundMo
 use crate::ground::{GroundFit, ZoneBins};
 use ipc_schema::msg::Detection;
 use vlp16::packet::PacketInfo;
-use vlp16::source::{PacketPoints, SensorClock};
+use vlp16::source::{PacketPoints, SensorClock, MAX_REVOLUTION_NS, MAX_REVOLUTION_POINTS};
 
 /// When the detector emits what closed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,6 +102,9 @@ pub struct StreamStats {
     pub boxes: u64,
     /// Clusters closed because they spanned 300° of sweep.
     pub forced_closes: u64,
+    /// Revolutions cut at [`MAX_REVOLUTION_NS`] or [`MAX_REVOLUTION_POINTS`] without a wrap:
+    /// the sweep was lost (detection paused until the azimuth wraps again).
+    pub revolutions_cut: u64,
     /// Ground fits (one per revolution).
     pub ground_fits: u64,
     /// Largest number of open points at a step.
@@ -237,6 +240,11 @@ pub struct StreamDetector {
     rev_pts: Vec<[f32; 3]>,
     rev_bins: Vec<u32>,
     rev_full: bool,
+    /// Sensor time of the collected revolution's first return, ns.
+    rev_start_sensor_ns: Option<u64>,
+    /// The revolution was cut: the sweep is lost until the azimuth wraps (nothing is emitted,
+    /// no obstacle point kept).
+    sweep_lost: bool,
     // the sweep
     clock: SensorClock,
     host_offset_ns: Option<i64>,
@@ -312,6 +320,8 @@ impl StreamDetector {
             rev_pts: Vec::with_capacity(32_768),
             rev_bins: Vec::with_capacity(32_768),
             rev_full: false,
+            rev_start_sensor_ns: None,
+            sweep_lost: false,
             clock: SensorClock::default(),
             host_offset_ns: None,
             last_firing_sensor_ns: 0,
@@ -402,6 +412,12 @@ impl StreamDetector {
             self.last_az = Some(p.azimuth_cdeg);
             let az = self.turns * 36_000 + i64::from(p.azimuth_cdeg);
             let sensor_ns = packet_ns.saturating_add(u64::from(p.time_offset_ns));
+            let start = *self.rev_start_sensor_ns.get_or_insert(sensor_ns);
+            if sensor_ns.saturating_sub(start) > MAX_REVOLUTION_NS
+                || self.rev_pts.len() >= MAX_REVOLUTION_POINTS
+            {
+                self.cut_revolution(sensor_ns);
+            }
             let t_ns = (sensor_ns as i64 + offset).max(0) as u64;
             self.frontier_az = az;
             self.frontier_ns = self.frontier_ns.max(t_ns);
@@ -418,7 +434,7 @@ impl StreamDetector {
             let bin = self.bins.bin_of_beam(range_m, p.azimuth_cdeg);
             self.rev_pts.push(m);
             self.rev_bins.push(bin);
-            if !self.ground.ready() {
+            if !self.ground.ready() || self.sweep_lost {
                 self.stats.waiting_points += 1;
                 continue;
             }
@@ -455,7 +471,7 @@ impl StreamDetector {
                 }
             }
         };
-        if !due || !self.ground.ready() {
+        if !due || !self.ground.ready() || self.sweep_lost {
             return None;
         }
         self.step();
@@ -480,6 +496,38 @@ impl StreamDetector {
         self.rev_pts.clear();
         self.rev_bins.clear();
         self.rev_full = true;
+        self.rev_start_sensor_ns = None;
+        self.sweep_lost = false;
+    }
+
+    /// The revolution has lasted [`MAX_REVOLUTION_NS`] or holds [`MAX_REVOLUTION_POINTS`]
+    /// without the azimuth wrapping (a sweep that creeps over gaps too long for the sweep check
+    /// to tell its rate): the sweep is lost. Its points are dropped (they fit no ground, nor does
+    /// the part-turn after them), and so are the open and waiting obstacle points: nothing is
+    /// emitted until the azimuth wraps, so the lists stop (safety-core brakes on their age)
+    /// instead of claiming a look at a scene that was not swept, and nothing grows without bound.
+    fn cut_revolution(&mut self, sensor_ns: u64) {
+        self.stats.revolutions_cut += 1;
+        self.sweep_lost = true;
+        self.rev_pts.clear();
+        self.rev_bins.clear();
+        self.rev_full = false;
+        self.rev_start_sensor_ns = Some(sensor_ns);
+        self.pending.clear();
+        self.open_k.clear();
+        self.open_meta.clear();
+        for (k, c) in self.clusters.iter_mut().enumerate() {
+            if c.alive {
+                c.alive = false;
+                self.free.push(k as u32);
+            }
+        }
+    }
+
+    /// Returns held now: the revolution collected for the next ground fit, the obstacle points
+    /// waiting for the next step and the open ones (each bounded by a revolution's worth).
+    pub fn buffered_points(&self) -> usize {
+        self.rev_pts.len() + self.pending.len() + self.open_k.len()
     }
 
     fn alloc_cluster(&mut self, q: &OpenPoint) -> u32 {

@@ -78,6 +78,8 @@ pub struct PacketInfo {
     pub return_mode: u8,
     /// Product id byte.
     pub product_id: u8,
+    /// The first data block's azimuth, 0.01° (0..35999 once decoded).
+    pub first_azimuth_cdeg: u16,
 }
 
 /// Why a packet was refused.
@@ -196,6 +198,7 @@ pub fn decode_packet(
         ]),
         return_mode: payload[tail + 4],
         product_id: payload[tail + 5],
+        first_azimuth_cdeg: u16le(payload, 2),
     };
     if info.product_id != PRODUCT_VLP16 {
         return Err(PacketError::Model {

@@ -84,11 +84,7 @@ fn cut_off(parser: &PcapParser, rem: &[u8]) -> bool {
 /// whose record is followed by another that parses (or by the end of the file), both within
 /// [`RESYNC_TS_WINDOW_S`] of `last_ts` when there is one. A scan of every offset, each tried in
 /// constant time: linear in the file's length. None when there is no such header.
-fn resync(
-    parser: &PcapParser,
-    rem: &[u8],
-    last_ts: Option<std::time::Duration>,
-) -> Option<usize> {
+fn resync(parser: &PcapParser, rem: &[u8], last_ts: Option<std::time::Duration>) -> Option<usize> {
     let near = |t: std::time::Duration| {
         last_ts.is_none_or(|l| t.as_secs().abs_diff(l.as_secs()) <= RESYNC_TS_WINDOW_S)
     };
@@ -269,7 +265,16 @@ pub struct RevPoint {
     pub time_offset_ns: u64,
 }
 
-/// Assembles revolutions from data packets: a revolution ends where the azimuth wraps.
+/// A revolution is cut (ended incomplete) when it has lasted this long in sensor time, ns: a
+/// turn at [`ROTATION_MIN_HZ`] with a margin. Azimuth alone would never end one of a sensor
+/// whose azimuth creeps or stalls.
+pub const MAX_REVOLUTION_NS: u64 = 400_000_000;
+/// A revolution is cut when it holds this many returns: a turn at [`ROTATION_MIN_HZ`] in dual
+/// return mode (1,508 packets/s × 384 returns / 3 Hz = 193,024) with a margin.
+pub const MAX_REVOLUTION_POINTS: usize = 262_144;
+
+/// Assembles revolutions from data packets: a revolution ends where the azimuth wraps, or is cut
+/// short (incomplete) at [`MAX_REVOLUTION_NS`] or [`MAX_REVOLUTION_POINTS`].
 #[derive(Debug, Default)]
 pub struct Assembler {
     points: Vec<RevPoint>,
@@ -282,6 +287,8 @@ pub struct Assembler {
     started_at_wrap: bool,
     /// Packets refused by the decoder.
     pub refused: u64,
+    /// Revolutions cut at [`MAX_REVOLUTION_NS`] or [`MAX_REVOLUTION_POINTS`].
+    pub cut: u64,
 }
 
 /// A complete revolution (borrowed from the assembler).
@@ -297,7 +304,8 @@ pub struct Revolution<'a> {
     /// complete (the time of validity of detections made from it, as for a sector).
     pub end_rx_ns: u64,
     /// False for the stream's first revolution when it did not start at the azimuth wrap
-    /// (the sensor was already mid-turn), and for a last one cut short by `finish`.
+    /// (the sensor was already mid-turn), for one cut at [`MAX_REVOLUTION_NS`] or
+    /// [`MAX_REVOLUTION_POINTS`] and the one after it, and for a last one cut short by `finish`.
     pub complete: bool,
     /// Points in firing order.
     pub points: &'a [RevPoint],
@@ -349,6 +357,15 @@ impl Assembler {
             }
             self.last_az = Some(p.azimuth_cdeg);
             let t_us_ns = packet_us * 1000 + u64::from(p.time_offset_ns);
+            let too_long = self.start_us.is_some_and(|s| {
+                t_us_ns.saturating_sub(s * 1000) > MAX_REVOLUTION_NS
+                    || self.points.len() >= MAX_REVOLUTION_POINTS
+            });
+            if too_long {
+                self.cut += 1;
+                self.flush(&mut done, true);
+                self.started_at_wrap = false;
+            }
             if self.start_us.is_none() {
                 self.start_rx_ns = rx_ns;
             }
@@ -361,14 +378,15 @@ impl Assembler {
         }
     }
 
-    fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>), at_end: bool) {
+    /// Ends the revolution; `incomplete` when it did not end at a wrap.
+    fn flush(&mut self, done: &mut impl FnMut(&Revolution<'_>), incomplete: bool) {
         if let Some(start_us) = self.start_us {
             done(&Revolution {
                 index: self.revolution,
                 start_us,
                 rx_ns: self.start_rx_ns,
                 end_rx_ns: self.last_rx_ns,
-                complete: self.started_at_wrap && !at_end,
+                complete: self.started_at_wrap && !incomplete,
                 points: &self.points,
             });
             self.revolution += 1;
@@ -377,10 +395,160 @@ impl Assembler {
         self.start_us = None;
     }
 
+    /// Returns held for the revolution being assembled.
+    pub fn buffered_points(&self) -> usize {
+        self.points.len()
+    }
+
     /// Emits the last, possibly partial, revolution.
     pub fn finish(&mut self, mut done: impl FnMut(&Revolution<'_>)) {
         if !self.points.is_empty() {
             self.flush(&mut done, true);
         }
+    }
+}
+
+/// Slowest rotation accepted, Hz (the VLP-16 turns at 5 to 20 Hz; a margin below).
+pub const ROTATION_MIN_HZ: f32 = 3.0;
+/// Fastest rotation accepted, Hz (a margin above 20 Hz).
+pub const ROTATION_MAX_HZ: f32 = 25.0;
+/// The rotation is judged between packets at most this far apart in sensor time, µs: one turn
+/// at [`ROTATION_MAX_HZ`], beyond which the azimuth's advance (modulo a turn) no longer tells the
+/// rate. Over a longer gap (dropped packets) the next packet is taken as it is.
+pub const ROTATION_CHECK_MAX_GAP_US: u32 = 40_000;
+const HOUR_US: u32 = 3_600_000_000;
+
+/// Why a well-formed packet does not continue the sweep.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SweepFault {
+    /// The same sensor timestamp as the packet before (a frozen sensor clock, or a duplicated
+    /// packet).
+    #[error("sensor time stalled: timestamp {timestamp_us} µs past the hour again (a frozen sensor clock or a repeated packet)")]
+    SensorTimeStalled {
+        /// The repeated timestamp.
+        timestamp_us: u32,
+    },
+    /// A sensor timestamp before the packet before's (a reordered packet or a sensor restart).
+    #[error("sensor time went back {by_us} µs (a reordered packet or a sensor restart)")]
+    SensorTimeBackward {
+        /// How far back.
+        by_us: u32,
+    },
+    /// The azimuth advanced at a rate the sensor cannot turn at: a stalled motor (0 Hz), a
+    /// reversed one, or a corrupt stream.
+    #[error("rotation {rate_hz:.2} Hz over {gap_us} µs is outside {ROTATION_MIN_HZ}..{ROTATION_MAX_HZ} Hz (a stalled or failing motor)")]
+    RotationRate {
+        /// The rate the two packets give, Hz.
+        rate_hz: f32,
+        /// Their distance in sensor time, µs.
+        gap_us: u32,
+    },
+}
+
+/// The sweep's continuity, packet to packet: sensor time must advance (modulo the hour) and the
+/// azimuth must advance at a rate the sensor can turn at. Each packet is compared with the one
+/// before it, refused or not, so a persistent fault keeps being refused and a new timeline (a
+/// restarted sensor) is taken from its second packet on.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SweepCheck {
+    last: Option<(u32, u16)>,
+}
+
+impl SweepCheck {
+    /// Judges the next decoded packet.
+    pub fn check(&mut self, info: &PacketInfo) -> Result<(), SweepFault> {
+        let now = (info.timestamp_us, info.first_azimuth_cdeg);
+        let Some((t0, az0)) = self.last.replace(now) else {
+            return Ok(());
+        };
+        let forward_us = info.timestamp_us.wrapping_sub(t0).wrapping_add(HOUR_US) % HOUR_US;
+        if forward_us == 0 {
+            return Err(SweepFault::SensorTimeStalled {
+                timestamp_us: info.timestamp_us,
+            });
+        }
+        if forward_us > HOUR_US / 2 {
+            return Err(SweepFault::SensorTimeBackward {
+                by_us: HOUR_US - forward_us,
+            });
+        }
+        if forward_us > ROTATION_CHECK_MAX_GAP_US {
+            return Ok(());
+        }
+        let advance_cdeg = (i32::from(now.1) - i32::from(az0)).rem_euclid(36_000);
+        let rate_hz = advance_cdeg as f32 / 36_000.0 / (forward_us as f32 * 1e-6);
+        if (ROTATION_MIN_HZ..=ROTATION_MAX_HZ).contains(&rate_hz) {
+            Ok(())
+        } else {
+            Err(SweepFault::RotationRate {
+                rate_hz,
+                gap_us: forward_us,
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn info(timestamp_us: u32, az_cdeg: u16) -> PacketInfo {
+        PacketInfo {
+            timestamp_us,
+            return_mode: packet::RETURN_STRONGEST,
+            product_id: packet::PRODUCT_VLP16,
+            first_azimuth_cdeg: az_cdeg,
+        }
+    }
+
+    /// 10 Hz: 1,327 µs and 4.78° a packet (hand figures: 24 × 55.296 µs; 360° × 10 Hz × that).
+    #[test]
+    fn a_turning_sensor_passes_across_the_wrap_and_the_hour() {
+        let mut c = SweepCheck::default();
+        let mut t = HOUR_US - 50_000;
+        let mut az = 35_000u32;
+        for _ in 0..200 {
+            assert_eq!(c.check(&info(t, az as u16)), Ok(()), "t {t} az {az}");
+            t = (t + 1_327) % HOUR_US;
+            az = (az + 478) % 36_000;
+        }
+        // 20 dropped packets: still judged, still 10 Hz
+        t = (t + 20 * 1_327) % HOUR_US;
+        az = (az + 20 * 478) % 36_000;
+        assert_eq!(c.check(&info(t, az as u16)), Ok(()));
+        // a second's gap (the rate cannot be told): taken as it is
+        assert_eq!(c.check(&info(t + 1_000_000, 7)), Ok(()));
+    }
+
+    #[test]
+    fn stalled_time_backward_time_and_a_stalled_motor_are_named() {
+        let mut c = SweepCheck::default();
+        assert_eq!(c.check(&info(1_000_000, 100)), Ok(()));
+        assert_eq!(
+            c.check(&info(1_000_000, 578)),
+            Err(SweepFault::SensorTimeStalled {
+                timestamp_us: 1_000_000
+            })
+        );
+        assert_eq!(
+            c.check(&info(990_000, 1_056)),
+            Err(SweepFault::SensorTimeBackward { by_us: 10_000 })
+        );
+        // the new timeline goes on from the refused packet
+        assert_eq!(c.check(&info(991_327, 1_534)), Ok(()));
+        // the motor stops: every packet at the same azimuth is refused, however long
+        for k in 1..100u32 {
+            let r = c.check(&info(991_327 + k * 1_327, 1_534));
+            assert!(
+                matches!(r, Err(SweepFault::RotationRate { rate_hz, .. }) if rate_hz == 0.0),
+                "{r:?}"
+            );
+        }
+        // turning backwards by 4.78° a packet reads as almost a turn forward: 270 Hz
+        let r = c.check(&info(991_327 + 100 * 1_327, 1_534 - 478));
+        assert!(
+            matches!(r, Err(SweepFault::RotationRate { rate_hz, .. }) if rate_hz > 200.0),
+            "{r:?}"
+        );
     }
 }

@@ -266,3 +266,20 @@ fn garbage_after_the_records_is_named_not_read() {
     );
     assert_eq!(st.skipped_bytes, 3_000);
 }
+
+/// The real capture is one continuous sweep: every data packet passes the sweep check.
+#[test]
+fn the_capture_is_one_continuous_sweep() {
+    let mut check = source::SweepCheck::default();
+    let mut faults = Vec::new();
+    let st = source::replay(CAPTURE, source::DATA_PORT, |pkt| {
+        if let Ok(info) = packet::decode_packet(pkt.payload, |_| {}) {
+            if let Err(e) = check.check(&info) {
+                faults.push((pkt.offset, e));
+            }
+        }
+    })
+    .expect("pcap header");
+    assert_eq!(st.data_packets, 827);
+    assert!(faults.is_empty(), "{faults:?}");
+}
