@@ -108,16 +108,36 @@ struct ReplayPacket {
     payload: Vec<u8>,
 }
 
+/// A paced replay never waits longer than this for a packet, ns: a longer gap in the capture
+/// (the recording paused, a corrupt timestamp) is shortened to it, counted and logged.
+pub const REPLAY_GAP_MAX_NS: u64 = 1_000_000_000;
+/// The longest single sleep of a paced replay, ns: between two, the loop polls the machine
+/// input, beats the heartbeat and checks for a stop (a signal), as it does for UDP.
+pub const REPLAY_SLICE_NS: u64 = 50_000_000;
+
 /// A PCAP capture's data packets, replayed at the capture's pace or as fast as possible.
 #[derive(Debug)]
 pub struct Replay {
     packets: Vec<ReplayPacket>,
     paced: bool,
     next: usize,
-    /// (clock, capture time) of the first packet, once the replay has started.
-    start_ns: Option<(u64, u64)>,
+    /// When the next packet is due on the replay's clock (paced; None before the first).
+    due_ns: Option<u64>,
+    /// Gaps of the capture shortened to [`REPLAY_GAP_MAX_NS`].
+    pub gaps_shortened: u64,
     /// What the capture held (malformed records counted with their offsets).
     pub stats: vlp16::source::ReplayStats,
+}
+
+/// What a replay has now.
+#[derive(Debug)]
+enum Due<'a> {
+    /// This packet, due now.
+    Packet(&'a ReplayPacket),
+    /// Nothing yet (the replay slept up to [`REPLAY_SLICE_NS`]).
+    Wait,
+    /// No packet left.
+    End,
 }
 
 impl Replay {
@@ -147,24 +167,67 @@ impl Replay {
             packets,
             paced,
             next: 0,
-            start_ns: None,
+            due_ns: None,
+            gaps_shortened: 0,
             stats,
         })
     }
 
-    /// The next packet once it is due (sleeping until then when paced), or None at the end.
-    fn next_due(&mut self, clock: fn() -> u64) -> Option<&ReplayPacket> {
-        let pkt = self.packets.get(self.next)?;
-        self.next = self.next.saturating_add(1);
-        let (t0, c0) = *self.start_ns.get_or_insert((clock(), pkt.capture_ns));
-        if self.paced {
-            let due = t0.saturating_add(pkt.capture_ns.saturating_sub(c0));
-            let now = clock();
-            if due > now {
-                std::thread::sleep(Duration::from_nanos(due - now));
-            }
+    /// The wait before packet `k + 1` once packet `k` has gone: the capture's gap between them,
+    /// at most [`REPLAY_GAP_MAX_NS`] (a capture time going back: none); and the capture's gap
+    /// when it was longer.
+    fn gap_after(&self, k: usize) -> (u64, Option<u64>) {
+        let (Some(a), Some(b)) = (self.packets.get(k), self.packets.get(k + 1)) else {
+            return (0, None);
+        };
+        let gap = b.capture_ns.saturating_sub(a.capture_ns);
+        if gap > REPLAY_GAP_MAX_NS {
+            (REPLAY_GAP_MAX_NS, Some(gap))
+        } else {
+            (gap, None)
         }
-        Some(pkt)
+    }
+
+    /// The next packet once it is due; when paced and it is not due yet, sleeps up to
+    /// [`REPLAY_SLICE_NS`] and says to wait.
+    fn next_due(&mut self, clock: fn() -> u64) -> Due<'_> {
+        let k = self.next;
+        if k >= self.packets.len() {
+            return Due::End;
+        }
+        if self.paced {
+            let now = clock();
+            let due = *self.due_ns.get_or_insert(now);
+            if due > now {
+                std::thread::sleep(Duration::from_nanos((due - now).min(REPLAY_SLICE_NS)));
+                return Due::Wait;
+            }
+            let (wait, long) = self.gap_after(k);
+            if let Some(gap) = long {
+                self.gaps_shortened += 1;
+                log::info!(
+                    "the capture pauses {:.3} s before the record at byte {}: replayed after {} s",
+                    gap as f64 * 1e-9,
+                    self.packets.get(k + 1).map_or(0, |p| p.offset),
+                    REPLAY_GAP_MAX_NS / 1_000_000_000
+                );
+            }
+            self.due_ns = Some(due.saturating_add(wait));
+        }
+        self.next = k + 1;
+        self.packets.get(k).map_or(Due::End, Due::Packet)
+    }
+
+    /// When each packet is due, paced, from the first's (ns): the schedule [`Replay::next_due`]
+    /// keeps.
+    pub fn schedule_ns(&self) -> Vec<u64> {
+        let mut at = 0u64;
+        let mut out = Vec::with_capacity(self.packets.len());
+        for k in 0..self.packets.len() {
+            out.push(at);
+            at = at.saturating_add(self.gap_after(k).0);
+        }
+        out
     }
 }
 
@@ -225,16 +288,17 @@ pub fn run<O: Outputs>(
     let mut last_beat_ns: Option<u64> = None;
     let end = loop {
         match source {
-            PacketSource::Replay(r) => {
-                let Some(pkt) = r.next_due(clock) else {
-                    break RunEnd::EndOfReplay;
-                };
-                let now = clock();
-                machine.poll(p, now);
-                if let Err(e) = p.on_packet(&pkt.payload, now) {
-                    log::warn!("packet at byte {} refused: {e}", pkt.offset);
+            PacketSource::Replay(r) => match r.next_due(clock) {
+                Due::End => break RunEnd::EndOfReplay,
+                Due::Wait => machine.poll(p, clock()),
+                Due::Packet(pkt) => {
+                    let now = clock();
+                    machine.poll(p, now);
+                    if let Err(e) = p.on_packet(&pkt.payload, now) {
+                        log::warn!("packet at byte {} refused: {e}", pkt.offset);
+                    }
                 }
-            }
+            },
             PacketSource::Udp(u) => {
                 machine.poll(p, clock());
                 match u.socket.recv_from(&mut u.buf[..]) {
@@ -268,4 +332,94 @@ pub fn run<O: Outputs>(
         log::error!("{e}");
     }
     end
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAPTURE: &[u8] = include_bytes!("../tests/data/VLP_16_Single.pcap");
+
+    /// The capture with every record from the 400th on stamped 10^6 s later (its seconds field:
+    /// bytes 0..4 of a record header, little endian; records walked by hand).
+    fn with_a_long_pause() -> (Vec<u8>, u64) {
+        let mut data = CAPTURE.to_vec();
+        let (mut at, mut k) = (24usize, 0usize);
+        let mut first_late_capture_ns = 0;
+        while at + 16 <= data.len() {
+            let field =
+                |d: &[u8], i: usize| u32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]]);
+            let incl = field(&data, at + 8) as usize;
+            if k >= 400 {
+                let sec = field(&data, at) + 1_000_000;
+                if k == 400 {
+                    first_late_capture_ns =
+                        u64::from(sec) * 1_000_000_000 + u64::from(field(&data, at + 4)) * 1_000;
+                }
+                data[at..at + 4].copy_from_slice(&sec.to_le_bytes());
+            }
+            at += 16 + incl;
+            k += 1;
+        }
+        (data, first_late_capture_ns)
+    }
+
+    /// A capture that pauses 10^6 s (perception slept for days and ignored SIGTERM): the wait
+    /// is shortened to a second; the capture's other gaps are kept exactly.
+    #[test]
+    fn a_long_pause_in_a_capture_is_replayed_as_a_second() {
+        let (data, late_ns) = with_a_long_pause();
+        let r = Replay::from_pcap(&data, true).expect("capture");
+        let at = r.schedule_ns();
+        let k = r
+            .packets
+            .iter()
+            .position(|p| p.capture_ns >= late_ns)
+            .expect("a packet after the pause");
+        let capture = |i: usize| r.packets[i].capture_ns;
+        assert_eq!(at[k] - at[k - 1], REPLAY_GAP_MAX_NS);
+        assert_eq!(at[k - 1], capture(k - 1) - capture(0));
+        let last = r.packets.len() - 1;
+        assert_eq!(
+            at[last] - at[k],
+            capture(last) - capture(k),
+            "the gaps after the pause are the capture's"
+        );
+        // the whole replay: the capture's 1.1 s of packets, the pause replaced by a second
+        let pause = capture(k) - capture(k - 1);
+        assert_eq!(
+            at[last],
+            capture(last) - capture(0) - pause + REPLAY_GAP_MAX_NS
+        );
+    }
+
+    /// A paced replay never sleeps more than a slice: the loop gets to check for a stop.
+    #[test]
+    fn a_paced_replay_waits_in_slices() {
+        let (data, _) = with_a_long_pause();
+        let mut r = Replay::from_pcap(&data, true).expect("capture");
+        let clock = ipc_schema::clock::monotonic_ns;
+        let mut released = 0usize;
+        let mut waits = 0usize;
+        let mut longest_wait_ns = 0u64;
+        loop {
+            let t = clock();
+            match r.next_due(clock) {
+                Due::End => break,
+                Due::Packet(_) => released += 1,
+                Due::Wait => {
+                    waits += 1;
+                    longest_wait_ns = longest_wait_ns.max(clock() - t);
+                }
+            }
+        }
+        assert_eq!(released, r.packets.len());
+        assert_eq!(r.gaps_shortened, 1);
+        // the second's pause is waited for in slices of at most 50 ms (+ the scheduler's slack)
+        assert!(waits >= 20, "{waits} waits");
+        assert!(
+            longest_wait_ns < 4 * REPLAY_SLICE_NS,
+            "{longest_wait_ns} ns"
+        );
+    }
 }
