@@ -61,6 +61,7 @@ pub enum InputError {
 pub struct MachineInput {
     input: ipc_schema::bus::MachineStateInput,
     last_ns: Option<u64>,
+    unusable: process_args::LogBudget,
 }
 
 impl MachineInput {
@@ -73,13 +74,14 @@ impl MachineInput {
         Ok(Self {
             input: ipc_schema::bus::MachineStateInput::open(can, namespace, machine)?,
             last_ns: None,
+            unusable: process_args::LogBudget::per_second(),
         })
     }
 
     /// Drains up to 64 frames and updates the mask; drops the mask when the machine state is
     /// older than [`MASK_MAX_AGE_NS`].
     pub fn poll<O: Outputs>(&mut self, p: &mut Perception<O>, now_ns: u64) {
-        let last = &mut self.last_ns;
+        let (last, unusable) = (&mut self.last_ns, &mut self.unusable);
         self.input.poll(now_ns, FRAMES_PER_POLL, |m| {
             let state = MaskInput {
                 stroke_m: m.stroke_m,
@@ -87,9 +89,15 @@ impl MachineInput {
             };
             match p.set_machine_state(Some(state)) {
                 Ok(()) => *last = Some(now_ns),
-                Err(e) => log::warn!("machine state not usable for the mask: {e}"),
+                Err(e) if unusable.allow(now_ns) => {
+                    log::warn!("machine state not usable for the mask: {e}")
+                }
+                Err(_) => {}
             }
         });
+        if let Some(n) = self.unusable.summary(now_ns) {
+            log::warn!("{n} more machine states not usable for the mask, not logged one by one");
+        }
         if matches!(self.last_ns, Some(t) if now_ns.saturating_sub(t) > MASK_MAX_AGE_NS) {
             // clearing cannot fail
             let _ = p.set_machine_state(None);
@@ -286,6 +294,9 @@ pub fn run<O: Outputs>(
     mut stop: impl FnMut(u64) -> bool,
 ) -> RunEnd {
     let mut last_beat_ns: Option<u64> = None;
+    // a refused datagram is logged, five a second; the rest are counted and summed up
+    let mut refusals = process_args::LogBudget::per_second();
+    let mut receive_errors = process_args::LogBudget::per_second();
     let end = loop {
         match source {
             PacketSource::Replay(r) => match r.next_due(clock) {
@@ -295,7 +306,9 @@ pub fn run<O: Outputs>(
                     let now = clock();
                     machine.poll(p, now);
                     if let Err(e) = p.on_packet(&pkt.payload, now) {
-                        log::warn!("packet at byte {} refused: {e}", pkt.offset);
+                        if refusals.allow(now) {
+                            log::warn!("packet at byte {} refused: {e}", pkt.offset);
+                        }
                     }
                 }
             },
@@ -304,20 +317,27 @@ pub fn run<O: Outputs>(
                 match u.socket.recv_from(&mut u.buf[..]) {
                     Ok((n, from)) => {
                         let payload = u.buf.get(..n).unwrap_or(&[]);
-                        if let Err(e) = p.on_packet(payload, clock()) {
-                            log::warn!("packet from {from} refused: {e}");
+                        let now = clock();
+                        if let Err(e) = p.on_packet(payload, now) {
+                            if refusals.allow(now) {
+                                log::warn!("packet from {from} refused: {e}");
+                            }
                         }
                     }
                     Err(e)
                         if matches!(
                             e.kind(),
-                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                            std::io::ErrorKind::WouldBlock
+                                | std::io::ErrorKind::TimedOut
+                                | std::io::ErrorKind::Interrupted
                         ) => {}
-                    Err(e) => log::error!("UDP receive: {e}"),
+                    Err(e) if receive_errors.allow(clock()) => log::error!("UDP receive: {e}"),
+                    Err(_) => {}
                 }
             }
         }
         let now = clock();
+        sum_up(&mut refusals, &mut receive_errors, p, now);
         if last_beat_ns.is_none_or(|t| now.saturating_sub(t) >= HEARTBEAT_NS) {
             last_beat_ns = Some(now);
             if let Err(e) = hb.beat(now, ProcessState::Running) {
@@ -328,10 +348,32 @@ pub fn run<O: Outputs>(
             break RunEnd::Stopped;
         }
     };
+    // what the last window counted is said before the process ends
+    sum_up(&mut refusals, &mut receive_errors, p, u64::MAX);
     if let Err(e) = hb.beat(clock(), ProcessState::Stopping) {
         log::error!("{e}");
     }
     end
+}
+
+/// Logs what the budgets counted and did not log, once their window has passed at `now`.
+fn sum_up<O: Outputs>(
+    refusals: &mut process_args::LogBudget,
+    receive_errors: &mut process_args::LogBudget,
+    p: &Perception<O>,
+    now: u64,
+) {
+    if let Some(n) = refusals.summary(now) {
+        let c = &p.counters;
+        log::warn!(
+            "{n} more packets refused, not logged one by one (since the start: {} not VLP-16 data, {:?})",
+            c.refused_packets,
+            c.sweep_faults
+        );
+    }
+    if let Some(n) = receive_errors.summary(now) {
+        log::error!("{n} more UDP receive errors, not logged one by one");
+    }
 }
 
 #[cfg(test)]

@@ -193,6 +193,8 @@ pub struct Perception<O: Outputs> {
     boxes: Vec<Detection>,
     out: [Detection; DETECTION_CAPACITY],
     last_list_ns: Option<u64>,
+    /// Failed publishes are logged five a second, the rest counted (the counters have them all).
+    publish_log: process_args::LogBudget,
     /// Counters.
     pub counters: Counters,
 }
@@ -237,6 +239,7 @@ impl<O: Outputs> Perception<O> {
             boxes: Vec::with_capacity(4 * DETECTION_CAPACITY),
             out: [Detection::default(); DETECTION_CAPACITY],
             last_list_ns: None,
+            publish_log: process_args::LogBudget::per_second(),
             counters: Counters::default(),
         })
     }
@@ -282,7 +285,16 @@ impl<O: Outputs> Perception<O> {
     pub fn on_packet(&mut self, payload: &[u8], rx_ns: u64) -> Result<(), Refused> {
         if let Err(e) = self.outputs.packet(payload, rx_ns, self.mask_input) {
             self.counters.journal_errors += 1;
-            log::error!("{e}");
+            if self.publish_log.allow(rx_ns) {
+                log::error!("input journal: {e}");
+            }
+        }
+        if let Some(n) = self.publish_log.summary(rx_ns) {
+            log::error!(
+                "{n} more failed publishes, not logged one by one (since the start: {} journal, {} detections or clouds)",
+                self.counters.journal_errors,
+                self.counters.publish_errors
+            );
         }
         // decode once; the detector and the revolution assembler share the packet
         let (pts, info) = match PacketPoints::decode(payload) {
@@ -326,6 +338,7 @@ impl<O: Outputs> Perception<O> {
             asm,
             outputs,
             counters,
+            publish_log,
             ..
         } = self;
         asm.push_decoded(&pts, info, rx_ns, |rev| {
@@ -336,7 +349,9 @@ impl<O: Outputs> Perception<O> {
             counters.revolutions += 1;
             if let Err(e) = publish_cloud(rev, outputs, counters) {
                 counters.publish_errors += 1;
-                log::error!("{e}");
+                if publish_log.allow(rx_ns) {
+                    log::error!("cloud: {e}");
+                }
             }
         });
         Ok(())
@@ -369,7 +384,9 @@ impl<O: Outputs> Perception<O> {
             }
             Err(e) => {
                 self.counters.publish_errors += 1;
-                log::error!("{e}");
+                if self.publish_log.allow(tov) {
+                    log::error!("detections: {e}");
+                }
             }
         }
     }

@@ -125,6 +125,75 @@ pub fn deadline_ns(now_ns: u64, seconds: f64) -> u64 {
     now_ns.saturating_add(span)
 }
 
+/// A budget of log lines for an event that can recur at any rate (a refused datagram, a failed
+/// publish): the first `per_window` occurrences of each window are logged one by one, the rest
+/// only counted, and the count is given once the window has passed ([`LogBudget::summary`]), so
+/// a flood costs a few lines a second, not a line per occurrence, and nothing goes unreported.
+/// The clock is passed in.
+#[derive(Debug, Clone, Copy)]
+pub struct LogBudget {
+    per_window: u32,
+    window_ns: u64,
+    window_start_ns: Option<u64>,
+    used: u32,
+    /// Counted and not logged in the window that lasts.
+    suppressed: u64,
+    /// Counted and not logged in windows that have passed, not yet summed up.
+    passed: u64,
+}
+
+impl LogBudget {
+    /// `per_window` lines per window of `window_ns`.
+    pub const fn new(per_window: u32, window_ns: u64) -> Self {
+        Self {
+            per_window,
+            window_ns,
+            window_start_ns: None,
+            used: 0,
+            suppressed: 0,
+            passed: 0,
+        }
+    }
+
+    /// Five lines a second: the budget the processes give each recurring event.
+    pub const fn per_second() -> Self {
+        Self::new(5, 1_000_000_000)
+    }
+
+    /// Ends the window if it has passed at `now_ns`.
+    fn roll(&mut self, now_ns: u64) {
+        if self
+            .window_start_ns
+            .is_some_and(|s| now_ns.saturating_sub(s) >= self.window_ns)
+        {
+            self.window_start_ns = None;
+            self.used = 0;
+            self.passed += core::mem::take(&mut self.suppressed);
+        }
+    }
+
+    /// An occurrence at `now_ns`: true when it is to be logged, false when it is only counted.
+    pub fn allow(&mut self, now_ns: u64) -> bool {
+        self.roll(now_ns);
+        self.window_start_ns.get_or_insert(now_ns);
+        if self.used < self.per_window {
+            self.used += 1;
+            true
+        } else {
+            self.suppressed += 1;
+            false
+        }
+    }
+
+    /// The occurrences counted and not logged in the windows that have passed by `now_ns`
+    /// (each is given once); None when there are none. Call it often (each loop pass): a flood
+    /// that stops is summed up all the same, a window after it began.
+    pub fn summary(&mut self, now_ns: u64) -> Option<u64> {
+        self.roll(now_ns);
+        Some(core::mem::take(&mut self.passed)).filter(|&n| n > 0)
+    }
+}
+
 /// Starts logging to stderr with `filter`, or `RUST_LOG`, or `info`; a second call does nothing
 /// (a process logs through one logger).
 pub fn init_logging(filter: Option<&str>) {
@@ -329,6 +398,57 @@ pub fn forward_logs(
 
 #[cfg(test)]
 mod tests {
+    /// 20,000 occurrences in a second, then quiet (hand count: 5 logged per window of 1 s; the
+    /// rest summed up once the window has passed).
+    #[test]
+    fn a_flood_costs_a_few_lines_and_is_counted_whole() {
+        let mut b = super::LogBudget::per_second();
+        let (mut logged, mut counted) = (0u64, 0u64);
+        for k in 0..20_000u64 {
+            let now = k * 50_000; // 20,000 in 1 s
+            if b.allow(now) {
+                logged += 1;
+            }
+            if let Some(n) = b.summary(now) {
+                counted += n;
+            }
+        }
+        // the flood fits in one window
+        assert_eq!(logged, 5);
+        assert_eq!(
+            b.summary(999_950_000),
+            None,
+            "the window has not passed yet"
+        );
+        counted += b
+            .summary(1_000_000_000)
+            .expect("summed up after the window");
+        assert_eq!(logged + counted, 20_000);
+        assert_eq!(b.summary(5_000_000_000), None, "nothing left");
+        // a new flood later is logged again from its start
+        assert!(b.allow(9_000_000_000));
+    }
+
+    /// A flood over three windows, summed up by the caller only at the end: each window's
+    /// count is kept (hand count: 1,000 a second for 3 s, 5 logged a window).
+    #[test]
+    fn windows_that_pass_between_summaries_are_all_counted() {
+        let mut b = super::LogBudget::per_second();
+        let logged = (0..3_000u64).filter(|k| b.allow(k * 1_000_000)).count();
+        assert_eq!(logged, 15);
+        assert_eq!(b.summary(u64::MAX), Some(3_000 - 15));
+        assert_eq!(b.summary(u64::MAX), None);
+    }
+
+    #[test]
+    fn occurrences_a_second_apart_are_all_logged() {
+        let mut b = super::LogBudget::per_second();
+        for k in 0..10u64 {
+            assert!(b.allow(k * 1_000_000_000));
+            assert_eq!(b.summary(k * 1_000_000_000 + 1), None);
+        }
+    }
+
     use super::*;
     use clap::Parser;
 
