@@ -1,6 +1,6 @@
 //! A cloud file's format from its extension, and whole-file reading and writing.
 
-use crate::{csv, pcd, ply, CloudError, FilePoint};
+use crate::{csv, pcd, ply, Cloud, CloudError, FilePoint};
 use std::path::{Path, PathBuf};
 
 /// A point-cloud file format.
@@ -102,8 +102,9 @@ pub enum WriteCloudError {
     },
 }
 
-/// Reads the cloud at `path` in the format of its extension (PCD or PLY).
-pub fn read_cloud(path: &Path) -> Result<Vec<FilePoint>, ReadCloudError> {
+/// Reads the cloud at `path` in the format of its extension (PCD or PLY); points with a NaN or
+/// an infinity are dropped and counted in the [`Cloud`].
+pub fn read_cloud(path: &Path) -> Result<Cloud, ReadCloudError> {
     let format = Format::from_path(path)?;
     if format == Format::Csv {
         return Err(ReadCloudError::NotReadable {
@@ -169,7 +170,7 @@ mod tests {
         for ext in ["pcd", "ply"] {
             let p = dir.join(format!("c.{ext}"));
             write_cloud(&p, &pts).expect("write");
-            assert_eq!(read_cloud(&p).expect("read"), pts, "{ext}");
+            assert_eq!(read_cloud(&p).expect("read").points, pts, "{ext}");
         }
         let csv = dir.join("c.csv");
         write_cloud(&csv, &pts).expect("csv");

@@ -9,7 +9,8 @@
 //! - CAN logs: [`candump`], the `candump -L` line format.
 //!
 //! What it must never do: allocate from a count a file declares before checking it against
-//! the bytes present; panic or loop on any input (a refusal names the byte offset or line and
+//! the bytes present; pass on a point with a NaN or an infinity (each reader drops and counts it,
+//! [`Cloud`]); panic or loop on any input (a refusal names the byte offset or line and
 //! what is wrong); know about the stages (no dependency on any other crate of the workspace).
 
 pub mod candump;
@@ -26,3 +27,31 @@ pub use format::{read_cloud, write_cloud, Format};
 
 /// One point of a cloud file: x, y, z, intensity (0 when the file has none).
 pub type FilePoint = [f32; 4];
+
+/// A cloud as read from a file: the points whose every value is finite, and how many points were
+/// dropped for a NaN or an infinity (a PCL "organized" cloud marks its missing returns with NaN;
+/// a double too large for an `f32` becomes one), so that a tool can report the count truthfully
+/// and never passes a NaN on.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Cloud {
+    /// The points, in file order.
+    pub points: Vec<FilePoint>,
+    /// Points dropped for a value that is not finite.
+    pub not_finite_dropped: usize,
+}
+
+impl Cloud {
+    /// Keeps `p` if all its values are finite, else counts it.
+    fn push(&mut self, p: FilePoint) {
+        if p.iter().all(|v| v.is_finite()) {
+            self.points.push(p);
+        } else {
+            self.not_finite_dropped += 1;
+        }
+    }
+
+    /// Points the file held: kept and dropped.
+    pub fn read(&self) -> usize {
+        self.points.len() + self.not_finite_dropped
+    }
+}

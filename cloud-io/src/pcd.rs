@@ -2,11 +2,12 @@
 //! `x y z` and optionally `intensity`, F4. A corrupt header is refused with the byte offset of
 //! the offending line; the data section must hold exactly the points the header announces.
 
-use crate::{CloudError, FilePoint};
+use crate::{Cloud, CloudError, FilePoint};
 use std::io::Write;
 
-/// Reads a PCD file (ASCII or binary, F4 fields, x y z required, intensity optional).
-pub fn read_pcd(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
+/// Reads a PCD file (ASCII or binary, F4 fields, x y z required, intensity optional); points
+/// with a NaN or an infinity are dropped and counted.
+pub fn read_pcd(bytes: &[u8]) -> Result<Cloud, CloudError> {
     let mut off = 0usize;
     let mut fields: Vec<String> = Vec::new();
     let mut sizes: Vec<usize> = Vec::new();
@@ -87,7 +88,7 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
     let n = points.ok_or_else(|| hdr_err("POINTS missing".into()))?;
     let stride = fields.len();
     let present = bytes.len().saturating_sub(off);
-    let mut out = Vec::new();
+    let mut out = Cloud::default();
     match data_kind.as_deref() {
         Some("binary") => {
             // the count is checked against the bytes present before anything is allocated
@@ -100,7 +101,7 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
                         "POINTS {n} × {stride} fields × 4 bytes of binary data expected, {present} present"
                     ),
                 })?;
-            out.reserve_exact(n);
+            out.points.reserve_exact(n);
             for k in 0..n {
                 let v = |f: usize| {
                     let b = 4 * (k * stride + f);
@@ -111,7 +112,7 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
         }
         Some("ascii") => {
             // a point takes at least two bytes a field ("0 0 0\n"): never more room than that
-            out.reserve(n.min(present / (2 * stride).max(1)));
+            out.points.reserve(n.min(present / (2 * stride).max(1)));
             let text = std::str::from_utf8(&bytes[off..]).map_err(|_| CloudError::Data {
                 offset: off,
                 what: "not text".into(),
@@ -139,10 +140,10 @@ pub fn read_pcd(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
                 }
                 out.push([vals[ix], vals[iy], vals[iz], ii.map_or(0.0, |i| vals[i])]);
             }
-            if out.len() != n {
+            if out.read() != n {
                 return Err(CloudError::Data {
                     offset: pos.min(bytes.len()),
-                    what: format!("{} points, POINTS says {n}", out.len()),
+                    what: format!("{} points, POINTS says {n}", out.read()),
                 });
             }
         }
@@ -180,14 +181,14 @@ mod tests {
         let pts = vec![[1.0, 2.0, 3.0, 4.0], [-1.5, 0.0, 2.25, 100.0]];
         let mut buf = Vec::new();
         write_pcd(&mut buf, &pts).expect("write");
-        assert_eq!(read_pcd(&buf).expect("read"), pts);
+        assert_eq!(read_pcd(&buf).expect("read").points, pts);
     }
 
     #[test]
     fn ascii_and_errors() {
         let ok = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n1 2 3\n4 5 6\n";
         assert_eq!(
-            read_pcd(ok).expect("read"),
+            read_pcd(ok).expect("read").points,
             vec![[1.0, 2.0, 3.0, 0.0], [4.0, 5.0, 6.0, 0.0]]
         );
         let bad = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 x\n";
@@ -229,5 +230,24 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// NaN and infinite points (ASCII `nan`/`inf`, binary NaN bits) were passed on: now dropped
+    /// and counted, the finite ones kept in order.
+    #[test]
+    fn points_that_are_not_finite_are_dropped_and_counted() {
+        let ascii = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 4\nDATA ascii\n1 2 3\nnan 0 0\n0 inf 0\n4 5 6\n";
+        let c = read_pcd(ascii).expect("read");
+        assert_eq!(c.points, vec![[1.0, 2.0, 3.0, 0.0], [4.0, 5.0, 6.0, 0.0]]);
+        assert_eq!(c.not_finite_dropped, 2);
+        let pts = vec![
+            [1.0, 2.0, 3.0, 4.0],
+            [f32::NAN, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, f32::NEG_INFINITY],
+        ];
+        let mut buf = Vec::new();
+        write_pcd(&mut buf, &pts).expect("write");
+        let c = read_pcd(&buf).expect("read");
+        assert_eq!((c.points, c.not_finite_dropped), (vec![pts[0]], 2));
     }
 }

@@ -2,7 +2,7 @@
 //! little-endian files with any scalar properties, written as ASCII; [`write_header`] for
 //! writers of their own vertex properties (the 5D map, the occlusion map).
 
-use crate::{CloudError, FilePoint};
+use crate::{Cloud, CloudError, FilePoint};
 use std::io::Write;
 
 /// Writes an ASCII PLY with x y z intensity.
@@ -48,7 +48,10 @@ pub fn write_header(
 /// PLY type; `x y z` required, `intensity` optional). Vertices must be the first element of a
 /// binary file (a list property before them cannot be skipped without reading it); other
 /// elements after the vertices (faces) are ignored.
-pub fn read_ply(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
+///
+/// Points with a NaN or an infinity (a double beyond the `f32` range becomes one) are dropped and
+/// counted.
+pub fn read_ply(bytes: &[u8]) -> Result<Cloud, CloudError> {
     let head_err = |offset: usize, what: &str| CloudError::Header {
         offset,
         what: what.to_string(),
@@ -132,7 +135,7 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
         );
     }
     let present = bytes.len().saturating_sub(off);
-    let mut out = Vec::new();
+    let mut out = Cloud::default();
     if binary {
         if before_vertex {
             return Err(head_err(
@@ -148,7 +151,7 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
                 what: format!("element vertex {n} × {stride} bytes expected, {present} present"),
             });
         }
-        out.reserve_exact(n);
+        out.points.reserve_exact(n);
         let value = |b: &[u8], ty: &str| -> f64 {
             let a = |k: usize| b.get(..k).unwrap_or(&[]);
             match ty {
@@ -195,7 +198,8 @@ pub fn read_ply(bytes: &[u8]) -> Result<Vec<FilePoint>, CloudError> {
         }
     } else {
         // a vertex takes at least two bytes a property ("0 0 0\n")
-        out.reserve(n.min(present / (2 * props.len()).max(1)));
+        out.points
+            .reserve(n.min(present / (2 * props.len()).max(1)));
         for k in 0..n {
             let Some((at, l)) = line_at(&mut off) else {
                 return Err(CloudError::Data {
@@ -233,7 +237,7 @@ mod tests {
         let mut buf = Vec::new();
         write_ply(&mut buf, &pts).expect("write");
         assert!(buf.starts_with(b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty float intensity\nend_header\n1.000 2.000 3.000 4\n"));
-        assert_eq!(read_ply(&buf).expect("read"), pts);
+        assert_eq!(read_ply(&buf).expect("read").points, pts);
         // binary little endian, a double x, an extra uchar, faces after (ignored)
         let mut b = b"ply\nformat binary_little_endian 1.0\ncomment t\nelement vertex 2\nproperty double x\nproperty float y\nproperty float z\nproperty uchar red\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
         for p in &pts {
@@ -242,7 +246,7 @@ mod tests {
             b.extend(p[2].to_le_bytes());
             b.push(7);
         }
-        let got = read_ply(&b).expect("binary");
+        let got = read_ply(&b).expect("binary").points;
         assert_eq!(got, vec![[1.0, 2.0, 3.0, 0.0], [-1.5, 0.0, 2.25, 0.0]]);
         // truncated: refused before reading (the count does not fit the bytes)
         let cut = &b[..b.len() - 3];
@@ -275,6 +279,29 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// NaN and infinite vertices were accepted: dropped and counted now, in ASCII and in binary
+    /// (where a double beyond the `f32` range is an infinity once read).
+    #[test]
+    fn vertices_that_are_not_finite_are_dropped_and_counted() {
+        let ascii = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\nnan 1 1\n1 -inf 1\n";
+        let c = read_ply(ascii).expect("read");
+        assert_eq!(
+            (c.points, c.not_finite_dropped),
+            (vec![[1.0, 2.0, 3.0, 0.0]], 2)
+        );
+        let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nend_header\n".to_vec();
+        for v in [[1.0, 2.0, 3.0], [1e300, 0.0, 0.0], [f64::NAN, 0.0, 0.0]] {
+            for x in v {
+                b.extend(f64::to_le_bytes(x));
+            }
+        }
+        let c = read_ply(&b).expect("read");
+        assert_eq!(
+            (c.points, c.not_finite_dropped),
+            (vec![[1.0, 2.0, 3.0, 0.0]], 2)
+        );
     }
 
     #[test]

@@ -21,6 +21,14 @@ pub enum StlError {
         /// The file's length, bytes.
         len: usize,
     },
+    /// A vertex with a NaN or an infinity (a mesh is a model: one bad vertex spoils its volume).
+    #[error("triangle {triangle}: a vertex coordinate is not finite ({value}); fix the mesh in its CAD tool")]
+    NotFinite {
+        /// Index of the triangle, from 0.
+        triangle: usize,
+        /// The value.
+        value: f32,
+    },
     /// Not readable as ASCII or binary STL.
     #[error("not a readable STL file (ASCII or binary): {0}")]
     Parse(#[from] std::io::Error),
@@ -60,12 +68,17 @@ pub fn read(bytes: &[u8]) -> Result<Vec<Triangle>, StlError> {
     };
     m.faces
         .iter()
-        .map(|f| {
-            Ok([
+        .enumerate()
+        .map(|(triangle, f)| {
+            let t = [
                 vertex(f.vertices[0])?,
                 vertex(f.vertices[1])?,
                 vertex(f.vertices[2])?,
-            ])
+            ];
+            match t.iter().flatten().find(|v| !v.is_finite()) {
+                Some(&value) => Err(StlError::NotFinite { triangle, value }),
+                None => Ok(t),
+            }
         })
         .collect()
 }
@@ -128,6 +141,16 @@ mod tests {
             "{e}"
         );
         assert!(read(b"not an stl").is_err());
+    }
+
+    #[test]
+    fn a_vertex_that_is_not_finite_is_refused_with_its_triangle() {
+        let mut f = faces();
+        f[2].1[1][0] = f32::NAN;
+        let mut b = Vec::new();
+        write(&mut b, &f).expect("write");
+        let e = read(&b).expect_err("refused");
+        assert!(matches!(e, StlError::NotFinite { triangle: 2, .. }), "{e}");
     }
 
     #[test]

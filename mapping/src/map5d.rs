@@ -1024,7 +1024,7 @@ mod tests {
         assert_eq!(cl.classes[ci], "sand");
         let mut ply = Vec::new();
         write_ply(&mut ply, &map, &cl.classes).expect("ply");
-        let back = cloud_io::ply::read_ply(&ply).expect("readable PLY");
+        let back = cloud_io::ply::read_ply(&ply).expect("readable PLY").points;
         assert_eq!(back.len(), 400);
         assert_eq!(
             back[0][3], 70.0,

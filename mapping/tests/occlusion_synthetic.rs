@@ -255,7 +255,9 @@ fn occlusion_cli_writes_the_merged_map_and_names_bad_logs() {
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
     assert!(j["filled_cells"].as_u64().expect("filled") > 100, "{j}");
     let ply = std::fs::read(&out).expect("ply");
-    let pts = cloud_io::ply::read_ply(&ply).expect("a readable PLY");
+    let pts = cloud_io::ply::read_ply(&ply)
+        .expect("a readable PLY")
+        .points;
     assert!(pts.len() > 1_000, "{}", pts.len());
     let bad = dir.join("bad.csv");
     std::fs::write(

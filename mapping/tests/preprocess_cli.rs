@@ -79,3 +79,62 @@ fn preprocess_levels_a_tilted_scan_removes_strays_and_thins() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// NaN and infinite points in (issue 22: written out as NaN while `"not_finite_dropped": 0` was
+/// reported): left out of the output, counted in the report, said in the log; a cloud of
+/// nothing but NaN is refused.
+#[test]
+fn points_that_are_not_finite_are_left_out_and_counted() {
+    let dir = std::env::temp_dir().join(format!("exc-mapping-nan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let input = dir.join("nan.pcd");
+    let pts = [
+        [0.0, 0.0, 0.0, 1.0],
+        [f32::NAN, 0.0, 0.0, 1.0],
+        [1.0, 0.0, f32::INFINITY, 1.0],
+        [1.0, 1.0, 0.0, 1.0],
+    ];
+    let mut f = std::fs::File::create(&input).expect("create");
+    cloud_io::pcd::write_pcd(&mut f, &pts).expect("write");
+    drop(f);
+    let out = dir.join("out.csv");
+    let bin = env!("CARGO_BIN_EXE_mapping");
+    let o = Command::new(bin)
+        .args(["preprocess", "--in"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    assert_eq!(j["points_in"], 4, "{j}");
+    assert_eq!(j["not_finite_dropped"], 2, "{j}");
+    assert_eq!(j["points_out"], 2, "{j}");
+    let csv = std::fs::read_to_string(&out).expect("csv");
+    assert!(!csv.contains("NaN") && !csv.contains("inf"), "{csv}");
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("2 of its 4 points have a NaN or infinite value"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let all_nan = dir.join("all-nan.pcd");
+    let mut f = std::fs::File::create(&all_nan).expect("create");
+    cloud_io::pcd::write_pcd(&mut f, &[[f32::NAN; 4]; 3]).expect("write");
+    drop(f);
+    let o = Command::new(bin)
+        .args(["preprocess", "--in"])
+        .arg(&all_nan)
+        .arg("--out")
+        .arg(dir.join("z.csv"))
+        .output()
+        .expect("run");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("no finite points (3 read)"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -199,9 +199,18 @@ fn main() -> Result<()> {
                     )?
                 }
                 (None, Some(p)) => {
-                    let pts = cloud_io::pcd::read_pcd(&read(&p)?)
+                    let c = cloud_io::pcd::read_pcd(&read(&p)?)
                         .with_context(|| format!("{} is not a usable PCD file", p.display()))?;
-                    perception::detect_csv(std::iter::once((0u32, pts.as_slice())), cfg, &mut f)?
+                    if c.not_finite_dropped > 0 {
+                        log::warn!(
+                            "{}: {} of its {} points have a NaN or infinite value and are left out",
+                            p.display(),
+                            c.not_finite_dropped,
+                            c.read()
+                        );
+                    }
+                    let pts = c.points.as_slice();
+                    perception::detect_csv(std::iter::once((0u32, pts)), cfg, &mut f)?
                 }
                 _ => anyhow::bail!("give --pcap or --pcd"),
             };

@@ -157,7 +157,7 @@ fn map5d(
     };
     let machine = config.load("mapping")?;
     let g = read_cloud(ground)?;
-    let l = read_cloud_i(lidar)?;
+    let l = read_cloud_i(lidar)?.points;
     let text = std::fs::read_to_string(machine_csv)
         .with_context(|| format!("reading {}", machine_csv.display()))?;
     let states = mapping::occlusion::read_machine_log(&text, &machine)

@@ -32,18 +32,34 @@ pub(crate) fn parse_init(v: Option<&[f64]>) -> Result<nalgebra::Matrix4<f64>> {
     })
 }
 
+/// A PCD or PLY cloud's positions (the format from the extension), finite only.
 pub(crate) fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>> {
     Ok(read_cloud_i(path)?
+        .points
         .into_iter()
         .map(|p| [p[0], p[1], p[2]])
         .collect())
 }
 
-/// A PCD or PLY cloud with intensity (the format from the extension).
-pub(crate) fn read_cloud_i(path: &Path) -> Result<Vec<[f32; 4]>> {
-    let pts = cloud_io::read_cloud(path)?;
-    if pts.is_empty() {
-        anyhow::bail!("{} holds no points: nothing to measure", path.display());
+/// A PCD or PLY cloud with intensity (the format from the extension): its finite points, and
+/// how many were dropped for a NaN or an infinity (said in the log too). A file with no finite
+/// point is refused.
+pub(crate) fn read_cloud_i(path: &Path) -> Result<cloud_io::Cloud> {
+    let c = cloud_io::read_cloud(path)?;
+    if c.not_finite_dropped > 0 {
+        log::warn!(
+            "{}: {} of its {} points have a NaN or infinite value and are left out",
+            path.display(),
+            c.not_finite_dropped,
+            c.read()
+        );
     }
-    Ok(pts)
+    if c.points.is_empty() {
+        anyhow::bail!(
+            "{} holds no finite points ({} read): nothing to measure",
+            path.display(),
+            c.read()
+        );
+    }
+    Ok(c)
 }

@@ -35,8 +35,9 @@ pub fn run(a: PreprocessArgs) -> Result<()> {
         voxel,
     } = a;
     use mapping::cloud;
-    let src = read_cloud_i(&input)?;
-    let n_in = src.len();
+    let read = read_cloud_i(&input)?;
+    let (src, not_finite_read) = (read.points, read.not_finite_dropped);
+    let n_in = src.len() + not_finite_read;
     let mut pts: Vec<[f32; 3]> = src.iter().map(|p| [p[0], p[1], p[2]]).collect();
     if let Some(t) = tilt_deg.as_deref() {
         let [ax, ay, az] = t else {
@@ -86,7 +87,7 @@ pub fn run(a: PreprocessArgs) -> Result<()> {
         serde_json::json!({
             "points_in": n_in,
             "outliers_removed": removed,
-            "not_finite_dropped": dropped,
+            "not_finite_dropped": not_finite_read + dropped,
             "points_out": fp.len(),
         })
     );
