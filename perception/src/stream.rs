@@ -102,6 +102,8 @@ pub struct StreamStats {
     pub boxes: u64,
     /// Clusters closed because they spanned 300° of sweep.
     pub forced_closes: u64,
+    /// Jumps of the sensor-to-host offset (the open clusters were dropped at each).
+    pub clock_jumps: u64,
     /// Revolutions cut at [`MAX_REVOLUTION_NS`] or [`MAX_REVOLUTION_POINTS`] without a wrap:
     /// the sweep was lost (detection paused until the azimuth wraps again).
     pub revolutions_cut: u64,
@@ -395,8 +397,13 @@ impl StreamDetector {
         let drift = (last_firing.saturating_sub(self.last_firing_sensor_ns) / 10_000) as i64;
         self.host_offset_ns = Some(match self.host_offset_ns {
             // a packet later than the estimate by more than a clock jump's threshold: the
-            // sensor's clock jumped back (a restart, a replay from its start), start again
-            Some(o) if sample > o + drift + CLOCK_JUMP_NS => sample,
+            // sensor's clock jumped back (a restart, a replay from its start), start again;
+            // what is open was stamped on the old offset and cannot join what comes now
+            Some(o) if sample > o + drift + CLOCK_JUMP_NS => {
+                self.stats.clock_jumps += 1;
+                self.drop_open();
+                sample
+            }
             Some(o) if self.last_firing_sensor_ns > 0 => (o + drift).min(sample),
             _ => sample,
         });
@@ -513,6 +520,12 @@ impl StreamDetector {
         self.rev_bins.clear();
         self.rev_full = false;
         self.rev_start_sensor_ns = Some(sensor_ns);
+        self.drop_open();
+    }
+
+    /// Drops the obstacle points waiting for a step and the open clusters (their boxes are not
+    /// emitted).
+    fn drop_open(&mut self) {
         self.pending.clear();
         self.open_k.clear();
         self.open_meta.clear();

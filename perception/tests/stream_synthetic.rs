@@ -207,3 +207,20 @@ fn a_persons_box_is_centred_on_the_body() {
         assert!(b.x_m < 7.5, "the vehicle's near side: {b:?}");
     }
 }
+
+/// `--emit 360` (documented as valid; issue 22 found it never published): one list a turn,
+/// with the objects, as `revolution` gives.
+#[test]
+fn emitting_every_360_degrees_gives_a_list_a_turn() {
+    let objs = [worker(5.0, 1.0), worker(-3.0, 4.0)];
+    let every_turn = run(&objs, 6, Emit::EveryDeg(360.0), 10.0);
+    let rev = run(&objs, 6, Emit::Revolution, 10.0);
+    // six turns from 10°: wraps after 350°, then every 360°; detection from the second wrap
+    assert!(
+        (4..=6).contains(&every_turn.lists),
+        "{} lists",
+        every_turn.lists
+    );
+    assert!(every_turn.boxes.len() >= 2 * 3, "{:?}", every_turn.boxes);
+    assert!(every_turn.boxes.len().abs_diff(rev.boxes.len()) <= 2);
+}

@@ -96,3 +96,79 @@ fn a_flood_of_garbage_costs_a_few_log_lines_and_every_datagram_is_counted() {
     // about 1 s of flood (a few seconds on a crowded machine): 5 lines + 1 sum a second
     assert!(flood.len() <= 40, "{} lines: {flood:?}", flood.len());
 }
+
+/// The shipped capture with every record from the 400th on stamped 10^6 s later (a record
+/// header's seconds: its bytes 0..4, little endian; records walked by hand).
+fn capture_with_a_long_pause() -> Vec<u8> {
+    let mut data = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../perception/tests/data/VLP_16_Single.pcap"
+    ))
+    .expect("the shipped capture");
+    let (mut at, mut k) = (24usize, 0usize);
+    while at + 16 <= data.len() {
+        let field = |d: &[u8], i: usize| u32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]]);
+        let incl = field(&data, at + 8) as usize;
+        if k >= 400 {
+            let sec = field(&data, at) + 1_000_000;
+            data[at..at + 4].copy_from_slice(&sec.to_le_bytes());
+        }
+        at += 16 + incl;
+        k += 1;
+    }
+    data
+}
+
+/// A paced replay of a capture that pauses 10^6 s (perception slept for days and ignored
+/// SIGTERM): the pause is replayed as a second, and SIGTERM during it ends the process at once.
+#[test]
+fn a_paced_replay_through_a_long_pause_hears_sigterm_and_finishes() {
+    let dir = std::env::temp_dir().join(format!("exc-pause-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let pcap = dir.join("paused.pcap");
+    std::fs::write(&pcap, capture_with_a_long_pause()).expect("write");
+    let bin = tests::workspace_bin("perception");
+    let run = |ns: &str| {
+        Command::new(&bin)
+            .args([
+                "run",
+                "--namespace",
+                ns,
+                "--can",
+                &format!("shm:{ns}"),
+                "--pcap",
+            ])
+            .arg(&pcap)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn perception")
+    };
+    // left alone, it replays the whole capture: 1.1 s of packets and the one-second pause
+    let ns = tests::unique_namespace("pause");
+    let t0 = Instant::now();
+    let out = run(&ns).wait_with_output().expect("output");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("the capture pauses 1000000.") && err.contains("replayed after 1 s"),
+        "{err}"
+    );
+    assert!(err.contains("stopping (EndOfReplay)"), "{err}");
+    // the boxes open across the pause are dropped, not published with a stamp from before it
+    assert!(!err.contains("refused before sending"), "{err}");
+    // a bound on a hang, not a speed target: days before
+    assert!(t0.elapsed() < Duration::from_secs(30), "{:?}", t0.elapsed());
+    // SIGTERM in the pause (0.6 s of packets come before it)
+    let ns = tests::unique_namespace("pause-term");
+    let child = run(&ns);
+    std::thread::sleep(Duration::from_millis(800));
+    let t1 = Instant::now();
+    let pid = rustix::process::Pid::from_child(&child);
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
+    let out = child.wait_with_output().expect("output");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stopping (Stopped)"), "{err}");
+    assert!(t1.elapsed() < Duration::from_secs(5), "{:?}", t1.elapsed());
+    let _ = std::fs::remove_dir_all(&dir);
+}
