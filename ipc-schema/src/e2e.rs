@@ -85,6 +85,9 @@ pub struct Header {
 pub trait Message: Pod {
     /// The iceoryx2 type name (equal to the `#[type_name]` literal; a test checks it).
     const TYPE_NAME: &'static str;
+    /// The producers whose messages of this type a receiver accepts (`header.source`); any
+    /// other source is WRONG-SOURCE.
+    const PRODUCERS: &'static [SourceId];
     /// The header.
     fn header(&self) -> &Header;
     /// The header, mutably.
@@ -163,6 +166,12 @@ pub enum E2eStatus {
         /// Version in the header.
         received: u16,
     },
+    /// Published by a source that is not one of the message's producers ([`Message::PRODUCERS`]):
+    /// another process, or a test harness, is publishing on the topic.
+    WrongSource {
+        /// The `header.source` code received.
+        received: u16,
+    },
     /// Time of validity older than allowed (or further in the future than the clock
     /// tolerance, which means the producer's clock or stamp is wrong).
     Stale {
@@ -197,6 +206,10 @@ impl core::fmt::Display for E2eStatus {
             Self::VersionError { expected, received } => write!(
                 f,
                 "VERSION-ERROR (schema v{received} received, v{expected} expected; rebuild both processes from the same ipc-schema)"
+            ),
+            Self::WrongSource { received } => write!(
+                f,
+                "WRONG-SOURCE (source code {received} is not a producer of this topic; another process publishes on it)"
             ),
             Self::Stale { age_ns, max_age_ns } => write!(
                 f,
@@ -297,6 +310,11 @@ pub struct SourceCheckers {
     checkers: [E2eChecker; SOURCE_SLOTS],
 }
 
+/// Whether `source` is one of `producers`.
+fn is_producer(producers: &[SourceId], source: u16) -> bool {
+    producers.iter().any(|p| *p as u16 == source)
+}
+
 impl SourceCheckers {
     /// Every producer starts with a copy of `checker` (nothing seen yet).
     pub const fn new(checker: E2eChecker) -> Self {
@@ -305,10 +323,14 @@ impl SourceCheckers {
         }
     }
 
-    /// The E2E verdict and the validation verdict of `msg` received at `now_ns`.
+    /// The E2E verdict and the validation verdict of `msg` received at `now_ns`. A message
+    /// from a source that is not one of `M::PRODUCERS` is WRONG-SOURCE and leaves the sequence
+    /// state of the producers alone.
     pub fn classify<M: Message>(&mut self, msg: &M, now_ns: u64) -> Verdicts {
-        let source = usize::from(msg.header().source).min(SOURCE_SLOTS - 1);
+        let received = msg.header().source;
+        let source = usize::from(received).min(SOURCE_SLOTS - 1);
         let e2e = match self.checkers.get_mut(source) {
+            Some(_) if !is_producer(M::PRODUCERS, received) => E2eStatus::WrongSource { received },
             Some(c) => c.check(msg, now_ns),
             None => E2eStatus::WrongSequence {
                 expected: 0,
@@ -390,6 +412,49 @@ mod tests {
                 received: 2
             }
         );
+    }
+
+    /// A message from a source that is not a producer of its topic is WRONG-SOURCE, and does
+    /// not move the producer's sequence (issue 22: `header.source` was never checked).
+    #[test]
+    fn a_source_that_is_not_a_producer_is_refused() {
+        let from = |source: SourceId, seq: u64| {
+            let mut m = hb(seq, 5);
+            m.header.source = source as u16;
+            m.seal();
+            m
+        };
+        let mut c = SourceCheckers::new(E2eChecker::new(3, 1_000_000_000));
+        // heartbeats: every process of the stack, not a test harness
+        assert_eq!(
+            c.classify(&from(SourceId::Perception, 0), 10).e2e,
+            E2eStatus::Ok
+        );
+        assert_eq!(
+            c.classify(&from(SourceId::Recorder, 7), 10).e2e,
+            E2eStatus::Ok
+        );
+        for s in [SourceId::Test, SourceId::Unset] {
+            assert_eq!(
+                c.classify(&from(s, 1), 10).e2e,
+                E2eStatus::WrongSource { received: s as u16 }
+            );
+        }
+        // the producer's sequence went on undisturbed
+        assert_eq!(
+            c.classify(&from(SourceId::Perception, 1), 10).e2e,
+            E2eStatus::Ok
+        );
+        // detections: perception only
+        let mut d: crate::msg::DetectionList = bytemuck::Zeroable::zeroed();
+        d.header.source = SourceId::Mapping as u16;
+        d.header.time_of_validity_ns = 5;
+        d.seal();
+        let mut c = SourceCheckers::new(E2eChecker::new(3, 1_000_000_000));
+        let v = c.classify(&d, 10);
+        assert_eq!(v.e2e, E2eStatus::WrongSource { received: 3 });
+        assert!(v.usable().is_err());
+        assert!(v.e2e.to_string().starts_with("WRONG-SOURCE (source code 3"));
     }
 
     #[test]

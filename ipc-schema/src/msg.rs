@@ -5,7 +5,7 @@
 //! left, z up, azimuth 0 along +x); machine frame has its origin on the swing axis at ground
 //! level, x along the undercarriage forward, z up.
 
-use crate::e2e::{Header, Message};
+use crate::e2e::{Header, Message, SourceId};
 use crate::validate::{self, ValidationError};
 use bytemuck::{Pod, Zeroable};
 use core::mem::{offset_of, size_of};
@@ -30,9 +30,10 @@ pub const MAP_GRID_CELLS: usize = MAP_GRID_SIDE * MAP_GRID_SIDE;
 pub const MAX_COORD_M: f32 = 200.0;
 
 macro_rules! message {
-    ($t:ty, $name:literal) => {
+    ($t:ty, $name:literal, $producers:expr) => {
         impl Message for $t {
             const TYPE_NAME: &'static str = $name;
+            const PRODUCERS: &'static [SourceId] = $producers;
             fn header(&self) -> &Header {
                 &self.header
             }
@@ -48,6 +49,17 @@ macro_rules! message {
         }
     };
 }
+
+/// The stack's processes, the producers of the topics every process publishes on (heartbeats,
+/// log lines). A test harness (`SourceId::Test`) and an unset source are none of them.
+pub const STACK_PROCESSES: &[SourceId] = &[
+    SourceId::Perception,
+    SourceId::SafetyCore,
+    SourceId::Mapping,
+    SourceId::StereoDriver,
+    SourceId::Hil,
+    SourceId::Recorder,
+];
 
 macro_rules! code_enum {
     ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:literal),+ $(,)? }) => {
@@ -137,7 +149,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v5::LidarFrame");
+message!(LidarFrame, "exc::v5::LidarFrame", &[SourceId::Perception]);
 
 impl LidarFrame {
     /// The valid entries of `points`: the first `point_count`, never more than the array holds
@@ -217,7 +229,7 @@ pub struct LidarPacket {
     /// The datagram's bytes; only `..min(datagram_len, capacity)` are valid.
     pub payload: [u8; LIDAR_PACKET_CAPACITY],
 }
-message!(LidarPacket, "exc::v5::LidarPacket");
+message!(LidarPacket, "exc::v5::LidarPacket", &[SourceId::Perception]);
 
 impl LidarPacket {
     /// The datagram's bytes kept.
@@ -306,7 +318,11 @@ pub struct DetectionList {
     /// Boxes; only `..count` are valid, nearest to the machine first when the list is full.
     pub boxes: [Detection; DETECTION_CAPACITY],
 }
-message!(DetectionList, "exc::v5::DetectionList");
+message!(
+    DetectionList,
+    "exc::v5::DetectionList",
+    &[SourceId::Perception]
+);
 
 /// Largest box side accepted, m (larger than any site vehicle).
 pub const MAX_BOX_SIDE_M: f32 = 50.0;
@@ -408,7 +424,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v5::MachineState");
+message!(MachineState, "exc::v5::MachineState", &[SourceId::Hil]);
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -747,7 +763,11 @@ pub struct SafetyStatus {
     /// Tracks; only `..track_count` are valid.
     pub tracks: [TrackStatus; TRACK_CAPACITY],
 }
-message!(SafetyStatus, "exc::v5::SafetyStatus");
+message!(
+    SafetyStatus,
+    "exc::v5::SafetyStatus",
+    &[SourceId::SafetyCore]
+);
 
 impl SafetyStatus {
     /// The valid entries of `tracks`: the first `track_count`, never more than the array holds
@@ -877,7 +897,11 @@ pub struct StereoCloud {
     /// Points; only `..point_count` are valid.
     pub points: [StereoPoint; STEREO_CAPACITY],
 }
-message!(StereoCloud, "exc::v5::StereoCloud");
+message!(
+    StereoCloud,
+    "exc::v5::StereoCloud",
+    &[SourceId::StereoDriver]
+);
 
 impl StereoCloud {
     /// The valid entries of `points`: the first `point_count`, never more than the array holds
@@ -940,7 +964,7 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v5::MapReport");
+message!(MapReport, "exc::v5::MapReport", &[SourceId::Mapping]);
 
 impl MapReport {
     /// `flags` bit: `bucket_volume_m3` was measured for this dig.
@@ -1015,7 +1039,11 @@ pub struct MappingInputs {
     /// Stereo clouds taken, in order (their sequence and the clock reading each was judged at).
     pub stereo_takes: [DetectionTake; STEREO_TAKES_PER_PASS],
 }
-message!(MappingInputs, "exc::v5::MappingInputs");
+message!(
+    MappingInputs,
+    "exc::v5::MappingInputs",
+    &[SourceId::Mapping]
+);
 
 impl MappingInputs {
     /// The valid stereo takes (never more than the array holds).
@@ -1105,7 +1133,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v5::Heartbeat");
+message!(Heartbeat, "exc::v5::Heartbeat", STACK_PROCESSES);
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {
@@ -1170,7 +1198,7 @@ pub struct LogLine {
     /// The message, UTF-8.
     pub text: [u8; LOG_TEXT_CAPACITY],
 }
-message!(LogLine, "exc::v5::LogLine");
+message!(LogLine, "exc::v5::LogLine", STACK_PROCESSES);
 
 /// The longest prefix of `s` that fits `n` bytes and ends at a character boundary.
 fn utf8_prefix(s: &str, n: usize) -> &str {

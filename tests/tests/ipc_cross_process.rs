@@ -47,7 +47,13 @@ fn collect<M: Topic>(
                     M::NAME,
                     m.header().sequence
                 );
-                assert_eq!(m.header().source, ipc_schema::e2e::SourceId::Test as u16);
+                // the peer stands in for each topic's producer
+                assert!(
+                    M::PRODUCERS.iter().any(|p| *p as u16 == m.header().source),
+                    "{}: source {}",
+                    M::NAME,
+                    m.header().source
+                );
                 ok += 1;
             }
             None => {
@@ -118,7 +124,7 @@ fn corrupt_payloads_are_rejected_with_named_reasons() {
     wait_ready(&mut child);
     let mut verdicts = Vec::new();
     let start = Instant::now();
-    while verdicts.len() < 4 && start.elapsed() < Duration::from_secs(10) {
+    while verdicts.len() < 5 && start.elapsed() < Duration::from_secs(10) {
         match det.receive(monotonic_ns()).expect("receive") {
             Some(d) => verdicts.push(
                 d.accepted()
@@ -131,7 +137,7 @@ fn corrupt_payloads_are_rejected_with_named_reasons() {
         }
     }
     assert!(child.wait().expect("wait").success());
-    assert_eq!(verdicts.len(), 4, "{verdicts:?}");
+    assert_eq!(verdicts.len(), 5, "{verdicts:?}");
     assert_eq!(
         verdicts[0],
         Rejection::Invalid(ValidationError::NonFinite {
@@ -156,6 +162,11 @@ fn corrupt_payloads_are_rejected_with_named_reasons() {
         matches!(verdicts[3], Rejection::E2e(E2eStatus::VersionError { .. })),
         "{:?}",
         verdicts[3]
+    );
+    // a source that is not the topic's producer (issue 22: never checked)
+    assert_eq!(
+        verdicts[4],
+        Rejection::E2e(E2eStatus::WrongSource { received: 3 })
     );
     // and the messages say what is wrong
     assert!(

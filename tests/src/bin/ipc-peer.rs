@@ -33,13 +33,13 @@ fn main() -> Result<()> {
     match mode.as_str() {
         "all" => {
             let rounds: u64 = args.get(3).context("ROUNDS missing")?.parse()?;
-            let mut lidar = transport::lidar_cloud(&ipc)?.publisher(SourceId::Test)?;
-            let mut det = transport::detections(&ipc)?.publisher(SourceId::Test)?;
-            let mut machine = transport::machine_state(&ipc)?.publisher(SourceId::Test)?;
-            let mut status = transport::safety_status(&ipc)?.publisher(SourceId::Test)?;
-            let mut stereo = transport::stereo_cloud(&ipc)?.publisher(SourceId::Test)?;
-            let mut map = transport::map_report(&ipc)?.publisher(SourceId::Test)?;
-            let mut hb = transport::heartbeat(&ipc)?.publisher(SourceId::Test)?;
+            let mut lidar = transport::lidar_cloud(&ipc)?.publisher(SourceId::Perception)?;
+            let mut det = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
+            let mut machine = transport::machine_state(&ipc)?.publisher(SourceId::Hil)?;
+            let mut status = transport::safety_status(&ipc)?.publisher(SourceId::SafetyCore)?;
+            let mut stereo = transport::stereo_cloud(&ipc)?.publisher(SourceId::StereoDriver)?;
+            let mut map = transport::map_report(&ipc)?.publisher(SourceId::Mapping)?;
+            let mut hb = transport::heartbeat(&ipc)?.publisher(SourceId::Hil)?;
             println!("ready");
             for _ in 0..rounds {
                 publish(&mut lidar, tests::fill_lidar)?;
@@ -53,7 +53,7 @@ fn main() -> Result<()> {
             }
         }
         "loop" => {
-            let mut det = transport::detections(&ipc)?.publisher(SourceId::Test)?;
+            let mut det = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
             println!("ready");
             loop {
                 publish(&mut det, tests::fill_detections)?;
@@ -63,14 +63,14 @@ fn main() -> Result<()> {
             }
         }
         "corrupt" => {
-            let mut det = transport::detections(&ipc)?.publisher(SourceId::Test)?;
+            let mut det = transport::detections(&ipc)?.publisher(SourceId::Perception)?;
             println!("ready");
             let now = monotonic_ns();
             let base = || {
                 let mut m = DetectionList::zeroed();
                 tests::fill_detections(&mut m, 3);
                 tests::stamp_box_times(&mut m, now);
-                m.header.source = SourceId::Test as u16;
+                m.header.source = SourceId::Perception as u16;
                 m.header.time_of_validity_ns = now;
                 m.header.publish_time_ns = now;
                 m
@@ -91,7 +91,12 @@ fn main() -> Result<()> {
             version.header.sequence = 3;
             version.seal();
             version.header.schema_version += 1;
-            for m in [nan, over, crc, version] {
+            // well formed, but from a process that does not produce detections
+            let mut foreign = base();
+            foreign.header.source = SourceId::Mapping as u16;
+            foreign.header.sequence = 4;
+            foreign.seal();
+            for m in [nan, over, crc, version, foreign] {
                 det.send_raw_for_tests(&m)?;
                 std::thread::sleep(Duration::from_millis(20));
             }
