@@ -350,6 +350,9 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
         }
         if p.name == "perception" {
             p.args.extend(["--udp".to_string(), udp.to_string()]);
+            // the simulated sensor sends from the loopback address
+            p.args
+                .extend(["--lidar-source".to_string(), "127.0.0.1".to_string()]);
             if opts.per_revolution {
                 p.args
                     .extend(["--emit".to_string(), "revolution".to_string()]);

@@ -235,12 +235,21 @@ pub mod socket {
         socket: CanSocket,
     }
 
+    /// How to bring `iface` up: a virtual bus is created, a real one configured.
+    fn bring_up_hint(iface: &str) -> String {
+        if iface.starts_with("vcan") {
+            format!("is it there? `ip link add dev {iface} type vcan && ip link set {iface} up`")
+        } else {
+            format!("is it there and up? `ip link set {iface} type can bitrate 500000 && ip link set {iface} up`, as deploy/systemd/excavator-can0.service does with the machine's bitrate; a named interface is never replaced by the shared-memory bus, only `auto` does that")
+        }
+    }
+
     impl SocketCanBus {
         /// Opens `iface` (e.g. `vcan0`).
         pub fn open(iface: &str) -> Result<Self, CanBusError> {
             let socket = CanSocket::open(iface).map_err(|e| CanBusError::Open {
                 iface: iface.into(),
-                reason: format!("{e} (is the interface up? `ip link add dev vcan0 type vcan && ip link set vcan0 up`)"),
+                reason: format!("{e} ({})", bring_up_hint(iface)),
             })?;
             Ok(Self {
                 iface: iface.into(),

@@ -244,12 +244,21 @@ impl Replay {
 pub struct UdpInput {
     socket: std::net::UdpSocket,
     buf: Box<[u8; 2048]>,
+    /// The sensor's address: datagrams from any other are ignored (None: from any address).
+    source: Option<std::net::IpAddr>,
+    /// Datagrams ignored for coming from another address than `source`.
+    pub foreign: u64,
 }
 
 impl UdpInput {
-    /// Binds `addr` (e.g. `0.0.0.0:2368`); a receive waits at most `poll_timeout` so that the
-    /// loop keeps its heartbeat and machine input going without packets.
-    pub fn bind(addr: &str, poll_timeout: Duration) -> Result<Self, InputError> {
+    /// Binds `addr` (e.g. `0.0.0.0:2368`, or the controller's address on the sensor's network);
+    /// a receive waits at most `poll_timeout` so that the loop keeps its heartbeat and machine
+    /// input going without packets. With `source`, only the sensor's datagrams are processed.
+    pub fn bind(
+        addr: &str,
+        poll_timeout: Duration,
+        source: Option<std::net::IpAddr>,
+    ) -> Result<Self, InputError> {
         let err = |source| InputError::Udp {
             addr: addr.to_string(),
             source,
@@ -259,6 +268,8 @@ impl UdpInput {
         Ok(Self {
             socket,
             buf: Box::new([0u8; 2048]),
+            source,
+            foreign: 0,
         })
     }
 }
@@ -297,6 +308,7 @@ pub fn run<O: Outputs>(
     // a refused datagram is logged, five a second; the rest are counted and summed up
     let mut refusals = process_args::LogBudget::per_second();
     let mut receive_errors = process_args::LogBudget::per_second();
+    let mut foreign = process_args::LogBudget::per_second();
     let end = loop {
         match source {
             PacketSource::Replay(r) => match r.next_due(clock) {
@@ -315,6 +327,15 @@ pub fn run<O: Outputs>(
             PacketSource::Udp(u) => {
                 machine.poll(p, clock());
                 match u.socket.recv_from(&mut u.buf[..]) {
+                    Ok((_, from)) if u.source.is_some_and(|s| s != from.ip()) => {
+                        u.foreign += 1;
+                        if foreign.allow(clock()) {
+                            log::warn!(
+                                "datagram from {from} ignored: not the sensor's address {}",
+                                u.source.map_or(String::new(), |s| s.to_string())
+                            );
+                        }
+                    }
                     Ok((n, from)) => {
                         let payload = u.buf.get(..n).unwrap_or(&[]);
                         let now = clock();
@@ -338,6 +359,9 @@ pub fn run<O: Outputs>(
         }
         let now = clock();
         sum_up(&mut refusals, &mut receive_errors, p, now);
+        if let Some(n) = foreign.summary(now) {
+            log::warn!("{n} more datagrams from other addresses than the sensor's ignored");
+        }
         if last_beat_ns.is_none_or(|t| now.saturating_sub(t) >= HEARTBEAT_NS) {
             last_beat_ns = Some(now);
             if let Err(e) = hb.beat(now, ProcessState::Running) {
@@ -350,6 +374,9 @@ pub fn run<O: Outputs>(
     };
     // what the last window counted is said before the process ends
     sum_up(&mut refusals, &mut receive_errors, p, u64::MAX);
+    if let Some(n) = foreign.summary(u64::MAX) {
+        log::warn!("{n} more datagrams from other addresses than the sensor's ignored");
+    }
     if let Err(e) = hb.beat(clock(), ProcessState::Stopping) {
         log::error!("{e}");
     }

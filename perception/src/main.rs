@@ -37,9 +37,14 @@ enum Cmd {
         /// Replay as fast as possible instead of at the capture's pace.
         #[arg(long)]
         fast: bool,
-        /// UDP address to listen on for data packets (live sensor).
+        /// UDP address to listen on for data packets (live sensor): on a controller, its address
+        /// on the sensor's network, not every interface.
         #[arg(long, default_value = "0.0.0.0:2368")]
         udp: String,
+        /// The sensor's IP address: datagrams from any other address are ignored and counted
+        /// (without it, any sender on the network is taken for the sensor).
+        #[arg(long)]
+        lidar_source: Option<std::net::IpAddr>,
         /// When to emit the objects the sweep has passed: `packet` (every 1.33 ms, the least
         /// latency), `revolution` (once per turn), or a number of degrees (e.g. `36`: every 10 ms
         /// at 10 Hz). Each object is reported once per revolution whatever is chosen.
@@ -87,6 +92,7 @@ fn main() -> Result<()> {
             pcap,
             fast,
             udp,
+            lidar_source,
             emit,
             duration_s,
         } => {
@@ -119,8 +125,13 @@ fn main() -> Result<()> {
                     PacketSource::Replay(r)
                 }
                 None => {
-                    let u = UdpInput::bind(&udp, Duration::from_millis(50))?;
-                    log::info!("listening for VLP-16 data on UDP {udp}");
+                    let u = UdpInput::bind(&udp, Duration::from_millis(50), lidar_source)?;
+                    match lidar_source {
+                        Some(s) => log::info!("listening for VLP-16 data on UDP {udp} from {s}"),
+                        None => log::warn!(
+                            "listening for VLP-16 data on UDP {udp} from any address: give --lidar-source with the sensor's address on a controller"
+                        ),
+                    }
                     PacketSource::Udp(u)
                 }
             };
@@ -136,6 +147,14 @@ fn main() -> Result<()> {
                         || matches!(stop_at, Some(t) if now >= t)
                 },
             );
+            if let PacketSource::Udp(u) = &source {
+                if u.foreign > 0 {
+                    log::warn!(
+                        "{} datagrams from other addresses than the sensor's were ignored",
+                        u.foreign
+                    );
+                }
+            }
             log::info!("stopping ({end:?}): {:?}", p.counters);
             Ok(())
         }

@@ -42,3 +42,17 @@ fn impossible_numbers_are_refused_with_a_reason() {
     refused("mapping", &with(&["--init", "0,0,0,0,0,nan"]), "finite");
     refused("mapping", &with(&["--max-correspondence=-0.5"]), "distance");
 }
+
+/// On a controller the CAN interface is named (`--can can0`, as the systemd units give it): a
+/// missing one is a start-up error naming it, never the shared-memory fallback that `auto` takes
+/// on a development host (issue 22, exposure). This host has no kernel CAN.
+#[test]
+fn a_named_can_interface_that_is_missing_is_a_start_up_error() {
+    if std::path::Path::new("/sys/class/net/can7").exists() {
+        return;
+    }
+    for bin in ["safety-core", "perception", "mapping"] {
+        refused(bin, &["run", "--can", "can7"], "cannot open CAN interface can7");
+        refused(bin, &["run", "--can", "can7"], "never replaced by the shared-memory bus");
+    }
+}

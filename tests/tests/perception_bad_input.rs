@@ -172,3 +172,43 @@ fn a_paced_replay_through_a_long_pause_hears_sigterm_and_finishes() {
     assert!(t1.elapsed() < Duration::from_secs(5), "{:?}", t1.elapsed());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With `--lidar-source`, only the sensor's datagrams are processed: another sender's are
+/// ignored and counted, not taken for the sensor's (issue 22: no source filter).
+#[test]
+fn datagrams_from_another_address_than_the_sensors_are_ignored_and_counted() {
+    let ns = tests::unique_namespace("source");
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free port")
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let mut child = Command::new(tests::workspace_bin("perception"))
+        .args(["run", "--namespace", &ns, "--can", &format!("shm:{ns}")])
+        .args(["--udp", &addr, "--lidar-source", "127.0.0.1", "--duration-s", "4"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn perception");
+    std::thread::sleep(Duration::from_millis(1_500));
+    let sensor = std::net::UdpSocket::bind("127.0.0.1:0").expect("the sensor's socket");
+    let intruder = std::net::UdpSocket::bind("127.0.0.3:0").expect("another address");
+    for k in 0..1_000u32 {
+        sensor.send_to(&k.to_le_bytes(), &addr).expect("send");
+        intruder.send_to(&k.to_le_bytes(), &addr).expect("send");
+        // 40 datagrams per 5 ms: far from filling the socket's buffer, none is lost
+        if k % 20 == 19 {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    let out = child.wait_with_output().expect("output");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("UDP 127.0.0.1"), "{err}");
+    assert!(
+        err.contains("1000 datagrams from other addresses than the sensor's were ignored"),
+        "{err}"
+    );
+    assert!(err.contains("refused_packets: 1000,"), "{err}");
+    assert!(err.contains("not the sensor's address 127.0.0.1"), "{err}");
+}
