@@ -52,7 +52,15 @@ fn a_named_can_interface_that_is_missing_is_a_start_up_error() {
         return;
     }
     for bin in ["safety-core", "perception", "mapping"] {
-        refused(bin, &["run", "--can", "can7"], "cannot open CAN interface can7");
-        refused(bin, &["run", "--can", "can7"], "never replaced by the shared-memory bus");
+        refused(
+            bin,
+            &["run", "--can", "can7"],
+            "cannot open CAN interface can7",
+        );
+        refused(
+            bin,
+            &["run", "--can", "can7"],
+            "never replaced by the shared-memory bus",
+        );
     }
 }

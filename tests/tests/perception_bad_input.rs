@@ -185,7 +185,14 @@ fn datagrams_from_another_address_than_the_sensors_are_ignored_and_counted() {
     let addr = format!("127.0.0.1:{port}");
     let mut child = Command::new(tests::workspace_bin("perception"))
         .args(["run", "--namespace", &ns, "--can", &format!("shm:{ns}")])
-        .args(["--udp", &addr, "--lidar-source", "127.0.0.1", "--duration-s", "4"])
+        .args([
+            "--udp",
+            &addr,
+            "--lidar-source",
+            "127.0.0.1",
+            "--duration-s",
+            "4",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

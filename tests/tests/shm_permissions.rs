@@ -23,7 +23,9 @@ fn files(dirs: &[&str]) -> BTreeSet<PathBuf> {
             if p.is_dir() {
                 todo.push(p.clone());
             }
-            if p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("iox2_")) {
+            if p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("iox2_"))
+            {
                 out.insert(p);
             }
         }
@@ -32,7 +34,9 @@ fn files(dirs: &[&str]) -> BTreeSet<PathBuf> {
 }
 
 fn mode(p: &Path) -> Option<u32> {
-    std::fs::metadata(p).ok().map(|m| m.permissions().mode() & 0o777)
+    std::fs::metadata(p)
+        .ok()
+        .map(|m| m.permissions().mode() & 0o777)
 }
 
 #[test]
@@ -48,7 +52,10 @@ fn a_topics_shared_memory_is_the_owners_alone() {
     publisher
         .publish(now, now, |m| tests::fill_status(m, 0))
         .expect("publish");
-    assert!(subscriber.receive(monotonic_ns()).expect("receive").is_some());
+    assert!(subscriber
+        .receive(monotonic_ns())
+        .expect("receive")
+        .is_some());
     let created: Vec<(PathBuf, u32)> = files(&dirs)
         .difference(&before)
         .filter_map(|p| Some((p.clone(), mode(p)?)))
