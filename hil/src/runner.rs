@@ -388,6 +388,8 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
         critical: true,
         end_on_exit: true,
         ready_timeout_s: None,
+        // the simulator is the machine, not a process of the stack: no heartbeat
+        heartbeat_timeout_s: None,
     });
     Ok(file)
 }
@@ -590,7 +592,10 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         let (ns, done, d) = (namespace.clone(), Arc::clone(&done), opts.duration_s);
         std::thread::spawn(move || crate::status::record(&ns, &done, d))
     };
-    let launched = launcher::launch(&file, &lo);
+    // the stack's processes are supervised by their heartbeats, as on the controller
+    let beats_node = ipc_schema::transport::Ipc::open("hil-launcher", &namespace)?;
+    let mut beats = launcher::heartbeats::Heartbeats::open(&beats_node)?;
+    let launched = launcher::launch_watched(&file, &lo, &mut beats);
     done.store(true, Ordering::Relaxed);
     let recorded = rec
         .join()

@@ -68,7 +68,16 @@ pub struct ProcessSpec {
     /// publish. Not at a restart (the others are running then).
     #[serde(default)]
     pub ready_timeout_s: Option<f64>,
+    /// The process is hung when its heartbeat (the `heartbeat` topic, matched by pid) has been
+    /// silent this long, s (its first beat may take [`STARTUP_GRACE_S`] at least): it is
+    /// SIGKILLed, which counts as an exit for its restart policy and budget. None: not watched.
+    #[serde(default)]
+    pub heartbeat_timeout_s: Option<f64>,
 }
+
+/// The longest a watched process may take to beat for the first time after a start, s (or its
+/// `heartbeat_timeout_s`, if longer): loading the machine file and opening its ports.
+pub const STARTUP_GRACE_S: f64 = 10.0;
 
 fn default_restart() -> RestartPolicy {
     RestartPolicy::OnFailure
@@ -134,6 +143,17 @@ impl LaunchFile {
                     path: origin.into(),
                     message: format!("{}: restart_delay_s must be >= 0", p.name),
                 });
+            }
+            if let Some(t) = p.heartbeat_timeout_s {
+                if !(t.is_finite() && t >= 0.1 && t <= 600.0) {
+                    return Err(LaunchError::Parse {
+                        path: origin.into(),
+                        message: format!(
+                            "{}: heartbeat_timeout_s must be a number of seconds in [0.1, 600], not {t}",
+                            p.name
+                        ),
+                    });
+                }
             }
             if let Some(t) = p.ready_timeout_s {
                 if !(t.is_finite() && t > 0.0 && t <= 600.0) {

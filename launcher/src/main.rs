@@ -43,6 +43,9 @@ fn main() -> Result<()> {
     };
     // refused here, once, rather than by three processes at their start
     machine_model::config::MachineConfig::load(&cli.config)?;
+    // the heartbeats' node first: its signal handlers are then chained behind the flags below
+    let ipc = ipc_schema::transport::Ipc::open("launcher", &cli.namespace)?;
+    let mut beats = launcher::heartbeats::Heartbeats::open(&ipc)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop))
@@ -60,11 +63,11 @@ fn main() -> Result<()> {
         stop,
         kills: Vec::new(),
     };
-    let report = launcher::launch(&file, &opts)?;
+    let report = launcher::launch_watched(&file, &opts, &mut beats)?;
     for p in &report.processes {
         println!(
-            "{}: started {}x, unexpected exits {:?}, final {}",
-            p.name, p.starts, p.unexpected_exits, p.final_status
+            "{}: started {}x, unexpected exits {:?}, hung at {:?} s, final {}",
+            p.name, p.starts, p.unexpected_exits, p.hung_at_s, p.final_status
         );
     }
     if let LaunchEnd::CriticalFailure(name) = &report.end {

@@ -4,10 +4,16 @@
 //! thread per stream forwards each line as `[name] line`. The supervisor polls every 20 ms:
 //! an exited process is restarted per its policy (`never`, `on-failure`, `always`, at most
 //! `max_restarts` times, after `restart_delay_s`); a critical process that will not be
-//! restarted stops the whole stack. Shutdown (stop request, duration elapsed or a critical
-//! failure) sends SIGTERM to every child, waits `shutdown_grace_s`, then SIGKILLs what is left.
+//! restarted stops the whole stack. A process with a `heartbeat_timeout_s` whose heartbeat
+//! (reported by a [`Liveness`], matched by pid) stays silent that long is hung: it is SIGKILLed
+//! and handled as an exit, so a hung process is restarted as a dead one is, within the same
+//! budget. Shutdown (stop request, duration elapsed or a critical failure) sends SIGTERM to
+//! every child, waits `shutdown_grace_s`, then SIGKILLs what is left. Every child is started with
+//! the parent-death signal SIGTERM: if the launcher itself is killed, its children stop too
+//! (they used to run on as orphans, holding the topics' publisher slots, and the next launch
+//! failed).
 
-use crate::launch_file::{LaunchError, LaunchFile, ProcessSpec, RestartPolicy};
+use crate::launch_file::{LaunchError, LaunchFile, ProcessSpec, RestartPolicy, STARTUP_GRACE_S};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -48,6 +54,24 @@ pub struct ProcessReport {
     pub killed_at_s: Vec<f64>,
     /// How it ended at shutdown: `exited 0`, `SIGTERM`, `killed after grace`, or its last exit.
     pub final_status: String,
+    /// Times it was found hung (heartbeat silent past its timeout) and killed (s after the
+    /// start).
+    pub hung_at_s: Vec<f64>,
+}
+
+/// What the supervisor learns of its children's heartbeats.
+pub trait Liveness {
+    /// Calls `beat(pid)` for each heartbeat that arrived since the last call; `children` are
+    /// the running children (name, pid).
+    fn poll(&mut self, children: &[(&str, u32)], beat: &mut dyn FnMut(u32));
+}
+
+/// No heartbeats: processes are supervised by their exits only.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoLiveness;
+
+impl Liveness for NoLiveness {
+    fn poll(&mut self, _: &[(&str, u32)], _: &mut dyn FnMut(u32)) {}
 }
 
 /// Why the launch ended.
@@ -80,6 +104,25 @@ struct Running {
     report: ProcessReport,
     restart_at: Option<Instant>,
     done: bool,
+    /// When the running child was started.
+    started_at: Instant,
+    /// Its last heartbeat.
+    last_beat: Option<Instant>,
+}
+
+impl Running {
+    /// Whether the running child is hung at `now`: watched, and its heartbeat silent past its
+    /// timeout (or, before its first beat, past the start-up grace).
+    fn hung(&self, now: Instant) -> Option<Duration> {
+        let t = self.spec.heartbeat_timeout_s?;
+        self.child.as_ref()?;
+        let (since, allowed) = match self.last_beat {
+            Some(b) => (b, t),
+            None => (self.started_at, t.max(STARTUP_GRACE_S)),
+        };
+        let silent = now.saturating_duration_since(since);
+        (silent > Duration::from_secs_f64(allowed)).then_some(silent)
+    }
 }
 
 fn resolve(command: &str, bin_dir: Option<&Path>) -> PathBuf {
@@ -202,6 +245,7 @@ fn spawn_waiting(
     if let Some((r, _)) = &ready {
         command.env("NOTIFY_SOCKET", &r.path);
     }
+    die_with_parent(&mut command);
     let mut child = command
         .args(&args)
         .envs(&spec.env)
@@ -227,6 +271,24 @@ fn spawn_waiting(
     Ok(child)
 }
 
+/// Makes the child receive SIGTERM when the launcher dies (Linux `PR_SET_PDEATHSIG`), and not
+/// start at all if the launcher died before that took effect.
+fn die_with_parent(command: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = rustix::process::getpid();
+    // SAFETY: the closure runs in the forked child before exec; it makes two system calls
+    // (prctl, getppid) and allocates nothing, which is what `pre_exec` requires.
+    unsafe {
+        command.pre_exec(move || {
+            rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::TERM))?;
+            if rustix::process::getppid() != Some(parent) {
+                return Err(std::io::Error::other("the launcher died while starting it"));
+            }
+            Ok(())
+        });
+    }
+}
+
 fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
@@ -243,8 +305,18 @@ fn terminate(child: &Child) {
 }
 
 /// Starts the processes and supervises them until stop, duration, critical failure or all
-/// exited; always leaves no child running.
+/// exited; always leaves no child running. Heartbeats are not watched ([`launch_watched`]).
 pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, LaunchError> {
+    launch_watched(file, opts, &mut NoLiveness)
+}
+
+/// As [`launch`], with the children's heartbeats from `liveness`: a process whose
+/// `heartbeat_timeout_s` passes without a beat is killed as hung and restarted by its policy.
+pub fn launch_watched(
+    file: &LaunchFile,
+    opts: &LaunchOptions,
+    liveness: &mut dyn Liveness,
+) -> Result<LaunchReport, LaunchError> {
     let mut procs: Vec<Running> = Vec::new();
     for spec in &file.process {
         let child = match spawn_waiting(spec, opts, true) {
@@ -264,6 +336,8 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
             },
             restart_at: None,
             done: false,
+            started_at: Instant::now(),
+            last_beat: None,
         });
     }
     let started = Instant::now();
@@ -296,6 +370,7 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
         if matches!(opts.duration, Some(d) if started.elapsed() >= d) {
             break LaunchEnd::DurationElapsed;
         }
+        watch_heartbeats(&mut procs, liveness, started);
         let mut critical = None;
         let mut finished = None;
         for p in procs.iter_mut() {
@@ -348,6 +423,8 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
                             p.report.starts += 1;
                             log::info!("restarted {} (start {})", p.spec.name, p.report.starts);
                             p.child = Some(c);
+                            p.started_at = Instant::now();
+                            p.last_beat = None;
                         }
                         Err(e) => {
                             log::error!("{e}");
@@ -377,6 +454,39 @@ pub fn launch(file: &LaunchFile, opts: &LaunchOptions) -> Result<LaunchReport, L
         end,
         processes: procs.into_iter().map(|p| p.report).collect(),
     })
+}
+
+/// Takes the heartbeats that arrived, and kills the children found hung.
+fn watch_heartbeats(procs: &mut [Running], liveness: &mut dyn Liveness, started: Instant) {
+    let children: Vec<(String, u32)> = procs
+        .iter()
+        .filter_map(|p| Some((p.spec.name.clone(), p.child.as_ref()?.id())))
+        .collect();
+    let named: Vec<(&str, u32)> = children.iter().map(|(n, p)| (n.as_str(), *p)).collect();
+    let now = Instant::now();
+    liveness.poll(&named, &mut |pid| {
+        if let Some(p) = procs
+            .iter_mut()
+            .find(|p| p.child.as_ref().is_some_and(|c| c.id() == pid))
+        {
+            p.last_beat = Some(now);
+        }
+    });
+    for p in procs.iter_mut() {
+        let Some(silent) = p.hung(now) else { continue };
+        let Some(c) = p.child.as_mut() else { continue };
+        log::error!(
+            "{} (pid {}) is hung: no heartbeat for {:.2} s (its timeout {} s); SIGKILL, then its restart policy",
+            p.spec.name,
+            c.id(),
+            silent.as_secs_f64(),
+            p.spec.heartbeat_timeout_s.unwrap_or_default()
+        );
+        let _ = c.kill();
+        p.report.hung_at_s.push(started.elapsed().as_secs_f64());
+        // judged once: the exit is handled by the next poll
+        p.last_beat = Some(now);
+    }
 }
 
 fn shutdown(procs: &mut [Running], grace_s: f64) {
@@ -540,6 +650,60 @@ mod tests {
         let r = launch(&f, &opts(0.5)).expect("launch");
         assert_eq!(r.end, LaunchEnd::DurationElapsed);
         assert_eq!(r.processes[0].final_status, "killed after grace");
+    }
+
+    /// Heartbeats as a test decides: every child beats, except the first `freezing` child
+    /// after 0.3 s (it hangs, as a SIGSTOPped process would).
+    struct Freezes {
+        start: Instant,
+        first: Option<u32>,
+    }
+
+    impl Liveness for Freezes {
+        fn poll(&mut self, children: &[(&str, u32)], beat: &mut dyn FnMut(u32)) {
+            for (name, pid) in children {
+                if *name == "freezing" {
+                    let first = *self.first.get_or_insert(*pid);
+                    if first == *pid && self.start.elapsed() > Duration::from_millis(300) {
+                        continue;
+                    }
+                }
+                beat(*pid);
+            }
+        }
+    }
+
+    /// A process whose heartbeat stops (hung, not dead: it never exits by itself) is killed
+    /// after its timeout and restarted by its policy; one that keeps beating is left alone.
+    #[test]
+    fn a_hung_process_is_killed_and_restarted() {
+        let f = LaunchFile::parse(
+            "[[process]]\nname='freezing'\ncommand='/bin/sleep'\nargs=['30']\nrestart='always'\nheartbeat_timeout_s=0.2\n\
+             [[process]]\nname='steady'\ncommand='/bin/sleep'\nargs=['30']\nheartbeat_timeout_s=0.2\n",
+            "t",
+        )
+        .expect("parse");
+        let mut beats = Freezes {
+            start: Instant::now(),
+            first: None,
+        };
+        let r = launch_watched(&f, &opts(1.5), &mut beats).expect("launch");
+        assert_eq!(r.end, LaunchEnd::DurationElapsed);
+        let (freezing, steady) = (&r.processes[0], &r.processes[1]);
+        assert_eq!(freezing.hung_at_s.len(), 1, "{freezing:?}");
+        // silent from 0.3 s, hung past 0.2 s more (20 ms polls)
+        let at = freezing.hung_at_s[0];
+        assert!((0.45..1.0).contains(&at), "hung at {at} s");
+        assert_eq!(freezing.starts, 2, "{freezing:?}");
+        assert_eq!(freezing.unexpected_exits, vec!["signal 9"]);
+        assert!(
+            steady.hung_at_s.is_empty() && steady.starts == 1,
+            "{steady:?}"
+        );
+        // a bad timeout is refused at parse
+        let bad = "[[process]]\nname='a'\ncommand='true'\nheartbeat_timeout_s=0\n";
+        let e = LaunchFile::parse(bad, "t").unwrap_err();
+        assert!(e.to_string().contains("heartbeat_timeout_s"), "{e}");
     }
 
     #[test]

@@ -183,7 +183,7 @@ fn datagrams_from_another_address_than_the_sensors_are_ignored_and_counted() {
         .expect("a free port")
         .port();
     let addr = format!("127.0.0.1:{port}");
-    let mut child = Command::new(tests::workspace_bin("perception"))
+    let child = Command::new(tests::workspace_bin("perception"))
         .args(["run", "--namespace", &ns, "--can", &format!("shm:{ns}")])
         .args([
             "--udp",

@@ -283,3 +283,128 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     );
     let _ = can::id::BRAKE_COMMAND;
 }
+
+/// Waits up to `within` for heartbeats naming `want` processes, with their pids (the latest
+/// per process).
+fn heartbeat_pids(
+    hb: &TopicSubscriber<ipc_schema::msg::Heartbeat>,
+    want: &[ProcessKind],
+    not: &[u32],
+    within: Duration,
+) -> BTreeMap<u8, u32> {
+    let mut pids: BTreeMap<u8, u32> = BTreeMap::new();
+    let start = Instant::now();
+    while start.elapsed() < within {
+        while let Some(d) = hb.receive(monotonic_ns()).expect("receive") {
+            if let Ok(m) = d.accepted() {
+                if !not.contains(&m.pid) {
+                    pids.insert(m.process, m.pid);
+                }
+            }
+        }
+        if want.iter().all(|k| pids.contains_key(&(*k as u8))) {
+            break;
+        }
+        hb.wait(Duration::from_millis(50));
+    }
+    pids
+}
+
+fn alive(pid: u32) -> bool {
+    rustix::process::Pid::from_raw(pid as i32)
+        .is_some_and(|p| rustix::process::test_kill_process(p).is_ok())
+}
+
+/// Issue 22, supervision: a hung perception (SIGSTOP: alive, silent) is killed and restarted by
+/// the launcher, which reads the heartbeats; when the launcher itself is SIGKILLed, its children
+/// stop (they used to run on as orphans), and a new launch in the same namespace starts.
+#[test]
+fn a_hung_process_is_restarted_and_the_children_die_with_the_launcher() {
+    let ns = tests::unique_namespace("hung");
+    let ipc = Ipc::open("test", &ns).expect("node");
+    let hb = transport::heartbeat(&ipc).unwrap().subscriber().unwrap();
+    let cwd = std::env::temp_dir().join(format!("exc-hung-{ns}"));
+    std::fs::create_dir_all(&cwd).expect("working directory");
+    let launch = |duration: &str| {
+        Command::new(tests::workspace_bin("launcher"))
+            .current_dir(&cwd)
+            .args([
+                "--namespace",
+                &ns,
+                "--can",
+                "shm:vcan0",
+                "--duration",
+                duration,
+            ])
+            .arg("--config")
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../machine-model/config/machine.toml"
+            ))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the launcher")
+    };
+    let all = [
+        ProcessKind::Recorder,
+        ProcessKind::SafetyCore,
+        ProcessKind::Perception,
+        ProcessKind::Mapping,
+    ];
+    let mut launcher = launch("60");
+    let pids = heartbeat_pids(&hb, &all, &[], Duration::from_secs(30));
+    assert_eq!(pids.len(), 4, "{pids:?}");
+    let stopped = pids[&(ProcessKind::Perception as u8)];
+    let pid = rustix::process::Pid::from_raw(stopped as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::STOP).expect("SIGSTOP");
+    let t = Instant::now();
+    // its 1 s heartbeat timeout, 0.5 s restart delay, its start-up
+    let after = heartbeat_pids(
+        &hb,
+        &[ProcessKind::Perception],
+        &[stopped],
+        Duration::from_secs(20),
+    );
+    let restarted = *after
+        .get(&(ProcessKind::Perception as u8))
+        .unwrap_or_else(|| panic!("perception was not restarted: {after:?}"));
+    eprintln!("hung perception replaced after {:?}", t.elapsed());
+    assert!(
+        !alive(stopped),
+        "the hung perception {stopped} is still there"
+    );
+    // SIGKILL the launcher: nothing of it may stay
+    let children: Vec<u32> = pids
+        .iter()
+        .filter(|(k, _)| **k != ProcessKind::Perception as u8)
+        .map(|(_, p)| *p)
+        .chain([restarted])
+        .collect();
+    launcher.kill().expect("SIGKILL the launcher");
+    let _ = launcher.wait();
+    let t = Instant::now();
+    while children.iter().any(|p| alive(*p)) && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let left: Vec<_> = children.iter().filter(|p| alive(**p)).collect();
+    assert!(
+        left.is_empty(),
+        "orphans after the launcher's death: {left:?}"
+    );
+    // a new launch in the same namespace runs and ends cleanly
+    let again = launch("4").wait_with_output().expect("second launch");
+    let stdout = String::from_utf8_lossy(&again.stdout);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{stdout}\n{stderr}");
+    assert!(!stderr.contains("ExceedsMaxSupported"), "{stderr}");
+    for name in ["recorder", "safety-core", "perception", "mapping"] {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.starts_with(&format!("{name}: started 1x"))),
+            "{name}:\n{stdout}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&cwd);
+}
