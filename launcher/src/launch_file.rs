@@ -145,7 +145,7 @@ impl LaunchFile {
                 });
             }
             if let Some(t) = p.heartbeat_timeout_s {
-                if !(t.is_finite() && t >= 0.1 && t <= 600.0) {
+                if !(t.is_finite() && (0.1..=600.0).contains(&t)) {
                     return Err(LaunchError::Parse {
                         path: origin.into(),
                         message: format!(
