@@ -662,7 +662,121 @@ impl<M: Topic> TopicSubscriber<M> {
     }
 }
 
-/// A process's heartbeat publisher with its cycle statistics.
+/// Where systemd listens for a service's notifications (`NOTIFY_SOCKET`: a path, or an abstract
+/// name after `@`).
+#[derive(Debug)]
+enum NotifyTarget {
+    Path(std::path::PathBuf),
+    Abstract(std::os::unix::net::SocketAddr),
+}
+
+impl NotifyTarget {
+    fn from_env() -> std::io::Result<Option<Self>> {
+        let Some(target) = std::env::var_os("NOTIFY_SOCKET") else {
+            return Ok(None);
+        };
+        Ok(Some(match target.as_encoded_bytes().strip_prefix(b"@") {
+            Some(name) => {
+                use std::os::linux::net::SocketAddrExt;
+                Self::Abstract(std::os::unix::net::SocketAddr::from_abstract_name(name)?)
+            }
+            None => Self::Path(target.into()),
+        }))
+    }
+
+    fn send(&self, socket: &std::os::unix::net::UnixDatagram, bytes: &[u8]) -> std::io::Result<()> {
+        match self {
+            Self::Path(p) => socket.send_to(bytes, p).map(|_| ()),
+            Self::Abstract(a) => socket.send_to_addr(bytes, a).map(|_| ()),
+        }
+    }
+}
+
+/// Sends one `sd_notify` message (`READY=1\nSTATUS=…\n`) to the socket `NOTIFY_SOCKET` names;
+/// false when there is none (not started by systemd or the launcher).
+pub fn sd_notify(message: &str) -> std::io::Result<bool> {
+    let Some(target) = NotifyTarget::from_env()? else {
+        return Ok(false);
+    };
+    let socket = std::os::unix::net::UnixDatagram::unbound()?;
+    target.send(&socket, message.as_bytes())?;
+    Ok(true)
+}
+
+/// systemd's service watchdog (`WatchdogSec=` in a unit: systemd sets `WATCHDOG_USEC` and
+/// `NOTIFY_SOCKET`), kicked by each heartbeat: `WATCHDOG=1` at most every quarter of the
+/// period, so that under systemd a hung process (no heartbeat) is killed and restarted by its
+/// unit's rules, as the launcher does with the heartbeats. Without `WATCHDOG_USEC` (the
+/// launcher, a shell, a test), or with a `WATCHDOG_PID` that is another process's, it does
+/// nothing. The socket is opened once and never blocks.
+#[derive(Debug)]
+pub struct SystemdWatchdog {
+    to: Option<(std::os::unix::net::UnixDatagram, NotifyTarget)>,
+    every_ns: u64,
+    last_ns: Option<u64>,
+}
+
+impl SystemdWatchdog {
+    /// The watchdog the environment asks for (or none).
+    pub fn from_env() -> Self {
+        let off = Self {
+            to: None,
+            every_ns: u64::MAX,
+            last_ns: None,
+        };
+        let usec = std::env::var("WATCHDOG_USEC")
+            .ok()
+            .and_then(|v| v.parse::<u64>().ok())
+            .filter(|&u| u > 0);
+        let ours = std::env::var("WATCHDOG_PID")
+            .ok()
+            .is_none_or(|p| p.parse::<u32>().ok() == Some(std::process::id()));
+        let (Some(usec), true) = (usec, ours) else {
+            return off;
+        };
+        let socket = std::os::unix::net::UnixDatagram::unbound()
+            .and_then(|s| s.set_nonblocking(true).map(|()| s));
+        match (socket, NotifyTarget::from_env()) {
+            (Ok(s), Ok(Some(t))) => Self {
+                to: Some((s, t)),
+                every_ns: usec.saturating_mul(1_000) / 4,
+                last_ns: None,
+            },
+            (s, t) => {
+                log::error!(
+                    "WATCHDOG_USEC is set but systemd cannot be told: socket {:?}, NOTIFY_SOCKET {:?}",
+                    s.err(),
+                    t.err()
+                );
+                off
+            }
+        }
+    }
+
+    /// Whether it sends anything.
+    pub fn active(&self) -> bool {
+        self.to.is_some()
+    }
+
+    /// A sign of life at `now_ns`.
+    pub fn kick(&mut self, now_ns: u64) {
+        let Some((socket, target)) = &self.to else {
+            return;
+        };
+        if self
+            .last_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < self.every_ns)
+        {
+            return;
+        }
+        self.last_ns = Some(now_ns);
+        // a full socket drops this kick; the next one comes within a quarter period
+        let _ = target.send(socket, b"WATCHDOG=1\n");
+    }
+}
+
+/// A process's heartbeat publisher with its cycle statistics; each `Running` beat also kicks
+/// systemd's watchdog when the unit has one ([`SystemdWatchdog`]).
 #[derive(Debug)]
 pub struct ProcessHeartbeat {
     publisher: TopicPublisher<msg::Heartbeat>,
@@ -670,6 +784,7 @@ pub struct ProcessHeartbeat {
     cycles: u64,
     max_cycle_ns: u64,
     last_cycle_ns: u64,
+    watchdog: SystemdWatchdog,
 }
 
 impl ProcessHeartbeat {
@@ -681,6 +796,7 @@ impl ProcessHeartbeat {
             cycles: 0,
             max_cycle_ns: 0,
             last_cycle_ns: 0,
+            watchdog: SystemdWatchdog::from_env(),
         })
     }
 
@@ -699,14 +815,18 @@ impl ProcessHeartbeat {
             self.max_cycle_ns,
             self.last_cycle_ns,
         );
-        self.publisher.publish(now_ns, now_ns, |m| {
+        let seq = self.publisher.publish(now_ns, now_ns, |m| {
             m.process = process as u8;
             m.state = state as u8;
             m.pid = std::process::id();
             m.cycle_count = cycles;
             m.max_cycle_ns = max;
             m.last_cycle_ns = last;
-        })
+        })?;
+        if state == msg::ProcessState::Running {
+            self.watchdog.kick(now_ns);
+        }
+        Ok(seq)
     }
 }
 

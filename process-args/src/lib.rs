@@ -516,23 +516,7 @@ mod tests {
 /// the launcher (`ready_timeout_s`) both wait for it before starting what comes after. Without
 /// `NOTIFY_SOCKET` it does nothing (`Ok(false)`).
 pub fn notify_ready(status: &str) -> std::io::Result<bool> {
-    let Some(target) = std::env::var_os("NOTIFY_SOCKET") else {
-        return Ok(false);
-    };
-    let socket = std::os::unix::net::UnixDatagram::unbound()?;
-    let message = format!("READY=1\nSTATUS={status}\n");
-    let bytes = target.as_encoded_bytes();
-    match bytes.strip_prefix(b"@") {
-        Some(name) => {
-            use std::os::linux::net::SocketAddrExt;
-            let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
-            socket.send_to_addr(message.as_bytes(), &addr)?;
-        }
-        None => {
-            socket.send_to(message.as_bytes(), std::path::Path::new(&target))?;
-        }
-    }
-    Ok(true)
+    ipc_schema::transport::sd_notify(&format!("READY=1\nSTATUS={status}\n"))
 }
 
 #[cfg(test)]

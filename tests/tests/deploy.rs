@@ -124,6 +124,22 @@ fn systemd_accepts_the_units_and_they_set_what_the_stack_needs() {
             "the recorder before {name}: {before}"
         );
     }
+    // under systemd a hung process is killed as under the launcher: each unit's watchdog is its
+    // process's heartbeat timeout in the launch file (the heartbeat kicks it)
+    let launch = launcher::LaunchFile::builtin_default().expect("default launch file");
+    for p in &launch.process {
+        let name = format!("excavator-{}.service", p.name);
+        let timeout_s = p
+            .heartbeat_timeout_s
+            .unwrap_or_else(|| panic!("{}: no heartbeat_timeout_s", p.name));
+        let wd = get(&unit(&name), "Service", "WatchdogSec").join(" ");
+        let wd_s = match wd.strip_suffix("ms") {
+            Some(ms) => ms.parse::<f64>().map(|v| v / 1000.0),
+            None => wd.trim_end_matches('s').parse::<f64>(),
+        }
+        .unwrap_or_else(|e| panic!("{name}: WatchdogSec={wd}: {e}"));
+        assert_eq!(wd_s, timeout_s, "{name}: WatchdogSec={wd}");
+    }
     // the target pulls in every unit
     let target = unit("excavator.target");
     let wants = get(&target, "Unit", "Wants").join(" ");
