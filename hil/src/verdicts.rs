@@ -30,6 +30,34 @@ pub enum Outcome {
     NotChecked,
 }
 
+/// Verdicts whose truth does not depend on the simulator keeping real time: the rest are not
+/// valid in a run below [`crate::sim::run::MIN_REAL_TIME_FACTOR`].
+pub const TIMING_INDEPENDENT: &[&str] = &[
+    "every process ran to the end",
+    "every safety frame accepted by the ECU",
+    "the recording is whole",
+    "no confirmed track on the machine's own body",
+];
+
+/// Marks every timing verdict of a run that ran at `factor` of real time (packets sent over
+/// packets due) as not valid, with why, when `factor` is below `min` (a VM under software
+/// emulation ran at 0.1: its watchdog trips and its "collision" said nothing about the stack).
+pub fn invalidate_timing(v: &mut [Verdict], factor: f64, min: f64) {
+    if factor >= min {
+        return;
+    }
+    for x in v.iter_mut() {
+        if TIMING_INDEPENDENT.iter().any(|n| x.name.starts_with(n)) {
+            continue;
+        }
+        x.detail = format!(
+            "NOT VALID: the simulator ran at {factor:.2} of real time (below {min}), so timing says nothing about the stack; it would have been {:?}: {}",
+            x.outcome, x.detail
+        );
+        x.outcome = Outcome::NotChecked;
+    }
+}
+
 /// A passed or failed verdict.
 pub(crate) fn verdict(name: &str, pass: bool, detail: String) -> Verdict {
     Verdict {
@@ -357,6 +385,32 @@ pub fn unexplained_fault_reactions<'a>(
             !(only_stale && stalled)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod timing_tests {
+    use super::*;
+
+    #[test]
+    fn a_slow_run_marks_its_timing_verdicts_not_valid_and_keeps_the_others() {
+        let mk = |n: &str, pass: bool| verdict(n, pass, "d".into());
+        let mut v = vec![
+            mk("every process ran to the end", true),
+            mk("EMERGENCY brake frame before contact", false),
+            mk("the recording is whole (run.mcap: …)", true),
+        ];
+        let keep = v.clone();
+        invalidate_timing(&mut v, 0.95, 0.9);
+        assert_eq!(v, keep, "a run at real time is judged as it is");
+        invalidate_timing(&mut v, 0.1, 0.9);
+        assert_eq!(v[0], keep[0]);
+        assert_eq!(v[2], keep[2]);
+        assert_eq!(v[1].outcome, Outcome::NotChecked);
+        assert!(v[1]
+            .detail
+            .starts_with("NOT VALID: the simulator ran at 0.10 of real time"));
+        assert!(v[1].detail.contains("Fail"), "{}", v[1].detail);
+    }
 }
 
 #[cfg(test)]

@@ -28,6 +28,9 @@ const PASS_GAP_NS: u64 = 20_000_000;
 pub struct LidarRun {
     /// Packets sent.
     pub sent: u64,
+    /// Packets the thread tried to send (also those refused while perception was not yet
+    /// listening): its pace against real time.
+    pub attempts: u64,
     /// Packets sent more than 1 ms after their time.
     pub late: u64,
     /// Returns from the machine's own body in them.
@@ -141,6 +144,7 @@ pub fn spawn(
                 // inside `send`, so a stamp read after it can be later than perception's
                 // processing of the packet (seen on 2 cores: up to 0.13 ms)
                 let t = ipc_schema::clock::monotonic_ns();
+                run.attempts += 1;
                 match sock.send(&pkt) {
                     Ok(_) => {
                         run.sent += 1;

@@ -49,6 +49,46 @@ pub struct SimOptions {
     pub out: PathBuf,
 }
 
+/// The simulated ECU's SCHED_FIFO priority: below the safety core's 80 (it must not delay the
+/// function under test on a shared CPU) and the pause witnesses', above everything else.
+pub const ECU_FIFO_PRIORITY: u8 = 70;
+/// A run whose simulator kept less than this share of real time (packets sent over packets due)
+/// cannot judge timing: its timing verdicts are marked not valid.
+pub const MIN_REAL_TIME_FACTOR: f64 = 0.9;
+
+/// Raises the calling thread (the ECU's loop) to SCHED_FIFO [`ECU_FIFO_PRIORITY`]; false, with
+/// a line in the log, when that is not permitted.
+fn raise_ecu_thread() -> bool {
+    let prio = thread_priority::ThreadPriority::Crossplatform(
+        thread_priority::ThreadPriorityValue::try_from(ECU_FIFO_PRIORITY).unwrap_or_default(),
+    );
+    let policy = thread_priority::ThreadSchedulePolicy::Realtime(
+        thread_priority::RealtimeThreadSchedulePolicy::Fifo,
+    );
+    let ok = thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        prio,
+        policy,
+    )
+    .is_ok();
+    if !ok {
+        log::warn!("simulated ECU: SCHED_FIFO not permitted; its 10 ms period may slip under load (its lateness is reported)");
+    }
+    ok
+}
+
+/// The largest and the 99th percentile of `late_us` (ms), and how many are over 1 ms.
+fn lateness(late_us: &mut [u32]) -> (f64, f64, u64) {
+    late_us.sort_unstable();
+    let max = late_us.last().copied().unwrap_or(0);
+    let p99 = late_us
+        .get((late_us.len() * 99 / 100).min(late_us.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(0);
+    let over = late_us.iter().filter(|&&u| u > 1_000).count() as u64;
+    (f64::from(max) * 1e-3, f64::from(p99) * 1e-3, over)
+}
+
 /// What the simulator saw.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct SimReport {
@@ -121,6 +161,20 @@ pub struct SimReport {
     pub lidar_square_on_by_material: Vec<Option<f64>>,
     /// Stereo clouds published.
     pub stereo_clouds: u64,
+    /// The simulated ECU's loop ran SCHED_FIFO ([`ECU_FIFO_PRIORITY`]), as a real ECU on a
+    /// CPU of its own keeps its period; false: not permitted, its lateness includes ordinary
+    /// scheduling.
+    pub ecu_fifo: bool,
+    /// How late the ECU's cycles began after their 10 ms tick: the largest, ms.
+    pub ecu_late_max_ms: f64,
+    /// The 99th percentile, ms.
+    pub ecu_late_p99_ms: f64,
+    /// Cycles that began more than 1 ms late.
+    pub ecu_cycles_late_over_1ms: u64,
+    /// VLP-16 packets the simulator sent (or tried to) over those due in the run's time: 1 when
+    /// it kept real time; under software emulation (`--vm`) about 0.1. Below
+    /// [`MIN_REAL_TIME_FACTOR`] the run's timing verdicts are not valid.
+    pub real_time_factor: f64,
     /// Every pause witness ran SCHED_FIFO (`witness`).
     pub witness_fifo: bool,
     /// The CPU each witness was pinned to (null: not pinned).
@@ -354,6 +408,9 @@ pub fn run(
     let mut cycle = 0u64;
     let mut last_t = 0.0f64;
     let mut result = Ok(());
+    // raised after the other threads are started (they would inherit the policy)
+    rep.ecu_fifo = raise_ecu_thread();
+    let mut late_us: Vec<u32> = Vec::with_capacity((opts.duration_s * 100.0) as usize + 16);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         // trips seen in this cycle, on a frame's arrival or at the tick
@@ -374,7 +431,9 @@ pub fn run(
                 rep.watchdog_silences_ns.push([since, at]);
             }
         }
-        let late_ms = tick.elapsed().as_secs_f64() * 1e3;
+        let late = tick.elapsed();
+        late_us.push(u32::try_from(late.as_micros()).unwrap_or(u32::MAX));
+        let late_ms = late.as_secs_f64() * 1e3;
         if late_ms > 20.0 {
             rep.ecu_stalls.push((t_s, late_ms));
         }
@@ -415,6 +474,11 @@ pub fn run(
     done.store(true, Ordering::Relaxed);
     rep.duration_s = start.elapsed().as_secs_f64();
     rep.ecu_cycles = cycle;
+    (
+        rep.ecu_late_max_ms,
+        rep.ecu_late_p99_ms,
+        rep.ecu_cycles_late_over_1ms,
+    ) = lateness(&mut late_us);
     rep.cut_total_m3 = scene.cut_m3();
     rep.cut_per_dig_m3 = truth.cut_per_dig_m3(rep.cut_total_m3);
     truth.finish(&scene);
@@ -428,6 +492,12 @@ pub fn run(
         Ok(Ok(run)) => {
             rep.lidar_packets = run.sent;
             rep.lidar_late_packets = run.late;
+            let due = rep.duration_s * 1e6 / (24.0 * f64::from(vlp16::packet::SEQUENCE_US));
+            rep.real_time_factor = if due > 0.0 {
+                run.attempts as f64 / due
+            } else {
+                0.0
+            };
             rep.lidar_machine_returns = run.machine_returns;
             rep.lidar_reading_by_material = run.material_readings.clone();
             rep.lidar_square_on_by_material = run.material_square_on.clone();
@@ -503,6 +573,17 @@ pub fn parse_candump_line(line: &str) -> Option<(f64, String, RawFrame)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lateness_is_its_maximum_percentile_and_count_over_a_millisecond() {
+        // hand figures: 100 cycles, 0..99 × 30 µs late; the 99th value (index 99) is 2.97 ms
+        let mut late: Vec<u32> = (0..100u32).rev().map(|k| k * 30).collect();
+        let (max, p99, over) = super::lateness(&mut late);
+        assert_eq!((max, p99), (2.97, 2.97));
+        // over 1 ms: 34 × 30 = 1,020 µs and up: k = 34..=99
+        assert_eq!(over, 66);
+        assert_eq!(super::lateness(&mut []), (0.0, 0.0, 0));
+    }
 
     #[test]
     fn candump_lines_round_trip() {
