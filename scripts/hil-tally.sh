@@ -2,9 +2,11 @@
 # Runs the HIL scenarios of the test suite N times each (`hil run --can shm`, release build, as
 # tests/tests/hil_scenarios.rs runs them) and prints the tally: per scenario the runs whose
 # verdicts all passed, and every failed verdict with how often it failed. Not part of CI (about
-# 35 s a run, N × 7 runs); issue 22 asks for 10 of 10 on this machine.
+# 35 s a run, N × 6 runs); issue 22 asks for 10 of 10 on this machine.
 #
-#   scripts/hil-tally.sh [N] [SCENARIO ...]     (N: 10; scenarios: the suite's six runs; its coverage grid, a file the test writes, aside)
+#   scripts/hil-tally.sh [N] [SCENARIO ...]
+#
+# N: 10; scenarios: the suite's six runs (its coverage grid, a file the test writes, aside).
 #
 # Exit status 0 only when every run of every scenario passed.
 set -euo pipefail
