@@ -31,6 +31,73 @@ pub struct WalkEnd {
     pub complete: bool,
 }
 
+/// The most a chunk may hold uncompressed: the recorder closes one past
+/// [`crate::sink::CHUNK_SIZE_BYTES`], so with its last message (a LiDAR frame, 655 KB) it is
+/// never twice that. A larger claim is damage (a fuzzed header asked for 7·10^18 bytes and
+/// aborted the reader on allocation).
+pub const CHUNK_UNCOMPRESSED_MAX_BYTES: u64 = 2 * crate::sink::CHUNK_SIZE_BYTES;
+
+/// A chunk's records as bytes: decompressed (zstd, or stored) into at most the size its header
+/// claims, which must be what it holds, with its CRC checked when it has one.
+fn chunk_content<'a>(
+    header: &mcap::records::ChunkHeader,
+    data: &'a [u8],
+) -> Result<std::borrow::Cow<'a, [u8]>, String> {
+    let size = usize::try_from(header.uncompressed_size)
+        .map_err(|_| format!("{} bytes uncompressed", header.uncompressed_size))?;
+    let content: std::borrow::Cow<'a, [u8]> = match header.compression.as_str() {
+        "" => std::borrow::Cow::Borrowed(data),
+        "zstd" => std::borrow::Cow::Owned(
+            zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
+        ),
+        other => return Err(format!("compression {other:?} (this recorder writes zstd)")),
+    };
+    if content.len() != size {
+        return Err(format!(
+            "{} bytes uncompressed, its header says {size}",
+            content.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&content) != header.uncompressed_crc {
+        return Err("its records' CRC does not match".into());
+    }
+    Ok(content)
+}
+
+/// Calls `each` for every record of `buf` (a chunk's records), each length checked against the
+/// bytes left first.
+fn records_in<'a>(
+    buf: &'a [u8],
+    mut each: impl FnMut(mcap::records::Record<'a>),
+) -> Result<(), String> {
+    let mut at = 0usize;
+    while at < buf.len() {
+        let prefix = buf
+            .get(at..at + RECORD_PREFIX)
+            .ok_or_else(|| format!("a record's opcode and length are cut off at {at}"))?;
+        let opcode = prefix[0];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&prefix[1..]);
+        let len = u64::from_le_bytes(len);
+        let start = at + RECORD_PREFIX;
+        let body = usize::try_from(len)
+            .ok()
+            .and_then(|n| start.checked_add(n))
+            .and_then(|end| buf.get(start..end))
+            .ok_or_else(|| {
+                format!(
+                    "a record (opcode {opcode:#04x}) of {len} bytes at {at} runs past its end ({} bytes)",
+                    buf.len()
+                )
+            })?;
+        let r = mcap::parse_record(opcode, body)
+            .map_err(|e| format!("a damaged record (opcode {opcode:#04x}) at {at}: {e}"))?;
+        each(r);
+        at = start + body.len();
+    }
+    Ok(())
+}
+
 /// Calls `visit(offset, record)` for every record inside each whole chunk (`offset`: the
 /// chunk's byte offset) and for every top-level attachment (its own offset), in file order,
 /// until the data section ends, a record is cut off or damaged, or `visit` breaks.
@@ -81,16 +148,25 @@ pub fn walk(
         };
         let offset = at as u64;
         match record {
+            mcap::records::Record::Chunk { header, .. }
+                if header.uncompressed_size > CHUNK_UNCOMPRESSED_MAX_BYTES =>
+            {
+                // decompressing would allocate what the (damaged) header says, up to 2^64 bytes
+                break format!(
+                    "a damaged chunk at byte offset {at}: it claims {} bytes uncompressed, more than the {CHUNK_UNCOMPRESSED_MAX_BYTES} a chunk of this recorder can hold",
+                    header.uncompressed_size
+                );
+            }
             mcap::records::Record::Chunk { header, data } => {
                 // a chunk is kept whole or not at all
-                let inner: Result<Vec<_>, _> = match mcap::read::ChunkReader::new(header, &data) {
-                    Ok(r) => r.collect(),
-                    Err(e) => Err(e),
-                };
-                let inner = match inner {
-                    Ok(v) => v,
+                let content = match chunk_content(&header, &data) {
+                    Ok(c) => c,
                     Err(e) => break format!("a damaged chunk at byte offset {at}: {e}"),
                 };
+                let mut inner = Vec::new();
+                if let Err(e) = records_in(&content, |r| inner.push(r)) {
+                    break format!("a damaged chunk at byte offset {at}: {e}");
+                }
                 let mut stopped = false;
                 for r in inner {
                     if visit(offset, r).is_break() {
@@ -128,4 +204,56 @@ pub fn walk(
         end.readable_bytes = at as u64;
     };
     Ok(end)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A chunk record by hand (MCAP spec: start and end time, uncompressed size and CRC, the
+    /// compression string, the records' length, the records).
+    fn file_with_chunk(records: &[u8], uncompressed_size: u64, compression: &str) -> Vec<u8> {
+        let mut body = Vec::new();
+        body.extend(0u64.to_le_bytes());
+        body.extend(1u64.to_le_bytes());
+        body.extend(uncompressed_size.to_le_bytes());
+        body.extend(0u32.to_le_bytes());
+        body.extend((compression.len() as u32).to_le_bytes());
+        body.extend(compression.as_bytes());
+        body.extend((records.len() as u64).to_le_bytes());
+        body.extend(records);
+        let mut f = mcap::MAGIC.to_vec();
+        f.push(0x06);
+        f.extend((body.len() as u64).to_le_bytes());
+        f.extend(body);
+        f
+    }
+
+    /// The fuzz smoke's finding: a chunk whose inner record claims 7·10^18 bytes aborted the
+    /// reader on allocation (mcap's ChunkReader reserved the claim); a chunk claiming more than
+    /// the recorder can write, or another compression, is refused with its offset.
+    #[test]
+    fn a_chunk_that_claims_too_much_is_damage_not_an_allocation() {
+        let mut rec = vec![0x05u8];
+        rec.extend(7_277_864_723_507_314_706u64.to_le_bytes());
+        let f = file_with_chunk(&rec, rec.len() as u64, "");
+        let end = walk(&f, |_, _| ControlFlow::Continue(())).expect("MCAP");
+        assert!(!end.complete);
+        assert!(
+            end.ended.starts_with("a damaged chunk at byte offset 8: a record (opcode 0x05) of 7277864723507314706 bytes"),
+            "{}",
+            end.ended
+        );
+        let big = file_with_chunk(&[], 1 << 40, "zstd");
+        let end = walk(&big, |_, _| ControlFlow::Continue(())).expect("MCAP");
+        assert!(
+            end.ended
+                .contains("claims 1099511627776 bytes uncompressed"),
+            "{}",
+            end.ended
+        );
+        let lz4 = file_with_chunk(&[], 0, "lz4");
+        let end = walk(&lz4, |_, _| ControlFlow::Continue(())).expect("MCAP");
+        assert!(end.ended.contains("compression \"lz4\""), "{}", end.ended);
+    }
 }

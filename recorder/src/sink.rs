@@ -97,6 +97,10 @@ pub struct ChannelDescription {
     pub message_encoding: String,
 }
 
+/// A chunk is closed once its uncompressed records pass this size (or its log-time span,
+/// whichever first): so no chunk the recorder writes holds more than this and one message.
+pub const CHUNK_SIZE_BYTES: u64 = 64 * 1024 * 1024;
+
 /// An MCAP file being written.
 pub struct McapSink<W: Write + Seek> {
     writer: mcap::Writer<W>,
@@ -126,7 +130,7 @@ impl<W: Write + Seek> McapSink<W> {
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(options.zstd_level)
             // chunks are closed by log time (below), not by size alone: a large cap
-            .chunk_size(Some(64 * 1024 * 1024))
+            .chunk_size(Some(CHUNK_SIZE_BYTES))
             .create(w)
             .map_err(|e| SinkError::Start(e.to_string()))?;
         Ok(Self {
