@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The long fuzz runs (not CI; CI runs the smoke in fuzz-entry/tests/corpus.rs): every cargo-fuzz
+# target of fuzz/ for SECONDS each (default 120), with libFuzzer on the nightly toolchain. The
+# corpus is kept in fuzz/corpus/TARGET between runs (not in git); a crash is copied to
+# fuzz/regressions/TARGET/, which the CI smoke then runs for ever. Prints per target the
+# executions, their rate and the corpus size; exits 1 if any target crashed.
+#
+#   scripts/fuzz.sh [SECONDS] [TARGET ...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs="${1:-120}"
+shift || true
+if ! [[ "$secs" =~ ^[1-9][0-9]*$ ]]; then
+    echo "fuzz: SECONDS must be a whole number above 0, got '$secs'" >&2
+    exit 2
+fi
+if ! command -v cargo-fuzz >/dev/null; then
+    cargo install cargo-fuzz --locked
+fi
+targets=("$@")
+if [ ${#targets[@]} -eq 0 ]; then
+    for f in fuzz/fuzz_targets/*.rs; do targets+=("$(basename "$f" .rs)"); done
+fi
+logs="$(mktemp -d)"
+crashed=0
+printf '%-16s %14s %10s %8s  %s\n' target executions exec/s corpus result
+for t in "${targets[@]}"; do
+    mkdir -p "fuzz/corpus/$t" "fuzz/artifacts/$t"
+    result=ok
+    # 2 GiB: a decoder that wants more for any input is a finding too
+    if ! (cd fuzz && cargo +nightly fuzz run "$t" "corpus/$t" -- \
+        -max_total_time="$secs" -rss_limit_mb=2048 -print_final_stats=1 \
+        -artifact_prefix="artifacts/$t/") > "$logs/$t.log" 2>&1; then
+        result="CRASH (log: $logs/$t.log)"
+        crashed=1
+        mkdir -p "fuzz/regressions/$t"
+        cp fuzz/artifacts/"$t"/* "fuzz/regressions/$t/" 2>/dev/null || true
+    fi
+    execs=$(grep -o 'stat::number_of_executed_units: [0-9]*' "$logs/$t.log" | tail -1 | awk '{print $2}')
+    rate=$(( ${execs:-0} / secs ))
+    printf '%-16s %14s %10s %8s  %s\n' "$t" "${execs:-?}" "$rate" "$(ls "fuzz/corpus/$t" | wc -l)" "$result"
+done
+exit "$crashed"
