@@ -54,9 +54,12 @@ pub(crate) fn read_cloud_i(path: &Path) -> Result<cloud_io::Cloud> {
             c.read()
         );
     }
+    if c.read() == 0 {
+        anyhow::bail!("{} holds no points: nothing to measure", path.display());
+    }
     if c.points.is_empty() {
         anyhow::bail!(
-            "{} holds no finite points ({} read): nothing to measure",
+            "{} holds no finite points ({} read, each with a NaN or an infinity): nothing to measure",
             path.display(),
             c.read()
         );
