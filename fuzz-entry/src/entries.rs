@@ -4,8 +4,11 @@
 use ipc_schema::e2e::{E2eChecker, E2eStatus, Message, SourceCheckers};
 use ipc_schema::msg;
 
+/// An entry point: any bytes in, a panic only for a broken invariant.
+pub type Entry = fn(&[u8]);
+
 /// Every entry point by name (the cargo-fuzz target of the same name calls it).
-pub const ENTRIES: &[(&str, fn(&[u8]))] = &[
+pub const ENTRIES: &[(&str, Entry)] = &[
     ("vlp16_packet", vlp16_packet),
     ("pcap", pcap),
     ("pcd", pcd),

@@ -800,6 +800,11 @@ impl ProcessHeartbeat {
         })
     }
 
+    /// Work cycles recorded since start.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
     /// Records one work cycle's duration.
     pub fn cycle_done(&mut self, duration_ns: u64) {
         self.cycles = self.cycles.wrapping_add(1);

@@ -133,7 +133,8 @@ fn points_that_are_not_finite_are_left_out_and_counted() {
         .expect("run");
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success() && e.contains("no finite points (3 read, each with a NaN or an infinity)"),
+        !o.status.success()
+            && e.contains("no finite points (3 read, each with a NaN or an infinity)"),
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -125,10 +125,28 @@ fn main() -> Result<()> {
         monotonic_ns,
     )
     .context("starting safety-core")?;
-    safety_core::shell::realtime::lock_memory_and_raise_priority();
+    let rt = safety_core::shell::realtime::lock_memory_and_raise_priority();
     let stop_at = duration_s.map(|s| process_args::deadline_ns(monotonic_ns(), s));
-    let result = shell.run(&detections, stop_at, &|| ALLOC.activate());
+    // the safety thread's page faults once start-up is over, and at exit (read outside cycles)
+    let faults_at_ready = std::cell::Cell::new(None);
+    let result = shell.run(&detections, stop_at, &|| {
+        faults_at_ready.set(safety_core::shell::realtime::thread_page_faults());
+        ALLOC.activate();
+    });
     ALLOC.deactivate();
+    if let (Some((min0, maj0)), Some((min1, maj1))) = (
+        faults_at_ready.get(),
+        safety_core::shell::realtime::thread_page_faults(),
+    ) {
+        log::info!(
+            "page faults on the safety thread after start-up: {} minor, {} major over {} cycles (memory locked: {}, SCHED_FIFO: {})",
+            min1.saturating_sub(min0),
+            maj1.saturating_sub(maj0),
+            shell.cycles(),
+            rt.memory_locked,
+            rt.fifo
+        );
+    }
     log::info!(
         "stopping ({result:?}); after start-up {} allocations came from the static pool (peak {} of {} blocks), {} from the system heap (log lines, late subscribers)",
         ALLOC.served(),

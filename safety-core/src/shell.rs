@@ -255,6 +255,11 @@ impl Shell {
         Ok((shell, detections))
     }
 
+    /// Cycles run since start.
+    pub fn cycles(&self) -> u64 {
+        self.heartbeat.cycles()
+    }
+
     /// The core (read-only).
     pub fn core(&self) -> &SafetyCore {
         self.cycle.core()
@@ -362,6 +367,23 @@ pub mod realtime {
     /// SCHED_FIFO priority of the safety thread.
     pub const FIFO_PRIORITY: u8 = 80;
 
+    /// The calling thread's page faults so far, (minor, major), from `/proc/thread-self/stat`
+    /// (fields 10 and 12, after the command name in parentheses); None where there is no such
+    /// file. It reads a file: call it outside the cycles (at start-up and at exit).
+    pub fn thread_page_faults() -> Option<(u64, u64)> {
+        let stat = super::std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+        parse_page_faults(&stat)
+    }
+
+    /// (minor, major) page faults of a `/proc/…/stat` line.
+    pub fn parse_page_faults(stat: &str) -> Option<(u64, u64)> {
+        // the command name may hold spaces and parentheses: the fields start after the last ')'
+        let rest = stat.get(stat.rfind(')')?.saturating_add(1)..)?;
+        let f: super::std::vec::Vec<&str> = rest.split_whitespace().collect();
+        // rest[0] is field 3 (state): field 10 is rest[7], field 12 is rest[9]
+        Some((f.get(7)?.parse().ok()?, f.get(9)?.parse().ok()?))
+    }
+
     /// `mlockall(CURRENT | FUTURE)` (no page fault in a cycle) and SCHED_FIFO for the calling
     /// thread; each says in the log whether it worked.
     pub fn lock_memory_and_raise_priority() -> RealtimeStatus {
@@ -388,5 +410,18 @@ pub mod realtime {
             memory_locked,
             fifo,
         }
+    }
+}
+
+#[cfg(test)]
+mod realtime_tests {
+    #[test]
+    fn page_faults_come_from_fields_10_and_12() {
+        // a stat line as the kernel writes it (proc(5)), a command name with a space and a ')'
+        let line =
+            "4242 (safety core)) S 1 4242 4242 0 -1 4194560 173 0 2 0 5 3 0 0 20 0 1 0 100 1000 50";
+        assert_eq!(super::realtime::parse_page_faults(line), Some((173, 2)));
+        assert_eq!(super::realtime::parse_page_faults("1 (x) S 1"), None);
+        assert!(super::realtime::thread_page_faults().is_some());
     }
 }

@@ -77,6 +77,15 @@ fn ten_thousand_process_cycles_never_touch_the_system_heap() {
         swing_rad: 0.0,
         ..Default::default()
     };
+    // the process locks its memory; so does this test when permitted: then no page fault on
+    // this thread from the warm-up to the end (the cycles and the inputs this test makes for
+    // them), counted from /proc before and after
+    let locked = rustix::mm::mlockall(
+        rustix::mm::MlockAllFlags::CURRENT | rustix::mm::MlockAllFlags::FUTURE,
+    )
+    .is_ok();
+    let mut faults_at_warm_up = None;
+    let mut faults_in_cycles = (0u64, 0u64);
     let mut loans_total = 0u64;
     let mut served_at_start = 0u64;
     let mut brakes = 0u64;
@@ -118,6 +127,7 @@ fn ten_thousand_process_cycles_never_touch_the_system_heap() {
         }
         // after a warm-up of 200 cycles, start-up is over: the pool takes small allocations
         if i == 200 {
+            faults_at_warm_up = safety_core::shell::realtime::thread_page_faults();
             POOL.activate();
         }
         let before = POOL.served();
@@ -143,6 +153,19 @@ fn ten_thousand_process_cycles_never_touch_the_system_heap() {
         {}
     }
     POOL.deactivate();
+    if let (Some((a0, b0)), Some((a1, b1))) = (
+        faults_at_warm_up,
+        safety_core::shell::realtime::thread_page_faults(),
+    ) {
+        faults_in_cycles = (a1 - a0, b1 - b0);
+    }
+    println!(
+        "process_zero_alloc: page faults on the cycles' thread after the warm-up: {} minor, {} major over 10,000 cycles (memory locked: {locked})",
+        faults_in_cycles.0, faults_in_cycles.1
+    );
+    if locked {
+        assert_eq!(faults_in_cycles, (0, 0), "page faults with memory locked");
+    }
     assert_eq!(served_at_start, 0, "pool inactive during start-up");
     assert_eq!(
         POOL.system_allocations_while_active(),
