@@ -59,18 +59,7 @@ pub const MIN_REAL_TIME_FACTOR: f64 = 0.9;
 /// Raises the calling thread (the ECU's loop) to SCHED_FIFO [`ECU_FIFO_PRIORITY`]; false, with
 /// a line in the log, when that is not permitted.
 fn raise_ecu_thread() -> bool {
-    let prio = thread_priority::ThreadPriority::Crossplatform(
-        thread_priority::ThreadPriorityValue::try_from(ECU_FIFO_PRIORITY).unwrap_or_default(),
-    );
-    let policy = thread_priority::ThreadSchedulePolicy::Realtime(
-        thread_priority::RealtimeThreadSchedulePolicy::Fifo,
-    );
-    let ok = thread_priority::set_thread_priority_and_policy(
-        thread_priority::thread_native_id(),
-        prio,
-        policy,
-    )
-    .is_ok();
+    let ok = super::witness::raise_to_fifo(ECU_FIFO_PRIORITY);
     if !ok {
         log::warn!("simulated ECU: SCHED_FIFO not permitted; its 10 ms period may slip under load (its lateness is reported)");
     }

@@ -77,6 +77,23 @@ pub fn spawn_per_cpu(
     (0..cpus).map(|cpu| spawn(cpu, Arc::clone(done))).collect()
 }
 
+/// Raises the calling thread to SCHED_FIFO `priority`; false when that is not permitted (the
+/// witnesses and the simulated ECU's loop).
+pub fn raise_to_fifo(priority: u8) -> bool {
+    let prio = thread_priority::ThreadPriority::Crossplatform(
+        thread_priority::ThreadPriorityValue::try_from(priority).unwrap_or_default(),
+    );
+    let policy = thread_priority::ThreadSchedulePolicy::Realtime(
+        thread_priority::RealtimeThreadSchedulePolicy::Fifo,
+    );
+    thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        prio,
+        policy,
+    )
+    .is_ok()
+}
+
 /// Starts the witness pinned to `cpu`; it runs until `done` and returns what it saw.
 pub fn spawn(
     cpu: usize,
@@ -90,18 +107,7 @@ pub fn spawn(
             let pinned = rustix::thread::sched_setaffinity(None, &set)
                 .inspect_err(|e| log::warn!("pause witness: not pinned to CPU {cpu} ({e})"))
                 .is_ok();
-            let prio = thread_priority::ThreadPriority::Crossplatform(
-                thread_priority::ThreadPriorityValue::try_from(FIFO_PRIORITY).unwrap_or_default(),
-            );
-            let policy = thread_priority::ThreadSchedulePolicy::Realtime(
-                thread_priority::RealtimeThreadSchedulePolicy::Fifo,
-            );
-            let fifo = thread_priority::set_thread_priority_and_policy(
-                thread_priority::thread_native_id(),
-                prio,
-                policy,
-            )
-            .is_ok();
+            let fifo = raise_to_fifo(FIFO_PRIORITY);
             if !fifo {
                 log::warn!("pause witness: SCHED_FIFO not permitted; its pauses include ordinary scheduling delays");
             }
