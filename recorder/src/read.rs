@@ -37,6 +37,84 @@ pub struct WalkEnd {
 /// aborted the reader on allocation).
 pub const CHUNK_UNCOMPRESSED_MAX_BYTES: u64 = 2 * crate::sink::CHUNK_SIZE_BYTES;
 
+/// MCAP opcodes (the format's specification).
+mod op {
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const ATTACHMENT: u8 = 0x09;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// The top-level records the walk parses; the rest are skipped by their length.
+const TOP_LEVEL_READ: [u8; 4] = [op::CHUNK, op::ATTACHMENT, op::DATA_END, op::FOOTER];
+/// The records inside a chunk the walk parses.
+const CHUNK_READ: [u8; 3] = [op::SCHEMA, op::CHANNEL, op::MESSAGE];
+
+/// Whether the length-prefixed fields of a record of `opcode` fit in its `body` (MCAP
+/// specification: strings and maps with a u32 length, byte arrays with a u32 or u64 length): the
+/// parser reserves a field's claimed length before reading it, so a damaged u32 length made it
+/// ask for 4 GiB (found by the fuzzer).
+fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+    struct Fields<'a>(&'a [u8]);
+    impl Fields<'_> {
+        fn skip(&mut self, n: u64) -> Result<(), String> {
+            let n = usize::try_from(n).map_err(|_| format!("a field of {n} bytes"))?;
+            self.0 = self
+                .0
+                .get(n..)
+                .ok_or_else(|| format!("a field of {n} bytes runs past the record"))?;
+            Ok(())
+        }
+        fn len32(&mut self) -> Result<(), String> {
+            let b = self.0.get(..4).ok_or("a length is cut off")?;
+            let n = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            self.skip(4)?;
+            self.skip(u64::from(n))
+        }
+        fn len64(&mut self) -> Result<(), String> {
+            let b = self.0.get(..8).ok_or("a length is cut off")?;
+            let mut a = [0u8; 8];
+            a.copy_from_slice(b);
+            self.skip(8)?;
+            self.skip(u64::from_le_bytes(a))
+        }
+    }
+    let mut f = Fields(body);
+    match opcode {
+        op::SCHEMA => {
+            f.skip(2)?;
+            f.len32()?;
+            f.len32()?;
+            f.len32()
+        }
+        op::CHANNEL => {
+            f.skip(4)?;
+            f.len32()?;
+            f.len32()?;
+            f.len32()
+        }
+        op::MESSAGE => f.skip(22),
+        op::CHUNK => {
+            f.skip(28)?;
+            f.len32()?;
+            f.len64()
+        }
+        op::ATTACHMENT => {
+            f.skip(16)?;
+            f.len32()?;
+            f.len32()?;
+            f.len64()?;
+            f.skip(4)
+        }
+        op::DATA_END => f.skip(4),
+        op::FOOTER => f.skip(20),
+        _ => Ok(()),
+    }
+}
+
 /// A chunk's records as bytes: decompressed (zstd, or stored) into at most the size its header
 /// claims, which must be what it holds, with its CRC checked when it has one.
 fn chunk_content<'a>(
@@ -90,9 +168,12 @@ fn records_in<'a>(
                     buf.len()
                 )
             })?;
-        let r = mcap::parse_record(opcode, body)
-            .map_err(|e| format!("a damaged record (opcode {opcode:#04x}) at {at}: {e}"))?;
-        each(r);
+        if CHUNK_READ.contains(&opcode) {
+            let r = lengths_fit(opcode, body)
+                .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
+                .map_err(|e| format!("a damaged record (opcode {opcode:#04x}) at {at}: {e}"))?;
+            each(r);
+        }
         at = start + body.len();
     }
     Ok(())
@@ -140,7 +221,16 @@ pub fn walk(
                 src.len()
             );
         };
-        let record = match mcap::parse_record(opcode, body) {
+        // only the records the walk hands on are parsed (the summary's indexes and the header
+        // are skipped unread), each after its length fields are checked against its body
+        if !TOP_LEVEL_READ.contains(&opcode) {
+            at = body_start + body.len();
+            end.readable_bytes = at as u64;
+            continue;
+        }
+        let record = match lengths_fit(opcode, body)
+            .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
+        {
             Ok(r) => r,
             Err(e) => {
                 break format!("a damaged record (opcode {opcode:#04x}) at byte offset {at}: {e}")
@@ -232,6 +322,34 @@ mod tests {
     /// The fuzz smoke's finding: a chunk whose inner record claims 7·10^18 bytes aborted the
     /// reader on allocation (mcap's ChunkReader reserved the claim); a chunk claiming more than
     /// the recorder can write, or another compression, is refused with its offset.
+    /// The fuzzer's second finding (`fuzz/regressions/mcap_recording/oom-…`): an attachment
+    /// index whose name claims 4 GiB made the parser reserve it; now the summary's records are
+    /// skipped unread, and a string that claims more than its record holds is damage.
+    #[test]
+    fn a_string_longer_than_its_record_is_damage_not_an_allocation() {
+        let regression = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fuzz/regressions/mcap_recording/oom-db09a2b76c14e38cf83d944955afffcc7fa103d6"
+        ))
+        .expect("the fuzzer's input");
+        let _ = walk(&regression, |_, _| ControlFlow::Continue(()));
+        // an attachment whose name claims u32::MAX bytes
+        let mut body = vec![0u8; 16];
+        body.extend(u32::MAX.to_le_bytes());
+        let mut f = mcap::MAGIC.to_vec();
+        f.push(0x09);
+        f.extend((body.len() as u64).to_le_bytes());
+        f.extend(body);
+        let end = walk(&f, |_, _| ControlFlow::Continue(())).expect("MCAP");
+        assert!(
+            end.ended.contains(
+                "(opcode 0x09) at byte offset 8: a field of 4294967295 bytes runs past the record"
+            ),
+            "{}",
+            end.ended
+        );
+    }
+
     #[test]
     fn a_chunk_that_claims_too_much_is_damage_not_an_allocation() {
         let mut rec = vec![0x05u8];
