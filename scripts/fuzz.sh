@@ -21,6 +21,8 @@ targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
     for f in fuzz/fuzz_targets/*.rs; do targets+=("$(basename "$f" .rs)"); done
 fi
+# the smoke's seeds (valid inputs of each format) start every corpus
+FUZZ_WRITE_SEEDS="$PWD/fuzz/corpus" cargo test -q -p fuzz-entry --test corpus seeds_are_written_out_when_asked
 logs="$(mktemp -d)"
 crashed=0
 printf '%-16s %14s %10s %8s  %s\n' target executions exec/s corpus result

@@ -251,6 +251,23 @@ fn every_entry_point_survives_its_seeds_their_mutations_and_the_kept_corpus() {
     );
 }
 
+/// With `FUZZ_WRITE_SEEDS=DIR`, writes every entry's seeds to `DIR/ENTRY/seed-K`: the long
+/// runs start from them (`scripts/fuzz.sh`), so that libFuzzer begins inside each format (a
+/// VLP-16 packet is exactly 1,206 bytes: from nothing it never found one).
+#[test]
+fn seeds_are_written_out_when_asked() {
+    let Some(dir) = std::env::var_os("FUZZ_WRITE_SEEDS") else {
+        return;
+    };
+    for (name, _) in fuzz_entry::ENTRIES {
+        let d = Path::new(&dir).join(name);
+        std::fs::create_dir_all(&d).expect("seed folder");
+        for (k, seed) in seeds(name).iter().enumerate() {
+            std::fs::write(d.join(format!("seed-{k}")), seed).expect("seed");
+        }
+    }
+}
+
 /// The seeds are what they say: valid inputs each decoder accepts (so the mutations start from
 /// the inside of each format, not from its refusals).
 #[test]
