@@ -74,6 +74,22 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
             self.skip(4)?;
             self.skip(u64::from(n))
         }
+        /// A string map: a u32 byte length, then (string, string) entries filling it exactly.
+        fn map32(&mut self) -> Result<(), String> {
+            let b = self.0.get(..4).ok_or("a length is cut off")?;
+            let n = u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize;
+            self.skip(4)?;
+            let mut entries = Fields(
+                self.0
+                    .get(..n)
+                    .ok_or_else(|| format!("a map of {n} bytes runs past the record"))?,
+            );
+            while !entries.0.is_empty() {
+                entries.len32()?;
+                entries.len32()?;
+            }
+            self.skip(n as u64)
+        }
         fn len64(&mut self) -> Result<(), String> {
             let b = self.0.get(..8).ok_or("a length is cut off")?;
             let mut a = [0u8; 8];
@@ -94,7 +110,7 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
             f.skip(4)?;
             f.len32()?;
             f.len32()?;
-            f.len32()
+            f.map32()
         }
         op::MESSAGE => f.skip(22),
         op::CHUNK => {
@@ -348,6 +364,34 @@ mod tests {
             "{}",
             end.ended
         );
+    }
+
+    /// The long fuzz run's third finding: a channel's metadata map holding a key that claims
+    /// 3.4 GB; each entry's strings are now checked against the map's bytes.
+    #[test]
+    fn a_map_entry_longer_than_its_map_is_damage() {
+        let mut body = vec![0u8; 4]; // channel id, schema id
+        body.extend(1u32.to_le_bytes());
+        body.push(b't'); // topic
+        body.extend(0u32.to_le_bytes()); // message encoding
+        let mut map = 3_361_942_879u32.to_le_bytes().to_vec(); // a key's claimed length
+        map.extend([0u8; 4]);
+        body.extend((map.len() as u32).to_le_bytes());
+        body.extend(&map);
+        let err = lengths_fit(op::CHANNEL, &body).expect_err("refused");
+        assert!(err.contains("3361942879 bytes runs past"), "{err}");
+        // a whole, well-formed map passes
+        let mut ok = vec![0u8; 4];
+        ok.extend(0u32.to_le_bytes());
+        ok.extend(0u32.to_le_bytes());
+        let mut m = 1u32.to_le_bytes().to_vec();
+        m.push(b'k');
+        m.extend(1u32.to_le_bytes());
+        m.push(b'v');
+        ok.extend((m.len() as u32).to_le_bytes());
+        ok.extend(&m);
+        assert_eq!(lengths_fit(op::CHANNEL, &ok), Ok(()));
+        assert!(mcap::parse_record(op::CHANNEL, &ok).is_ok());
     }
 
     #[test]
