@@ -551,7 +551,12 @@ pub mod shm {
                 if now >= deadline {
                     return Ok(None);
                 }
-                let _ = self.listener.timed_wait(|_| {}, deadline - now);
+                crate::transport::wait_for_notification(&self.listener, deadline - now).map_err(
+                    |e| CanBusError::Receive {
+                        iface: self.iface.clone(),
+                        reason: e.to_string(),
+                    },
+                )?;
             }
         }
         fn set_filters(&mut self, filters: &[IdFilter]) -> Result<(), CanBusError> {

@@ -281,6 +281,48 @@ pub struct ReceiveError {
     pub reason: String,
 }
 
+/// Waiting for a listener's notification failed.
+#[derive(Debug, thiserror::Error)]
+#[error("waiting for an iceoryx2 notification: {reason}")]
+pub struct WaitError {
+    /// What iceoryx2 said.
+    pub reason: String,
+}
+
+/// Waits up to `timeout` for a notification on `listener`, to the microsecond; true if one
+/// arrived (all pending ones are consumed), false on the timeout or a signal (the caller looks
+/// at its deadline and stop flag again). Not the listener's own `timed_wait`: iceoryx2 0.10's
+/// Unix-datagram listener waits with the socket's `SO_RCVTIMEO`, which the kernel counts in
+/// scheduler ticks (4 ms at `HZ=250`), so a wait until a 10 ms tick overshot it by up to a tick
+/// each time (the simulated ECU's cycles began 4-18 ms late, and safety-core saw its machine
+/// state go stale). `select` on the listener's descriptor is an hrtimer wait.
+pub fn wait_for_notification(
+    listener: &Listener<Svc>,
+    timeout: Duration,
+) -> Result<bool, WaitError> {
+    use iceoryx2_bb_posix::file_descriptor_set::{
+        FileDescriptorSet, FileDescriptorSetWaitError, FileEvent,
+    };
+    let set = FileDescriptorSet::new();
+    let guard = set
+        .add(listener)
+        .map_err(|e| WaitError { reason: err_str(e) })?;
+    let woken = match set.timed_wait(timeout, FileEvent::Read, |_| {}) {
+        Ok(n) => n,
+        Err(FileDescriptorSetWaitError::Interrupt) => 0,
+        Err(e) => return Err(WaitError { reason: err_str(e) }),
+    };
+    drop(guard);
+    if woken == 0 {
+        return Ok(false);
+    }
+    // consume the notifications, or the descriptor stays readable
+    listener
+        .try_wait(|_| {})
+        .map(|n| n > 0)
+        .map_err(|e| WaitError { reason: err_str(e) })
+}
+
 fn err_str(e: impl Debug) -> String {
     format!("{e:?}")
 }
@@ -658,7 +700,7 @@ impl<M: Topic> TopicSubscriber<M> {
     /// Blocks up to `timeout` for a notification; true if one arrived. For simple consumers
     /// and tests; processes use a `WaitSet`.
     pub fn wait(&self, timeout: Duration) -> bool {
-        matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+        matches!(wait_for_notification(&self.listener, timeout), Ok(true))
     }
 }
 

@@ -81,3 +81,52 @@ fn auto_falls_back_to_shm_without_kernel_can() {
         .expect("socketcan only must fail");
     assert!(e.to_string().contains("vcan-missing"), "{e}");
 }
+
+#[test]
+fn a_waiting_receiver_wakes_for_a_frame_and_otherwise_waits_its_whole_timeout() {
+    let ns = tests::unique_namespace("wake");
+    let mut b = ShmCanBus::open("vcan0", &ns).expect("b");
+    // silence: no frame, and not before the timeout (the wait is on the listener's
+    // descriptor; a signal or a spurious wake-up must not end it early)
+    let quiet = Duration::from_millis(30);
+    let t0 = std::time::Instant::now();
+    assert_eq!(b.receive(quiet).expect("rx"), None);
+    assert!(t0.elapsed() >= quiet, "returned after {:?}", t0.elapsed());
+    // a frame sent while the receiver waits ends the wait with that frame
+    let hb = BusFrame::Heartbeat(can::SafetyHeartbeat {
+        counter: 3,
+        state: 1,
+        cycle: 9,
+    })
+    .encode();
+    // (iceoryx2 ports stay on the thread that made them: the sender joins the bus there)
+    let (joined_tx, joined) = std::sync::mpsc::channel();
+    let sender = std::thread::spawn(move || {
+        let mut a = ShmCanBus::open("vcan0", &ns).expect("a");
+        joined_tx.send(()).expect("joined");
+        std::thread::sleep(Duration::from_millis(20));
+        a.send(&hb).expect("send");
+        assert_eq!(a.receive(Duration::ZERO).expect("rx"), None, "no echo");
+    });
+    joined.recv().expect("the sender joined");
+    assert_eq!(b.receive(Duration::from_secs(5)).expect("rx"), Some(hb));
+    sender.join().expect("sender");
+    // the wake-up was consumed: the next wait sleeps, it does not spin on a readable
+    // descriptor (a spin would use the whole 300 ms of CPU; counted in the kernel's 10 ms ticks)
+    let long = Duration::from_millis(300);
+    let (cpu_before, t0) = (thread_cpu_ticks(), std::time::Instant::now());
+    assert_eq!(b.receive(long).expect("rx"), None);
+    assert!(t0.elapsed() >= long);
+    let cpu_ticks = thread_cpu_ticks() - cpu_before;
+    assert!(cpu_ticks < 10, "{cpu_ticks} ticks of CPU in a 300 ms wait");
+}
+
+/// This thread's user + system CPU time so far, in clock ticks (`/proc/thread-self/stat`
+/// fields 14 and 15).
+fn thread_cpu_ticks() -> u64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("stat");
+    let after_name = stat.rsplit_once(')').expect("(comm)").1;
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    // after the name: field 3 (state) is index 0, so fields 14 and 15 are 11 and 12
+    fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime")
+}
