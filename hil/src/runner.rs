@@ -167,7 +167,7 @@ impl RunReport {
             self.safety.track_ids,
         );
         t.push_str(&format!(
-            "timing: the simulator kept {:.3} of real time{}; its ECU's cycles began at most {:.2} ms late (99 % within {:.2} ms, {} over 1 ms){}\n",
+            "timing: the simulator kept {:.3} of real time{}; its ECU's cycles began at most {:.2} ms late (99 % within {:.2} ms, {} over 1 ms), its work per cycle at most {:.2} ms{}\n",
             s.real_time_factor,
             if s.real_time_factor < crate::sim::run::MIN_REAL_TIME_FACTOR {
                 " — BELOW the threshold: the timing verdicts are NOT VALID"
@@ -177,6 +177,7 @@ impl RunReport {
             s.ecu_late_max_ms,
             s.ecu_late_p99_ms,
             s.ecu_cycles_late_over_1ms,
+            s.ecu_work_max_ms,
             if s.ecu_fifo { ", SCHED_FIFO" } else { ", SCHED_FIFO not permitted" },
         ));
         t.push_str("tracking (ground truth): actor, first confirmed s, position / velocity error RMS, ids, ISO 17757\n");

@@ -160,6 +160,12 @@ pub struct SimReport {
     pub ecu_late_p99_ms: f64,
     /// Cycles that began more than 1 ms late.
     pub ecu_cycles_late_over_1ms: u64,
+    /// The ECU loop's own work per cycle (machine step, ground truth, frames, logs; from the
+    /// tick's end of waiting to the next wait), the largest, ms: a cycle whose work exceeds the
+    /// 10 ms period makes the next one late whatever the scheduler does.
+    pub ecu_work_max_ms: f64,
+    /// The 99th percentile of that work, ms.
+    pub ecu_work_p99_ms: f64,
     /// VLP-16 packets the simulator sent (or tried to) over those due in the run's time: 1 when
     /// it kept real time; under software emulation (`--vm`) about 0.1. Below
     /// [`MIN_REAL_TIME_FACTOR`] the run's timing verdicts are not valid.
@@ -400,6 +406,7 @@ pub fn run(
     // raised after the other threads are started (they would inherit the policy)
     rep.ecu_fifo = raise_ecu_thread();
     let mut late_us: Vec<u32> = Vec::with_capacity((opts.duration_s * 100.0) as usize + 16);
+    let mut work_us: Vec<u32> = Vec::with_capacity(late_us.capacity());
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         // trips seen in this cycle, on a frame's arrival or at the tick
@@ -420,7 +427,8 @@ pub fn run(
                 rep.watchdog_silences_ns.push([since, at]);
             }
         }
-        let late = tick.elapsed();
+        let work_start = Instant::now();
+        let late = work_start.saturating_duration_since(tick);
         late_us.push(u32::try_from(late.as_micros()).unwrap_or(u32::MAX));
         let late_ms = late.as_secs_f64() * 1e3;
         if late_ms > 20.0 {
@@ -459,6 +467,7 @@ pub fn run(
                 };
             }
         }
+        work_us.push(u32::try_from(work_start.elapsed().as_micros()).unwrap_or(u32::MAX));
     }
     done.store(true, Ordering::Relaxed);
     rep.duration_s = start.elapsed().as_secs_f64();
@@ -468,6 +477,7 @@ pub fn run(
         rep.ecu_late_p99_ms,
         rep.ecu_cycles_late_over_1ms,
     ) = lateness(&mut late_us);
+    (rep.ecu_work_max_ms, rep.ecu_work_p99_ms, _) = lateness(&mut work_us);
     rep.cut_total_m3 = scene.cut_m3();
     rep.cut_per_dig_m3 = truth.cut_per_dig_m3(rep.cut_total_m3);
     truth.finish(&scene);
