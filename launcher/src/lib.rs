@@ -24,6 +24,6 @@ pub mod supervisor;
 
 pub use launch_file::{LaunchError, LaunchFile, ProcessSpec, RestartPolicy, DEFAULT_LAUNCH};
 pub use supervisor::{
-    launch, launch_watched, LaunchEnd, LaunchOptions, LaunchReport, Liveness, NoLiveness,
-    ProcessReport,
+    launch, launch_watched, InjectedSignal, Injection, LaunchEnd, LaunchOptions, LaunchReport,
+    Liveness, NoLiveness, ProcessReport,
 };

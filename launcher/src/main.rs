@@ -61,7 +61,7 @@ fn main() -> Result<()> {
             .ok()
             .and_then(|p| p.parent().map(PathBuf::from)),
         stop,
-        kills: Vec::new(),
+        faults: Vec::new(),
     };
     let report = launcher::launch_watched(&file, &opts, &mut beats)?;
     for p in &report.processes {

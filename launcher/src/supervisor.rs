@@ -37,8 +37,28 @@ pub struct LaunchOptions {
     pub bin_dir: Option<PathBuf>,
     /// Set to request shutdown (e.g. by SIGINT/SIGTERM handlers).
     pub stop: Arc<AtomicBool>,
-    /// Fault injection: SIGKILL the named process this long after the start.
-    pub kills: Vec<(Duration, String)>,
+    /// Fault injection: signals sent to named processes at given times after the start.
+    pub faults: Vec<Injection>,
+}
+
+/// A fault injected into a child: `signal` sent to `process` at `at` after the start.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Injection {
+    /// When, after the start.
+    pub at: Duration,
+    /// The launch file's name of the process.
+    pub process: String,
+    /// What it gets.
+    pub signal: InjectedSignal,
+}
+
+/// The signals a fault injection sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum InjectedSignal {
+    /// SIGKILL: the process dies (its restart policy applies).
+    Kill,
+    /// SIGSTOP: the process hangs, alive and silent (its heartbeat timeout applies).
+    Stop,
 }
 
 /// What happened to one process.
@@ -52,6 +72,11 @@ pub struct ProcessReport {
     pub unexpected_exits: Vec<String>,
     /// Fault injection: times it was killed on purpose (s after the start).
     pub killed_at_s: Vec<f64>,
+    /// Fault injection: times it was stopped (SIGSTOP) on purpose (s after the start).
+    pub stopped_at_s: Vec<f64>,
+    /// Fault injection: when each signal was sent, CLOCK_MONOTONIC ns (the clock every
+    /// message's time of validity and the HIL's bus records are on).
+    pub injected_monotonic_ns: Vec<u64>,
     /// How it ended at shutdown: `exited 0`, `SIGTERM`, `killed after grace`, or its last exit.
     pub final_status: String,
     /// Times it was found hung (heartbeat silent past its timeout) and killed (s after the
@@ -341,28 +366,16 @@ pub fn launch_watched(
         });
     }
     let started = Instant::now();
-    let mut kills = opts.kills.clone();
-    kills.sort();
-    let mut kills = kills.into_iter().peekable();
+    let mut faults = opts.faults.clone();
+    faults.sort();
+    let mut faults = faults.into_iter().peekable();
     let end = loop {
-        while let Some((at, _)) = kills.peek() {
-            if started.elapsed() < *at {
+        while let Some(f) = faults.peek() {
+            if started.elapsed() < f.at {
                 break;
             }
-            let Some((_, name)) = kills.next() else { break };
-            match procs.iter_mut().find(|p| p.spec.name == name) {
-                Some(p) => {
-                    if let Some(c) = &p.child {
-                        log::warn!("fault injection: SIGKILL {name} (pid {})", c.id());
-                        if let Some(pid) = rustix::process::Pid::from_raw(c.id() as i32) {
-                            let _ =
-                                rustix::process::kill_process(pid, rustix::process::Signal::KILL);
-                        }
-                        p.report.killed_at_s.push(started.elapsed().as_secs_f64());
-                    }
-                }
-                None => log::error!("fault injection: no process named {name:?}"),
-            }
+            let Some(f) = faults.next() else { break };
+            inject(&mut procs, &f, started);
         }
         if opts.stop.load(Ordering::SeqCst) {
             break LaunchEnd::Stopped;
@@ -456,6 +469,37 @@ pub fn launch_watched(
     })
 }
 
+/// Sends `f`'s signal to its process, and notes when.
+fn inject(procs: &mut [Running], f: &Injection, started: Instant) {
+    let Some(p) = procs.iter_mut().find(|p| p.spec.name == f.process) else {
+        log::error!("fault injection: no process named {:?}", f.process);
+        return;
+    };
+    let Some(c) = &p.child else {
+        log::error!("fault injection: {} is not running", f.process);
+        return;
+    };
+    let (signal, name) = match f.signal {
+        InjectedSignal::Kill => (rustix::process::Signal::KILL, "SIGKILL"),
+        InjectedSignal::Stop => (rustix::process::Signal::STOP, "SIGSTOP"),
+    };
+    log::warn!("fault injection: {name} {} (pid {})", f.process, c.id());
+    if let Some(pid) = rustix::process::Pid::from_raw(c.id() as i32) {
+        if let Err(e) = rustix::process::kill_process(pid, signal) {
+            log::error!("fault injection: {name} {} failed: {e}", f.process);
+            return;
+        }
+    }
+    let at_s = started.elapsed().as_secs_f64();
+    p.report
+        .injected_monotonic_ns
+        .push(ipc_schema::clock::monotonic_ns());
+    match f.signal {
+        InjectedSignal::Kill => p.report.killed_at_s.push(at_s),
+        InjectedSignal::Stop => p.report.stopped_at_s.push(at_s),
+    }
+}
+
 /// Takes the heartbeats that arrived, and kills the children found hung.
 fn watch_heartbeats(procs: &mut [Running], liveness: &mut dyn Liveness, started: Instant) {
     let children: Vec<(String, u32)> = procs
@@ -539,7 +583,7 @@ mod tests {
             duration: Some(Duration::from_secs_f64(duration_s)),
             bin_dir: None,
             stop: Arc::new(AtomicBool::new(false)),
-            kills: Vec::new(),
+            faults: Vec::new(),
         }
     }
 
