@@ -25,6 +25,7 @@
 pub mod coverage;
 pub mod evidence;
 pub mod excavation;
+pub mod faults;
 pub mod fill;
 pub mod latency;
 pub mod materials;

@@ -126,6 +126,10 @@ pub struct ProcessOutcome {
     pub unexpected_exits: Vec<String>,
     /// Killed on purpose at, s.
     pub killed_at_s: Vec<f64>,
+    /// Stopped (SIGSTOP) on purpose at, s.
+    pub stopped_at_s: Vec<f64>,
+    /// Found hung (no heartbeat within its timeout) and killed by the launcher at, s.
+    pub hung_at_s: Vec<f64>,
     /// Final status.
     pub final_status: String,
 }
@@ -137,6 +141,8 @@ impl From<&ProcessReport> for ProcessOutcome {
             starts: p.starts,
             unexpected_exits: p.unexpected_exits.clone(),
             killed_at_s: p.killed_at_s.clone(),
+            stopped_at_s: p.stopped_at_s.clone(),
+            hung_at_s: p.hung_at_s.clone(),
             final_status: p.final_status.clone(),
         }
     }
@@ -341,7 +347,7 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
     for p in file.process.iter_mut() {
         // a restart within the 50 ms watchdog would hide the watchdog from the fault test:
         // hold the restarted safety core back long enough for the ECU to act alone
-        if p.name == "safety-core" && opts.kill_safety_at_s.is_some() {
+        if p.name == "safety-core" && safety_core_faulted(opts) {
             p.restart_delay_s = p.restart_delay_s.max(0.2);
         }
         if p.name == "mapping" {
@@ -432,7 +438,7 @@ fn judge(
         status,
         mapping_digs: &recorded.digs,
         can_log: &can_log,
-        killed: opts.kill_safety_at_s.is_some(),
+        killed: safety_core_faulted(opts),
         d_min_m: machine.safety.working_area.d_min_m,
         max_reach_m: machine_model::kinematics::Kinematics::new(machine)
             .map(|k| k.max_reach_m())
@@ -515,6 +521,23 @@ fn judge(
         }
     };
     verdicts.push(recording_verdict(&folder.out));
+    if let Some(f) = &opts.scenario.fault {
+        let injected_ns = match f.kind.injector() {
+            crate::faults::Injector::Launcher { process, .. } => launched
+                .processes
+                .iter()
+                .find(|p| p.name == process)
+                .and_then(|p| p.injected_monotonic_ns.first().copied()),
+            _ => sim.fault_injected_ns,
+        };
+        verdicts.extend(crate::faults::verdicts(
+            f,
+            injected_ns,
+            machine,
+            sim,
+            &read_brake_rx(out)?,
+        ));
+    }
     verdicts.insert(
         0,
         Verdict {
@@ -578,6 +601,44 @@ fn draw_plots(
     plots
 }
 
+/// The launcher's fault injections: `--kill-safety-at`, and the scenario's fault when it is a
+/// process's.
+fn injections(opts: &RunOptions) -> Vec<launcher::Injection> {
+    let mut v: Vec<launcher::Injection> = opts
+        .kill_safety_at_s
+        .map(|t| launcher::Injection {
+            at: Duration::from_secs_f64(t),
+            process: "safety-core".into(),
+            signal: launcher::InjectedSignal::Kill,
+        })
+        .into_iter()
+        .collect();
+    if let Some(f) = &opts.scenario.fault {
+        if let crate::faults::Injector::Launcher { process, signal } = f.kind.injector() {
+            v.push(launcher::Injection {
+                at: Duration::from_secs_f64(f.at_s),
+                process: process.into(),
+                signal,
+            });
+        }
+    }
+    v
+}
+
+/// Whether the run kills or hangs the safety core on purpose (the ECU's watchdog must brake).
+fn safety_core_faulted(opts: &RunOptions) -> bool {
+    opts.kill_safety_at_s.is_some()
+        || opts.scenario.fault.is_some_and(|f| {
+            matches!(
+                f.kind.injector(),
+                crate::faults::Injector::Launcher {
+                    process: "safety-core",
+                    ..
+                }
+            )
+        })
+}
+
 /// Runs the scenario and writes the report: the run folder, the stack and the simulator
 /// through the launcher with the status recorded meanwhile, then the verdicts, the latency
 /// chain, the plots and `report.json`.
@@ -601,10 +662,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         duration: Some(Duration::from_secs_f64(opts.duration_s + 10.0)),
         bin_dir: opts.bin_dir.clone(),
         stop,
-        kills: opts
-            .kill_safety_at_s
-            .map(|t| vec![(Duration::from_secs_f64(t), "safety-core".to_string())])
-            .unwrap_or_default(),
+        faults: injections(opts),
     };
     let done = Arc::new(AtomicBool::new(false));
     let rec = {
@@ -709,6 +767,32 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     Ok(rep)
 }
 
+/// The brake commands as the ECU received them (`brake_rx.csv`: rx ns, the cycle's low 8 bits,
+/// level), in reception order.
+fn read_brake_rx(out: &std::path::Path) -> Result<Vec<(u64, u8, u8)>> {
+    let text = std::fs::read_to_string(out.join(crate::sim::run::BRAKE_RX_FILE))
+        .context("reading brake_rx.csv")?;
+    let mut rx = Vec::new();
+    for (k, line) in text.lines().enumerate().skip(1) {
+        let at = || {
+            format!(
+                "brake_rx.csv line {}: {line:?} is not rx_ns,cycle8,level",
+                k + 1
+            )
+        };
+        let mut it = line.split(',');
+        let (Some(t), Some(c), Some(l)) = (it.next(), it.next(), it.next()) else {
+            anyhow::bail!(at());
+        };
+        rx.push((
+            t.parse::<u64>().with_context(at)?,
+            c.parse::<u8>().with_context(at)?,
+            l.parse::<u8>().with_context(at)?,
+        ));
+    }
+    Ok(rx)
+}
+
 /// Reads the simulator's packet and brake stamps and its passes over the actors, and builds
 /// the latency report: the chain per detection list, scan-to-brake for the worst placement in
 /// the emission window (a packet, or a revolution), and the last return of each object to the
@@ -729,24 +813,10 @@ fn latency_of(
         .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
         .collect();
     tx.sort_unstable();
-    let text = std::fs::read_to_string(out.join(crate::sim::run::BRAKE_RX_FILE))
-        .context("reading brake_rx.csv")?;
-    let mut rx = Vec::new();
-    for (k, line) in text.lines().enumerate().skip(1) {
-        let mut it = line.split(',');
-        let (Some(t), Some(c)) = (it.next(), it.next()) else {
-            anyhow::bail!(
-                "brake_rx.csv line {}: {line:?} is not rx_ns,cycle8,level",
-                k + 1
-            );
-        };
-        rx.push((
-            t.parse::<u64>()
-                .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
-            c.parse::<u8>()
-                .with_context(|| format!("brake_rx.csv line {}", k + 1))?,
-        ));
-    }
+    let rx: Vec<(u64, u8)> = read_brake_rx(out)?
+        .into_iter()
+        .map(|(t, c, _)| (t, c))
+        .collect();
     let rev_ns = 100_000_000u64;
     let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
     let (window, target_ms) = if per_revolution {

@@ -129,6 +129,10 @@ pub struct Scenario {
     /// are over it). None: no tables.
     #[serde(default)]
     pub planned_m3: Option<f64>,
+    /// A fault injected into the run (`[fault]`; `fault-<name>` scenarios have one): its
+    /// reaction is judged against its bound (`crate::faults`).
+    #[serde(default)]
+    pub fault: Option<crate::faults::Fault>,
     /// What the run must show.
     #[serde(default)]
     pub expect: Expect,
@@ -498,6 +502,9 @@ impl Scenario {
         if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
             return Self::parse(text, name_or_path);
         }
+        if let Some(text) = crate::faults::scenario_text(name_or_path) {
+            return Self::parse(&text, name_or_path);
+        }
         let text = std::fs::read_to_string(Path::new(name_or_path))
             .map_err(|e| ScenarioError::NotFound(name_or_path.into(), e))?;
         Self::parse(&text, name_or_path)
@@ -548,6 +555,15 @@ impl Scenario {
                 self.duration_s.to_string(),
                 "must be in (0, 3600] s",
             );
+        }
+        if let Some(f) = &self.fault {
+            if !(f.at_s.is_finite() && f.at_s > 0.0 && f.at_s < self.duration_s) {
+                return bad(
+                    "fault.at_s".into(),
+                    f.at_s.to_string(),
+                    "must be within the run: in (0, duration_s) s",
+                );
+            }
         }
         let g = &self.ground;
         if !g.height_m.is_finite() || g.slope.iter().any(|s| !s.is_finite() || s.abs() > 1.0) {

@@ -184,7 +184,8 @@ pub fn verdicts(e: &Evidence<'_>) -> Vec<Verdict> {
     // for stale machine state)
     let reactions: Vec<&EmergencyEpisode> =
         sim.emergency.iter().filter(|e| e.fault_only()).collect();
-    if !reactions.is_empty() {
+    // (a run with an injected fault judges its reactions by the fault's own verdicts)
+    if !reactions.is_empty() && sc.fault.is_none() {
         let unexplained = unexplained_fault_reactions(&sim.emergency, &sim.ecu_stalls);
         v.push(verdict(
             "every fail-safe EMERGENCY follows an input fault the simulator saw",

@@ -66,6 +66,10 @@ pub struct Ecu {
     pub trips_ns: Vec<(u64, u64)>,
     rng: rand::rngs::StdRng,
     noise: [Normal<f32>; 3],
+    /// Fault injection: the alive counter stops advancing (every cycle repeats it).
+    pub counter_frozen: bool,
+    /// Fault injection: the boom LVDT reads 0 V (a broken wire).
+    pub boom_lvdt_broken: bool,
 }
 
 impl Ecu {
@@ -87,6 +91,8 @@ impl Ecu {
             trips_ns: Vec::new(),
             rng: rand::rngs::StdRng::seed_from_u64(seed),
             noise: [n(NOISE_MV[0]), n(NOISE_MV[1]), n(NOISE_MV[2])],
+            counter_frozen: false,
+            boom_lvdt_broken: false,
         }
     }
 
@@ -186,7 +192,9 @@ impl Ecu {
             (mv.round().max(0.0) as u16).clamp(lo, hi)
         };
         let c = self.counter;
-        self.counter = (self.counter + 1) & 0x0F;
+        if !self.counter_frozen {
+            self.counter = (self.counter + 1) & 0x0F;
+        }
         let mut lvdt = [0u16; 3];
         let mut head = [0u16; 3];
         let mut rod = [0u16; 3];
@@ -209,6 +217,9 @@ impl Ecu {
                 0,
                 ipc_schema::can::PRESSURE_MAX_MV,
             );
+        }
+        if self.boom_lvdt_broken {
+            lvdt[0] = 0;
         }
         let enc = noisy(
             swing_volts(&s.swing, m.swing_rad),

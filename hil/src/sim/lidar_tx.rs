@@ -5,6 +5,7 @@
 use super::body::MachineBody;
 use super::lidar::{SweepPasses, Vlp16Sim};
 use super::scene::Scene;
+use crate::faults::FaultKind;
 use anyhow::{Context, Result};
 use machine_model::config::LidarMount;
 use std::path::Path;
@@ -44,6 +45,9 @@ pub struct LidarRun {
     pub tx_ns: Vec<u64>,
     /// (actor, first, last) send times of each pass, by first.
     pub passes: Vec<(usize, u64, u64)>,
+    /// When the scenario's fault took effect (the first packet withheld or stamped with the
+    /// frozen time), monotonic ns.
+    pub fault_injected_ns: Option<u64>,
 }
 
 impl LidarRun {
@@ -78,6 +82,8 @@ pub struct LidarTx {
     pub seed: u64,
     /// Actors in the scene (for their passes).
     pub actors: usize,
+    /// A fault of the sensor's (`LidarStopped`, `LidarFrozenTime`) from its time on.
+    pub fault: Option<crate::faults::Fault>,
 }
 
 /// Starts the thread: packets from `start` until `done`, each of `scene` as it was at most
@@ -114,6 +120,7 @@ pub fn spawn(
             // the sweep's passes over each actor, by send time
             let mut passes = SweepPasses::new(tx.actors, PASS_GAP_NS);
             let mut refreshed = Instant::now();
+            let mut frozen_stamp = 0u32;
             while !done.load(Ordering::Relaxed) {
                 // the sensor fires from `first`; the packet leaves after its last firing
                 let first_us = sim.next_time_us();
@@ -138,7 +145,25 @@ pub fn spawn(
                 }
                 // the firing's time, not the send's: a late send (this thread preempted) does
                 // not move the sensor's clock, which perception's sweep check relies on
-                let stamp = ((start_unix_us + first_us as u128) % 3_600_000_000) as u32;
+                let mut stamp = ((start_unix_us + first_us as u128) % 3_600_000_000) as u32;
+                let fault = tx
+                    .fault
+                    .filter(|f| first_us * 1e-6 >= f.at_s)
+                    .map(|f| f.kind);
+                if fault.is_some() && run.fault_injected_ns.is_none() {
+                    run.fault_injected_ns = Some(ipc_schema::clock::monotonic_ns());
+                    frozen_stamp = stamp;
+                }
+                match fault {
+                    Some(FaultKind::LidarStopped) => {
+                        // the sensor is silent: the packet's time passes unsent
+                        sim.next_packet(&local, stamp, &mut pkt);
+                        run.attempts += 1;
+                        continue;
+                    }
+                    Some(FaultKind::LidarFrozenTime) => stamp = frozen_stamp,
+                    _ => {}
+                }
                 let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
                 // stamped before the send: the receiver's wake-up may preempt this thread
                 // inside `send`, so a stamp read after it can be later than perception's

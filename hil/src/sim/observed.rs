@@ -8,6 +8,10 @@ use ipc_schema::msg::BrakeHold;
 use serde::Serialize;
 use std::time::Instant;
 
+/// Heartbeat gaps longer than this are kept with their time (`SimReport::long_heartbeat_gaps`),
+/// ms: one and a half of the safety core's 10 ms periods.
+pub const LONG_HEARTBEAT_GAP_MS: f64 = 15.0;
+
 /// One EMERGENCY episode as the ECU saw it.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, Default, PartialEq)]
 pub struct EmergencyEpisode {
@@ -105,8 +109,11 @@ impl Observed {
             }
             Received::Heartbeat => {
                 if let (Some(t), Some(_)) = (self.last_heartbeat, rep.released_s) {
-                    rep.max_heartbeat_gap_ms =
-                        rep.max_heartbeat_gap_ms.max((now - t).as_secs_f64() * 1e3);
+                    let gap_ms = (now - t).as_secs_f64() * 1e3;
+                    rep.max_heartbeat_gap_ms = rep.max_heartbeat_gap_ms.max(gap_ms);
+                    if gap_ms > LONG_HEARTBEAT_GAP_MS {
+                        rep.long_heartbeat_gaps.push((rx_ns, gap_ms));
+                    }
                 }
                 self.last_heartbeat = Some(now);
             }

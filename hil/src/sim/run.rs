@@ -11,6 +11,7 @@ use super::machine::{MachineNow, MachineSim};
 use super::observed::Observed;
 use super::scene::Scene;
 use super::truth::Truth;
+use crate::faults::{FaultKind, Injector};
 use crate::scenario::Scenario;
 use anyhow::{Context, Result};
 use ipc_schema::bus::CanBus;
@@ -124,6 +125,9 @@ pub struct SimReport {
     pub watchdog_silences_ns: Vec<[u64; 2]>,
     /// Longest gap between valid heartbeats after start-up, ms.
     pub max_heartbeat_gap_ms: f64,
+    /// Every gap over [`super::observed::LONG_HEARTBEAT_GAP_MS`] after start-up: (the
+    /// heartbeat that ended it, monotonic ns; the gap, ms).
+    pub long_heartbeat_gaps: Vec<(u64, f64)>,
     /// Per actor.
     pub actors: Vec<ActorTruth>,
     /// Ground removed per dig (and in all), m³.
@@ -180,6 +184,9 @@ pub struct SimReport {
     pub witness_over_capacity: u64,
     /// The longest pause one witness saw, ms.
     pub witness_longest_ms: f64,
+    /// When the scenario's fault was injected by the simulator (its first altered or missing
+    /// VLP-16 packet or machine-state frame), CLOCK_MONOTONIC ns; None: no simulator fault.
+    pub fault_injected_ns: Option<u64>,
     /// The simulation's t = 0 on the monotonic clock every message is stamped with, ns: a
     /// message's time of validity `tov` is scenario time `(tov − start) / 1e9`.
     pub start_monotonic_ns: u64,
@@ -372,6 +379,10 @@ pub fn run(
             mount: opts.machine.lidar,
             seed: opts.scenario.seed,
             actors: names.len(),
+            fault: opts
+                .scenario
+                .fault
+                .filter(|f| f.kind.injector() == Injector::Lidar),
         },
         Arc::clone(&shared_scene),
         Arc::clone(&shared_body),
@@ -407,6 +418,10 @@ pub fn run(
     rep.ecu_fifo = raise_ecu_thread();
     let mut late_us: Vec<u32> = Vec::with_capacity((opts.duration_s * 100.0) as usize + 16);
     let mut work_us: Vec<u32> = Vec::with_capacity(late_us.capacity());
+    let ecu_fault = opts
+        .scenario
+        .fault
+        .filter(|f| f.kind.injector() == Injector::Ecu);
     while start.elapsed() < duration && !stop.load(Ordering::Relaxed) {
         cycle += 1;
         // trips seen in this cycle, on a frame's arrival or at the tick
@@ -441,7 +456,18 @@ pub fn run(
         if let Ok(mut b) = shared_body.lock() {
             *b = Some(posed);
         }
-        for f in ecu.frames(&now, brake.map(|b| b.0), now_ns) {
+        let fault = ecu_fault.filter(|f| t_s >= f.at_s).map(|f| f.kind);
+        if fault.is_some() {
+            rep.fault_injected_ns.get_or_insert(now_ns);
+        }
+        ecu.counter_frozen = fault == Some(FaultKind::MachineStateCounterRepeated);
+        ecu.boom_lvdt_broken = fault == Some(FaultKind::LvdtBroken);
+        for mut f in ecu.frames(&now, brake.map(|b| b.0), now_ns) {
+            match fault {
+                Some(FaultKind::MachineStateStopped) => continue,
+                Some(FaultKind::MachineStateBadCrc) => f.data[0] ^= 0xA5,
+                _ => {}
+            }
             match bus.send(&f) {
                 Ok(()) => {
                     rep.frames_sent += 1;
@@ -498,6 +524,9 @@ pub fn run(
                 0.0
             };
             rep.lidar_machine_returns = run.machine_returns;
+            if run.fault_injected_ns.is_some() {
+                rep.fault_injected_ns = run.fault_injected_ns;
+            }
             rep.lidar_reading_by_material = run.material_readings.clone();
             rep.lidar_square_on_by_material = run.material_square_on.clone();
             run.write(&opts.out)?;

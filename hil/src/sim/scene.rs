@@ -532,6 +532,7 @@ mod tests {
             coverage: None,
             train: None,
             planned_m3: None,
+            fault: None,
             expect: Default::default(),
         }
     }

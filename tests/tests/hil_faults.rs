@@ -1,0 +1,218 @@
+//! The fault matrix (docs/fault-matrix.md): one `hil run --scenario fault-<name>` per row, the
+//! real stack on the simulated machine with one fault injected where it arises (the launcher
+//! signals a process; the simulator alters its VLP-16 packets or its ECU's frames). Each test
+//! checks the report's verdicts, the fault's own (the reaction timed on the ECU's reception
+//! stamps against its bound, the brake held while the fault lasts, nothing before it), and,
+//! from the launcher's and the bus's records rather than the verdict code, that the fault did
+//! happen as named. One run at a time: each needs both cores.
+
+use serde_json::Value;
+use std::process::Command;
+use std::sync::Mutex;
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// Runs `hil run --scenario fault-<name>`; the report, after checking that every verdict
+/// passed and that the fault's verdicts are there.
+fn fault_run(name: &str) -> (Value, std::path::PathBuf) {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = std::env::temp_dir().join(format!("exc-fault-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = Command::new(tests::workspace_bin("hil"))
+        .args([
+            "run",
+            "--can",
+            "shm",
+            "--scenario",
+            &format!("fault-{name}"),
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("start hil run");
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report = std::fs::read_to_string(out.join("report.json"))
+        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{text}"));
+    let v: Value = serde_json::from_str(&report).expect("report.json is JSON");
+    let verdicts = v["verdicts"].as_array().expect("verdicts");
+    for x in verdicts {
+        assert_ne!(x["outcome"], "fail", "{x}");
+    }
+    assert!(o.status.success(), "hil run failed:\n{text}");
+    let own: Vec<&Value> = verdicts
+        .iter()
+        .filter(|x| {
+            x["name"]
+                .as_str()
+                .is_some_and(|n| n.starts_with(&format!("fault {name}:")))
+        })
+        .collect();
+    assert!(own.len() >= 2, "the fault's verdicts: {own:?}");
+    assert!(own.iter().all(|x| x["outcome"] == "pass"), "{own:?}");
+    (v, out)
+}
+
+fn process<'a>(v: &'a Value, name: &str) -> &'a Value {
+    v["processes"]
+        .as_array()
+        .expect("processes")
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no process {name}"))
+}
+
+fn len(v: &Value) -> usize {
+    v.as_array().map_or(0, Vec::len)
+}
+
+/// Killed once on purpose, restarted by its policy.
+fn killed_and_restarted(v: &Value, name: &str) {
+    let p = process(v, name);
+    assert_eq!(len(&p["killed_at_s"]), 1, "{p}");
+    assert_eq!(p["starts"], 2, "{p}");
+}
+
+/// Stopped once on purpose, found hung by the launcher from its heartbeat, restarted.
+fn hung_and_replaced(v: &Value, name: &str) {
+    let p = process(v, name);
+    assert_eq!(len(&p["stopped_at_s"]), 1, "{p}");
+    assert_eq!(len(&p["hung_at_s"]), 1, "{p}");
+    assert_eq!(p["starts"], 2, "{p}");
+}
+
+/// The machine-state frames the simulator logged in `can.log` after `t_unix_s`.
+fn machine_frames_after(out: &std::path::Path, t_unix_s: f64) -> Vec<(u32, Vec<u8>)> {
+    let log = std::fs::read_to_string(out.join("can.log")).expect("can.log");
+    log.lines()
+        .filter_map(|l| cloud_io::candump::parse_line(l).ok())
+        .filter(|l| l.t_s > t_unix_s && (0x100..=0x103).contains(&l.id))
+        .map(|l| (l.id, l.data))
+        .collect()
+}
+
+/// The simulator's injection on the wall clock of `can.log`: its monotonic stamp moved by the
+/// run's start on both clocks is not available, so the fault's scenario time is used (the
+/// simulator's t = 0 is its first ECU cycle, within milliseconds of its log's first line).
+fn injected_unix_s(v: &Value, out: &std::path::Path) -> f64 {
+    let log = std::fs::read_to_string(out.join("can.log")).expect("can.log");
+    let first = log
+        .lines()
+        .find_map(|l| cloud_io::candump::parse_line(l).ok())
+        .expect("a frame")
+        .t_s;
+    let at_s = v["sim"]["fault_injected_ns"].as_u64().expect("injected") as f64 * 1e-9
+        - v["sim"]["start_monotonic_ns"].as_u64().expect("start") as f64 * 1e-9;
+    first + at_s
+}
+
+#[test]
+fn perception_killed_brakes_within_its_bound() {
+    let (v, _) = fault_run("perception-killed");
+    killed_and_restarted(&v, "perception");
+}
+
+#[test]
+fn perception_hung_brakes_within_its_bound_and_is_replaced() {
+    let (v, _) = fault_run("perception-hung");
+    hung_and_replaced(&v, "perception");
+}
+
+#[test]
+fn safety_core_killed_trips_the_ecu_watchdog() {
+    let (v, _) = fault_run("safety-core-killed");
+    killed_and_restarted(&v, "safety-core");
+    assert!(len(&v["sim"]["watchdog_trips_s"]) >= 1);
+}
+
+#[test]
+fn safety_core_hung_trips_the_ecu_watchdog_and_is_replaced() {
+    let (v, _) = fault_run("safety-core-hung");
+    hung_and_replaced(&v, "safety-core");
+    assert!(len(&v["sim"]["watchdog_trips_s"]) >= 1);
+}
+
+#[test]
+fn mapping_killed_leaves_safety_unaffected() {
+    let (v, _) = fault_run("mapping-killed");
+    killed_and_restarted(&v, "mapping");
+    assert_eq!(v["sim"]["emergency_episodes"], 0);
+}
+
+#[test]
+fn lidar_stopped_brakes_and_holds() {
+    let (v, _) = fault_run("lidar-stopped");
+    // the sensor really went silent: packets for about the 5 s before the fault only
+    let sent = v["sim"]["lidar_packets"].as_u64().expect("packets");
+    let per_s = 1e6 / (24.0 * 55.296);
+    assert!(
+        (sent as f64) < 5.5 * per_s,
+        "{sent} packets sent in a 9 s run"
+    );
+}
+
+#[test]
+fn lidar_frozen_time_brakes_and_holds() {
+    let (v, _) = fault_run("lidar-frozen-time");
+    // the sensor kept sending: the refusal is perception's sweep check, not silence
+    let sent = v["sim"]["lidar_packets"].as_u64().expect("packets");
+    let per_s = 1e6 / (24.0 * 55.296);
+    assert!(
+        (sent as f64) > 8.0 * per_s,
+        "{sent} packets sent in a 9 s run"
+    );
+}
+
+#[test]
+fn machine_state_stopped_brakes_and_holds() {
+    let (v, out) = fault_run("machine-state-stopped");
+    let t = injected_unix_s(&v, &out);
+    // a frame or two of the injection's own cycle may precede it by its stamp
+    assert!(machine_frames_after(&out, t + 0.02).is_empty());
+}
+
+#[test]
+fn machine_state_bad_crc_brakes_and_holds() {
+    let (v, out) = fault_run("machine-state-bad-crc");
+    let t = injected_unix_s(&v, &out);
+    let after = machine_frames_after(&out, t + 0.02);
+    assert!(after.len() > 100);
+    let bad = after
+        .iter()
+        .filter(|(id, d)| {
+            let f = ipc_schema::can::RawFrame::new(*id as u16, d.as_slice().try_into().expect("8"));
+            ipc_schema::can::BusFrame::decode(&f).is_err()
+        })
+        .count();
+    assert_eq!(
+        bad,
+        after.len(),
+        "every frame after the fault fails its CRC"
+    );
+}
+
+#[test]
+fn machine_state_counter_repeated_brakes_and_holds() {
+    let (v, out) = fault_run("machine-state-counter-repeated");
+    let t = injected_unix_s(&v, &out);
+    let after = machine_frames_after(&out, t + 0.02);
+    let counters: std::collections::BTreeSet<u8> = after.iter().map(|(_, d)| d[1] & 0x0F).collect();
+    assert_eq!(
+        counters.len(),
+        1,
+        "one alive counter repeated: {counters:?}"
+    );
+}
+
+/// A finding of the matrix, not yet met: the thesis machine's LVDTs read 0-5 V over their
+/// whole 500 mm (table 3.4), so a broken wire at 0 V is a fully retracted boom to the decoder
+/// and nothing brakes. It needs a plausibility check (the stroke cannot jump faster than a
+/// cylinder moves) or live-zero transducers; docs/fault-matrix.md.
+#[test]
+#[ignore = "finding: a broken LVDT at 0 V reads as a retracted boom (docs/fault-matrix.md)"]
+fn lvdt_broken_brakes_and_holds() {
+    fault_run("lvdt-broken");
+}
