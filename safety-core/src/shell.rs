@@ -75,6 +75,10 @@ pub struct Shell {
     can_tx_failed: bool,
     shm_bus: bool,
     loans: u32,
+    /// Refused detection lists and machine-state frames are logged within a budget (five lines
+    /// a second each, the rest counted and summed up): a fault at 100 Hz is not a log flood.
+    detections_log: process_args::LogBudget,
+    machine_log: process_args::LogBudget,
 }
 
 impl Shell {
@@ -120,8 +124,16 @@ impl Shell {
                             );
                         }
                     }
-                    DetectionOutcome::Refused(e) => log::warn!("detections rejected: {e}"),
-                    DetectionOutcome::Rejected(r) => log::warn!("detections rejected: {r}"),
+                    DetectionOutcome::Refused(e) => {
+                        if self.detections_log.allow(now) {
+                            log::warn!("detections rejected: {e}");
+                        }
+                    }
+                    DetectionOutcome::Rejected(r) => {
+                        if self.detections_log.allow(now) {
+                            log::warn!("detections rejected: {r}");
+                        }
+                    }
                 },
                 Ok(None) => break,
                 Err(e) => {
@@ -131,6 +143,9 @@ impl Shell {
                     break;
                 }
             }
+        }
+        if let Some(n) = self.detections_log.summary((self.clock)()) {
+            log::warn!("detections rejected: {n} more in the last second (not logged one by one)");
         }
     }
 
@@ -146,9 +161,15 @@ impl Shell {
                     FrameOutcome::Pending => {}
                     FrameOutcome::Refused(e) => {
                         states = states.saturating_add(1);
-                        log::warn!("machine state: {e}");
+                        if self.machine_log.allow(now) {
+                            log::warn!("machine state: {e}");
+                        }
                     }
-                    FrameOutcome::Rejected(e) => log::warn!("machine state: {e}"),
+                    FrameOutcome::Rejected(e) => {
+                        if self.machine_log.allow(now) {
+                            log::warn!("machine state: {e}");
+                        }
+                    }
                 },
                 Ok(None) => break,
                 Err(e) => {
@@ -157,6 +178,11 @@ impl Shell {
                     break;
                 }
             }
+        }
+        if let Some(n) = self.machine_log.summary(now) {
+            log::warn!(
+                "machine state: {n} more refusals in the last second (not logged one by one)"
+            );
         }
         states
     }
@@ -251,6 +277,8 @@ impl Shell {
             can_tx_failed: false,
             shm_bus,
             loans: 0,
+            detections_log: process_args::LogBudget::per_second(),
+            machine_log: process_args::LogBudget::per_second(),
         };
         Ok((shell, detections))
     }
