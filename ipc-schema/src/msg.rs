@@ -536,8 +536,11 @@ pub mod fault {
     pub const TRACK_CAPACITY: u32 = 1 << 7;
     /// Perception dropped boxes that did not fit a detection list: objects went unreported.
     pub const DETECTIONS_OVERFLOW: u32 = 1 << 8;
+    /// A cylinder's stroke reading changed faster than the cylinder can move (a transducer
+    /// fault, e.g. a broken LVDT wire): latched until the safety core restarts.
+    pub const MACHINE_STATE_IMPLAUSIBLE: u32 = 1 << 9;
     /// Every defined bit.
-    pub const ALL: u32 = (1 << 9) - 1;
+    pub const ALL: u32 = (1 << 10) - 1;
 }
 
 /// One track as rated by safety-core (64 bytes).

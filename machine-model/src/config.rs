@@ -387,6 +387,10 @@ pub struct FreshnessParams {
     /// How long a refused input keeps its fault (and the brake) after the last refusal, s
     /// (default 0.1).
     pub fault_hold_s: f32,
+    /// The fastest a cylinder's stroke can change, m/s (default 1.0): a faster change between
+    /// two machine states is a transducer fault (a broken LVDT wire reads 0 V, a valid
+    /// reading of a 0-5 V transducer), latched until the safety core restarts.
+    pub stroke_rate_max_m_s: f32,
 }
 
 /// The tracks' filters (an IMM of two constant-velocity Kalman models) and track management.
@@ -593,7 +597,7 @@ impl SafetyParams {
     /// geometry give the bounds that depend on the machine; a few bounds depend on other keys of
     /// this section (the warning thresholds on the emergency ones, the emergency TTC on the
     /// swing's stopping time).
-    pub fn ranges(&self, lidar_period_s: f64, bucket_width_m: f64) -> [(Range, f64); 41] {
+    pub fn ranges(&self, lidar_period_s: f64, bucket_width_m: f64) -> [(Range, f64); 42] {
         let f = f64::from;
         let min3 = |a: [f32; 3]| f(a[0].min(a[1]).min(a[2]));
         let max3 = |a: [f32; 3]| f(a[0].max(a[1]).max(a[2]));
@@ -610,6 +614,9 @@ impl SafetyParams {
             (range("safety.freshness.fault_hold_s", 0.02, 5.0, "s",
                 "a refused input must brake for at least two safety cycles, and not hold the brake for minutes"),
                 f(self.freshness.fault_hold_s)),
+            (range("safety.freshness.stroke_rate_max_m_s", 0.2, 5.0, "m/s",
+                "above the cylinders' fastest rod speed (a mini excavator's: under 0.5 m/s), below what a broken wire's jump to 0 V looks like in one 10 ms cycle"),
+                f(self.freshness.stroke_rate_max_m_s)),
             (range("safety.tracking.accel_psd_m2_s3", 0.1, 100.0, "m2/s3",
                 "the manoeuvring model: workers and vehicles start, stop and turn within a second (white-acceleration density of each axis)"),
                 min3(self.tracking.accel_psd_m2_s3)),

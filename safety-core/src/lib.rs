@@ -116,6 +116,7 @@ impl CoreConfig {
                 detections_max_age_ns: s_to_ns(p.freshness.detections_max_age_s),
                 machine_state_max_age_ns: s_to_ns(p.freshness.machine_state_max_age_s),
                 fault_hold_ns: s_to_ns(p.freshness.fault_hold_s),
+                stroke_rate_max_m_s: p.freshness.stroke_rate_max_m_s,
             },
             tracker: TrackerConfig {
                 ekf: ekf::EkfConfig {
@@ -202,6 +203,17 @@ pub enum InputError {
     /// The payload failed validation.
     #[error("input refused: {0}")]
     Invalid(#[from] ipc_schema::ValidationError),
+    /// A cylinder's stroke changed faster than the cylinder moves (a transducer fault),
+    /// now or before (latched until the core restarts).
+    #[error("machine state refused: the {cylinder} stroke changed faster than {rate_max_m_s} m/s at {since_ns} ns (a transducer fault, e.g. a broken LVDT wire; latched until safety-core restarts)")]
+    StrokeImplausible {
+        /// boom, arm or bucket.
+        cylinder: &'static str,
+        /// The limit, m/s.
+        rate_max_m_s: f32,
+        /// When the implausible change was seen (its time of validity), ns.
+        since_ns: u64,
+    },
     /// A detection list older than one already tracked (replayed or reordered): its boxes were
     /// measured before what the tracks already hold, and a measurement is applied once.
     #[error("detection list refused: its time of validity {tov_ns} ns is before the last tracked list's {last_ns} ns (replayed or reordered input)")]
@@ -264,6 +276,7 @@ pub struct SafetyCore {
     cfg: CoreConfig,
     kin: Kinematics,
     monitor: InputMonitor,
+    strokes: monitor::StrokePlausibility,
     outputs: CanOutputs,
     tracker: Tracker<TRACKS, DETECTIONS>,
     machine: Option<MachineSample>,
@@ -291,6 +304,7 @@ impl SafetyCore {
     pub fn new(cfg: CoreConfig, kin: Kinematics) -> Self {
         Self {
             monitor: InputMonitor::new(cfg.monitor),
+            strokes: monitor::StrokePlausibility::default(),
             outputs: CanOutputs::new(),
             tracker: Tracker::new(cfg.tracker),
             machine: None,
@@ -378,6 +392,15 @@ impl SafetyCore {
         if let Err(e) = m.validate() {
             self.monitor.input_invalid(tov);
             return Err(e.into());
+        }
+        let rate_max_m_s = self.cfg.monitor.stroke_rate_max_m_s;
+        if let Some(j) = self.strokes.check(tov, m.stroke_m, rate_max_m_s) {
+            self.monitor.machine_state_implausible();
+            return Err(InputError::StrokeImplausible {
+                cylinder: ["boom", "arm", "bucket"].get(j).copied().unwrap_or("a"),
+                rate_max_m_s,
+                since_ns: self.strokes.latched.map_or(tov, |l| l.1),
+            });
         }
         let angles = match self.kin.angles_from_strokes(m.stroke_m) {
             Ok(a) => a,

@@ -166,10 +166,13 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
         .expect("start safety-core");
     let cfg = MachineConfig::thesis_default().expect("cfg");
     let mut counter = 0u8;
+    // the boom's LVDT: 0.2 m, or 0 V (a broken wire: a stroke of 0) from phase 7 on
+    let boom_broken = std::cell::Cell::new(false);
     let mut send_cycle = |ecu: &mut ShmCanBus, corrupt: bool, skip: u8| {
         counter = (counter + 1 + skip) & 0x0F;
+        let boom_m = if boom_broken.get() { 0.0 } else { 0.2 };
         let cyc = MachineCycle {
-            stroke_m: [0.2; 3],
+            stroke_m: [boom_m, 0.2, 0.2],
             head_pa: [50e5; 3],
             rod_pa: [10e5; 3],
             swing_rad: 0.5,
@@ -268,6 +271,29 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
     let s = latest_status(&status).expect("status");
     assert_ne!(s.fault_reasons & fault::MACHINE_STATE_STALE, 0);
 
+    // Phase 6: a second of corrupt cycles (100 refusals): braked, and logged within the
+    // budget (five lines a second, the rest summed up), checked in the log below.
+    run(&mut ecu, &mut |e| send_cycle(e, true, 0), 1_000);
+    let s = latest_status(&status).expect("status");
+    assert_ne!(s.fault_reasons & fault::MACHINE_STATE_E2E, 0);
+
+    // Phase 7: valid again, then the boom's LVDT wire breaks (0 V: a stroke of 0, a valid
+    // reading of a 0-5 V transducer, 0.2 m from the last in 10 ms): MACHINE_STATE_IMPLAUSIBLE,
+    // latched while the broken transducer keeps reading a steady 0.
+    run(&mut ecu, &mut |e| send_cycle(e, false, 0), 300);
+    let s = latest_status(&status).expect("status");
+    assert_eq!(s.fault_reasons & fault::MACHINE_STATE_IMPLAUSIBLE, 0);
+    boom_broken.set(true);
+    run(&mut ecu, &mut |e| send_cycle(e, false, 0), 500);
+    let s = latest_status(&status).expect("status");
+    assert_ne!(
+        s.fault_reasons & fault::MACHINE_STATE_IMPLAUSIBLE,
+        0,
+        "the broken LVDT is not seen: {:#x}",
+        s.fault_reasons
+    );
+    assert_eq!(s.brake_request, 1);
+
     let pid = rustix::process::Pid::from_raw(core.id() as i32).expect("pid");
     rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("term");
     let out = core.wait_with_output().expect("wait");
@@ -281,6 +307,25 @@ fn safety_core_brakes_on_stale_corrupt_and_jumping_machine_state() {
         log.contains("alive counter"),
         "the counter jump is logged:\n{log}"
     );
+    assert!(
+        log.contains("the boom stroke changed faster than"),
+        "the broken LVDT is named:\n{log}"
+    );
+    // about 160 refusals (phases 3, 4, 6 and 7's latched cycles), a few lines each second
+    let lines = log.lines().filter(|l| l.contains("machine state:")).count();
+    let summed: u64 = log
+        .lines()
+        .filter_map(|l| {
+            l.split("machine state: ")
+                .nth(1)?
+                .split(" more refusals")
+                .next()?
+                .parse::<u64>()
+                .ok()
+        })
+        .sum();
+    assert!(lines <= 30, "{lines} lines for the refusals:\n{log}");
+    assert!(summed >= 100, "refusals summed up: {summed}\n{log}");
     let _ = can::id::BRAKE_COMMAND;
 }
 
