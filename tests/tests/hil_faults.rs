@@ -207,12 +207,22 @@ fn machine_state_counter_repeated_brakes_and_holds() {
     );
 }
 
-/// A finding of the matrix, not yet met: the thesis machine's LVDTs read 0-5 V over their
-/// whole 500 mm (table 3.4), so a broken wire at 0 V is a fully retracted boom to the decoder
-/// and nothing brakes. It needs a plausibility check (the stroke cannot jump faster than a
-/// cylinder moves) or live-zero transducers; docs/fault-matrix.md.
+/// The thesis machine's LVDTs read 0-5 V over their whole 500 mm (table 3.4), so a broken wire
+/// at 0 V is a valid reading (a retracted boom); the safety core sees it as a stroke jumping
+/// faster than a cylinder moves (`safety.freshness.stroke_rate_max_m_s`) and latches the fault.
 #[test]
-#[ignore = "finding: a broken LVDT at 0 V reads as a retracted boom (docs/fault-matrix.md)"]
 fn lvdt_broken_brakes_and_holds() {
-    fault_run("lvdt-broken");
+    let (v, _) = fault_run("lvdt-broken");
+    // the reason on the bus: MACHINE_STATE_IMPLAUSIBLE in the EMERGENCY episode's fault bits
+    let bits = v["sim"]["emergency"]
+        .as_array()
+        .expect("episodes")
+        .iter()
+        .filter_map(|e| e["fault_reasons"].as_u64())
+        .fold(0, |a, b| a | b);
+    assert_ne!(
+        bits & u64::from(ipc_schema::msg::fault::MACHINE_STATE_IMPLAUSIBLE),
+        0,
+        "fault bits {bits:#x}"
+    );
 }
