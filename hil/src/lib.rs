@@ -33,6 +33,7 @@ pub mod plots;
 pub mod runner;
 pub mod scenario;
 pub mod sim;
+pub mod soak;
 pub mod status;
 pub mod verdicts;
 pub mod watchdog;

@@ -72,6 +72,26 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// A soak: the stack on the crowded scene for MINUTES (at most 60), every process's resident
+    /// set sampled and the latency tail per window; verdicts: no memory growth, no growing
+    /// tail, nothing lost (the recorder's account), beside the run's own.
+    Soak {
+        /// How long, minutes.
+        #[arg(long, value_parser = process_args::parse_positive_seconds)]
+        minutes: f64,
+        /// The windows memory and latency are compared in, minutes.
+        #[arg(long, default_value_t = 5.0, value_parser = process_args::parse_positive_seconds)]
+        window_minutes: f64,
+        /// Scenario.
+        #[arg(long, default_value = "crowded")]
+        scenario: String,
+        /// CAN bus: auto, vcan0 or shm.
+        #[arg(long, default_value = "auto")]
+        can: String,
+        /// Output folder (default: a new folder under runs/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The simulator process alone (started by `hil run`): machine + ECU on CAN, VLP-16 on UDP,
     /// stereo camera on iceoryx2.
     Sim {
@@ -163,6 +183,7 @@ fn main() -> Result<()> {
                 kill_safety_at_s: kill_safety_at,
                 bin_dir: bin_dir(),
                 foxglove,
+                soak: None,
             };
             let r = hil::runner::run(&opts, stop_flag()?)?;
             print!("{}", r.summary());
@@ -173,6 +194,45 @@ fn main() -> Result<()> {
                     opts.out.display()
                 );
             }
+            Ok(())
+        }
+        Cmd::Soak {
+            minutes,
+            window_minutes,
+            scenario,
+            can,
+            out,
+        } => {
+            let mut sc = hil::scenario::Scenario::load(&scenario)?;
+            let (duration_s, window_s) = (minutes * 60.0, window_minutes * 60.0);
+            anyhow::ensure!(
+                duration_s <= 3600.0 && window_s < duration_s,
+                "--minutes {minutes}: a soak lasts at most 60 minutes and longer than one --window-minutes ({window_minutes})"
+            );
+            sc.duration_s = duration_s;
+            let opts = hil::runner::RunOptions {
+                duration_s,
+                scenario: sc,
+                can: can_arg(&can),
+                out: out.unwrap_or_else(hil::runner::default_out),
+                per_revolution: false,
+                kill_safety_at_s: None,
+                bin_dir: bin_dir(),
+                foxglove: None,
+                soak: Some(hil::soak::SoakOptions {
+                    window_s,
+                    // 30 readings a window, at most every 10 s
+                    rss_every_s: (window_s / 30.0).clamp(0.5, 10.0),
+                }),
+            };
+            let r = hil::runner::run(&opts, stop_flag()?)?;
+            print!("{}", r.summary());
+            anyhow::ensure!(
+                r.passed(),
+                "soak on {}: verdicts failed (report in {})",
+                opts.scenario.name,
+                opts.out.display()
+            );
             Ok(())
         }
         Cmd::BenchLatency {
@@ -199,6 +259,7 @@ fn main() -> Result<()> {
                 kill_safety_at_s: None,
                 bin_dir: bin_dir(),
                 foxglove: None,
+                soak: None,
             };
             println!(
                 "hil bench-latency: {} for {duration_s:.0} s (≈ {cycles} safety cycles), perception {}, {}",

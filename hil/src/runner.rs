@@ -34,6 +34,8 @@ pub struct RunOptions {
     pub bin_dir: Option<PathBuf>,
     /// Serve the recorder's Foxglove channels live on this `HOST:PORT` (Foxglove WebSocket).
     pub foxglove: Option<String>,
+    /// Watch the run as a soak (`hil soak`): memory and latency per window, `soak.json`.
+    pub soak: Option<crate::soak::SoakOptions>,
 }
 
 /// A new folder under `runs/` named by the time.
@@ -83,6 +85,8 @@ pub struct RunReport {
     pub occlusion_fill: Option<Vec<crate::fill::DigFill>>,
     /// The detection coverage grid, per position (scenarios with `[coverage]`).
     pub coverage: Option<Vec<crate::coverage::PositionResult>>,
+    /// A soak's memory and latency per window (`hil soak`).
+    pub soak: Option<crate::soak::SoakReport>,
 }
 
 /// The materials experiment from the mapping process's files in `dir`.
@@ -186,6 +190,9 @@ impl RunReport {
             s.ecu_work_max_ms,
             if s.ecu_fifo { ", SCHED_FIFO" } else { ", SCHED_FIFO not permitted" },
         ));
+        if let Some(k) = &self.soak {
+            t.push_str(&crate::soak::summary(k));
+        }
         t.push_str("tracking (ground truth): actor, first confirmed s, position / velocity error RMS, ids, ISO 17757\n");
         for a in &self.tracking.actors {
             t.push_str(&format!(
@@ -672,8 +679,17 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     // the stack's processes are supervised by their heartbeats, as on the controller
     let beats_node = ipc_schema::transport::Ipc::open("hil-launcher", &namespace)?;
     let mut beats = launcher::heartbeats::Heartbeats::open(&beats_node)?;
+    let rss = opts.soak.map(|o| {
+        crate::soak::spawn_rss_sampler(Duration::from_secs_f64(o.rss_every_s), Arc::clone(&done))
+    });
     let launched = launcher::launch_watched(&file, &lo, &mut beats);
     done.store(true, Ordering::Relaxed);
+    let rss = match rss {
+        Some(h) => h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the memory sampler panicked"))?,
+        None => Vec::new(),
+    };
     let recorded = rec
         .join()
         .map_err(|_| anyhow::anyhow!("status recorder panicked"))?
@@ -702,6 +718,43 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         sim.start_monotonic_ns,
         &pauses,
     )?;
+    let mut judged = judged;
+    let soak = if let Some(o) = opts.soak {
+        let tx = read_tx(out)?;
+        let rx: Vec<(u64, u8)> = read_brake_rx(out)?
+            .into_iter()
+            .map(|(t, c, _)| (t, c))
+            .collect();
+        let (window, target_ms) = latency_window(opts.per_revolution);
+        let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
+        let analyse = |d: &[DetRecord]| {
+            crate::latency::analyse(
+                &tx,
+                d,
+                &recorded.statuses,
+                &rx,
+                window,
+                packet_ns,
+                target_ms,
+            )
+        };
+        let soak = crate::soak::SoakReport {
+            window_s: o.window_s,
+            memory: crate::soak::memory(&rss, o.window_s),
+            latency: crate::soak::window_latency(
+                &analyse,
+                &recorded.dets,
+                sim.start_monotonic_ns,
+                sim.duration_s,
+                o.window_s,
+            ),
+            rss,
+        };
+        judged.verdicts.extend(crate::soak::verdicts(&soak));
+        Some(soak)
+    } else {
+        None
+    };
     let mut plots = draw_plots(out, &latency, status, &opts.scenario, &sim.cut_per_dig_m3);
     let coverage = match &opts.scenario.coverage {
         Some(g) => {
@@ -761,10 +814,33 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
         mapping_digs: recorded.digs.clone(),
         excavation,
         occlusion_fill,
+        soak,
     };
     std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&rep)?)
         .context("writing report.json")?;
     Ok(rep)
+}
+
+/// The VLP-16 packets' send times (monotonic ns), sorted.
+fn read_tx(out: &std::path::Path) -> Result<Vec<u64>> {
+    let raw = std::fs::read(out.join(crate::sim::run::LIDAR_TX_FILE))
+        .context("reading the packet send times")?;
+    let mut tx: Vec<u64> = raw
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+        .collect();
+    tx.sort_unstable();
+    Ok(tx)
+}
+
+/// Perception's emission window (ns) and the scan-to-brake target (ms): a revolution and
+/// 105 ms per revolution, a packet and 15 ms streamed.
+fn latency_window(per_revolution: bool) -> (u64, f64) {
+    if per_revolution {
+        (100_000_000, 105.0)
+    } else {
+        ((crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64, 15.0)
+    }
 }
 
 /// The brake commands as the ECU received them (`brake_rx.csv`: rx ns, the cycle's low 8 bits,
@@ -806,24 +882,13 @@ fn latency_of(
     start_ns: u64,
     pauses: &[(u64, u64)],
 ) -> Result<LatencyReport> {
-    let raw = std::fs::read(out.join(crate::sim::run::LIDAR_TX_FILE))
-        .context("reading the packet send times")?;
-    let mut tx: Vec<u64> = raw
-        .chunks_exact(8)
-        .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
-        .collect();
-    tx.sort_unstable();
+    let tx = read_tx(out)?;
     let rx: Vec<(u64, u8)> = read_brake_rx(out)?
         .into_iter()
         .map(|(t, c, _)| (t, c))
         .collect();
-    let rev_ns = 100_000_000u64;
     let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
-    let (window, target_ms) = if per_revolution {
-        (rev_ns, 105.0)
-    } else {
-        (packet_ns, 15.0)
-    };
+    let (window, target_ms) = latency_window(per_revolution);
     let mut rep = crate::latency::analyse(&tx, dets, statuses, &rx, window, packet_ns, target_ms);
     let passes_path = out.join(crate::sim::run::LIDAR_PASSES_FILE);
     let text = std::fs::read_to_string(&passes_path)

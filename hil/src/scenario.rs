@@ -6,7 +6,7 @@ use serde::Deserialize;
 use std::path::Path;
 
 /// The scenarios shipped with the project, by name (the files in `hil/scenarios/`).
-pub const BUILTIN: [(&str, &str); 11] = [
+pub const BUILTIN: [(&str, &str); 12] = [
     (
         "single-object",
         include_str!("../scenarios/single-object.toml"),
@@ -36,6 +36,7 @@ pub const BUILTIN: [(&str, &str); 11] = [
         "materials-survey",
         include_str!("../scenarios/materials-survey.toml"),
     ),
+    ("fault-base", crate::faults::BASE),
 ];
 
 /// Shipped labelled surveys (`train = NAME`), made by `hil labels` from a survey run.
@@ -76,9 +77,14 @@ pub enum ScenarioError {
 }
 
 fn builtin_names() -> String {
+    let faults: Vec<String> = crate::faults::FaultKind::ALL
+        .iter()
+        .map(|k| format!("fault-{}", k.name()))
+        .collect();
     BUILTIN
         .iter()
-        .map(|(n, _)| *n)
+        .map(|(n, _)| (*n).to_string())
+        .chain(faults)
         .collect::<Vec<_>>()
         .join(", ")
 }
