@@ -2,14 +2,49 @@
 //!
 //! Helpers shared by the integration tests in `tests/tests/` and by the `ipc-peer` helper
 //! process: deterministic payload contents per topic (so that a sender and a receiver in two
-//! processes agree on what must arrive), unique iceoryx2 namespaces per test, and the paths of
-//! the workspace's process binaries.
+//! processes agree on what must arrive), unique iceoryx2 namespaces per test, the paths of
+//! the workspace's process binaries, and `hil` runs with their reports.
 //!
 //! This crate must never be a dependency of a process of the stack.
 
 use ipc_schema::msg::*;
 use std::path::PathBuf;
 use std::sync::OnceLock;
+
+/// What a `hil` command left: its `report.json`, its output, whether it exited 0.
+#[derive(Debug)]
+pub struct HilRun {
+    /// `DIR/report.json`.
+    pub report: serde_json::Value,
+    /// stdout and stderr.
+    pub output: String,
+    /// Exit status 0.
+    pub success: bool,
+}
+
+/// Runs `hil ARGS --out DIR` (DIR emptied first) and reads `DIR/report.json`; panics with the
+/// output when the run wrote none.
+pub fn hil_report(args: &[&str], out: &std::path::Path) -> HilRun {
+    let _ = std::fs::remove_dir_all(out);
+    let o = std::process::Command::new(workspace_bin("hil"))
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("start hil");
+    let output = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("report.json"))
+        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{output}"));
+    HilRun {
+        report: serde_json::from_str(&text).expect("report.json is JSON"),
+        output,
+        success: o.status.success(),
+    }
+}
 
 /// A namespace no other test (or stack) uses.
 pub fn unique_namespace(tag: &str) -> String {

@@ -7,7 +7,6 @@
 //! happen as named. One run at a time: each needs both cores.
 
 use serde_json::Value;
-use std::process::Command;
 use std::sync::Mutex;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -17,32 +16,17 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 fn fault_run(name: &str) -> (Value, std::path::PathBuf) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = std::env::temp_dir().join(format!("exc-fault-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let o = Command::new(tests::workspace_bin("hil"))
-        .args([
-            "run",
-            "--can",
-            "shm",
-            "--scenario",
-            &format!("fault-{name}"),
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("start hil run");
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let report = std::fs::read_to_string(out.join("report.json"))
-        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{text}"));
-    let v: Value = serde_json::from_str(&report).expect("report.json is JSON");
+    let scenario = format!("fault-{name}");
+    let tests::HilRun {
+        report: v,
+        output: text,
+        success,
+    } = tests::hil_report(&["run", "--can", "shm", "--scenario", &scenario], &out);
     let verdicts = v["verdicts"].as_array().expect("verdicts");
     for x in verdicts {
         assert_ne!(x["outcome"], "fail", "{x}");
     }
-    assert!(o.status.success(), "hil run failed:\n{text}");
+    assert!(success, "hil run failed:\n{text}");
     let own: Vec<&Value> = verdicts
         .iter()
         .filter(|x| {

@@ -21,22 +21,15 @@ fn out_dir(tag: &str) -> PathBuf {
 fn hil_run(tag: &str, args: &[&str]) -> (Value, String, PathBuf) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = out_dir(tag);
-    let o = Command::new(tests::workspace_bin("hil"))
-        .args(["run", "--can", "shm", "--out"])
-        .arg(&out)
-        .args(args)
-        .output()
-        .expect("start hil run");
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let report = std::fs::read_to_string(out.join("report.json"))
-        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{text}"));
-    let v: Value = serde_json::from_str(&report).expect("report.json is JSON");
+    let mut all = vec!["run", "--can", "shm"];
+    all.extend_from_slice(args);
+    let tests::HilRun {
+        report: v,
+        output: text,
+        success,
+    } = tests::hil_report(&all, &out);
     assert!(
-        o.status.success(),
+        success,
         "hil run failed (verdicts: {}); output tail:\n{}",
         v["verdicts"],
         tail(&text)

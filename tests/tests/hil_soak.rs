@@ -2,31 +2,32 @@
 //! soak on the light fault-matrix scene, so that CI runs the sampler, the windows and their
 //! verdicts; the long run on the crowded scene is a separate command.
 
-use serde_json::Value;
-use std::process::Command;
 
 #[test]
 fn a_short_soak_samples_every_process_and_judges_each_window() {
     let out = std::env::temp_dir().join(format!("exc-soak-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let o = Command::new(tests::workspace_bin("hil"))
-        .args(["soak", "--can", "shm", "--scenario", "fault-base"])
-        .args(["--minutes", "0.75", "--window-minutes", "0.25", "--out"])
-        .arg(&out)
-        .output()
-        .expect("start hil soak");
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
+    let tests::HilRun {
+        report: v,
+        output: text,
+        success,
+    } = tests::hil_report(
+        &[
+            "soak",
+            "--can",
+            "shm",
+            "--scenario",
+            "fault-base",
+            "--minutes",
+            "0.75",
+            "--window-minutes",
+            "0.25",
+        ],
+        &out,
     );
-    let report = std::fs::read_to_string(out.join("report.json"))
-        .unwrap_or_else(|e| panic!("no report.json ({e}); output:\n{text}"));
-    let v: Value = serde_json::from_str(&report).expect("report.json is JSON");
     for x in v["verdicts"].as_array().expect("verdicts") {
         assert_ne!(x["outcome"], "fail", "{x}");
     }
-    assert!(o.status.success(), "{text}");
+    assert!(success, "{text}");
     let soak = &v["soak"];
     // every process of the stack and the simulator, read from /proc, each many times
     let names: Vec<&str> = soak["memory"]
