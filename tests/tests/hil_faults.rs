@@ -78,9 +78,9 @@ fn machine_frames_after(out: &std::path::Path, t_unix_s: f64) -> Vec<(u32, Vec<u
         .collect()
 }
 
-/// The simulator's injection on the wall clock of `can.log`: its monotonic stamp moved by the
-/// run's start on both clocks is not available, so the fault's scenario time is used (the
-/// simulator's t = 0 is its first ECU cycle, within milliseconds of its log's first line).
+/// The simulator's injection on `can.log`'s wall clock: the injection's monotonic stamp less
+/// the simulation's start (both in `sim.json`), added to the log's first line (the first ECU
+/// cycle, 10 ms after the start: the callers leave 20 ms of margin).
 fn injected_unix_s(v: &Value, out: &std::path::Path) -> f64 {
     let log = std::fs::read_to_string(out.join("can.log")).expect("can.log");
     let first = log
