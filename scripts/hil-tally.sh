@@ -7,6 +7,7 @@
 #   scripts/hil-tally.sh [N] [SCENARIO ...]
 #
 # N: 10; scenarios: the suite's six runs (its coverage grid, a file the test writes, aside).
+# Each run's run.mcap is deleted after it is judged unless KEEP_RECORDINGS is set.
 #
 # Exit status 0 only when every run of every scenario passed.
 set -euo pipefail
@@ -52,6 +53,9 @@ for k in $(seq 1 "$n"); do
         else
             echo "run $k/$n $name: FAIL (see $out/$name-$k.log)"
         fi
+        # a run's recording is 0.1-0.7 GB: kept only when asked for (its report stays)
+        [ -n "${KEEP_RECORDINGS:-}" ] || rm -f "$out/$name-$k/run.mcap"
+
     done
 done
 python3 - "$out" "$n" "${runs[@]%%|*}" <<'EOF'
