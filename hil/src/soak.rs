@@ -24,6 +24,11 @@ pub const LATENCY_GROWTH_FACTOR: f64 = 2.0;
 /// See [`LATENCY_GROWTH_FACTOR`].
 pub const LATENCY_GROWTH_US: f64 = 500.0;
 
+/// The simulator's process (`hil sim`): sampled and reported, not judged — it is the test
+/// equipment, and it keeps the run's ground truth in memory by design (8 bytes per VLP-16 packet
+/// sent, 16 per brake command received, 8 per ECU cycle: about 21 MB in 30 minutes).
+pub const SIMULATOR_PROCESS: &str = "hil";
+
 /// How to watch a soak.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SoakOptions {
@@ -276,6 +281,7 @@ pub fn verdicts(r: &SoakReport) -> Vec<Verdict> {
     let grown: Vec<String> = r
         .memory
         .iter()
+        .filter(|m| m.process != SIMULATOR_PROCESS)
         .filter(|m| {
             let allowed = m.first_kib as f64 * (1.0 + RSS_GROWTH_SHARE) + RSS_GROWTH_KIB as f64;
             m.first_kib == 0 || m.last_kib as f64 > allowed
@@ -288,11 +294,16 @@ pub fn verdicts(r: &SoakReport) -> Vec<Verdict> {
         .map(|m| format!("{} {}→{} KiB", m.process, m.first_kib, m.last_kib))
         .collect::<Vec<_>>()
         .join(", ");
+    let stack = r
+        .memory
+        .iter()
+        .filter(|m| m.process != SIMULATOR_PROCESS)
+        .count();
     let mut v = vec![verdict(
         "soak: no process's memory grows",
-        !r.memory.is_empty() && grown.is_empty(),
+        stack > 0 && grown.is_empty(),
         format!(
-            "resident set, median of the second window → of the last: {mem}; allowed +{:.0} % + {} MiB; grown or unread: {grown:?}",
+            "resident set, median of the second window → of the last: {mem} (the simulator, `{SIMULATOR_PROCESS}`, not judged: it keeps the run's ground truth); allowed +{:.0} % + {} MiB; grown or unread: {grown:?}",
             RSS_GROWTH_SHARE * 100.0,
             RSS_GROWTH_KIB / 1024
         ),
@@ -356,6 +367,8 @@ mod tests {
             v.push(s(t, "safety-core", 10, if k == 0 { 1_000 } else { 50_000 }));
             // grows 10 MiB a reading
             v.push(s(t, "leaky", 11, 100_000 + u64::from(k) * 10_240));
+            // the simulator grows as it records: reported, not judged
+            v.push(s(t, SIMULATOR_PROCESS, 12, 20_000 + u64::from(k) * 10_240));
         }
         let m = memory(&v, 20.0);
         let core = m.iter().find(|m| m.process == "safety-core").expect("core");
@@ -381,6 +394,14 @@ mod tests {
             verdicts[0].detail
         );
         assert!(!verdicts[0].detail.contains("grown or unread: [\"safety"));
+        assert!(!verdicts[0].detail.contains("grown or unread: [\"hil"));
+        // without the leak: passes, the simulator's growth notwithstanding
+        let mut r = r;
+        r.memory.retain(|m| m.process != "leaky");
+        assert_eq!(
+            super::verdicts(&r)[0].outcome,
+            crate::verdicts::Outcome::Pass
+        );
     }
 
     fn w(from_s: f64, p99: f64, chains: u64) -> WindowLatency {

@@ -2,7 +2,6 @@
 //! soak on the light fault-matrix scene, so that CI runs the sampler, the windows and their
 //! verdicts; the long run on the crowded scene is a separate command.
 
-
 #[test]
 fn a_short_soak_samples_every_process_and_judges_each_window() {
     let out = std::env::temp_dir().join(format!("exc-soak-{}", std::process::id()));
