@@ -324,10 +324,13 @@ fn recording_verdict(out: &std::path::Path) -> Verdict {
                 .as_array()
                 .map_or(0, |a| a.iter().filter_map(|d| d[1].as_u64()).sum());
             let ok = missed == Some(0) && dropped == Some(0) && written > 0;
+            let ms = |key: &str| v["polls"][key].as_u64().map(|ns| ns as f64 / 1e6);
             (
                 if ok { Outcome::Pass } else { Outcome::Fail },
                 format!(
-                    "{written} messages written; missed {missed:?} (sequence gaps), dropped by the recorder's queue {dropped:?}"
+                    "{written} messages written; missed {missed:?} (sequence gaps), dropped by the recorder's queue {dropped:?}; longest time between two polls {:?} ms, longest poll {:?} ms",
+                    ms("gap_max_ns"),
+                    ms("poll_max_ns"),
                 ),
             )
         }

@@ -52,6 +52,30 @@ pub struct Recorder {
     queue: QueueSink,
     writer: WriterThread,
     topics: Vec<String>,
+    timing: PollTiming,
+}
+
+/// How the polls went: a subscriber queue overflows when the time between two drains of it
+/// exceeds its buffer's worth of messages, so the report says how long the longest gap and
+/// the longest poll were (log-clock ns) and which tap took longest.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PollTiming {
+    /// Polls made.
+    pub polls: u64,
+    /// The longest time from one poll's start to the next's, ns.
+    pub gap_max_ns: u64,
+    /// The longest poll, ns.
+    pub poll_max_ns: u64,
+    /// The longest single tap drain, ns, and its topic.
+    pub tap_max_ns: u64,
+    /// The topic of that drain.
+    pub tap_max_topic: String,
+    /// Polls that started more than 20 ms after the one before.
+    pub gaps_over_20_ms: u64,
+    /// Time spent draining each tap over the run, ns (topic, ns): where the polls' time goes.
+    pub drain_total_ns: Vec<(String, u64)>,
+    #[serde(skip)]
+    last_start_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -81,6 +105,8 @@ pub struct RecordReport {
     pub missed: u64,
     /// Messages recorded that the E2E check or validation refused, per topic.
     pub refused: Vec<(String, u64)>,
+    /// How the polls went (what lets a subscriber queue overflow).
+    pub polls: PollTiming,
 }
 
 impl RecordReport {
@@ -120,16 +146,43 @@ impl Recorder {
             queue,
             writer,
             topics,
+            timing: PollTiming::default(),
         })
     }
 
     /// Drains every tap once (at most [`MAX_PER_POLL`] each), stamping with `clock`. Returns
     /// the messages taken.
     pub fn poll(&mut self, clock: &mut dyn FnMut() -> u64) -> Result<usize, TapError> {
-        let mut n = 0;
-        for t in &mut self.taps {
-            n += t.drain(&mut self.queue, &mut self.streams, clock, MAX_PER_POLL)?;
+        let start = clock();
+        let timing = &mut self.timing;
+        if let Some(last) = timing.last_start_ns {
+            let gap = start.saturating_sub(last);
+            timing.gap_max_ns = timing.gap_max_ns.max(gap);
+            timing.gaps_over_20_ms += u64::from(gap > 20_000_000);
         }
+        timing.last_start_ns = Some(start);
+        timing.polls += 1;
+        let mut n = 0;
+        let mut tap_start = start;
+        if timing.drain_total_ns.len() != self.taps.len() {
+            timing.drain_total_ns = self
+                .taps
+                .iter()
+                .map(|t| (t.topic().to_string(), 0))
+                .collect();
+        }
+        for (t, total) in self.taps.iter_mut().zip(&mut timing.drain_total_ns) {
+            n += t.drain(&mut self.queue, &mut self.streams, clock, MAX_PER_POLL)?;
+            let tap_end = clock();
+            let took = tap_end.saturating_sub(tap_start);
+            total.1 += took;
+            if took > timing.tap_max_ns {
+                timing.tap_max_ns = took;
+                timing.tap_max_topic = t.topic().to_string();
+            }
+            tap_start = tap_end;
+        }
+        timing.poll_max_ns = timing.poll_max_ns.max(tap_start.saturating_sub(start));
         Ok(n)
     }
 
@@ -174,6 +227,7 @@ impl Recorder {
                 .collect(),
             missed: self.streams.missed(),
             refused,
+            polls: self.timing,
         })
     }
 }

@@ -3,7 +3,7 @@
 //! and counted per channel; the poll never waits for the disk or the compressor.
 
 use crate::sink::{ChannelId, McapSink, SinkError};
-use crate::taps::SinkWrite;
+use crate::taps::{Derived, SinkWrite};
 use std::io::{Seek, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
@@ -20,6 +20,7 @@ struct Queued {
     log_time_ns: u64,
     publish_time_ns: u64,
     data: Vec<u8>,
+    derived: Option<Derived>,
 }
 
 /// The polling side of the queue.
@@ -71,16 +72,35 @@ fn write_all<W: Write + Seek>(
 ) -> Result<Vec<(String, u64)>, SinkError> {
     // until the polling side hangs up (then every queued message has been received)
     for q in rx {
-        let r = sink.write(q.channel, q.log_time_ns, q.publish_time_ns, &q.data);
-        if let Some(l) = &live {
-            l.log(q.channel, q.log_time_ns, &q.data);
-        }
+        let r = write_one(&mut sink, &q, live.as_ref());
         in_flight_bytes.fetch_sub(q.data.len(), Ordering::AcqRel);
         r?;
     }
     let counts = sink.counts();
     sink.finish()?;
     Ok(counts)
+}
+
+/// Writes `q` and the JSON messages derived from it (encoded here, off the poll).
+fn write_one<W: Write + Seek>(
+    sink: &mut McapSink<W>,
+    q: &Queued,
+    live: Option<&crate::live::LiveView>,
+) -> Result<(), SinkError> {
+    let mut one = |channel: ChannelId, data: &[u8]| {
+        let r = sink.write(channel, q.log_time_ns, q.publish_time_ns, data);
+        if let Some(l) = live {
+            l.log(channel, q.log_time_ns, data);
+        }
+        r
+    };
+    one(q.channel, &q.data)?;
+    if let Some(d) = &q.derived {
+        for (channel, json) in d.derive(&q.data)? {
+            one(channel, &json)?;
+        }
+    }
+    Ok(())
 }
 
 impl QueueSink {
@@ -104,6 +124,7 @@ impl SinkWrite for QueueSink {
         log_time_ns: u64,
         publish_time_ns: u64,
         data: Vec<u8>,
+        derived: Option<Derived>,
     ) -> Result<(), SinkError> {
         let len = data.len();
         let held = self.in_flight_bytes.load(Ordering::Acquire);
@@ -117,6 +138,7 @@ impl SinkWrite for QueueSink {
             log_time_ns,
             publish_time_ns,
             data,
+            derived,
         };
         match self.tx.try_send(q) {
             Ok(()) => Ok(()),
@@ -159,11 +181,44 @@ mod tests {
         let b = sink.add_raw_channel("b", "exc::v5::B", 100, 4).expect("b");
         // a writer that cannot keep up: capacity 0 drops everything but empty messages
         let (mut q, w) = start(sink, 0, None).expect("start");
-        q.write_message(a, 1, 1, vec![1; 10]).expect("a");
-        q.write_message(b, 2, 2, Vec::new()).expect("b");
+        q.write_message(a, 1, 1, vec![1; 10], None).expect("a");
+        q.write_message(b, 2, 2, Vec::new(), None).expect("b");
         assert_eq!(q.dropped(), [1, 0]);
         drop(q);
         let written = w.finish().expect("finish");
         assert_eq!(written, [("a".to_string(), 0), ("b".to_string(), 1)]);
+    }
+
+    /// A view that writes the length of what it was given.
+    #[derive(Debug)]
+    struct LengthView(ChannelId);
+
+    impl crate::taps::DeriveJson for LengthView {
+        fn derive(&self, used: &[u8]) -> Result<Vec<(ChannelId, Vec<u8>)>, SinkError> {
+            Ok(vec![(
+                self.0,
+                format!("{{\"n\":{}}}", used.len()).into_bytes(),
+            )])
+        }
+    }
+
+    /// A queued message's views are written by the writer thread after it, once per message.
+    #[test]
+    fn the_writer_writes_each_message_and_its_views() {
+        let mut sink =
+            McapSink::create(Cursor::new(Vec::new()), SinkOptions::default()).expect("sink");
+        let a = sink.add_raw_channel("a", "exc::v5::A", 100, 4).expect("a");
+        let j = sink
+            .add_json_channel("/a", "exc.Length", "{}")
+            .expect("json");
+        let view: Derived = std::sync::Arc::new(LengthView(j));
+        let (mut q, w) = start(sink, 1 << 20, None).expect("start");
+        q.write_message(a, 1, 1, vec![7; 10], Some(view.clone()))
+            .expect("first");
+        q.write_message(a, 2, 2, vec![7; 3], Some(view))
+            .expect("second");
+        drop(q);
+        let written = w.finish().expect("finish");
+        assert_eq!(written, [("a".to_string(), 2), ("/a".to_string(), 2)]);
     }
 }

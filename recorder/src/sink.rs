@@ -66,6 +66,14 @@ pub enum SinkError {
         /// Why.
         reason: String,
     },
+    /// A JSON channel's message could not be derived from its payload.
+    #[error("cannot encode the JSON view of {topic}: {reason}")]
+    Encode {
+        /// The topic (and derived channel).
+        topic: String,
+        /// Why.
+        reason: String,
+    },
     /// Closing a chunk or writing the summary failed.
     #[error("cannot finish the MCAP file: {0}")]
     Finish(String),

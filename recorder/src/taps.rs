@@ -28,17 +28,74 @@ pub trait Tap {
 }
 
 /// What a tap writes to (the recorder's queue to its writer thread), object-safe. It takes the
-/// message's bytes by value: a derived JSON message is handed over as encoded, a payload is
-/// copied once out of shared memory.
+/// message's bytes by value (a payload is copied once out of shared memory) and, for a topic
+/// with JSON channels, what derives them: they are encoded on the writer thread, never on the
+/// poll (a safety status's scene of 19 tracks takes ~0.8 ms to encode, and at 100 Hz that
+/// kept the polls so busy that subscriber queues overflowed).
 pub trait SinkWrite {
-    /// See [`McapSink::write`].
+    /// See [`McapSink::write`]; then, on the writer thread, `derived`'s messages from `data`
+    /// with the same times.
     fn write_message(
         &mut self,
         channel: ChannelId,
         log_time_ns: u64,
         publish_time_ns: u64,
         data: Vec<u8>,
+        derived: Option<Derived>,
     ) -> Result<(), SinkError>;
+}
+
+/// The JSON channels derived from one topic's payloads, run on the writer thread.
+pub trait DeriveJson: Send + Sync + std::fmt::Debug {
+    /// Each derived channel's message from a payload's used bytes (as recorded).
+    fn derive(&self, used: &[u8]) -> Result<Vec<(ChannelId, Vec<u8>)>, SinkError>;
+}
+
+/// A topic's derivations, shared by its tap and the queued messages.
+pub type Derived = std::sync::Arc<dyn DeriveJson>;
+
+/// The derivations of `M`: the payload is rebuilt from its used bytes (the rest zero, as its
+/// publisher left it) and each view encoded.
+struct TopicDerive<M: Topic> {
+    views: Vec<(ChannelId, Derive<M>)>,
+}
+
+impl<M: Topic> std::fmt::Debug for TopicDerive<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TopicDerive")
+            .field("topic", &M::NAME)
+            .field("views", &self.views.len())
+            .finish()
+    }
+}
+
+impl<M: Topic> DeriveJson for TopicDerive<M> {
+    fn derive(&self, used: &[u8]) -> Result<Vec<(ChannelId, Vec<u8>)>, SinkError> {
+        let mut m: Box<M> = bytemuck::zeroed_box();
+        let bytes = bytemuck::bytes_of_mut(&mut *m);
+        let Some(head) = bytes.get_mut(..used.len()) else {
+            return Err(SinkError::Encode {
+                topic: M::NAME.into(),
+                reason: format!(
+                    "{} bytes recorded, more than the payload's {}",
+                    used.len(),
+                    std::mem::size_of::<M>()
+                ),
+            });
+        };
+        head.copy_from_slice(used);
+        self.views
+            .iter()
+            .map(|(ch, view)| {
+                serde_json::to_vec(&view(&m))
+                    .map(|json| (*ch, json))
+                    .map_err(|e| SinkError::Encode {
+                        topic: format!("{} (its channel {})", M::NAME, ch.index()),
+                        reason: e.to_string(),
+                    })
+            })
+            .collect()
+    }
 }
 
 /// A tap failed.
@@ -52,12 +109,12 @@ pub enum TapError {
         /// Why.
         reason: String,
     },
-    /// A derived JSON message could not be encoded.
-    #[error("encoding the {channel} message derived from {topic:?}: {reason}")]
+    /// The recorder's own message could not be encoded.
+    #[error("encoding the {channel} message derived from {topic}: {reason}")]
     Encode {
         /// The derived channel.
         channel: String,
-        /// The topic it is derived from.
+        /// What it is derived from.
         topic: String,
         /// Why.
         reason: String,
@@ -74,7 +131,8 @@ pub type Derive<M> = fn(&M) -> serde_json::Value;
 pub struct TopicTap<M: Topic> {
     subscriber: TopicSubscriber<M>,
     channel: ChannelId,
-    derived: Vec<(ChannelId, Derive<M>)>,
+    views: Vec<(ChannelId, Derive<M>)>,
+    derived: Option<Derived>,
     refused: u64,
 }
 
@@ -83,7 +141,7 @@ impl<M: Topic> std::fmt::Debug for TopicTap<M> {
         f.debug_struct("TopicTap")
             .field("topic", &M::NAME)
             .field("channel", &self.channel)
-            .field("derived", &self.derived.len())
+            .field("views", &self.views.len())
             .finish()
     }
 }
@@ -101,7 +159,8 @@ impl<M: Topic> TopicTap<M> {
         Ok(Self {
             subscriber,
             channel,
-            derived: Vec::new(),
+            views: Vec::new(),
+            derived: None,
             refused: 0,
         })
     }
@@ -117,7 +176,10 @@ impl<M: Topic> TopicTap<M> {
         derive: Derive<M>,
     ) -> Result<Self, OpenTapError> {
         let ch = sink.add_json_channel(topic, schema_name, schema_json)?;
-        self.derived.push((ch, derive));
+        self.views.push((ch, derive));
+        self.derived = Some(std::sync::Arc::new(TopicDerive::<M> {
+            views: self.views.clone(),
+        }));
         Ok(self)
     }
 }
@@ -170,16 +232,14 @@ impl<M: Topic> Tap for TopicTap<M> {
             let h = *m.header();
             let bytes = bytemuck::bytes_of(m);
             let used = bytes.get(..m.used_len()).unwrap_or(bytes);
-            sink.write_message(self.channel, now, h.publish_time_ns, used.to_vec())?;
+            sink.write_message(
+                self.channel,
+                now,
+                h.publish_time_ns,
+                used.to_vec(),
+                self.derived.clone(),
+            )?;
             streams.record(M::NAME, h.source, h.sequence);
-            for (ch, derive) in &self.derived {
-                let json = serde_json::to_vec(&derive(m)).map_err(|e| TapError::Encode {
-                    channel: format!("channel {}", ch.index()),
-                    topic: M::NAME.into(),
-                    reason: e.to_string(),
-                })?;
-                sink.write_message(*ch, now, h.publish_time_ns, json)?;
-            }
         }
         Ok(taken)
     }
@@ -255,9 +315,11 @@ impl Tap for CanTap {
                 now,
                 now,
                 can_record(f.id, f.len, &f.data).to_vec(),
+                None,
             )?;
+            // a frame's DBC decoding is a few µs: done here, where its decoder's state is
             let (channel, json) = self.decoded.message(&f, now);
-            sink.write_message(channel, now, now, json)?;
+            sink.write_message(channel, now, now, json, None)?;
         }
         Ok(taken)
     }
@@ -397,12 +459,67 @@ impl Tap for TransformTap {
                 topic: "the machine file's [lidar] mount".into(),
                 reason: e.to_string(),
             })?;
-        sink.write_message(self.channel, now, now, json)?;
+        sink.write_message(self.channel, now, now, json, None)?;
         // not counted as taken: a transform is the recorder's own, not a message that arrived
         Ok(0)
     }
 
     fn refused(&self) -> u64 {
         0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sink::{McapSink, SinkOptions};
+    use bytemuck::Zeroable;
+    use ipc_schema::e2e::Message;
+    use ipc_schema::msg::SafetyStatus;
+
+    fn status_with_track_4() -> SafetyStatus {
+        let mut s = SafetyStatus::zeroed();
+        s.track_count = 1;
+        s.tracks[0].id = 4;
+        s.tracks[0].level = 2;
+        s
+    }
+
+    /// The writer rebuilds a payload from its used bytes alone (a status of one track records
+    /// far less than its size) and encodes each view of it.
+    #[test]
+    fn a_view_is_encoded_from_the_recorded_bytes_alone() {
+        let mut sink = McapSink::create(std::io::Cursor::new(Vec::new()), SinkOptions::default())
+            .expect("sink");
+        let ch = sink
+            .add_json_channel("/scene", "foxglove.SceneUpdate", "{}")
+            .expect("channel");
+        let d = TopicDerive::<SafetyStatus> {
+            views: vec![(ch, crate::foxglove::safety_scene)],
+        };
+        let s = status_with_track_4();
+        let used = &bytemuck::bytes_of(&s)[..s.used_len()];
+        assert!(used.len() < std::mem::size_of::<SafetyStatus>());
+        let out = d.derive(used).expect("derive");
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].0, ch);
+        let v: serde_json::Value = serde_json::from_slice(&out[0].1).expect("JSON");
+        let ids: Vec<&str> = v["entities"]
+            .as_array()
+            .expect("entities")
+            .iter()
+            .filter_map(|e| e["id"].as_str())
+            .collect();
+        assert_eq!(ids, ["track-4", "working-areas"]);
+    }
+
+    /// More bytes than the payload holds (a corrupt record) is an error naming the topic, not
+    /// a panic.
+    #[test]
+    fn more_bytes_than_the_payload_is_an_error() {
+        let d = TopicDerive::<SafetyStatus> { views: Vec::new() };
+        let too_long = vec![0u8; std::mem::size_of::<SafetyStatus>() + 1];
+        let e = d.derive(&too_long).expect_err("too long").to_string();
+        assert!(e.contains("safety_status"), "{e}");
     }
 }
