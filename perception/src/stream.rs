@@ -102,8 +102,13 @@ pub struct StreamStats {
     pub boxes: u64,
     /// Clusters closed because they spanned 300° of sweep.
     pub forced_closes: u64,
-    /// Jumps of the sensor-to-host offset (the open clusters were dropped at each).
+    /// Jumps of the sensor's clock back (a restart, a replay from its start): the
+    /// sensor-to-host offset started again (the open clusters were dropped at each).
     pub clock_jumps: u64,
+    /// Packets later than the sensor-to-host offset says by more than [`CLOCK_JUMP_NS`] while
+    /// the sensor's time went on: late (a link or a receiver that held them), stamped on the
+    /// offset so that their age shows, never taken as a new offset.
+    pub late_packets: u64,
     /// Revolutions cut at [`MAX_REVOLUTION_NS`] or [`MAX_REVOLUTION_POINTS`] without a wrap:
     /// the sweep was lost (detection paused until the azimuth wraps again).
     pub revolutions_cut: u64,
@@ -211,10 +216,12 @@ impl OpenCluster {
 
 /// A cluster spanning this much sweep is closed (0.01°): a revolution never joins the next.
 const MAX_SPAN_CDEG: i64 = 30_000;
-/// A packet this much later than the sensor-to-host offset says is a jump of the sensor's clock
-/// (ns); the estimate starts again from it. A merely late packet pulls the estimate back at the
-/// next packet on time (the estimate is a minimum).
-const CLOCK_JUMP_NS: i64 = 50_000_000;
+/// A packet this much later than the sensor-to-host offset says (ns) is either a jump of the
+/// sensor's clock back — its time before the packet before's: the estimate starts again from it
+/// — or, when the sensor's time went on, a late packet, stamped on the estimate so that its age
+/// shows (a delay taken as a new offset would make old data look fresh). A packet late by less
+/// is stamped on the estimate too, which is a minimum.
+pub const CLOCK_JUMP_NS: i64 = 50_000_000;
 /// Largest sweep of one clustering sub-step, 0.01°.
 const QUARTER_CDEG: i64 = 9_000;
 /// Azimuth margin of the closing test, 0.01° (the firing azimuths are interpolated).
@@ -395,14 +402,20 @@ impl StreamDetector {
         // minimum-delay estimate of host − sensor
         let sample = rx_ns as i64 - last_firing as i64;
         let drift = (last_firing.saturating_sub(self.last_firing_sensor_ns) / 10_000) as i64;
+        let went_back = last_firing < self.last_firing_sensor_ns;
         self.host_offset_ns = Some(match self.host_offset_ns {
-            // a packet later than the estimate by more than a clock jump's threshold: the
-            // sensor's clock jumped back (a restart, a replay from its start), start again;
-            // what is open was stamped on the old offset and cannot join what comes now
-            Some(o) if sample > o + drift + CLOCK_JUMP_NS => {
+            // later than the estimate by more than a clock jump's threshold, and the sensor's
+            // clock went back (a restart, a replay from its start): start again; what is open
+            // was stamped on the old offset and cannot join what comes now
+            Some(o) if sample > o + drift + CLOCK_JUMP_NS && went_back => {
                 self.stats.clock_jumps += 1;
                 self.drop_open();
                 sample
+            }
+            // as late, with the sensor's time going on: the packet is late, not the clock
+            Some(o) if sample > o + drift + CLOCK_JUMP_NS => {
+                self.stats.late_packets += 1;
+                o + drift
             }
             Some(o) if self.last_firing_sensor_ns > 0 => (o + drift).min(sample),
             _ => sample,

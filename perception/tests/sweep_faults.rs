@@ -18,6 +18,8 @@ use synthetic::{config, worker, Obj, Sensor};
 struct Counted {
     lists: usize,
     clouds: usize,
+    /// The last list's time of validity, ns.
+    last_tov_ns: u64,
 }
 
 impl Outputs for Counted {
@@ -26,12 +28,13 @@ impl Outputs for Counted {
     }
     fn detections(
         &mut self,
-        _: u64,
+        tov_ns: u64,
         fill: impl FnOnce(&mut DetectionList),
     ) -> Result<(), PublishError> {
         let mut m: Box<DetectionList> = bytemuck::allocation::zeroed_box();
         fill(&mut m);
         self.lists += 1;
+        self.last_tov_ns = tov_ns;
         Ok(())
     }
     fn cloud(&mut self, _: u64, fill: impl FnOnce(&mut LidarFrame)) -> Result<(), PublishError> {
@@ -55,6 +58,10 @@ struct Rig {
     objs: [Obj; 1],
     refused: Vec<Refused>,
     largest_buffer: usize,
+    /// Added to every packet's receive time, ns (a link that holds the packets).
+    rx_delay_ns: u64,
+    /// Receive time − time of validity of the last list published, ns: its age on arrival.
+    last_list_age_ns: Option<i64>,
 }
 
 impl Rig {
@@ -68,6 +75,8 @@ impl Rig {
             objs: [worker(5.0, 1.0)],
             refused: Vec::new(),
             largest_buffer: 0,
+            rx_delay_ns: 0,
+            last_list_age_ns: None,
         }
     }
 
@@ -76,8 +85,13 @@ impl Rig {
         let before = self.p.outputs().lists;
         for _ in 0..n {
             let (pkt, rx, _) = self.s.packet(&self.objs);
+            let rx = rx + self.rx_delay_ns;
+            let lists = self.p.outputs().lists;
             if let Err(e) = self.p.on_packet(&pkt, rx) {
                 self.refused.push(e);
+            }
+            if self.p.outputs().lists > lists {
+                self.last_list_age_ns = Some(rx as i64 - self.p.outputs().last_tov_ns as i64);
             }
             self.largest_buffer = self.largest_buffer.max(self.p.buffered_points());
         }
@@ -173,6 +187,38 @@ fn a_clock_that_jumps_back_costs_one_packet() {
         Refused::Sweep(SweepFault::SensorTimeBackward { by_us }) if (by_us as f64 - 2e6).abs() < 2e3
     ));
     assert_eq!(r.p.counters.sweep_faults.time_backward, 1);
+    // the sensor-to-host offset started again: what comes after is as fresh as before
+    assert_eq!(r.p.counters.stream.clock_jumps, 1);
+    assert_eq!(r.p.counters.stream.late_packets, 0);
+}
+
+/// Packets that arrive 300 ms late with the sensor's time going on (a link that holds them) are
+/// stamped with their firings' time: the lists' age on arrival grows by the 300 ms, and no clock
+/// jump is taken (which would make the old data look fresh).
+#[test]
+fn late_packets_keep_their_age() {
+    let mut r = Rig::new();
+    r.feed(2 * PACKETS_PER_S);
+    let before = r.last_list_age_ns.expect("lists before");
+    r.rx_delay_ns = 300_000_000;
+    assert!(r.feed(PACKETS_PER_S) > LISTS_PER_S_MIN, "lists while late");
+    let late = r.last_list_age_ns.expect("lists while late");
+    let grew_ms = (late - before) as f64 / 1e6;
+    assert!(
+        (299.0..=301.0).contains(&grew_ms),
+        "age grew by {grew_ms} ms"
+    );
+    assert!(
+        r.refused.is_empty(),
+        "{:?}",
+        &r.refused[..r.refused.len().min(3)]
+    );
+    assert_eq!(r.p.counters.stream.clock_jumps, 0);
+    assert!(
+        r.p.counters.stream.late_packets >= PACKETS_PER_S as u64 - 1,
+        "{} late",
+        r.p.counters.stream.late_packets
+    );
 }
 
 /// A sweep that creeps (0.01° per packet, packets 61.3 ms apart: too far apart for the sweep
