@@ -30,6 +30,14 @@ pub const WATCHDOG_BOUND_MS: f64 =
 /// The largest heartbeat gap at the ECU after the injection that is no missed heartbeat: two
 /// safety cycles (or the longest gap of the same run before the fault, its noise).
 pub const UNAFFECTED_HEARTBEAT_GAP_MS: f64 = 2.0 * SAFETY_CYCLE_MS;
+/// How late `lidar-late` delivers every packet, ms: past the detections' max age (250 ms in the
+/// thesis machine file), so what arrives is too old to act on and the brake must hold.
+pub const LIDAR_LATE_MS: u64 = 300;
+/// The babbling node's id: above every id of the DBC in priority (a lower id wins arbitration).
+pub const BABBLE_ID: u16 = 0x001;
+/// The babbling node's rate, frames/s: what a 500 kbit/s bus carries of 8-byte frames (~125 bits
+/// each with stuffing), sent as bursts of a hundredth of it every ECU cycle.
+pub const BABBLE_FRAMES_PER_S: u32 = 4_000;
 
 /// One injected fault (`[fault]` in a scenario file).
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
@@ -61,6 +69,11 @@ pub enum FaultKind {
     LidarStopped,
     /// The VLP-16's packets keep coming with their sensor time frozen.
     LidarFrozenTime,
+    /// The VLP-16's packets arrive [`LIDAR_LATE_MS`] late (a link that holds them), their
+    /// sensor time that of their firings.
+    LidarLate,
+    /// Every VLP-16 packet arrives twice.
+    LidarDuplicated,
     /// The ECU's machine-state frames stop (until the end).
     MachineStateStopped,
     /// The machine-state frames arrive with a wrong CRC.
@@ -69,6 +82,8 @@ pub enum FaultKind {
     MachineStateCounterRepeated,
     /// The boom LVDT reads 0 V (a broken wire): out of its calibrated range.
     LvdtBroken,
+    /// A node on the bus babbles: [`BABBLE_FRAMES_PER_S`] frames of id [`BABBLE_ID`].
+    CanBabbler,
 }
 
 /// Where a fault is injected.
@@ -106,7 +121,7 @@ pub enum Reaction {
 
 impl FaultKind {
     /// Every fault, in the table's order.
-    pub const ALL: [FaultKind; 11] = [
+    pub const ALL: [FaultKind; 14] = [
         Self::PerceptionKilled,
         Self::PerceptionHung,
         Self::SafetyCoreKilled,
@@ -114,10 +129,13 @@ impl FaultKind {
         Self::MappingKilled,
         Self::LidarStopped,
         Self::LidarFrozenTime,
+        Self::LidarLate,
+        Self::LidarDuplicated,
         Self::MachineStateStopped,
         Self::MachineStateBadCrc,
         Self::MachineStateCounterRepeated,
         Self::LvdtBroken,
+        Self::CanBabbler,
     ];
 
     /// Its kebab-case name (`fault-<name>` is its scenario).
@@ -130,10 +148,13 @@ impl FaultKind {
             Self::MappingKilled => "mapping-killed",
             Self::LidarStopped => "lidar-stopped",
             Self::LidarFrozenTime => "lidar-frozen-time",
+            Self::LidarLate => "lidar-late",
+            Self::LidarDuplicated => "lidar-duplicated",
             Self::MachineStateStopped => "machine-state-stopped",
             Self::MachineStateBadCrc => "machine-state-bad-crc",
             Self::MachineStateCounterRepeated => "machine-state-counter-repeated",
             Self::LvdtBroken => "lvdt-broken",
+            Self::CanBabbler => "can-babbler",
         }
     }
 
@@ -151,11 +172,15 @@ impl FaultKind {
             Self::SafetyCoreKilled => launcher("safety-core", InjectedSignal::Kill),
             Self::SafetyCoreHung => launcher("safety-core", InjectedSignal::Stop),
             Self::MappingKilled => launcher("mapping", InjectedSignal::Kill),
-            Self::LidarStopped | Self::LidarFrozenTime => Injector::Lidar,
+            Self::LidarStopped
+            | Self::LidarFrozenTime
+            | Self::LidarLate
+            | Self::LidarDuplicated => Injector::Lidar,
             Self::MachineStateStopped
             | Self::MachineStateBadCrc
             | Self::MachineStateCounterRepeated
-            | Self::LvdtBroken => Injector::Ecu,
+            | Self::LvdtBroken
+            | Self::CanBabbler => Injector::Ecu,
         }
     }
 
@@ -172,8 +197,19 @@ impl FaultKind {
                 within_ms: detections_ms,
                 why: "the detections' max age (2.5 LiDAR periods) + one safety cycle",
             },
+            // nothing arrives for the delay, then only data older than the max age
+            Self::LidarLate => Reaction::Emergency {
+                within_ms: detections_ms,
+                why:
+                    "the detections' max age + one safety cycle (what comes after is older than it)",
+            },
             Self::SafetyCoreKilled | Self::SafetyCoreHung => Reaction::Watchdog,
-            Self::MappingKilled => Reaction::Unaffected,
+            // perception refuses each copy (its sensor time repeats) and counts it
+            Self::MappingKilled | Self::LidarDuplicated => Reaction::Unaffected,
+            // every receiver filters by id and drains its queue each cycle; the shared-memory
+            // bus (and vcan) has no arbitration, so the flood cannot hold the brake command
+            // back as it would on a real bus (there the ECU's watchdog brakes)
+            Self::CanBabbler => Reaction::Unaffected,
             Self::MachineStateStopped
             | Self::MachineStateBadCrc
             | Self::MachineStateCounterRepeated

@@ -11,9 +11,10 @@ use std::sync::Mutex;
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// Runs `hil run --scenario fault-<name>`; the report, after checking that every verdict
-/// passed and that the fault's verdicts are there.
-fn fault_run(name: &str) -> (Value, std::path::PathBuf) {
+/// Runs `hil run --scenario fault-<name>`; the report, the run's folder and hil's output (the
+/// stack's lines as `[process] …`), after checking that every verdict passed and that the
+/// fault's verdicts are there.
+fn fault_run(name: &str) -> (Value, std::path::PathBuf, String) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = std::env::temp_dir().join(format!("exc-fault-{name}-{}", std::process::id()));
     let scenario = format!("fault-{name}");
@@ -37,7 +38,7 @@ fn fault_run(name: &str) -> (Value, std::path::PathBuf) {
         .collect();
     assert!(own.len() >= 2, "the fault's verdicts: {own:?}");
     assert!(own.iter().all(|x| x["outcome"] == "pass"), "{own:?}");
-    (v, out)
+    (v, out, text)
 }
 
 fn process<'a>(v: &'a Value, name: &str) -> &'a Value {
@@ -95,40 +96,40 @@ fn injected_unix_s(v: &Value, out: &std::path::Path) -> f64 {
 
 #[test]
 fn perception_killed_brakes_within_its_bound() {
-    let (v, _) = fault_run("perception-killed");
+    let (v, _, _) = fault_run("perception-killed");
     killed_and_restarted(&v, "perception");
 }
 
 #[test]
 fn perception_hung_brakes_within_its_bound_and_is_replaced() {
-    let (v, _) = fault_run("perception-hung");
+    let (v, _, _) = fault_run("perception-hung");
     hung_and_replaced(&v, "perception");
 }
 
 #[test]
 fn safety_core_killed_trips_the_ecu_watchdog() {
-    let (v, _) = fault_run("safety-core-killed");
+    let (v, _, _) = fault_run("safety-core-killed");
     killed_and_restarted(&v, "safety-core");
     assert!(len(&v["sim"]["watchdog_trips_s"]) >= 1);
 }
 
 #[test]
 fn safety_core_hung_trips_the_ecu_watchdog_and_is_replaced() {
-    let (v, _) = fault_run("safety-core-hung");
+    let (v, _, _) = fault_run("safety-core-hung");
     hung_and_replaced(&v, "safety-core");
     assert!(len(&v["sim"]["watchdog_trips_s"]) >= 1);
 }
 
 #[test]
 fn mapping_killed_leaves_safety_unaffected() {
-    let (v, _) = fault_run("mapping-killed");
+    let (v, _, _) = fault_run("mapping-killed");
     killed_and_restarted(&v, "mapping");
     assert_eq!(v["sim"]["emergency_episodes"], 0);
 }
 
 #[test]
 fn lidar_stopped_brakes_and_holds() {
-    let (v, _) = fault_run("lidar-stopped");
+    let (v, _, _) = fault_run("lidar-stopped");
     // the sensor really went silent: packets for about the 5 s before the fault only
     let sent = v["sim"]["lidar_packets"].as_u64().expect("packets");
     let per_s = 1e6 / (24.0 * 55.296);
@@ -140,7 +141,7 @@ fn lidar_stopped_brakes_and_holds() {
 
 #[test]
 fn lidar_frozen_time_brakes_and_holds() {
-    let (v, _) = fault_run("lidar-frozen-time");
+    let (v, _, _) = fault_run("lidar-frozen-time");
     // the sensor kept sending: the refusal is perception's sweep check, not silence
     let sent = v["sim"]["lidar_packets"].as_u64().expect("packets");
     let per_s = 1e6 / (24.0 * 55.296);
@@ -150,9 +151,45 @@ fn lidar_frozen_time_brakes_and_holds() {
     );
 }
 
+/// The simulator's send stamps (`lidar_tx_ns.bin`: u64 little-endian, CLOCK_MONOTONIC ns).
+fn lidar_send_stamps_ns(out: &std::path::Path) -> Vec<u64> {
+    std::fs::read(out.join("lidar_tx_ns.bin"))
+        .expect("lidar_tx_ns.bin")
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect()
+}
+
+#[test]
+fn lidar_late_brakes_and_holds() {
+    let (v, out, _) = fault_run("lidar-late");
+    // the link held the packets: one gap of the 300 ms delay (plus a packet's 1.3 ms) where the
+    // first late one waited, none elsewhere over a few ms, and the stream went on after it
+    let t = lidar_send_stamps_ns(&out);
+    let gaps_ms: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]) as f64 / 1e6).collect();
+    let long: Vec<f64> = gaps_ms.iter().copied().filter(|g| *g > 100.0).collect();
+    assert_eq!(long.len(), 1, "gaps over 100 ms: {long:?}");
+    assert!((295.0..=310.0).contains(&long[0]), "{long:?}");
+    let per_s = 1e6 / (24.0 * 55.296);
+    assert!((t.len() as f64) > 8.0 * per_s, "{} packets sent", t.len());
+    assert!(v["sim"]["emergency_episodes"].as_u64().expect("episodes") >= 1);
+}
+
+#[test]
+fn lidar_duplicated_leaves_safety_unaffected() {
+    let (v, _, text) = fault_run("lidar-duplicated");
+    // the copies reached perception and were refused as repeats (its log names the fault)
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("[perception]") && l.contains("sensor time stalled")),
+        "no refusal of a repeated packet in perception's lines"
+    );
+    assert_eq!(v["sim"]["emergency_episodes"], 0);
+}
+
 #[test]
 fn machine_state_stopped_brakes_and_holds() {
-    let (v, out) = fault_run("machine-state-stopped");
+    let (v, out, _) = fault_run("machine-state-stopped");
     let t = injected_unix_s(&v, &out);
     // a frame or two of the injection's own cycle may precede it by its stamp
     assert!(machine_frames_after(&out, t + 0.02).is_empty());
@@ -160,7 +197,7 @@ fn machine_state_stopped_brakes_and_holds() {
 
 #[test]
 fn machine_state_bad_crc_brakes_and_holds() {
-    let (v, out) = fault_run("machine-state-bad-crc");
+    let (v, out, _) = fault_run("machine-state-bad-crc");
     let t = injected_unix_s(&v, &out);
     let after = machine_frames_after(&out, t + 0.02);
     assert!(after.len() > 100);
@@ -180,7 +217,7 @@ fn machine_state_bad_crc_brakes_and_holds() {
 
 #[test]
 fn machine_state_counter_repeated_brakes_and_holds() {
-    let (v, out) = fault_run("machine-state-counter-repeated");
+    let (v, out, _) = fault_run("machine-state-counter-repeated");
     let t = injected_unix_s(&v, &out);
     let after = machine_frames_after(&out, t + 0.02);
     let counters: std::collections::BTreeSet<u8> = after.iter().map(|(_, d)| d[1] & 0x0F).collect();
@@ -196,7 +233,7 @@ fn machine_state_counter_repeated_brakes_and_holds() {
 /// faster than a cylinder moves (`safety.freshness.stroke_rate_max_m_s`) and latches the fault.
 #[test]
 fn lvdt_broken_brakes_and_holds() {
-    let (v, _) = fault_run("lvdt-broken");
+    let (v, _, _) = fault_run("lvdt-broken");
     // the reason on the bus: MACHINE_STATE_IMPLAUSIBLE in the EMERGENCY episode's fault bits
     let bits = v["sim"]["emergency"]
         .as_array()
@@ -209,4 +246,26 @@ fn lvdt_broken_brakes_and_holds() {
         0,
         "fault bits {bits:#x}"
     );
+}
+
+#[test]
+fn can_babbler_leaves_safety_unaffected() {
+    let (v, out, _) = fault_run("can-babbler");
+    // the bus's own record: the babbling id at its 4,000 frames a second from the injection on
+    // (the run ends 4 s after it; the ECU's frames go on beside it)
+    let t = injected_unix_s(&v, &out);
+    let log = std::fs::read_to_string(out.join("can.log")).expect("can.log");
+    let lines: Vec<_> = log
+        .lines()
+        .filter_map(|l| cloud_io::candump::parse_line(l).ok())
+        .filter(|l| l.t_s > t + 0.02)
+        .collect();
+    let span_s = lines.last().expect("frames after").t_s - (t + 0.02);
+    let babble = lines.iter().filter(|l| l.id == 0x001).count() as f64;
+    assert!(
+        (babble / span_s - 4000.0).abs() < 400.0,
+        "{babble} babbling frames in {span_s:.2} s"
+    );
+    assert!(lines.iter().any(|l| l.id == 0x100));
+    assert_eq!(v["sim"]["emergency_episodes"], 0);
 }

@@ -132,6 +132,25 @@ pub fn spawn(
                 } else if now - due > Duration::from_millis(1) {
                     run.late += 1;
                 }
+                // the firing's time, not the send's: a late send (this thread preempted) does
+                // not move the sensor's clock, which perception's sweep check relies on
+                let mut stamp = ((start_unix_us + first_us as u128) % 3_600_000_000) as u32;
+                let fault = tx
+                    .fault
+                    .filter(|f| first_us * 1e-6 >= f.at_s)
+                    .map(|f| f.kind);
+                if fault.is_some() && run.fault_injected_ns.is_none() {
+                    // when the first altered packet was due to leave
+                    run.fault_injected_ns = Some(ipc_schema::clock::monotonic_ns());
+                    frozen_stamp = stamp;
+                }
+                if fault == Some(FaultKind::LidarLate) {
+                    // the link holds the packet: it leaves on time and arrives this late
+                    let arrives = due + Duration::from_millis(crate::faults::LIDAR_LATE_MS);
+                    if let Some(wait) = arrives.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
                 if refreshed.elapsed() > Duration::from_millis(50) {
                     if let Ok(s) = scene.lock() {
                         local.clone_from(&s);
@@ -142,17 +161,6 @@ pub fn spawn(
                 local.set_time((first - start).as_secs_f32());
                 if let Ok(body) = machine.lock() {
                     local.set_machine(*body);
-                }
-                // the firing's time, not the send's: a late send (this thread preempted) does
-                // not move the sensor's clock, which perception's sweep check relies on
-                let mut stamp = ((start_unix_us + first_us as u128) % 3_600_000_000) as u32;
-                let fault = tx
-                    .fault
-                    .filter(|f| first_us * 1e-6 >= f.at_s)
-                    .map(|f| f.kind);
-                if fault.is_some() && run.fault_injected_ns.is_none() {
-                    run.fault_injected_ns = Some(ipc_schema::clock::monotonic_ns());
-                    frozen_stamp = stamp;
                 }
                 match fault {
                     Some(FaultKind::LidarStopped) => {
@@ -170,8 +178,14 @@ pub fn spawn(
                 // processing of the packet (seen on 2 cores: up to 0.13 ms)
                 let t = ipc_schema::clock::monotonic_ns();
                 run.attempts += 1;
-                match sock.send(&pkt) {
-                    Ok(_) => {
+                let copies = if fault == Some(FaultKind::LidarDuplicated) {
+                    2
+                } else {
+                    1
+                };
+                // a duplicate is the same datagram again, right behind it
+                match (0..copies).try_for_each(|_| sock.send(&pkt).map(|_| ())) {
+                    Ok(()) => {
                         run.sent += 1;
                         run.tx_ns.push(t);
                         passes.record(hits, t);

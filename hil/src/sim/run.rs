@@ -476,6 +476,25 @@ pub fn run(
                 Err(e) => log::warn!("ECU frame not sent: {e}"),
             }
         }
+        if fault == Some(FaultKind::CanBabbler) {
+            let babble = ipc_schema::can::RawFrame {
+                id: crate::faults::BABBLE_ID,
+                len: 8,
+                data: [0xFF; 8],
+            };
+            for _ in 0..crate::faults::BABBLE_FRAMES_PER_S / (1000 / ECU_PERIOD_MS as u32) {
+                match bus.send(&babble) {
+                    Ok(()) => {
+                        rep.frames_sent += 1;
+                        logs.frame(&babble);
+                    }
+                    Err(e) => {
+                        log::warn!("babbling frame not sent (the rest of this cycle's too): {e}");
+                        break;
+                    }
+                }
+            }
+        }
         let emergency_seen = rep.first_emergency_s.is_some();
         truth.update(t_s, &scene, &now, emergency_seen, brake.map(|b| b.0));
         if cycle.is_multiple_of(10) {
