@@ -23,6 +23,15 @@ use vlp16::source::{Assembler, PacketPoints, Revolution, SweepCheck, SweepFault}
 /// safety-core how far the sweep has looked (its freshness).
 pub const KEEPALIVE_NS: u64 = 10_000_000;
 
+/// Packets lost to the sweep check (time backward, rotation out of range: their returns are
+/// not detected on) within [`SWEEP_GAP_WINDOW_NS`] at which the sweep has holes an object can
+/// hide in: the lists are withheld until fewer fall in the window, and safety-core brakes on
+/// their age. Fewer (a glitch of a packet or two, 4.8° of sweep each) are a gap the tracker
+/// coasts over. A repeated packet (time stalled) loses nothing: it does not count.
+pub const SWEEP_GAPS_TO_WITHHOLD: usize = 4;
+/// The window of [`SWEEP_GAPS_TO_WITHHOLD`], ns: a revolution at 10 Hz.
+pub const SWEEP_GAP_WINDOW_NS: u64 = 100_000_000;
+
 /// The machine state the mask of the machine's own points is built from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MaskInput {
@@ -158,6 +167,8 @@ pub struct Counters {
     pub partial_revolutions: u64,
     /// Detection lists published.
     pub detection_lists: u64,
+    /// Detection lists not published because the sweep had holes ([`SWEEP_GAPS_TO_WITHHOLD`]).
+    pub lists_withheld: u64,
     /// Boxes published.
     pub boxes: u64,
     /// Boxes dropped because a list was full (reported in the lists' overflow counts).
@@ -193,6 +204,12 @@ pub struct Perception<O: Outputs> {
     boxes: Vec<Detection>,
     out: [Detection; DETECTION_CAPACITY],
     last_list_ns: Option<u64>,
+    /// Receive times of the last packets lost to the sweep check, a ring.
+    sweep_gaps_ns: [u64; SWEEP_GAPS_TO_WITHHOLD],
+    sweep_gap_next: usize,
+    /// Whether lists are being withheld now (a change of it is logged, five a second).
+    withholding: bool,
+    withhold_log: process_args::LogBudget,
     /// Failed publishes are logged five a second, the rest counted (the counters have them all).
     publish_log: process_args::LogBudget,
     /// Counters.
@@ -239,6 +256,10 @@ impl<O: Outputs> Perception<O> {
             boxes: Vec::with_capacity(4 * DETECTION_CAPACITY),
             out: [Detection::default(); DETECTION_CAPACITY],
             last_list_ns: None,
+            sweep_gaps_ns: [0; SWEEP_GAPS_TO_WITHHOLD],
+            sweep_gap_next: 0,
+            withholding: false,
+            withhold_log: process_args::LogBudget::per_second(),
             publish_log: process_args::LogBudget::per_second(),
             counters: Counters::default(),
         })
@@ -306,10 +327,23 @@ impl<O: Outputs> Perception<O> {
         };
         if let Err(fault) = self.sweep.check(&info) {
             let f = &mut self.counters.sweep_faults;
-            match fault {
-                SweepFault::SensorTimeStalled { .. } => f.time_stalled += 1,
-                SweepFault::SensorTimeBackward { .. } => f.time_backward += 1,
-                SweepFault::RotationRate { .. } => f.rotation_rate += 1,
+            let lost = match fault {
+                SweepFault::SensorTimeStalled { .. } => {
+                    f.time_stalled += 1;
+                    false
+                }
+                SweepFault::SensorTimeBackward { .. } => {
+                    f.time_backward += 1;
+                    true
+                }
+                SweepFault::RotationRate { .. } => {
+                    f.rotation_rate += 1;
+                    true
+                }
+            };
+            if lost {
+                self.sweep_gaps_ns[self.sweep_gap_next] = rx_ns.max(1);
+                self.sweep_gap_next = (self.sweep_gap_next + 1) % SWEEP_GAPS_TO_WITHHOLD;
             }
             return Err(fault.into());
         }
@@ -323,7 +357,12 @@ impl<O: Outputs> Perception<O> {
                     .last_list_ns
                     .is_none_or(|t| tov.saturating_sub(t) >= KEEPALIVE_NS);
             if due {
-                self.publish_detections(index, tov);
+                if self.sweep_has_holes(rx_ns) {
+                    self.boxes.clear();
+                    self.counters.lists_withheld += 1;
+                } else {
+                    self.publish_detections(index, tov);
+                }
             }
         }
         self.counters.stream = self.det.stats;
@@ -355,6 +394,33 @@ impl<O: Outputs> Perception<O> {
             }
         });
         Ok(())
+    }
+
+    /// Whether [`SWEEP_GAPS_TO_WITHHOLD`] packets were lost to the sweep check within
+    /// [`SWEEP_GAP_WINDOW_NS`] before `now_ns` (the ring's oldest is that recent); logs when
+    /// withholding starts and ends.
+    fn sweep_has_holes(&mut self, now_ns: u64) -> bool {
+        let oldest = self.sweep_gaps_ns[self.sweep_gap_next];
+        let holes = oldest > 0 && now_ns.saturating_sub(oldest) <= SWEEP_GAP_WINDOW_NS;
+        if holes != self.withholding {
+            self.withholding = holes;
+            if !self.withhold_log.allow(now_ns) {
+                return holes;
+            }
+            if holes {
+                log::warn!(
+                    "detection lists withheld: {SWEEP_GAPS_TO_WITHHOLD} packets lost to the sweep check within {} ms (out of order or off the sweep; since the start {:?}); safety-core brakes on the lists' age",
+                    SWEEP_GAP_WINDOW_NS / 1_000_000,
+                    self.counters.sweep_faults
+                );
+            } else {
+                log::info!(
+                    "detection lists resumed ({} withheld since the start)",
+                    self.counters.lists_withheld
+                );
+            }
+        }
+        holes
     }
 
     /// Returns held now (the detector's and the cloud's revolution): bounded by a revolution's

@@ -97,6 +97,22 @@ impl Rig {
         }
         self.p.outputs().lists - before
     }
+
+    /// Feeds `pairs` pairs of packets each in the wrong order (the second first, the first
+    /// right behind it); returns the lists published meanwhile.
+    fn feed_swapped(&mut self, pairs: usize) -> usize {
+        let before = self.p.outputs().lists;
+        for _ in 0..pairs {
+            let (first, _, _) = self.s.packet(&self.objs);
+            let (second, rx, _) = self.s.packet(&self.objs);
+            for (pkt, at) in [(second, rx), (first, rx + 10_000)] {
+                if let Err(e) = self.p.on_packet(&pkt, at + self.rx_delay_ns) {
+                    self.refused.push(e);
+                }
+            }
+        }
+        self.p.outputs().lists - before
+    }
 }
 
 #[test]
@@ -250,4 +266,65 @@ fn a_creeping_sweep_is_cut_on_time_and_stays_bounded() {
         "{} returns held",
         r.largest_buffer
     );
+}
+
+/// A stream with every pair of packets swapped loses every second packet to the sweep check
+/// (time backward): holes of 4.8° in every revolution, where a worker can hide. The lists are
+/// withheld while it lasts (safety-core then brakes on their age) and come back with the order.
+#[test]
+fn a_reordered_stream_withholds_the_lists_until_it_is_in_order_again() {
+    let mut r = Rig::new();
+    r.feed(PACKETS_PER_S);
+    let during = r.feed_swapped(PACKETS_PER_S / 2);
+    // the first few swapped pairs come before the holes count up (4 within 100 ms)
+    assert!(during <= 4, "{during} lists while out of order");
+    assert!(
+        r.p.counters.lists_withheld > 300,
+        "{}",
+        r.p.counters.lists_withheld
+    );
+    assert_eq!(r.refused.len(), PACKETS_PER_S / 2);
+    assert!(r
+        .refused
+        .iter()
+        .all(|e| matches!(e, Refused::Sweep(SweepFault::SensorTimeBackward { .. }))));
+    r.refused.clear();
+    // in order again: the holes age out of the 100 ms window, then lists as before
+    assert!(r.feed(PACKETS_PER_S) > LISTS_PER_S_MIN);
+    assert!(
+        r.refused.is_empty(),
+        "{:?}",
+        &r.refused[..r.refused.len().min(3)]
+    );
+}
+
+/// One swapped pair (a glitch) costs one packet and withholds nothing: a gap the tracker
+/// coasts over.
+#[test]
+fn one_swapped_pair_withholds_nothing() {
+    let mut r = Rig::new();
+    r.feed(PACKETS_PER_S);
+    r.feed_swapped(1);
+    assert!(r.feed(PACKETS_PER_S) > LISTS_PER_S_MIN);
+    assert_eq!(r.refused.len(), 1, "{:?}", r.refused);
+    assert_eq!(r.p.counters.lists_withheld, 0);
+}
+
+/// Every packet twice loses nothing (each copy is refused as a repeat): no list withheld.
+#[test]
+fn duplicated_packets_withhold_nothing() {
+    let mut r = Rig::new();
+    r.feed(PACKETS_PER_S);
+    let before = r.p.outputs().lists;
+    for _ in 0..PACKETS_PER_S {
+        let (pkt, rx, _) = r.s.packet(&r.objs);
+        for at in [rx, rx + 10_000] {
+            if let Err(e) = r.p.on_packet(&pkt, at) {
+                r.refused.push(e);
+            }
+        }
+    }
+    assert!(r.p.outputs().lists - before > LISTS_PER_S_MIN);
+    assert_eq!(r.refused.len(), PACKETS_PER_S);
+    assert_eq!(r.p.counters.lists_withheld, 0);
 }
