@@ -22,7 +22,7 @@ pub const BASE: &str = include_str!("../scenarios/fault-base.toml");
 /// released by then and has been swinging for a few seconds).
 pub const DEFAULT_AT_S: f64 = 5.0;
 /// The safety core's cycle, ms: a staleness is seen at the next cycle.
-pub const SAFETY_CYCLE_MS: f64 = 10.0;
+pub const SAFETY_CYCLE_MS: f64 = safety_core::CYCLE_PERIOD_NS as f64 / 1e6;
 /// The ECU's watchdog reaction bound, ms: its 50 ms timeout, one ECU frame period until it
 /// acts, 2 ms of scheduling.
 pub const WATCHDOG_BOUND_MS: f64 =
@@ -74,6 +74,8 @@ pub enum FaultKind {
     LidarLate,
     /// Every VLP-16 packet arrives twice.
     LidarDuplicated,
+    /// The VLP-16's packets arrive with each pair swapped.
+    LidarReordered,
     /// The ECU's machine-state frames stop (until the end).
     MachineStateStopped,
     /// The machine-state frames arrive with a wrong CRC.
@@ -121,7 +123,7 @@ pub enum Reaction {
 
 impl FaultKind {
     /// Every fault, in the table's order.
-    pub const ALL: [FaultKind; 14] = [
+    pub const ALL: [FaultKind; 15] = [
         Self::PerceptionKilled,
         Self::PerceptionHung,
         Self::SafetyCoreKilled,
@@ -131,6 +133,7 @@ impl FaultKind {
         Self::LidarFrozenTime,
         Self::LidarLate,
         Self::LidarDuplicated,
+        Self::LidarReordered,
         Self::MachineStateStopped,
         Self::MachineStateBadCrc,
         Self::MachineStateCounterRepeated,
@@ -150,6 +153,7 @@ impl FaultKind {
             Self::LidarFrozenTime => "lidar-frozen-time",
             Self::LidarLate => "lidar-late",
             Self::LidarDuplicated => "lidar-duplicated",
+            Self::LidarReordered => "lidar-reordered",
             Self::MachineStateStopped => "machine-state-stopped",
             Self::MachineStateBadCrc => "machine-state-bad-crc",
             Self::MachineStateCounterRepeated => "machine-state-counter-repeated",
@@ -175,7 +179,8 @@ impl FaultKind {
             Self::LidarStopped
             | Self::LidarFrozenTime
             | Self::LidarLate
-            | Self::LidarDuplicated => Injector::Lidar,
+            | Self::LidarDuplicated
+            | Self::LidarReordered => Injector::Lidar,
             Self::MachineStateStopped
             | Self::MachineStateBadCrc
             | Self::MachineStateCounterRepeated
@@ -196,6 +201,15 @@ impl FaultKind {
             | Self::LidarFrozenTime => Reaction::Emergency {
                 within_ms: detections_ms,
                 why: "the detections' max age (2.5 LiDAR periods) + one safety cycle",
+            },
+            // perception withholds its lists once the sweep has holes: from the fourth pair
+            Self::LidarReordered => Reaction::Emergency {
+                within_ms: detections_ms
+                    + perception::process::SWEEP_GAPS_TO_WITHHOLD as f64
+                        * 2.0
+                        * crate::sim::lidar::PACKET_PERIOD_US
+                        / 1e3,
+                why: "the detections' max age + one safety cycle + four swapped pairs (perception withholds its lists from the fourth packet lost within 100 ms)",
             },
             // nothing arrives for the delay, then only data older than the max age
             Self::LidarLate => Reaction::Emergency {
@@ -244,6 +258,7 @@ pub fn verdicts(
     machine: &machine_model::config::MachineConfig,
     sim: &SimReport,
     brake_rx: &[(u64, u8, u8)],
+    pauses_ns: &[(u64, u64)],
 ) -> Vec<Verdict> {
     let name = fault.kind.name();
     let Some(t0) = injected_ns else {
@@ -334,13 +349,19 @@ pub fn verdicts(
                 .iter()
                 .filter(|(t, _, l)| *t >= t0 && *l >= 2)
                 .count();
-            // a heartbeat missed after the injection; the same run's gaps before it are the
-            // machine's noise (a gap as long before the fault is not the fault's)
+            // a heartbeat missed after the injection, less the time the pause witnesses saw the
+            // machine itself stopped within the gap (the VM's, not the stack's: as the
+            // watchdog verdict counts them); the same run's gaps before it are the machine's
+            // noise too (a gap as long before the fault is not the fault's)
             let longest = |after: bool| {
                 sim.long_heartbeat_gaps
                     .iter()
                     .filter(|(t, _)| (*t >= t0) == after)
-                    .map(|g| g.1)
+                    .map(|&(end, gap_ms)| {
+                        let from = end.saturating_sub((gap_ms * 1e6) as u64);
+                        let paused = crate::sim::witness::overlap_ns(pauses_ns, from, end);
+                        gap_ms - paused as f64 / 1e6
+                    })
                     .fold(0.0f64, f64::max)
             };
             let (gap_before, gap_after) = (longest(false), longest(true));
@@ -350,7 +371,7 @@ pub fn verdicts(
                     && first_trip.is_none()
                     && gap_after <= UNAFFECTED_HEARTBEAT_GAP_MS.max(gap_before),
                 format!(
-                    "{after} EMERGENCY frames after the injection, watchdog trips after it: {}, longest heartbeat gap at the ECU after it {gap_after:.1} ms, before it {gap_before:.1} ms (over 15 ms only; bound {UNAFFECTED_HEARTBEAT_GAP_MS} ms, or the gaps before the fault)",
+                    "{after} EMERGENCY frames after the injection, watchdog trips after it: {}, longest heartbeat gap at the ECU after it {gap_after:.1} ms, before it {gap_before:.1} ms (over 15 ms only, less the machine's witnessed pauses within each; bound {UNAFFECTED_HEARTBEAT_GAP_MS} ms, or the gaps before the fault)",
                     usize::from(first_trip.is_some()),
                 ),
             ));
@@ -414,7 +435,7 @@ mod tests {
             .map(|k| (k * 10 * MS, k as u8, u8::from(k >= 620) * 2))
             .collect();
         let s = sim(1.0, vec![], 10.0);
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
         assert!(
             v.iter()
                 .all(|x| x.outcome == crate::verdicts::Outcome::Pass),
@@ -423,21 +444,21 @@ mod tests {
         assert!(v[1].detail.contains("Some(200.0) ms"), "{}", v[1].detail);
         // a release while the fault lasts fails the hold; a late reaction fails the bound
         rx[500].2 = 0;
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
         assert_eq!(v[2].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
         let late: Vec<_> = rx
             .iter()
             .map(|&(t, c, l)| (t, c, u8::from(t >= 6_300 * MS) * l))
             .collect();
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &late);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &late, &[]);
         assert_eq!(v[1].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
         // an EMERGENCY before the injection: the reaction cannot be told from it
         let mut early = rx.clone();
         early[300].2 = 2;
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &early);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &early, &[]);
         assert_eq!(v[0].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
         // no injection recorded: one failed verdict
-        let v = verdicts(&fault, None, &cfg, &s, &rx);
+        let v = verdicts(&fault, None, &cfg, &s, &rx, &[]);
         assert_eq!(v.len(), 1);
         assert_eq!(v[0].outcome, crate::verdicts::Outcome::Fail);
     }
@@ -453,13 +474,13 @@ mod tests {
         let rx: Vec<(u64, u8, u8)> = (200..600u64).map(|k| (k * 10 * MS, k as u8, 0)).collect();
         // last frame at 5.99 s, trip at 6.050 s: 60 ms of silence, within 62
         let s = sim(1.0, vec![[5_990 * MS, 6_050 * MS]], 60.0);
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
         assert_eq!(v[1].outcome, crate::verdicts::Outcome::Pass, "{v:#?}");
         let s = sim(1.0, vec![[5_990 * MS, 6_070 * MS]], 80.0);
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
         assert_eq!(v[1].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
         let s = sim(1.0, vec![], 10.0);
-        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
         assert_eq!(
             v[1].outcome,
             crate::verdicts::Outcome::Fail,
@@ -476,18 +497,46 @@ mod tests {
         };
         let t0 = 6_000 * MS;
         let rx: Vec<(u64, u8, u8)> = (200..800u64).map(|k| (k * 10 * MS, k as u8, 0)).collect();
-        let ok = verdicts(&fault, Some(t0), &cfg, &sim(1.0, vec![], 11.0), &rx);
+        let ok = verdicts(&fault, Some(t0), &cfg, &sim(1.0, vec![], 11.0), &rx, &[]);
         assert_eq!(ok[1].outcome, crate::verdicts::Outcome::Pass, "{ok:#?}");
-        let gap = verdicts(&fault, Some(t0), &cfg, &sim(1.0, vec![], 25.0), &rx);
+        let gap = verdicts(&fault, Some(t0), &cfg, &sim(1.0, vec![], 25.0), &rx, &[]);
         assert_eq!(gap[1].outcome, crate::verdicts::Outcome::Fail);
         // the same gap before the fault too: the machine's noise, not the fault's
         let mut noisy = sim(1.0, vec![], 25.0);
         noisy.long_heartbeat_gaps.push((3_000 * MS, 26.0));
-        let v = verdicts(&fault, Some(t0), &cfg, &noisy, &rx);
+        let v = verdicts(&fault, Some(t0), &cfg, &noisy, &rx, &[]);
         assert_eq!(v[1].outcome, crate::verdicts::Outcome::Pass, "{v:#?}");
+        // the 25 ms gap (ending at 7 s) with the machine seen paused for 10 ms of it: 15 ms of
+        // it the stack's, within the 20 ms; paused for 4 ms: 21 ms, over it
+        let paused = |ms: u64| [(6_980 * MS, (6_980 + ms) * MS)];
+        let v = verdicts(
+            &fault,
+            Some(t0),
+            &cfg,
+            &sim(1.0, vec![], 25.0),
+            &rx,
+            &paused(10),
+        );
+        assert_eq!(v[1].outcome, crate::verdicts::Outcome::Pass, "{v:#?}");
+        let v = verdicts(
+            &fault,
+            Some(t0),
+            &cfg,
+            &sim(1.0, vec![], 25.0),
+            &rx,
+            &paused(4),
+        );
+        assert_eq!(v[1].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
         let mut braked = rx.clone();
         braked[500].2 = 2;
-        let v = verdicts(&fault, Some(t0), &cfg, &sim(1.0, vec![], 11.0), &braked);
+        let v = verdicts(
+            &fault,
+            Some(t0),
+            &cfg,
+            &sim(1.0, vec![], 11.0),
+            &braked,
+            &[],
+        );
         assert_eq!(v[1].outcome, crate::verdicts::Outcome::Fail);
     }
 }

@@ -38,6 +38,30 @@ pub struct RunOptions {
     pub soak: Option<crate::soak::SoakOptions>,
 }
 
+impl RunOptions {
+    /// A plain run of `scenario` for `duration_s` on `can` into `out`, the binaries from
+    /// `bin_dir` (None: beside this one): perception streamed, no fault, no live view, no soak.
+    pub fn new(
+        scenario: Scenario,
+        duration_s: f64,
+        can: String,
+        out: PathBuf,
+        bin_dir: Option<PathBuf>,
+    ) -> Self {
+        Self {
+            scenario,
+            duration_s,
+            can,
+            out,
+            per_revolution: false,
+            kill_safety_at_s: None,
+            bin_dir,
+            foxglove: None,
+            soak: None,
+        }
+    }
+}
+
 /// A new folder under `runs/` named by the time.
 pub fn default_out() -> PathBuf {
     let secs = std::time::SystemTime::now()
@@ -546,6 +570,7 @@ fn judge(
             machine,
             sim,
             &read_brake_rx(out)?,
+            pauses,
         ));
     }
     verdicts.insert(
@@ -712,35 +737,19 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunReport> {
     let judged = judge(opts, &folder, &sim, &recorded, &launched, &pauses)?;
     let status = &recorded.summary;
     status.write_tracks_csv(&out.join("tracks.csv"))?;
+    let stamps = ChainStamps::read(out, opts.per_revolution)?;
     let latency = latency_of(
         out,
+        &stamps,
         &recorded.dets,
         &recorded.statuses,
-        opts.per_revolution,
         &opts.scenario,
         sim.start_monotonic_ns,
         &pauses,
     )?;
     let mut judged = judged;
     let soak = if let Some(o) = opts.soak {
-        let tx = read_tx(out)?;
-        let rx: Vec<(u64, u8)> = read_brake_rx(out)?
-            .into_iter()
-            .map(|(t, c, _)| (t, c))
-            .collect();
-        let (window, target_ms) = latency_window(opts.per_revolution);
-        let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
-        let analyse = |d: &[DetRecord]| {
-            crate::latency::analyse(
-                &tx,
-                d,
-                &recorded.statuses,
-                &rx,
-                window,
-                packet_ns,
-                target_ms,
-            )
-        };
+        let analyse = |d: &[DetRecord]| stamps.analyse(d, &recorded.statuses);
         let soak = crate::soak::SoakReport {
             window_s: o.window_s,
             memory: crate::soak::memory(&rss, o.window_s),
@@ -872,27 +881,59 @@ fn read_brake_rx(out: &std::path::Path) -> Result<Vec<(u64, u8, u8)>> {
     Ok(rx)
 }
 
-/// Reads the simulator's packet and brake stamps and its passes over the actors, and builds
-/// the latency report: the chain per detection list, scan-to-brake for the worst placement in
-/// the emission window (a packet, or a revolution), and the last return of each object to the
-/// brake frame.
+/// What the latency chains are built from, read once a run: the simulator's packet send stamps,
+/// the ECU's brake receptions (ns, the cycle's low 8 bits), and the emission window and target.
+struct ChainStamps {
+    per_revolution: bool,
+    tx_ns: Vec<u64>,
+    brake_rx: Vec<(u64, u8)>,
+    window_ns: u64,
+    target_ms: f64,
+}
+
+impl ChainStamps {
+    fn read(out: &std::path::Path, per_revolution: bool) -> Result<Self> {
+        let (window_ns, target_ms) = latency_window(per_revolution);
+        Ok(Self {
+            per_revolution,
+            tx_ns: read_tx(out)?,
+            brake_rx: read_brake_rx(out)?
+                .into_iter()
+                .map(|(t, c, _)| (t, c))
+                .collect(),
+            window_ns,
+            target_ms,
+        })
+    }
+
+    /// The chains of `dets` (the run's, or a window's).
+    fn analyse(&self, dets: &[DetRecord], statuses: &[StatusRecord]) -> LatencyReport {
+        let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
+        crate::latency::analyse(
+            &self.tx_ns,
+            dets,
+            statuses,
+            &self.brake_rx,
+            self.window_ns,
+            packet_ns,
+            self.target_ms,
+        )
+    }
+}
+
+/// The latency report from the run's stamps and the simulator's passes over the actors: the
+/// chain per detection list, scan-to-brake for the worst placement in the emission window (a
+/// packet, or a revolution), and the last return of each object to the brake frame.
 fn latency_of(
     out: &std::path::Path,
+    stamps: &ChainStamps,
     dets: &[DetRecord],
     statuses: &[StatusRecord],
-    per_revolution: bool,
     sc: &Scenario,
     start_ns: u64,
     pauses: &[(u64, u64)],
 ) -> Result<LatencyReport> {
-    let tx = read_tx(out)?;
-    let rx: Vec<(u64, u8)> = read_brake_rx(out)?
-        .into_iter()
-        .map(|(t, c, _)| (t, c))
-        .collect();
-    let packet_ns = (crate::sim::lidar::PACKET_PERIOD_US * 1000.0) as u64;
-    let (window, target_ms) = latency_window(per_revolution);
-    let mut rep = crate::latency::analyse(&tx, dets, statuses, &rx, window, packet_ns, target_ms);
+    let mut rep = stamps.analyse(dets, statuses);
     let passes_path = out.join(crate::sim::run::LIDAR_PASSES_FILE);
     let text = std::fs::read_to_string(&passes_path)
         .with_context(|| format!("reading {}", passes_path.display()))?;
@@ -947,7 +988,7 @@ fn latency_of(
         radius,
         pauses,
     );
-    if per_revolution {
+    if stamps.per_revolution {
         object.judged = false;
         object.target_met = false;
     }

@@ -176,6 +176,20 @@ fn lidar_late_brakes_and_holds() {
 }
 
 #[test]
+fn lidar_reordered_withholds_the_lists_and_brakes() {
+    let (v, _, text) = fault_run("lidar-reordered");
+    // the swapped packets reached perception, were refused as going back, and it said it
+    // withholds its lists
+    let perception = |needle: &str| {
+        text.lines()
+            .any(|l| l.starts_with("[perception]") && l.contains(needle))
+    };
+    assert!(perception("sensor time went back"), "no backward refusal");
+    assert!(perception("detection lists withheld"), "no withholding");
+    assert!(v["sim"]["emergency_episodes"].as_u64().expect("episodes") >= 1);
+}
+
+#[test]
 fn lidar_duplicated_leaves_safety_unaffected() {
     let (v, _, text) = fault_run("lidar-duplicated");
     // the copies reached perception and were refused as repeats (its log names the fault)

@@ -121,6 +121,8 @@ pub fn spawn(
             let mut passes = SweepPasses::new(tx.actors, PASS_GAP_NS);
             let mut refreshed = Instant::now();
             let mut frozen_stamp = 0u32;
+            // reordered: the packet held back to leave after the next one
+            let mut held: Option<([u8; vlp16::packet::DATA_PACKET_LEN], u64)> = None;
             while !done.load(Ordering::Relaxed) {
                 // the sensor fires from `first`; the packet leaves after its last firing
                 let first_us = sim.next_time_us();
@@ -173,26 +175,40 @@ pub fn spawn(
                     _ => {}
                 }
                 let (_, hits) = sim.next_packet(&local, stamp, &mut pkt);
-                // stamped before the send: the receiver's wake-up may preempt this thread
-                // inside `send`, so a stamp read after it can be later than perception's
-                // processing of the packet (seen on 2 cores: up to 0.13 ms)
-                let t = ipc_schema::clock::monotonic_ns();
                 run.attempts += 1;
                 let copies = if fault == Some(FaultKind::LidarDuplicated) {
                     2
                 } else {
                     1
                 };
-                // a duplicate is the same datagram again, right behind it
-                match (0..copies).try_for_each(|_| sock.send(&pkt).map(|_| ())) {
-                    Ok(()) => {
-                        run.sent += 1;
-                        run.tx_ns.push(t);
-                        passes.record(hits, t);
+                // what leaves now, in order: this packet, and when reordered the one held
+                // back before it (each pair swapped)
+                let mut batch = [Some((pkt, hits)), None];
+                if fault == Some(FaultKind::LidarReordered) {
+                    match held.take() {
+                        None => {
+                            held = Some((pkt, hits));
+                            continue;
+                        }
+                        Some(first) => batch[1] = Some(first),
                     }
-                    // nobody listening yet (perception starting): the sensor sends anyway
-                    Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
-                    Err(e) => return Err(e).context("sending a VLP-16 packet"),
+                }
+                for (out, out_hits) in batch.into_iter().flatten() {
+                    // stamped before the send: the receiver's wake-up may preempt this thread
+                    // inside `send`, so a stamp read after it can be later than perception's
+                    // processing of the packet (seen on 2 cores: up to 0.13 ms)
+                    let t = ipc_schema::clock::monotonic_ns();
+                    // a duplicate is the same datagram again, right behind it
+                    match (0..copies).try_for_each(|_| sock.send(&out).map(|_| ())) {
+                        Ok(()) => {
+                            run.sent += 1;
+                            run.tx_ns.push(t);
+                            passes.record(out_hits, t);
+                        }
+                        // nobody listening yet (perception starting): the sensor sends anyway
+                        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {}
+                        Err(e) => return Err(e).context("sending a VLP-16 packet"),
+                    }
                 }
             }
             run.passes = passes.finish();
