@@ -174,16 +174,13 @@ fn main() -> Result<()> {
             let sc = hil::scenario::Scenario::load(
                 scenario.as_deref().unwrap_or(hil::scenario::DEFAULT),
             )?;
+            let duration_s = duration.unwrap_or(sc.duration_s);
+            let out = out.unwrap_or_else(hil::runner::default_out);
             let opts = hil::runner::RunOptions {
-                duration_s: duration.unwrap_or(sc.duration_s),
-                scenario: sc,
-                can: can_arg(&can),
-                out: out.unwrap_or_else(hil::runner::default_out),
                 per_revolution,
                 kill_safety_at_s: kill_safety_at,
-                bin_dir: bin_dir(),
                 foxglove,
-                soak: None,
+                ..hil::runner::RunOptions::new(sc, duration_s, can_arg(&can), out, bin_dir())
             };
             let r = hil::runner::run(&opts, stop_flag()?)?;
             print!("{}", r.summary());
@@ -204,26 +201,12 @@ fn main() -> Result<()> {
             out,
         } => {
             let mut sc = hil::scenario::Scenario::load(&scenario)?;
-            let (duration_s, window_s) = (minutes * 60.0, window_minutes * 60.0);
-            anyhow::ensure!(
-                duration_s <= 3600.0 && window_s < duration_s,
-                "--minutes {minutes}: a soak lasts at most 60 minutes and longer than one --window-minutes ({window_minutes})"
-            );
+            let (duration_s, soak) = hil::soak::SoakOptions::for_minutes(minutes, window_minutes)?;
             sc.duration_s = duration_s;
+            let out = out.unwrap_or_else(hil::runner::default_out);
             let opts = hil::runner::RunOptions {
-                duration_s,
-                scenario: sc,
-                can: can_arg(&can),
-                out: out.unwrap_or_else(hil::runner::default_out),
-                per_revolution: false,
-                kill_safety_at_s: None,
-                bin_dir: bin_dir(),
-                foxglove: None,
-                soak: Some(hil::soak::SoakOptions {
-                    window_s,
-                    // 30 readings a window, at most every 10 s
-                    rss_every_s: (window_s / 30.0).clamp(0.5, 10.0),
-                }),
+                soak: Some(soak),
+                ..hil::runner::RunOptions::new(sc, duration_s, can_arg(&can), out, bin_dir())
             };
             let r = hil::runner::run(&opts, stop_flag()?)?;
             print!("{}", r.summary());
@@ -250,16 +233,10 @@ fn main() -> Result<()> {
             let per_s = if per_revolution { 110.0 } else { 300.0 };
             let duration_s = (cycles as f64 / per_s * 1.05).max(10.0);
             sc.duration_s = duration_s;
+            let out = out.unwrap_or_else(hil::runner::default_out);
             let opts = hil::runner::RunOptions {
-                duration_s,
-                scenario: sc,
-                can: can_arg(&can),
-                out: out.unwrap_or_else(hil::runner::default_out),
                 per_revolution,
-                kill_safety_at_s: None,
-                bin_dir: bin_dir(),
-                foxglove: None,
-                soak: None,
+                ..hil::runner::RunOptions::new(sc, duration_s, can_arg(&can), out, bin_dir())
             };
             println!(
                 "hil bench-latency: {} for {duration_s:.0} s (≈ {cycles} safety cycles), perception {}, {}",

@@ -38,6 +38,45 @@ pub struct SoakOptions {
     pub rss_every_s: f64,
 }
 
+/// The longest soak, minutes: a soak is bounded and stops by itself.
+pub const MAX_MINUTES: f64 = 60.0;
+
+/// A soak's length or window cannot be used.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("--minutes {minutes} with --window-minutes {window_minutes}: a soak lasts at most {MAX_MINUTES} minutes and longer than one window, both finite and above 0")]
+pub struct SoakLengthError {
+    /// As asked.
+    pub minutes: f64,
+    /// As asked.
+    pub window_minutes: f64,
+}
+
+impl SoakOptions {
+    /// A soak of `minutes` judged per `window_minutes`: its duration, s, and how to watch it
+    /// (30 readings of every process's memory a window, every 0.5 to 10 s).
+    pub fn for_minutes(minutes: f64, window_minutes: f64) -> Result<(f64, Self), SoakLengthError> {
+        let ok = minutes.is_finite()
+            && window_minutes.is_finite()
+            && window_minutes > 0.0
+            && window_minutes < minutes
+            && minutes <= MAX_MINUTES;
+        if !ok {
+            return Err(SoakLengthError {
+                minutes,
+                window_minutes,
+            });
+        }
+        let window_s = window_minutes * 60.0;
+        Ok((
+            minutes * 60.0,
+            Self {
+                window_s,
+                rss_every_s: (window_s / 30.0).clamp(0.5, 10.0),
+            },
+        ))
+    }
+}
+
 /// One reading of a process's resident set.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct RssSample {
@@ -332,6 +371,26 @@ pub fn verdicts(r: &SoakReport) -> Vec<Verdict> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// By hand: 30 minutes in 5-minute windows read memory every 10 s (300 / 30); the CI
+    /// smoke's 0.75 in 0.25 every 0.5 s (15 / 30, the floor).
+    #[test]
+    fn a_soak_length_gives_its_windows_or_an_error() {
+        let (d, o) = SoakOptions::for_minutes(30.0, 5.0).expect("30 in 5");
+        assert_eq!((d, o.window_s, o.rss_every_s), (1800.0, 300.0, 10.0));
+        let (d, o) = SoakOptions::for_minutes(0.75, 0.25).expect("smoke");
+        assert_eq!((d, o.window_s, o.rss_every_s), (45.0, 15.0, 0.5));
+        for (m, w) in [
+            (61.0, 5.0),
+            (5.0, 5.0),
+            (f64::NAN, 1.0),
+            (10.0, 0.0),
+            (10.0, -1.0),
+        ] {
+            let e = SoakOptions::for_minutes(m, w).expect_err("refused");
+            assert!(e.to_string().contains("at most 60 minutes"), "{e}");
+        }
+    }
 
     #[test]
     fn proc_lines_are_read() {

@@ -67,6 +67,9 @@ pub use machine_model::math::clamp;
 
 /// Track capacity of the core.
 pub const TRACKS: usize = TRACK_CAPACITY;
+/// The safety cycle's period, ns: the process runs a cycle at least this often (its shell's
+/// floor), so an input's staleness is seen within one period.
+pub const CYCLE_PERIOD_NS: u64 = 10_000_000;
 /// Detections per frame the core takes.
 pub const DETECTIONS: usize = DETECTION_CAPACITY;
 

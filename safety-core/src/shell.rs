@@ -58,7 +58,7 @@ const MAX_FRAMES_PER_CYCLE: usize = 64;
 /// list per packet when objects close, every 10 ms when none do).
 const MAX_DETECTIONS_PER_CYCLE: usize = ipc_schema::msg::DETECTION_TAKES_PER_CYCLE;
 /// The safety cycle's floor: a cycle runs at least this often.
-pub const CYCLE: Duration = Duration::from_millis(10);
+pub const CYCLE: Duration = Duration::from_nanos(crate::CYCLE_PERIOD_NS);
 const HEARTBEAT_EVERY_CYCLES: u64 = 10;
 /// Wake-ups (cycles) before `run` reports the process ready.
 const WARM_UP_WAKEUPS: u32 = 20;
