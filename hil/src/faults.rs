@@ -269,6 +269,27 @@ pub fn verdicts(
                 .into(),
         )];
     };
+    // an EMERGENCY the machine's own pause explains (a witnessed pause or an ECU stall
+    // of over a safety cycle ending at most the machine state's max age + two cycles
+    // before it: its inputs went stale while the VM stood) is not the fault's
+    let f = &machine.safety.freshness;
+    let machine_ms = f64::from(f.machine_state_max_age_s) * 1e3 + 2.0 * SAFETY_CYCLE_MS;
+    let stale_ns = (machine_ms * 1e6) as u64;
+    let stalls = sim.ecu_stalls.iter().map(|&(t_s, late_ms)| {
+        let end = sim.start_monotonic_ns + (t_s * 1e9) as u64;
+        (end.saturating_sub((late_ms * 1e6) as u64), end)
+    });
+    let stops: Vec<(u64, u64)> = pauses_ns
+        .iter()
+        .copied()
+        .chain(stalls)
+        .filter(|(from, to)| to.saturating_sub(*from) as f64 > SAFETY_CYCLE_MS * 1e6)
+        .collect();
+    let explained = |t: u64| {
+        stops
+            .iter()
+            .any(|&(from, to)| t >= from && t <= to.saturating_add(stale_ns))
+    };
     let ms = |t: u64| t.saturating_sub(t0) as f64 / 1e6;
     let released_ns = sim
         .released_s
@@ -276,13 +297,14 @@ pub fn verdicts(
     let before: Vec<f64> = brake_rx
         .iter()
         .filter(|(t, _, l)| *l >= 2 && *t < t0 && released_ns.is_some_and(|r| *t > r))
+        .filter(|(t, _, _)| !explained(*t))
         .map(|(t, _, _)| (*t as f64 - t0 as f64) / 1e6)
         .collect();
     let mut v = vec![verdict(
         &format!("fault {name}: no EMERGENCY before the fault"),
         before.is_empty() && released_ns.is_some_and(|r| r < t0),
         format!(
-            "released at {:?} s; {} EMERGENCY frames after the release and before the injection (first {:?} ms before it)",
+            "released at {:?} s; {} EMERGENCY frames after the release and before the injection (first {:?} ms before it; frames within a witnessed pause or ECU stall of the machine and the max age after it not counted)",
             sim.released_s,
             before.len(),
             before.first().map(|b| -b)
@@ -345,10 +367,13 @@ pub fn verdicts(
             ));
         }
         Reaction::Unaffected => {
-            let after = brake_rx
+            let emergencies: Vec<u64> = brake_rx
                 .iter()
                 .filter(|(t, _, l)| *t >= t0 && *l >= 2)
-                .count();
+                .map(|(t, _, _)| *t)
+                .collect();
+            let after = emergencies.iter().filter(|t| !explained(**t)).count();
+            let by_pauses = emergencies.len() - after;
             // a heartbeat missed after the injection, less the time the pause witnesses saw the
             // machine itself stopped within the gap (the VM's, not the stack's: as the
             // watchdog verdict counts them); the same run's gaps before it are the machine's
@@ -371,7 +396,7 @@ pub fn verdicts(
                     && first_trip.is_none()
                     && gap_after <= UNAFFECTED_HEARTBEAT_GAP_MS.max(gap_before),
                 format!(
-                    "{after} EMERGENCY frames after the injection, watchdog trips after it: {}, longest heartbeat gap at the ECU after it {gap_after:.1} ms, before it {gap_before:.1} ms (over 15 ms only, less the machine's witnessed pauses within each; bound {UNAFFECTED_HEARTBEAT_GAP_MS} ms, or the gaps before the fault)",
+                    "{after} EMERGENCY frames after the injection (and {by_pauses} within a witnessed pause or ECU stall of the machine and the max age after it), watchdog trips after it: {}, longest heartbeat gap at the ECU after it {gap_after:.1} ms, before it {gap_before:.1} ms (over 15 ms only, less the machine's witnessed pauses within each; bound {UNAFFECTED_HEARTBEAT_GAP_MS} ms, or the gaps before the fault)",
                     usize::from(first_trip.is_some()),
                 ),
             ));
