@@ -193,7 +193,7 @@ impl FaultKind {
     pub fn reaction(self, machine: &machine_model::config::MachineConfig) -> Reaction {
         let f = &machine.safety.freshness;
         let detections_ms = f64::from(f.detections_max_age_s) * 1e3 + SAFETY_CYCLE_MS;
-        let machine_ms = f64::from(f.machine_state_max_age_s) * 1e3 + 2.0 * SAFETY_CYCLE_MS;
+        let machine_ms = machine_state_bound_ms(machine);
         match self {
             Self::PerceptionKilled
             | Self::PerceptionHung
@@ -240,6 +240,12 @@ impl FaultKind {
     }
 }
 
+/// How long after its last good frame the machine state is seen stale, ms: its max age + two
+/// safety cycles (the machine-state rows' bound, and the time a machine pause can make it so).
+fn machine_state_bound_ms(machine: &machine_model::config::MachineConfig) -> f64 {
+    f64::from(machine.safety.freshness.machine_state_max_age_s) * 1e3 + 2.0 * SAFETY_CYCLE_MS
+}
+
 /// The scenario `fault-<name>`, or None when `name` is not one.
 pub fn scenario_text(name: &str) -> Option<String> {
     let kind = FaultKind::from_name(name.strip_prefix("fault-")?)?;
@@ -272,9 +278,7 @@ pub fn verdicts(
     // an EMERGENCY the machine's own pause explains (a witnessed pause or an ECU stall
     // of over a safety cycle ending at most the machine state's max age + two cycles
     // before it: its inputs went stale while the VM stood) is not the fault's
-    let f = &machine.safety.freshness;
-    let machine_ms = f64::from(f.machine_state_max_age_s) * 1e3 + 2.0 * SAFETY_CYCLE_MS;
-    let stale_ns = (machine_ms * 1e6) as u64;
+    let stale_ns = (machine_state_bound_ms(machine) * 1e6) as u64;
     let stalls = sim.ecu_stalls.iter().map(|&(t_s, late_ms)| {
         let end = sim.start_monotonic_ns + (t_s * 1e9) as u64;
         (end.saturating_sub((late_ms * 1e6) as u64), end)
