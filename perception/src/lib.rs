@@ -15,6 +15,7 @@
 //! assembly are the `vlp16` crate's, cloud files `cloud-io`'s.
 //!
 
+pub mod app;
 pub mod cluster;
 pub mod detect;
 pub mod ground;

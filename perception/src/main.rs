@@ -1,17 +1,10 @@
-//! perception binary: command line → library. `run` wires the iceoryx2 node, the CAN bus, the
-//! clock and the machine file to `perception::input::run`; `decode` and `detect` are file tools.
+//! perception binary: command line → library. `run` is `perception::app::run` with the
+//! process's iceoryx2 outputs; `decode` and `detect` are file tools.
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use core::time::Duration;
-use ipc_schema::clock::monotonic_ns;
-use ipc_schema::e2e::SourceId;
-use ipc_schema::msg::ProcessKind;
-use ipc_schema::transport::{Ipc, ProcessHeartbeat};
 use perception::detect::DetectConfig;
-use perception::input::{MachineInput, PacketSource, Replay, UdpInput};
-use perception::process::Perception;
-use process_args::{MachineArgs, ProcessArgs};
+use process_args::MachineArgs;
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
@@ -28,32 +21,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run the perception process.
-    Run {
-        #[command(flatten)]
-        process: ProcessArgs,
-        /// Replay this PCAP instead of listening on UDP.
-        #[arg(long)]
-        pcap: Option<PathBuf>,
-        /// Replay as fast as possible instead of at the capture's pace.
-        #[arg(long)]
-        fast: bool,
-        /// UDP address to listen on for data packets (live sensor): on a controller, its address
-        /// on the sensor's network, not every interface.
-        #[arg(long, default_value = "0.0.0.0:2368")]
-        udp: String,
-        /// The sensor's IP address: datagrams from any other address are ignored and counted
-        /// (without it, any sender on the network is taken for the sensor).
-        #[arg(long)]
-        lidar_source: Option<std::net::IpAddr>,
-        /// When to emit the objects the sweep has passed: `packet` (every 1.33 ms, the least
-        /// latency), `revolution` (once per turn), or a number of degrees (e.g. `36`: every 10 ms
-        /// at 10 Hz). Each object is reported once per revolution whatever is chosen.
-        #[arg(long, default_value = "packet", value_parser = perception::stream::Emit::parse)]
-        emit: perception::stream::Emit,
-        /// Stop after this many seconds (default: until SIGINT/SIGTERM, or the end of a PCAP).
-        #[arg(long, value_parser = process_args::parse_positive_seconds)]
-        duration_s: Option<f64>,
-    },
+    Run(perception::app::RunArgs),
     /// Decode a VLP-16 PCAP capture to points: `.csv` (revolution,x,y,z,intensity,ring,azimuth_deg,time_offset_us), `.pcd` or `.ply`.
     Decode {
         /// Classic PCAP file (Ethernet/IPv4/UDP, data on port 2368).
@@ -87,75 +55,10 @@ fn read(path: &std::path::Path) -> Result<Vec<u8>> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Run {
-            process,
-            pcap,
-            fast,
-            udp,
-            lidar_source,
-            emit,
-            duration_s,
-        } => {
-            process.init_logging();
-            let ipc = Ipc::open("perception", &process.namespace)?;
-            let _log_lines =
-                process.forward_logs("perception", ProcessKind::Perception, SourceId::Perception);
-            let machine = process.load_machine("perception")?;
-            let mut machine_in = MachineInput::open(&process.can, &process.namespace, machine)?;
-            let detect = DetectConfig {
-                mount: machine.lidar,
-                ..DetectConfig::default()
-            };
-            let mut p = Perception::open(&ipc, detect, emit, &machine, monotonic_ns)?;
-            let mut hb =
-                ProcessHeartbeat::open(&ipc, ProcessKind::Perception, SourceId::Perception)?;
-            let mut source = match pcap {
-                Some(path) => {
-                    let r = Replay::open(&path, !fast)?;
-                    log::info!(
-                        "replaying {} ({} data packets, {} malformed records){}",
-                        path.display(),
-                        r.stats.data_packets,
-                        r.stats.malformed_count,
-                        if fast { ", as fast as possible" } else { "" }
-                    );
-                    for m in &r.stats.malformed {
-                        log::warn!("{}: byte {}: {}", path.display(), m.offset, m.reason);
-                    }
-                    PacketSource::Replay(r)
-                }
-                None => {
-                    let u = UdpInput::bind(&udp, Duration::from_millis(50), lidar_source)?;
-                    match lidar_source {
-                        Some(s) => log::info!("listening for VLP-16 data on UDP {udp} from {s}"),
-                        None => log::warn!(
-                            "listening for VLP-16 data on UDP {udp} from any address: give --lidar-source with the sensor's address on a controller"
-                        ),
-                    }
-                    PacketSource::Udp(u)
-                }
-            };
-            let stop_at = duration_s.map(|s| process_args::deadline_ns(monotonic_ns(), s));
-            let end = perception::input::run(
-                &mut source,
-                &mut p,
-                &mut machine_in,
-                &mut hb,
-                monotonic_ns,
-                |now| {
-                    ipc.node().wait(Duration::ZERO).is_err()
-                        || matches!(stop_at, Some(t) if now >= t)
-                },
-            );
-            if let PacketSource::Udp(u) = &source {
-                if u.foreign > 0 {
-                    log::warn!(
-                        "{} datagrams from other addresses than the sensor's were ignored",
-                        u.foreign
-                    );
-                }
-            }
-            log::info!("stopping ({end:?}): {:?}", p.counters);
+        Cmd::Run(args) => {
+            perception::app::run(&args, |ipc, clock| {
+                perception::process::IpcOutputs::open(ipc, clock)
+            })?;
             Ok(())
         }
         Cmd::Decode { pcap, out } => {
