@@ -11,6 +11,7 @@
 //! received, or to the ECU's own watchdog brake; [`Reaction`] gives each fault's bound and
 //! where it comes from. `docs/fault-matrix.md` has the table of measured bounds.
 
+use crate::faulty_perception::Defect;
 use crate::sim::run::SimReport;
 use crate::verdicts::{verdict, Verdict};
 use launcher::InjectedSignal;
@@ -38,6 +39,12 @@ pub const BABBLE_ID: u16 = 0x001;
 /// The babbling node's rate, frames/s: what a 500 kbit/s bus carries of 8-byte frames (~125 bits
 /// each with stuffing), sent as bursts of a hundredth of it every ECU cycle.
 pub const BABBLE_FRAMES_PER_S: u32 = 4_000;
+
+/// The bound of the detection-list rows, ms: up to a safety cycle until the list is read (and
+/// refused: its fault bit is set at once), a cycle until that command is sent, one ECU frame
+/// period to receive it, one more safety cycle of scheduling.
+pub const DETECTION_REFUSAL_BOUND_MS: f64 =
+    2.0 * SAFETY_CYCLE_MS + crate::sim::run::ECU_PERIOD_MS as f64 + SAFETY_CYCLE_MS;
 
 /// One injected fault (`[fault]` in a scenario file).
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
@@ -86,6 +93,16 @@ pub enum FaultKind {
     LvdtBroken,
     /// A node on the bus babbles: [`BABBLE_FRAMES_PER_S`] frames of id [`BABBLE_ID`].
     CanBabbler,
+    /// perception's detection lists carry a NaN box (E2E-correct otherwise).
+    DetectionsNotFinite,
+    /// perception's detection lists carry another schema version.
+    DetectionsWrongSchema,
+    /// perception's detection lists claim one box over their capacity.
+    DetectionsOverCapacity,
+    /// perception's detection lists' time of validity is 1 s in the future.
+    DetectionsFutureValidity,
+    /// perception's detection lists' time of validity is 10 s in the past.
+    DetectionsPastValidity,
 }
 
 /// Where a fault is injected.
@@ -102,6 +119,9 @@ pub enum Injector {
     Lidar,
     /// The simulated ECU.
     Ecu,
+    /// A faulty perception (`hil-faulty-perception`, the real pipeline with a defective output
+    /// stage) runs in perception's place.
+    Perception(crate::faulty_perception::Defect),
 }
 
 /// What the stack must do, and by when.
@@ -123,7 +143,7 @@ pub enum Reaction {
 
 impl FaultKind {
     /// Every fault, in the table's order.
-    pub const ALL: [FaultKind; 15] = [
+    pub const ALL: [FaultKind; 20] = [
         Self::PerceptionKilled,
         Self::PerceptionHung,
         Self::SafetyCoreKilled,
@@ -139,6 +159,11 @@ impl FaultKind {
         Self::MachineStateCounterRepeated,
         Self::LvdtBroken,
         Self::CanBabbler,
+        Self::DetectionsNotFinite,
+        Self::DetectionsWrongSchema,
+        Self::DetectionsOverCapacity,
+        Self::DetectionsFutureValidity,
+        Self::DetectionsPastValidity,
     ];
 
     /// Its kebab-case name (`fault-<name>` is its scenario).
@@ -159,6 +184,11 @@ impl FaultKind {
             Self::MachineStateCounterRepeated => "machine-state-counter-repeated",
             Self::LvdtBroken => "lvdt-broken",
             Self::CanBabbler => "can-babbler",
+            Self::DetectionsNotFinite => "detections-not-finite",
+            Self::DetectionsWrongSchema => "detections-wrong-schema",
+            Self::DetectionsOverCapacity => "detections-over-capacity",
+            Self::DetectionsFutureValidity => "detections-future-validity",
+            Self::DetectionsPastValidity => "detections-past-validity",
         }
     }
 
@@ -186,6 +216,11 @@ impl FaultKind {
             | Self::MachineStateCounterRepeated
             | Self::LvdtBroken
             | Self::CanBabbler => Injector::Ecu,
+            Self::DetectionsNotFinite => Injector::Perception(Defect::NotFinite),
+            Self::DetectionsWrongSchema => Injector::Perception(Defect::WrongSchema),
+            Self::DetectionsOverCapacity => Injector::Perception(Defect::OverCapacity),
+            Self::DetectionsFutureValidity => Injector::Perception(Defect::FutureValidity),
+            Self::DetectionsPastValidity => Injector::Perception(Defect::PastValidity),
         }
     }
 
@@ -231,12 +266,25 @@ impl FaultKind {
                 within_ms: machine_ms,
                 why: "the machine state's max age + two safety cycles",
             },
+            // safety-core's checks refuse the list when it reads it and set their fault bit at
+            // once; without that the list's age would brake at the detections' bound
+            Self::DetectionsNotFinite
+            | Self::DetectionsWrongSchema
+            | Self::DetectionsOverCapacity
+            | Self::DetectionsFutureValidity
+            | Self::DetectionsPastValidity => Reaction::Emergency {
+                within_ms: DETECTION_REFUSAL_BOUND_MS,
+                why: "a safety cycle until the list is read and refused, a cycle until the command, one ECU frame to receive it, a cycle of scheduling",
+            },
         }
     }
 
     /// Whether the fault lasts to the end of the run (the brake must hold to the end).
     pub fn lasts(self) -> bool {
-        matches!(self.injector(), Injector::Lidar | Injector::Ecu)
+        matches!(
+            self.injector(),
+            Injector::Lidar | Injector::Ecu | Injector::Perception(_)
+        )
     }
 }
 

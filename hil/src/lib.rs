@@ -8,6 +8,8 @@
 //! then the report with its verdicts ([`verdicts`], [`watchdog`]: the bus-log analysis), the
 //! tracking evidence against the truth ([`evidence`]), the detection coverage grid
 //! ([`coverage`]), tables 6.1/6.2 beside the truth ([`excavation`]), the occlusion filling against it ([`fill`]), the latency chain ([`latency`]) and the plots ([`plots`]).
+//! [`faulty_perception`] is the output stage of `hil-faulty-perception`, the real perception
+//! pipeline with defective detection lists for the fault matrix's `detections-*` rows.
 //! The simulator's ECU checks every safety frame as the machine's would; `vm/` holds the
 //! runner that executes a command inside a small VM whose kernel has vcan.
 //!
@@ -26,6 +28,7 @@ pub mod coverage;
 pub mod evidence;
 pub mod excavation;
 pub mod faults;
+pub mod faulty_perception;
 pub mod fill;
 pub mod latency;
 pub mod materials;

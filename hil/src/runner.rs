@@ -374,6 +374,9 @@ fn set_arg(args: &mut Vec<String>, flag: &str, value: &str) {
     }
 }
 
+/// Where a faulty perception writes when it injected its defect (in the run folder).
+const INJECTION_RECORD: &str = "fault-injected.txt";
+
 /// The stack's own launch file, with this run's arguments, and the simulator as a critical
 /// process whose exit ends the run.
 fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<LaunchFile> {
@@ -403,6 +406,28 @@ fn launch_file(opts: &RunOptions, folder: &RunFolder, udp: &str) -> Result<Launc
             }
         }
         if p.name == "perception" {
+            // a detection-list fault: the faulty perception in its place, the same arguments
+            if let Some((defect, at_s)) =
+                opts.scenario.fault.and_then(|f| match f.kind.injector() {
+                    crate::faults::Injector::Perception(d) => Some((d, f.at_s)),
+                    _ => None,
+                })
+            {
+                p.command = "hil-faulty-perception".into();
+                let defect = clap::ValueEnum::to_possible_value(&defect)
+                    .map(|v| v.get_name().to_string())
+                    .unwrap_or_default();
+                let record = folder.out.join(INJECTION_RECORD).display().to_string();
+                let mut args = vec!["--defect".to_string(), defect, "--at-s".to_string()];
+                args.extend([at_s.to_string(), "--injection-record".to_string(), record]);
+                // perception's own arguments, after its subcommand `run`
+                let own = match p.args.first() {
+                    Some(first) if first == "run" => p.args.get(1..).unwrap_or_default(),
+                    _ => &p.args[..],
+                };
+                args.extend(own.iter().cloned());
+                p.args = args;
+            }
             p.args.extend(["--udp".to_string(), udp.to_string()]);
             // the simulated sensor sends from the loopback address
             p.args
@@ -562,6 +587,9 @@ fn judge(
                 .iter()
                 .find(|p| p.name == process)
                 .and_then(|p| p.injected_monotonic_ns.first().copied()),
+            crate::faults::Injector::Perception(_) => {
+                crate::faulty_perception::read_injection(&out.join(INJECTION_RECORD))
+            }
             _ => sim.fault_injected_ns,
         };
         verdicts.extend(crate::faults::verdicts(

@@ -567,7 +567,8 @@ impl<M: Topic> TopicPublisher<M> {
     }
 
     /// Sends an already complete payload as is (no stamping, no validation, no sealing): for
-    /// tests that must put corrupt messages on the wire. Never use it in a process.
+    /// tests and the HIL's faulty perception, which must put corrupt messages on the wire.
+    /// Never use it in a process of the stack.
     #[doc(hidden)]
     pub fn send_raw_for_tests(&mut self, payload: &M) -> Result<(), PublishError> {
         let sample = self

@@ -283,3 +283,86 @@ fn can_babbler_leaves_safety_unaffected() {
     assert!(lines.iter().any(|l| l.id == 0x100));
     assert_eq!(v["sim"]["emergency_episodes"], 0);
 }
+
+/// A detection-list row: the faulty perception ran in perception's place, and safety-core —
+/// whose checks the defect is aimed at — refused its lists for the defect's own reason (its log
+/// line), with the fault bit of that check in the EMERGENCY episodes' reasons on the bus.
+fn detection_row(name: &str, refusal: &str, fault_bit: u32) {
+    let (v, out, text) = fault_run(name);
+    assert!(
+        out.join("fault-injected.txt").exists(),
+        "the faulty perception wrote no injection time"
+    );
+    let refused: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("[safety-core]") && l.contains("detections rejected"))
+        // the log budget's sums ("… more in the last second") name no reason
+        .filter(|l| !l.contains("more in the last second"))
+        .collect();
+    assert!(
+        !refused.is_empty() && refused.iter().all(|l| l.contains(refusal)),
+        "safety-core's refusals (each should name {refusal:?}): {refused:#?}"
+    );
+    let bits = v["sim"]["emergency"]
+        .as_array()
+        .expect("episodes")
+        .iter()
+        .filter_map(|e| e["fault_reasons"].as_u64())
+        .fold(0, |a, b| a | b);
+    assert_ne!(bits & u64::from(fault_bit), 0, "fault bits {bits:#x}");
+}
+
+#[test]
+fn detections_not_finite_are_refused_and_brake() {
+    detection_row(
+        "detections-not-finite",
+        "boxes.x_m[0] is not finite",
+        ipc_schema::msg::fault::INPUT_INVALID,
+    );
+}
+
+#[test]
+fn detections_of_another_schema_are_refused_and_brake() {
+    detection_row(
+        "detections-wrong-schema",
+        &format!(
+            "VERSION-ERROR (schema v{} received, v{} expected",
+            ipc_schema::SCHEMA_VERSION + 1,
+            ipc_schema::SCHEMA_VERSION
+        ),
+        ipc_schema::msg::fault::DETECTIONS_E2E,
+    );
+}
+
+#[test]
+fn detections_over_capacity_are_refused_and_brake() {
+    detection_row(
+        "detections-over-capacity",
+        &format!(
+            "count {} exceeds the capacity {}",
+            ipc_schema::msg::DETECTION_CAPACITY + 1,
+            ipc_schema::msg::DETECTION_CAPACITY
+        ),
+        ipc_schema::msg::fault::INPUT_INVALID,
+    );
+}
+
+#[test]
+fn detections_from_the_future_are_refused_and_brake() {
+    // stamped 1 s ahead, read within a few ms: an age of -0.99… s
+    detection_row(
+        "detections-future-validity",
+        "STALE (age -99",
+        ipc_schema::msg::fault::DETECTIONS_E2E,
+    );
+}
+
+#[test]
+fn detections_from_the_far_past_are_refused_and_brake() {
+    // stamped 10 s back: an age of 10.0… s
+    detection_row(
+        "detections-past-validity",
+        "STALE (age 100",
+        ipc_schema::msg::fault::DETECTIONS_E2E,
+    );
+}
