@@ -6,6 +6,11 @@
 # executions, their rate and the corpus size; exits 1 if any target crashed.
 #
 #   scripts/fuzz.sh [SECONDS] [TARGET ...]
+#
+# FUZZ_RUNS=N stops each target after N executions instead (SECONDS is then its time cap);
+# FUZZ_SANITIZER=none builds without AddressSanitizer (default `address`): the fuzzed decoders
+# are safe Rust, which ASan has nothing to find in, and run 2-10x faster without it (panics,
+# aborts, timeouts and the 2 GiB memory limit are caught either way).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs="${1:-120}"
@@ -29,8 +34,13 @@ printf '%-16s %14s %10s %8s  %s\n' target executions exec/s corpus result
 for t in "${targets[@]}"; do
     mkdir -p "fuzz/corpus/$t" "fuzz/artifacts/$t"
     result=ok
+    runs=()
+    if [ -n "${FUZZ_RUNS:-}" ]; then runs=(-runs="$FUZZ_RUNS"); fi
+    # built first, so the rate is the fuzzing's alone
+    (cd fuzz && cargo +nightly fuzz build -s "${FUZZ_SANITIZER:-address}" "$t") > "$logs/$t.build.log" 2>&1
+    started=$(date +%s)
     # 2 GiB: a decoder that wants more for any input is a finding too
-    if ! (cd fuzz && cargo +nightly fuzz run "$t" "corpus/$t" -- \
+    if ! (cd fuzz && cargo +nightly fuzz run -s "${FUZZ_SANITIZER:-address}" "$t" "corpus/$t" -- "${runs[@]}" \
         -max_total_time="$secs" -rss_limit_mb=2048 -print_final_stats=1 \
         -artifact_prefix="artifacts/$t/") > "$logs/$t.log" 2>&1; then
         result="CRASH (log: $logs/$t.log)"
@@ -39,7 +49,8 @@ for t in "${targets[@]}"; do
         cp fuzz/artifacts/"$t"/* "fuzz/regressions/$t/" 2>/dev/null || true
     fi
     execs=$(grep -o 'stat::number_of_executed_units: [0-9]*' "$logs/$t.log" | tail -1 | awk '{print $2}')
-    rate=$(( ${execs:-0} / secs ))
+    took=$(( $(date +%s) - started ))
+    rate=$(( ${execs:-0} / (took > 0 ? took : 1) ))
     printf '%-16s %14s %10s %8s  %s\n' "$t" "${execs:-?}" "$rate" "$(ls "fuzz/corpus/$t" | wc -l)" "$result"
 done
 exit "$crashed"
