@@ -92,16 +92,8 @@ pub struct RssSample {
 
 /// The command name and the parent pid from a `/proc/PID/stat` line.
 pub fn parse_stat(stat: &str) -> Option<(String, u32)> {
-    let open = stat.find('(')?;
-    let close = stat.rfind(')')?;
-    let comm = stat.get(open + 1..close)?.to_string();
-    let ppid = stat
-        .get(close + 1..)?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    Some((comm, ppid))
+    use process_args::proc_stat::{command, field};
+    Some((command(stat)?.to_string(), field(stat, 4)?))
 }
 
 /// `VmRSS` in KiB from a `/proc/PID/status` text.

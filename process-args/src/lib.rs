@@ -13,7 +13,8 @@
 //! It also starts the process's logging ([`init_logging`]: env_logger on stderr) and, with
 //! [`forward_logs`], hands a copy of every line to a thread that publishes it on the `log`
 //! topic (the recorder's `foxglove.Log` channel), so that a log call never waits on shared
-//! memory.
+//! memory. [`LogBudget`] keeps a recurring event's lines to a few a second; [`proc_stat`] reads
+//! the fields of a `/proc/…/stat` line.
 //!
 //! This crate must never: fall back to the built-in thesis machine without saying so in the log
 //! (machine-model's `load_for_process` warns), read anything but the arguments and the
@@ -21,6 +22,8 @@
 
 use machine_model::config::{ConfigError, MachineConfig};
 use std::path::PathBuf;
+
+pub mod proc_stat;
 
 /// The iceoryx2 namespace every process uses unless told otherwise.
 pub const DEFAULT_NAMESPACE: &str = "exc";

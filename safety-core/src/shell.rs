@@ -403,13 +403,10 @@ pub mod realtime {
         parse_page_faults(&stat)
     }
 
-    /// (minor, major) page faults of a `/proc/…/stat` line.
+    /// (minor, major) page faults of a `/proc/…/stat` line (fields 10 and 12).
     pub fn parse_page_faults(stat: &str) -> Option<(u64, u64)> {
-        // the command name may hold spaces and parentheses: the fields start after the last ')'
-        let rest = stat.get(stat.rfind(')')?.saturating_add(1)..)?;
-        let f: super::std::vec::Vec<&str> = rest.split_whitespace().collect();
-        // rest[0] is field 3 (state): field 10 is rest[7], field 12 is rest[9]
-        Some((f.get(7)?.parse().ok()?, f.get(9)?.parse().ok()?))
+        use process_args::proc_stat::field;
+        Some((field(stat, 10)?, field(stat, 12)?))
     }
 
     /// `mlockall(CURRENT | FUTURE)` (no page fault in a cycle) and SCHED_FIFO for the calling

@@ -124,9 +124,7 @@ fn a_waiting_receiver_wakes_for_a_frame_and_otherwise_waits_its_whole_timeout() 
 /// This thread's user + system CPU time so far, in clock ticks (`/proc/thread-self/stat`
 /// fields 14 and 15).
 fn thread_cpu_ticks() -> u64 {
+    use process_args::proc_stat::field;
     let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("stat");
-    let after_name = stat.rsplit_once(')').expect("(comm)").1;
-    let fields: Vec<&str> = after_name.split_whitespace().collect();
-    // after the name: field 3 (state) is index 0, so fields 14 and 15 are 11 and 12
-    fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime")
+    field::<u64>(&stat, 14).expect("utime") + field::<u64>(&stat, 15).expect("stime")
 }
