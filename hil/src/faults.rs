@@ -327,21 +327,13 @@ pub fn verdicts(
     // of over a safety cycle ending at most the machine state's max age + two cycles
     // before it: its inputs went stale while the VM stood) is not the fault's
     let stale_ns = (machine_state_bound_ms(machine) * 1e6) as u64;
-    let stalls = sim.ecu_stalls.iter().map(|&(t_s, late_ms)| {
-        let end = sim.start_monotonic_ns + (t_s * 1e9) as u64;
-        (end.saturating_sub((late_ms * 1e6) as u64), end)
-    });
-    let stops: Vec<(u64, u64)> = pauses_ns
-        .iter()
-        .copied()
-        .chain(stalls)
-        .filter(|(from, to)| to.saturating_sub(*from) as f64 > SAFETY_CYCLE_MS * 1e6)
-        .collect();
-    let explained = |t: u64| {
-        stops
-            .iter()
-            .any(|&(from, to)| t >= from && t <= to.saturating_add(stale_ns))
-    };
+    let stops = crate::sim::witness::MachineStops::new(
+        pauses_ns,
+        &sim.ecu_stalls,
+        sim.start_monotonic_ns,
+        (SAFETY_CYCLE_MS * 1e6) as u64,
+    );
+    let explained = |t: u64| stops.explain(t, stale_ns);
     let ms = |t: u64| t.saturating_sub(t0) as f64 / 1e6;
     let released_ns = sim
         .released_s

@@ -69,6 +69,45 @@ pub fn merge(mut pauses: Vec<(u64, u64)>) -> Vec<(u64, u64)> {
     out
 }
 
+/// The times the machine itself stood still: its witnessed pauses and its ECU's stalls, each
+/// over a minimum length, `(from_ns, to_ns)` on CLOCK_MONOTONIC. What the stack did within one,
+/// or within its inputs' max age after it, is the machine's doing, not the stack's.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MachineStops {
+    spans_ns: Vec<(u64, u64)>,
+}
+
+impl MachineStops {
+    /// The pauses (the witnesses') and the ECU's stalls (`(t_s, late_ms)`: the stalled cycle's
+    /// time since `start_ns`, s, and how late it began, ms) longer than `min_ns`.
+    pub fn new(
+        pauses_ns: &[(u64, u64)],
+        ecu_stalls: &[(f64, f64)],
+        start_ns: u64,
+        min_ns: u64,
+    ) -> Self {
+        let stalls = ecu_stalls.iter().map(|&(t_s, late_ms)| {
+            let end = start_ns.saturating_add((t_s * 1e9) as u64);
+            (end.saturating_sub((late_ms * 1e6) as u64), end)
+        });
+        Self {
+            spans_ns: pauses_ns
+                .iter()
+                .copied()
+                .chain(stalls)
+                .filter(|(from, to)| to.saturating_sub(*from) > min_ns)
+                .collect(),
+        }
+    }
+
+    /// Whether `t_ns` is within a stop or at most `after_ns` after one ended.
+    pub fn explain(&self, t_ns: u64, after_ns: u64) -> bool {
+        self.spans_ns
+            .iter()
+            .any(|&(from, to)| t_ns >= from && t_ns <= to.saturating_add(after_ns))
+    }
+}
+
 /// Starts one witness per CPU of this machine; each runs until `done` and returns what it saw.
 pub fn spawn_per_cpu(
     done: &Arc<AtomicBool>,
@@ -205,5 +244,34 @@ mod tests {
         let e = from_csv("from_ns,to_ns\n1,2\n9,5\n").unwrap_err();
         assert!(e.contains("line 3"), "{e}");
         assert!(from_csv("from_ns,to_ns\nx\n").is_err());
+    }
+}
+
+#[cfg(test)]
+mod stops_tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn a_stop_explains_what_falls_within_it_and_its_allowance_after() {
+        // a witnessed pause 100-125 ms, a 5 ms one (under the 10 ms minimum: none), and the
+        // ECU's cycle at 1.000 s since a start at 1 s begun 24 ms late: a stall 1.976-2.000 s
+        let stops = MachineStops::new(
+            &[(100 * MS, 125 * MS), (300 * MS, 305 * MS)],
+            &[(1.0, 24.0)],
+            1_000 * MS,
+            10 * MS,
+        );
+        let allowance = 50 * MS;
+        assert!(!stops.explain(99 * MS, allowance));
+        assert!(stops.explain(100 * MS, allowance));
+        assert!(stops.explain(175 * MS, allowance)); // 125 + 50
+        assert!(!stops.explain(176 * MS, allowance));
+        assert!(!stops.explain(302 * MS, allowance)); // the short pause is no stop
+        assert!(!stops.explain(1_975 * MS, allowance));
+        assert!(stops.explain(1_976 * MS, allowance));
+        assert!(stops.explain(2_050 * MS, allowance));
+        assert!(!stops.explain(2_051 * MS, allowance));
     }
 }
