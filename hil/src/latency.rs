@@ -23,6 +23,56 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::collections::HashMap;
 
+/// Safety cycles a second in the crowded scene: safety-core runs a cycle per detection list and
+/// at least every 10 ms; streamed, a list after every packet in which objects closed (≈ 300 a
+/// second), per revolution ≈ 110.
+pub fn safety_cycles_per_s(per_revolution: bool) -> f64 {
+    if per_revolution {
+        110.0
+    } else {
+        300.0
+    }
+}
+
+/// How long `hil bench-latency` runs to cover `cycles` safety cycles, s: 5 % over, 10 s at least.
+pub fn bench_duration_s(cycles: u64, per_revolution: bool) -> f64 {
+    (cycles as f64 / safety_cycles_per_s(per_revolution) * 1.05).max(10.0)
+}
+
+/// A thread that keeps a core busy (`hil bench-latency --stress`) until dropped.
+#[derive(Debug)]
+pub struct BusyCore {
+    done: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl BusyCore {
+    /// Starts spinning.
+    pub fn start() -> Self {
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let d = std::sync::Arc::clone(&done);
+        let thread = std::thread::spawn(move || {
+            let mut x = 0u64;
+            while !d.load(std::sync::atomic::Ordering::Relaxed) {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+        });
+        Self {
+            done,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for BusyCore {
+    fn drop(&mut self) {
+        self.done.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// A detection list as recorded.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetRecord {
@@ -525,6 +575,15 @@ impl LatencyReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bench_covers_its_cycles_with_5_percent_to_spare() {
+        // 100,000 cycles at 300/s streamed: 333.3 s, + 5 % = 350 s; at 110/s: 954.5 s
+        assert!((bench_duration_s(100_000, false) - 350.0).abs() < 1e-9);
+        assert!((bench_duration_s(100_000, true) - 954.545_454_545).abs() < 1e-6);
+        // a short one runs 10 s all the same
+        assert_eq!(bench_duration_s(100, false), 10.0);
+    }
 
     #[test]
     fn chains_are_matched_and_measured() {

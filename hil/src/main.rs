@@ -53,7 +53,8 @@ enum Cmd {
     /// The latency benchmark: a long crowded run (≥ 100,000 safety cycles by default), the
     /// latency chain per stage from HDR histograms, against the scan-to-brake target.
     BenchLatency {
-        /// Safety cycles to cover (the run lasts about cycles / 200 s).
+        /// Safety cycles to cover (the crowded run lasts about cycles / 300 s streamed, cycles / 110 s
+        /// per revolution).
         #[arg(long, default_value_t = 100_000)]
         cycles: u64,
         /// Scenario (default: crowded).
@@ -227,11 +228,7 @@ fn main() -> Result<()> {
             out,
         } => {
             let mut sc = hil::scenario::Scenario::load(&scenario)?;
-            // safety-core runs a cycle per detection list and at least every 10 ms: streamed, a
-            // list after every packet in which objects closed (the crowded scene: ≈ 300 cycles/s),
-            // ≈ 110 per revolution
-            let per_s = if per_revolution { 110.0 } else { 300.0 };
-            let duration_s = (cycles as f64 / per_s * 1.05).max(10.0);
+            let duration_s = hil::latency::bench_duration_s(cycles, per_revolution);
             sc.duration_s = duration_s;
             let out = out.unwrap_or_else(hil::runner::default_out);
             let opts = hil::runner::RunOptions {
@@ -244,23 +241,9 @@ fn main() -> Result<()> {
                 if per_revolution { "per revolution" } else { "streamed after every packet" },
                 if stress { "the other core kept busy" } else { "no extra load" }
             );
-            let spin_done = Arc::new(AtomicBool::new(false));
-            let spinner = stress.then(|| {
-                let d = Arc::clone(&spin_done);
-                std::thread::spawn(move || {
-                    let mut x = 0u64;
-                    while !d.load(std::sync::atomic::Ordering::Relaxed) {
-                        x = std::hint::black_box(
-                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
-                        );
-                    }
-                })
-            });
+            let busy = stress.then(hil::latency::BusyCore::start);
             let r = hil::runner::run(&opts, stop_flag()?);
-            spin_done.store(true, std::sync::atomic::Ordering::Relaxed);
-            if let Some(h) = spinner {
-                let _ = h.join();
-            }
+            drop(busy);
             let r = r?;
             print!("{}", r.latency.table());
             println!(
@@ -270,32 +253,14 @@ fn main() -> Result<()> {
             Ok(())
         }
         Cmd::Labels { run, out } => {
-            let mut all = String::new();
-            for run in &run {
-                let sc_path = run.join("scenario.toml");
-                let sc = hil::scenario::Scenario::load(&sc_path.display().to_string())?;
-                let map_path = run.join("mapping").join("map5d.csv");
-                let text = std::fs::read_to_string(&map_path).with_context(|| {
-                    format!(
-                        "reading {} (was it a run with material patches?)",
-                        map_path.display()
-                    )
-                })?;
-                let map = hil::materials::read_map(&text, &map_path.display().to_string())?;
-                let rows = hil::materials::labels(&sc, &map);
+            let (all, each) = hil::materials::labels_of_runs(&run)?;
+            for r in &each {
                 println!(
                     "{} labelled rows from {} cells of {}",
-                    rows.lines().count().saturating_sub(1),
-                    map.len(),
-                    map_path.display()
+                    r.rows,
+                    r.cells,
+                    r.map_path.display()
                 );
-                // one header: the first run's
-                let body = if all.is_empty() {
-                    rows.as_str()
-                } else {
-                    rows.split_once('\n').map_or("", |(_, b)| b)
-                };
-                all.push_str(body);
             }
             std::fs::write(&out, &all).with_context(|| format!("writing {}", out.display()))?;
             println!(

@@ -49,6 +49,56 @@ pub enum MaterialsError {
         /// What is wrong.
         what: String,
     },
+    /// A run folder's scenario file cannot be loaded (the error names it).
+    #[error(transparent)]
+    Scenario(#[from] crate::scenario::ScenarioError),
+}
+
+/// What [`labels_of_runs`] read from one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunLabels {
+    /// Its map file.
+    pub map_path: std::path::PathBuf,
+    /// The map's cells.
+    pub cells: usize,
+    /// The labelled rows taken from it.
+    pub rows: usize,
+}
+
+/// The labelled rows ([`labels`]) of several `hil run` folders (each with `scenario.toml` and
+/// `mapping/map5d.csv`) as one CSV with one header, and what each run gave.
+pub fn labels_of_runs(
+    runs: &[std::path::PathBuf],
+) -> Result<(String, Vec<RunLabels>), MaterialsError> {
+    let mut all = String::new();
+    let mut each = Vec::with_capacity(runs.len());
+    for run in runs {
+        let sc = Scenario::load(&run.join("scenario.toml").display().to_string())?;
+        let map_path = run.join("mapping").join("map5d.csv");
+        let shown = map_path.display().to_string();
+        let text = std::fs::read_to_string(&map_path).map_err(|source| MaterialsError::Read {
+            path: format!("{shown} (was it a run with material patches?)"),
+            source,
+        })?;
+        let map = read_map(&text, &shown)?;
+        let rows = labels(&sc, &map);
+        append_rows(&mut all, &rows);
+        each.push(RunLabels {
+            map_path,
+            cells: map.len(),
+            rows: rows.lines().count().saturating_sub(1),
+        });
+    }
+    Ok((all, each))
+}
+
+/// Appends a CSV to `all`, its header only when `all` is empty (the first run's).
+fn append_rows(all: &mut String, csv: &str) {
+    if all.is_empty() {
+        all.push_str(csv);
+    } else {
+        all.push_str(csv.split_once('\n').map_or("", |(_, body)| body));
+    }
 }
 
 /// One cell of `map5d.csv`.
@@ -576,6 +626,15 @@ pub fn labels(sc: &Scenario, map: &[MapRow]) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_runs_rows_share_one_header() {
+        let mut all = String::new();
+        super::append_rows(&mut all, "h\n1\n2\n");
+        super::append_rows(&mut all, "h\n3\n");
+        super::append_rows(&mut all, "h\n");
+        assert_eq!(all, "h\n1\n2\n3\n");
+    }
+
     use super::*;
 
     fn scenario() -> Scenario {
