@@ -354,7 +354,14 @@ pub fn verdicts(
             before.first().map(|b| -b)
         ),
     )];
-    let first_emergency = brake_rx.iter().find(|(t, _, l)| *t >= t0 && *l >= 2);
+    // the reaction: the first EMERGENCY after the injection that the machine's own stop does
+    // not explain (a stalled ECU can brake for stale machine state for a frame and release,
+    // before the fault's reaction), or one from which the brake holds to the end; else the first
+    let released_after = |t1: u64| brake_rx.iter().any(|(t, _, l)| *t > t1 && *l < 2);
+    let emergencies = || brake_rx.iter().filter(|(t, _, l)| *t >= t0 && *l >= 2);
+    let first_emergency = emergencies()
+        .find(|(t, _, _)| !explained(*t) || (fault.kind.lasts() && !released_after(*t)))
+        .or_else(|| emergencies().next());
     let first_trip = sim
         .watchdog_silences_ns
         .iter()
@@ -530,6 +537,36 @@ mod tests {
         let v = verdicts(&fault, None, &cfg, &s, &rx, &[]);
         assert_eq!(v.len(), 1);
         assert_eq!(v[0].outcome, crate::verdicts::Outcome::Fail);
+    }
+
+    #[test]
+    fn a_stalled_ecus_brief_emergency_is_not_taken_for_the_reaction() {
+        let cfg = machine_model::config::MachineConfig::thesis_default().expect("cfg");
+        let fault = Fault {
+            kind: FaultKind::LidarStopped,
+            at_s: 5.0,
+        };
+        let t0 = 6_000 * MS;
+        // EMERGENCY for one frame at 6.08 s (stale machine state), released, then the
+        // reaction from 6.25 s to the end
+        let rx: Vec<(u64, u8, u8)> = (200..800u64)
+            .map(|k| (k * 10 * MS, k as u8, u8::from(k == 608 || k >= 625) * 2))
+            .collect();
+        // the ECU's cycle at 5.08 s after the 1 s start began 30 ms late: a stall 6.05-6.08 s
+        let mut s = sim(1.0, vec![], 10.0);
+        s.ecu_stalls = vec![(5.08, 30.0)];
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
+        assert!(
+            v.iter()
+                .all(|x| x.outcome == crate::verdicts::Outcome::Pass),
+            "{v:#?}"
+        );
+        assert!(v[1].detail.contains("Some(250.0) ms"), "{}", v[1].detail);
+        // with no stall to explain it, the frame at 6.08 s is the reaction, and it did not hold
+        s.ecu_stalls.clear();
+        let v = verdicts(&fault, Some(t0), &cfg, &s, &rx, &[]);
+        assert!(v[1].detail.contains("Some(80.0) ms"), "{}", v[1].detail);
+        assert_eq!(v[2].outcome, crate::verdicts::Outcome::Fail, "{v:#?}");
     }
 
     #[test]

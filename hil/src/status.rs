@@ -54,7 +54,10 @@ pub struct TrackSummary {
     pub first_s: f64,
     /// Position when first seen, m.
     pub first_xy_m: [f32; 2],
-    /// Highest level.
+    /// Highest level its evaluation gave (ratings `Rated` and `OutsideWorkingArea`). A track
+    /// listed `NotRated` is not evaluated: tentative (SAFE), or listed while an input is
+    /// missing, when safety-core gives every track EMERGENCY for the missing input — an input
+    /// fault (in the fault episodes), not the object's level.
     pub max_level: u8,
     /// Whether its indices were ever computed (rating `Rated`).
     pub ever_rated: bool,
@@ -193,7 +196,9 @@ impl StatusSummary {
                 });
             }
             if let Some(p) = self.per_track.iter_mut().find(|p| p.id == tr.id) {
-                p.max_level = p.max_level.max(tr.level);
+                if tr.rating != ipc_schema::msg::Rating::NotRated as u8 {
+                    p.max_level = p.max_level.max(tr.level);
+                }
                 p.ever_rated |= tr.rating == ipc_schema::msg::Rating::Rated as u8;
                 if tr.ttc_s.is_finite() {
                     p.min_ttc_s = Some(p.min_ttc_s.map_or(tr.ttc_s, |m| m.min(tr.ttc_s)));
@@ -351,4 +356,36 @@ pub fn record(namespace: &str, done: &AtomicBool, duration_s: f64) -> Result<Rec
         dets,
         statuses,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::msg::{Rating, SafetyStatus};
+
+    fn status(rating: Rating, level: u8) -> SafetyStatus {
+        let mut s: SafetyStatus = bytemuck::Zeroable::zeroed();
+        s.track_count = 1;
+        s.tracks[0].id = 7;
+        s.tracks[0].rating = rating as u8;
+        s.tracks[0].level = level;
+        s.level = level;
+        s
+    }
+
+    #[test]
+    fn a_track_listed_unrated_for_a_missing_input_keeps_its_evaluated_level() {
+        let mut sum = StatusSummary::default();
+        // listed while the machine state is missing: EMERGENCY for the input, not the object
+        sum.push(&status(Rating::NotRated, 2), 1.0, true);
+        assert_eq!(sum.per_track[0].max_level, 0);
+        // evaluated outside the working area: SAFE; then rated at WARNING
+        sum.push(&status(Rating::OutsideWorkingArea, 0), 1.1, true);
+        assert_eq!(sum.per_track[0].max_level, 0);
+        sum.push(&status(Rating::Rated, 1), 1.2, true);
+        assert_eq!(sum.per_track[0].max_level, 1);
+        assert!(sum.per_track[0].ever_rated);
+        // the run's own level counts every frame, the input fault's EMERGENCY included
+        assert_eq!(sum.max_level, 2);
+    }
 }
