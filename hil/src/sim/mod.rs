@@ -14,6 +14,7 @@ pub mod ecu;
 pub mod lidar;
 pub mod lidar_tx;
 pub mod linkage;
+pub mod logs;
 pub mod machine;
 pub mod observed;
 pub mod reflect;

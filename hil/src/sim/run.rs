@@ -6,8 +6,9 @@
 
 use super::body::MachineBody;
 use super::ecu::Ecu;
-use super::lidar_tx::{unix_us, LidarTx};
-use super::machine::{MachineNow, MachineSim};
+use super::lidar_tx::LidarTx;
+use super::logs::Logs;
+use super::machine::MachineSim;
 use super::observed::Observed;
 use super::scene::Scene;
 use super::truth::Truth;
@@ -114,6 +115,9 @@ pub struct SimReport {
     /// 10 ms tick (only those over 20 ms), `(t_s, late_ms)`. A stalled ECU is an input fault the
     /// safety core must brake for.
     pub ecu_stalls: Vec<(f64, f64)>,
+    /// Times the ECU's loop found the log writer's queue full and waited for it (a disk slower
+    /// than the run's logging; [`super::logs`]).
+    pub log_queue_full: u64,
     /// First EMERGENCY brake frame after start-up (s) — the one that matters for a hazard.
     pub first_emergency_s: Option<f64>,
     /// Start-up: time until the first valid "no brake" command, s.
@@ -208,85 +212,6 @@ pub struct Progress {
     pub braking: bool,
     /// Emergency episodes so far.
     pub emergencies: u64,
-}
-
-/// The run's files being written: the bus log (candump `-L`) and the timeline.
-struct Logs {
-    iface: String,
-    can_log: std::io::BufWriter<std::fs::File>,
-    timeline: std::io::BufWriter<std::fs::File>,
-}
-
-impl Logs {
-    fn create(out: &Path, iface: String, actor_names: &[String]) -> Result<Self> {
-        let create = |name: &str| -> Result<std::io::BufWriter<std::fs::File>> {
-            let p = out.join(name);
-            let f =
-                std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;
-            Ok(std::io::BufWriter::new(f))
-        };
-        let mut timeline = create("timeline.csv")?;
-        write!(
-            timeline,
-            "t_s,swing_rad,swing_rate_rad_s,braking,watchdog,level,tip_x_m,tip_y_m,tip_z_m,reach_m,\
-             foot_x_m,foot_y_m,foot_z_m,arm_joint_x_m,arm_joint_y_m,arm_joint_z_m,\
-             bucket_joint_x_m,bucket_joint_y_m,bucket_joint_z_m"
-        )?;
-        for n in actor_names {
-            let n = n.replace(',', " ");
-            write!(timeline, ",{n}_x_m,{n}_y_m,{n}_clearance_m")?;
-        }
-        writeln!(timeline)?;
-        Ok(Self {
-            iface,
-            can_log: create("can.log")?,
-            timeline,
-        })
-    }
-
-    fn frame(&mut self, f: &RawFrame) {
-        let _ = writeln!(self.can_log, "{}", candump_line(unix_us(), &self.iface, f));
-    }
-
-    fn timeline_row(
-        &mut self,
-        t_s: f64,
-        now: &MachineNow,
-        (braking, tripped, level): (bool, bool, u8),
-        scene: &Scene,
-        clearance_m: &[f32],
-    ) {
-        let tl = &mut self.timeline;
-        let _ = write!(
-            tl,
-            "{t_s:.3},{:.4},{:.4},{},{},{level},{:.3},{:.3},{:.3},{:.3}",
-            now.swing_rad,
-            now.swing_rate_rad_s,
-            u8::from(braking),
-            u8::from(tripped),
-            now.tip_m[0],
-            now.tip_m[1],
-            now.tip_m[2],
-            // the arm's horizontal reach: its farthest link point from the swing axis
-            now.links_m
-                .iter()
-                .map(|p| p[0].hypot(p[1]))
-                .fold(0.0f32, f32::max)
-        );
-        for p in &now.links_m[..3] {
-            let _ = write!(tl, ",{:.3},{:.3},{:.3}", p[0], p[1], p[2]);
-        }
-        for (b, c) in scene.boxes().iter().zip(clearance_m) {
-            let _ = write!(tl, ",{:.3},{:.3},{c:.3}", b.center_m[0], b.center_m[1]);
-        }
-        let _ = writeln!(tl);
-    }
-
-    fn flush(&mut self) -> Result<()> {
-        self.can_log.flush()?;
-        self.timeline.flush()?;
-        Ok(())
-    }
 }
 
 /// Receives and classifies the safety core's frames until `tick`.
@@ -561,7 +486,13 @@ pub fn run(
             Err(_) => anyhow::bail!("stereo simulator thread panicked"),
         }
     }
-    logs.flush()?;
+    rep.log_queue_full = logs.finish()?;
+    if rep.log_queue_full > 0 {
+        log::warn!(
+            "the log writer fell behind {} times: the ECU's loop waited for it (a slow disk)",
+            rep.log_queue_full
+        );
+    }
     write_brake_rx(&opts.out, &seen.brake_rx)?;
     result?;
     let json = serde_json::to_string_pretty(&rep)?;
