@@ -6,13 +6,14 @@
 //! are what must refuse it: the publisher's validation, which would stop a NaN before it leaves
 //! a correct perception, is the one thing a faulty producer does not have.
 //!
-//! Packets and clouds go out unchanged. The launcher runs it in perception's place
-//! (`hil-faulty-perception`), with the same heartbeat and the same source id.
+//! Packets and clouds go out unchanged, through perception's own `IpcOutputs`. The launcher
+//! runs it in perception's place (`hil-faulty-perception`), with the same heartbeat and the
+//! same source id.
 
 use ipc_schema::e2e::{Message, SourceId};
-use ipc_schema::msg::{Detection, DetectionList, LidarFrame, LidarPacket, DETECTION_CAPACITY};
-use ipc_schema::transport::{self, Ipc, OpenError, PublishError, TopicPublisher};
-use perception::process::{fill_packet, MaskInput, Outputs};
+use ipc_schema::msg::{Detection, DetectionList, LidarFrame, DETECTION_CAPACITY};
+use ipc_schema::transport::{Ipc, OpenError, PublishError};
+use perception::process::{IpcOutputs, MaskInput, Outputs};
 use std::path::PathBuf;
 
 /// The defects a faulty perception can put in its detection lists.
@@ -101,12 +102,9 @@ pub fn defective_list(
     m
 }
 
-/// Perception's three topics, the detection lists defective from `inject_at_ns` on.
+/// Perception's outputs (`IpcOutputs`), the detection lists defective from `inject_at_ns` on.
 pub struct FaultyOutputs {
-    packets: TopicPublisher<LidarPacket>,
-    detections: TopicPublisher<DetectionList>,
-    cloud: TopicPublisher<LidarFrame>,
-    clock: fn() -> u64,
+    inner: IpcOutputs,
     defect: Defect,
     inject_at_ns: u64,
     /// Where the first defective list's publish time is written (CLOCK_MONOTONIC, ns, one
@@ -127,7 +125,7 @@ impl core::fmt::Debug for FaultyOutputs {
 }
 
 impl FaultyOutputs {
-    /// Opens perception's publishers on `ipc`.
+    /// Perception's outputs on `ipc`, stamped with `clock`.
     pub fn open(
         ipc: &Ipc,
         clock: fn() -> u64,
@@ -136,10 +134,7 @@ impl FaultyOutputs {
         record: PathBuf,
     ) -> Result<Self, OpenError> {
         Ok(Self {
-            packets: transport::lidar_packets(ipc)?.publisher(SourceId::Perception)?,
-            detections: transport::detections(ipc)?.publisher(SourceId::Perception)?,
-            cloud: transport::lidar_cloud(ipc)?.publisher(SourceId::Perception)?,
-            clock,
+            inner: IpcOutputs::open(ipc, clock)?,
             defect,
             inject_at_ns,
             record,
@@ -155,9 +150,7 @@ impl Outputs for FaultyOutputs {
         rx_ns: u64,
         mask: Option<MaskInput>,
     ) -> Result<(), PublishError> {
-        self.packets
-            .publish(rx_ns, (self.clock)(), |m| fill_packet(m, datagram, mask))
-            .map(|_| ())
+        self.inner.packet(datagram, rx_ns, mask)
     }
 
     fn detections(
@@ -165,14 +158,15 @@ impl Outputs for FaultyOutputs {
         tov_ns: u64,
         fill: impl FnOnce(&mut DetectionList),
     ) -> Result<(), PublishError> {
-        let now_ns = (self.clock)();
+        let now_ns = (self.inner.clock())();
         if self.sequence.is_none() && now_ns < self.inject_at_ns {
-            return self.detections.publish(tov_ns, now_ns, fill).map(|_| ());
+            return self.inner.detections(tov_ns, fill);
         }
+        let publisher = self.inner.detections_publisher();
         let first = self.sequence.is_none();
-        let sequence = *self.sequence.get_or_insert(self.detections.next_sequence());
+        let sequence = *self.sequence.get_or_insert(publisher.next_sequence());
         let m = defective_list(self.defect, sequence, tov_ns, now_ns, fill);
-        self.detections.send_raw_for_tests(&m)?;
+        publisher.send_raw_for_tests(&m)?;
         self.sequence = Some(sequence.wrapping_add(1));
         if first {
             log::warn!(
@@ -194,7 +188,7 @@ impl Outputs for FaultyOutputs {
         tov_ns: u64,
         fill: impl FnOnce(&mut LidarFrame),
     ) -> Result<(), PublishError> {
-        self.cloud.publish(tov_ns, (self.clock)(), fill).map(|_| ())
+        self.inner.cloud(tov_ns, fill)
     }
 }
 

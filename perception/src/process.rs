@@ -89,6 +89,17 @@ impl IpcOutputs {
             clock,
         })
     }
+
+    /// The `detections` publisher, for an output stage built on this one that sends its own
+    /// lists (the HIL's faulty perception); the topic admits one publisher.
+    pub fn detections_publisher(&mut self) -> &mut TopicPublisher<DetectionList> {
+        &mut self.detections
+    }
+
+    /// The clock the messages are stamped with.
+    pub fn clock(&self) -> fn() -> u64 {
+        self.clock
+    }
 }
 
 /// Fills a journal record of one datagram (the bytes past the capacity are not kept; the length
