@@ -65,7 +65,7 @@ impl Defect {
             }
             Self::OverCapacity => m.count = DETECTION_CAPACITY as u32 + 1,
             Self::FutureValidity => {
-                m.header.time_of_validity_ns = now_ns + (FUTURE_S * 1e9) as u64;
+                m.header.time_of_validity_ns = now_ns.saturating_add((FUTURE_S * 1e9) as u64);
             }
             Self::PastValidity => {
                 m.header.time_of_validity_ns = now_ns.saturating_sub((PAST_S * 1e9) as u64);
