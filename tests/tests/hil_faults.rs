@@ -69,6 +69,17 @@ fn hung_and_replaced(v: &Value, name: &str) {
     assert_eq!(p["starts"], 2, "{p}");
 }
 
+/// The fault bits of every EMERGENCY episode the simulated ECU saw, or-ed (the reasons on the
+/// bus).
+fn emergency_fault_bits(v: &Value) -> u64 {
+    v["sim"]["emergency"]
+        .as_array()
+        .expect("episodes")
+        .iter()
+        .filter_map(|e| e["fault_reasons"].as_u64())
+        .fold(0, |a, b| a | b)
+}
+
 /// The machine-state frames the simulator logged in `can.log` after `t_unix_s`.
 fn machine_frames_after(out: &std::path::Path, t_unix_s: f64) -> Vec<(u32, Vec<u8>)> {
     let log = std::fs::read_to_string(out.join("can.log")).expect("can.log");
@@ -249,12 +260,7 @@ fn machine_state_counter_repeated_brakes_and_holds() {
 fn lvdt_broken_brakes_and_holds() {
     let (v, _, _) = fault_run("lvdt-broken");
     // the reason on the bus: MACHINE_STATE_IMPLAUSIBLE in the EMERGENCY episode's fault bits
-    let bits = v["sim"]["emergency"]
-        .as_array()
-        .expect("episodes")
-        .iter()
-        .filter_map(|e| e["fault_reasons"].as_u64())
-        .fold(0, |a, b| a | b);
+    let bits = emergency_fault_bits(&v);
     assert_ne!(
         bits & u64::from(ipc_schema::msg::fault::MACHINE_STATE_IMPLAUSIBLE),
         0,
@@ -303,12 +309,7 @@ fn detection_row(name: &str, refusal: &str, fault_bit: u32) {
         !refused.is_empty() && refused.iter().all(|l| l.contains(refusal)),
         "safety-core's refusals (each should name {refusal:?}): {refused:#?}"
     );
-    let bits = v["sim"]["emergency"]
-        .as_array()
-        .expect("episodes")
-        .iter()
-        .filter_map(|e| e["fault_reasons"].as_u64())
-        .fold(0, |a, b| a | b);
+    let bits = emergency_fault_bits(&v);
     assert_ne!(bits & u64::from(fault_bit), 0, "fault bits {bits:#x}");
 }
 
