@@ -44,7 +44,7 @@ pub const BABBLE_FRAMES_PER_S: u32 = 4_000;
 /// refused: its fault bit is set at once), a cycle until that command is sent, one ECU frame
 /// period to receive it, one more safety cycle of scheduling.
 pub const DETECTION_REFUSAL_BOUND_MS: f64 =
-    2.0 * SAFETY_CYCLE_MS + crate::sim::run::ECU_PERIOD_MS as f64 + SAFETY_CYCLE_MS;
+    3.0 * SAFETY_CYCLE_MS + crate::sim::run::ECU_PERIOD_MS as f64;
 
 /// One injected fault (`[fault]` in a scenario file).
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]

@@ -31,9 +31,9 @@ impl Heartbeats {
 
 impl Liveness for Heartbeats {
     fn poll(&mut self, _: &[(&str, u32)], beat: &mut dyn FnMut(u32)) {
-        // a bounded drain: the queue holds 32
+        // a bounded drain (the queue holds 32), judged at one reading of the clock
+        let now_ns = monotonic_ns();
         for _ in 0..64 {
-            let now_ns = monotonic_ns();
             match self.sub.receive(now_ns) {
                 Ok(Some(d)) => match d.accepted() {
                     Ok(h) => beat(h.pid),
@@ -54,7 +54,7 @@ impl Liveness for Heartbeats {
                 }
             }
         }
-        if let Some(n) = self.log.summary(monotonic_ns()) {
+        if let Some(n) = self.log.summary(now_ns) {
             log::warn!(
                 "{n} more heartbeats rejected, not logged one by one ({} since the start)",
                 self.rejected

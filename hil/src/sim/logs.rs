@@ -151,6 +151,9 @@ impl Logs {
             File::Can => &mut self.can,
             File::Timeline => &mut self.timeline,
         };
+        if buf.is_empty() {
+            return;
+        }
         let chunk = std::mem::replace(buf, Vec::with_capacity(CHUNK_BYTES));
         let Some(tx) = &self.tx else { return };
         if let Err(TrySendError::Full(m)) = tx.try_send((file, chunk)) {
