@@ -140,8 +140,9 @@ pub struct UpdateStats {
     pub started: u32,
     /// Tracks deleted.
     pub deleted: u32,
-    /// Detections that needed a new track but found no free slot (a fault: the scene is
-    /// more crowded than the configured capacity).
+    /// Detections that needed a new track but found no free slot, or that came beyond the
+    /// tracker's `D` detections a list (a fault either way: the scene is more crowded than the
+    /// configured capacity).
     pub dropped_for_capacity: u32,
     /// JPDA clusters that used the bounded fallback.
     pub fallback_clusters: u32,
@@ -250,6 +251,9 @@ impl<const T: usize, const D: usize> Tracker<T, D> {
         let gate = self.gate;
         let meas_var: f32 = cfg.ekf.meas_std_m.iter().map(|s| s * s).sum();
         let n_dets = dets.len().min(D);
+        // a list longer than the capacity is not cut short in silence
+        stats.dropped_for_capacity =
+            u32::try_from(dets.len().saturating_sub(n_dets)).unwrap_or(u32::MAX);
         let mut meas: heapless::Vec<Meas, D> = heapless::Vec::new();
         let mut meas_t: heapless::Vec<u64, D> = heapless::Vec::new();
         for d in dets.iter().take(n_dets) {
@@ -771,6 +775,23 @@ mod tests {
     #[test]
     fn capacity_overflow_is_counted() {
         let mut t = Tracker::<2, 4>::new(TrackerConfig::default());
+        let s = t.update(
+            0,
+            &[
+                det_at(0.0, 0.0, 0),
+                det_at(10.0, 0.0, 0),
+                det_at(20.0, 0.0, 0),
+            ],
+        );
+        assert_eq!(s.started, 2);
+        assert_eq!(s.dropped_for_capacity, 1);
+    }
+
+    #[test]
+    fn detections_beyond_the_list_capacity_are_counted() {
+        // room for 8 tracks but 2 detections a list: of 3 boxes far apart, 2 start tracks and
+        // the third is counted, not cut off unseen
+        let mut t = Tracker::<8, 2>::new(TrackerConfig::default());
         let s = t.update(
             0,
             &[
