@@ -14,7 +14,7 @@
 //! [`forward_logs`], hands a copy of every line to a thread that publishes it on the `log`
 //! topic (the recorder's `foxglove.Log` channel), so that a log call never waits on shared
 //! memory. [`LogBudget`] keeps a recurring event's lines to a few a second; [`proc_stat`] reads
-//! the fields of a `/proc/…/stat` line.
+//! the fields of a `/proc/…/stat` line; [`realtime`] raises a thread to SCHED_FIFO.
 //!
 //! This crate must never: fall back to the built-in thesis machine without saying so in the log
 //! (machine-model's `load_for_process` warns), read anything but the arguments and the
@@ -24,6 +24,7 @@ use machine_model::config::{ConfigError, MachineConfig};
 use std::path::PathBuf;
 
 pub mod proc_stat;
+pub mod realtime;
 
 /// The iceoryx2 namespace every process uses unless told otherwise.
 pub const DEFAULT_NAMESPACE: &str = "exc";

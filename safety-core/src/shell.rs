@@ -417,19 +417,9 @@ pub mod realtime {
             .inspect(|()| log::info!("memory locked (mlockall)"))
             .inspect_err(|e| log::warn!("mlockall not permitted ({e}); running with pageable memory (give CAP_IPC_LOCK or raise RLIMIT_MEMLOCK)"))
             .is_ok();
-        let prio = thread_priority::ThreadPriority::Crossplatform(
-            thread_priority::ThreadPriorityValue::try_from(FIFO_PRIORITY).unwrap_or_default(),
-        );
-        let policy = thread_priority::ThreadSchedulePolicy::Realtime(
-            thread_priority::RealtimeThreadSchedulePolicy::Fifo,
-        );
-        let fifo = thread_priority::set_thread_priority_and_policy(
-            thread_priority::thread_native_id(),
-            prio,
-            policy,
-        )
-        .inspect(|()| log::info!("scheduling: SCHED_FIFO"))
-        .inspect_err(|e| log::warn!("SCHED_FIFO not permitted ({e:?}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)"))
+        let fifo = process_args::realtime::raise_thread_to_fifo(FIFO_PRIORITY)
+            .inspect(|()| log::info!("scheduling: SCHED_FIFO"))
+            .inspect_err(|e| log::warn!("SCHED_FIFO not permitted ({e}); running with the default scheduler (give CAP_SYS_NICE or an rtprio limit)"))
         .is_ok();
         RealtimeStatus {
             memory_locked,

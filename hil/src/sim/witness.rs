@@ -119,18 +119,7 @@ pub fn spawn_per_cpu(
 /// Raises the calling thread to SCHED_FIFO `priority`; false when that is not permitted (the
 /// witnesses and the simulated ECU's loop).
 pub fn raise_to_fifo(priority: u8) -> bool {
-    let prio = thread_priority::ThreadPriority::Crossplatform(
-        thread_priority::ThreadPriorityValue::try_from(priority).unwrap_or_default(),
-    );
-    let policy = thread_priority::ThreadSchedulePolicy::Realtime(
-        thread_priority::RealtimeThreadSchedulePolicy::Fifo,
-    );
-    thread_priority::set_thread_priority_and_policy(
-        thread_priority::thread_native_id(),
-        prio,
-        policy,
-    )
-    .is_ok()
+    process_args::realtime::raise_thread_to_fifo(priority).is_ok()
 }
 
 /// Starts the witness pinned to `cpu`; it runs until `done` and returns what it saw.
