@@ -325,7 +325,9 @@ fn describe(status: ExitStatus) -> String {
 
 fn terminate(child: &Child) {
     if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        if let Err(e) = rustix::process::kill_process(pid, rustix::process::Signal::TERM) {
+            log::warn!("SIGTERM to pid {} not delivered ({e})", child.id());
+        }
     }
 }
 
@@ -526,7 +528,10 @@ fn watch_heartbeats(procs: &mut [Running], liveness: &mut dyn Liveness, started:
             silent.as_secs_f64(),
             p.spec.heartbeat_timeout_s.unwrap_or_default()
         );
-        let _ = c.kill();
+        // (an error here is a child that has just exited: the next poll reaps it)
+        if let Err(e) = c.kill() {
+            log::warn!("{}: SIGKILL not delivered ({e})", p.spec.name);
+        }
         p.report.hung_at_s.push(started.elapsed().as_secs_f64());
         // judged once: the exit is handled by the next poll
         p.last_beat = Some(now);
@@ -564,8 +569,9 @@ fn shutdown(procs: &mut [Running], grace_s: f64) {
     for p in procs.iter_mut() {
         if let Some(mut c) = p.child.take() {
             log::warn!("{} did not stop within {grace_s} s: SIGKILL", p.spec.name);
-            let _ = c.kill();
-            let _ = c.wait();
+            if let Err(e) = c.kill().and_then(|()| c.wait().map(|_| ())) {
+                log::error!("{}: SIGKILL or its reaping failed ({e})", p.spec.name);
+            }
             p.report.final_status = "killed after grace".into();
         }
     }
