@@ -158,6 +158,32 @@ fn chunk_content<'a>(
     Ok(content)
 }
 
+/// How a record at an offset does not fit in the bytes left.
+enum CutOff {
+    /// Fewer than the opcode and the length are left.
+    Prefix,
+    /// The body its length claims runs past the end.
+    Body { opcode: u8, len: u64 },
+}
+
+/// The record at `at` of `buf` (a file's data section or a chunk's records): its opcode and
+/// its body, the length checked against the bytes left before anything is sliced.
+fn record_at(buf: &[u8], at: usize) -> Result<(u8, &[u8]), CutOff> {
+    let prefix = at
+        .checked_add(RECORD_PREFIX)
+        .and_then(|end| buf.get(at..end))
+        .ok_or(CutOff::Prefix)?;
+    let (&opcode, len_bytes) = prefix.split_first().ok_or(CutOff::Prefix)?;
+    let len = u64::from_le_bytes(len_bytes.try_into().map_err(|_| CutOff::Prefix)?);
+    let start = at + RECORD_PREFIX;
+    usize::try_from(len)
+        .ok()
+        .and_then(|n| start.checked_add(n))
+        .and_then(|end| buf.get(start..end))
+        .map(|body| (opcode, body))
+        .ok_or(CutOff::Body { opcode, len })
+}
+
 /// Calls `each` for every record of `buf` (a chunk's records), each length checked against the
 /// bytes left first.
 fn records_in<'a>(
@@ -166,24 +192,14 @@ fn records_in<'a>(
 ) -> Result<(), String> {
     let mut at = 0usize;
     while at < buf.len() {
-        let prefix = buf
-            .get(at..at + RECORD_PREFIX)
-            .ok_or_else(|| format!("a record's opcode and length are cut off at {at}"))?;
-        let opcode = prefix[0];
-        let mut len = [0u8; 8];
-        len.copy_from_slice(&prefix[1..]);
-        let len = u64::from_le_bytes(len);
+        let (opcode, body) = record_at(buf, at).map_err(|e| match e {
+            CutOff::Prefix => format!("a record's opcode and length are cut off at {at}"),
+            CutOff::Body { opcode, len } => format!(
+                "a record (opcode {opcode:#04x}) of {len} bytes at {at} runs past its end ({} bytes)",
+                buf.len()
+            ),
+        })?;
         let start = at + RECORD_PREFIX;
-        let body = usize::try_from(len)
-            .ok()
-            .and_then(|n| start.checked_add(n))
-            .and_then(|end| buf.get(start..end))
-            .ok_or_else(|| {
-                format!(
-                    "a record (opcode {opcode:#04x}) of {len} bytes at {at} runs past its end ({} bytes)",
-                    buf.len()
-                )
-            })?;
         if CHUNK_READ.contains(&opcode) {
             let r = lengths_fit(opcode, body)
                 .and_then(|()| mcap::parse_record(opcode, body).map_err(|e| e.to_string()))
@@ -215,28 +231,20 @@ pub fn walk(
     };
     let mut at = mcap::MAGIC.len();
     end.ended = loop {
-        let Some(prefix) = src.get(at..at + RECORD_PREFIX) else {
-            break if at == src.len() {
-                "the file ends after a whole record, without its footer".to_string()
-            } else {
-                format!("a record's opcode and length are cut off at byte offset {at}")
-            };
-        };
-        let opcode = prefix[0];
-        let mut len = [0u8; 8];
-        len.copy_from_slice(&prefix[1..]);
-        let len = u64::from_le_bytes(len);
-        let body_start = at + RECORD_PREFIX;
-        let Some(body) = usize::try_from(len)
-            .ok()
-            .and_then(|n| body_start.checked_add(n))
-            .and_then(|end| src.get(body_start..end))
-        else {
-            break format!(
+        let (opcode, body) = match record_at(src, at) {
+            Ok(r) => r,
+            Err(CutOff::Prefix) if at == src.len() => {
+                break "the file ends after a whole record, without its footer".to_string()
+            }
+            Err(CutOff::Prefix) => {
+                break format!("a record's opcode and length are cut off at byte offset {at}")
+            }
+            Err(CutOff::Body { opcode, len }) => break format!(
                 "a record (opcode {opcode:#04x}) of {len} bytes at byte offset {at} runs past the end of the file ({} bytes)",
                 src.len()
-            );
+            ),
         };
+        let body_start = at + RECORD_PREFIX;
         // only the records the walk hands on are parsed (the summary's indexes and the header
         // are skipped unread), each after its length fields are checked against its body
         if !TOP_LEVEL_READ.contains(&opcode) {
@@ -333,6 +341,38 @@ mod tests {
         f.extend((body.len() as u64).to_le_bytes());
         f.extend(body);
         f
+    }
+
+    /// A record is an opcode byte and a little-endian u64 length, then that many bytes (the
+    /// MCAP specification's record layout), written here by hand.
+    #[test]
+    fn a_record_is_split_only_when_its_claimed_length_is_there() {
+        let rec = [0x05, 3, 0, 0, 0, 0, 0, 0, 0, 0xAA, 0xBB, 0xCC, 0x01];
+        let Ok((opcode, body)) = record_at(&rec, 0) else {
+            panic!("a whole record")
+        };
+        assert_eq!((opcode, body), (0x05, &[0xAA, 0xBB, 0xCC][..]));
+        // the next record's prefix: 1 byte of 9
+        assert!(matches!(record_at(&rec, 12), Err(CutOff::Prefix)));
+        assert!(matches!(record_at(&rec, rec.len()), Err(CutOff::Prefix)));
+        assert!(matches!(record_at(&rec, usize::MAX), Err(CutOff::Prefix)));
+        // a body one byte short, and a length no file holds
+        let short = [0x05, 4, 0, 0, 0, 0, 0, 0, 0, 0xAA, 0xBB, 0xCC];
+        assert!(matches!(
+            record_at(&short, 0),
+            Err(CutOff::Body {
+                opcode: 0x05,
+                len: 4
+            })
+        ));
+        let huge = [0x06, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0];
+        assert!(matches!(
+            record_at(&huge, 0),
+            Err(CutOff::Body {
+                opcode: 0x06,
+                len: u64::MAX
+            })
+        ));
     }
 
     /// The fuzz smoke's finding: a chunk whose inner record claims 7·10^18 bytes aborted the
