@@ -772,17 +772,19 @@ mod tests {
         }
     }
 
+    /// Three boxes 10 m apart, each far outside the others' gates: three tracks wanted.
+    fn three_far_boxes() -> [Detection; 3] {
+        [
+            det_at(0.0, 0.0, 0),
+            det_at(10.0, 0.0, 0),
+            det_at(20.0, 0.0, 0),
+        ]
+    }
+
     #[test]
     fn capacity_overflow_is_counted() {
         let mut t = Tracker::<2, 4>::new(TrackerConfig::default());
-        let s = t.update(
-            0,
-            &[
-                det_at(0.0, 0.0, 0),
-                det_at(10.0, 0.0, 0),
-                det_at(20.0, 0.0, 0),
-            ],
-        );
+        let s = t.update(0, &three_far_boxes());
         assert_eq!(s.started, 2);
         assert_eq!(s.dropped_for_capacity, 1);
     }
@@ -792,14 +794,7 @@ mod tests {
         // room for 8 tracks but 2 detections a list: of 3 boxes far apart, 2 start tracks and
         // the third is counted, not cut off unseen
         let mut t = Tracker::<8, 2>::new(TrackerConfig::default());
-        let s = t.update(
-            0,
-            &[
-                det_at(0.0, 0.0, 0),
-                det_at(10.0, 0.0, 0),
-                det_at(20.0, 0.0, 0),
-            ],
-        );
+        let s = t.update(0, &three_far_boxes());
         assert_eq!(s.started, 2);
         assert_eq!(s.dropped_for_capacity, 1);
     }

@@ -61,11 +61,9 @@ pub const MIN_REAL_TIME_FACTOR: f64 = 0.9;
 /// Raises the calling thread (the ECU's loop) to SCHED_FIFO [`ECU_FIFO_PRIORITY`]; false, with
 /// a line in the log, when that is not permitted.
 fn raise_ecu_thread() -> bool {
-    let ok = super::witness::raise_to_fifo(ECU_FIFO_PRIORITY);
-    if !ok {
-        log::warn!("simulated ECU: SCHED_FIFO not permitted; its 10 ms period may slip under load (its lateness is reported)");
-    }
-    ok
+    process_args::realtime::raise_thread_to_fifo(ECU_FIFO_PRIORITY)
+        .inspect_err(|e| log::warn!("simulated ECU: SCHED_FIFO not permitted ({e}); its 10 ms period may slip under load (its lateness is reported)"))
+        .is_ok()
 }
 
 /// The largest and the 99th percentile of `late_us` (ms), and how many are over 1 ms.

@@ -116,12 +116,6 @@ pub fn spawn_per_cpu(
     (0..cpus).map(|cpu| spawn(cpu, Arc::clone(done))).collect()
 }
 
-/// Raises the calling thread to SCHED_FIFO `priority`; false when that is not permitted (the
-/// witnesses and the simulated ECU's loop).
-pub fn raise_to_fifo(priority: u8) -> bool {
-    process_args::realtime::raise_thread_to_fifo(priority).is_ok()
-}
-
 /// Starts the witness pinned to `cpu`; it runs until `done` and returns what it saw.
 pub fn spawn(
     cpu: usize,
@@ -135,10 +129,9 @@ pub fn spawn(
             let pinned = rustix::thread::sched_setaffinity(None, &set)
                 .inspect_err(|e| log::warn!("pause witness: not pinned to CPU {cpu} ({e})"))
                 .is_ok();
-            let fifo = raise_to_fifo(FIFO_PRIORITY);
-            if !fifo {
-                log::warn!("pause witness: SCHED_FIFO not permitted; its pauses include ordinary scheduling delays");
-            }
+            let fifo = process_args::realtime::raise_thread_to_fifo(FIFO_PRIORITY)
+                .inspect_err(|e| log::warn!("pause witness: SCHED_FIFO not permitted ({e}); its pauses include ordinary scheduling delays"))
+                .is_ok();
             let mut run = WitnessRun {
                 fifo,
                 cpu: pinned.then_some(cpu),
