@@ -528,7 +528,7 @@ fn watch_heartbeats(procs: &mut [Running], liveness: &mut dyn Liveness, started:
             silent.as_secs_f64(),
             p.spec.heartbeat_timeout_s.unwrap_or_default()
         );
-        // (an error here is a child that has just exited: the next poll reaps it)
+        // either way the next poll reaps its exit (or finds it still running and hung)
         if let Err(e) = c.kill() {
             log::warn!("{}: SIGKILL not delivered ({e})", p.spec.name);
         }
