@@ -115,7 +115,7 @@ pub fn can_frame(data: &[u8]) {
         return;
     };
     let mut frame = ipc_schema::can::RawFrame {
-        id: u16::from_le_bytes([id[0], id[1]]) & 0x7FF,
+        id: u32::from(u16::from_le_bytes([id[0], id[1]]) & 0x7FF),
         len: len % 9,
         data: [0; 8],
     };
@@ -139,9 +139,13 @@ pub fn candump_line(data: &[u8]) {
         return;
     };
     assert!(l.data.len() <= 8, "{l:?}");
-    let again = cloud_io::candump::format_line(0, &l.iface, l.id, &l.data);
+    let again = cloud_io::candump::format_line(0, &l.iface, l.id, l.extended, &l.data);
     let back = cloud_io::candump::parse_line(&again).unwrap_or_else(|e| panic!("{again}: {e}"));
-    assert_eq!((back.id, back.data), (l.id, l.data), "{again}");
+    assert_eq!(
+        (back.id, back.extended, back.data),
+        (l.id, l.extended, l.data),
+        "{again}"
+    );
 }
 
 /// Any bytes as each message type (byte 0 picks it, the rest fill the payload from its start):

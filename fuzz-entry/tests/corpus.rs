@@ -31,7 +31,11 @@ fn first_data_packet() -> Vec<u8> {
 }
 
 fn frame_bytes(f: &ipc_schema::can::RawFrame) -> Vec<u8> {
-    let mut b = f.id.to_le_bytes().to_vec();
+    // the native profile's 11-bit id in two bytes, as the can_frame entry reads it
+    let mut b = u16::try_from(f.id)
+        .expect("an 11-bit id")
+        .to_le_bytes()
+        .to_vec();
     b.push(f.len);
     b.extend_from_slice(&f.data);
     b
@@ -47,7 +51,7 @@ fn tiny_recording() -> Vec<u8> {
     let ch = sink
         .add_raw_channel(
             "heartbeat",
-            "exc::v5::Heartbeat",
+            "exc::v6::Heartbeat",
             64,
             ipc_schema::SCHEMA_VERSION,
         )
@@ -125,7 +129,8 @@ fn seeds(entry: &str) -> Vec<Vec<u8>> {
                         cloud_io::candump::format_line(
                             1_700_000_000_123_456,
                             "vcan0",
-                            u32::from(f.id),
+                            f.raw_id(),
+                            f.is_extended(),
                             f.bytes(),
                         )
                         .into_bytes()
@@ -294,7 +299,7 @@ fn the_seeds_are_accepted() {
         let mut d = [0u8; 8];
         d.copy_from_slice(&f[3..11]);
         let raw = ipc_schema::can::RawFrame {
-            id: u16::from_le_bytes([f[0], f[1]]),
+            id: u32::from(u16::from_le_bytes([f[0], f[1]])),
             len: f[2],
             data: d,
         };

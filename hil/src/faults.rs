@@ -35,7 +35,7 @@ pub const UNAFFECTED_HEARTBEAT_GAP_MS: f64 = 2.0 * SAFETY_CYCLE_MS;
 /// thesis machine file), so what arrives is too old to act on and the brake must hold.
 pub const LIDAR_LATE_MS: u64 = 300;
 /// The babbling node's id: above every id of the DBC in priority (a lower id wins arbitration).
-pub const BABBLE_ID: u16 = 0x001;
+pub const BABBLE_ID: u32 = 0x001;
 /// The babbling node's rate, frames/s: what a 500 kbit/s bus carries of 8-byte frames (~125 bits
 /// each with stuffing), sent as bursts of a hundredth of it every ECU cycle.
 pub const BABBLE_FRAMES_PER_S: u32 = 4_000;

@@ -1,25 +1,43 @@
 //! The `CanBus` trait and its backends: SocketCAN (`vcan0`, `can0`; production and HIL tests)
 //! and a shared-memory stand-in over iceoryx2 with broadcast semantics, for hosts whose kernel
 //! has no CAN. [`open`] picks one and logs which.
-use crate::can::RawFrame;
+use crate::can::{RawFrame, EXTENDED, EXTENDED_ID_MASK, STANDARD_ID_MASK};
 use core::time::Duration;
 
-/// A CAN id filter: a frame passes when `frame.id & mask == id & mask`.
+/// A CAN id filter: a frame passes when `frame.id & mask == id & mask` (SocketCAN's rule; ids
+/// as [`RawFrame::id`] holds them, with the [`EXTENDED`] flag for 29-bit ones, and the flag in
+/// the mask, so that a filter for one kind of id never passes the other kind).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct IdFilter {
     /// Id to match.
-    pub id: u16,
+    pub id: u32,
     /// Bits that must match.
-    pub mask: u16,
+    pub mask: u32,
 }
 
 impl IdFilter {
-    /// Exactly one id.
-    pub const fn exact(id: u16) -> Self {
-        Self { id, mask: 0x7FF }
+    /// Exactly one id (standard, or extended when its [`EXTENDED`] flag is set).
+    pub const fn exact(id: u32) -> Self {
+        let bits = if id & EXTENDED != 0 {
+            EXTENDED_ID_MASK
+        } else {
+            STANDARD_ID_MASK
+        };
+        Self {
+            id,
+            mask: EXTENDED | bits,
+        }
+    }
+    /// Every extended id whose bits under `mask` (of the 29) are those of `id`: e.g. one
+    /// J1939 PGN from any source.
+    pub const fn extended(id: u32, mask: u32) -> Self {
+        Self {
+            id: (id & EXTENDED_ID_MASK) | EXTENDED,
+            mask: (mask & EXTENDED_ID_MASK) | EXTENDED,
+        }
     }
     /// Whether `id` passes.
-    pub fn matches(&self, id: u16) -> bool {
+    pub fn matches(&self, id: u32) -> bool {
         id & self.mask == self.id & self.mask
     }
 }
@@ -51,8 +69,8 @@ pub enum CanBusError {
         /// Why.
         reason: String,
     },
-    /// A frame on the bus is not a classic 11-bit data frame of at most 8 bytes.
-    #[error("{iface}: unsupported frame (extended id, remote, error or FD frame) with id {id:#x}")]
+    /// A frame on the bus is not a classic data frame of at most 8 bytes.
+    #[error("{iface}: unsupported frame (remote, error or FD frame) with id {id:#x}")]
     Unsupported {
         /// Interface name.
         iface: String,
@@ -224,7 +242,8 @@ pub mod socket {
     //! timeouts without our own `unsafe`).
     use super::*;
     use socketcan::{
-        CanFilter, CanFrame, CanSocket, EmbeddedFrame, Id, Socket, SocketOptions, StandardId,
+        CanFilter, CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions,
+        StandardId,
     };
     use std::os::fd::AsRawFd;
 
@@ -263,10 +282,16 @@ pub mod socket {
             format!("socketcan:{}", self.iface)
         }
         fn send(&mut self, frame: &RawFrame) -> Result<(), CanBusError> {
-            let id = StandardId::new(frame.id).ok_or_else(|| CanBusError::Send {
+            let bad_id = || CanBusError::Send {
                 iface: self.iface.clone(),
-                reason: format!("id {:#x} is not an 11-bit id", frame.id),
-            })?;
+                reason: format!("id {:#x} is not an 11-bit or a 29-bit id", frame.id),
+            };
+            let id = if frame.is_extended() {
+                Id::Extended(ExtendedId::new(frame.raw_id()).ok_or_else(bad_id)?)
+            } else {
+                let raw = u16::try_from(frame.id).map_err(|_| bad_id())?;
+                Id::Standard(StandardId::new(raw).ok_or_else(bad_id)?)
+            };
             let f = CanFrame::new(id, frame.bytes()).ok_or_else(|| CanBusError::Send {
                 iface: self.iface.clone(),
                 reason: "more than 8 data bytes".into(),
@@ -280,18 +305,13 @@ pub mod socket {
             match self.socket.read_frame_timeout(timeout) {
                 Ok(f) => {
                     let raw_id = match f.id() {
-                        Id::Standard(s) => s.as_raw(),
-                        Id::Extended(e) => {
-                            return Err(CanBusError::Unsupported {
-                                iface: self.iface.clone(),
-                                id: e.as_raw(),
-                            })
-                        }
+                        Id::Standard(s) => u32::from(s.as_raw()),
+                        Id::Extended(e) => e.as_raw() | EXTENDED,
                     };
                     if !matches!(f, CanFrame::Data(_)) || f.data().len() > 8 {
                         return Err(CanBusError::Unsupported {
                             iface: self.iface.clone(),
-                            id: u32::from(raw_id),
+                            id: raw_id,
                         });
                     }
                     let mut data = [0u8; 8];
@@ -322,7 +342,7 @@ pub mod socket {
         fn set_filters(&mut self, filters: &[IdFilter]) -> Result<(), CanBusError> {
             let fs: Vec<CanFilter> = filters
                 .iter()
-                .map(|f| CanFilter::new(u32::from(f.id), u32::from(f.mask)))
+                .map(|f| CanFilter::new(f.id, f.mask))
                 .collect();
             let r = if fs.is_empty() {
                 self.socket.set_filter_accept_all()
@@ -355,19 +375,19 @@ pub mod shm {
     use iceoryx2::prelude::*;
     use std::collections::HashMap;
 
-    /// One frame on the shared-memory bus (24 bytes).
+    /// One frame on the shared-memory bus (32 bytes).
     #[repr(C)]
     #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
-    #[type_name("exc::v5::ShmCanFrame")]
+    #[type_name("exc::v6::ShmCanFrame")]
     pub struct ShmCanFrame {
-        /// 11-bit id.
-        pub id: u16,
+        /// The id as [`RawFrame::id`] holds it (11-bit, or 29-bit with the extended flag).
+        pub id: u32,
+        /// Per-sender counter.
+        pub sender_seq: u32,
         /// Data length.
         pub len: u8,
         /// Reserved.
-        pub _reserved: u8,
-        /// Per-sender counter.
-        pub sender_seq: u32,
+        pub _reserved: [u8; 7],
         /// Data.
         pub data: [u8; 8],
         /// Send time, CLOCK_MONOTONIC ns.
@@ -516,7 +536,12 @@ pub mod shm {
             format!("shm:{}", self.iface)
         }
         fn send(&mut self, frame: &RawFrame) -> Result<(), CanBusError> {
-            if frame.id > 0x7FF || frame.len > 8 {
+            let id_ok = if frame.is_extended() {
+                frame.id & !(EXTENDED | EXTENDED_ID_MASK) == 0
+            } else {
+                frame.id <= STANDARD_ID_MASK
+            };
+            if !id_ok || frame.len > 8 {
                 return Err(CanBusError::Send {
                     iface: self.iface.clone(),
                     reason: format!(
@@ -528,7 +553,7 @@ pub mod shm {
             let f = ShmCanFrame {
                 id: frame.id,
                 len: frame.len,
-                _reserved: 0,
+                _reserved: [0; 7],
                 sender_seq: self.seq,
                 data: frame.data,
                 sent_ns: monotonic_ns(),

@@ -21,24 +21,25 @@ static CRC8: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
 /// Data length of every frame of this bus.
 pub const DLC: usize = 8;
 
-/// 11-bit identifiers. Lower id wins arbitration: the brake command has the highest priority.
+/// 11-bit identifiers of the native profile (as [`RawFrame::id`] holds them: no
+/// [`EXTENDED`] flag). Lower id wins arbitration: the brake command has the highest priority.
 pub mod id {
     /// Brake command, safety-core → ECU, every safety cycle (≥ 100 Hz).
-    pub const BRAKE_COMMAND: u16 = 0x080;
+    pub const BRAKE_COMMAND: u32 = 0x080;
     /// Safety heartbeat, safety-core → ECU, every 10 ms; the ECU brakes after 50 ms without one.
-    pub const SAFETY_HEARTBEAT: u16 = 0x081;
+    pub const SAFETY_HEARTBEAT: u32 = 0x081;
     /// Cylinder LVDTs, ECU → all, 100 Hz.
-    pub const MACHINE_LVDT: u16 = 0x100;
+    pub const MACHINE_LVDT: u32 = 0x100;
     /// Head-side pressure transmitters, ECU → all, 100 Hz.
-    pub const MACHINE_PRESSURE_HEAD: u16 = 0x101;
+    pub const MACHINE_PRESSURE_HEAD: u32 = 0x101;
     /// Rod-side pressure transmitters, ECU → all, 100 Hz.
-    pub const MACHINE_PRESSURE_ROD: u16 = 0x102;
+    pub const MACHINE_PRESSURE_ROD: u32 = 0x102;
     /// Swing encoder and ECU status, ECU → all, 100 Hz.
-    pub const MACHINE_SWING: u16 = 0x103;
+    pub const MACHINE_SWING: u32 = 0x103;
 
     /// One of the four machine-state frames (all from the ECU: every participant sees them in
     /// the same order, whereas frames of several senders may interleave differently).
-    pub fn is_machine_state(id: u16) -> bool {
+    pub fn is_machine_state(id: u32) -> bool {
         matches!(
             id,
             MACHINE_LVDT | MACHINE_PRESSURE_HEAD | MACHINE_PRESSURE_ROD | MACHINE_SWING
@@ -49,11 +50,21 @@ pub mod id {
 /// Raw value of a voltage signal that means "signal not available" (sensor or ADC fault).
 pub const SNA_MV: u16 = 0xFFFF;
 
-/// A classic CAN frame as seen on the bus (standard id, up to 8 bytes).
+/// The flag in [`RawFrame::id`] that marks a 29-bit (extended, J1939) identifier; the same bit
+/// as Linux's `CAN_EFF_FLAG`, so that a standard id 0x080 and an extended id 0x080 differ.
+pub const EXTENDED: u32 = 0x8000_0000;
+/// The bits of a 29-bit identifier.
+pub const EXTENDED_ID_MASK: u32 = 0x1FFF_FFFF;
+/// The bits of an 11-bit identifier.
+pub const STANDARD_ID_MASK: u32 = 0x7FF;
+
+/// A classic CAN data frame as seen on the bus (up to 8 bytes), with a standard (11-bit) or an
+/// extended (29-bit) identifier.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RawFrame {
-    /// 11-bit identifier.
-    pub id: u16,
+    /// The identifier: an 11-bit id, or a 29-bit id with the [`EXTENDED`] flag set (Linux's
+    /// `can_id` convention).
+    pub id: u32,
     /// Data length code, 0..=8.
     pub len: u8,
     /// Data; bytes beyond `len` are 0.
@@ -61,9 +72,41 @@ pub struct RawFrame {
 }
 
 impl RawFrame {
-    /// A full 8-byte frame.
-    pub const fn new(id: u16, data: [u8; 8]) -> Self {
-        Self { id, len: 8, data }
+    /// A full 8-byte frame with an 11-bit id (masked to 11 bits).
+    pub const fn new(id: u32, data: [u8; 8]) -> Self {
+        Self {
+            id: id & STANDARD_ID_MASK,
+            len: 8,
+            data,
+        }
+    }
+    /// A frame with a 29-bit id (masked to 29 bits) and the first `len` (at most 8) bytes of
+    /// `data` (the rest zeroed).
+    pub const fn extended(id: u32, len: u8, data: [u8; 8]) -> Self {
+        let len = if len > 8 { 8 } else { len };
+        let mut d = [0u8; 8];
+        let mut k = 0;
+        while k < len as usize {
+            d[k] = data[k];
+            k += 1;
+        }
+        Self {
+            id: (id & EXTENDED_ID_MASK) | EXTENDED,
+            len,
+            data: d,
+        }
+    }
+    /// Whether the id is a 29-bit one.
+    pub const fn is_extended(&self) -> bool {
+        self.id & EXTENDED != 0
+    }
+    /// The identifier without the [`EXTENDED`] flag (11 or 29 bits).
+    pub const fn raw_id(&self) -> u32 {
+        if self.is_extended() {
+            self.id & EXTENDED_ID_MASK
+        } else {
+            self.id & STANDARD_ID_MASK
+        }
     }
     /// The used data bytes.
     pub fn bytes(&self) -> &[u8] {
@@ -78,8 +121,8 @@ pub enum CanDecodeError {
     /// The id is not one of this bus's frames.
     #[error("CAN id {id:#05x} is not defined in excavator.dbc; check the bus wiring or the ECU's firmware")]
     UnknownId {
-        /// The id.
-        id: u16,
+        /// The id (with the [`EXTENDED`] flag for a 29-bit one).
+        id: u32,
     },
     /// The frame is shorter or longer than 8 bytes (truncated on the bus or wrong DLC).
     #[error(
@@ -87,7 +130,7 @@ pub enum CanDecodeError {
     )]
     WrongLength {
         /// The id.
-        id: u16,
+        id: u32,
         /// Bytes received.
         len: u8,
         /// Bytes expected.
@@ -97,7 +140,7 @@ pub enum CanDecodeError {
     #[error("CAN id {id:#05x}: CRC-8 {stored:#04x} in the frame, {computed:#04x} computed (corrupt frame or wrong sender)")]
     Crc {
         /// The id.
-        id: u16,
+        id: u32,
         /// CRC in byte 0.
         stored: u8,
         /// CRC computed.
@@ -107,7 +150,7 @@ pub enum CanDecodeError {
     #[error("CAN id {id:#05x}: signal {signal} raw value {raw} is outside its range {min}..={max} (sensor fault or not available)")]
     SignalRange {
         /// The id.
-        id: u16,
+        id: u32,
         /// Signal name as in the DBC.
         signal: &'static str,
         /// Raw value.
@@ -119,15 +162,17 @@ pub enum CanDecodeError {
     },
 }
 
-/// CRC-8 SAE J1850 of a frame (over id low byte, id high byte, data bytes 1..8).
-pub fn frame_crc(id: u16, data: &[u8; 8]) -> u8 {
+/// CRC-8 SAE J1850 of a frame (over id low byte, id high byte, data bytes 1..8; the native
+/// profile's ids are 11 bits, so two bytes hold them).
+pub fn frame_crc(id: u32, data: &[u8; 8]) -> u8 {
     let mut d = CRC8.digest();
-    d.update(&id.to_le_bytes());
+    let [lo, hi, _, _] = id.to_le_bytes();
+    d.update(&[lo, hi]);
     d.update(data.get(1..).unwrap_or(&[]));
     d.finalize()
 }
 
-fn check_frame(frame: &RawFrame, expect_id: u16) -> Result<[u8; 8], CanDecodeError> {
+fn check_frame(frame: &RawFrame, expect_id: u32) -> Result<[u8; 8], CanDecodeError> {
     if frame.id != expect_id {
         return Err(CanDecodeError::UnknownId { id: frame.id });
     }
@@ -149,7 +194,7 @@ fn check_frame(frame: &RawFrame, expect_id: u16) -> Result<[u8; 8], CanDecodeErr
     Ok(frame.data)
 }
 
-fn seal(id: u16, mut data: [u8; 8]) -> RawFrame {
+fn seal(id: u32, mut data: [u8; 8]) -> RawFrame {
     data[0] = frame_crc(id, &data);
     RawFrame::new(id, data)
 }
@@ -169,7 +214,7 @@ fn put_u16(d: &mut [u8; 8], i: usize, v: u16) {
 }
 
 fn ranged(
-    id: u16,
+    id: u32,
     signal: &'static str,
     raw: u16,
     min: u16,
@@ -211,7 +256,7 @@ const LVDT_SIGNALS: [&str; 3] = ["BoomLvdt", "ArmLvdt", "BucketLvdt"];
 const HEAD_SIGNALS: [&str; 3] = ["BoomHeadPressure", "ArmHeadPressure", "BucketHeadPressure"];
 const ROD_SIGNALS: [&str; 3] = ["BoomRodPressure", "ArmRodPressure", "BucketRodPressure"];
 
-fn encode_triple(id: u16, t: &Triple) -> RawFrame {
+fn encode_triple(id: u32, t: &Triple) -> RawFrame {
     let mut d = [0u8; 8];
     d[1] = t.counter & 0x0F;
     for (k, v) in t.mv.iter().enumerate() {
@@ -222,7 +267,7 @@ fn encode_triple(id: u16, t: &Triple) -> RawFrame {
 
 fn decode_triple(
     frame: &RawFrame,
-    id: u16,
+    id: u32,
     names: &[&'static str; 3],
     max_mv: u16,
 ) -> Result<Triple, CanDecodeError> {
@@ -503,7 +548,7 @@ impl AliveCounter {
 }
 
 /// Signals per DBC message at most (the Crc signal not counted).
-pub const DBC_MAX_SIGNALS: usize = 7;
+pub const DBC_MAX_SIGNALS: usize = 12;
 
 /// A decoded frame as `can/excavator.dbc` names it: the message and its signals' physical
 /// values (the DBC's factor applied: volts, rad/s², counts), the `Crc` signal left out (the
@@ -518,7 +563,7 @@ pub struct DbcSignals {
 }
 
 impl DbcSignals {
-    fn new(message: &'static str, list: &[(&'static str, f64)]) -> Self {
+    pub(crate) fn new(message: &'static str, list: &[(&'static str, f64)]) -> Self {
         let mut signals = [("", 0.0); DBC_MAX_SIGNALS];
         for (slot, s) in signals.iter_mut().zip(list) {
             *slot = *s;

@@ -1,6 +1,8 @@
 //! The assembly of one ECU cycle's CAN frames into a [`MachineState`] (and the encoding of one,
-//! for hil's ECU simulator): millivolts on the bus, converted with the machine model's
-//! calibration (`machine_model::calibration`, thesis eq. 3-1, 3-2).
+//! for hil's ECU simulator), on either profile of the machine file's `[can] profile`: on the
+//! native one, millivolts on the bus, converted with the machine model's calibration
+//! (`machine_model::calibration`, thesis eq. 3-1, 3-2); on the J1939 one, the ECU's physical
+//! values (`j1939::machine`). Either way one cycle's four frames share a 4-bit counter.
 
 use crate::can::{self, BusFrame, CanDecodeError, CounterStatus, RawFrame};
 use crate::msg::MachineState;
@@ -37,7 +39,7 @@ pub enum MachineFrameError {
     #[error("CAN id {id:#05x}: alive counter {status:?}; frames lost or the ECU restarted")]
     Counter {
         /// The id.
-        id: u16,
+        id: u32,
         /// The counter verdict.
         status: CounterStatus,
     },
@@ -54,6 +56,10 @@ pub enum MachineFrameError {
     /// The assembled state failed validation.
     #[error("assembled machine state refused: {0}")]
     Invalid(crate::validate::ValidationError),
+    /// A J1939 frame failed its decoding (identity, length, CRC, a value in error or not
+    /// available).
+    #[error(transparent)]
+    J1939(#[from] crate::j1939::J1939DecodeError),
 }
 
 /// Assembles the four machine-state frames of one ECU cycle (same alive counter) into a
@@ -62,14 +68,14 @@ pub enum MachineFrameError {
 #[derive(Debug, Clone)]
 pub struct MachineStateDecoder {
     cfg: MachineConfig,
+    /// The J1939 profile's groups (None: the native profile).
+    j1939: Option<crate::j1939::machine::MachinePgns>,
     counters: [can::AliveCounter; 4],
     have: u8,
     cycle_counter: u8,
     first_rx_ns: u64,
-    lvdt: [u16; 3],
-    head: [u16; 3],
-    rod: [u16; 3],
-    swing: can::SwingFrame,
+    /// The cycle so far, in physical units.
+    cycle: MachineCycle,
     /// Previous cycle: reception time, swing angle, ECU time (ms).
     last_swing: Option<(u64, f32, u16)>,
     sequence: u64,
@@ -79,16 +85,20 @@ impl MachineStateDecoder {
     /// A decoder for one machine; `max_lost` frames per id may be missing before a counter
     /// jump is an error.
     pub fn new(cfg: MachineConfig, max_lost: u8) -> Self {
+        let j1939 = match cfg.can.profile {
+            machine_model::bus::CanProfile::Native => None,
+            machine_model::bus::CanProfile::J1939 => {
+                Some(crate::j1939::Groups::from_config(&cfg.can.j1939).machine)
+            }
+        };
         Self {
             cfg,
+            j1939,
             counters: [can::AliveCounter::new(max_lost); 4],
             have: 0,
             cycle_counter: 0,
             first_rx_ns: 0,
-            lvdt: [0; 3],
-            head: [0; 3],
-            rod: [0; 3],
-            swing: can::SwingFrame::default(),
+            cycle: MachineCycle::default(),
             last_swing: None,
             sequence: 0,
         }
@@ -101,15 +111,9 @@ impl MachineStateDecoder {
         frame: &RawFrame,
         rx_ns: u64,
     ) -> Result<Option<MachineState>, MachineFrameError> {
-        let slot = match frame.id {
-            can::id::MACHINE_LVDT => 0,
-            can::id::MACHINE_PRESSURE_HEAD => 1,
-            can::id::MACHINE_PRESSURE_ROD => 2,
-            can::id::MACHINE_SWING => 3,
-            _ => return Ok(None),
+        let Some((slot, counter, values)) = self.decode(frame)? else {
+            return Ok(None);
         };
-        let decoded = BusFrame::decode(frame)?;
-        let counter = decoded.counter();
         if let Some(c) = self.counters.get_mut(slot) {
             let status = c.check(counter);
             if !matches!(status, CounterStatus::Ok | CounterStatus::OkSomeLost { .. }) {
@@ -129,13 +133,13 @@ impl MachineStateDecoder {
             self.have = 0;
             self.cycle_counter = counter;
             self.first_rx_ns = rx_ns;
-            self.store(&decoded, slot);
+            self.store(values, slot);
             return Err(MachineFrameError::MixedCycle {
                 first,
                 other: counter,
             });
         }
-        self.store(&decoded, slot);
+        self.store(values, slot);
         if self.have != 0b1111 {
             return Ok(None);
         }
@@ -144,56 +148,113 @@ impl MachineStateDecoder {
         state.map(Some)
     }
 
-    fn store(&mut self, f: &BusFrame, slot: usize) {
-        match f {
-            BusFrame::Lvdt(t) => self.lvdt = t.mv,
-            BusFrame::HeadPressure(t) => self.head = t.mv,
-            BusFrame::RodPressure(t) => self.rod = t.mv,
-            BusFrame::Swing(s) => self.swing = *s,
-            _ => return,
+    /// A machine-state frame of the profile: its slot (0 strokes, 1 head, 2 rod, 3 swing), its
+    /// counter and its values in physical units; None for any other frame.
+    fn decode(
+        &self,
+        frame: &RawFrame,
+    ) -> Result<Option<(usize, u8, CycleValues)>, MachineFrameError> {
+        match &self.j1939 {
+            None => self.decode_native(frame),
+            Some(pgns) => {
+                if !frame.is_extended() {
+                    return Ok(None);
+                }
+                Ok(crate::j1939::machine::MachineFrame::decode(frame, pgns)?.map(j1939_values))
+            }
+        }
+    }
+
+    fn decode_native(
+        &self,
+        frame: &RawFrame,
+    ) -> Result<Option<(usize, u8, CycleValues)>, MachineFrameError> {
+        if !can::id::is_machine_state(frame.id) {
+            return Ok(None);
+        }
+        let s = &self.cfg.sensors;
+        let d = BusFrame::decode(frame)?;
+        let volts3 = |mv: [u16; 3]| mv.map(mv_to_volts);
+        let lv = s.lvdt.as_array();
+        Ok(Some(match d {
+            BusFrame::Lvdt(t) => {
+                let v = volts3(t.mv);
+                let mut stroke = [0.0f32; 3];
+                for ((st, l), v) in stroke.iter_mut().zip(&lv).zip(v) {
+                    *st = lvdt_stroke_m(l, v);
+                }
+                (0, t.counter, CycleValues::Strokes(stroke))
+            }
+            BusFrame::HeadPressure(t) => (
+                1,
+                t.counter,
+                CycleValues::Head(volts3(t.mv).map(|v| pressure_pa(&s.pressure, v))),
+            ),
+            BusFrame::RodPressure(t) => (
+                2,
+                t.counter,
+                CycleValues::Rod(volts3(t.mv).map(|v| pressure_pa(&s.pressure, v))),
+            ),
+            BusFrame::Swing(w) => (
+                3,
+                w.counter,
+                CycleValues::Swing {
+                    swing_rad: swing_rad(&s.swing, mv_to_volts(w.encoder_mv)),
+                    ecu_status: w.ecu_status,
+                    ecu_time_ms: w.ecu_time_ms,
+                },
+            ),
+            BusFrame::Brake(_) | BusFrame::Heartbeat(_) => return Ok(None),
+        }))
+    }
+
+    fn store(&mut self, v: CycleValues, slot: usize) {
+        let c = &mut self.cycle;
+        match v {
+            CycleValues::Strokes(x) => c.stroke_m = x,
+            CycleValues::Head(x) => c.head_pa = x,
+            CycleValues::Rod(x) => c.rod_pa = x,
+            CycleValues::Swing {
+                swing_rad,
+                ecu_status,
+                ecu_time_ms,
+            } => {
+                c.swing_rad = swing_rad;
+                c.ecu_status = ecu_status;
+                c.ecu_time_ms = ecu_time_ms;
+            }
         }
         self.have |= 1 << slot;
     }
 
     fn assemble(&mut self) -> Result<MachineState, MachineFrameError> {
         use crate::Message;
-        let s = &self.cfg.sensors;
-        let lv = s.lvdt.as_array();
         let cyl = self.cfg.cylinders.as_array();
-        let mut m = MachineState::default();
-        for i in 0..3 {
-            let (Some(l), Some(c)) = (lv.get(i), cyl.get(i)) else {
-                continue;
-            };
-            let stroke = lvdt_stroke_m(l, mv_to_volts(self.lvdt.get(i).copied().unwrap_or(0)));
-            let ph = pressure_pa(
-                &s.pressure,
-                mv_to_volts(self.head.get(i).copied().unwrap_or(0)),
-            );
-            let pr = pressure_pa(
-                &s.pressure,
-                mv_to_volts(self.rod.get(i).copied().unwrap_or(0)),
-            );
-            if let Some(v) = m.stroke_m.get_mut(i) {
-                *v = stroke;
-            }
-            if let Some(v) = m.head_pressure_pa.get_mut(i) {
-                *v = ph;
-            }
-            if let Some(v) = m.rod_pressure_pa.get_mut(i) {
-                *v = pr;
-            }
-            if let Some(v) = m.cylinder_force_n.get_mut(i) {
-                *v = cylinder_force_n(c, ph, pr);
-            }
+        let cy = self.cycle;
+        let mut m = MachineState {
+            stroke_m: cy.stroke_m,
+            head_pressure_pa: cy.head_pa,
+            rod_pressure_pa: cy.rod_pa,
+            ..MachineState::default()
+        };
+        for (((f, c), ph), pr) in m
+            .cylinder_force_n
+            .iter_mut()
+            .zip(&cyl)
+            .zip(cy.head_pa)
+            .zip(cy.rod_pa)
+        {
+            *f = cylinder_force_n(c, ph, pr);
         }
-        let angle = swing_rad(&s.swing, mv_to_volts(self.swing.encoder_mv));
+        // both profiles: 0..2π (the J1939 group's range; the encoder's with the shipped
+        // calibration), less the encoder's offset on the native one
+        let angle = cy.swing_rad;
         m.swing_rad = angle;
         // The rate's time base is the ECU's own clock (ms, wrapping), not the reception time:
         // two cycles drained together arrive microseconds apart, and a difference over that
         // would be nonsense. Without a usable ECU time the reception times are used, but never
         // less than half the 10 ms cycle apart.
-        let ecu_ms = self.swing.ecu_time_ms;
+        let ecu_ms = cy.ecu_time_ms;
         m.swing_rate_rad_s = match self.last_swing {
             Some((t0, a0, e0)) if self.first_rx_ns > t0 => {
                 let de_ms = ecu_ms.wrapping_sub(e0);
@@ -215,7 +276,7 @@ impl MachineStateDecoder {
             _ => 0.0,
         };
         self.last_swing = Some((self.first_rx_ns, angle, ecu_ms));
-        m.ecu_status = u32::from(self.swing.ecu_status);
+        m.ecu_status = u32::from(cy.ecu_status);
         m.alive_counter = u32::from(self.cycle_counter);
         m.header.source = crate::e2e::SourceId::Hil as u16;
         m.header.sequence = self.sequence;
@@ -223,6 +284,56 @@ impl MachineStateDecoder {
         self.sequence = self.sequence.wrapping_add(1);
         m.validate().map_err(MachineFrameError::Invalid)?;
         Ok(m)
+    }
+}
+
+/// One machine-state frame's values, in physical units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum CycleValues {
+    Strokes([f32; 3]),
+    Head([f32; 3]),
+    Rod([f32; 3]),
+    Swing {
+        swing_rad: f32,
+        ecu_status: u8,
+        ecu_time_ms: u16,
+    },
+}
+
+/// A J1939 machine-state frame as the decoder's slot, counter and values (its ECU flags as
+/// the native profile's `can::ecu_status` bits).
+fn j1939_values(f: crate::j1939::machine::MachineFrame) -> (usize, u8, CycleValues) {
+    use crate::j1939::machine::MachineFrame as F;
+    match f {
+        F::Strokes { counter, stroke_m } => (0, counter, CycleValues::Strokes(stroke_m)),
+        F::HeadPressure {
+            counter,
+            pressure_pa,
+        } => (1, counter, CycleValues::Head(pressure_pa)),
+        F::RodPressure {
+            counter,
+            pressure_pa,
+        } => (2, counter, CycleValues::Rod(pressure_pa)),
+        F::Swing {
+            counter,
+            swing_rad,
+            flags,
+            ecu_time_ms,
+        } => {
+            let bit = |on: bool, b: u8| if on { b } else { 0 };
+            let ecu_status = bit(flags.brake_applied, can::ecu_status::BRAKE_APPLIED)
+                | bit(flags.watchdog_tripped, can::ecu_status::WATCHDOG_TRIPPED)
+                | bit(flags.operator_estop, can::ecu_status::OPERATOR_ESTOP);
+            (
+                3,
+                counter,
+                CycleValues::Swing {
+                    swing_rad,
+                    ecu_status,
+                    ecu_time_ms,
+                },
+            )
+        }
     }
 }
 
@@ -293,9 +404,98 @@ pub fn encode_machine_cycle(
     ]
 }
 
+/// Encodes one ECU cycle on the J1939 profile (the four machine-state groups from the ECU's
+/// address), from physical values; `None` when a group's PGN is not one (the machine file's
+/// validation refuses that at load).
+pub fn encode_machine_cycle_j1939(
+    pgns: &crate::j1939::machine::MachinePgns,
+    counter: u8,
+    cycle: &MachineCycle,
+) -> Option<[RawFrame; 4]> {
+    use crate::j1939::machine::{EcuFlags, MachineFrame as F};
+    let counter = counter & 0x0F;
+    let st = cycle.ecu_status;
+    let flags = EcuFlags {
+        brake_applied: st & can::ecu_status::BRAKE_APPLIED != 0,
+        watchdog_tripped: st & can::ecu_status::WATCHDOG_TRIPPED != 0,
+        operator_estop: st & can::ecu_status::OPERATOR_ESTOP != 0,
+    };
+    Some([
+        F::Strokes {
+            counter,
+            stroke_m: cycle.stroke_m,
+        }
+        .encode(pgns)?,
+        F::HeadPressure {
+            counter,
+            pressure_pa: cycle.head_pa,
+        }
+        .encode(pgns)?,
+        F::RodPressure {
+            counter,
+            pressure_pa: cycle.rod_pa,
+        }
+        .encode(pgns)?,
+        F::Swing {
+            counter,
+            swing_rad: cycle.swing_rad,
+            flags,
+            ecu_time_ms: cycle.ecu_time_ms,
+        }
+        .encode(pgns)?,
+    ])
+}
+
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
+
+    /// The J1939 profile: the same decoder assembles the four groups (physical values, to
+    /// their resolution) into the same machine state, and ignores the native frames.
+    #[test]
+    fn the_j1939_profile_assembles_the_same_state() {
+        let mut c = cfg();
+        c.can.profile = machine_model::bus::CanProfile::J1939;
+        let pgns = crate::j1939::Groups::from_config(&c.can.j1939).machine;
+        let mut d = MachineStateDecoder::new(c, 2);
+        let cyc = MachineCycle {
+            stroke_m: [0.1, 0.2, 0.3],
+            head_pa: [100e5, 50e5, 0.0],
+            rod_pa: [10e5, 0.0, 600e5],
+            swing_rad: 1.0,
+            ecu_status: can::ecu_status::BRAKE_APPLIED,
+            ecu_time_ms: 0,
+        };
+        for f in encode_machine_cycle(&c, 1, &cyc) {
+            assert_eq!(
+                d.push(&f, 500),
+                Ok(None),
+                "a native frame is not this profile's"
+            );
+        }
+        let frames = encode_machine_cycle_j1939(&pgns, 5, &cyc).expect("frames");
+        let mut out = None;
+        for (k, f) in frames.iter().enumerate() {
+            assert!(f.is_extended());
+            out = d.push(f, 1_000 + k as u64).expect("valid");
+        }
+        let m = out.expect("complete cycle");
+        for j in 0..3 {
+            assert!((m.stroke_m[j] - cyc.stroke_m[j]).abs() <= 0.5e-4);
+            assert!((m.head_pressure_pa[j] - cyc.head_pa[j]).abs() <= 500.0);
+        }
+        assert!((m.swing_rad - 1.0).abs() <= 0.5e-4);
+        assert_eq!(m.ecu_status, u32::from(can::ecu_status::BRAKE_APPLIED));
+        assert_eq!((m.alive_counter, m.header.time_of_validity_ns), (5, 1_000));
+        // a value not available refuses the frame, and so the cycle
+        let bad = crate::j1939::machine::with_word(&frames[0], 0, 0xFFFF, &pgns).expect("f");
+        assert!(matches!(
+            d.push(&bad, 2_000),
+            Err(MachineFrameError::J1939(
+                crate::j1939::J1939DecodeError::Signal { .. }
+            ))
+        ));
+    }
 
     fn cfg() -> MachineConfig {
         MachineConfig::thesis_default().expect("config")

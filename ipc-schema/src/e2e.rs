@@ -61,7 +61,7 @@ impl TryFrom<u16> for SourceId {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Header"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::Header"))]
 pub struct Header {
     /// CRC-32 over bytes `4..used_len` of the payload (see the module docs). First, so that
     /// it is the only byte range the CRC does not cover.

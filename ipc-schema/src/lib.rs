@@ -38,6 +38,7 @@
 pub mod can;
 pub mod convert;
 pub mod e2e;
+pub mod j1939;
 pub mod msg;
 pub mod validate;
 
@@ -54,4 +55,4 @@ pub use validate::ValidationError;
 /// Schema version of every payload in this crate. Bump it (and the `vN` in every
 /// `type_name`) whenever any layout changes: iceoryx2 then refuses to connect processes
 /// built from different schemas, and the E2E checker reports `VersionError`.
-pub const SCHEMA_VERSION: u16 = 5;
+pub const SCHEMA_VERSION: u16 = 6;

@@ -83,7 +83,7 @@ macro_rules! code_enum {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::LidarPoint"))]
 pub struct LidarPoint {
     /// Position in the frame given by [`LidarFrame::frame`], m.
     pub x_m: f32,
@@ -124,7 +124,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarFrame"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::LidarFrame"))]
 pub struct LidarFrame {
     /// E2E header; time of validity = first firing of the frame.
     pub header: Header,
@@ -149,7 +149,7 @@ pub struct LidarFrame {
     /// Points; only `..point_count` are valid.
     pub points: [LidarPoint; LIDAR_FRAME_CAPACITY],
 }
-message!(LidarFrame, "exc::v5::LidarFrame", &[SourceId::Perception]);
+message!(LidarFrame, "exc::v6::LidarFrame", &[SourceId::Perception]);
 
 impl LidarFrame {
     /// The valid entries of `points`: the first `point_count`, never more than the array holds
@@ -209,7 +209,7 @@ pub const LIDAR_PACKET_CAPACITY: usize = 1_248;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LidarPacket"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::LidarPacket"))]
 pub struct LidarPacket {
     /// E2E header; time of validity = the clock reading perception processed the datagram at
     /// (its receive time for the streaming detector).
@@ -229,7 +229,7 @@ pub struct LidarPacket {
     /// The datagram's bytes; only `..min(datagram_len, capacity)` are valid.
     pub payload: [u8; LIDAR_PACKET_CAPACITY],
 }
-message!(LidarPacket, "exc::v5::LidarPacket", &[SourceId::Perception]);
+message!(LidarPacket, "exc::v6::LidarPacket", &[SourceId::Perception]);
 
 impl LidarPacket {
     /// The datagram's bytes kept.
@@ -266,7 +266,7 @@ impl LidarPacket {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Detection"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::Detection"))]
 pub struct Detection {
     /// Box centre in the machine frame, m.
     pub x_m: f32,
@@ -299,7 +299,7 @@ pub const MAX_BOX_AGE_NS: u64 = 1_000_000_000;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::DetectionList"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::DetectionList"))]
 pub struct DetectionList {
     /// E2E header; time of validity = the firing time of the newest return examined: every
     /// object the sweep had passed by then is in this list or an earlier one (the list says
@@ -320,7 +320,7 @@ pub struct DetectionList {
 }
 message!(
     DetectionList,
-    "exc::v5::DetectionList",
+    "exc::v6::DetectionList",
     &[SourceId::Perception]
 );
 
@@ -403,7 +403,7 @@ pub const MAX_SWING_RATE_RAD_S: f32 = 10.0;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MachineState"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::MachineState"))]
 pub struct MachineState {
     /// E2E header; time of validity = reception of the cycle's first CAN frame.
     pub header: Header,
@@ -424,7 +424,7 @@ pub struct MachineState {
     /// The 4-bit alive counter of the cycle's frames.
     pub alive_counter: u32,
 }
-message!(MachineState, "exc::v5::MachineState", &[SourceId::Hil]);
+message!(MachineState, "exc::v6::MachineState", &[SourceId::Hil]);
 
 impl MachineState {
     fn used_bytes(&self) -> usize {
@@ -547,7 +547,7 @@ pub mod fault {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::TrackStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::TrackStatus"))]
 pub struct TrackStatus {
     /// Stable id (T1, T2, … as in thesis fig. 6.2).
     pub id: u32,
@@ -581,7 +581,7 @@ pub struct TrackStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::WorkingArea"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::WorkingArea"))]
 pub struct WorkingArea {
     /// Radius with every link fully extended, m.
     pub max_reach_m: f32,
@@ -608,7 +608,7 @@ pub const CAN_READS_PER_CYCLE: usize = 16;
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::DetectionTake"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::DetectionTake"))]
 pub struct DetectionTake {
     /// The message's `header.sequence`, as read (whatever its verdicts).
     pub sequence: u64,
@@ -620,7 +620,7 @@ pub struct DetectionTake {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::CanRead"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::CanRead"))]
 pub struct CanRead {
     /// The clock reading the frames were stamped with (the machine-state decoder's reception
     /// time), monotonic ns.
@@ -631,22 +631,23 @@ pub struct CanRead {
     pub first_frame_data: [u8; 8],
     /// Machine-state frames taken (the bus filters the four machine-state ids), in bus order.
     pub frames: u32,
-    /// The id of the first frame taken (0 if none).
-    pub first_frame_id: u16,
+    /// The id of the first frame taken (0 if none), as `can::RawFrame::id` holds it (29-bit
+    /// ids with the extended flag).
+    pub first_frame_id: u32,
     /// 1 if the read ended on a bus error (a MACHINE_STATE_E2E fault at `read_ns`).
     pub receive_error: u8,
     /// Zero.
-    pub reserved: u8,
+    pub reserved: [u8; 7],
 }
 
 /// What one safety-core cycle read, with the clock readings it judged each input at: the
 /// journal a replay needs to run the cycle again bit for bit from the recorded messages and
-/// CAN frames (copper-rs records its clock with each copper list for the same reason). 928
-/// bytes. v5.
+/// CAN frames (copper-rs records its clock with each copper list for the same reason). 1,056
+/// bytes. v6.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::CycleInputs"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::CycleInputs"))]
 pub struct CycleInputs {
     /// Clock reading of a detection receive that failed (a DETECTIONS_E2E fault then), valid
     /// when `detections_receive_error` is 1, monotonic ns.
@@ -722,12 +723,12 @@ impl CycleInputs {
     }
 }
 
-/// Output of one safety-core cycle (5,128 bytes). v2: the latency-chain stamps; v5: the
-/// cycle's input journal.
+/// Output of one safety-core cycle (5,256 bytes). v2: the latency-chain stamps; v5: the
+/// cycle's input journal; v6: 29-bit CAN ids in the journal.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::SafetyStatus"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::SafetyStatus"))]
 pub struct SafetyStatus {
     /// E2E header; time of validity = the cycle time (tracks are predicted to it).
     pub header: Header,
@@ -768,7 +769,7 @@ pub struct SafetyStatus {
 }
 message!(
     SafetyStatus,
-    "exc::v5::SafetyStatus",
+    "exc::v6::SafetyStatus",
     &[SourceId::SafetyCore]
 );
 
@@ -873,7 +874,7 @@ impl SafetyStatus {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::StereoPoint"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::StereoPoint"))]
 pub struct StereoPoint {
     /// Machine frame, m.
     pub x_m: f32,
@@ -889,7 +890,7 @@ pub struct StereoPoint {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::StereoCloud"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::StereoCloud"))]
 pub struct StereoCloud {
     /// E2E header; time of validity = image exposure.
     pub header: Header,
@@ -902,7 +903,7 @@ pub struct StereoCloud {
 }
 message!(
     StereoCloud,
-    "exc::v5::StereoCloud",
+    "exc::v6::StereoCloud",
     &[SourceId::StereoDriver]
 );
 
@@ -935,7 +936,7 @@ impl StereoCloud {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MapReport"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::MapReport"))]
 pub struct MapReport {
     /// E2E header; time of validity = newest cloud merged.
     pub header: Header,
@@ -967,7 +968,7 @@ pub struct MapReport {
     /// One bit per cell, row-major: 1 = observed (or filled from the bucket trajectory).
     pub known: [u32; MAP_GRID_CELLS / 32],
 }
-message!(MapReport, "exc::v5::MapReport", &[SourceId::Mapping]);
+message!(MapReport, "exc::v6::MapReport", &[SourceId::Mapping]);
 
 impl MapReport {
     /// `flags` bit: `bucket_volume_m3` was measured for this dig.
@@ -1018,12 +1019,12 @@ impl MapReport {
 pub const STEREO_TAKES_PER_PASS: usize = 16;
 
 /// What one pass of the mapping process read, with the clock readings it judged each input at
-/// (336 bytes): the journal a replay runs the dig tracker again from, as safety-core's
+/// (344 bytes): the journal a replay runs the dig tracker again from, as safety-core's
 /// [`CycleInputs`]. Published on `mapping_inputs` after every pass that read anything.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::MappingInputs"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::MappingInputs"))]
 pub struct MappingInputs {
     /// E2E header; time of validity = the pass's clock reading.
     pub header: Header,
@@ -1044,7 +1045,7 @@ pub struct MappingInputs {
 }
 message!(
     MappingInputs,
-    "exc::v5::MappingInputs",
+    "exc::v6::MappingInputs",
     &[SourceId::Mapping]
 );
 
@@ -1117,7 +1118,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::Heartbeat"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::Heartbeat"))]
 pub struct Heartbeat {
     /// E2E header; time of validity = when the heartbeat was produced.
     pub header: Header,
@@ -1136,7 +1137,7 @@ pub struct Heartbeat {
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
 }
-message!(Heartbeat, "exc::v5::Heartbeat", STACK_PROCESSES);
+message!(Heartbeat, "exc::v6::Heartbeat", STACK_PROCESSES);
 
 impl Heartbeat {
     fn used_bytes(&self) -> usize {
@@ -1178,7 +1179,7 @@ code_enum!(
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
-#[cfg_attr(feature = "zero-copy", type_name("exc::v5::LogLine"))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::LogLine"))]
 pub struct LogLine {
     /// E2E header; time of validity = when the line was logged.
     pub header: Header,
@@ -1201,7 +1202,7 @@ pub struct LogLine {
     /// The message, UTF-8.
     pub text: [u8; LOG_TEXT_CAPACITY],
 }
-message!(LogLine, "exc::v5::LogLine", STACK_PROCESSES);
+message!(LogLine, "exc::v6::LogLine", STACK_PROCESSES);
 
 /// The longest prefix of `s` that fits `n` bytes and ends at a character boundary.
 fn utf8_prefix(s: &str, n: usize) -> &str {
@@ -1302,11 +1303,11 @@ mod tests {
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
         assert_eq!(size_of::<WorkingArea>(), 20);
-        assert_eq!(size_of::<SafetyStatus>(), 5_128);
-        assert_eq!(size_of::<CycleInputs>(), 928);
+        assert_eq!(size_of::<SafetyStatus>(), 5_256);
+        assert_eq!(size_of::<CycleInputs>(), 1_056);
         assert_eq!(offset_of!(SafetyStatus, detections_tov_ns), 56);
         assert_eq!(offset_of!(SafetyStatus, inputs), 104);
-        assert_eq!(offset_of!(SafetyStatus, tracks), 1_032);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 1_160);
         assert_eq!(size_of::<StereoPoint>(), 16);
         assert_eq!(size_of::<StereoCloud>(), 1_048_616);
         assert_eq!(size_of::<MapReport>(), 67_656);
@@ -1314,7 +1315,7 @@ mod tests {
         assert_eq!(size_of::<Heartbeat>(), 64);
         assert_eq!(size_of::<LidarPacket>(), 1_304);
         assert_eq!(offset_of!(LidarPacket, payload), 56);
-        assert_eq!(size_of::<MappingInputs>(), 336);
+        assert_eq!(size_of::<MappingInputs>(), 344);
         assert_eq!(size_of::<LogLine>(), 592);
         assert_eq!(core::mem::align_of::<LidarFrame>(), 8);
     }

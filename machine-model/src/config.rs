@@ -576,7 +576,8 @@ impl Range {
     }
 }
 
-const fn range(
+/// A [`Range`] (a `const fn` for the tables of allowed ranges).
+pub(crate) const fn range(
     field: &'static str,
     min: f64,
     max: f64,
@@ -767,7 +768,15 @@ pub struct MachineConfig {
     /// 5.1.3 as parameters); the thesis bucket when the section is absent.
     #[cfg_attr(feature = "serde", serde(default))]
     pub bucket: BucketShape,
+    /// The machine bus: its profile (native or J1939) and the J1939 node, groups, rates and
+    /// timeouts ([`crate::bus`]); the native profile when the section is absent.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub can: crate::bus::CanConfig,
 }
+
+/// The safety cycle's period, s: safety-core runs a cycle at least this often (its
+/// `CYCLE_PERIOD_NS`), and the J1939 command follows it, so its timeout's lower bound does.
+pub const SAFETY_CYCLE_S: f64 = 0.01;
 
 /// The bucket's inner profile, extruded over `geometry.bucket_width_m` (thesis 5.1.3: the
 /// empty bucket's CAD model; the thesis prints only the 15 in width, so the rest are the
@@ -1164,6 +1173,7 @@ impl MachineConfig {
         ordered("sensors.swing.v_max", s.swing.v_min, s.swing.v_max)?;
         positive("sensors.swing.range_deg", s.swing.range_deg)?;
         self.lidar.check()?;
+        self.can.j1939.check(SAFETY_CYCLE_S)?;
         self.bucket.check(g.links.bucket.length_m)?;
         self.safety.check(
             f64::from(self.lidar.period_s()),
@@ -1288,6 +1298,33 @@ mod tests {
     fn working_area_default_is_the_shipped_files() {
         let c = MachineConfig::thesis_default().expect("shipped config");
         assert_eq!(c.safety.working_area, WorkingAreaParams::default());
+    }
+
+    /// The J1939 defaults in the code are the shipped file's, and the file's profile is read.
+    #[test]
+    fn the_can_section_is_the_shipped_files() {
+        let c = MachineConfig::thesis_default().expect("shipped config");
+        assert_eq!(c.can.j1939, crate::bus::J1939Config::default());
+        assert_eq!(c.can.profile, crate::bus::CanProfile::Native);
+        let j = DEFAULT_MACHINE_TOML.replace("profile = \"native\"", "profile = \"j1939\"");
+        let c = MachineConfig::from_toml(&j, "t").expect("j1939 profile");
+        assert_eq!(c.can.profile, crate::bus::CanProfile::J1939);
+        // a bad group is refused with its key and its line
+        let bad = DEFAULT_MACHINE_TOML.replace("command_pgn = 0xEF00", "command_pgn = 0xFF00");
+        let e = MachineConfig::from_toml(&bad, "m.toml").expect_err("a PDU2 command");
+        let line = DEFAULT_MACHINE_TOML
+            .lines()
+            .position(|l| l.starts_with("command_pgn"))
+            .expect("the key")
+            + 1;
+        let text = e.to_string();
+        assert!(
+            text.starts_with(&format!("m.toml line {line}: "))
+                && text.contains("can.j1939.command_pgn"),
+            "{text}"
+        );
+        let bad = DEFAULT_MACHINE_TOML.replace("profile = \"native\"", "profile = \"canopen\"");
+        assert!(MachineConfig::from_toml(&bad, "m.toml").is_err());
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //!
 //! One home for the machine: its configuration file and the validation of every value in it
 //! ([`config`]: geometry of thesis 3.3.1 and table 5.1, transducer calibration of 3.4, the
-//! safety function's tunables, the LiDAR mount), the transducer conversions ([`calibration`],
+//! safety function's tunables, the LiDAR mount; [`bus`]: the CAN profile, J1939 node, groups, rates
+//! and timeouts), the transducer conversions ([`calibration`],
 //! eq. 3-1, 3-2), the linkage kinematics ([`kinematics`], eq. 5-2..5-14 and the Jacobian of
 //! eq. 4-13), the machine's envelope for removing its own returns from the sensors' clouds
 //! ([`envelope`]) and the scalar helpers they share ([`math`]). safety-core, perception, mapping,
@@ -37,6 +38,7 @@
     )
 )]
 
+pub mod bus;
 pub mod calibration;
 pub mod config;
 pub mod envelope;

@@ -5,7 +5,7 @@
 //! MCAP file (`mcap` crate: zstd chunks closed every 0.5 s of log time, a summary with
 //! statistics, chunk and message indexes). Each topic is one channel holding the payload's
 //! exact `#[repr(C)]` bytes (its used length), with the payload type and schema version as the
-//! schema record, for replay; the CAN frames are one channel of 12-byte records. Log time is
+//! schema record, for replay; the CAN frames are one channel of 16-byte records. Log time is
 //! the recorder's monotonic clock when it took the message, publish time the producer's stamp.
 //! Beside them, Foxglove channels in Foxglove's well-known JSON schemas ([`foxglove`]): the
 //! clouds, the tracks and working areas as a scene, a status for plotting, the LiDAR's mount;

@@ -177,8 +177,8 @@ mod tests {
     fn a_full_queue_counts_its_drops_and_the_rest_is_written() {
         let mut sink =
             McapSink::create(Cursor::new(Vec::new()), SinkOptions::default()).expect("sink");
-        let a = sink.add_raw_channel("a", "exc::v5::A", 100, 4).expect("a");
-        let b = sink.add_raw_channel("b", "exc::v5::B", 100, 4).expect("b");
+        let a = sink.add_raw_channel("a", "exc::v6::A", 100, 4).expect("a");
+        let b = sink.add_raw_channel("b", "exc::v6::B", 100, 4).expect("b");
         // a writer that cannot keep up: capacity 0 drops everything but empty messages
         let (mut q, w) = start(sink, 0, None).expect("start");
         q.write_message(a, 1, 1, vec![1; 10], None).expect("a");
@@ -207,7 +207,7 @@ mod tests {
     fn the_writer_writes_each_message_and_its_views() {
         let mut sink =
             McapSink::create(Cursor::new(Vec::new()), SinkOptions::default()).expect("sink");
-        let a = sink.add_raw_channel("a", "exc::v5::A", 100, 4).expect("a");
+        let a = sink.add_raw_channel("a", "exc::v6::A", 100, 4).expect("a");
         let j = sink
             .add_json_channel("/a", "exc.Length", "{}")
             .expect("json");

@@ -173,7 +173,7 @@ mod tests {
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
         sink.attach("machine.toml", "application/toml", 0, b"[machine]")
             .expect("attach");
-        let a = sink.add_raw_channel("t", "exc::v5::T", 1024, 4).expect("a");
+        let a = sink.add_raw_channel("t", "exc::v6::T", 1024, 4).expect("a");
         // payloads that do not compress away, so that the data section is most of the file
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         for k in 0..n {

@@ -11,9 +11,9 @@ use std::io::{Seek, Write};
 pub const RAW_ENCODING: &str = "x-exc-repr-c";
 /// The message encoding of the raw CAN channel: [`CAN_RECORD_LEN`] bytes per frame.
 pub const CAN_ENCODING: &str = "x-exc-can-frame";
-/// Bytes per recorded CAN frame: 11-bit id (u16, little-endian), data length (u8), one zero
-/// byte, eight data bytes (unused ones zero).
-pub const CAN_RECORD_LEN: usize = 12;
+/// Bytes per recorded CAN frame: the id (u32, little-endian; bit 31 set for a 29-bit id, as
+/// Linux's `can_id`), data length (u8), three zero bytes, eight data bytes (unused ones zero).
+pub const CAN_RECORD_LEN: usize = 16;
 
 /// What every raw schema record says of its payload (followed by the type's own line).
 pub const RAW_SCHEMA_TEXT: &str =
@@ -197,9 +197,11 @@ impl<W: Write + Seek> McapSink<W> {
     /// Adds the raw CAN channel `topic` for the bus `bus` (its description).
     pub fn add_can_channel(&mut self, topic: &str, bus: &str) -> Result<ChannelId, SinkError> {
         let text = format!(
-            "A classic CAN data frame, {CAN_RECORD_LEN} bytes: 11-bit id (u16 little-endian), data \
-             length (u8), a zero byte, 8 data bytes (unused ones zero). Frames and signals: \
-             ipc-schema/can/excavator.dbc.\n"
+            "A classic CAN data frame, {CAN_RECORD_LEN} bytes: the id (u32 little-endian; bit 31 \
+             set for an extended 29-bit id, the 11- or 29-bit id in the low bits), data length \
+             (u8), three zero bytes, 8 data bytes (unused ones zero). Frames and signals: \
+             ipc-schema/can/excavator.dbc (native profile), ipc-schema/can/excavator-j1939.dbc \
+             (J1939 profile).\n"
         );
         let meta = BTreeMap::from([("bus".to_string(), bus.to_string())]);
         self.add(
@@ -335,27 +337,31 @@ impl<W: Write + Seek> McapSink<W> {
 }
 
 /// One CAN frame as the raw CAN channel records it.
-pub fn can_record(id: u16, len: u8, data: &[u8; 8]) -> [u8; CAN_RECORD_LEN] {
+pub fn can_record(id: u32, len: u8, data: &[u8; 8]) -> [u8; CAN_RECORD_LEN] {
     let mut r = [0u8; CAN_RECORD_LEN];
-    r[..2].copy_from_slice(&id.to_le_bytes());
-    r[2] = len;
-    r[4..].copy_from_slice(data);
+    r[..4].copy_from_slice(&id.to_le_bytes());
+    r[4] = len;
+    r[8..].copy_from_slice(data);
     r
 }
 
 /// A CAN channel's record read back (the inverse of [`can_record`]); `None` if it is not
 /// [`CAN_RECORD_LEN`] bytes, its length is over 8 or its unused bytes are not zero.
 pub fn parse_can_record(r: &[u8]) -> Option<ipc_schema::can::RawFrame> {
+    use ipc_schema::can::{EXTENDED, EXTENDED_ID_MASK, STANDARD_ID_MASK};
     let r: &[u8; CAN_RECORD_LEN] = r.try_into().ok()?;
-    let len = r[2];
+    let id = u32::from_le_bytes([r[0], r[1], r[2], r[3]]);
+    let id_ok = if id & EXTENDED != 0 {
+        id & !(EXTENDED | EXTENDED_ID_MASK) == 0
+    } else {
+        id <= STANDARD_ID_MASK
+    };
+    let len = r[4];
     let mut data = [0u8; 8];
-    data.copy_from_slice(&r[4..]);
+    data.copy_from_slice(&r[8..]);
     let unused_zero = data.iter().skip(usize::from(len)).all(|&b| b == 0);
-    (len <= 8 && r[3] == 0 && unused_zero).then_some(ipc_schema::can::RawFrame {
-        id: u16::from_le_bytes([r[0], r[1]]),
-        len,
-        data,
-    })
+    (id_ok && len <= 8 && r[5..8] == [0, 0, 0] && unused_zero)
+        .then_some(ipc_schema::can::RawFrame { id, len, data })
 }
 
 #[cfg(test)]
@@ -368,10 +374,21 @@ mod tests {
         let r = can_record(0x103, 6, &[1, 2, 3, 4, 5, 6, 0, 0]);
         let f = parse_can_record(&r).expect("record");
         assert_eq!((f.id, f.len, f.data), (0x103, 6, [1, 2, 3, 4, 5, 6, 0, 0]));
-        assert_eq!(parse_can_record(&r[..11]), None);
+        // the layout by hand: id 0x103 LE in bytes 0-3, length in 4, data from 8
+        assert_eq!(r[..9], [0x03, 0x01, 0, 0, 6, 0, 0, 0, 1]);
+        assert_eq!(parse_can_record(&r[..15]), None);
         let mut bad = r;
-        bad[2] = 9;
+        bad[4] = 9;
         assert_eq!(parse_can_record(&bad), None);
+        let mut bad = r;
+        bad[1] = 0x08; // 0x803: not an 11-bit id, and no extended flag
+        assert_eq!(parse_can_record(&bad), None);
+        // a J1939 address claim, 29-bit id with the extended flag
+        let id = 0x18EE_FF80 | ipc_schema::can::EXTENDED;
+        let r = can_record(id, 8, &[1; 8]);
+        assert_eq!(r[..4], [0x80, 0xFF, 0xEE, 0x98]);
+        let f = parse_can_record(&r).expect("extended record");
+        assert!(f.is_extended() && f.raw_id() == 0x18EE_FF80);
     }
 
     /// What the sink writes reads back through mcap's own reader (messages, channels,
@@ -384,7 +401,7 @@ mod tests {
         };
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
         let a = sink
-            .add_raw_channel("lidar_cloud", "exc::v5::LidarFrame", 64, 4)
+            .add_raw_channel("lidar_cloud", "exc::v6::LidarFrame", 64, 4)
             .expect("a");
         let can = sink.add_can_channel("can", "shm:vcan0").expect("can");
         for k in 0..10u64 {
@@ -407,7 +424,7 @@ mod tests {
         assert_eq!(first.channel.topic, "lidar_cloud");
         assert_eq!(first.channel.message_encoding, RAW_ENCODING);
         let schema = first.channel.schema.as_ref().expect("schema");
-        assert_eq!(schema.name, "exc::v5::LidarFrame");
+        assert_eq!(schema.name, "exc::v6::LidarFrame");
         assert!(String::from_utf8_lossy(&schema.data).contains("64 bytes, schema version 4"));
         let can_msgs: Vec<_> = msgs.iter().filter(|m| m.channel.topic == "can").collect();
         assert_eq!(
@@ -438,7 +455,7 @@ mod tests {
             zstd_level: 1,
         };
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
-        let a = sink.add_raw_channel("t", "exc::v5::T", 8, 4).expect("a");
+        let a = sink.add_raw_channel("t", "exc::v6::T", 8, 4).expect("a");
         for k in 0..100u64 {
             sink.write(a, 100 * k, 100 * k, &k.to_le_bytes())
                 .expect("write");

@@ -214,7 +214,7 @@ mod tests {
         let mut sink = McapSink::create(Cursor::new(Vec::new()), opts).expect("sink");
         sink.attach("machine.toml", "application/toml", 0, b"[x]")
             .expect("attach");
-        let a = sink.add_raw_channel("t", "exc::v5::T", 64, 5).expect("a");
+        let a = sink.add_raw_channel("t", "exc::v6::T", 64, 5).expect("a");
         for k in 0..100u64 {
             sink.write(a, 500 * k, 400 * k, &[k as u8; 40])
                 .expect("write");

@@ -105,7 +105,7 @@ def main(path, foxglove_schemas_path=None, dbc_path=None):
                         t["first_error"] = f"{list(e.absolute_path)}: {e.message[:300]}"
                 continue
             if channel.message_encoding == CAN:
-                if len(data) != 12:
+                if len(data) != 16:
                     raise SystemExit(f"{channel.topic}: a CAN record of {len(data)} bytes")
                 can_frames += 1
                 continue

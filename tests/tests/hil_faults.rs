@@ -229,7 +229,7 @@ fn machine_state_bad_crc_brakes_and_holds() {
     let bad = after
         .iter()
         .filter(|(id, d)| {
-            let f = ipc_schema::can::RawFrame::new(*id as u16, d.as_slice().try_into().expect("8"));
+            let f = ipc_schema::can::RawFrame::new(*id, d.as_slice().try_into().expect("8"));
             ipc_schema::can::BusFrame::decode(&f).is_err()
         })
         .count();

@@ -19,16 +19,19 @@ fn parse_candump_line(line: &str) -> Option<RawFrame> {
     let _ts = it.next()?;
     let _iface = it.next()?;
     let (id, data) = it.next()?.split_once('#')?;
-    let id = u16::from_str_radix(id, 16).ok()?;
+    // candump writes 3 hex digits for an 11-bit id, 8 (the extended flag's frame) for 29
+    let extended = id.len() == 8;
+    let id = u32::from_str_radix(id, 16).ok()?;
     let bytes: Vec<u8> = (0..data.len() / 2)
         .map(|i| u8::from_str_radix(data.get(2 * i..2 * i + 2)?, 16).ok())
         .collect::<Option<_>>()?;
     let mut d = [0u8; 8];
     d.get_mut(..bytes.len())?.copy_from_slice(&bytes);
-    Some(RawFrame {
-        id,
-        len: bytes.len() as u8,
-        data: d,
+    let len = bytes.len() as u8;
+    Some(if extended {
+        RawFrame::extended(id, len, d)
+    } else {
+        RawFrame { id, len, data: d }
     })
 }
 

@@ -196,7 +196,7 @@ pub struct SimReport {
 
 /// A frame's line in candump `-L` format (`cloud_io::candump`).
 pub fn candump_line(unix_us: u128, iface: &str, f: &RawFrame) -> String {
-    cloud_io::candump::format_line(unix_us, iface, u32::from(f.id), f.bytes())
+    cloud_io::candump::format_line(unix_us, iface, f.raw_id(), f.is_extended(), f.bytes())
 }
 
 /// Live figures for the progress line.
@@ -537,13 +537,22 @@ fn write_brake_rx(out: &Path, brake_rx: &[(u64, u8, u8)]) -> Result<()> {
     Ok(())
 }
 
-/// Decodes a candump `-L` line back into a frame of the stack's bus (an 11-bit id, 8 data
-/// bytes: the only frames on it), for tests and the report; `None` for any other line.
+/// Decodes a candump `-L` line back into a frame of the stack's bus (an 11-bit or a 29-bit
+/// id, 0-8 data bytes), for tests and the report; `None` for any other line.
 pub fn parse_candump_line(line: &str) -> Option<(f64, String, RawFrame)> {
     let l = cloud_io::candump::parse_line(line).ok()?;
-    let id = u16::try_from(l.id).ok().filter(|&id| id <= 0x7FF)?;
-    let data: [u8; 8] = l.data.try_into().ok()?;
-    Some((l.t_s, l.iface, RawFrame::new(id, data)))
+    let len = u8::try_from(l.data.len()).ok().filter(|&n| n <= 8)?;
+    let mut data = [0u8; 8];
+    data.get_mut(..l.data.len())?.copy_from_slice(&l.data);
+    let frame = if l.extended {
+        RawFrame::extended(l.id, len, data)
+    } else {
+        RawFrame {
+            len,
+            ..RawFrame::new(l.id, data)
+        }
+    };
+    Some((l.t_s, l.iface, frame))
 }
 
 #[cfg(test)]
