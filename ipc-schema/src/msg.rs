@@ -539,8 +539,15 @@ pub mod fault {
     /// A cylinder's stroke reading changed faster than the cylinder can move (a transducer
     /// fault, e.g. a broken LVDT wire): latched until the safety core restarts.
     pub const MACHINE_STATE_IMPLAUSIBLE: u32 = 1 << 9;
+    /// J1939 profile: no valid machine reply (ISO/TS 21815-2) within `reply_timeout_s`.
+    pub const MACHINE_REPLY_STALE: u32 = 1 << 10;
+    /// J1939 profile: the operator's lever (BJM1) is stale, in error or not available.
+    pub const LEVER_UNAVAILABLE: u32 = 1 << 11;
+    /// J1939 profile: the stack holds no address (claiming, or it cannot claim one): it may
+    /// not send its command, and the machine is in its safe state.
+    pub const ADDRESS_LOST: u32 = 1 << 12;
     /// Every defined bit.
-    pub const ALL: u32 = (1 << 10) - 1;
+    pub const ALL: u32 = (1 << 13) - 1;
 }
 
 /// One track as rated by safety-core (64 bytes).
@@ -593,6 +600,57 @@ pub struct WorkingArea {
     pub swing_rad: f32,
     /// Swing angle at the end of the prediction horizon, rad.
     pub predicted_swing_rad: f32,
+}
+
+/// What the machine is asked to do (safety-core's graded intervention, ISO 21815-1/-3), 24
+/// bytes: on the J1939 profile exactly what the CxD command carries; on the native profile the
+/// brake command carries only the brake (a stop or a prevent-motion).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
+#[cfg_attr(feature = "zero-copy", type_name("exc::v6::InterventionStatus"))]
+pub struct InterventionStatus {
+    /// `j1939::cxd::Intervention` code: 0 none, 1 warn, 2 slow, 3 stop, 4 prevent motion.
+    pub kind: u8,
+    /// [`intervention_bits`]: the motion prevented.
+    pub inhibit: u8,
+    /// [`intervention_bits`]: the override's and the lever's state.
+    pub flags: u8,
+    /// `j1939::cxd::Event` code of the last event.
+    pub last_event: u8,
+    /// Events so far (each override start and end, stop, refused intent, address change).
+    pub event_count: u32,
+    /// Swing-rate limit towards + swing (counter-clockwise), rad/s; +inf: none.
+    pub limit_ccw_rad_s: f32,
+    /// Swing-rate limit towards − swing (clockwise), rad/s; +inf: none.
+    pub limit_cw_rad_s: f32,
+    /// The deceleration of a stop, rad/s²; 0: not a stop.
+    pub stop_decel_rad_s2: f32,
+    /// The stack's J1939 address (255: the native profile or not yet claimed; 254: it cannot
+    /// claim one).
+    pub address: u8,
+    /// Zero.
+    pub reserved: [u8; 3],
+}
+
+/// The bits of [`InterventionStatus::inhibit`] and [`InterventionStatus::flags`].
+pub mod intervention_bits {
+    /// `inhibit`: a swing towards + (counter-clockwise) is prevented.
+    pub const INHIBIT_CCW: u8 = 1 << 0;
+    /// `inhibit`: a swing towards − (clockwise) is prevented.
+    pub const INHIBIT_CW: u8 = 1 << 1;
+    /// `inhibit`: boom and arm motion that raises the linkage is prevented.
+    pub const INHIBIT_RAISE: u8 = 1 << 2;
+    /// `inhibit`: boom and arm motion that lowers the linkage is prevented.
+    pub const INHIBIT_LOWER: u8 = 1 << 3;
+    /// `flags`: the keyed override is active.
+    pub const OVERRIDE_ACTIVE: u8 = 1 << 0;
+    /// `flags`: the override ran out and needs a new key-on.
+    pub const OVERRIDE_EXPIRED: u8 = 1 << 1;
+    /// `flags`: after a stop, the machine waits for the lever at neutral before it releases.
+    pub const AWAITING_NEUTRAL: u8 = 1 << 2;
+    /// Every defined bit of either byte.
+    pub const ALL: u8 = 0b1111;
 }
 
 /// Largest gap in a producer's detection-list sequence still accepted (`OK-SOME-LOST`): the
@@ -723,8 +781,8 @@ impl CycleInputs {
     }
 }
 
-/// Output of one safety-core cycle (5,256 bytes). v2: the latency-chain stamps; v5: the
-/// cycle's input journal; v6: 29-bit CAN ids in the journal.
+/// Output of one safety-core cycle (5,280 bytes). v2: the latency-chain stamps; v5: the
+/// cycle's input journal; v6: the graded intervention, 29-bit CAN ids in the journal.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
@@ -762,6 +820,8 @@ pub struct SafetyStatus {
     pub working_area: WorkingArea,
     /// [`BrakeHold`] code: why the level is EMERGENCY (or 0).
     pub brake_hold: u32,
+    /// What the machine is asked to do (v6).
+    pub intervention: InterventionStatus,
     /// What the cycle read and when: the replay's input journal.
     pub inputs: CycleInputs,
     /// Tracks; only `..track_count` are valid.
@@ -772,6 +832,42 @@ message!(
     "exc::v6::SafetyStatus",
     &[SourceId::SafetyCore]
 );
+
+impl InterventionStatus {
+    fn check(&self) -> Result<(), ValidationError> {
+        let bad = |field, value: u8| {
+            Err(ValidationError::InvalidCode {
+                field,
+                value: u32::from(value),
+            })
+        };
+        if crate::j1939::cxd::Intervention::from_code(self.kind).is_none() {
+            return bad("intervention.kind", self.kind);
+        }
+        if crate::j1939::cxd::Event::from_code(self.last_event).is_none() {
+            return bad("intervention.last_event", self.last_event);
+        }
+        if self.inhibit & !intervention_bits::ALL != 0 {
+            return bad("intervention.inhibit", self.inhibit);
+        }
+        if self.flags & !intervention_bits::ALL != 0 {
+            return bad("intervention.flags", self.flags);
+        }
+        for (field, v) in [
+            ("intervention.limit_ccw_rad_s", self.limit_ccw_rad_s),
+            ("intervention.limit_cw_rad_s", self.limit_cw_rad_s),
+        ] {
+            validate::in_range_or_inf(field, 0, v, 0.0, 100.0)?;
+        }
+        validate::in_range(
+            "intervention.stop_decel_rad_s2",
+            0,
+            self.stop_decel_rad_s2,
+            0.0,
+            100.0,
+        )
+    }
+}
 
 impl SafetyStatus {
     /// The valid entries of `tracks`: the first `track_count`, never more than the array holds
@@ -801,6 +897,7 @@ impl SafetyStatus {
             });
         }
         validate::code::<BrakeHold>("brake_hold", self.brake_hold as u8)?;
+        self.intervention.check()?;
         if self.fault_reasons & !fault::ALL != 0 {
             return Err(ValidationError::InvalidCode {
                 field: "fault_reasons",
@@ -1303,11 +1400,12 @@ mod tests {
         assert_eq!(offset_of!(MachineState, swing_rad), 80);
         assert_eq!(size_of::<TrackStatus>(), 64);
         assert_eq!(size_of::<WorkingArea>(), 20);
-        assert_eq!(size_of::<SafetyStatus>(), 5_256);
+        assert_eq!(size_of::<SafetyStatus>(), 5_280);
+        assert_eq!(size_of::<InterventionStatus>(), 24);
         assert_eq!(size_of::<CycleInputs>(), 1_056);
         assert_eq!(offset_of!(SafetyStatus, detections_tov_ns), 56);
-        assert_eq!(offset_of!(SafetyStatus, inputs), 104);
-        assert_eq!(offset_of!(SafetyStatus, tracks), 1_160);
+        assert_eq!(offset_of!(SafetyStatus, inputs), 128);
+        assert_eq!(offset_of!(SafetyStatus, tracks), 1_184);
         assert_eq!(size_of::<StereoPoint>(), 16);
         assert_eq!(size_of::<StereoCloud>(), 1_048_616);
         assert_eq!(size_of::<MapReport>(), 67_656);

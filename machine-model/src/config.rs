@@ -369,6 +369,10 @@ pub struct SafetyParams {
     pub levels: LevelParams,
     /// `[safety.rate_filters]`: the joint and swing rate filters.
     pub rate_filters: RateFilterParams,
+    /// `[safety.intervention]`: the graded intervention and the keyed override
+    /// ([`crate::intervention`]); its defaults when absent.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub intervention: crate::intervention::InterventionParams,
 }
 
 /// Input freshness (safety-core's input monitor).
@@ -740,7 +744,8 @@ impl SafetyParams {
         for (r, v) in self.ranges(lidar_period_s, bucket_width_m) {
             r.check(v)?;
         }
-        Ok(())
+        self.intervention
+            .check(f64::from(self.working_area.swing_rate_max_rad_s))
     }
 }
 
@@ -1298,6 +1303,20 @@ mod tests {
     fn working_area_default_is_the_shipped_files() {
         let c = MachineConfig::thesis_default().expect("shipped config");
         assert_eq!(c.safety.working_area, WorkingAreaParams::default());
+    }
+
+    /// The intervention's defaults in the code are the shipped file's; a creep speed above a
+    /// fifth of the top swing rate is refused by key.
+    #[test]
+    fn the_intervention_section_is_the_shipped_files() {
+        let c = MachineConfig::thesis_default().expect("shipped config");
+        assert_eq!(
+            c.safety.intervention,
+            crate::intervention::InterventionParams::default()
+        );
+        let bad = DEFAULT_MACHINE_TOML.replace("creep_rate_rad_s = 0.05", "creep_rate_rad_s = 0.5");
+        let e = MachineConfig::from_toml(&bad, "m.toml").expect_err("too fast a creep");
+        assert_eq!(e.field(), Some("safety.intervention.creep_rate_rad_s"));
     }
 
     /// The J1939 defaults in the code are the shipped file's, and the file's profile is read.

@@ -42,5 +42,6 @@ pub mod bus;
 pub mod calibration;
 pub mod config;
 pub mod envelope;
+pub mod intervention;
 pub mod kinematics;
 pub mod math;

@@ -5,8 +5,8 @@
 
 use core::mem::{offset_of, size_of};
 use ipc_schema::msg::{
-    CanRead, CycleInputs, Detection, DetectionList, DetectionTake, LidarFrame, LidarPoint,
-    MapReport, SafetyStatus, TrackStatus, WorkingArea, MAP_GRID_SIDE,
+    CanRead, CycleInputs, Detection, DetectionList, DetectionTake, InterventionStatus, LidarFrame,
+    LidarPoint, MapReport, SafetyStatus, TrackStatus, WorkingArea, MAP_GRID_SIDE,
 };
 use ipc_schema::Header;
 
@@ -83,8 +83,9 @@ fn header_rows() -> [Row; 6] {
     ]
 }
 
-fn status_rows() -> [Row; 17] {
+fn status_rows() -> [Row; 26] {
     let wa = offset_of!(SafetyStatus, working_area);
+    let iv = offset_of!(SafetyStatus, intervention);
     [
         ("cycle", offset_of!(SafetyStatus, cycle), Kind::U64, 1),
         ("level", offset_of!(SafetyStatus, level), Kind::U8, 1),
@@ -176,6 +177,60 @@ fn status_rows() -> [Row; 17] {
             "brake_hold",
             offset_of!(SafetyStatus, brake_hold),
             Kind::U32,
+            1,
+        ),
+        (
+            "intervention.kind",
+            iv + offset_of!(InterventionStatus, kind),
+            Kind::U8,
+            1,
+        ),
+        (
+            "intervention.inhibit",
+            iv + offset_of!(InterventionStatus, inhibit),
+            Kind::U8,
+            1,
+        ),
+        (
+            "intervention.flags",
+            iv + offset_of!(InterventionStatus, flags),
+            Kind::U8,
+            1,
+        ),
+        (
+            "intervention.last_event",
+            iv + offset_of!(InterventionStatus, last_event),
+            Kind::U8,
+            1,
+        ),
+        (
+            "intervention.event_count",
+            iv + offset_of!(InterventionStatus, event_count),
+            Kind::U32,
+            1,
+        ),
+        (
+            "intervention.limit_ccw_rad_s",
+            iv + offset_of!(InterventionStatus, limit_ccw_rad_s),
+            Kind::F32,
+            1,
+        ),
+        (
+            "intervention.limit_cw_rad_s",
+            iv + offset_of!(InterventionStatus, limit_cw_rad_s),
+            Kind::F32,
+            1,
+        ),
+        (
+            "intervention.stop_decel_rad_s2",
+            iv + offset_of!(InterventionStatus, stop_decel_rad_s2),
+            Kind::F32,
+            1,
+        ),
+        (
+            "intervention.address",
+            iv + offset_of!(InterventionStatus, address),
+            Kind::U8,
             1,
         ),
     ]

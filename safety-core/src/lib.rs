@@ -38,6 +38,8 @@ pub mod decision;
 pub mod ekf;
 pub mod imm;
 pub mod indices;
+pub mod intervention;
+pub mod j1939_output;
 pub mod jpda;
 pub mod monitor;
 pub mod motion;
@@ -55,8 +57,8 @@ use decision::{BrakeHold, BrakeRelease, Thresholds};
 use indices::{IndexConfig, Indices, Object, Swing, WorkingAreas};
 use ipc_schema::can::RawFrame;
 use ipc_schema::msg::{
-    fault, DetectionList, MachineState, Rating, SafetyLevel, SafetyStatus, TrackState, TrackStatus,
-    DETECTION_CAPACITY, TRACK_CAPACITY,
+    fault, DetectionList, InterventionStatus, MachineState, Rating, SafetyLevel, SafetyStatus,
+    TrackState, TrackStatus, DETECTION_CAPACITY, TRACK_CAPACITY,
 };
 use machine_model::kinematics::{self, JointAngles, Kinematics};
 use tracker::{Tracker, TrackerConfig};
@@ -90,6 +92,20 @@ pub struct CoreConfig {
     pub brake_decel_rad_s2: f32,
     /// Rate filters of the swing and the joints.
     pub motion: motion::MotionConfig,
+    /// The graded intervention and the override.
+    pub intervention: machine_model::intervention::InterventionParams,
+    /// On the J1939 profile: the machine's reply and the lever are inputs with these timeouts
+    /// (None: the native profile, which has neither).
+    pub machine_side: Option<MachineSideTimeouts>,
+}
+
+/// How fresh the machine's side must be (the J1939 profile's `[can.j1939]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MachineSideTimeouts {
+    /// The machine reply's timeout, ns.
+    pub reply_ns: u64,
+    /// The lever's timeout, ns.
+    pub lever_ns: u64,
 }
 
 impl Default for CoreConfig {
@@ -103,6 +119,8 @@ impl Default for CoreConfig {
             predict_ahead_s: 1.0,
             brake_decel_rad_s2: index.swing_decel_max_rad_s2,
             motion: motion::MotionConfig::default(),
+            intervention: machine_model::intervention::InterventionParams::default(),
+            machine_side: None,
         }
     }
 }
@@ -155,6 +173,14 @@ impl CoreConfig {
             },
             predict_ahead_s: p.levels.predict_ahead_s,
             brake_decel_rad_s2: p.working_area.swing_decel_max_rad_s2,
+            intervention: p.intervention,
+            machine_side: match m.can.profile {
+                machine_model::bus::CanProfile::Native => None,
+                machine_model::bus::CanProfile::J1939 => Some(MachineSideTimeouts {
+                    reply_ns: s_to_ns(m.can.j1939.reply_timeout_s),
+                    lever_ns: s_to_ns(m.can.j1939.lever_timeout_s),
+                }),
+            },
             motion: {
                 let d = motion::MotionConfig::default();
                 motion::MotionConfig {
@@ -195,6 +221,8 @@ pub struct Decision {
     /// Heartbeat frame to send now (every [`output::HEARTBEAT_PERIOD_NS`] at most: the brake
     /// command goes out every cycle, the heartbeat at its own 10 ms cadence).
     pub heartbeat_frame: Option<RawFrame>,
+    /// What the machine is asked to do ([`intervention`]).
+    pub command: intervention::Command,
 }
 
 /// Why an input was refused by the core.
@@ -296,6 +324,14 @@ pub struct SafetyCore {
     areas: WorkingAreas,
     swing_predicted_rad: f32,
     cycle: u64,
+    grader: intervention::Grader,
+    hazards: intervention::Hazards,
+    /// The machine's last valid reply and when it came (J1939 profile).
+    reply: Option<(intervention::MachineSide, u64)>,
+    /// The operator's lever deflection (−1..1) and when it came; None while unavailable.
+    lever: Option<(f32, u64)>,
+    /// When the lever was last refused (in error or not available).
+    lever_refused_ns: Option<u64>,
 }
 
 fn worst(a: SafetyLevel, b: SafetyLevel) -> SafetyLevel {
@@ -322,10 +358,80 @@ impl SafetyCore {
             rated: heapless::Vec::new(),
             areas: WorkingAreas::default(),
             swing_predicted_rad: 0.0,
+            grader: intervention::Grader::new(
+                cfg.intervention,
+                cfg.brake_decel_rad_s2,
+                cfg.index.swing_rate_max_rad_s,
+            ),
+            hazards: intervention::Hazards::default(),
+            reply: None,
+            lever: None,
+            lever_refused_ns: None,
             cfg,
             kin,
             cycle: 0,
         }
+    }
+
+    /// A valid machine reply received at `rx_ns` (J1939 profile): the lever's neutral and the
+    /// override switch.
+    pub fn on_machine_reply(&mut self, side: intervention::MachineSide, rx_ns: u64) {
+        self.reply = Some((side, rx_ns));
+    }
+
+    /// The operator's lever received at `rx_ns`: its deflection (−1 full clockwise ..= +1 full
+    /// counter-clockwise), or None when it is in error or not available (a fault).
+    pub fn on_lever(&mut self, deflection: Option<f32>, rx_ns: u64) {
+        match deflection.filter(|d| d.is_finite() && d.abs() <= 1.0) {
+            Some(d) => self.lever = Some((d, rx_ns)),
+            None => {
+                self.lever = None;
+                self.lever_refused_ns = Some(rx_ns);
+            }
+        }
+    }
+
+    /// The machine's side as the intervention sees it at `now_ns`: None on the native profile
+    /// or while the reply is stale.
+    fn machine_side(&self, now_ns: u64) -> Option<intervention::MachineSide> {
+        let t = self.cfg.machine_side?;
+        self.reply
+            .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= t.reply_ns)
+            .map(|(m, _)| m)
+    }
+
+    /// The machine-side faults at `now_ns` (J1939 profile): a stale reply, a lever stale or
+    /// refused within the fault hold.
+    fn machine_side_faults(&self, now_ns: u64) -> u32 {
+        let Some(t) = self.cfg.machine_side else {
+            return 0;
+        };
+        let stale =
+            |rx: Option<u64>, limit: u64| rx.is_none_or(|r| now_ns.saturating_sub(r) > limit);
+        let mut f = 0;
+        if stale(self.reply.map(|r| r.1), t.reply_ns) {
+            f |= fault::MACHINE_REPLY_STALE;
+        }
+        let refused_recently = self
+            .lever_refused_ns
+            .is_some_and(|r| now_ns.saturating_sub(r) <= self.cfg.monitor.fault_hold_ns);
+        if stale(self.lever.map(|l| l.1), t.lever_ns) || refused_recently {
+            f |= fault::LEVER_UNAVAILABLE;
+        }
+        f
+    }
+
+    /// The operator's commanded swing rate (lever × top rate), rad/s, while the lever is fresh.
+    fn intent_rate_rad_s(&self, now_ns: u64) -> Option<f32> {
+        let t = self.cfg.machine_side?;
+        self.lever
+            .filter(|(_, rx)| now_ns.saturating_sub(*rx) <= t.lever_ns)
+            .map(|(d, _)| d * self.cfg.index.swing_rate_max_rad_s)
+    }
+
+    /// The grading's state (override, events).
+    pub fn grader(&self) -> &intervention::Grader {
+        &self.grader
     }
 
     /// The configuration.
@@ -433,19 +539,67 @@ impl SafetyCore {
         Ok(())
     }
 
-    fn rate_tracks(&mut self, now_ns: u64, m: &MachineSample) -> (SafetyLevel, SafetyLevel) {
+    /// The swing 1 s ahead (`predict_ahead_s`): from the operator's commanded rate where the
+    /// lever is on the bus (reached at the largest acceleration), else from the filtered rate
+    /// and acceleration.
+    fn predicted_swing(&self, m: &MachineSample, intent_rad_s: Option<f32>) -> Swing {
         let cfg = &self.cfg;
-        self.areas = indices::working_areas(&self.kin, &m.angles, m.rates, &cfg.index);
         let t = cfg.predict_ahead_s;
         let w_max = cfg.index.swing_rate_max_rad_s;
-        let w_pred = clamp(m.swing.rate_rad_s + m.swing.accel_rad_s2 * t, -w_max, w_max);
-        let swing_pred = Swing {
-            angle_rad: m.swing.angle_rad + 0.5 * (m.swing.rate_rad_s + w_pred) * t,
-            rate_rad_s: w_pred,
-            accel_rad_s2: m.swing.accel_rad_s2,
+        let w = m.swing.rate_rad_s;
+        let (w_pred, accel) = match intent_rad_s {
+            Some(w_cmd) => {
+                let reach = cfg.index.swing_accel_max_rad_s2 * t;
+                let dv = clamp(w_cmd - w, -reach, reach);
+                let accel = if (w_cmd - w).abs() > reach {
+                    cfg.index.swing_accel_max_rad_s2 * if dv < 0.0 { -1.0 } else { 1.0 }
+                } else {
+                    0.0
+                };
+                (clamp(w + dv, -w_max, w_max), accel)
+            }
+            None => (
+                clamp(w + m.swing.accel_rad_s2 * t, -w_max, w_max),
+                m.swing.accel_rad_s2,
+            ),
         };
+        Swing {
+            angle_rad: m.swing.angle_rad + 0.5 * (w + w_pred) * t,
+            rate_rad_s: w_pred,
+            accel_rad_s2: accel,
+        }
+    }
+
+    /// Rule 4 of [`intervention`]: whether a start at the commanded rate `w_cmd` from a
+    /// standing swing would rate `obj` EMERGENCY (the second-order TTC towards the commanded
+    /// rate, reached at the largest acceleration).
+    fn intent_refused(&self, obj: &Object, m: &MachineSample, w_cmd: f32) -> bool {
+        let cfg = &self.cfg;
+        let start = Swing {
+            angle_rad: m.swing.angle_rad,
+            rate_rad_s: m.swing.rate_rad_s,
+            accel_rad_s2: cfg.index.swing_accel_max_rad_s2 * if w_cmd < 0.0 { -1.0 } else { 1.0 },
+        };
+        let capped = IndexConfig {
+            swing_rate_max_rad_s: w_cmd.abs(),
+            ..cfg.index
+        };
+        let i = indices::indices(obj, &start, self.areas.predicted_m, &capped);
+        decision::level_of(&i, &cfg.thresholds) == SafetyLevel::Emergency
+    }
+
+    fn rate_tracks(&mut self, now_ns: u64, m: &MachineSample) -> (SafetyLevel, SafetyLevel) {
+        let intent = self.intent_rate_rad_s(now_ns);
+        self.areas = indices::working_areas(&self.kin, &m.angles, m.rates, &self.cfg.index);
+        let swing_pred = self.predicted_swing(m, intent);
+        let standing = m.swing.rate_rad_s.abs() <= self.cfg.intervention.standstill_rate_rad_s;
+        let start_intent =
+            intent.filter(|w| standing && w.abs() > self.cfg.intervention.standstill_rate_rad_s);
+        let cfg = &self.cfg;
+        let t = cfg.predict_ahead_s;
         self.swing_predicted_rad = swing_pred.angle_rad;
         let (mut now_level, mut pred_level) = (SafetyLevel::Safe, SafetyLevel::Safe);
+        let mut hazards = intervention::Hazards::default();
         self.rated.clear();
         self.restart_blocked_by = None;
         for tr in self.tracker.tracks() {
@@ -491,6 +645,22 @@ impl SafetyCore {
             if l_restart == SafetyLevel::Emergency && self.restart_blocked_by.is_none() {
                 self.restart_blocked_by = Some(tr.id);
             }
+            if rated && !i_now.outside {
+                let side = intervention::direction_of(i_now.angle_to_collision_rad);
+                self.note_hazard(&mut hazards, side, &i_now, [l_now, l_pred, l_restart]);
+                if let Some(w_cmd) = start_intent {
+                    if self.intent_refused(&obj, m, w_cmd)
+                        || self.intent_refused(&obj_pred, m, w_cmd)
+                    {
+                        if let Some(r) = hazards
+                            .intent_refused
+                            .get_mut(intervention::direction_of(w_cmd))
+                        {
+                            *r = true;
+                        }
+                    }
+                }
+            }
             now_level = worst(now_level, l_now);
             pred_level = worst(pred_level, l_pred);
             let _ = self.rated.push(RatedTrack {
@@ -513,13 +683,43 @@ impl SafetyCore {
                 restart_level: l_restart,
             });
         }
+        self.hazards = hazards;
         (now_level, pred_level)
+    }
+
+    /// One rated track's part of the cycle's [`intervention::Hazards`], on its `side` of the
+    /// boom: its EMERGENCY (now or predicted), its restart test, and WARNING's limit from its
+    /// clearance less its margin (eq. 4-17, 4-21).
+    fn note_hazard(
+        &self,
+        h: &mut intervention::Hazards,
+        side: usize,
+        i: &Indices,
+        [l_now, l_pred, l_restart]: [SafetyLevel; 3],
+    ) {
+        let emergency = SafetyLevel::Emergency;
+        if let Some(e) = h.emergency.get_mut(side) {
+            *e |= l_now == emergency || l_pred == emergency;
+        }
+        if let Some(r) = h.restart_blocked.get_mut(side) {
+            *r |= l_restart == emergency;
+        }
+        let w = intervention::stoppable_rate(
+            i.clearance_m - i.margin_m,
+            i.range_m,
+            self.cfg.brake_decel_rad_s2,
+            self.cfg.intervention.response_time_s,
+        );
+        if let Some(s) = h.stoppable_rad_s.get_mut(side) {
+            *s = s.min(w);
+        }
     }
 
     /// Without a machine state nothing can be rated: every track is listed (so that it is
     /// reported and recorded), not rated; the level is EMERGENCY by the missing input.
     fn list_unrated(&mut self, now_ns: u64) {
         self.rated.clear();
+        self.hazards = intervention::Hazards::default();
         for tr in self.tracker.tracks() {
             let (x, position_var_m2) = self.tracker.predict_to(tr, now_ns);
             let (pos, vel) = (ekf::position(&x), ekf::velocity(&x));
@@ -543,7 +743,7 @@ impl SafetyCore {
 
     /// One cycle at `now_ns`: evaluates the inputs and returns the decision with its frames.
     pub fn step(&mut self, now_ns: u64) -> Decision {
-        let mut reasons = self.monitor.faults(now_ns);
+        let mut reasons = self.monitor.faults(now_ns) | self.machine_side_faults(now_ns);
         let hold = self.cfg.monitor.fault_hold_ns;
         if matches!(self.capacity_fault_ns, Some(t) if now_ns.saturating_sub(t) <= hold) {
             reasons |= fault::TRACK_CAPACITY;
@@ -567,6 +767,16 @@ impl SafetyCore {
             now_ns,
             self.cfg.thresholds.release_hold_s,
             self.cfg.tracker.confirm_window_s,
+        );
+        let swing_rate = self.machine.map_or(0.0, |m| m.swing.rate_rad_s);
+        let machine_side = self.machine_side(now_ns);
+        let command = self.grader.grade(
+            level,
+            self.release.hold(),
+            &self.hazards,
+            swing_rate,
+            machine_side,
+            now_ns,
         );
         let brake = output::brake_requested(level);
         let cycle = self.cycle;
@@ -594,6 +804,32 @@ impl SafetyCore {
             fault_reasons: reasons,
             brake_frame,
             heartbeat_frame,
+            command,
+        }
+    }
+
+    /// The status of a command (the J1939 address is the shell's, left at 255 here).
+    pub fn intervention_status(&self, c: &intervention::Command) -> InterventionStatus {
+        use ipc_schema::msg::intervention_bits as b;
+        let bit = |on: bool, v: u8| if on { v } else { 0 };
+        let o = self.grader.override_state();
+        let e = self.grader.events();
+        InterventionStatus {
+            kind: c.kind as u8,
+            inhibit: bit(c.inhibit[0], b::INHIBIT_CCW)
+                | bit(c.inhibit[1], b::INHIBIT_CW)
+                | bit(c.inhibit_lift[0], b::INHIBIT_RAISE)
+                | bit(c.inhibit_lift[1], b::INHIBIT_LOWER),
+            flags: bit(o.active_since_ns.is_some(), b::OVERRIDE_ACTIVE)
+                | bit(o.expired, b::OVERRIDE_EXPIRED)
+                | bit(self.grader.awaiting_neutral(), b::AWAITING_NEUTRAL),
+            last_event: e.last as u8,
+            event_count: u32::from(e.count),
+            limit_ccw_rad_s: c.limit_rad_s[0].unwrap_or(f32::INFINITY),
+            limit_cw_rad_s: c.limit_rad_s[1].unwrap_or(f32::INFINITY),
+            stop_decel_rad_s2: c.stop_decel_rad_s2.unwrap_or(0.0),
+            address: 0xFF,
+            reserved: [0; 3],
         }
     }
 
@@ -608,6 +844,7 @@ impl SafetyCore {
         let (hold, blocked_by) = self.brake_hold();
         s.brake_hold = u32::from(hold as u8);
         s.restart_blocked_by = blocked_by.unwrap_or(0);
+        s.intervention = self.intervention_status(&d.command);
         let wa = &self.areas;
         let swing = self.machine.map_or(0.0, |m| m.swing.angle_rad);
         let tau = 2.0 * core::f32::consts::PI;
