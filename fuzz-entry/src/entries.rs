@@ -15,6 +15,7 @@ pub const ENTRIES: &[(&str, Entry)] = &[
     ("ply", ply),
     ("stl", stl),
     ("can_frame", can_frame),
+    ("j1939_frame", j1939_frame),
     ("candump_line", candump_line),
     ("messages", messages),
     ("e2e_sequence", e2e_sequence),
@@ -126,6 +127,65 @@ pub fn can_frame(data: &[u8]) {
     if let Ok(f) = ipc_schema::can::BusFrame::decode(&frame) {
         let again = ipc_schema::can::BusFrame::decode(&f.encode());
         assert_eq!(again, Ok(f), "{frame:?}");
+    }
+}
+
+/// A J1939 frame (bytes: the 29-bit id little-endian in 4 bytes, the length, the data) through
+/// the J1939 profile's decoders, as the bus monitor (`J1939Frame::decode`), the DBC table and the
+/// machine-state assembly read it: a refusal, or a decoded frame whose re-encoding decodes to the
+/// same values (the codec is a function of the values, whatever bits a sender put in reserved
+/// places), every DBC signal finite, and an assembled machine state that passes validation.
+pub fn j1939_frame(data: &[u8]) {
+    use ipc_schema::j1939::cxd::Link;
+    use ipc_schema::j1939::{dbc, Groups, J1939Frame};
+    let (Some(id), Some(len)) = (data.get(..4), data.get(4)) else {
+        return;
+    };
+    let id = u32::from_le_bytes([id[0], id[1], id[2], id[3]]);
+    let mut bytes = [0u8; 8];
+    for (d, s) in bytes.iter_mut().zip(data.iter().skip(5)) {
+        *d = *s;
+    }
+    let frame = ipc_schema::can::RawFrame::extended(id, len % 9, bytes);
+    let mut machine = machine_model::config::MachineConfig::thesis_default().expect("machine");
+    machine.can.profile = machine_model::bus::CanProfile::J1939;
+    let g = Groups::from_config(&machine.can.j1939);
+    let mut decoder = ipc_schema::convert::MachineStateDecoder::new(machine, 2);
+    if let Ok(Some(m)) = decoder.push(&frame, 1) {
+        assert!(m.validate().is_ok(), "{m:?}");
+    }
+    let Ok(decoded) = J1939Frame::decode(&frame, &g) else {
+        return;
+    };
+    let signals = dbc::dbc_signals(&frame, &g).expect("a decoded frame has its DBC signals");
+    for (k, v) in signals.signals() {
+        assert!(v.is_finite(), "{k} = {v} in {frame:?}");
+    }
+    let again = match decoded {
+        J1939Frame::Command { source, command } => command.encode(&Link {
+            cxd_address: source,
+            ..g.link
+        }),
+        J1939Frame::Reply { destination, reply } => reply.encode(&Link {
+            cxd_address: destination,
+            ..g.link
+        }),
+        J1939Frame::Status { source, status } => status.encode(&Link {
+            cxd_address: source,
+            ..g.link
+        }),
+        J1939Frame::Machine(m) => m.encode(&g.machine),
+        J1939Frame::Lever(l) => l.encode(g.lever_pgn, g.machine.ecu_address),
+        J1939Frame::AddressClaimed { .. } | J1939Frame::Request { .. } => return,
+    };
+    let again = again.expect("a decoded frame encodes");
+    let back = J1939Frame::decode(&again, &g).expect("a re-encoded frame decodes");
+    match (decoded, back) {
+        // the lever's deflection is re-quantised (0.1 %): compare to that
+        (J1939Frame::Lever(a), J1939Frame::Lever(b)) => {
+            assert!((a.deflection - b.deflection).abs() < 1e-6 && a.neutral == b.neutral)
+        }
+        (a, b) => assert_eq!(a, b, "{frame:?} → {again:?}"),
     }
 }
 

@@ -1,7 +1,7 @@
 //! # fuzz-entry — one entry point per decoder of untrusted bytes
 //!
 //! Every reader of bytes the stack does not control — the VLP-16 packet decoder, the PCAP
-//! reader, PCD, PLY and STL files, the CAN frame codec, the ipc-schema validators and the E2E
+//! reader, PCD, PLY and STL files, the CAN frame codecs (native and J1939), the ipc-schema validators and the E2E
 //! checker, the machine file, a recording (MCAP) — has one function here taking `&[u8]`. Each
 //! calls the reader as the stack does and asserts what must hold of any answer (a refusal, or
 //! values that are finite, counts within what the bytes hold, a CAN frame that encodes back to
@@ -18,6 +18,6 @@
 pub mod entries;
 
 pub use entries::{
-    can_frame, candump_line, e2e_sequence, machine_config, mcap_recording, messages, pcap, pcd,
-    ply, stl, vlp16_packet, ENTRIES,
+    can_frame, candump_line, e2e_sequence, j1939_frame, machine_config, mcap_recording, messages,
+    pcap, pcd, ply, stl, vlp16_packet, ENTRIES,
 };

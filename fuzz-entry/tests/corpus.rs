@@ -110,6 +110,39 @@ fn seeds(entry: &str) -> Vec<Vec<u8>> {
             let ascii = b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n".to_vec();
             vec![b, ascii]
         }
+        "j1939_frame" => {
+            let mut cfg = machine_model::config::MachineConfig::thesis_default().expect("machine");
+            cfg.can.profile = machine_model::bus::CanProfile::J1939;
+            let g = ipc_schema::j1939::Groups::from_config(&cfg.can.j1939);
+            let cycle = ipc_schema::convert::MachineCycle {
+                stroke_m: [0.2, 0.3, 0.1],
+                head_pa: [50e5; 3],
+                rod_pa: [10e5; 3],
+                swing_rad: 0.5,
+                ..Default::default()
+            };
+            let mut frames: Vec<ipc_schema::can::RawFrame> =
+                ipc_schema::convert::encode_machine_cycle_j1939(&g.machine, 3, &cycle)
+                    .expect("frames")
+                    .to_vec();
+            frames.push(
+                ipc_schema::j1939::joystick::SwingLever {
+                    deflection: -0.4,
+                    neutral: false,
+                }
+                .encode(g.lever_pgn, g.machine.ecu_address)
+                .expect("lever"),
+            );
+            frames
+                .iter()
+                .map(|f| {
+                    let mut b = f.raw_id().to_le_bytes().to_vec();
+                    b.push(f.len);
+                    b.extend_from_slice(f.bytes());
+                    b
+                })
+                .collect()
+        }
         "can_frame" | "candump_line" => {
             let cfg = machine_model::config::MachineConfig::thesis_default().expect("machine");
             let cycle = ipc_schema::convert::MachineCycle {

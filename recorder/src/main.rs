@@ -134,7 +134,9 @@ fn record(a: RunArgs) -> Result<()> {
         .forward_logs("recorder", ProcessKind::Recorder, SourceId::Recorder);
     let mut taps = open_topic_taps(&ipc, &mut sink)?;
     let bus = ipc_schema::bus::open(&ipc_schema::bus::BusChoice::parse(&a.process.can), ns)?;
-    taps.push(Box::new(CanTap::open(bus, &mut sink)?));
+    let j1939 = (machine.can.profile == machine_model::bus::CanProfile::J1939)
+        .then(|| ipc_schema::j1939::Groups::from_config(&machine.can.j1939));
+    taps.push(Box::new(CanTap::open(bus, &mut sink, j1939)?));
     taps.push(Box::new(TransformTap::open(machine.lidar, &mut sink)?));
     let live = match &a.foxglove {
         Some(addr) => {

@@ -270,14 +270,15 @@ impl std::fmt::Debug for CanTap {
 
 impl CanTap {
     /// Records every frame of `bus` (its filters cleared: all ids), raw and decoded per the
-    /// DBC ([`crate::dbc`]).
+    /// DBC of the profile ([`crate::dbc`]; `j1939`: the J1939 profile's groups).
     pub fn open<W: Write + Seek>(
         mut bus: Box<dyn CanBus>,
         sink: &mut McapSink<W>,
+        j1939: Option<ipc_schema::j1939::Groups>,
     ) -> Result<Self, OpenTapError> {
         bus.set_filters(&[])?;
         let channel = sink.add_can_channel(CAN_TOPIC, &bus.describe())?;
-        let decoded = crate::dbc::DecodedCan::open(sink)?;
+        let decoded = crate::dbc::DecodedCan::open(sink, j1939)?;
         Ok(Self {
             bus,
             channel,

@@ -239,9 +239,9 @@ impl SafetyReplay {
             "can" => {
                 let f = recorder::sink::parse_can_record(m.data)
                     .ok_or_else(|| self.bad_payload(&m, "not a CAN record of the recorder"))?;
-                if id::is_machine_state(f.id) {
+                if safety_core::cycle::is_input_frame(&self.machine, &f) {
                     self.machine_frames.push_back((m.log_time_ns, f));
-                } else if f.id == id::BRAKE_COMMAND {
+                } else if self.is_command(&f) {
                     self.brake_frames.push_back(f);
                 }
             }
@@ -290,10 +290,44 @@ impl SafetyReplay {
         None
     }
 
+    /// The safety core's command frame: the native profile's brake command, or the J1939
+    /// profile's CxD command (to the ECU, from whichever address the CxD holds).
+    fn is_command(&self, f: &RawFrame) -> bool {
+        match self.machine.can.profile {
+            machine_model::bus::CanProfile::Native => f.id == id::BRAKE_COMMAND,
+            machine_model::bus::CanProfile::J1939 => {
+                ipc_schema::j1939::J1939Id::of(f).is_ok_and(|i| {
+                    i.pgn == self.machine.can.j1939.command_pgn
+                        && i.destination == self.machine.can.j1939.ecu_address
+                })
+            }
+        }
+    }
+
+    fn j1939(&self) -> bool {
+        self.machine.can.profile == machine_model::bus::CanProfile::J1939
+    }
+
     fn has_brake_frame(&self, cycle: u8) -> bool {
+        if self.j1939() {
+            // a command's key is its sequence, known once replayed: any recorded one will do
+            return !self.brake_frames.is_empty();
+        }
         self.brake_frames
             .iter()
             .any(|f| matches!(BusFrame::decode(f), Ok(BusFrame::Brake(b)) if b.cycle == cycle))
+    }
+
+    /// The key a recorded command frame is matched by: the native brake command's `Cycle`
+    /// (the cycle's low 8 bits), the J1939 command's `Sequence` (byte 1).
+    fn frame_key(&self, f: &RawFrame) -> Option<u8> {
+        if self.j1939() {
+            return Some(f.data[1]);
+        }
+        match BusFrame::decode(f) {
+            Ok(BusFrame::Brake(b)) => Some(b.cycle),
+            _ => None,
+        }
     }
 
     /// Where each read's frames begin in the queue of recorded machine-state frames: at the
@@ -391,19 +425,20 @@ impl SafetyReplay {
     }
 
     /// The recorded brake frame of this cycle, found by its `Cycle` signal (the cycle's low 8
-    /// bits): earlier recorded frames of cycles already replayed are skipped, and a cycle whose
-    /// frame is not in the recording is counted, not compared.
+    /// bits; on the J1939 profile the command's `Sequence`): earlier recorded frames of cycles
+    /// already replayed are skipped, and a cycle whose frame is not in the recording is
+    /// counted, not compared.
     fn compare_brake_frame(&mut self, rec: &SafetyStatus, replayed: &RawFrame, time_s: f64) {
-        let want = rec.cycle as u8;
+        let want = self
+            .frame_key(replayed)
+            .filter(|_| self.j1939())
+            .unwrap_or(rec.cycle as u8);
         let recorded = loop {
             let Some(f) = self.brake_frames.front().copied() else {
                 break None;
             };
-            let cycle = match BusFrame::decode(&f) {
-                Ok(BusFrame::Brake(b)) => b.cycle,
-                // not decodable: compared as it is, so that the difference is shown
-                _ => want,
-            };
+            // not decodable: compared as it is, so that the difference is shown
+            let cycle = self.frame_key(&f).unwrap_or(want);
             let behind = want.wrapping_sub(cycle);
             if behind == 0 {
                 self.brake_frames.pop_front();
@@ -565,7 +600,9 @@ impl SafetyReplay {
             });
         }
         if rec.brake_written_ns != 0 {
-            self.compare_brake_frame(rec, &d.brake_frame, time_s);
+            if let Some(f) = &d.brake_frame {
+                self.compare_brake_frame(rec, f, time_s);
+            }
         }
         if self.report.statuses_compared.is_multiple_of(128) {
             let horizon = tov.saturating_sub(KEEP_INPUTS_NS);

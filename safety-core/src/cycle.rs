@@ -7,6 +7,7 @@
 //!
 //! Nothing here reads a clock or allocates: every time is passed in.
 
+use crate::j1939_side::{J1939Outcome, J1939Side};
 use crate::{CoreConfig, Decision, InputError, ListOutcome, SafetyCore};
 use ipc_schema::can::{self, RawFrame};
 use ipc_schema::convert::{MachineFrameError, MachineStateDecoder};
@@ -14,6 +15,29 @@ use ipc_schema::e2e::{E2eChecker, Rejection, SourceCheckers};
 use ipc_schema::msg::{CanRead, CycleInputs, DetectionList, DetectionTake, SafetyStatus};
 use machine_model::config::MachineConfig;
 use machine_model::kinematics::{Kinematics, KinematicsError};
+
+/// Whether the safety core reads `f` on `machine`'s bus (the process's bus filters, as the
+/// replay applies them to a recording): on the native profile the four machine-state ids; on
+/// the J1939 one the machine state's, the reply's and the lever's groups from the ECU's
+/// address, and every node's address claims and requests.
+pub fn is_input_frame(machine: &MachineConfig, f: &RawFrame) -> bool {
+    use ipc_schema::j1939::id::{J1939Id, ADDRESS_CLAIMED, REQUEST};
+    match machine.can.profile {
+        machine_model::bus::CanProfile::Native => can::id::is_machine_state(f.id),
+        machine_model::bus::CanProfile::J1939 => {
+            let j = &machine.can.j1939;
+            let Ok(id) = J1939Id::of(f) else {
+                return false;
+            };
+            let from_ecu = id.source == j.ecu_address;
+            match id.pgn {
+                ADDRESS_CLAIMED | REQUEST => true,
+                p if p == j.reply_pgn || p == j.lever_pgn => from_ecu,
+                p => from_ecu && j.machine_state_pgns.contains(&p),
+            }
+        }
+    }
+}
 
 /// Machine-state frames per id that may be missing before a counter jump is an error.
 pub const MACHINE_FRAMES_MAX_LOST: u8 = 2;
@@ -40,6 +64,8 @@ pub enum FrameOutcome {
     Refused(InputError),
     /// The frame was refused (counter, CRC, range): a fault.
     Rejected(MachineFrameError),
+    /// The J1939 profile's reply, lever or network management (or their refusal).
+    J1939(J1939Outcome),
 }
 
 /// The core with its input side: decoder, E2E checkers and the journal of the cycle.
@@ -57,6 +83,8 @@ pub struct SafetyCycle {
     can_read_slot: Option<usize>,
     /// The last tracked detection list: its time of validity and when it was read.
     last_detections: (u64, u64),
+    /// The J1939 profile's node, reply, lever and outputs (None: the native profile).
+    j1939: Option<J1939Side>,
 }
 
 impl SafetyCycle {
@@ -75,7 +103,21 @@ impl SafetyCycle {
             can_read_ns: 0,
             can_read_slot: None,
             last_detections: (0, 0),
+            j1939: match machine.can.profile {
+                machine_model::bus::CanProfile::Native => None,
+                machine_model::bus::CanProfile::J1939 => Some(J1939Side::new(&machine.can.j1939)),
+            },
         })
+    }
+
+    /// The J1939 side (None on the native profile).
+    pub fn j1939(&self) -> Option<&J1939Side> {
+        self.j1939.as_ref()
+    }
+
+    /// The next network-management frame (address claim, answer) the shell must send.
+    pub fn take_network_frame(&mut self) -> Option<RawFrame> {
+        self.j1939.as_mut()?.take_pending()
     }
 
     /// The core (read-only).
@@ -164,6 +206,11 @@ impl SafetyCycle {
             r.frames = r.frames.saturating_add(1);
         }
         let now = self.can_read_ns;
+        if let Some(j) = self.j1939.as_mut() {
+            if let Some(o) = j.on_frame(&mut self.core, frame, now) {
+                return FrameOutcome::J1939(o);
+            }
+        }
         match self.decoder.push(frame, now) {
             Ok(Some(m)) => match self.core.on_machine_state(&m) {
                 Ok(()) => FrameOutcome::MachineState,
@@ -207,7 +254,13 @@ impl SafetyCycle {
 
     /// The cycle's step at `now_ns`; the journal of its inputs moves to the status.
     pub fn step(&mut self, now_ns: u64) -> Decision {
-        let d = self.core.step(now_ns);
+        if let Some(j) = self.j1939.as_mut() {
+            j.before_step(&mut self.core, now_ns);
+        }
+        let mut d = self.core.step(now_ns);
+        if let Some(j) = self.j1939.as_mut() {
+            j.outputs(&self.core, &mut d, now_ns);
+        }
         self.stepped = self.journal;
         self.journal = empty_journal();
         self.can_read_slot = None;
@@ -221,6 +274,9 @@ impl SafetyCycle {
         s.detections_tov_ns = tov;
         s.detections_rx_ns = read;
         s.inputs = self.stepped;
+        if let Some(j) = &self.j1939 {
+            s.intervention.address = j.status_address();
+        }
     }
 }
 

@@ -195,6 +195,11 @@ impl Grader {
         self.awaiting_neutral
     }
 
+    /// Records an event that happened outside the grading (an address change).
+    pub fn note(&mut self, e: Event) {
+        self.event(e);
+    }
+
     fn event(&mut self, e: Event) {
         self.events.last = e;
         self.events.count = self.events.count.wrapping_add(1);

@@ -40,6 +40,7 @@ pub mod imm;
 pub mod indices;
 pub mod intervention;
 pub mod j1939_output;
+pub mod j1939_side;
 pub mod jpda;
 pub mod monitor;
 pub mod motion;
@@ -216,8 +217,9 @@ pub struct Decision {
     pub brake: bool,
     /// `ipc_schema::msg::fault` bits.
     pub fault_reasons: u32,
-    /// Brake command frame to send now.
-    pub brake_frame: RawFrame,
+    /// Brake command frame to send now (the native profile's brake command, every cycle; the
+    /// J1939 profile's CxD command, none while the node holds no address).
+    pub brake_frame: Option<RawFrame>,
     /// Heartbeat frame to send now (every [`output::HEARTBEAT_PERIOD_NS`] at most: the brake
     /// command goes out every cycle, the heartbeat at its own 10 ms cadence).
     pub heartbeat_frame: Option<RawFrame>,
@@ -332,6 +334,8 @@ pub struct SafetyCore {
     lever: Option<(f32, u64)>,
     /// When the lever was last refused (in error or not available).
     lever_refused_ns: Option<u64>,
+    /// The J1939 node holds an address (always on the native profile).
+    address_held: bool,
 }
 
 fn worst(a: SafetyLevel, b: SafetyLevel) -> SafetyLevel {
@@ -367,6 +371,7 @@ impl SafetyCore {
             reply: None,
             lever: None,
             lever_refused_ns: None,
+            address_held: true,
             cfg,
             kin,
             cycle: 0,
@@ -432,6 +437,16 @@ impl SafetyCore {
     /// The grading's state (override, events).
     pub fn grader(&self) -> &intervention::Grader {
         &self.grader
+    }
+
+    /// Records an event from outside the grading (the J1939 address changed).
+    pub fn note_event(&mut self, e: intervention::Event) {
+        self.grader.note(e);
+    }
+
+    /// Whether the J1939 node holds an address this cycle (without one: `ADDRESS_LOST`).
+    pub fn set_address_held(&mut self, held: bool) {
+        self.address_held = held;
     }
 
     /// The configuration.
@@ -744,6 +759,9 @@ impl SafetyCore {
     /// One cycle at `now_ns`: evaluates the inputs and returns the decision with its frames.
     pub fn step(&mut self, now_ns: u64) -> Decision {
         let mut reasons = self.monitor.faults(now_ns) | self.machine_side_faults(now_ns);
+        if !self.address_held {
+            reasons |= fault::ADDRESS_LOST;
+        }
         let hold = self.cfg.monitor.fault_hold_ns;
         if matches!(self.capacity_fault_ns, Some(t) if now_ns.saturating_sub(t) <= hold) {
             reasons |= fault::TRACK_CAPACITY;
@@ -802,7 +820,7 @@ impl SafetyCore {
             level_predicted,
             brake,
             fault_reasons: reasons,
-            brake_frame,
+            brake_frame: Some(brake_frame),
             heartbeat_frame,
             command,
         }

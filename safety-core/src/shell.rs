@@ -52,6 +52,37 @@ pub enum ShellError {
     WaitSet(std::string::String),
 }
 
+/// What the safety core takes from the bus: on the native profile the four machine-state ids;
+/// on the J1939 one the machine state's, the reply's and the lever's groups from the ECU's
+/// address, and every node's address claims and requests (the node must see contention).
+pub fn bus_filters(machine: &MachineConfig) -> std::vec::Vec<IdFilter> {
+    use ipc_schema::j1939::id::{ADDRESS_CLAIMED, REQUEST};
+    match machine.can.profile {
+        machine_model::bus::CanProfile::Native => std::vec![
+            IdFilter::exact(can::id::MACHINE_LVDT),
+            IdFilter::exact(can::id::MACHINE_PRESSURE_HEAD),
+            IdFilter::exact(can::id::MACHINE_PRESSURE_ROD),
+            IdFilter::exact(can::id::MACHINE_SWING),
+        ],
+        machine_model::bus::CanProfile::J1939 => {
+            let j = &machine.can.j1939;
+            let ecu = u32::from(j.ecu_address);
+            // PGN and source (priority free); PDU format and source (destination free); PDU
+            // format only (any node)
+            let pgn_from = |pgn: u32| IdFilter::extended((pgn << 8) | ecu, 0x03FF_FFFF);
+            let pf_from = |pgn: u32| IdFilter::extended((pgn << 8) | ecu, 0x03FF_00FF);
+            let pf_any = |pgn: u32| IdFilter::extended(pgn << 8, 0x03FF_0000);
+            let mut v: std::vec::Vec<IdFilter> =
+                j.machine_state_pgns.iter().map(|&p| pgn_from(p)).collect();
+            v.push(pf_from(j.reply_pgn));
+            v.push(pgn_from(j.lever_pgn));
+            v.push(pf_any(ADDRESS_CLAIMED));
+            v.push(pf_any(REQUEST));
+            v
+        }
+    }
+}
+
 /// Frames handled per cycle at most (4 machine frames per 10 ms; the rest waits a cycle).
 const MAX_FRAMES_PER_CYCLE: usize = 64;
 /// Detection lists handled per cycle at most (the topic queue holds 32; perception streams a
@@ -170,6 +201,7 @@ impl Shell {
                             log::warn!("machine state: {e}");
                         }
                     }
+                    FrameOutcome::J1939(o) => self.log_j1939(&o, now),
                 },
                 Ok(None) => break,
                 Err(e) => {
@@ -192,13 +224,15 @@ impl Shell {
         let mut loans = 0u32;
         let mut tx_ok = true;
         let mut brake_written_ns = 0u64;
-        for (k, f) in core::iter::once(&d.brake_frame)
+        for (k, f) in d
+            .brake_frame
+            .iter()
             .chain(d.heartbeat_frame.as_ref())
             .enumerate()
         {
             loans = loans.saturating_add(u32::from(self.shm_bus));
             match self.bus.send(f) {
-                Ok(()) if k == 0 => brake_written_ns = (self.clock)(),
+                Ok(()) if k == 0 && d.brake_frame.is_some() => brake_written_ns = (self.clock)(),
                 Ok(()) => {}
                 Err(e) => {
                     tx_ok = false;
@@ -206,6 +240,13 @@ impl Shell {
                         log::error!("{e}; the ECU watchdog will brake");
                     }
                 }
+            }
+        }
+        while let Some(f) = self.cycle.take_network_frame() {
+            loans = loans.saturating_add(u32::from(self.shm_bus));
+            if let Err(e) = self.bus.send(&f) {
+                tx_ok = false;
+                log::error!("J1939 network management frame not sent: {e}");
             }
         }
         self.can_tx_failed = !tx_ok;
@@ -236,6 +277,30 @@ impl Shell {
         d
     }
 
+    /// A J1939 frame's outcome in the log: network events always (they are rare and each one
+    /// matters), refusals within the machine-state log budget.
+    fn log_j1939(&mut self, o: &crate::j1939_side::J1939Outcome, now: u64) {
+        use crate::j1939_side::J1939Outcome;
+        use j1939_node::NodeEvent;
+        match o {
+            J1939Outcome::Network(NodeEvent::Moved { from, to, by }) => log::warn!(
+                "J1939: address {from:#04x} lost to NAME {by:#018x} (lower than ours): claiming {to:#04x}; no command until its window has passed"
+            ),
+            J1939Outcome::Network(NodeEvent::CannotClaim { from, by }) => log::error!(
+                "J1939: address {from:#04x} lost to NAME {by:#018x} and no other can be claimed: Cannot Claim Address sent, off the bus (ADDRESS_LOST); the machine goes to its safe state"
+            ),
+            J1939Outcome::Network(NodeEvent::Defended { by }) => {
+                log::warn!("J1939: our address contested by NAME {by:#018x} (higher): defended")
+            }
+            J1939Outcome::Network(_) | J1939Outcome::MachineSide => {}
+            J1939Outcome::Refused(e) => {
+                if self.machine_log.allow(now) {
+                    log::warn!("machine side: {e}");
+                }
+            }
+        }
+    }
+
     /// iceoryx2 sample loans made by the last cycle. iceoryx2 0.10 allocates one 48-byte
     /// reference-counted handle per loan (freed when the sample is sent); it is the only heap
     /// use in a cycle, and the process-level allocation test pins the count to this number.
@@ -262,12 +327,7 @@ impl Shell {
         let heartbeat = ProcessHeartbeat::open(ipc, ProcessKind::SafetyCore, SourceId::SafetyCore)?;
         let mut bus = bus::open(can, ipc.namespace())?;
         let shm_bus = bus.describe().starts_with("shm:");
-        bus.set_filters(&[
-            IdFilter::exact(can::id::MACHINE_LVDT),
-            IdFilter::exact(can::id::MACHINE_PRESSURE_HEAD),
-            IdFilter::exact(can::id::MACHINE_PRESSURE_ROD),
-            IdFilter::exact(can::id::MACHINE_SWING),
-        ])?;
+        bus.set_filters(&bus_filters(&machine))?;
         let shell = Self {
             cycle: Box::new(SafetyCycle::new(machine, core_cfg)?),
             clock,
