@@ -330,7 +330,8 @@ impl Grader {
             return base;
         }
         if self.awaiting_neutral && !neutral {
-            let last = self.last_held();
+            // the last command's inhibits (`held` was cleared with the level already)
+            let last = self.last;
             return Command {
                 kind: Kind::PreventMotion,
                 stop_decel_rad_s2: None,
@@ -355,23 +356,6 @@ impl Grader {
         }
         self.awaiting_neutral = false;
         base
-    }
-
-    /// The last command that held (the override may have turned it into a limit): its
-    /// inhibits as the grading asked them.
-    fn last_held(&self) -> Command {
-        Command {
-            inhibit: self.held_or_last(),
-            ..self.last
-        }
-    }
-
-    fn held_or_last(&self) -> PerDirection<bool> {
-        if self.held != [false; 2] {
-            self.held
-        } else {
-            self.last.inhibit
-        }
     }
 
     /// Rule 6's state: key-on starts it, key-off or its time ends it.
